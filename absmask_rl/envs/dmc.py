@@ -1,0 +1,102 @@
+"""DeepMind Control Suite envs with the paper's distractors, built from TorchRL transforms.
+
+Transform order (``make_env``): scale velocities (the released code's per-task constant) ->
+float32 -> concatenate DMC's observation dict in spec order -> append distractors -> episode return.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+from torchrl.envs import (
+    CatTensors,
+    Compose,
+    DMControlEnv,
+    DoubleToFloat,
+    EnvBase,
+    ObservationNorm,
+    RewardSum,
+    SerialEnv,
+    TransformedEnv,
+)
+
+from absmask_rl.envs.distractors import (
+    OBSERVATION_KEY,
+    DistractorParameters,
+    DistractorRanges,
+    Distractors,
+    input_labels,
+    relevant_labels,
+)
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """A DMC task and the released code's velocity scaling (``velocity`` keys divided by it)."""
+
+    domain: str
+    task: str
+    velocity_scale: float = 1.0
+
+
+def make_base_env(task: TaskSpec, seed: int) -> EnvBase:
+    """One bare DMC env, seeded (DMC's own RNG drives its initial states)."""
+    env = DMControlEnv(task.domain, task.task)
+    env.set_seed(seed)
+    return env
+
+
+def make_env(
+    task: TaskSpec,
+    distractors: DistractorParameters,
+    seed: int,
+    noise_generator: torch.Generator,
+    ranges: DistractorRanges = DistractorRanges(),
+    num_envs: int = 1,
+) -> TransformedEnv:
+    """The env the agent sees: ``observation = (x_rel, x_con, x_unc)`` as one float32 vector.
+
+    ``num_envs > 1`` gives a ``SerialEnv`` whose sub-envs share one set of distractor parameters
+    (used for batched evaluation). ``env.input_labels`` names every observation dimension.
+    """
+    if num_envs == 1:
+        base: EnvBase = make_base_env(task, seed)
+    else:
+        base = SerialEnv(num_envs, _env_factory(task, seed))
+        base.set_seed(seed)
+    keys = list(base.observation_spec.keys())
+    transforms = []
+    velocity_keys = [k for k in keys if "velocity" in k]
+    if velocity_keys and task.velocity_scale != 1.0:
+        transforms.append(
+            ObservationNorm(
+                loc=0.0, scale=1.0 / task.velocity_scale, in_keys=velocity_keys, standard_normal=False
+            )
+        )
+    transforms += [
+        DoubleToFloat(in_keys=[*keys, "reward"], in_keys_inv=["action"]),
+        CatTensors(keys, OBSERVATION_KEY, sort=False, unsqueeze_if_oor=True),
+        Distractors(distractors, noise_generator, ranges),
+        RewardSum(),
+    ]
+    env = TransformedEnv(base, Compose(*transforms))
+    relevant = relevant_labels(base.observation_spec, keys, batch_ndim=len(base.batch_size))
+    env.input_labels = input_labels(relevant, distractors.n_controllable, distractors.n_uncontrollable)
+    return env
+
+
+def _env_factory(task: TaskSpec, seed: int) -> Callable[[], EnvBase]:
+    def factory() -> EnvBase:
+        return make_base_env(task, seed)
+
+    return factory
+
+
+def distractor_transform(env: TransformedEnv) -> Distractors:
+    """The env's :class:`Distractors` transform."""
+    for t in env.transform:
+        if isinstance(t, Distractors):
+            return t
+    raise LookupError("env has no Distractors transform")

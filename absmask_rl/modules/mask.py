@@ -1,0 +1,164 @@
+"""The observation-independent input mask of §4 and the routing of its gradient.
+
+``alpha = sigmoid(temperature * phi)`` with ``phi`` initialised to ``init`` (0 in the paper), and
+a network sees ``alpha * s``. In actor-critic methods the paper trains one shared mask through
+*one* of the two losses (Eq. 2); the other network sees ``alpha.detach() * s``.
+
+Why the mask is not a submodule of the networks: TorchRL's ``SACLoss``/``TD3Loss`` turn the
+critic into functional parameters stacked over the Q nets and give the target critic a Polyak
+copy of every critic parameter. A mask registered inside the critic would then be untied from the
+actor's (or duplicated per Q net) and the target critics would see a stale, soft-updated mask.
+So the parameters live in :class:`InputMask`, owned by the agent, and each network is prepended a
+:class:`MaskedInput` *view* that reads the live parameters without registering them. As a result
+both Q nets and their targets always apply the current online mask, and which loss trains the
+mask is decided only by which optimizer owns it (``MaskRouting``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+from tensordict.nn import TensorDictModule
+from torch import Tensor, nn
+
+MODES = ("none", "critic", "actor", "separate", "shared")
+
+OBSERVATION_KEY = "observation"
+ACTOR_INPUT_KEY = "actor_input"
+CRITIC_INPUT_KEY = "critic_input"
+
+
+class InputMask(nn.Module):
+    """One learnable gate per input variable: ``alpha = sigmoid(temperature * phi)``."""
+
+    def __init__(self, n_inputs: int, temperature: float = 1.0, init: float = 0.0) -> None:
+        super().__init__()
+        if temperature <= 0:
+            raise ValueError(f"mask temperature must be > 0, got {temperature}")
+        self.temperature = float(temperature)
+        self.phi = nn.Parameter(torch.full((n_inputs,), float(init)))
+
+    def alpha(self) -> Tensor:
+        return torch.sigmoid(self.temperature * self.phi)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.alpha() * x
+
+    def extra_repr(self) -> str:
+        return f"n_inputs={self.phi.numel()}, temperature={self.temperature}"
+
+
+class MaskedInput(nn.Module):
+    """``alpha * x`` (or ``alpha.detach() * x``) for a mask this module does not own.
+
+    The mask is stored outside ``nn.Module`` registration on purpose (see the module docstring):
+    it is not in ``parameters()``, ``state_dict()`` or a loss module's functional copies.
+    """
+
+    def __init__(self, mask: InputMask, detach: bool) -> None:
+        super().__init__()
+        object.__setattr__(self, "mask", mask)
+        self.detach = detach
+
+    def forward(self, x: Tensor) -> Tensor:
+        alpha = self.mask.alpha()
+        if self.detach:
+            alpha = alpha.detach()
+        return alpha * x
+
+    def extra_repr(self) -> str:
+        return f"detach={self.detach}"
+
+
+@dataclass
+class MaskRouting:
+    """Which mask each network sees, detached or not, and which optimizer trains which mask.
+
+    ``masks`` maps a name (``"shared"``, ``"actor"``, ``"critic"``) to an :class:`InputMask`;
+    ``owners`` maps an optimizer name (``"actor"``, ``"critic"``) to the mask names it trains.
+    """
+
+    mode: str
+    masks: dict[str, InputMask] = field(default_factory=dict)
+    actor_view: MaskedInput | None = None
+    critic_view: MaskedInput | None = None
+    owners: dict[str, list[str]] = field(default_factory=dict)
+
+    @property
+    def actor_in_key(self) -> str:
+        return OBSERVATION_KEY if self.actor_view is None else ACTOR_INPUT_KEY
+
+    @property
+    def critic_in_key(self) -> str:
+        return OBSERVATION_KEY if self.critic_view is None else CRITIC_INPUT_KEY
+
+    def actor_module(self) -> TensorDictModule | None:
+        """The ``TensorDictModule`` to prepend to the actor, or ``None`` without a mask."""
+        if self.actor_view is None:
+            return None
+        return TensorDictModule(self.actor_view, [OBSERVATION_KEY], [ACTOR_INPUT_KEY])
+
+    def critic_module(self) -> TensorDictModule | None:
+        """The ``TensorDictModule`` to prepend to each critic, or ``None`` without a mask."""
+        if self.critic_view is None:
+            return None
+        return TensorDictModule(self.critic_view, [OBSERVATION_KEY], [CRITIC_INPUT_KEY])
+
+    def parameters_of(self, optimizer: str) -> list[nn.Parameter]:
+        """The mask parameters that ``optimizer`` owns (and steps)."""
+        return [self.masks[name].phi for name in self.owners.get(optimizer, [])]
+
+    def alphas(self) -> dict[str, Tensor]:
+        """The current gates of every mask, detached."""
+        return {name: mask.alpha().detach() for name, mask in self.masks.items()}
+
+    def state_dict(self) -> dict[str, dict[str, Tensor]]:
+        return {name: mask.state_dict() for name, mask in self.masks.items()}
+
+    def load_state_dict(self, state: dict[str, dict[str, Tensor]]) -> None:
+        for name, mask in self.masks.items():
+            mask.load_state_dict(state[name])
+
+
+def make_mask_routing(
+    mode: str,
+    n_inputs: int,
+    temperature: float = 1.0,
+    init: float = 0.0,
+    device: torch.device | str = "cpu",
+) -> MaskRouting:
+    """Build the masks and views for one of the paper's variants (§4, §5.2).
+
+    - ``none``: no mask (the "Full" baseline, -D).
+    - ``critic``: one mask, trained by the critic loss; the actor sees it detached (-C).
+    - ``actor``: one mask, trained by the actor loss; the critics see it detached (-A).
+    - ``separate``: an actor mask and a critic mask, each trained by its own loss (-AC).
+    - ``shared``: one mask trained by both losses (the ablation that degenerates for SAC).
+    """
+    if mode not in MODES:
+        raise ValueError(f"mask mode must be one of {MODES}, got {mode!r}")
+    if mode == "none":
+        return MaskRouting(mode)
+
+    def new() -> InputMask:
+        return InputMask(n_inputs, temperature, init).to(device)
+
+    if mode == "separate":
+        actor_mask, critic_mask = new(), new()
+        return MaskRouting(
+            mode,
+            masks={"actor": actor_mask, "critic": critic_mask},
+            actor_view=MaskedInput(actor_mask, detach=False),
+            critic_view=MaskedInput(critic_mask, detach=False),
+            owners={"actor": ["actor"], "critic": ["critic"]},
+        )
+    mask = new()
+    owners = {"critic": ["critic"], "actor": ["actor"], "shared": ["actor", "critic"]}[mode]
+    return MaskRouting(
+        mode,
+        masks={mode: mask},
+        actor_view=MaskedInput(mask, detach="actor" not in owners),
+        critic_view=MaskedInput(mask, detach="critic" not in owners),
+        owners={optimizer: [mode] for optimizer in owners},
+    )
