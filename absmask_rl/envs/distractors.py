@@ -23,7 +23,6 @@ from torchrl.data import Composite, Unbounded
 from torchrl.envs import Transform
 
 OBSERVATION_KEY = "observation"
-RESET_KEY = "_reset"
 GROUPS = ("relevant", "controllable", "uncontrollable")
 
 
@@ -113,8 +112,8 @@ def label_group(label: str) -> str:
 class Distractors(Transform):
     """Append controllable and uncontrollable distractors to ``observation``.
 
-    All sub-envs of a batched env share one set of parameters. Only the entries named by
-    ``_reset`` are re-drawn on a partial reset. ``resample(generator)`` draws a new set (used by the
+    All sub-envs of a batched env share one set of parameters; on a partial reset only the reset
+    sub-envs get new values. ``resample(generator)`` draws a new set (used by the
     evaluation env, which re-draws at every evaluation as the released code does).
     """
 
@@ -168,18 +167,14 @@ class Distractors(Transform):
         return next_tensordict
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        # Fresh values for every sub-env: on a partial reset TorchRL keeps the previous observation
+        # of the sub-envs that were not reset (EnvBase.reset merges on ``_reset``).
         x_rel = tensordict_reset.get(self.in_keys[0])
         batch = x_rel.shape[:-1]
-        u = torch.rand(
-            (*batch, self._bias.numel()), generator=self.noise_generator, device=self._bias.device
-        )
-        x_con = self._bias - 1 + 2 * u
-        fresh = torch.cat([x_con.to(x_rel.dtype), self._uncontrollable(batch)], -1)
-        reset = None if tensordict is None else tensordict.get(RESET_KEY, None)
-        if reset is not None and not self.n_distractors == 0:
-            previous = tensordict.get(self.out_keys[0])[..., -self.n_distractors :]
-            fresh = torch.where(reset.reshape(*batch, 1), fresh, previous)
-        tensordict_reset.set(self.out_keys[0], torch.cat([x_rel, fresh], -1))
+        u = torch.rand((*batch, self._bias.numel()), generator=self.noise_generator, device=self._bias.device)
+        x_con = (self._bias - 1 + 2 * u).to(x_rel.dtype)
+        x = torch.cat([x_rel, x_con, self._uncontrollable(batch)], -1)
+        tensordict_reset.set(self.out_keys[0], x)
         return tensordict_reset
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
@@ -189,7 +184,5 @@ class Distractors(Transform):
         key = self.in_keys[0]
         spec = observation_spec[key]
         n = spec.shape[-1] + self.n_distractors
-        observation_spec[key] = Unbounded(
-            shape=(*spec.shape[:-1], n), dtype=spec.dtype, device=spec.device
-        )
+        observation_spec[key] = Unbounded(shape=(*spec.shape[:-1], n), dtype=spec.dtype, device=spec.device)
         return observation_spec

@@ -24,11 +24,11 @@ from torchrl.envs import (
 
 from absmask_rl.envs.distractors import (
     OBSERVATION_KEY,
-    DistractorParameters,
     DistractorRanges,
     Distractors,
     input_labels,
     relevant_labels,
+    sample_distractor_parameters,
 )
 
 
@@ -50,16 +50,19 @@ def make_base_env(task: TaskSpec, seed: int) -> EnvBase:
 
 def make_env(
     task: TaskSpec,
-    distractors: DistractorParameters,
+    n_controllable: int,
+    n_uncontrollable: int,
     seed: int,
+    parameter_generator: torch.Generator,
     noise_generator: torch.Generator,
     ranges: DistractorRanges = DistractorRanges(),
     num_envs: int = 1,
 ) -> TransformedEnv:
     """The env the agent sees: ``observation = (x_rel, x_con, x_unc)`` as one float32 vector.
 
-    ``num_envs > 1`` gives a ``SerialEnv`` whose sub-envs share one set of distractor parameters
-    (used for batched evaluation). ``env.input_labels`` names every observation dimension.
+    The distractor parameters are drawn here from ``parameter_generator``; per-step noise comes
+    from ``noise_generator``. ``num_envs > 1`` gives a ``SerialEnv`` whose sub-envs share one set
+    of parameters (batched evaluation). ``env.input_labels`` names every observation dimension.
     """
     if num_envs == 1:
         base: EnvBase = make_base_env(task, seed)
@@ -67,6 +70,9 @@ def make_env(
         base = SerialEnv(num_envs, _env_factory(task, seed))
         base.set_seed(seed)
     keys = list(base.observation_spec.keys())
+    distractors = sample_distractor_parameters(
+        n_controllable, n_uncontrollable, base.action_spec.shape[-1], parameter_generator, ranges
+    )
     transforms = []
     velocity_keys = [k for k in keys if "velocity" in k]
     if velocity_keys and task.velocity_scale != 1.0:

@@ -75,15 +75,19 @@ class MaskedInput(nn.Module):
 class MaskRouting:
     """Which mask each network sees, detached or not, and which optimizer trains which mask.
 
-    ``masks`` maps a name (``"shared"``, ``"actor"``, ``"critic"``) to an :class:`InputMask`;
-    ``owners`` maps an optimizer name (``"actor"``, ``"critic"``) to the mask names it trains.
+    ``masks`` maps a name (``"shared"``, ``"actor"``, ``"critic"``) to an :class:`InputMask`.
+    ``trained_by`` maps a loss (``"actor"``, ``"critic"``) to the masks its gradient reaches;
+    ``stepped_by`` maps an optimizer to the masks it steps (each mask is stepped by exactly one,
+    so ``shared`` sums both losses' gradients into one step of the critic optimizer).
     """
 
     mode: str
     masks: dict[str, InputMask] = field(default_factory=dict)
     actor_view: MaskedInput | None = None
     critic_view: MaskedInput | None = None
-    owners: dict[str, list[str]] = field(default_factory=dict)
+    trained_by: dict[str, list[str]] = field(default_factory=dict)
+    stepped_by: dict[str, list[str]] = field(default_factory=dict)
+    lr: float | None = None
 
     @property
     def actor_in_key(self) -> str:
@@ -105,9 +109,13 @@ class MaskRouting:
             return None
         return TensorDictModule(self.critic_view, [OBSERVATION_KEY], [CRITIC_INPUT_KEY])
 
-    def parameters_of(self, optimizer: str) -> list[nn.Parameter]:
-        """The mask parameters that ``optimizer`` owns (and steps)."""
-        return [self.masks[name].phi for name in self.owners.get(optimizer, [])]
+    def trained_parameters(self, loss: str) -> list[nn.Parameter]:
+        """The mask parameters the gradient of ``loss`` must reach."""
+        return [self.masks[name].phi for name in self.trained_by.get(loss, [])]
+
+    def stepped_parameters(self, optimizer: str) -> list[nn.Parameter]:
+        """The mask parameters ``optimizer`` steps."""
+        return [self.masks[name].phi for name in self.stepped_by.get(optimizer, [])]
 
     def alphas(self) -> dict[str, Tensor]:
         """The current gates of every mask, detached."""
@@ -126,6 +134,7 @@ def make_mask_routing(
     n_inputs: int,
     temperature: float = 1.0,
     init: float = 0.0,
+    lr: float | None = None,
     device: torch.device | str = "cpu",
 ) -> MaskRouting:
     """Build the masks and views for one of the paper's variants (§4, §5.2).
@@ -135,11 +144,13 @@ def make_mask_routing(
     - ``actor``: one mask, trained by the actor loss; the critics see it detached (-A).
     - ``separate``: an actor mask and a critic mask, each trained by its own loss (-AC).
     - ``shared``: one mask trained by both losses (the ablation that degenerates for SAC).
+
+    ``lr=None`` steps each mask at the learning rate of the optimizer that steps it.
     """
     if mode not in MODES:
         raise ValueError(f"mask mode must be one of {MODES}, got {mode!r}")
     if mode == "none":
-        return MaskRouting(mode)
+        return MaskRouting(mode, lr=lr)
 
     def new() -> InputMask:
         return InputMask(n_inputs, temperature, init).to(device)
@@ -151,14 +162,18 @@ def make_mask_routing(
             masks={"actor": actor_mask, "critic": critic_mask},
             actor_view=MaskedInput(actor_mask, detach=False),
             critic_view=MaskedInput(critic_mask, detach=False),
-            owners={"actor": ["actor"], "critic": ["critic"]},
+            trained_by={"actor": ["actor"], "critic": ["critic"]},
+            stepped_by={"actor": ["actor"], "critic": ["critic"]},
+            lr=lr,
         )
     mask = new()
-    owners = {"critic": ["critic"], "actor": ["actor"], "shared": ["actor", "critic"]}[mode]
+    losses = {"critic": ["critic"], "actor": ["actor"], "shared": ["critic", "actor"]}[mode]
     return MaskRouting(
         mode,
         masks={mode: mask},
-        actor_view=MaskedInput(mask, detach="actor" not in owners),
-        critic_view=MaskedInput(mask, detach="critic" not in owners),
-        owners={optimizer: [mode] for optimizer in owners},
+        actor_view=MaskedInput(mask, detach="actor" not in losses),
+        critic_view=MaskedInput(mask, detach="critic" not in losses),
+        trained_by={loss: [mode] for loss in losses},
+        stepped_by={losses[0]: [mode]},
+        lr=lr,
     )

@@ -1,0 +1,158 @@
+"""Checks on the composed config, run before any env is built: one clear error per bad value.
+
+Unknown group choices (``task=``, ``mask=``, ``algo=``...) are rejected by Hydra itself with the
+list of available options; this module checks the values inside the groups.
+"""
+
+from __future__ import annotations
+
+from omegaconf import DictConfig
+
+from absmask_rl.loggers import BACKENDS, WANDB_MODES
+from absmask_rl.modules.mask import MODES
+from absmask_rl.modules.networks import ACTIVATIONS
+
+ALGOS = ("sac",)
+
+
+class ConfigError(ValueError):
+    """A config value outside its allowed range; the message names the key, value and the rule."""
+
+
+def _require(ok: bool, key: str, value: object, rule: str) -> None:
+    if not ok:
+        raise ConfigError(f"{key}={value!r} is invalid: {rule}")
+
+
+def _positive_int(cfg: DictConfig, key: str, allow_zero: bool = False) -> None:
+    value = _select(cfg, key)
+    low = 0 if allow_zero else 1
+    _require(
+        isinstance(value, int) and not isinstance(value, bool) and value >= low,
+        key,
+        value,
+        f"must be an integer >= {low}",
+    )
+
+
+def _positive_float(cfg: DictConfig, key: str) -> None:
+    value = _select(cfg, key)
+    _require(
+        isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0,
+        key,
+        value,
+        "must be a number > 0",
+    )
+
+
+def _select(cfg: DictConfig, key: str) -> object:
+    node: object = cfg
+    for part in key.split("."):
+        node = node[part]  # type: ignore[index]
+    return node
+
+
+def validate(cfg: DictConfig) -> None:
+    """Raise :class:`ConfigError` on the first invalid value."""
+    _require(cfg.algo.name in ALGOS, "algo.name", cfg.algo.name, f"must be one of {ALGOS}")
+    _require(isinstance(cfg.seed, int) and cfg.seed >= 0, "seed", cfg.seed, "must be an integer >= 0")
+    device = str(cfg.device)
+    _require(
+        device == "cpu" or device.startswith("cuda"), "device", device, "must be 'cpu', 'cuda' or 'cuda:N'"
+    )
+    if device.startswith("cuda"):
+        import torch
+
+        _require(torch.cuda.is_available(), "device", device, "CUDA is not available on this machine")
+
+    _validate_distractors(cfg)
+    _validate_mask(cfg)
+    _validate_algo(cfg)
+    _validate_eval(cfg)
+    _positive_int(cfg, "log_interval")
+    _require(
+        cfg.logger.backend in BACKENDS, "logger.backend", cfg.logger.backend, f"must be one of {BACKENDS}"
+    )
+    if cfg.logger.backend == "wandb":
+        _require(
+            cfg.logger.mode in WANDB_MODES, "logger.mode", cfg.logger.mode, f"must be one of {WANDB_MODES}"
+        )
+
+
+def _validate_distractors(cfg: DictConfig) -> None:
+    d = cfg.distractors
+    for key in ("n_controllable", "n_uncontrollable"):
+        _positive_int(cfg, f"distractors.{key}", allow_zero=True)
+    for low, high in (("weight_low", "weight_high"), ("bias_low", "bias_high"), ("mean_low", "mean_high")):
+        if d[high] is not None:
+            _require(
+                d[low] <= d[high], f"distractors.{low}", d[low], f"must be <= distractors.{high}={d[high]}"
+            )
+    _require(d.delta >= 0, "distractors.delta", d.delta, "must be >= 0")
+
+
+def _validate_mask(cfg: DictConfig) -> None:
+    m = cfg.mask
+    _require(m.mode in MODES, "mask.mode", m.mode, f"must be one of {MODES}")
+    if m.mode == "none":
+        return
+    _positive_float(cfg, "mask.temperature")
+    _require(isinstance(m.init, (int, float)), "mask.init", m.init, "must be a number")
+    if m.lr is not None:
+        _positive_float(cfg, "mask.lr")
+
+
+def _validate_algo(cfg: DictConfig) -> None:
+    a = cfg.algo
+    for key in ("total_frames",):
+        _positive_int(cfg, key)
+    for key in ("batch_size", "buffer_size", "utd_ratio", "frames_per_batch", "num_q_nets"):
+        _positive_int(cfg, f"algo.{key}")
+    _positive_int(cfg, "algo.learning_starts", allow_zero=True)
+    for key in ("actor_lr", "critic_lr", "alpha_lr", "tau", "alpha_init"):
+        _positive_float(cfg, f"algo.{key}")
+    _require(0 <= a.gamma <= 1, "algo.gamma", a.gamma, "must be in [0, 1]")
+    _require(a.tau <= 1, "algo.tau", a.tau, "must be in (0, 1]")
+    _require(
+        a.activation in ACTIVATIONS, "algo.activation", a.activation, f"must be one of {sorted(ACTIVATIONS)}"
+    )
+    _require(
+        len(a.hidden_sizes) > 0 and all(isinstance(h, int) and h > 0 for h in a.hidden_sizes),
+        "algo.hidden_sizes",
+        list(a.hidden_sizes),
+        "must be a non-empty list of positive integers",
+    )
+    if a.max_grad_norm is not None:
+        _positive_float(cfg, "algo.max_grad_norm")
+    _require(
+        a.target_entropy == "auto" or isinstance(a.target_entropy, (int, float)),
+        "algo.target_entropy",
+        a.target_entropy,
+        "must be 'auto' or a number",
+    )
+    _require(
+        cfg.total_frames > a.learning_starts,
+        "total_frames",
+        cfg.total_frames,
+        f"must be greater than algo.learning_starts={a.learning_starts} (no update would ever run)",
+    )
+    _require(
+        a.batch_size <= min(a.buffer_size, cfg.total_frames),
+        "algo.batch_size",
+        a.batch_size,
+        "must not exceed the replay capacity min(algo.buffer_size, total_frames)",
+    )
+
+
+def _validate_eval(cfg: DictConfig) -> None:
+    e = cfg.eval
+    interval_ok = e.interval == "episode" or (isinstance(e.interval, int) and e.interval > 0)
+    _require(interval_ok, "eval.interval", e.interval, "must be a positive number of frames or 'episode'")
+    _positive_int(cfg, "eval.episodes")
+    _positive_int(cfg, "eval.max_steps")
+    _require(
+        isinstance(e.resample_distractors, bool),
+        "eval.resample_distractors",
+        e.resample_distractors,
+        "must be true or false",
+    )

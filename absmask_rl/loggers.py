@@ -1,0 +1,39 @@
+"""Experiment loggers through TorchRL's ``torchrl.record.loggers`` (``logger=`` config group).
+
+``wandb`` runs offline by default (no account, no network; ``wandb sync`` uploads later) and
+``logger.mode=online`` switches it on. Files go into the run directory: ``wandb/`` or
+``logs/scalars/<name>.csv``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+from torchrl.record.loggers import CSVLogger, Logger, WandbLogger
+
+BACKENDS = ("wandb", "csv", "none")
+WANDB_MODES = ("offline", "online")
+
+
+def make_logger(cfg: DictConfig, run_dir: Path, exp_name: str) -> Logger | None:
+    logger = cfg.logger
+    if logger.backend == "none":
+        return None
+    if logger.backend == "csv":
+        return CSVLogger("logs", log_dir=str(run_dir))
+    return WandbLogger(
+        exp_name,
+        offline=logger.mode == "offline",
+        save_dir=str(run_dir),
+        project=logger.project,
+        group=logger.group,
+        config=OmegaConf.to_container(cfg, resolve=True),
+        log_env_packages=False,
+    )
+
+
+def close_logger(logger: Logger | None) -> None:
+    """Flush and close the backend (wandb needs ``finish`` to write its offline run)."""
+    if isinstance(logger, WandbLogger):
+        logger.experiment.finish()

@@ -1,0 +1,62 @@
+"""Collector + replay buffer + update schedule for off-policy agents (SAC; TD3 next).
+
+The schedule of Appendix C.1: the first ``learning_starts`` frames use uniform random actions and
+all go into the buffer; after that, one gradient update per collected frame (``utd_ratio`` = 1).
+The collector hands over ``frames_per_batch`` frames at a time, so the policy acting in the env is
+at most ``frames_per_batch - 1`` updates stale (1 reproduces the paper's step-by-step loop).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from omegaconf import DictConfig
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs import EnvBase
+
+from absmask_rl.monitor import TrainingMonitor
+
+
+def make_replay_buffer(algo: DictConfig, total_frames: int, device: str) -> TensorDictReplayBuffer:
+    """Uniform replay of ``min(buffer_size, total_frames)`` transitions, stored on ``device``."""
+    return TensorDictReplayBuffer(
+        storage=LazyTensorStorage(min(algo.buffer_size, total_frames), device=device),
+        batch_size=algo.batch_size,
+    )
+
+
+def train_off_policy(
+    cfg: DictConfig,
+    env: EnvBase,
+    policy: Callable[[TensorDictBase], TensorDictBase],
+    update: Callable[[TensorDictBase], TensorDictBase],
+    monitor: TrainingMonitor,
+) -> None:
+    algo = cfg.algo
+    collector = Collector(
+        env,
+        policy,
+        frames_per_batch=algo.frames_per_batch,
+        total_frames=cfg.total_frames,
+        init_random_frames=algo.learning_starts,
+        env_device="cpu",
+        policy_device=cfg.device,
+        storing_device="cpu",
+        auto_register_policy_transforms=False,
+    )
+    buffer = make_replay_buffer(algo, cfg.total_frames, cfg.device)
+    frames = 0
+    try:
+        for data in collector:
+            data = data.reshape(-1)
+            buffer.extend(data)
+            frames += data.numel()
+            if frames > algo.learning_starts:
+                for _ in range(data.numel() * algo.utd_ratio):
+                    monitor.add_update(update(buffer.sample()))
+            monitor.after_batch(data, frames)
+    finally:
+        collector.shutdown()
+    monitor.finish(frames)

@@ -1,0 +1,125 @@
+"""The run-directory contract: the files every run writes, read later by sweep aggregation.
+
+Files (``SCHEMA_VERSION`` 1; documented in the README, changed only with a version bump):
+
+- ``config.yaml``: the resolved Hydra config.
+- ``evaluations.csv``: one row per evaluation, written as soon as it happens (a crash keeps it):
+  ``frame, wall_time_s, episodes, return_mean, return_std, return_min, return_max`` then one column
+  ``alpha/<mask>/<label>`` per mask and input dimension (no alpha columns for ``mask=none``).
+- ``summary.json``: final and best evaluation return, final alpha per label, mean alpha per input
+  group, wall time, frames/s and the run's status.
+- ``checkpoint.pt``: ``torch.save`` of the agent's state dicts at the end of the run.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torch import Tensor
+
+from absmask_rl.envs.distractors import GROUPS, label_group
+
+SCHEMA_VERSION = 1
+EVAL_COLUMNS = ("frame", "wall_time_s", "episodes", "return_mean", "return_std", "return_min", "return_max")
+
+
+def save_config(cfg: DictConfig, run_dir: Path) -> None:
+    OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
+
+
+def alpha_group_means(alpha: Tensor, labels: Sequence[str]) -> dict[str, float | None]:
+    """Mean gate over relevant, controllable, uncontrollable and all distractor inputs (None: empty)."""
+    groups = [label_group(label) for label in labels]
+    values = alpha.detach().cpu().tolist()
+    out: dict[str, float | None] = {}
+    for group in (*GROUPS, "distractor"):
+        members = [
+            v
+            for v, g in zip(values, groups, strict=True)
+            if g == group or (group == "distractor" and g != "relevant")
+        ]
+        out[group] = sum(members) / len(members) if members else None
+    return out
+
+
+class RunRecords:
+    """Writes ``evaluations.csv``, ``summary.json`` and ``checkpoint.pt`` into ``run_dir``."""
+
+    def __init__(self, run_dir: Path, labels: Sequence[str], mask_names: Sequence[str]) -> None:
+        self.run_dir = Path(run_dir)
+        self.labels = list(labels)
+        self.mask_names = list(mask_names)
+        self.start = time.perf_counter()
+        self.evaluations: list[dict[str, float]] = []
+        self.final_alphas: dict[str, Tensor] = {}
+        columns = list(EVAL_COLUMNS) + [
+            f"alpha/{m}/{label}" for m in self.mask_names for label in self.labels
+        ]
+        self._file = open(self.run_dir / "evaluations.csv", "w", newline="")
+        self._writer = csv.writer(self._file)
+        self._writer.writerow(columns)
+        self._file.flush()
+
+    @property
+    def wall_time(self) -> float:
+        return time.perf_counter() - self.start
+
+    def add_evaluation(self, frame: int, returns: Tensor, alphas: Mapping[str, Tensor]) -> dict[str, float]:
+        returns = returns.detach().double().cpu()
+        row = {
+            "frame": frame,
+            "wall_time_s": round(self.wall_time, 3),
+            "episodes": returns.numel(),
+            "return_mean": returns.mean().item(),
+            "return_std": returns.std(unbiased=False).item(),
+            "return_min": returns.min().item(),
+            "return_max": returns.max().item(),
+        }
+        self.evaluations.append(row)
+        self.final_alphas = {m: a.detach().cpu() for m, a in alphas.items()}
+        alpha_values = [v for m in self.mask_names for v in self.final_alphas[m].tolist()]
+        self._writer.writerow([row[c] for c in EVAL_COLUMNS] + alpha_values)
+        self._file.flush()
+        return row
+
+    def write_summary(self, cfg: DictConfig, frames: int, status: str, error: str | None = None) -> dict:
+        returns = [e["return_mean"] for e in self.evaluations]
+        wall = self.wall_time
+        summary = {
+            "schema_version": SCHEMA_VERSION,
+            "status": status,
+            "error": error,
+            "algo": cfg.algo.name,
+            "task": cfg.task.name,
+            "mask": cfg.mask.mode,
+            "distractors": {
+                "n_controllable": cfg.distractors.n_controllable,
+                "n_uncontrollable": cfg.distractors.n_uncontrollable,
+            },
+            "seed": cfg.seed,
+            "frames": frames,
+            "evaluations": len(returns),
+            "final_return": returns[-1] if returns else None,
+            "best_return": max(returns) if returns else None,
+            "final_alpha": {
+                m: dict(zip(self.labels, a.tolist(), strict=True)) for m, a in self.final_alphas.items()
+            },
+            "alpha_group_mean": {m: alpha_group_means(a, self.labels) for m, a in self.final_alphas.items()},
+            "wall_time_s": round(wall, 3),
+            "frames_per_s": frames / wall if wall > 0 else None,
+        }
+        with open(self.run_dir / "summary.json", "w") as f:
+            json.dump(summary, f, indent=2)
+        return summary
+
+    def save_checkpoint(self, state: dict) -> None:
+        torch.save(state, self.run_dir / "checkpoint.pt")
+
+    def close(self) -> None:
+        self._file.close()

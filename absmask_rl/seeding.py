@@ -1,0 +1,50 @@
+"""One experiment seed drives every random stream, each through its own child seed.
+
+Children come from ``numpy.random.SeedSequence(seed).spawn``, so streams are independent of each
+other and of how many draws another stream makes (adding an evaluation never changes training).
+"""
+
+from __future__ import annotations
+
+import random
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+STREAMS = (
+    "torch",
+    "train_env",
+    "eval_env",
+    "train_distractors",
+    "eval_distractors",
+    "train_noise",
+    "eval_noise",
+)
+
+
+@dataclass(frozen=True)
+class Seeds:
+    torch: int
+    train_env: int
+    eval_env: int
+    train_distractors: int
+    eval_distractors: int
+    train_noise: int
+    eval_noise: int
+
+    def generator(self, stream: str) -> torch.Generator:
+        """A CPU ``torch.Generator`` seeded for ``stream``."""
+        return torch.Generator().manual_seed(getattr(self, stream))
+
+
+def derive_seeds(seed: int) -> Seeds:
+    children = np.random.SeedSequence(seed).spawn(len(STREAMS))
+    return Seeds(**{name: int(c.generate_state(1)[0]) for name, c in zip(STREAMS, children, strict=True)})
+
+
+def seed_everything(seeds: Seeds) -> None:
+    """Seed the global RNGs (network init, exploration, replay sampling)."""
+    torch.manual_seed(seeds.torch)
+    np.random.seed(seeds.torch % 2**32)
+    random.seed(seeds.torch)

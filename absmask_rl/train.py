@@ -1,0 +1,129 @@
+"""The training entry point: config -> envs + mask + agent -> loop -> run-directory files.
+
+Whatever happens in the loop, what was logged stays on disk: ``evaluations.csv`` is written row by
+row, and on an error (a NaN loss included) ``summary.json`` records ``status: failed`` and the
+message before the exception propagates.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig
+from torchrl.envs import TransformedEnv
+from torchrl.record.loggers import Logger
+
+from absmask_rl.algos.sac import SACAgent, make_sac
+from absmask_rl.envs.distractors import DistractorRanges
+from absmask_rl.envs.dmc import TaskSpec, make_env
+from absmask_rl.evaluation import Evaluator
+from absmask_rl.loggers import close_logger, make_logger
+from absmask_rl.loops.off_policy import train_off_policy
+from absmask_rl.modules.mask import MaskRouting, make_mask_routing
+from absmask_rl.monitor import TrainingMonitor
+from absmask_rl.records import RunRecords, save_config
+from absmask_rl.seeding import Seeds, derive_seeds, seed_everything
+
+log = logging.getLogger(__name__)
+
+
+def build_envs(cfg: DictConfig, seeds: Seeds, eval_distractor_generator: torch.Generator):
+    """Training env (one DMC env) and evaluation env (``eval.episodes`` envs in lockstep).
+
+    The evaluation env's parameters come from ``eval_distractor_generator``, which the evaluator
+    keeps drawing from when it re-samples them.
+    """
+    task = TaskSpec(cfg.task.domain, cfg.task.task, cfg.task.velocity_scale)
+    d = cfg.distractors
+    ranges = DistractorRanges(
+        weight_low=d.weight_low,
+        weight_high=d.weight_high,
+        bias_low=d.bias_low,
+        bias_high=d.bias_high,
+        mean_low=d.mean_low,
+        mean_high=d.mean_high,
+        delta=d.delta,
+    )
+    counts = (d.n_controllable, d.n_uncontrollable)
+    train_env = make_env(
+        task,
+        *counts,
+        seeds.train_env,
+        seeds.generator("train_distractors"),
+        seeds.generator("train_noise"),
+        ranges,
+    )
+    eval_env = make_env(
+        task,
+        *counts,
+        seeds.eval_env,
+        eval_distractor_generator,
+        seeds.generator("eval_noise"),
+        ranges,
+        num_envs=cfg.eval.episodes,
+    )
+    return train_env, eval_env
+
+
+@dataclass
+class Experiment:
+    """Everything one run is made of, built from the config before any step is taken."""
+
+    cfg: DictConfig
+    run_dir: Path
+    train_env: TransformedEnv
+    eval_env: TransformedEnv
+    masks: MaskRouting
+    agent: SACAgent
+    records: RunRecords
+    logger: Logger | None
+    monitor: TrainingMonitor
+
+
+def build_experiment(cfg: DictConfig, run_dir: Path) -> Experiment:
+    """Seed, save the resolved config, and build envs, mask, agent, logger and records."""
+    run_dir = Path(run_dir)
+    save_config(cfg, run_dir)
+    seeds = derive_seeds(cfg.seed)
+    seed_everything(seeds)
+    eval_distractors = seeds.generator("eval_distractors")
+    train_env, eval_env = build_envs(cfg, seeds, eval_distractors)
+    labels = train_env.input_labels
+    m = cfg.mask
+    masks = make_mask_routing(
+        m.mode, len(labels), m.get("temperature", 1.0), m.get("init", 0.0), m.get("lr"), cfg.device
+    )
+    agent = make_sac(cfg.algo, masks, train_env, cfg.device)
+    evaluator = Evaluator(eval_env, eval_distractors, cfg.eval.resample_distractors, cfg.eval.max_steps)
+    records = RunRecords(run_dir, labels, list(masks.masks))
+    name = f"{cfg.algo.name}-{cfg.task.name}-{cfg.mask.mode}-seed{cfg.seed}"
+    logger = make_logger(cfg, run_dir, exp_name=name)
+    monitor = TrainingMonitor(cfg, agent.policy, masks, labels, evaluator, records, logger)
+    return Experiment(cfg, run_dir, train_env, eval_env, masks, agent, records, logger, monitor)
+
+
+def run_experiment(exp: Experiment) -> dict:
+    """Train, checkpoint and summarise; on any error, summarise as failed and re-raise."""
+    try:
+        train_off_policy(exp.cfg, exp.train_env, exp.agent.policy, exp.agent.update, exp.monitor)
+        exp.records.save_checkpoint(exp.agent.state_dict())
+        return exp.records.write_summary(exp.cfg, exp.cfg.total_frames, status="completed")
+    except BaseException as e:
+        frames = exp.monitor.bar.n
+        exp.records.write_summary(exp.cfg, frames, status="failed", error=f"{type(e).__name__}: {e}")
+        log.error("run failed at frame %d: %s (what was logged is kept in %s)", frames, e, exp.run_dir)
+        raise
+    finally:
+        exp.monitor.bar.close()
+        exp.records.close()
+        close_logger(exp.logger)
+        exp.train_env.close()
+        exp.eval_env.close()
+
+
+def train(cfg: DictConfig, run_dir: Path) -> dict:
+    """Train one agent as configured; returns the ``summary.json`` content."""
+    return run_experiment(build_experiment(cfg, run_dir))

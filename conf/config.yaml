@@ -1,0 +1,23 @@
+# absmask-rl: one training run. Every key is documented in the README ("Configuration").
+defaults:
+  - algo: sac
+  - task: cheetah-run
+  - distractors: paper
+  - mask: critic
+  - logger: wandb
+  - eval: default
+  - _self_
+
+seed: 0
+device: cpu            # cpu | cuda | cuda:N (envs always step on the CPU)
+total_frames: ${algo.total_frames}
+log_interval: 1000     # frames between logged training scalars (and the NaN check)
+
+hydra:
+  run:
+    dir: outputs/${algo.name}/${task.name}/${mask.mode}/seed${seed}_${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}_${algo.name}_${task.name}_${mask.mode}_seed${seed}
+  job:
+    chdir: false

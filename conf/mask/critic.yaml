@@ -1,0 +1,5 @@
+# One mask trained by the critic loss; the actor sees it detached (-C). The paper's SAC default.
+mode: critic
+temperature: 1.0   # alpha = sigmoid(temperature * phi), > 0
+init: 0.0          # initial phi (alpha = 0.5)
+lr: null           # null: the lr of the optimizer that steps the mask (critic for critic/shared, actor for actor)

@@ -1,0 +1,5 @@
+# One mask trained by both losses (ablation: degenerates for SAC, §5.2).
+mode: shared
+temperature: 1.0   # alpha = sigmoid(temperature * phi), > 0
+init: 0.0          # initial phi (alpha = 0.5)
+lr: null           # null: the lr of the optimizer that steps the mask (critic for critic/shared, actor for actor)

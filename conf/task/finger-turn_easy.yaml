@@ -1,0 +1,5 @@
+# DeepMind Control Suite finger-turn_easy (§5.1).
+name: finger-turn_easy
+domain: finger
+task: turn_easy
+velocity_scale: 1   # observation keys containing "velocity" are divided by this (released code)
