@@ -1,8 +1,9 @@
 """What happens around the updates, shared by every training loop: progress bar, logging,
 evaluation schedule and the per-evaluation records.
 
-Host syncs happen only here, once per ``log_interval`` frames (loss scalars, NaN check) and at
-evaluations, never per update.
+Host syncs happen only here: one per collected batch (is the last update's loss finite? a NaN
+must stop the run before a NaN policy acts in the env), one per ``log_interval`` frames (loss
+scalars) and at evaluations; never per update.
 """
 
 from __future__ import annotations
@@ -56,6 +57,12 @@ class TrainingMonitor:
 
     def after_batch(self, data: TensorDictBase, frames: int) -> None:
         """``data``: the flat batch just collected (on CPU); ``frames``: collected so far."""
+        if self._updates:
+            last = self._updates[-1]
+            losses = torch.stack([v.float() for k, v in last.items() if k.startswith("loss")])
+            if not bool(torch.isfinite(losses).all()):
+                bad = {k: v.item() for k, v in last.items() if k.startswith("loss")}
+                raise FloatingPointError(f"non-finite training loss at frame {frames}: {bad}")
         done = data["next", "done"].squeeze(-1)
         episode_ended = bool(done.any())
         if episode_ended:
@@ -87,9 +94,6 @@ class TrainingMonitor:
             means = torch.stack(self._updates).apply(lambda x: x.float().mean(), batch_size=[])
             scalars.update({f"train/{k}": v.item() for k, v in means.items()})
             self._updates.clear()
-            bad = {k: v for k, v in scalars.items() if not torch.isfinite(torch.tensor(v))}
-            if bad:
-                raise FloatingPointError(f"non-finite training loss at frame {frames}: {bad}")
         if self._episode_returns:
             returns = torch.cat(self._episode_returns)
             scalars["train/episode_return"] = returns.mean().item()

@@ -86,6 +86,7 @@ class Experiment:
 def build_experiment(cfg: DictConfig, run_dir: Path) -> Experiment:
     """Seed, save the resolved config, and build envs, mask, agent, logger and records."""
     run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
     save_config(cfg, run_dir)
     seeds = derive_seeds(cfg.seed)
     seed_everything(seeds)

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -30,8 +31,10 @@ TINY = [
 
 
 def compose_config(overrides: list[str] | None = None) -> DictConfig:
-    with initialize_config_dir(config_dir=str(CONF), version_base=None):
-        return compose(config_name="config", overrides=overrides or [])
+    """The project's config as ``run.py`` would compose it (Hydra initialised once per session)."""
+    if not GlobalHydra.instance().is_initialized():
+        initialize_config_dir(config_dir=str(CONF), version_base=None)
+    return compose(config_name="config", overrides=overrides or [])
 
 
 @pytest.fixture

@@ -106,7 +106,9 @@ def test_resample_draws_new_parameters_from_its_generator():
     assert not torch.allclose(before, t.parameters_.bias)
     p = t.parameters_
     rollout = env.rollout(5)
-    torch.testing.assert_close(blocks(rollout["next", "observation"])[1], rollout["action"] @ p.weight.T + p.bias)
+    torch.testing.assert_close(
+        blocks(rollout["next", "observation"])[1], rollout["action"] @ p.weight.T + p.bias
+    )
 
 
 def test_default_ranges_are_the_released_codes():
@@ -124,7 +126,9 @@ def test_no_distractors_gives_the_bare_observation():
     obs, ref = env.reset()["observation"], base.reset()
     expected = torch.cat([ref[k].float().reshape(-1) for k in base.observation_spec.keys()])
     torch.testing.assert_close(obs, expected)
-    assert env.input_labels == [f"relevant:{k}[{i}]" for k in ("position", "to_target", "velocity") for i in range(2)]
+    assert env.input_labels == [
+        f"relevant:{k}[{i}]" for k in ("position", "to_target", "velocity") for i in range(2)
+    ]
 
 
 def test_labels_name_every_dimension_in_order():
@@ -142,7 +146,10 @@ def test_velocity_scaling_divides_only_velocity_keys():
     args = (0, 0, seeds.train_env)
     scaled = make_env(task, *args, seeds.generator("train_distractors"), seeds.generator("train_noise"))
     plain = make_env(
-        TaskSpec("cheetah", "run"), *args, seeds.generator("train_distractors"), seeds.generator("train_noise")
+        TaskSpec("cheetah", "run"),
+        *args,
+        seeds.generator("train_distractors"),
+        seeds.generator("train_noise"),
     )
     a, b = scaled.reset()["observation"], plain.reset()["observation"]
     torch.testing.assert_close(a[:8], b[:8])  # position

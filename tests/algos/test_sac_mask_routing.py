@@ -1,0 +1,170 @@
+"""Gradient routing of every mask mode through the real ``SACLoss`` (§4, Eq. 2)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+
+from absmask_rl.algos.sac import make_sac
+from absmask_rl.envs.dmc import TaskSpec, make_env
+from absmask_rl.modules.mask import ACTOR_INPUT_KEY, CRITIC_INPUT_KEY, make_mask_routing
+from absmask_rl.seeding import derive_seeds
+from tests.conftest import compose_config
+
+# Which mask each loss must reach (loss -> mask names), per mode.
+EXPECTED_GRADIENTS = {
+    "critic": {"critic": ["critic"], "actor": []},
+    "actor": {"critic": [], "actor": ["actor"]},
+    "separate": {"critic": ["critic"], "actor": ["actor"]},
+    "shared": {"critic": ["shared"], "actor": ["shared"]},
+}
+
+
+def make_agent(mode: str, seed: int = 0):
+    cfg = compose_config([f"mask={mode}", "algo.hidden_sizes=[32,32]"])
+    seeds = derive_seeds(seed)
+    torch.manual_seed(seed)
+    env = make_env(
+        TaskSpec("reacher", "hard"),
+        3,
+        3,
+        seeds.train_env,
+        seeds.generator("train_distractors"),
+        seeds.generator("train_noise"),
+    )
+    masks = make_mask_routing(mode, len(env.input_labels), 1.0, 0.0, None)
+    agent = make_sac(cfg.algo, masks, env, "cpu")
+    with torch.no_grad():
+        batch = env.rollout(64, agent.policy)
+    return agent, masks, batch
+
+
+def loss_gradients(agent, batch: TensorDict, seed: int) -> dict[str, dict[str, torch.Tensor]]:
+    """d(loss)/d(phi) of each loss taken alone, with the same action samples as the update."""
+    phis = {name: m.phi for name, m in agent.masks.masks.items()}
+    torch.manual_seed(seed)
+    losses = agent.loss(batch.clone())
+    out = {}
+    for loss_name, key in (("critic", "loss_qvalue"), ("actor", "loss_actor")):
+        grads = torch.autograd.grad(losses[key], list(phis.values()), retain_graph=True, allow_unused=True)
+        out[loss_name] = {
+            n: torch.zeros_like(p) if g is None else g for (n, p), g in zip(phis.items(), grads, strict=True)
+        }
+    return out
+
+
+@pytest.mark.parametrize("mode", list(EXPECTED_GRADIENTS))
+def test_each_mask_gets_gradient_from_exactly_its_losses(mode):
+    agent, masks, batch = make_agent(mode)
+    reference = loss_gradients(agent, batch, seed=7)
+    torch.manual_seed(7)
+    agent.update(batch.clone())
+    for name, mask in masks.masks.items():
+        expected = sum(
+            (reference[loss][name] for loss, names in EXPECTED_GRADIENTS[mode].items() if name in names),
+            torch.zeros_like(mask.phi),
+        )
+        assert expected.abs().sum() > 0
+        torch.testing.assert_close(mask.phi.grad, expected)
+
+
+def test_actor_loss_does_reach_the_critic_mask_unless_routed():
+    # Guards the test above: in mode "critic" the actor loss depends on the mask through Q(alpha s, pi),
+    # so only the routing in SACAgent.update keeps that gradient out.
+    agent, _, batch = make_agent("critic")
+    assert loss_gradients(agent, batch, seed=0)["actor"]["critic"].abs().sum() > 0
+
+
+@pytest.mark.parametrize("mode", ["none", *EXPECTED_GRADIENTS])
+def test_one_update_moves_exactly_the_parameters_it_should(mode):
+    agent, masks, batch = make_agent(mode)
+    loss = agent.loss
+    groups = {
+        "actor": loss.actor_network_params,
+        "critic": loss.qvalue_network_params,
+        "target_critic": loss.target_qvalue_network_params,
+    }
+    before = {k: v.clone() for k, v in groups.items()}
+    phi_before = {n: m.phi.detach().clone() for n, m in masks.masks.items()}
+    log_alpha = loss.log_alpha.detach().clone()
+    agent.update(batch.clone())
+    for name, params in groups.items():
+        changed = [
+            not torch.equal(a, b)
+            for a, b in zip(params.values(True, True), before[name].values(True, True), strict=True)
+        ]
+        assert all(changed), f"{name}: not every parameter moved"
+    assert not torch.equal(loss.log_alpha, log_alpha)
+    for name, mask in masks.masks.items():
+        assert not torch.equal(mask.phi, phi_before[name]), f"mask {name} did not move"
+    # The mask is never copied into the loss's (target) parameters: one live phi per mask.
+    for params in groups.values():
+        assert not any("phi" in ".".join(k) for k in params.keys(True, True))
+    loss_params = {id(p) for p in loss.parameters()}
+    assert not any(id(m.phi) in loss_params for m in masks.masks.values())
+
+
+@pytest.mark.parametrize("mode", ["critic", "actor", "shared"])
+def test_actor_and_critic_see_the_same_alpha_when_sharing(mode):
+    agent, masks, batch = make_agent(mode)
+    td = batch[:5].clone()
+    agent.policy(td)
+    masks.critic_module()(td)
+    mask = next(iter(masks.masks.values()))
+    torch.testing.assert_close(td[ACTOR_INPUT_KEY], td[CRITIC_INPUT_KEY])
+    torch.testing.assert_close(td[ACTOR_INPUT_KEY], mask.alpha() * td["observation"])
+
+
+def test_separate_masks_are_distinct_objects():
+    _, masks, _ = make_agent("separate")
+    assert masks.actor_view.mask is not masks.critic_view.mask
+    assert not masks.actor_view.detach and not masks.critic_view.detach
+
+
+def test_q_network_masks_the_observation_but_not_the_action():
+    agent, masks, batch = make_agent("critic")
+    with torch.no_grad():
+        masks.masks["critic"].phi.uniform_(-3, 3)
+    td = batch[:8].clone()
+    q_nets = agent.loss.qvalue_network  # the functional template, used with each net's params
+    params = agent.loss.qvalue_network_params[0]
+    with params.to_module(q_nets):
+        out = q_nets(td.clone())["state_action_value"]
+        mlp = q_nets[-1].module
+        alpha = masks.masks["critic"].alpha()
+        manual = mlp(torch.cat([alpha * td["observation"], td["action"]], -1))
+    torch.testing.assert_close(out, manual)
+
+
+def test_target_critics_use_the_online_mask_after_updates():
+    agent, masks, batch = make_agent("critic")
+    for seed in range(5):
+        torch.manual_seed(seed)
+        agent.update(batch.clone())
+    alpha = masks.masks["critic"].alpha().detach()
+    assert (alpha - 0.5).abs().max() > 1e-4  # the mask has moved away from its initial 0.5
+    loss = agent.loss
+    target, online = loss.target_qvalue_network_params, loss.qvalue_network_params
+    assert not all(
+        torch.equal(a, b) for a, b in zip(target.values(True, True), online.values(True, True), strict=True)
+    )
+    td = batch["next"][:8].clone()
+    td["action"] = batch["action"][:8]
+    values = loss._vmap_qnetworkN0(td.clone(), target)["state_action_value"]
+    template = loss.qvalue_network
+    for i in range(loss.num_qvalue_nets):
+        with target[i].to_module(template):
+            manual = template[-1].module(torch.cat([alpha * td["observation"], td["action"]], -1))
+        torch.testing.assert_close(values[i], manual)
+
+
+@pytest.mark.parametrize("mode", list(EXPECTED_GRADIENTS))
+def test_a_network_sees_the_mask_detached_unless_its_loss_trains_it(mode):
+    _, masks, batch = make_agent(mode)
+    td = batch[:4].clone()
+    masks.actor_module()(td)
+    masks.critic_module()(td)
+    trains = {loss for loss, names in EXPECTED_GRADIENTS[mode].items() if names}
+    assert td[ACTOR_INPUT_KEY].requires_grad == ("actor" in trains)
+    assert td[CRITIC_INPUT_KEY].requires_grad == ("critic" in trains)

@@ -1,0 +1,108 @@
+"""Every config combination composes and validates; bad values fail early with a clear message."""
+
+from __future__ import annotations
+
+import itertools
+
+import pytest
+from hydra.errors import ConfigCompositionException, MissingConfigException
+
+from absmask_rl.config import ConfigError, validate
+from tests.conftest import CONF, compose_config
+
+TASKS = sorted(p.stem for p in (CONF / "task").glob("*.yaml"))
+MASKS = sorted(p.stem for p in (CONF / "mask").glob("*.yaml"))
+DISTRACTORS = sorted(p.stem for p in (CONF / "distractors").glob("*.yaml"))
+ALGOS = sorted(p.stem for p in (CONF / "algo").glob("*.yaml"))
+
+
+def test_the_twelve_tasks_of_the_paper_are_there():
+    assert TASKS == sorted(
+        [
+            "walker-walk",
+            "walker-run",
+            "cheetah-run",
+            "hopper-hop",
+            "hopper-stand",
+            "finger-spin",
+            "finger-turn_easy",
+            "finger-turn_hard",
+            "fish-swim",
+            "fish-upright",
+            "reacher-hard",
+            "swimmer-swimmer6",
+        ]
+    )
+    assert MASKS == ["actor", "critic", "none", "separate", "shared"]
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_every_combination_composes_and_validates(algo):
+    for task, mask, distractors in itertools.product(TASKS, MASKS, DISTRACTORS):
+        cfg = compose_config([f"algo={algo}", f"task={task}", f"mask={mask}", f"distractors={distractors}"])
+        validate(cfg)
+        assert cfg.task.name == task and cfg.mask.mode == mask
+        assert cfg.total_frames == cfg.algo.total_frames
+
+
+def test_defaults_follow_the_paper():
+    cfg = compose_config()
+    assert cfg.algo.name == "sac" and cfg.mask.mode == "critic"
+    assert cfg.logger.backend == "wandb" and cfg.logger.mode == "offline"
+    assert (cfg.distractors.n_controllable, cfg.distractors.n_uncontrollable) == (20, 20)
+    table_c1 = {
+        "actor_lr": 3e-4,
+        "critic_lr": 1e-3,
+        "tau": 0.005,
+        "batch_size": 256,
+        "learning_starts": 10_000,
+        "gamma": 0.99,
+        "max_grad_norm": 10,
+        "total_frames": 1_000_000,
+        "hidden_sizes": [256, 256],
+    }
+    assert {k: cfg.algo[k] for k in table_c1} == table_c1
+    scales = {t: compose_config([f"task={t}"]).task.velocity_scale for t in TASKS}
+    assert scales.pop("cheetah-run") == 20 and scales.pop("walker-walk") == 60
+    assert set(scales.values()) == {1}
+
+
+@pytest.mark.parametrize("group,choice", [("task", "walker-crawl"), ("mask", "both"), ("algo", "ddpg")])
+def test_unknown_choice_lists_the_available_ones(group, choice):
+    with pytest.raises((MissingConfigException, ConfigCompositionException)) as err:
+        compose_config([f"{group}={choice}"])
+    assert choice in str(err.value)
+
+
+@pytest.mark.parametrize(
+    "override,key",
+    [
+        ("distractors.n_controllable=-1", "distractors.n_controllable"),
+        ("distractors.n_uncontrollable=-3", "distractors.n_uncontrollable"),
+        ("mask.temperature=0", "mask.temperature"),
+        ("mask.temperature=-2", "mask.temperature"),
+        ("total_frames=5000", "total_frames"),
+        ("mask.lr=-1", "mask.lr"),
+        ("eval.interval=0", "eval.interval"),
+        ("eval.interval=sometimes", "eval.interval"),
+        ("eval.episodes=0", "eval.episodes"),
+        ("algo.batch_size=0", "algo.batch_size"),
+        ("algo.gamma=1.5", "algo.gamma"),
+        ("device=tpu", "device"),
+        ("logger.mode=sometimes", "logger.mode"),
+        ("distractors.bias_low=3", "distractors.bias_low"),
+    ],
+)
+def test_bad_values_name_the_key_and_value(override, key):
+    cfg = compose_config([override])
+    with pytest.raises(ConfigError) as err:
+        validate(cfg)
+    value = override.split("=", 1)[1]
+    assert key in str(err.value) and value in str(err.value)
+
+
+def test_unknown_choice_message_lists_choices():
+    with pytest.raises((MissingConfigException, ConfigCompositionException)) as err:
+        compose_config(["mask=both"])
+    message = str(err.value)
+    assert all(choice in message for choice in ("critic", "actor", "separate", "shared", "none"))

@@ -1,0 +1,154 @@
+"""End to end: ``run.py`` on real DMC physics writes the documented run-directory files."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from absmask_rl.train import build_experiment, run_experiment
+from tests.conftest import ROOT, TINY, compose_config
+
+ENV = {**os.environ, "WANDB_SILENT": "true", "HYDRA_FULL_ERROR": "1"}
+
+
+def run_cli(args: list[str], tmp_path: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, str(ROOT / "run.py"), *args],
+        cwd=tmp_path,
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+
+
+def run_dirs(root: Path) -> list[Path]:
+    return sorted(p.parent for p in root.rglob("summary.json"))
+
+
+def read_evaluations(run_dir: Path) -> list[dict[str, str]]:
+    with open(run_dir / "evaluations.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def test_run_writes_config_logs_checkpoint_table_and_summary(tmp_path):
+    out = tmp_path / "run"
+    args = ["task=reacher-hard", "mask=critic", "seed=3", *TINY, "logger=csv", f"hydra.run.dir={out}"]
+    proc = run_cli(args, tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "frame" in proc.stderr  # the progress bar
+
+    cfg = OmegaConf.load(out / "config.yaml")
+    assert cfg.seed == 3 and cfg.task.name == "reacher-hard" and cfg.total_frames == 600
+    assert "${" not in (out / "config.yaml").read_text()  # resolved
+
+    assert (out / "logs" / "scalars" / "train" / "loss_qvalue.csv").exists()
+    assert (out / "logs" / "scalars" / "mask" / "critic" / "uncontrollable.csv").exists()
+
+    state = torch.load(out / "checkpoint.pt", weights_only=False)
+    assert {"loss", "masks", "optimizers"} <= set(state)
+    assert state["masks"]["critic"]["phi"].shape == (6 + 40,)
+
+    rows = read_evaluations(out)
+    assert [int(r["frame"]) for r in rows] == [300, 600]
+    labels = [c for c in rows[0] if c.startswith("alpha/")]
+    assert len(labels) == 46 and labels[0] == "alpha/critic/relevant:position[0]"
+    assert labels[-1] == "alpha/critic/uncontrollable[19]"
+    assert all(int(r["episodes"]) == 2 for r in rows)
+
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "completed" and summary["schema_version"] == 1
+    assert summary["frames"] == 600 and summary["evaluations"] == 2
+    assert summary["final_return"] == pytest.approx(float(rows[-1]["return_mean"]))
+    assert summary["best_return"] == pytest.approx(max(float(r["return_mean"]) for r in rows))
+    assert set(summary["final_alpha"]["critic"]) == {c.removeprefix("alpha/critic/") for c in labels}
+    assert set(summary["alpha_group_mean"]["critic"]) == {
+        "relevant",
+        "controllable",
+        "uncontrollable",
+        "distractor",
+    }
+    assert summary["frames_per_s"] > 0 and summary["wall_time_s"] > 0
+    # The mask trained: its final gates are no longer all at their initial 0.5.
+    assert max(abs(a - 0.5) for a in summary["final_alpha"]["critic"].values()) > 1e-4
+
+
+def test_wandb_offline_and_multirun_sweep(tmp_path):
+    sweep = tmp_path / "sweep"
+    args = [
+        "-m",
+        "mask=none,separate",
+        "seed=0",
+        *[o for o in TINY if not o.startswith("logger")],
+        "logger=wandb",
+        "total_frames=450",
+        "eval.interval=450",
+        f"hydra.sweep.dir={sweep}",
+    ]
+    proc = run_cli(args, tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    dirs = run_dirs(sweep)
+    assert len(dirs) == 2
+    masks = sorted(json.loads((d / "summary.json").read_text())["mask"] for d in dirs)
+    assert masks == ["none", "separate"]
+    for d in dirs:
+        assert list((d / "wandb").glob("offline-run-*")), "wandb did not write an offline run"
+    separate = next(d for d in dirs if "separate" in d.name)
+    columns = read_evaluations(separate)[0].keys()
+    assert any(c.startswith("alpha/actor/") for c in columns) and any(
+        c.startswith("alpha/critic/") for c in columns
+    )
+    none = next(d for d in dirs if "none" in d.name)
+    assert not any(c.startswith("alpha/") for c in read_evaluations(none)[0])
+
+
+def test_help_lists_config_groups_and_choices(tmp_path):
+    proc = run_cli(["--help"], tmp_path)
+    assert proc.returncode == 0
+    for line in (
+        "mask: actor, critic, none, separate, shared",
+        "distractors: none, paper",
+        "eval: default, paper",
+    ):
+        assert line in proc.stdout
+    assert "reacher-hard" in proc.stdout
+
+
+def test_bad_value_fails_before_any_env_is_built(tmp_path):
+    proc = run_cli(["mask.temperature=0", f"hydra.run.dir={tmp_path / 'bad'}"], tmp_path)
+    assert proc.returncode != 0
+    assert "mask.temperature=0" in proc.stderr and "must be a number > 0" in proc.stderr
+    assert not (tmp_path / "bad" / "evaluations.csv").exists()
+
+
+def test_nan_loss_stops_the_run_and_keeps_what_was_logged(tmp_path):
+    overrides = [*TINY, "task=reacher-hard", "eval.interval=100", "algo.learning_starts=250", "logger=csv"]
+    exp = build_experiment(compose_config(overrides), tmp_path)
+    with torch.no_grad():  # a broken critic: every Q value, hence every TD loss, is NaN
+        for p in exp.agent.loss.qvalue_network_params.values(True, True):
+            p.fill_(math.nan)
+    with pytest.raises(FloatingPointError, match="non-finite training loss at frame 251"):
+        run_experiment(exp)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["status"] == "failed" and "FloatingPointError" in summary["error"]
+    assert [int(r["frame"]) for r in read_evaluations(tmp_path)] == [100, 200]
+    assert (tmp_path / "logs" / "scalars" / "eval" / "return_mean.csv").read_text().count("\n") >= 2
+
+
+def test_same_seed_same_run(tmp_path):
+    returns = []
+    for i in range(2):
+        summary = run_experiment(
+            build_experiment(compose_config([*TINY, "task=reacher-hard", "seed=5"]), tmp_path / str(i))
+        )
+        returns.append((summary["final_return"], summary["final_alpha"]["critic"]))
+    assert returns[0] == returns[1]
