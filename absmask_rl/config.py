@@ -70,6 +70,8 @@ def validate(cfg: DictConfig) -> None:
     _validate_algo(cfg)
     _validate_eval(cfg)
     _positive_int(cfg, "log_interval")
+    if cfg.num_threads is not None:
+        _positive_int(cfg, "num_threads")
     _require(
         cfg.logger.backend in BACKENDS, "logger.backend", cfg.logger.backend, f"must be one of {BACKENDS}"
     )

@@ -88,6 +88,8 @@ def build_experiment(cfg: DictConfig, run_dir: Path) -> Experiment:
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     save_config(cfg, run_dir)
+    if cfg.num_threads is not None:
+        torch.set_num_threads(cfg.num_threads)
     seeds = derive_seeds(cfg.seed)
     seed_everything(seeds)
     eval_distractors = seeds.generator("eval_distractors")

@@ -11,7 +11,8 @@ defaults:
 seed: 0
 device: cpu            # cpu | cuda | cuda:N (envs always step on the CPU)
 total_frames: ${algo.total_frames}
-log_interval: 1000     # frames between logged training scalars (and the NaN check)
+log_interval: 1000     # frames between logged training scalars
+num_threads: null      # torch intra-op threads; null: torch's default (one per core)
 
 hydra:
   run:

@@ -91,6 +91,7 @@ def test_unknown_choice_lists_the_available_ones(group, choice):
         ("device=tpu", "device"),
         ("logger.mode=sometimes", "logger.mode"),
         ("distractors.bias_low=3", "distractors.bias_low"),
+        ("num_threads=0", "num_threads"),
     ],
 )
 def test_bad_values_name_the_key_and_value(override, key):

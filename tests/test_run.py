@@ -17,7 +17,8 @@ from omegaconf import OmegaConf
 from absmask_rl.train import build_experiment, run_experiment
 from tests.conftest import ROOT, TINY, compose_config
 
-ENV = {**os.environ, "WANDB_SILENT": "true", "HYDRA_FULL_ERROR": "1"}
+# One torch thread: two unpinned OpenMP threads on a busy 2-core machine can be many times slower.
+ENV = {**os.environ, "WANDB_SILENT": "true", "HYDRA_FULL_ERROR": "1", "OMP_NUM_THREADS": "1"}
 
 
 def run_cli(args: list[str], tmp_path: Path) -> subprocess.CompletedProcess:
