@@ -12,7 +12,7 @@ from absmask_rl.loggers import BACKENDS, WANDB_MODES
 from absmask_rl.modules.mask import MODES
 from absmask_rl.modules.networks import ACTIVATIONS
 
-ALGOS = ("sac",)
+ALGOS = ("sac", "td3")
 
 
 class ConfigError(ValueError):
@@ -106,15 +106,8 @@ def _validate_mask(cfg: DictConfig) -> None:
 
 def _validate_algo(cfg: DictConfig) -> None:
     a = cfg.algo
-    for key in ("total_frames",):
-        _positive_int(cfg, key)
-    for key in ("batch_size", "buffer_size", "utd_ratio", "frames_per_batch", "num_q_nets"):
-        _positive_int(cfg, f"algo.{key}")
-    _positive_int(cfg, "algo.learning_starts", allow_zero=True)
-    for key in ("actor_lr", "critic_lr", "alpha_lr", "tau", "alpha_init"):
-        _positive_float(cfg, f"algo.{key}")
+    _positive_int(cfg, "total_frames")
     _require(0 <= a.gamma <= 1, "algo.gamma", a.gamma, "must be in [0, 1]")
-    _require(a.tau <= 1, "algo.tau", a.tau, "must be in (0, 1]")
     _require(
         a.activation in ACTIVATIONS, "algo.activation", a.activation, f"must be one of {sorted(ACTIVATIONS)}"
     )
@@ -126,12 +119,31 @@ def _validate_algo(cfg: DictConfig) -> None:
     )
     if a.max_grad_norm is not None:
         _positive_float(cfg, "algo.max_grad_norm")
-    _require(
-        a.target_entropy == "auto" or isinstance(a.target_entropy, (int, float)),
-        "algo.target_entropy",
-        a.target_entropy,
-        "must be 'auto' or a number",
-    )
+    if a.family == "off_policy":
+        _validate_off_policy(cfg)
+    if a.name == "sac":
+        for key in ("alpha_lr", "alpha_init"):
+            _positive_float(cfg, f"algo.{key}")
+        _require(
+            a.target_entropy == "auto" or isinstance(a.target_entropy, (int, float)),
+            "algo.target_entropy",
+            a.target_entropy,
+            "must be 'auto' or a number",
+        )
+    if a.name == "td3":
+        _positive_int(cfg, "algo.policy_delay")
+        for key in ("target_noise", "target_noise_clip", "exploration_noise"):
+            _require(a[key] >= 0, f"algo.{key}", a[key], "must be >= 0")
+
+
+def _validate_off_policy(cfg: DictConfig) -> None:
+    a = cfg.algo
+    for key in ("batch_size", "buffer_size", "utd_ratio", "frames_per_batch", "num_q_nets"):
+        _positive_int(cfg, f"algo.{key}")
+    _positive_int(cfg, "algo.learning_starts", allow_zero=True)
+    for key in ("actor_lr", "critic_lr", "tau"):
+        _positive_float(cfg, f"algo.{key}")
+    _require(a.tau <= 1, "algo.tau", a.tau, "must be in (0, 1]")
     _require(
         cfg.total_frames > a.learning_starts,
         "total_frames",

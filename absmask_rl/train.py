@@ -17,6 +17,7 @@ from torchrl.envs import TransformedEnv
 from torchrl.record.loggers import Logger
 
 from absmask_rl.algos.sac import SACAgent, make_sac
+from absmask_rl.algos.td3 import TD3Agent, make_td3
 from absmask_rl.envs.distractors import DistractorRanges
 from absmask_rl.envs.dmc import TaskSpec, make_env
 from absmask_rl.evaluation import Evaluator
@@ -28,6 +29,8 @@ from absmask_rl.records import RunRecords, save_config
 from absmask_rl.seeding import Seeds, derive_seeds, seed_everything
 
 log = logging.getLogger(__name__)
+
+AGENTS = {"sac": make_sac, "td3": make_td3}
 
 
 def build_envs(cfg: DictConfig, seeds: Seeds, eval_distractor_generator: torch.Generator):
@@ -77,7 +80,7 @@ class Experiment:
     train_env: TransformedEnv
     eval_env: TransformedEnv
     masks: MaskRouting
-    agent: SACAgent
+    agent: SACAgent | TD3Agent
     records: RunRecords
     logger: Logger | None
     monitor: TrainingMonitor
@@ -99,7 +102,7 @@ def build_experiment(cfg: DictConfig, run_dir: Path) -> Experiment:
     masks = make_mask_routing(
         m.mode, len(labels), m.get("temperature", 1.0), m.get("init", 0.0), m.get("lr"), cfg.device
     )
-    agent = make_sac(cfg.algo, masks, train_env, cfg.device)
+    agent = AGENTS[cfg.algo.name](cfg.algo, masks, train_env, cfg.device)
     evaluator = Evaluator(eval_env, eval_distractors, cfg.eval.resample_distractors, cfg.eval.max_steps)
     records = RunRecords(run_dir, labels, list(masks.masks))
     name = f"{cfg.algo.name}-{cfg.task.name}-{cfg.mask.mode}-seed{cfg.seed}"

@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from omegaconf import DictConfig
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from torch import Tensor
 from torch.nn.utils import clip_grad_norm_
 from torch.optim import Adam
@@ -20,6 +20,7 @@ from torchrl.envs import EnvBase
 from torchrl.modules import ProbabilisticActor
 from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
 
+from absmask_rl.algos.optimizers import adam_with_masks, trainable
 from absmask_rl.modules.mask import MaskRouting
 from absmask_rl.modules.networks import make_gaussian_actor, make_q_networks
 
@@ -97,11 +98,15 @@ def make_sac(algo: DictConfig, masks: MaskRouting, env: EnvBase, device: str) ->
     loss.make_value_estimator(ValueEstimators.TD0, gamma=algo.gamma)
     target_updater = SoftUpdate(loss, tau=algo.tau)
 
-    actor_params = list(loss.actor_network_params.values(True, True))
-    critic_params = list(loss.qvalue_network_params.values(True, True))
+    actor_params = trainable(loss.actor_network_params)
+    critic_params = trainable(loss.qvalue_network_params)
+    # One forward, all backwards, then all steps (as TorchRL's SAC example): a mask trained by both
+    # losses (mask=shared) gets the sum of both gradients and is stepped once, by the critic optimizer.
+    critic_masks = masks.trained_parameters("critic")
+    actor_masks = [p for p in masks.trained_parameters("actor") if all(p is not q for q in critic_masks)]
     optimizers = {
-        "critic": _adam(critic_params, algo.critic_lr, masks.stepped_parameters("critic"), masks.lr),
-        "actor": _adam(actor_params, algo.actor_lr, masks.stepped_parameters("actor"), masks.lr),
+        "critic": adam_with_masks(critic_params, algo.critic_lr, critic_masks, masks.lr),
+        "actor": adam_with_masks(actor_params, algo.actor_lr, actor_masks, masks.lr),
         "alpha": Adam([loss.log_alpha], lr=algo.alpha_lr),
     }
     trained = {
@@ -110,15 +115,3 @@ def make_sac(algo: DictConfig, masks: MaskRouting, env: EnvBase, device: str) ->
         "alpha": [loss.log_alpha],
     }
     return SACAgent(policy, loss, target_updater, optimizers, trained, masks, algo.max_grad_norm)
-
-
-def _adam(params: list[Tensor], lr: float, mask_params: list[Tensor], mask_lr: float | None) -> Adam:
-    groups = [{"params": params, "lr": lr}]
-    if mask_params:
-        groups.append({"params": mask_params, "lr": lr if mask_lr is None else mask_lr})
-    return Adam(groups)
-
-
-def metrics(losses: TensorDict) -> dict[str, Tensor]:
-    """The scalars of one update worth logging."""
-    return {k: losses[k] for k in ("loss_qvalue", "loss_actor", "loss_alpha", "alpha", "entropy")}

@@ -76,9 +76,9 @@ class MaskRouting:
     """Which mask each network sees, detached or not, and which optimizer trains which mask.
 
     ``masks`` maps a name (``"shared"``, ``"actor"``, ``"critic"``) to an :class:`InputMask`.
-    ``trained_by`` maps a loss (``"actor"``, ``"critic"``) to the masks its gradient reaches;
-    ``stepped_by`` maps an optimizer to the masks it steps (each mask is stepped by exactly one,
-    so ``shared`` sums both losses' gradients into one step of the critic optimizer).
+    ``trained_by`` maps a loss (``"actor"``, ``"critic"``) to the masks its gradient reaches. How
+    a mask trained by both losses is stepped is the algorithm's choice (see ``algos/``). ``lr=None``:
+    each mask at the learning rate of the optimizer that steps it.
     """
 
     mode: str
@@ -86,7 +86,6 @@ class MaskRouting:
     actor_view: MaskedInput | None = None
     critic_view: MaskedInput | None = None
     trained_by: dict[str, list[str]] = field(default_factory=dict)
-    stepped_by: dict[str, list[str]] = field(default_factory=dict)
     lr: float | None = None
 
     @property
@@ -112,10 +111,6 @@ class MaskRouting:
     def trained_parameters(self, loss: str) -> list[nn.Parameter]:
         """The mask parameters the gradient of ``loss`` must reach."""
         return [self.masks[name].phi for name in self.trained_by.get(loss, [])]
-
-    def stepped_parameters(self, optimizer: str) -> list[nn.Parameter]:
-        """The mask parameters ``optimizer`` steps."""
-        return [self.masks[name].phi for name in self.stepped_by.get(optimizer, [])]
 
     def alphas(self) -> dict[str, Tensor]:
         """The current gates of every mask, detached."""
@@ -163,7 +158,6 @@ def make_mask_routing(
             actor_view=MaskedInput(actor_mask, detach=False),
             critic_view=MaskedInput(critic_mask, detach=False),
             trained_by={"actor": ["actor"], "critic": ["critic"]},
-            stepped_by={"actor": ["actor"], "critic": ["critic"]},
             lr=lr,
         )
     mask = new()
@@ -174,6 +168,5 @@ def make_mask_routing(
         actor_view=MaskedInput(mask, detach="actor" not in losses),
         critic_view=MaskedInput(mask, detach="critic" not in losses),
         trained_by={loss: [mode] for loss in losses},
-        stepped_by={losses[0]: [mode]},
         lr=lr,
     )

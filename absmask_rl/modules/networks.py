@@ -24,7 +24,8 @@ def activation_class(name: str) -> type[nn.Module]:
     return ACTIVATIONS[name]
 
 
-def _prepend(mask: TensorDictModule | None, *modules: TensorDictModule) -> TensorDictSequential:
+def prepend(mask: TensorDictModule | None, *modules: TensorDictModule) -> TensorDictSequential:
+    """``TensorDictSequential(mask, *modules)``, or of ``modules`` alone without a mask."""
     return TensorDictSequential(*([mask] if mask is not None else []), *modules)
 
 
@@ -50,7 +51,7 @@ def make_gaussian_actor(
         nn.Sequential(net, NormalParamExtractor()), in_keys=[in_key], out_keys=["loc", "scale"]
     )
     return ProbabilisticActor(
-        _prepend(mask, params),
+        prepend(mask, params),
         in_keys=["loc", "scale"],
         spec=action_spec,
         distribution_class=TanhNormal,
@@ -88,5 +89,5 @@ def make_q_networks(
             device=device,
         )
         q = TensorDictModule(mlp, in_keys=[in_key, "action"], out_keys=["state_action_value"])
-        nets.append(_prepend(mask, q))
+        nets.append(prepend(mask, q))
     return nets
