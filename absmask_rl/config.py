@@ -12,7 +12,8 @@ from absmask_rl.loggers import BACKENDS, WANDB_MODES
 from absmask_rl.modules.mask import MODES
 from absmask_rl.modules.networks import ACTIVATIONS
 
-ALGOS = ("sac", "td3")
+ALGOS = ("sac", "td3", "ppo")
+EVAL_SOURCES = ("eval_env", "training_episodes")
 
 
 class ConfigError(ValueError):
@@ -130,6 +131,8 @@ def _validate_algo(cfg: DictConfig) -> None:
             a.target_entropy,
             "must be 'auto' or a number",
         )
+    if a.family == "on_policy":
+        _validate_on_policy(cfg)
     if a.name == "td3":
         _positive_int(cfg, "algo.policy_delay")
         for key in ("target_noise", "target_noise_clip", "exploration_noise"):
@@ -158,10 +161,37 @@ def _validate_off_policy(cfg: DictConfig) -> None:
     )
 
 
+def _validate_on_policy(cfg: DictConfig) -> None:
+    a = cfg.algo
+    for key in ("frames_per_batch", "num_minibatches", "epochs"):
+        _positive_int(cfg, f"algo.{key}")
+    _require(
+        a.frames_per_batch % a.num_minibatches == 0,
+        "algo.num_minibatches",
+        a.num_minibatches,
+        f"must divide algo.frames_per_batch={a.frames_per_batch}",
+    )
+    for key in ("lr", "clip_epsilon", "critic_coeff", "obs_clip", "reward_clip"):
+        _positive_float(cfg, f"algo.{key}")
+    _require(0 <= a.gae_lambda <= 1, "algo.gae_lambda", a.gae_lambda, "must be in [0, 1]")
+    _require(a.entropy_coeff >= 0, "algo.entropy_coeff", a.entropy_coeff, "must be >= 0")
+    for key in (
+        "anneal_lr",
+        "clip_value",
+        "normalize_advantage",
+        "normalize_observations",
+        "normalize_rewards",
+    ):
+        _require(isinstance(a[key], bool), f"algo.{key}", a[key], "must be true or false")
+
+
 def _validate_eval(cfg: DictConfig) -> None:
     e = cfg.eval
+    _require(e.source in EVAL_SOURCES, "eval.source", e.source, f"must be one of {EVAL_SOURCES}")
     interval_ok = e.interval == "episode" or (isinstance(e.interval, int) and e.interval > 0)
     _require(interval_ok, "eval.interval", e.interval, "must be a positive number of frames or 'episode'")
+    if e.source == "training_episodes":
+        return
     _positive_int(cfg, "eval.episodes")
     _positive_int(cfg, "eval.max_steps")
     _require(

@@ -3,10 +3,13 @@
 The evaluation env is a batch of ``episodes`` DMC envs sharing one set of distractor parameters,
 drawn independently of training; with ``resample_distractors`` a fresh set is drawn before every
 evaluation after the first, as in the paper's released code. All episodes run in lockstep, so the
-policy is called once per step for the whole batch.
+policy is called once per step for the whole batch. ``before_each`` runs before every evaluation
+(PPO loads the training env's observation-normalisation statistics into the evaluation env).
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import torch
 from tensordict.nn import TensorDictModuleBase
@@ -23,11 +26,13 @@ class Evaluator:
         distractor_generator: torch.Generator,
         resample_distractors: bool,
         max_steps: int,
+        before_each: Callable[[], None] | None = None,
     ) -> None:
         self.env = env
         self.distractor_generator = distractor_generator
         self.resample_distractors = resample_distractors
         self.max_steps = max_steps
+        self.before_each = before_each
         self.count = 0
 
     @property
@@ -40,12 +45,16 @@ class Evaluator:
         if self.resample_distractors and self.count > 0:
             distractor_transform(self.env).resample(self.distractor_generator)
         self.count += 1
+        if self.before_each is not None:
+            self.before_each()
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             rollout = self.env.rollout(
                 self.max_steps, policy, break_when_all_done=True, auto_cast_to_device=True
             )
         done = rollout["next", "done"].squeeze(-1)
-        # The return of each env's first episode: rewards up to and including its first done.
-        before_first_done = (done.long().cumsum(-1) - done.long()) == 0
-        reward = rollout["next", "reward"].squeeze(-1)
-        return (reward * before_first_done).sum(-1).reshape(-1)
+        # Each env's first episode return (the task's own reward, before any reward transform);
+        # an episode cut by ``max_steps`` counts up to its last step.
+        last = torch.full_like(done[..., :1], done.shape[-1] - 1, dtype=torch.long)
+        first_done = torch.where(done.any(-1, keepdim=True), done.long().argmax(-1, keepdim=True), last)
+        returns = rollout["next", "episode_reward"].squeeze(-1).gather(-1, first_done)
+        return returns.reshape(-1)

@@ -30,7 +30,7 @@ class TrainingMonitor:
         policy: TensorDictModuleBase,
         masks: MaskRouting,
         labels: Sequence[str],
-        evaluator: Evaluator,
+        evaluator: Evaluator | None,
         records: RunRecords,
         logger: Logger | None,
     ) -> None:
@@ -47,7 +47,8 @@ class TrainingMonitor:
         self.last_eval_frame = -1
         self.last_eval_return = float("nan")
         self._updates: list[TensorDictBase] = []
-        self._episode_returns: list[torch.Tensor] = []
+        self._episode_returns: list[torch.Tensor] = []  # since the last log
+        self._unevaluated_returns: list[torch.Tensor] = []  # since the last evaluation row
         self._clock = (time.perf_counter(), 0)
         self._fps = float("nan")
         self.bar = tqdm(total=cfg.total_frames, unit="frame", dynamic_ncols=True, mininterval=1.0)
@@ -66,7 +67,9 @@ class TrainingMonitor:
         done = data["next", "done"].squeeze(-1)
         episode_ended = bool(done.any())
         if episode_ended:
-            self._episode_returns.append(data["next", "episode_reward"][done].reshape(-1))
+            returns = data["next", "episode_reward"][done].reshape(-1)
+            self._episode_returns.append(returns)
+            self._unevaluated_returns.append(returns)
         self.bar.update(data.numel())
         if frames >= self.next_log:
             self.log(frames)
@@ -81,7 +84,16 @@ class TrainingMonitor:
                 self.next_eval += self.eval_interval
 
     def evaluate(self, frames: int) -> None:
-        returns = self.evaluator(self.policy)
+        """One row of ``evaluations.csv``: deterministic episodes on the evaluation env or, without
+        an evaluator (``eval.source=training_episodes``), the training episodes completed since
+        the previous row (no row if none completed)."""
+        if self.evaluator is not None:
+            returns = self.evaluator(self.policy)
+        elif self._unevaluated_returns:
+            returns = torch.cat(self._unevaluated_returns)
+            self._unevaluated_returns.clear()
+        else:
+            return
         row = self.records.add_evaluation(frames, returns, self.masks.alphas())
         self.last_eval_frame = frames
         self.last_eval_return = row["return_mean"]

@@ -16,13 +16,17 @@ from omegaconf import DictConfig
 from torchrl.envs import TransformedEnv
 from torchrl.record.loggers import Logger
 
+from absmask_rl.algos import ppo
+from absmask_rl.algos.ppo import PPOAgent, make_ppo
 from absmask_rl.algos.sac import SACAgent, make_sac
 from absmask_rl.algos.td3 import TD3Agent, make_td3
 from absmask_rl.envs.distractors import DistractorRanges
 from absmask_rl.envs.dmc import TaskSpec, make_env
+from absmask_rl.envs.normalization import copy_normalization
 from absmask_rl.evaluation import Evaluator
 from absmask_rl.loggers import close_logger, make_logger
 from absmask_rl.loops.off_policy import train_off_policy
+from absmask_rl.loops.on_policy import train_on_policy
 from absmask_rl.modules.mask import MaskRouting, make_mask_routing
 from absmask_rl.monitor import TrainingMonitor
 from absmask_rl.records import RunRecords, save_config
@@ -30,15 +34,20 @@ from absmask_rl.seeding import Seeds, derive_seeds, seed_everything
 
 log = logging.getLogger(__name__)
 
-AGENTS = {"sac": make_sac, "td3": make_td3}
+AGENTS = {
+    "sac": lambda cfg, masks, env: make_sac(cfg.algo, masks, env, cfg.device),
+    "td3": lambda cfg, masks, env: make_td3(cfg.algo, masks, env, cfg.device),
+    "ppo": lambda cfg, masks, env: make_ppo(cfg.algo, masks, env, cfg.device, cfg.total_frames),
+}
+LOOPS = {"off_policy": train_off_policy, "on_policy": train_on_policy}
 
 
-def build_envs(cfg: DictConfig, seeds: Seeds, eval_distractor_generator: torch.Generator):
-    """Training env (one DMC env) and evaluation env (``eval.episodes`` envs in lockstep).
-
-    The evaluation env's parameters come from ``eval_distractor_generator``, which the evaluator
-    keeps drawing from when it re-samples them.
-    """
+def build_envs(
+    cfg: DictConfig, seeds: Seeds, eval_distractor_generator: torch.Generator
+) -> tuple[TransformedEnv, TransformedEnv | None]:
+    """Training env (one DMC env) and, with ``eval.source=eval_env``, the evaluation env
+    (``eval.episodes`` envs in lockstep, its distractor parameters drawn from
+    ``eval_distractor_generator``, which the evaluator keeps drawing from when it re-samples)."""
     task = TaskSpec(cfg.task.domain, cfg.task.task, cfg.task.velocity_scale)
     d = cfg.distractors
     ranges = DistractorRanges(
@@ -51,6 +60,7 @@ def build_envs(cfg: DictConfig, seeds: Seeds, eval_distractor_generator: torch.G
         delta=d.delta,
     )
     counts = (d.n_controllable, d.n_uncontrollable)
+    on_policy = cfg.algo.family == "on_policy"
     train_env = make_env(
         task,
         *counts,
@@ -58,7 +68,10 @@ def build_envs(cfg: DictConfig, seeds: Seeds, eval_distractor_generator: torch.G
         seeds.generator("train_distractors"),
         seeds.generator("train_noise"),
         ranges,
+        **(ppo.env_options(cfg.algo) if on_policy else {}),
     )
+    if cfg.eval.source != "eval_env":
+        return train_env, None
     eval_env = make_env(
         task,
         *counts,
@@ -67,6 +80,7 @@ def build_envs(cfg: DictConfig, seeds: Seeds, eval_distractor_generator: torch.G
         seeds.generator("eval_noise"),
         ranges,
         num_envs=cfg.eval.episodes,
+        **(ppo.env_options(cfg.algo, evaluation=True) if on_policy else {}),
     )
     return train_env, eval_env
 
@@ -78,9 +92,9 @@ class Experiment:
     cfg: DictConfig
     run_dir: Path
     train_env: TransformedEnv
-    eval_env: TransformedEnv
+    eval_env: TransformedEnv | None
     masks: MaskRouting
-    agent: SACAgent | TD3Agent
+    agent: SACAgent | TD3Agent | PPOAgent
     records: RunRecords
     logger: Logger | None
     monitor: TrainingMonitor
@@ -102,8 +116,16 @@ def build_experiment(cfg: DictConfig, run_dir: Path) -> Experiment:
     masks = make_mask_routing(
         m.mode, len(labels), m.get("temperature", 1.0), m.get("init", 0.0), m.get("lr"), cfg.device
     )
-    agent = AGENTS[cfg.algo.name](cfg.algo, masks, train_env, cfg.device)
-    evaluator = Evaluator(eval_env, eval_distractors, cfg.eval.resample_distractors, cfg.eval.max_steps)
+    agent = AGENTS[cfg.algo.name](cfg, masks, train_env)
+    evaluator = None
+    if eval_env is not None:
+        evaluator = Evaluator(
+            eval_env,
+            eval_distractors,
+            cfg.eval.resample_distractors,
+            cfg.eval.max_steps,
+            before_each=lambda: copy_normalization(train_env, eval_env),
+        )
     records = RunRecords(run_dir, labels, list(masks.masks))
     name = f"{cfg.algo.name}-{cfg.task.name}-{cfg.mask.mode}-seed{cfg.seed}"
     logger = make_logger(cfg, run_dir, exp_name=name)
@@ -114,7 +136,7 @@ def build_experiment(cfg: DictConfig, run_dir: Path) -> Experiment:
 def run_experiment(exp: Experiment) -> dict:
     """Train, checkpoint and summarise; on any error, summarise as failed and re-raise."""
     try:
-        train_off_policy(exp.cfg, exp.train_env, exp.agent.policy, exp.agent.update, exp.monitor)
+        LOOPS[exp.cfg.algo.family](exp.cfg, exp.train_env, exp.agent, exp.monitor)
         exp.records.save_checkpoint(exp.agent.state_dict())
         return exp.records.write_summary(exp.cfg, exp.cfg.total_frames, status="completed")
     except BaseException as e:
@@ -127,7 +149,8 @@ def run_experiment(exp: Experiment) -> dict:
         exp.records.close()
         close_logger(exp.logger)
         exp.train_env.close()
-        exp.eval_env.close()
+        if exp.eval_env is not None:
+            exp.eval_env.close()
 
 
 def train(cfg: DictConfig, run_dir: Path) -> dict:

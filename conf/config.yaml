@@ -1,11 +1,11 @@
 # absmask-rl: one training run. Every key is documented in the README ("Configuration").
 defaults:
-  - algo: sac
   - task: cheetah-run
   - distractors: paper
   - mask: critic
   - logger: wandb
   - eval: default
+  - algo: sac        # last: an algo may override the mask/eval defaults (ppo does)
   - _self_
 
 seed: 0

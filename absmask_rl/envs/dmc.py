@@ -6,12 +6,13 @@ float32 -> concatenate DMC's observation dict in spec order -> append distractor
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import torch
 from torchrl.envs import (
     CatTensors,
+    ClipTransform,
     Compose,
     DMControlEnv,
     DoubleToFloat,
@@ -19,6 +20,7 @@ from torchrl.envs import (
     ObservationNorm,
     RewardSum,
     SerialEnv,
+    Transform,
     TransformedEnv,
 )
 
@@ -57,12 +59,20 @@ def make_env(
     noise_generator: torch.Generator,
     ranges: DistractorRanges = DistractorRanges(),
     num_envs: int = 1,
+    relevant_transforms: Sequence[Transform] = (),
+    clip_actions: bool = False,
+    reward_transforms: Sequence[Transform] = (),
 ) -> TransformedEnv:
     """The env the agent sees: ``observation = (x_rel, x_con, x_unc)`` as one float32 vector.
 
     The distractor parameters are drawn here from ``parameter_generator``; per-step noise comes
     from ``noise_generator``. ``num_envs > 1`` gives a ``SerialEnv`` whose sub-envs share one set
     of parameters (batched evaluation). ``env.input_labels`` names every observation dimension.
+
+    ``relevant_transforms`` act on the relevant observation before the distractors are appended
+    (PPO's normalisation); ``clip_actions`` clips the action the physics (and the controllable
+    distractors) see to the bounds while the agent keeps its sampled one; ``reward_transforms``
+    come after ``RewardSum``, so ``episode_reward`` is always the task's own return.
     """
     if num_envs == 1:
         base: EnvBase = make_base_env(task, seed)
@@ -84,9 +94,15 @@ def make_env(
     transforms += [
         DoubleToFloat(in_keys=[*keys, "reward"], in_keys_inv=["action"]),
         CatTensors(keys, OBSERVATION_KEY, sort=False, unsqueeze_if_oor=True),
+        *relevant_transforms,
         Distractors(distractors, noise_generator, ranges),
         RewardSum(),
     ]
+    if clip_actions:
+        space = base.action_spec.space
+        low, high = float(space.low.min()), float(space.high.max())
+        transforms.append(ClipTransform(in_keys_inv=["action"], low=low, high=high))
+    transforms += list(reward_transforms)
     env = TransformedEnv(base, Compose(*transforms))
     relevant = relevant_labels(base.observation_spec, keys, batch_ndim=len(base.batch_size))
     env.input_labels = input_labels(relevant, distractors.n_controllable, distractors.n_uncontrollable)

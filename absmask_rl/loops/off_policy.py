@@ -1,4 +1,4 @@
-"""Collector + replay buffer + update schedule for off-policy agents (SAC; TD3 next).
+"""Collector + replay buffer + update schedule for off-policy agents (SAC, TD3).
 
 The schedule of Appendix C.1: the first ``learning_starts`` frames use uniform random actions and
 all go into the buffer; after that, one gradient update per collected frame (``utd_ratio`` = 1).
@@ -8,14 +8,13 @@ at most ``frames_per_batch - 1`` updates stale (1 reproduces the paper's step-by
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 from omegaconf import DictConfig
-from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 
+from absmask_rl.algos.sac import SACAgent
+from absmask_rl.algos.td3 import TD3Agent
 from absmask_rl.monitor import TrainingMonitor
 
 
@@ -28,16 +27,12 @@ def make_replay_buffer(algo: DictConfig, total_frames: int, device: str) -> Tens
 
 
 def train_off_policy(
-    cfg: DictConfig,
-    env: EnvBase,
-    policy: Callable[[TensorDictBase], TensorDictBase],
-    update: Callable[[TensorDictBase], TensorDictBase],
-    monitor: TrainingMonitor,
+    cfg: DictConfig, env: EnvBase, agent: SACAgent | TD3Agent, monitor: TrainingMonitor
 ) -> None:
     algo = cfg.algo
     collector = Collector(
         env,
-        policy,
+        agent.policy,
         frames_per_batch=algo.frames_per_batch,
         total_frames=cfg.total_frames,
         init_random_frames=algo.learning_starts,
@@ -55,7 +50,7 @@ def train_off_policy(
             frames += data.numel()
             if frames > algo.learning_starts:
                 for _ in range(data.numel() * algo.utd_ratio):
-                    monitor.add_update(update(buffer.sample()))
+                    monitor.add_update(agent.update(buffer.sample()))
             monitor.after_batch(data, frames)
     finally:
         collector.shutdown()

@@ -1,0 +1,81 @@
+"""PPO's observation and reward normalisation (Appendix C.2; the released code's gym wrappers).
+
+- Observation: running mean/std of the *relevant* observation only (applied before the distractors
+  are appended), then clipped at ``+-obs_clip``: TorchRL's ``VecNorm`` (exact running statistics,
+  ``decay=1``) followed by ``ClipTransform``.
+- Reward: divided by the running std of the discounted return, then clipped at ``+-reward_clip``
+  (gym's ``NormalizeReward``). No TorchRL transform scales by the *return's* statistics, so
+  :class:`ReturnScaling` is written here.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import ClipTransform, Transform, TransformedEnv, VecNormV2
+
+OBSERVATION_KEY = "observation"
+
+
+def observation_normalization(clip: float) -> list[Transform]:
+    """Running standardisation of ``observation`` with exact (non-decaying) statistics, then clip."""
+    return [
+        VecNormV2(in_keys=[OBSERVATION_KEY], decay=1.0, eps=1e-8),
+        ClipTransform(in_keys=[OBSERVATION_KEY], low=-clip, high=clip),
+    ]
+
+
+class ReturnScaling(Transform):
+    """``r / sqrt(Var[G] + eps)``, clipped, with ``G = gamma * G + r`` reset at episode starts.
+
+    ``Var[G]`` is a running variance over every step's return (Chan et al.'s parallel update).
+    """
+
+    def __init__(self, gamma: float, clip: float, eps: float = 1e-8, in_key: str = "reward") -> None:
+        super().__init__(in_keys=[in_key], out_keys=[in_key])
+        self.gamma, self.clip, self.eps = gamma, clip, eps
+        self.register_buffer("count", torch.tensor(1e-4, dtype=torch.float64))
+        self.register_buffer("mean", torch.zeros((), dtype=torch.float64))
+        self.register_buffer("var", torch.ones((), dtype=torch.float64))
+        self._return: torch.Tensor | None = None
+        self.frozen = False
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        batch = tensordict_reset.batch_size
+        reset = None if tensordict is None else tensordict.get("_reset", None)
+        if self._return is None or reset is None:
+            self._return = torch.zeros((*batch, 1), dtype=torch.float64)
+        else:
+            self._return = torch.where(reset.reshape(*batch, 1), 0.0, self._return)
+        return tensordict_reset
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        reward = next_tensordict.get(self.in_keys[0])
+        self._return = self._return * self.gamma + reward.double()
+        if not self.frozen:
+            self._update(self._return.reshape(-1))
+        scaled = reward / torch.sqrt(self.var + self.eps).to(reward.dtype)
+        next_tensordict.set(self.out_keys[0], scaled.clamp(-self.clip, self.clip))
+        return next_tensordict
+
+    def _update(self, x: torch.Tensor) -> None:
+        n = x.numel()
+        mean, var = x.mean(), x.var(unbiased=False) if n > 1 else torch.zeros((), dtype=x.dtype)
+        total = self.count + n
+        delta = mean - self.mean
+        m2 = self.var * self.count + var * n + delta.pow(2) * self.count * n / total
+        self.mean.copy_(self.mean + delta * n / total)
+        self.var.copy_(m2 / total)
+        self.count.copy_(total)
+
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        raise RuntimeError("ReturnScaling keeps a per-episode return: it runs inside an env, not on data.")
+
+
+def copy_normalization(source: TransformedEnv, target: TransformedEnv) -> None:
+    """Give ``target``'s (frozen) observation normaliser the running statistics of ``source``'s."""
+    src = [t for t in source.transform if isinstance(t, VecNormV2)]
+    dst = [t for t in target.transform if isinstance(t, VecNormV2)]
+    for s, d in zip(src, dst, strict=True):
+        d.load_state_dict(s.state_dict())
+        d.freeze()

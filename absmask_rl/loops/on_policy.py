@@ -1,0 +1,50 @@
+"""Rollouts + epochs + minibatches for on-policy agents (PPO, Appendix C.2).
+
+Per rollout of ``frames_per_batch`` frames: advantages once (GAE with the current critic), then
+``epochs`` passes over the rollout in ``num_minibatches`` minibatches drawn without replacement.
+"""
+
+from __future__ import annotations
+
+import torch
+from omegaconf import DictConfig
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, SamplerWithoutReplacement, TensorDictReplayBuffer
+from torchrl.envs import EnvBase
+
+from absmask_rl.algos.ppo import PPOAgent
+from absmask_rl.monitor import TrainingMonitor
+
+
+def train_on_policy(cfg: DictConfig, env: EnvBase, agent: PPOAgent, monitor: TrainingMonitor) -> None:
+    algo = cfg.algo
+    collector = Collector(
+        env,
+        agent.policy,
+        frames_per_batch=algo.frames_per_batch,
+        total_frames=cfg.total_frames,
+        env_device="cpu",
+        policy_device=cfg.device,
+        storing_device="cpu",
+        auto_register_policy_transforms=False,
+    )
+    rollout = TensorDictReplayBuffer(
+        storage=LazyTensorStorage(algo.frames_per_batch, device=cfg.device),
+        sampler=SamplerWithoutReplacement(),
+        batch_size=algo.frames_per_batch // algo.num_minibatches,
+    )
+    frames = 0
+    try:
+        for data in collector:
+            frames += data.numel()
+            with torch.no_grad():
+                advantaged = agent.advantage(data.to(cfg.device))
+            rollout.empty()
+            rollout.extend(advantaged.reshape(-1))
+            for _ in range(algo.epochs):
+                for _ in range(algo.num_minibatches):
+                    monitor.add_update(agent.update(rollout.sample()))
+            monitor.after_batch(data.reshape(-1), frames)
+    finally:
+        collector.shutdown()
+    monitor.finish(frames)
