@@ -104,8 +104,11 @@ def train_dqn(
     settings: DQNSettings,
     distractors: SeedDistractors | None,
     noise_shape: tuple[int, int],
+    replay: SeedReplay | None = None,
 ) -> dict[str, Tensor]:
     """Train ``qnet`` in place; returns per-episode diagnostics of shape (episodes, S).
+
+    ``replay`` may be passed in to inspect what was stored; by default a fresh one is made.
 
     ``noise_shape = (n_con, n_unc)`` fixes the layout of each episode's random numbers, the same
     for every variant, so the oracle, full and mask agents of one seed see the same initial states,
@@ -115,7 +118,8 @@ def train_dqn(
     loss_module = make_loss(qnet, settings.gamma)
     target_updater = HardUpdate(loss_module, value_network_update_interval=settings.target_update_episodes)
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=settings.lr)
-    replay = SeedReplay(n_seeds, settings.buffer_size, qnet.n_inputs)
+    if replay is None:
+        replay = SeedReplay(n_seeds, settings.buffer_size, qnet.n_inputs)
     gens = generators(seeds, "env")
     n_con, n_unc = noise_shape
     returns = torch.zeros(settings.episodes, n_seeds)

@@ -73,6 +73,20 @@ def validate(cfg: DictConfig) -> None:
     checks.check_bool("study.reference_protocol", s.reference_protocol)
 
 
+def evaluation_distractors(training: SeedDistractors, seeds: list[int], reference: bool) -> torch.Tensor:
+    """The fixed distractor inputs (S, n_con + n_unc) appended to every evaluation state.
+
+    Default: the seed's own training constants, ``x_con = b`` (``a = 0``) and ``x_unc = mu``.
+    Reference protocol: the same construction from constants drawn afresh, as the released code does.
+    """
+    if reference:
+        fresh = SeedDistractors.sample(
+            seeds, training.n_controllable, training.n_uncontrollable, "reference_eval"
+        )
+        return fresh.at_evaluation()
+    return training.at_evaluation()
+
+
 def _input_labels(n_con: int, n_unc: int) -> list[str]:
     return (
         ["state"]
@@ -118,9 +132,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     )
     n_con, n_unc = s.n_controllable, s.n_uncontrollable
     distractors = SeedDistractors.sample(seeds, n_con, n_unc)
-    evaluation_constants = (
-        SeedDistractors.sample(seeds, n_con, n_unc, "reference_eval") if reference else distractors
-    )
+    evaluation_inputs = evaluation_distractors(distractors, seeds, reference)
     states = torch.as_tensor(grid.states)
     errors: dict[str, np.ndarray] = {}
     q_values: dict[str, np.ndarray] = {}
@@ -144,7 +156,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
         )
         runtime[variant] = time.perf_counter() - start
         log.info("Study B: %s trained in %.1f s", variant, runtime[variant])
-        q = evaluation_q(qnet, states, evaluation_constants.at_evaluation() if with_distractors else None)
+        q = evaluation_q(qnet, states, evaluation_inputs if with_distractors else None)
         q_values[variant] = q.double().numpy()
         errors[variant] = (q_values[variant] - q_true[None]) ** 2
         training[variant] = {k: v.numpy() for k, v in diagnostics.items()}

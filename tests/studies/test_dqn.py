@@ -118,3 +118,32 @@ def test_distractors_follow_the_foundation_ranges_and_formulas() -> None:
     torch.testing.assert_close(d.at_evaluation(), torch.cat([d.bias, d.mean], -1))
     fresh = SeedDistractors.sample([0, 1, 2], 10, 10, stream="reference_eval")
     assert not torch.equal(fresh.bias, d.bias)
+
+
+@pytest.mark.parametrize("time_limit_terminal", [False, True])
+def test_time_limit_is_stored_as_truncation_unless_asked_otherwise(time_limit_terminal: bool) -> None:
+    seeds = [0, 1]
+    settings = DQNSettings(episodes=3, batch_size=8, buffer_size=64, time_limit_terminal=time_limit_terminal)
+    replay = SeedReplay(2, 64, 1)
+    train_dqn(_qnet(seeds, 1), RandMDP.generate(0), seeds, settings, None, (0, 0), replay=replay)
+    assert replay.size == 30
+    done = replay.done[:, :30, 0]
+    expected_done = torch.zeros(30, dtype=torch.bool)
+    expected_done[9::10] = True
+    assert torch.equal(done, expected_done.expand(2, -1))
+    assert torch.equal(replay.terminated[:, :30, 0], done if time_limit_terminal else torch.zeros_like(done))
+    # Transitions chain: the next observation of a step is the observation of the following step.
+    torch.testing.assert_close(replay.next_observation[:, :8], replay.observation[:, 1:9])
+    torch.testing.assert_close(replay.reward[:, :30, 0], replay.observation[:, :30, 0])  # r(s, a) = s
+
+
+def test_evaluation_inputs_use_training_constants_by_default() -> None:
+    from absmask_rl.studies.toy_mdp_study import evaluation_distractors
+
+    seeds = [0, 1]
+    training = SeedDistractors.sample(seeds, 3, 2)
+    default = evaluation_distractors(training, seeds, reference=False)
+    torch.testing.assert_close(default, torch.cat([training.bias, training.mean], -1))
+    fresh = evaluation_distractors(training, seeds, reference=True)
+    assert fresh.shape == default.shape and not torch.allclose(fresh, default)
+    assert (fresh >= 1).all() and (fresh <= 2).all()
