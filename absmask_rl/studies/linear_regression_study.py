@@ -52,6 +52,7 @@ def _summary(cfg: DictConfig, dyn: Dynamics, curves: dict[str, MeanCI], seconds:
     final_gates = dyn.gates[-1].numpy()
     return {
         "study": "linear_regression",
+        "seeds": [cfg.seed + k for k in range(s.n_seeds)],
         "update": s["update"],
         "n_seeds": s.n_seeds,
         "steps": s.steps,

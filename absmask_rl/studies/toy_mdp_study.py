@@ -175,6 +175,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     )
     summary = {
         "study": "toy_mdp",
+        "seeds": seeds,
         "temperature": s.temperature,
         "reference_protocol": reference,
         "gamma_ground_truth": s.gamma,
