@@ -92,14 +92,53 @@ def test_unknown_choice_lists_the_available_ones(group, choice):
         ("logger.mode=sometimes", "logger.mode"),
         ("distractors.bias_low=3", "distractors.bias_low"),
         ("num_threads=0", "num_threads"),
+        ("algo.policy_delay=0", "algo.policy_delay"),
+        ("algo.num_minibatches=7", "algo.num_minibatches"),
+        ("algo.gae_lambda=2", "algo.gae_lambda"),
     ],
 )
 def test_bad_values_name_the_key_and_value(override, key):
-    cfg = compose_config([override])
+    algo = {"algo.policy_delay": "td3", "algo.num_minibatches": "ppo", "algo.gae_lambda": "ppo"}.get(
+        key, "sac"
+    )
+    cfg = compose_config([f"algo={algo}", override])
     with pytest.raises(ConfigError) as err:
         validate(cfg)
     value = override.split("=", 1)[1]
     assert key in str(err.value) and value in str(err.value)
+
+
+def test_ppo_defaults_to_the_papers_shared_mask_and_training_returns():
+    cfg = compose_config(["algo=ppo"])
+    assert (cfg.mask.mode, cfg.eval.source, cfg.total_frames) == ("shared", "training_episodes", 3_000_000)
+    cfg = compose_config(["algo=ppo", "mask=critic", "eval=default"])
+    assert (cfg.mask.mode, cfg.eval.source) == ("critic", "eval_env")
+    a = compose_config(["algo=ppo"]).algo
+    table_c2 = {
+        "frames_per_batch": 2000,
+        "num_minibatches": 40,
+        "epochs": 10,
+        "lr": 3e-4,
+        "max_grad_norm": 0.5,
+        "gae_lambda": 0.95,
+        "gamma": 0.99,
+        "clip_epsilon": 0.2,
+        "entropy_coeff": 0.0,
+        "critic_coeff": 0.5,
+    }
+    assert {k: a[k] for k in table_c2} == table_c2
+    t = compose_config(["algo=td3"]).algo
+    table_c3 = {
+        "learning_starts": 25_000,
+        "actor_lr": 3e-4,
+        "critic_lr": 3e-4,
+        "policy_delay": 2,
+        "target_noise": 0.2,
+        "target_noise_clip": 0.5,
+        "exploration_noise": 0.1,
+        "buffer_size": 1_000_000,
+    }
+    assert {k: t[k] for k in table_c3} == table_c3 and t.max_grad_norm is None
 
 
 def test_unknown_choice_message_lists_choices():

@@ -41,18 +41,29 @@ def read_evaluations(run_dir: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def test_run_writes_config_logs_checkpoint_table_and_summary(tmp_path):
+PPO_TINY = ["algo.frames_per_batch=300", "algo.num_minibatches=3", "algo.epochs=2"]
+ALGO_TINY = {"sac": [], "td3": [], "ppo": PPO_TINY}
+LOSS_LOG = {"sac": "loss_qvalue", "td3": "loss_qvalue", "ppo": "loss_critic"}
+
+
+@pytest.mark.parametrize("algo", list(ALGO_TINY))
+def test_run_writes_config_logs_checkpoint_table_and_summary(tmp_path, algo):
     out = tmp_path / "run"
-    args = ["task=reacher-hard", "mask=critic", "seed=3", *TINY, "logger=csv", f"hydra.run.dir={out}"]
-    proc = run_cli(args, tmp_path)
+    off_policy_only = ("algo.", "eval.episodes", "eval.max_steps")
+    tiny = [o for o in TINY if algo != "ppo" or not o.startswith(off_policy_only)]
+    args = [f"algo={algo}", "task=reacher-hard", "mask=critic", "seed=3", *tiny, *ALGO_TINY[algo]]
+    if algo == "ppo":  # the paper's PPO protocol: training-episode returns (reacher episodes are 1000 steps)
+        args += ["total_frames=2100", "eval.interval=1200"]
+    proc = run_cli([*args, "logger=csv", f"hydra.run.dir={out}"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "frame" in proc.stderr  # the progress bar
 
     cfg = OmegaConf.load(out / "config.yaml")
-    assert cfg.seed == 3 and cfg.task.name == "reacher-hard" and cfg.total_frames == 600
+    assert cfg.seed == 3 and cfg.task.name == "reacher-hard" and cfg.algo.name == algo
+    assert cfg.mask.mode == "critic"  # the command line beats an algo's default mask
     assert "${" not in (out / "config.yaml").read_text()  # resolved
 
-    assert (out / "logs" / "scalars" / "train" / "loss_qvalue.csv").exists()
+    assert (out / "logs" / "scalars" / "train" / f"{LOSS_LOG[algo]}.csv").exists()
     assert (out / "logs" / "scalars" / "mask" / "critic" / "uncontrollable.csv").exists()
 
     state = torch.load(out / "checkpoint.pt", weights_only=False)
@@ -60,15 +71,16 @@ def test_run_writes_config_logs_checkpoint_table_and_summary(tmp_path):
     assert state["masks"]["critic"]["phi"].shape == (6 + 40,)
 
     rows = read_evaluations(out)
-    assert [int(r["frame"]) for r in rows] == [300, 600]
+    frames = [1200, 2100] if algo == "ppo" else [300, 600]
+    assert [int(r["frame"]) for r in rows] == frames
     labels = [c for c in rows[0] if c.startswith("alpha/")]
     assert len(labels) == 46 and labels[0] == "alpha/critic/relevant:position[0]"
     assert labels[-1] == "alpha/critic/uncontrollable[19]"
-    assert all(int(r["episodes"]) == 2 for r in rows)
+    assert all(int(r["episodes"]) == (1 if algo == "ppo" else 2) for r in rows)
 
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "completed" and summary["schema_version"] == 1
-    assert summary["frames"] == 600 and summary["evaluations"] == 2
+    assert summary["frames"] == frames[-1] and summary["evaluations"] == 2 and summary["algo"] == algo
     assert summary["final_return"] == pytest.approx(float(rows[-1]["return_mean"]))
     assert summary["best_return"] == pytest.approx(max(float(r["return_mean"]) for r in rows))
     assert set(summary["final_alpha"]["critic"]) == {c.removeprefix("alpha/critic/") for c in labels}

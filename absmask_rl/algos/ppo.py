@@ -61,7 +61,7 @@ class PPOAgent:
         return {
             "loss": self.loss.state_dict(),
             "masks": self.masks.state_dict(),
-            "optimizer": self.optimizer.state_dict(),
+            "optimizers": {"adam": self.optimizer.state_dict()},
             "scheduler": self.scheduler.state_dict(),
         }
 
