@@ -15,59 +15,15 @@ from __future__ import annotations
 
 import argparse
 import copy
-import statistics
-import sys
-import tempfile
-import time
-from collections.abc import Callable
-from pathlib import Path
 
 import torch
-from hydra import compose, initialize_config_dir
+from common import agent_and_batches, build_env, compose_config, end_to_end, interleaved, task_spec, timed
 from torch import nn
 from torchrl.modules import MLP
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from absmask_rl.algos.sac import make_sac  # noqa: E402
-from absmask_rl.envs.dmc import TaskSpec, make_env  # noqa: E402
-from absmask_rl.loops.off_policy import make_replay_buffer  # noqa: E402
-from absmask_rl.modules.mask import make_mask_routing  # noqa: E402
-from absmask_rl.seeding import derive_seeds  # noqa: E402
-from absmask_rl.train import build_experiment, run_experiment  # noqa: E402
-
-
-def compose_config(overrides: list[str]):
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
-        return compose(config_name="config", overrides=overrides)
-
-
-def timed(fn: Callable[[], None], n: int) -> float:
-    """Calls per second of ``fn`` over ``n`` calls (after one warm-up call)."""
-    fn()
-    start = time.perf_counter()
-    for _ in range(n):
-        fn()
-    return n / (time.perf_counter() - start)
-
-
-def interleaved(a: Callable[[], float], b: Callable[[], float], repeats: int) -> tuple[float, float, float]:
-    """Median rate of ``a``, of ``b`` and median of the per-repeat ratios a/b."""
-    ra, rb = [], []
-    for _ in range(repeats):
-        ra.append(a())
-        rb.append(b())
-    ratios = [x / y for x, y in zip(ra, rb, strict=True)]
-    return statistics.median(ra), statistics.median(rb), statistics.median(ratios)
-
-
-def build_env(task: TaskSpec, n: int, seed: int = 0):
-    s = derive_seeds(seed)
-    return make_env(task, n, n, s.train_env, s.generator("train_distractors"), s.generator("train_noise"))
-
-
-def env_rate(env, steps: int) -> Callable[[], float]:
+def env_rate(env, steps: int):
+    """A measurement: env steps/s with a fixed action, through TorchRL's step_and_maybe_reset."""
     td = env.reset()
     action = env.action_spec.rand()
 
@@ -77,18 +33,6 @@ def env_rate(env, steps: int) -> Callable[[], float]:
         td = env.step_and_maybe_reset(td)[1]
 
     return lambda: timed(step, steps)
-
-
-def sac_agent(mode: str, task: TaskSpec, cfg):
-    env = build_env(task, 20)
-    torch.manual_seed(0)
-    masks = make_mask_routing(mode, env.observation_spec["observation"].shape[-1])
-    agent = make_sac(cfg.algo, masks, env, "cpu")
-    with torch.no_grad():
-        data = env.rollout(2000, agent.policy, break_when_any_done=False)
-    buffer = make_replay_buffer(cfg.algo, 2000, "cpu")
-    buffer.extend(data)
-    return agent, buffer, env
 
 
 class PlainSAC:
@@ -149,25 +93,6 @@ class PlainSAC:
             torch._foreach_lerp_(list(self.targets.parameters()), list(self.qs.parameters()), 0.005)
 
 
-def end_to_end(task_name: str, frames: int) -> float:
-    cfg = compose_config(
-        [
-            f"task={task_name}",
-            f"total_frames={frames + 1000}",
-            "algo.learning_starts=1000",
-            f"eval.interval={10 * frames}",
-            "eval.episodes=1",
-            "eval.max_steps=10",
-            "logger=none",
-        ]
-    )
-    with tempfile.TemporaryDirectory() as d:
-        exp = build_experiment(cfg, Path(d))
-        start = time.perf_counter()
-        run_experiment(exp)
-        return (frames + 1000) / (time.perf_counter() - start)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="cheetah-run")
@@ -176,33 +101,32 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=100, help="SAC updates per measurement")
     parser.add_argument("--e2e-frames", type=int, default=2000, help="training frames after learning starts")
     args = parser.parse_args()
-    cfg = compose_config([f"task={args.task}"])
-    task = TaskSpec(cfg.task.domain, cfg.task.task, cfg.task.velocity_scale)
+    task = task_spec(compose_config([f"task={args.task}"]))
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, task {args.task}")
 
     with_d, without_d = build_env(task, 20), build_env(task, 0)
     a, b, r = interleaved(env_rate(with_d, args.steps), env_rate(without_d, args.steps), args.repeats)
     print(f"env steps/s: distractors=paper {a:.0f}, none {b:.0f}, ratio {r:.3f} (goal >= 0.95)")
 
-    masked, buffer, _ = sac_agent("critic", task, cfg)
-    plain, _, _ = sac_agent("none", task, cfg)
+    masked, sample = agent_and_batches("sac", "critic", args.task)
+    plain, _ = agent_and_batches("sac", "none", args.task)
     a, b, r = interleaved(
-        lambda: timed(lambda: masked.update(buffer.sample()), args.updates),
-        lambda: timed(lambda: plain.update(buffer.sample()), args.updates),
+        lambda: timed(lambda: masked.update(sample()), args.updates),
+        lambda: timed(lambda: plain.update(sample()), args.updates),
         args.repeats,
     )
     print(f"SAC updates/s: mask=critic {a:.1f}, none {b:.1f}, ratio {r:.3f} (goal >= 0.97)")
 
-    obs_dim = buffer.sample()["observation"].shape[-1]
-    reference = PlainSAC(obs_dim, plain.policy.spec["action"].shape[-1], list(cfg.algo.hidden_sizes))
+    obs_dim = sample()["observation"].shape[-1]
+    reference = PlainSAC(obs_dim, plain.policy.spec["action"].shape[-1], [256, 256])
     a, b, r = interleaved(
-        lambda: timed(lambda: plain.update(buffer.sample()), args.updates),
-        lambda: timed(lambda: reference.update(buffer.sample()), args.updates),
+        lambda: timed(lambda: plain.update(sample()), args.updates),
+        lambda: timed(lambda: reference.update(sample()), args.updates),
         args.repeats,
     )
     print(f"SAC updates/s: ours (SACLoss) {a:.1f}, plain PyTorch {b:.1f}, ratio {r:.3f} (goal >= 0.9)")
 
-    fps = end_to_end(args.task, args.e2e_frames)
+    fps = end_to_end("sac", args.task, args.e2e_frames)
     print(
         f"end-to-end training: {fps:.1f} frames/s "
         f"({args.e2e_frames} frames with one update each, mask=critic)"

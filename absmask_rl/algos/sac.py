@@ -107,7 +107,7 @@ def make_sac(algo: DictConfig, masks: MaskRouting, env: EnvBase, device: str) ->
     optimizers = {
         "critic": adam_with_masks(critic_params, algo.critic_lr, critic_masks, masks.lr),
         "actor": adam_with_masks(actor_params, algo.actor_lr, actor_masks, masks.lr),
-        "alpha": Adam([loss.log_alpha], lr=algo.alpha_lr),
+        "alpha": Adam([loss.log_alpha], lr=algo.alpha_lr, foreach=True),
     }
     trained = {
         "critic": critic_params + masks.trained_parameters("critic"),

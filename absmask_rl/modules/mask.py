@@ -19,7 +19,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import torch
-from tensordict.nn import TensorDictModule
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
 from torch import Tensor, nn
 
 MODES = ("none", "critic", "actor", "separate", "shared")
@@ -40,6 +41,8 @@ class InputMask(nn.Module):
         self.phi = nn.Parameter(torch.full((n_inputs,), float(init)))
 
     def alpha(self) -> Tensor:
+        if self.temperature == 1.0:  # one op fewer on the hot path (the paper's setting)
+            return torch.sigmoid(self.phi)
         return torch.sigmoid(self.temperature * self.phi)
 
     def forward(self, x: Tensor) -> Tensor:
@@ -61,14 +64,35 @@ class MaskedInput(nn.Module):
         object.__setattr__(self, "mask", mask)
         self.detach = detach
 
-    def forward(self, x: Tensor) -> Tensor:
+    def apply(self, x: Tensor) -> Tensor:
         alpha = self.mask.alpha()
         if self.detach:
             alpha = alpha.detach()
         return alpha * x
 
+    forward = apply
+
     def extra_repr(self) -> str:
         return f"detach={self.detach}"
+
+
+class MaskModule(TensorDictModuleBase):
+    """``td[out_key] = view(td["observation"])``: a minimal tensordict module for the hot path.
+
+    It does what ``TensorDictModule(view, ["observation"], [out_key])`` does, without the generic
+    wrapper's per-call key handling (measured: about half of the mask's forward overhead).
+    """
+
+    def __init__(self, view: MaskedInput, out_key: str) -> None:
+        super().__init__()
+        self.view = view
+        self.in_keys = [OBSERVATION_KEY]
+        self.out_keys = [out_key]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        # ``apply``, not ``__call__``: no nested module dispatch on the hot path.
+        tensordict.set(self.out_keys[0], self.view.apply(tensordict.get(OBSERVATION_KEY)))
+        return tensordict
 
 
 @dataclass
@@ -96,17 +120,13 @@ class MaskRouting:
     def critic_in_key(self) -> str:
         return OBSERVATION_KEY if self.critic_view is None else CRITIC_INPUT_KEY
 
-    def actor_module(self) -> TensorDictModule | None:
-        """The ``TensorDictModule`` to prepend to the actor, or ``None`` without a mask."""
-        if self.actor_view is None:
-            return None
-        return TensorDictModule(self.actor_view, [OBSERVATION_KEY], [ACTOR_INPUT_KEY])
+    def actor_module(self) -> MaskModule | None:
+        """The tensordict module to prepend to the actor, or ``None`` without a mask."""
+        return None if self.actor_view is None else MaskModule(self.actor_view, ACTOR_INPUT_KEY)
 
-    def critic_module(self) -> TensorDictModule | None:
-        """The ``TensorDictModule`` to prepend to each critic, or ``None`` without a mask."""
-        if self.critic_view is None:
-            return None
-        return TensorDictModule(self.critic_view, [OBSERVATION_KEY], [CRITIC_INPUT_KEY])
+    def critic_module(self) -> MaskModule | None:
+        """The tensordict module to prepend to each critic, or ``None`` without a mask."""
+        return None if self.critic_view is None else MaskModule(self.critic_view, CRITIC_INPUT_KEY)
 
     def trained_parameters(self, loss: str) -> list[nn.Parameter]:
         """The mask parameters the gradient of ``loss`` must reach."""

@@ -1,0 +1,97 @@
+"""Measurement helpers shared by the benchmark scripts: interleaved A/B timing and real agents."""
+
+from __future__ import annotations
+
+import statistics
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import DictConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from absmask_rl.envs.dmc import TaskSpec, make_env  # noqa: E402
+from absmask_rl.loops.off_policy import make_replay_buffer  # noqa: E402
+from absmask_rl.modules.mask import make_mask_routing  # noqa: E402
+from absmask_rl.seeding import derive_seeds  # noqa: E402
+from absmask_rl.train import AGENTS, build_envs, build_experiment, run_experiment  # noqa: E402
+
+
+def compose_config(overrides: list[str]) -> DictConfig:
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+        return compose(config_name="config", overrides=overrides)
+
+
+def task_spec(cfg: DictConfig) -> TaskSpec:
+    return TaskSpec(cfg.task.domain, cfg.task.task, cfg.task.velocity_scale)
+
+
+def timed(fn: Callable[[], None], n: int) -> float:
+    """Calls per second of ``fn`` over ``n`` calls (after one warm-up call)."""
+    fn()
+    start = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return n / (time.perf_counter() - start)
+
+
+def interleaved(a: Callable[[], float], b: Callable[[], float], repeats: int) -> tuple[float, float, float]:
+    """Median rate of ``a``, of ``b``, and the median of the per-repeat ratios a / b."""
+    ra, rb = [], []
+    for _ in range(repeats):
+        ra.append(a())
+        rb.append(b())
+    ratios = [x / y for x, y in zip(ra, rb, strict=True)]
+    return statistics.median(ra), statistics.median(rb), statistics.median(ratios)
+
+
+def build_env(task: TaskSpec, n_distractors: int, seed: int = 0):
+    s = derive_seeds(seed)
+    return make_env(
+        task,
+        n_distractors,
+        n_distractors,
+        s.train_env,
+        s.generator("train_distractors"),
+        s.generator("train_noise"),
+    )
+
+
+def agent_and_batches(algo: str, mode: str, task: str, frames: int = 2000):
+    """A real agent built as ``run.py`` builds it, and a callable giving one training batch."""
+    cfg = compose_config([f"algo={algo}", f"mask={mode}", f"task={task}", "eval=training", "logger=none"])
+    torch.manual_seed(0)
+    env, _ = build_envs(cfg, derive_seeds(0), torch.Generator().manual_seed(0))
+    masks = make_mask_routing(mode, env.observation_spec["observation"].shape[-1])
+    agent = AGENTS[algo](cfg, masks, env)
+    with torch.no_grad():
+        data = env.rollout(frames, agent.policy, break_when_any_done=False)
+    if algo == "ppo":
+        with torch.no_grad():
+            data = agent.advantage(data)
+        size = cfg.algo.frames_per_batch // cfg.algo.num_minibatches
+        return agent, lambda: data[torch.randint(0, frames, (size,))]
+    buffer = make_replay_buffer(cfg.algo, frames, "cpu")
+    buffer.extend(data)
+    return agent, buffer.sample
+
+
+def end_to_end(algo: str, task: str, frames: int, warmup: int = 1000) -> float:
+    """Training frames/s of a whole run (collector, replay, updates, logging) with ``mask=critic``."""
+    overrides = [f"algo={algo}", "mask=critic", f"task={task}", "logger=none", "eval=training"]
+    if algo == "ppo":
+        overrides += [f"total_frames={frames}"]
+    else:
+        overrides += [f"total_frames={frames + warmup}", f"algo.learning_starts={warmup}"]
+    cfg = compose_config(overrides)
+    with tempfile.TemporaryDirectory() as d:
+        exp = build_experiment(cfg, Path(d))
+        start = time.perf_counter()
+        run_experiment(exp)
+        return cfg.total_frames / (time.perf_counter() - start)
