@@ -1,4 +1,4 @@
-"""Adam for one network plus the masks its loss steps (a separate param group for the mask lr)."""
+"""Adam for one network plus the masks its loss steps."""
 
 from __future__ import annotations
 
@@ -10,11 +10,12 @@ from torch.optim import Adam
 def adam_with_masks(
     params: list[Tensor], lr: float, mask_params: list[Tensor], mask_lr: float | None
 ) -> Adam:
-    """``mask_lr=None``: the masks share the network's lr (the paper's setting)."""
-    groups = [{"params": params, "lr": lr}]
-    if mask_params:
-        groups.append({"params": mask_params, "lr": lr if mask_lr is None else mask_lr})
-    return Adam(groups)
+    """``mask_lr=None`` (the paper's setting): the masks join the network's param group; otherwise
+    they get a group of their own. ``foreach``: one fused update per group instead of a Python loop
+    over tensors (measured: an extra single-tensor group costs more than the mask's forward)."""
+    if mask_lr is None or mask_lr == lr:
+        return Adam([{"params": params + mask_params, "lr": lr}], foreach=True)
+    return Adam([{"params": params, "lr": lr}, {"params": mask_params, "lr": mask_lr}], foreach=True)
 
 
 def trainable(params: TensorDictBase) -> list[Tensor]:
