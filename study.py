@@ -18,7 +18,7 @@ from omegaconf import DictConfig
 from absmask_rl.studies import run_study
 
 
-@hydra.main(config_path="conf", config_name="study", version_base=None)
+@hydra.main(config_path="absmask_rl/studies/conf", config_name="config", version_base=None)
 def main(cfg: DictConfig) -> None:
     run_study(cfg, Path(HydraConfig.get().runtime.output_dir))
 

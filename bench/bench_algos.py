@@ -36,7 +36,8 @@ def main() -> None:
     for algo in args.algos:
         frames = args.e2e_frames
         fps = end_to_end(algo, args.task, frames)
-        print(f"{algo}: end-to-end {fps:.1f} frames/s ({frames} frames, mask=critic)")
+        detail = "" if algo == "ppo" else " after 1000 random warm-up frames, one update each"
+        print(f"{algo}: end-to-end {fps:.1f} frames/s ({frames} frames{detail}, mask=critic)")
 
 
 if __name__ == "__main__":

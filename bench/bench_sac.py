@@ -129,7 +129,7 @@ def main() -> None:
     fps = end_to_end("sac", args.task, args.e2e_frames)
     print(
         f"end-to-end training: {fps:.1f} frames/s "
-        f"({args.e2e_frames} frames with one update each, mask=critic)"
+        f"({args.e2e_frames} frames with one update each after 1000 random ones, mask=critic)"
     )
 
 

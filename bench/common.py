@@ -83,7 +83,9 @@ def agent_and_batches(algo: str, mode: str, task: str, frames: int = 2000):
 
 
 def end_to_end(algo: str, task: str, frames: int, warmup: int = 1000) -> float:
-    """Training frames/s of a whole run (collector, replay, updates, logging) with ``mask=critic``."""
+    """Frames/s of a whole run with ``mask=critic`` (build, collector, replay, updates, logging):
+    off-policy runs collect ``warmup`` random frames then ``frames`` frames with one update each;
+    PPO collects ``frames`` frames."""
     overrides = [f"algo={algo}", "mask=critic", f"task={task}", "logger=none", "eval=training"]
     if algo == "ppo":
         overrides += [f"total_frames={frames}"]

@@ -30,11 +30,22 @@ TINY = [
 ]
 
 
-def compose_config(overrides: list[str] | None = None) -> DictConfig:
-    """The project's config as ``run.py`` would compose it (Hydra initialised once per session)."""
-    if not GlobalHydra.instance().is_initialized():
-        initialize_config_dir(config_dir=str(CONF), version_base=None)
+_initialized_dir: list[Path] = []
+
+
+def compose_from(config_dir: Path, overrides: list[str] | None = None) -> DictConfig:
+    """``config.yaml`` of ``config_dir`` composed as its entry point would (Hydra re-initialised
+    only when the directory changes: ``run.py`` and ``study.py`` have separate config trees)."""
+    if _initialized_dir != [config_dir] or not GlobalHydra.instance().is_initialized():
+        GlobalHydra.instance().clear()
+        initialize_config_dir(config_dir=str(config_dir), version_base=None)
+        _initialized_dir[:] = [config_dir]
     return compose(config_name="config", overrides=overrides or [])
+
+
+def compose_config(overrides: list[str] | None = None) -> DictConfig:
+    """The training config as ``run.py`` would compose it."""
+    return compose_from(CONF, overrides)
 
 
 @pytest.fixture

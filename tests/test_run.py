@@ -134,6 +134,7 @@ def test_help_lists_config_groups_and_choices(tmp_path):
     ):
         assert line in proc.stdout
     assert "reacher-hard" in proc.stdout
+    assert "study:" not in proc.stdout  # the section-6 studies have their own entry point and config tree
 
 
 def test_bad_value_fails_before_any_env_is_built(tmp_path):

@@ -77,14 +77,7 @@ def make_sac(algo: DictConfig, masks: MaskRouting, env: EnvBase, device: str) ->
         device=device,
     )
     q_nets = make_q_networks(
-        obs_dim,
-        action_spec.shape[-1],
-        algo.hidden_sizes,
-        algo.activation,
-        masks.critic_in_key,
-        masks.critic_module(),
-        num_nets=algo.num_q_nets,
-        device=device,
+        obs_dim, action_spec.shape[-1], algo, masks.critic_in_key, masks.critic_module(), device
     )
     loss = SACLoss(
         policy,

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import torch
 from omegaconf import DictConfig
 from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import TensorDictModule, TensorDictSequential
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import Tensor
 from torch.nn.utils import clip_grad_norm_
 from torch.optim import Adam
@@ -80,7 +80,7 @@ class TD3Agent:
 
 
 def make_deterministic_actor(
-    obs_dim: int, action_spec, algo: DictConfig, in_key: str, mask: TensorDictModule | None, device: str
+    obs_dim: int, action_spec, algo: DictConfig, in_key: str, mask: TensorDictModuleBase | None, device: str
 ) -> TensorDictSequential:
     """``a = tanh(MLP(s))`` scaled to the action bounds."""
     net = MLP(
@@ -105,14 +105,7 @@ def make_td3(algo: DictConfig, masks: MaskRouting, env: EnvBase, device: str) ->
         obs_dim, action_spec, algo, masks.actor_in_key, masks.actor_module(), device
     )
     q_nets = make_q_networks(
-        obs_dim,
-        action_spec.shape[-1],
-        algo.hidden_sizes,
-        algo.activation,
-        masks.critic_in_key,
-        masks.critic_module(),
-        num_nets=algo.num_q_nets,
-        device=device,
+        obs_dim, action_spec.shape[-1], algo, masks.critic_in_key, masks.critic_module(), device
     )
     loss = TD3Loss(
         actor,

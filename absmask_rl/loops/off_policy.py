@@ -9,12 +9,12 @@ at most ``frames_per_batch - 1`` updates stale (1 reproduces the paper's step-by
 from __future__ import annotations
 
 from omegaconf import DictConfig
-from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 
 from absmask_rl.algos.sac import SACAgent
 from absmask_rl.algos.td3 import TD3Agent
+from absmask_rl.loops.collection import make_collector
 from absmask_rl.monitor import TrainingMonitor
 
 
@@ -30,17 +30,7 @@ def train_off_policy(
     cfg: DictConfig, env: EnvBase, agent: SACAgent | TD3Agent, monitor: TrainingMonitor
 ) -> None:
     algo = cfg.algo
-    collector = Collector(
-        env,
-        agent.policy,
-        frames_per_batch=algo.frames_per_batch,
-        total_frames=cfg.total_frames,
-        init_random_frames=algo.learning_starts,
-        env_device="cpu",
-        policy_device=cfg.device,
-        storing_device="cpu",
-        auto_register_policy_transforms=False,
-    )
+    collector = make_collector(cfg, env, agent.policy, init_random_frames=algo.learning_starts)
     buffer = make_replay_buffer(algo, cfg.total_frames, cfg.device)
     frames = 0
     try:

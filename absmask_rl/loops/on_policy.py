@@ -8,26 +8,17 @@ from __future__ import annotations
 
 import torch
 from omegaconf import DictConfig
-from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, SamplerWithoutReplacement, TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 
 from absmask_rl.algos.ppo import PPOAgent
+from absmask_rl.loops.collection import make_collector
 from absmask_rl.monitor import TrainingMonitor
 
 
 def train_on_policy(cfg: DictConfig, env: EnvBase, agent: PPOAgent, monitor: TrainingMonitor) -> None:
     algo = cfg.algo
-    collector = Collector(
-        env,
-        agent.policy,
-        frames_per_batch=algo.frames_per_batch,
-        total_frames=cfg.total_frames,
-        env_device="cpu",
-        policy_device=cfg.device,
-        storing_device="cpu",
-        auto_register_policy_transforms=False,
-    )
+    collector = make_collector(cfg, env, agent.policy)
     rollout = TensorDictReplayBuffer(
         storage=LazyTensorStorage(algo.frames_per_batch, device=cfg.device),
         sampler=SamplerWithoutReplacement(),

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
+from omegaconf import DictConfig
+from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
 from torchrl.data import TensorSpec
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal
@@ -24,7 +25,7 @@ def activation_class(name: str) -> type[nn.Module]:
     return ACTIVATIONS[name]
 
 
-def prepend(mask: TensorDictModule | None, *modules: TensorDictModule) -> TensorDictSequential:
+def prepend(mask: TensorDictModuleBase | None, *modules: TensorDictModule) -> TensorDictSequential:
     """``TensorDictSequential(mask, *modules)``, or of ``modules`` alone without a mask."""
     return TensorDictSequential(*([mask] if mask is not None else []), *modules)
 
@@ -35,7 +36,7 @@ def make_gaussian_actor(
     hidden_sizes: Sequence[int],
     activation: str,
     in_key: str,
-    mask: TensorDictModule | None,
+    mask: TensorDictModuleBase | None,
     device: str = "cpu",
 ) -> ProbabilisticActor:
     """SAC's tanh-Gaussian policy: ``MLP -> (loc, scale)`` on ``in_key``."""
@@ -67,25 +68,24 @@ def make_gaussian_actor(
 def make_q_networks(
     obs_dim: int,
     action_dim: int,
-    hidden_sizes: Sequence[int],
-    activation: str,
+    algo: DictConfig,
     in_key: str,
-    mask: TensorDictModule | None,
-    num_nets: int = 2,
+    mask: TensorDictModuleBase | None,
     device: str = "cpu",
 ) -> list[TensorDictSequential]:
-    """``num_nets`` independently initialised ``Q(s, a)`` nets (twin critics), each behind the mask.
+    """``algo.num_q_nets`` independently initialised ``Q(s, a)`` nets (twin critics), each behind
+    the mask, with ``algo.hidden_sizes`` and ``algo.activation``.
 
     Passing a list to ``SACLoss``/``TD3Loss`` keeps PyTorch's default initialisation of each net
     (a single net would be copied and its copies re-sampled uniformly by TorchRL).
     """
     nets = []
-    for _ in range(num_nets):
+    for _ in range(algo.num_q_nets):
         mlp = MLP(
             in_features=obs_dim + action_dim,
             out_features=1,
-            num_cells=list(hidden_sizes),
-            activation_class=activation_class(activation),
+            num_cells=list(algo.hidden_sizes),
+            activation_class=activation_class(algo.activation),
             device=device,
         )
         q = TensorDictModule(mlp, in_keys=[in_key, "action"], out_keys=["state_action_value"])

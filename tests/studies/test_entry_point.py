@@ -10,12 +10,11 @@ import sys
 from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
-from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig
 
 from absmask_rl.studies import run_study, validate
 from absmask_rl.studies.config_checks import StudyConfigError
+from tests.conftest import compose_from
 
 ROOT = Path(__file__).resolve().parents[2]
 TINY_A = ["study=linear_regression", "study.steps=50", "study.n_seeds=3", "study.eval_points=100"]
@@ -23,9 +22,7 @@ TINY_B = ["study=toy_mdp", "study.n_seeds=2", "study.episodes=8", "study.batch_s
 
 
 def _compose(overrides: list[str]) -> DictConfig:
-    if not GlobalHydra.instance().is_initialized():
-        initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None)
-    return compose(config_name="study", overrides=overrides)
+    return compose_from(ROOT / "absmask_rl" / "studies" / "conf", overrides)
 
 
 def test_default_config_selects_linear_regression_with_the_paper_budget() -> None:

@@ -1,0 +1,25 @@
+"""The TorchRL ``Collector`` both loops use: envs step on the CPU, the policy runs on ``device``."""
+
+from __future__ import annotations
+
+from omegaconf import DictConfig
+from tensordict.nn import TensorDictModuleBase
+from torchrl.collectors import Collector
+from torchrl.envs import EnvBase
+
+
+def make_collector(
+    cfg: DictConfig, env: EnvBase, policy: TensorDictModuleBase, init_random_frames: int | None = None
+) -> Collector:
+    """``algo.frames_per_batch`` frames per batch up to ``total_frames``, stored on the CPU."""
+    return Collector(
+        env,
+        policy,
+        frames_per_batch=cfg.algo.frames_per_batch,
+        total_frames=cfg.total_frames,
+        init_random_frames=init_random_frames,
+        env_device="cpu",
+        policy_device=cfg.device,
+        storing_device="cpu",
+        auto_register_policy_transforms=False,
+    )
