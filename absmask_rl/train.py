@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import torch
@@ -119,12 +120,11 @@ def build_experiment(cfg: DictConfig, run_dir: Path) -> Experiment:
     agent = AGENTS[cfg.algo.name](cfg, masks, train_env)
     evaluator = None
     if eval_env is not None:
+        # PPO's evaluation env normalises observations with the training statistics.
+        sync = partial(copy_normalization, train_env, eval_env) if cfg.algo.family == "on_policy" else None
+        e = cfg.eval
         evaluator = Evaluator(
-            eval_env,
-            eval_distractors,
-            cfg.eval.resample_distractors,
-            cfg.eval.max_steps,
-            before_each=lambda: copy_normalization(train_env, eval_env),
+            eval_env, eval_distractors, e.resample_distractors, e.max_steps, before_each=sync
         )
     records = RunRecords(run_dir, labels, list(masks.masks))
     name = f"{cfg.algo.name}-{cfg.task.name}-{cfg.mask.mode}-seed{cfg.seed}"
@@ -138,7 +138,7 @@ def run_experiment(exp: Experiment) -> dict:
     try:
         LOOPS[exp.cfg.algo.family](exp.cfg, exp.train_env, exp.agent, exp.monitor)
         exp.records.save_checkpoint(exp.agent.state_dict())
-        return exp.records.write_summary(exp.cfg, exp.cfg.total_frames, status="completed")
+        return exp.records.write_summary(exp.cfg, exp.monitor.bar.n, status="completed")
     except BaseException as e:
         frames = exp.monitor.bar.n
         exp.records.write_summary(exp.cfg, frames, status="failed", error=f"{type(e).__name__}: {e}")
