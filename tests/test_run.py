@@ -166,3 +166,14 @@ def test_same_seed_same_run(tmp_path):
         )
         returns.append((summary["final_return"], summary["final_alpha"]["critic"]))
     assert returns[0] == returns[1]
+
+
+def test_paper_protocol_evaluates_after_every_training_episode(tmp_path):
+    # reacher episodes are 1000 steps: one evaluation at the end of the first episode, one final.
+    tiny = [o for o in TINY if not o.startswith("eval.")]
+    overrides = [*tiny, "task=reacher-hard", "eval=paper", "eval.episodes=2", "eval.max_steps=20"]
+    overrides += ["total_frames=1100", "algo.learning_starts=1000"]
+    summary = run_experiment(build_experiment(compose_config(overrides), tmp_path))
+    rows = read_evaluations(tmp_path)
+    assert [int(r["frame"]) for r in rows] == [1000, 1100]
+    assert summary["evaluations"] == 2 and all(int(r["episodes"]) == 2 for r in rows)
