@@ -9,7 +9,7 @@ each loss steps it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import torch
 from omegaconf import DictConfig
@@ -40,7 +40,7 @@ class TD3Agent:
     policy_delay: int
     max_grad_norm: float | None
     updates: int = 0
-    last_actor_loss: Tensor = field(default_factory=lambda: torch.zeros(()))
+    last_actor_loss: Tensor | None = None
 
     def _step(self, name: str, loss: Tensor) -> None:
         optimizer = self.optimizers[name]
@@ -67,6 +67,8 @@ class TD3Agent:
         if self.updates % self.policy_delay == 0:
             self.last_actor_loss = self.update_actor(batch)
             self.target_updater.step()
+        elif self.last_actor_loss is None:
+            self.last_actor_loss = torch.zeros_like(loss_qvalue)  # on the loss's device
         # loss_actor: the most recent actor loss (the actor is not updated at every call).
         return TensorDict(loss_qvalue=loss_qvalue, loss_actor=self.last_actor_loss)
 
