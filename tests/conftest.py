@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -51,3 +53,19 @@ def compose_config(overrides: list[str] | None = None) -> DictConfig:
 @pytest.fixture
 def tiny_overrides() -> list[str]:
     return list(TINY)
+
+
+# One torch thread: two unpinned OpenMP threads on a busy 2-core machine can be many times slower.
+SCRIPT_ENV = {**os.environ, "WANDB_SILENT": "true", "HYDRA_FULL_ERROR": "1", "OMP_NUM_THREADS": "1"}
+
+
+def run_script(script: str, args: list[str], cwd: Path, timeout: int = 600) -> subprocess.CompletedProcess:
+    """Run one of the project's entry points (``run.py``, ``study.py``) as a user would."""
+    return subprocess.run(
+        [sys.executable, str(ROOT / script), *args],
+        cwd=cwd,
+        env=SCRIPT_ENV,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )

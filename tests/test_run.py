@@ -5,9 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -15,21 +13,11 @@ import torch
 from omegaconf import OmegaConf
 
 from absmask_rl.train import build_experiment, run_experiment
-from tests.conftest import ROOT, TINY, compose_config
-
-# One torch thread: two unpinned OpenMP threads on a busy 2-core machine can be many times slower.
-ENV = {**os.environ, "WANDB_SILENT": "true", "HYDRA_FULL_ERROR": "1", "OMP_NUM_THREADS": "1"}
+from tests.conftest import TINY, compose_config, run_script
 
 
 def run_cli(args: list[str], tmp_path: Path) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, str(ROOT / "run.py"), *args],
-        cwd=tmp_path,
-        env=ENV,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    return run_script("run.py", args, tmp_path)
 
 
 def run_dirs(root: Path) -> list[Path]:

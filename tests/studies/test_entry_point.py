@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -14,7 +12,7 @@ from omegaconf import DictConfig
 
 from absmask_rl.studies import run_study, validate
 from absmask_rl.studies.config_checks import StudyConfigError
-from tests.conftest import compose_from
+from tests.conftest import compose_from, run_script
 
 ROOT = Path(__file__).resolve().parents[2]
 TINY_A = ["study=linear_regression", "study.steps=50", "study.n_seeds=3", "study.eval_points=100"]
@@ -60,15 +58,7 @@ def test_bad_values_fail_before_any_work(overrides: list[str], message: str, tmp
 
 
 def _run(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    return subprocess.run(
-        [sys.executable, str(ROOT / "study.py"), *args],
-        cwd=cwd,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    return run_script("study.py", args, cwd, timeout=300)
 
 
 def test_study_a_command_writes_config_curves_figure_and_summary(tmp_path: Path) -> None:
