@@ -9,7 +9,7 @@ scalars) and at evaluations; never per update.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import torch
 from omegaconf import DictConfig
@@ -33,8 +33,11 @@ class TrainingMonitor:
         evaluator: Evaluator | None,
         records: RunRecords,
         logger: Logger | None,
+        checkpoint: Callable[[], dict] | None = None,
     ) -> None:
+        """``checkpoint`` returns the agent's state; it is saved after every evaluation."""
         self.policy = policy
+        self.checkpoint = checkpoint
         self.masks = masks
         self.labels = list(labels)
         self.evaluator = evaluator
@@ -95,6 +98,8 @@ class TrainingMonitor:
         else:
             return
         row = self.records.add_evaluation(frames, returns, self.masks.alphas())
+        if self.checkpoint is not None:
+            self.records.save_checkpoint({**self.checkpoint(), "frame": frames})
         self.last_eval_frame = frames
         self.last_eval_return = row["return_mean"]
         self._log({"eval/return_mean": row["return_mean"], "eval/return_std": row["return_std"]}, frames)

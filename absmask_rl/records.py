@@ -8,13 +8,15 @@ Files (``SCHEMA_VERSION`` 1; documented in the README, changed only with a versi
   ``alpha/<mask>/<label>`` per mask and input dimension (no alpha columns for ``mask=none``).
 - ``summary.json``: final and best evaluation return, final alpha per label, mean alpha per input
   group, wall time, frames/s and the run's status.
-- ``checkpoint.pt``: ``torch.save`` of the agent's state dicts at the end of the run.
+- ``checkpoint.pt``: ``torch.save`` of the agent's state dicts, rewritten after every evaluation
+  and at the end of the run (with the ``frame`` it was taken at).
 """
 
 from __future__ import annotations
 
 import csv
 import json
+import os
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -119,7 +121,11 @@ class RunRecords:
         return summary
 
     def save_checkpoint(self, state: dict) -> None:
-        torch.save(state, self.run_dir / "checkpoint.pt")
+        """Write ``checkpoint.pt`` atomically: a crash mid-write leaves the previous one intact."""
+        path = self.run_dir / "checkpoint.pt"
+        partial = path.with_suffix(".pt.partial")
+        torch.save(state, partial)
+        os.replace(partial, path)
 
     def close(self) -> None:
         self._file.close()

@@ -129,7 +129,9 @@ def build_experiment(cfg: DictConfig, run_dir: Path) -> Experiment:
     records = RunRecords(run_dir, labels, list(masks.masks))
     name = f"{cfg.algo.name}-{cfg.task.name}-{cfg.mask.mode}-seed{cfg.seed}"
     logger = make_logger(cfg, run_dir, exp_name=name)
-    monitor = TrainingMonitor(cfg, agent.policy, masks, labels, evaluator, records, logger)
+    monitor = TrainingMonitor(
+        cfg, agent.policy, masks, labels, evaluator, records, logger, checkpoint=agent.state_dict
+    )
     return Experiment(cfg, run_dir, train_env, eval_env, masks, agent, records, logger, monitor)
 
 
@@ -137,8 +139,9 @@ def run_experiment(exp: Experiment) -> dict:
     """Train, checkpoint and summarise; on any error, summarise as failed and re-raise."""
     try:
         LOOPS[exp.cfg.algo.family](exp.cfg, exp.train_env, exp.agent, exp.monitor)
-        exp.records.save_checkpoint(exp.agent.state_dict())
-        return exp.records.write_summary(exp.cfg, exp.monitor.bar.n, status="completed")
+        frames = exp.monitor.bar.n
+        exp.records.save_checkpoint({**exp.agent.state_dict(), "frame": frames})
+        return exp.records.write_summary(exp.cfg, frames, status="completed")
     except BaseException as e:
         frames = exp.monitor.bar.n
         exp.records.write_summary(exp.cfg, frames, status="failed", error=f"{type(e).__name__}: {e}")

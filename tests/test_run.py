@@ -143,17 +143,23 @@ def test_nan_loss_stops_the_run_and_keeps_what_was_logged(tmp_path):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["status"] == "failed" and "FloatingPointError" in summary["error"]
     assert [int(r["frame"]) for r in read_evaluations(tmp_path)] == [100, 200]
+    assert torch.load(tmp_path / "checkpoint.pt", weights_only=False)["frame"] == 200  # last evaluated agent
     assert (tmp_path / "logs" / "scalars" / "eval" / "return_mean.csv").read_text().count("\n") >= 2
 
 
-def test_same_seed_same_run(tmp_path):
-    returns = []
+@pytest.mark.parametrize("algo", list(ALGO_TINY))
+def test_same_seed_same_run(tmp_path, algo):
+    tiny = [
+        o for o in TINY if algo != "ppo" or not o.startswith(("algo.", "eval.episodes", "eval.max_steps"))
+    ]
+    overrides = [f"algo={algo}", "mask=critic", "task=reacher-hard", *tiny, *ALGO_TINY[algo]]
+    results = []
     for i in range(2):
-        summary = run_experiment(
-            build_experiment(compose_config([*TINY, "task=reacher-hard", "seed=5"]), tmp_path / str(i))
-        )
-        returns.append((summary["final_return"], summary["final_alpha"]["critic"]))
-    assert returns[0] == returns[1]
+        run_experiment(build_experiment(compose_config([*overrides, "seed=5"]), tmp_path / str(i)))
+        state = torch.load(tmp_path / str(i) / "checkpoint.pt", weights_only=False)
+        results.append(state["masks"]["critic"]["phi"])
+    torch.testing.assert_close(results[0], results[1], rtol=0, atol=0)
+    assert (results[0] != 0).any()  # the mask trained, so equality is not trivial
 
 
 def test_paper_protocol_evaluates_after_every_training_episode(tmp_path):
