@@ -14,6 +14,7 @@ from absmask_rl.modules.networks import ACTIVATIONS
 
 ALGOS = ("sac", "td3", "ppo")
 EVAL_SOURCES = ("eval_env", "training_episodes")
+FAMILIES = ("off_policy", "on_policy")
 
 
 class ConfigError(ValueError):
@@ -66,6 +67,7 @@ def validate(cfg: DictConfig) -> None:
 
         _require(torch.cuda.is_available(), "device", device, "CUDA is not available on this machine")
 
+    _positive_float(cfg, "task.velocity_scale")
     _validate_distractors(cfg)
     _validate_mask(cfg)
     _validate_algo(cfg)
@@ -107,6 +109,7 @@ def _validate_mask(cfg: DictConfig) -> None:
 
 def _validate_algo(cfg: DictConfig) -> None:
     a = cfg.algo
+    _require(a.family in FAMILIES, "algo.family", a.family, f"must be one of {FAMILIES}")
     _positive_int(cfg, "total_frames")
     _require(0 <= a.gamma <= 1, "algo.gamma", a.gamma, "must be in [0, 1]")
     _require(
@@ -175,6 +178,9 @@ def _validate_on_policy(cfg: DictConfig) -> None:
         _positive_float(cfg, f"algo.{key}")
     _require(0 <= a.gae_lambda <= 1, "algo.gae_lambda", a.gae_lambda, "must be in [0, 1]")
     _require(a.entropy_coeff >= 0, "algo.entropy_coeff", a.entropy_coeff, "must be >= 0")
+    _require(
+        isinstance(a.init_log_std, (int, float)), "algo.init_log_std", a.init_log_std, "must be a number"
+    )
     for key in (
         "anneal_lr",
         "clip_value",

@@ -93,6 +93,8 @@ def test_unknown_choice_lists_the_available_ones(group, choice):
         ("distractors.bias_low=3", "distractors.bias_low"),
         ("num_threads=0", "num_threads"),
         ("algo.policy_delay=0", "algo.policy_delay"),
+        ("task.velocity_scale=0", "task.velocity_scale"),
+        ("algo.family=offline", "algo.family"),
         ("algo.num_minibatches=7", "algo.num_minibatches"),
         ("algo.gae_lambda=2", "algo.gae_lambda"),
     ],
