@@ -9,9 +9,10 @@ critic into functional parameters stacked over the Q nets and give the target cr
 copy of every critic parameter. A mask registered inside the critic would then be untied from the
 actor's (or duplicated per Q net) and the target critics would see a stale, soft-updated mask.
 So the parameters live in :class:`InputMask`, owned by the agent, and each network is prepended a
-:class:`MaskedInput` *view* that reads the live parameters without registering them. As a result
-both Q nets and their targets always apply the current online mask, and which loss trains the
-mask is decided only by which optimizer owns it (``MaskRouting``).
+:class:`MaskModule` holding a :class:`MaskedInput` *view* that reads the live parameters without
+registering them. As a result both Q nets and their targets always apply the current online mask.
+Which loss trains a mask is set by ``MaskRouting``: the views of the other network are detached,
+and each algorithm restricts every loss's backward to the parameters and masks it trains.
 """
 
 from __future__ import annotations
