@@ -8,11 +8,13 @@ from __future__ import annotations
 
 from omegaconf import DictConfig
 
+from absmask_rl.algos.precision import PRECISIONS
 from absmask_rl.loggers import BACKENDS, WANDB_MODES
 from absmask_rl.modules.mask import MODES
 from absmask_rl.modules.networks import ACTIVATIONS
 
 ALGOS = ("sac", "td3", "ppo")
+BATCHED_ALGOS = ("sac", "td3")
 EVAL_SOURCES = ("eval_env", "training_episodes")
 FAMILIES = ("off_policy", "on_policy")
 
@@ -58,6 +60,14 @@ def validate(cfg: DictConfig) -> None:
     """Raise :class:`ConfigError` on the first invalid value."""
     _require(cfg.algo.name in ALGOS, "algo.name", cfg.algo.name, f"must be one of {ALGOS}")
     _require(isinstance(cfg.seed, int) and cfg.seed >= 0, "seed", cfg.seed, "must be an integer >= 0")
+    _positive_int(cfg, "batch_seeds")
+    _require(
+        cfg.batch_seeds == 1 or cfg.algo.name in BATCHED_ALGOS,
+        "batch_seeds",
+        cfg.batch_seeds,
+        f"must be 1 with algo={cfg.algo.name} (seed batches are implemented for {BATCHED_ALGOS})",
+    )
+    _require(cfg.precision in PRECISIONS, "precision", cfg.precision, f"must be one of {PRECISIONS}")
     device = str(cfg.device)
     _require(
         device == "cpu" or device.startswith("cuda"), "device", device, "must be 'cpu', 'cuda' or 'cuda:N'"

@@ -1,20 +1,27 @@
 """Deterministic evaluation on a separate env with its own distractors (§5.1, "Evaluation Protocol").
 
-The evaluation env is a batch of ``episodes`` DMC envs sharing one set of distractor parameters,
-drawn independently of training; with ``resample_distractors`` a fresh set is drawn before every
-evaluation after the first, as in the paper's released code. All episodes run in lockstep, so the
-policy is called once per step for the whole batch. ``before_each`` runs before every evaluation
-(PPO loads the training env's observation-normalisation statistics into the evaluation env).
+The evaluation env runs ``episodes`` episodes of every seed of the batch in lockstep (``K x
+episodes`` sub-envs, seed-major), so the policy is called once per step for all of them. Each
+seed's episodes share that seed's evaluation distractor parameters, drawn independently of
+training from its own ``eval_distractors`` stream; with ``resample_distractors`` each seed draws a
+fresh set before every evaluation after the first, as in the paper's released code.
+``before_each`` runs before every evaluation (PPO loads the training env's observation-normalisation
+statistics into the evaluation env).
+
+The loop is a plain ``step`` / ``step_mdp`` loop rather than ``env.rollout``: it keeps only the
+running returns, not every step of every episode (a 50-episode evaluation of 8 seeds would
+otherwise hold 400,000 transitions).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import torch
 from tensordict.nn import TensorDictModuleBase
 from torch import Tensor
 from torchrl.envs import ExplorationType, TransformedEnv, set_exploration_type
+from torchrl.envs.utils import step_mdp
 
 from absmask_rl.envs.dmc import distractor_transform
 
@@ -23,38 +30,57 @@ class Evaluator:
     def __init__(
         self,
         env: TransformedEnv,
-        distractor_generator: torch.Generator,
+        distractor_generators: Sequence[torch.Generator],
         resample_distractors: bool,
         max_steps: int,
+        device: torch.device | str = "cpu",
         before_each: Callable[[], None] | None = None,
     ) -> None:
         self.env = env
-        self.distractor_generator = distractor_generator
+        self.distractor_generators = list(distractor_generators)
         self.resample_distractors = resample_distractors
         self.max_steps = max_steps
+        self.device = torch.device(device)
         self.before_each = before_each
         self.count = 0
 
     @property
+    def n_seeds(self) -> int:
+        return len(self.distractor_generators)
+
+    @property
     def episodes(self) -> int:
-        return max(1, self.env.batch_size.numel())
+        """Episodes per seed."""
+        return self.env.batch_size.numel() // self.n_seeds
 
     @torch.no_grad()
     def __call__(self, policy: TensorDictModuleBase) -> Tensor:
-        """Return of each of ``episodes`` deterministic episodes (one float per episode)."""
+        """Returns ``[K, episodes]`` of deterministic episodes: each seed's first episode per
+        sub-env (the task's own return, before any reward transform; an episode cut by
+        ``max_steps`` counts up to its last step)."""
         if self.resample_distractors and self.count > 0:
-            distractor_transform(self.env).resample(self.distractor_generator)
+            distractor_transform(self.env).resample(self.distractor_generators)
         self.count += 1
         if self.before_each is not None:
             self.before_each()
+        n = self.env.batch_size.numel()
+        returns = torch.zeros(n)
+        finished = torch.zeros(n, dtype=torch.bool)
+        in_keys = policy.in_keys
         with set_exploration_type(ExplorationType.DETERMINISTIC):
-            rollout = self.env.rollout(
-                self.max_steps, policy, break_when_all_done=True, auto_cast_to_device=True
-            )
-        done = rollout["next", "done"].squeeze(-1)
-        # Each env's first episode return (the task's own reward, before any reward transform);
-        # an episode cut by ``max_steps`` counts up to its last step.
-        last = torch.full_like(done[..., :1], done.shape[-1] - 1, dtype=torch.long)
-        first_done = torch.where(done.any(-1, keepdim=True), done.long().argmax(-1, keepdim=True), last)
-        returns = rollout["next", "episode_reward"].squeeze(-1).gather(-1, first_done)
-        return returns.reshape(-1)
+            td = self.env.reset()
+            for _ in range(self.max_steps):
+                action = policy(td.select(*in_keys).to(self.device)).get("action")
+                td.set("action", action.to(td.device))
+                td = self.env.step(td)
+                nxt = td.get("next")
+                done = nxt.get("done").reshape(n)
+                newly = done & ~finished
+                returns = torch.where(newly, nxt.get("episode_reward").reshape(n), returns)
+                finished |= done
+                if bool(finished.all()):
+                    break
+                td = step_mdp(td)
+            unfinished = ~finished
+            returns = torch.where(unfinished, nxt.get("episode_reward").reshape(n), returns)
+        return returns.view(self.n_seeds, -1)

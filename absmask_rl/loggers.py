@@ -16,18 +16,25 @@ BACKENDS = ("wandb", "csv", "none")
 WANDB_MODES = ("offline", "online")
 
 
-def make_logger(cfg: DictConfig, run_dir: Path, exp_name: str) -> Logger | None:
+def make_logger(cfg: DictConfig, run_dir: Path, exp_name: str, batch: int = 1) -> Logger | None:
+    """One seed's logger, writing into its run directory. In a seed batch (``batch > 1``) every
+    seed is its own wandb run, all runs of a job in one wandb group (``logger.group``, or the
+    job's name without the seed)."""
     logger = cfg.logger
     if logger.backend == "none":
         return None
     if logger.backend == "csv":
         return CSVLogger("logs", log_dir=str(run_dir))
+    batched = {}
+    if batch > 1:
+        job = f"{cfg.algo.name}-{cfg.task.name}-{cfg.mask.mode}"
+        batched = {"reinit": "create_new", "group": logger.group or job}
     return WandbLogger(
         exp_name,
         offline=logger.mode == "offline",
         save_dir=str(run_dir),
         project=logger.project,
-        group=logger.group,
+        **({"group": logger.group} | batched),
         config=OmegaConf.to_container(cfg, resolve=True),
         log_env_packages=False,
     )

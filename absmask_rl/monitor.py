@@ -1,5 +1,8 @@
 """What happens around the updates, shared by every training loop: progress bar, logging,
-evaluation schedule and the per-evaluation records.
+evaluation schedule and the per-evaluation records, for every seed of a seed batch.
+
+Each seed has its own records (run directory) and logger; one progress bar shows the batch.
+Frames are counted per seed (every seed collects the same number, in lockstep).
 
 Host syncs happen only here: one per collected batch (is the last update's loss finite? a NaN
 must stop the run before a NaN policy acts in the env), one per ``log_interval`` frames (loss
@@ -31,18 +34,20 @@ class TrainingMonitor:
         masks: MaskRouting,
         labels: Sequence[str],
         evaluator: Evaluator | None,
-        records: RunRecords,
-        logger: Logger | None,
-        checkpoint: Callable[[], dict] | None = None,
+        records: Sequence[RunRecords],
+        loggers: Sequence[Logger | None],
+        checkpoint: Callable[[int], dict] | None = None,
     ) -> None:
-        """``checkpoint`` returns the agent's state; it is saved after every evaluation."""
+        """``records`` and ``loggers``: one per seed; ``checkpoint(k)`` returns seed ``k``'s agent
+        state, saved after every evaluation; ``policy`` is the one evaluated."""
         self.policy = policy
         self.checkpoint = checkpoint
         self.masks = masks
         self.labels = list(labels)
         self.evaluator = evaluator
-        self.records = records
-        self.logger = logger
+        self.records = list(records)
+        self.loggers = list(loggers)
+        self.n_seeds = len(self.records)
         self.log_interval = cfg.log_interval
         self.eval_interval = cfg.eval.interval
         self.next_log = self.log_interval
@@ -50,35 +55,42 @@ class TrainingMonitor:
         self.last_eval_frame = -1
         self.last_eval_return = float("nan")
         self._updates: list[TensorDictBase] = []
-        self._episode_returns: list[torch.Tensor] = []  # since the last log
-        self._unevaluated_returns: list[torch.Tensor] = []  # since the last evaluation row
+        self._episode_returns: list[list[torch.Tensor]] = [[] for _ in range(self.n_seeds)]
+        self._unevaluated_returns: list[list[torch.Tensor]] = [[] for _ in range(self.n_seeds)]
         self._clock = (time.perf_counter(), 0)
         self._fps = float("nan")
-        self.bar = tqdm(total=cfg.total_frames, unit="frame", dynamic_ncols=True, mininterval=1.0)
+        desc = f"{self.n_seeds} seeds" if self.n_seeds > 1 else None
+        self.bar = tqdm(total=cfg.total_frames, desc=desc, unit="frame", dynamic_ncols=True, mininterval=1.0)
+
+    @property
+    def frames(self) -> int:
+        """Frames collected so far by each seed."""
+        return self.bar.n
 
     def add_update(self, metrics: TensorDictBase) -> None:
+        """``metrics``: one update's ``[K]`` scalars (one per seed)."""
         self._updates.append(metrics)
 
     def after_batch(self, data: TensorDictBase, frames: int) -> None:
-        """``data``: the flat batch just collected (on CPU); ``frames``: collected so far."""
+        """``data``: the batch just collected (on CPU), ``[K, T]``: seeds, then time;
+        ``frames``: collected so far by each seed."""
         if self._updates:
-            last = self._updates[-1]
-            losses = torch.stack([v.float() for k, v in last.items() if k.startswith("loss")])
-            if not bool(torch.isfinite(losses).all()):
-                bad = {k: v.item() for k, v in last.items() if k.startswith("loss")}
-                raise FloatingPointError(f"non-finite training loss at frame {frames}: {bad}")
-        done = data["next", "done"].squeeze(-1)
+            self._check_finite(self._updates[-1], frames)
+        done = data["next", "done"].reshape(self.n_seeds, -1)
         episode_ended = bool(done.any())
         if episode_ended:
-            returns = data["next", "episode_reward"][done].reshape(-1)
-            self._episode_returns.append(returns)
-            self._unevaluated_returns.append(returns)
-        self.bar.update(data.numel())
+            returns = data["next", "episode_reward"].reshape(self.n_seeds, -1)
+            for k in range(self.n_seeds):
+                if done[k].any():
+                    self._episode_returns[k].append(returns[k][done[k]])
+                    self._unevaluated_returns[k].append(returns[k][done[k]])
+        self.bar.update(frames - self.bar.n)
         if frames >= self.next_log:
             self.log(frames)
             while self.next_log <= frames:
                 self.next_log += self.log_interval
         if self.next_eval is None:
+            # DMC episodes have a fixed length, so the seeds of a batch end theirs together.
             if episode_ended:
                 self.evaluate(frames)
         elif frames >= self.next_eval:
@@ -86,44 +98,65 @@ class TrainingMonitor:
             while self.next_eval <= frames:
                 self.next_eval += self.eval_interval
 
+    def _check_finite(self, metrics: TensorDictBase, frames: int) -> None:
+        losses = torch.stack([v.float() for k, v in metrics.items() if k.startswith("loss")])
+        finite = torch.isfinite(losses).all(0)
+        if not bool(finite.all()):
+            bad_seeds = [self.records[k].seed for k in range(self.n_seeds) if not finite[k]]
+            bad = {k: v.tolist() for k, v in metrics.items() if k.startswith("loss")}
+            raise FloatingPointError(f"non-finite training loss at frame {frames} (seed {bad_seeds}): {bad}")
+
     def evaluate(self, frames: int) -> None:
-        """One row of ``evaluations.csv``: deterministic episodes on the evaluation env or, without
-        an evaluator (``eval.source=training_episodes``), the training episodes completed since
-        the previous row (no row if none completed)."""
+        """One row of each seed's ``evaluations.csv``: deterministic episodes on the evaluation env
+        or, without an evaluator (``eval.source=training_episodes``), the training episodes
+        completed since the previous row (no row for a seed if none completed)."""
         if self.evaluator is not None:
-            returns = self.evaluator(self.policy)
-        elif self._unevaluated_returns:
-            returns = torch.cat(self._unevaluated_returns)
-            self._unevaluated_returns.clear()
+            returns: list[torch.Tensor | None] = list(self.evaluator(self.policy))
         else:
-            return
-        row = self.records.add_evaluation(frames, returns, self.masks.alphas())
-        if self.checkpoint is not None:
-            self.records.save_checkpoint({**self.checkpoint(), "frame": frames})
-        self.last_eval_frame = frames
-        self.last_eval_return = row["return_mean"]
-        self._log({"eval/return_mean": row["return_mean"], "eval/return_std": row["return_std"]}, frames)
-        self.bar.set_postfix(self._postfix(), refresh=False)
+            returns = [torch.cat(r) if r else None for r in self._unevaluated_returns]
+            for r in self._unevaluated_returns:
+                r.clear()
+        alphas = self.masks.alphas()
+        means = []
+        for k, seed_returns in enumerate(returns):
+            if seed_returns is None:
+                continue
+            row = self.records[k].add_evaluation(frames, seed_returns, {n: a[k] for n, a in alphas.items()})
+            if self.checkpoint is not None:
+                self.records[k].save_checkpoint({**self.checkpoint(k), "frame": frames})
+            self._log(
+                k, {"eval/return_mean": row["return_mean"], "eval/return_std": row["return_std"]}, frames
+            )
+            means.append(row["return_mean"])
+        if means:
+            self.last_eval_frame = frames
+            self.last_eval_return = sum(means) / len(means)
+            self.bar.set_postfix(self._postfix(), refresh=False)
 
     def log(self, frames: int) -> None:
-        scalars: dict[str, float] = {}
+        per_seed: list[dict[str, float]] = [{} for _ in range(self.n_seeds)]
         if self._updates:
-            means = torch.stack(self._updates).apply(lambda x: x.float().mean(), batch_size=[])
-            scalars.update({f"train/{k}": v.item() for k, v in means.items()})
+            means = torch.stack(self._updates).apply(lambda x: x.float().mean(0), batch_size=[])
+            values = {k: v.tolist() for k, v in means.items()}
+            for k in range(self.n_seeds):
+                per_seed[k].update({f"train/{name}": v[k] for name, v in values.items()})
             self._updates.clear()
-        if self._episode_returns:
-            returns = torch.cat(self._episode_returns)
-            scalars["train/episode_return"] = returns.mean().item()
-            self._episode_returns.clear()
+        for k, returns in enumerate(self._episode_returns):
+            if returns:
+                per_seed[k]["train/episode_return"] = torch.cat(returns).mean().item()
+                returns.clear()
         now, then = time.perf_counter(), self._clock
-        scalars["train/frames_per_s"] = (frames - then[1]) / max(now - then[0], 1e-9)
+        fps = (frames - then[1]) / max(now - then[0], 1e-9)
         self._clock = (now, frames)
-        for name, alpha in self.masks.alphas().items():
-            for group, value in alpha_group_means(alpha, self.labels).items():
-                if value is not None:
-                    scalars[f"mask/{name}/{group}"] = value
-        self._log(scalars, frames)
-        self._fps = scalars["train/frames_per_s"]
+        alphas = self.masks.alphas()
+        for k in range(self.n_seeds):
+            per_seed[k]["train/frames_per_s"] = fps
+            for name, alpha in alphas.items():
+                for group, value in alpha_group_means(alpha[k], self.labels).items():
+                    if value is not None:
+                        per_seed[k][f"mask/{name}/{group}"] = value
+            self._log(k, per_seed[k], frames)
+        self._fps = fps
         self.bar.set_postfix(self._postfix(), refresh=False)
 
     def finish(self, frames: int) -> None:
@@ -132,9 +165,13 @@ class TrainingMonitor:
         self.bar.close()
 
     def _postfix(self) -> dict[str, str]:
-        return {"fps": f"{self._fps:.0f}", "eval": f"{self.last_eval_return:.1f}"}
+        postfix = {"fps": f"{self._fps:.0f}", "eval": f"{self.last_eval_return:.1f}"}
+        if self.n_seeds > 1:  # frames of all seeds together, and the seeds' mean evaluation return
+            postfix = {"fps": f"{self._fps:.0f}x{self.n_seeds}", "eval(mean)": postfix["eval"]}
+        return postfix
 
-    def _log(self, scalars: dict[str, float], frames: int) -> None:
-        if self.logger is not None:
+    def _log(self, k: int, scalars: dict[str, float], frames: int) -> None:
+        logger = self.loggers[k]
+        if logger is not None:
             for name, value in scalars.items():
-                self.logger.log_scalar(name, value, step=frames)
+                logger.log_scalar(name, value, step=frames)

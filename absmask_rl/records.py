@@ -53,8 +53,11 @@ def alpha_group_means(alpha: Tensor, labels: Sequence[str]) -> dict[str, float |
 class RunRecords:
     """Writes ``evaluations.csv``, ``summary.json`` and ``checkpoint.pt`` into ``run_dir``."""
 
-    def __init__(self, run_dir: Path, labels: Sequence[str], mask_names: Sequence[str]) -> None:
+    def __init__(
+        self, run_dir: Path, labels: Sequence[str], mask_names: Sequence[str], seed: int = 0
+    ) -> None:
         self.run_dir = Path(run_dir)
+        self.seed = seed
         self.labels = list(labels)
         self.mask_names = list(mask_names)
         self.start = time.perf_counter()

@@ -2,6 +2,13 @@
 
 Children come from ``numpy.random.SeedSequence(seed).spawn``, so streams are independent of each
 other and of how many draws another stream makes (adding an evaluation never changes training).
+New streams are only ever appended: child ``i`` of a ``SeedSequence`` does not depend on how many
+children are spawned, so an added stream leaves every existing one unchanged.
+
+In a seed batch (``batch_seeds=K``) every seed draws from its own children: weights (``init``),
+replay sampling (``replay``), action noise (``exploration``), envs and distractors. Only what
+TorchRL's losses draw internally from the global generator (TD3's target-policy smoothing noise)
+comes from the global stream, seeded by the batch's first seed.
 """
 
 from __future__ import annotations
@@ -20,6 +27,9 @@ STREAMS = (
     "eval_distractors",
     "train_noise",
     "eval_noise",
+    "init",
+    "replay",
+    "exploration",
 )
 
 
@@ -32,10 +42,13 @@ class Seeds:
     eval_distractors: int
     train_noise: int
     eval_noise: int
+    init: int
+    replay: int
+    exploration: int
 
-    def generator(self, stream: str) -> torch.Generator:
-        """A CPU ``torch.Generator`` seeded for ``stream``."""
-        return torch.Generator().manual_seed(getattr(self, stream))
+    def generator(self, stream: str, device: torch.device | str = "cpu") -> torch.Generator:
+        """A ``torch.Generator`` on ``device`` seeded for ``stream``."""
+        return torch.Generator(device=device).manual_seed(getattr(self, stream))
 
 
 def derive_seeds(seed: int) -> Seeds:

@@ -56,7 +56,8 @@ def test_run_writes_config_logs_checkpoint_table_and_summary(tmp_path, algo):
 
     state = torch.load(out / "checkpoint.pt", weights_only=False)
     assert {"loss", "masks", "optimizers"} <= set(state)
-    assert state["masks"]["critic"]["phi"].shape == (6 + 40,)
+    assert state["masks"]["critic"]["phi"].shape == (1, 6 + 40)  # the seed dimension, size 1
+    assert state["distractors"]["train"]["weight"].shape == (20, 2)
 
     rows = read_evaluations(out)
     frames = [1200, 2100] if algo == "ppo" else [300, 600]
@@ -167,7 +168,7 @@ def test_paper_protocol_evaluates_after_every_training_episode(tmp_path):
     tiny = [o for o in TINY if not o.startswith("eval.")]
     overrides = [*tiny, "task=reacher-hard", "eval=paper", "eval.episodes=2", "eval.max_steps=20"]
     overrides += ["total_frames=1100", "algo.learning_starts=1000"]
-    summary = run_experiment(build_experiment(compose_config(overrides), tmp_path))
+    (summary,) = run_experiment(build_experiment(compose_config(overrides), tmp_path))
     rows = read_evaluations(tmp_path)
     assert [int(r["frame"]) for r in rows] == [1000, 1100]
     assert summary["evaluations"] == 2 and all(int(r["episodes"]) == 2 for r in rows)

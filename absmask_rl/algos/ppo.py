@@ -55,7 +55,8 @@ class PPOAgent:
             clip_grad_norm_(self.params, self.max_grad_norm)
         self.optimizer.step()
         self.scheduler.step()
-        return losses.select(*LOSS_KEYS, "entropy", "clip_fraction", strict=False).detach()
+        # [1]: the metrics of a batch of one seed, as the off-policy agents return them.
+        return losses.select(*LOSS_KEYS, "entropy", "clip_fraction", strict=False).detach().unsqueeze(0)
 
     def state_dict(self) -> dict:
         return {
@@ -64,6 +65,12 @@ class PPOAgent:
             "optimizers": {"adam": self.optimizer.state_dict()},
             "scheduler": self.scheduler.state_dict(),
         }
+
+    def seed_state_dict(self, k: int) -> dict:
+        """The state of seed ``k`` (``k = 0``: a PPO job trains one seed)."""
+        if k != 0:
+            raise IndexError(f"a PPO job trains one seed, there is no seed index {k}")
+        return self.state_dict()
 
 
 def orthogonal_mlp(

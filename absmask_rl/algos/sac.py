@@ -1,59 +1,132 @@
-"""Soft Actor-Critic with the input mask, through TorchRL's ``SACLoss`` (Appendix C.1).
+"""Soft Actor-Critic with the input mask, through TorchRL's ``SACLoss`` (Appendix C.1), for a
+batch of K independent seeds at once.
 
 ``make_sac`` builds networks, loss, target updater and optimizers from ``cfg.algo``;
-``SACAgent.update`` is one gradient step of each loss on one replay batch. Each loss's backward is
-restricted to the parameters it trains (``backward(inputs=...)``), which is how the mask's gradient
-routing of §4 is enforced: in ``mask=critic`` the actor loss, whose ``Q(alpha * s, pi(s))`` term
-would otherwise reach the mask, leaves it untouched.
+``SACAgent.update`` is one gradient step of each loss on one replay batch of every seed. Each
+loss's backward is restricted to the parameters it trains (``backward(inputs=...)``), which is how
+the mask's gradient routing of §4 is enforced: in ``mask=critic`` the actor loss, whose
+``Q(alpha * s, pi(s))`` term would otherwise reach the mask, leaves it untouched.
+
+Seed batching, and why this design: the networks are seed-batched (:mod:`seed_batched`, every
+layer one ``baddbmm`` over the seeds) and the replay batch is ``[K, batch_size]``, so TorchRL's
+``SACLoss`` runs unchanged with ``reduction="none"`` and returns per-sample losses ``[K, B]``.
+Each seed's loss is its own mean over ``B``; their sum is backpropagated once, which gives every
+seed exactly the gradient of its own loss because no parameter is shared. ``torch.vmap`` over
+per-seed copies of the loss was the alternative: it cannot give each seed its own sampling noise
+inside ``TanhNormal.rsample`` (``randomness="different"`` fails there, ``"same"`` shares noise).
+What a batch needs on top of TorchRL's loss: one entropy coefficient per seed
+(:class:`SeedBatchedSACLoss`), gradient clipping per seed, and per-seed sampling noise (the
+actor's :class:`SeedTanhNormal`). ``batch_seeds=1`` is the same code with K = 1.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 
+import torch
 from omegaconf import DictConfig
-from tensordict import TensorDictBase
-from torch import Tensor
-from torch.nn.utils import clip_grad_norm_
+from tensordict import TensorDict, TensorDictBase
+from torch import Tensor, nn
 from torch.optim import Adam
 from torchrl.envs import EnvBase
 from torchrl.modules import ProbabilisticActor
 from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
 
-from absmask_rl.algos.optimizers import adam_with_masks, trainable
+from absmask_rl.algos import seed_state
+from absmask_rl.algos.optimizers import adam_with_masks, clip_grad_norm_per_seed, trainable
+from absmask_rl.algos.precision import Precision
 from absmask_rl.modules.mask import MaskRouting
 from absmask_rl.modules.networks import make_gaussian_actor, make_q_networks
+from absmask_rl.modules.seed_noise import SeedNoise, WarmupPolicy
+
+
+class SeedBatchedSACLoss(SACLoss):
+    """TorchRL's ``SACLoss`` with one entropy coefficient per seed: ``log_alpha`` is ``[K, 1]``.
+
+    ``SACLoss`` scales log-probabilities of shape ``[K, B]`` by alpha in the actor loss and of
+    shape ``[K, B, 1]`` in the soft target; a ``[K, 1]`` alpha broadcasts correctly in the first,
+    so the target computation reads it as ``[K, 1, 1]``. The loss itself is TorchRL's, unchanged.
+    (No ``min_alpha``/``max_alpha`` clamping: the paper does not use it.)
+    """
+
+    _alpha_view: tuple[int, ...] = (-1, 1)
+
+    def _compute_target_v2(self, tensordict: TensorDictBase) -> Tensor:
+        self._alpha_view = (-1, 1, 1)
+        try:
+            return super()._compute_target_v2(tensordict)
+        finally:
+            self._alpha_view = (-1, 1)
+
+    @property
+    def _alpha(self) -> Tensor:
+        with torch.no_grad():
+            return self.log_alpha.exp().view(self._alpha_view)
 
 
 @dataclass
 class SACAgent:
-    """Everything one SAC update touches; ``policy`` is the (masked) actor used to act."""
+    """Everything one SAC update touches, for K seeds. ``policy`` acts in the training env
+    (uniform warm-up, then the actor's samples); ``actor`` is the policy that is evaluated."""
 
-    policy: ProbabilisticActor
-    loss: SACLoss
+    policy: WarmupPolicy
+    actor: ProbabilisticActor
+    loss: SeedBatchedSACLoss
     target_updater: SoftUpdate
     optimizers: dict[str, Adam]
     trained: dict[str, list[Tensor]]
+    seed_dims: dict[str, list[int]]
     masks: MaskRouting
     max_grad_norm: float | None
+    noise: SeedNoise
+    precision: Precision = field(default_factory=Precision)
 
-    LOSS_KEYS = {"critic": "loss_qvalue", "actor": "loss_actor", "alpha": "loss_alpha"}
     CLIPPED = ("critic", "actor")
 
+    @property
+    def n_seeds(self) -> int:
+        return self.loss.log_alpha.shape[0]
+
+    def losses(self, batch: TensorDictBase) -> dict[str, Tensor]:
+        """Per-seed losses ``[K]`` of ``batch`` (``[K, B]``) and the per-seed entropy."""
+        with self.precision.autocast():
+            loss_qvalue, _ = self.loss.qvalue_v2_loss(batch)
+            loss_actor, metadata = self.loss.actor_loss(batch)
+            loss_alpha = self.loss.alpha_loss(metadata["log_prob"])
+        return {
+            "critic": loss_qvalue.float().mean(-1),
+            "actor": loss_actor.float().mean(-1),
+            "alpha": loss_alpha.float().mean(-1),
+            "entropy": -metadata["log_prob"].float().mean(-1),
+        }
+
     def update(self, batch: TensorDictBase) -> TensorDictBase:
-        """One step of critic, actor and entropy coefficient on ``batch``; returns detached metrics."""
-        losses = self.loss(batch)
+        """One step of critic, actor and entropy coefficient per seed; returns detached ``[K]``
+        metrics."""
+        losses = self.losses(batch)
         for optimizer in self.optimizers.values():
             optimizer.zero_grad(set_to_none=True)
         # All backwards before any step: the actor loss reads (detached views of) the critic params.
-        for name, key in self.LOSS_KEYS.items():
-            losses[key].backward(inputs=self.trained[name])
+        for name in self.optimizers:
+            losses[name].sum().backward(inputs=self.trained[name])
         for name, optimizer in self.optimizers.items():
             if self.max_grad_norm is not None and name in self.CLIPPED:
-                clip_grad_norm_([p for g in optimizer.param_groups for p in g["params"]], self.max_grad_norm)
+                clip_grad_norm_per_seed(self.trained_by(name), self.seed_dims[name], self.max_grad_norm)
             optimizer.step()
         self.target_updater.step()
-        return losses.detach()
+        return TensorDict(
+            loss_qvalue=losses["critic"].detach(),
+            loss_actor=losses["actor"].detach(),
+            loss_alpha=losses["alpha"].detach(),
+            alpha=self.loss.log_alpha.detach().exp().view(-1),
+            entropy=losses["entropy"].detach(),
+            batch_size=[self.n_seeds],
+        )
+
+    def trained_by(self, name: str) -> list[Tensor]:
+        """The parameters ``optimizers[name]`` steps, in ``seed_dims[name]`` order."""
+        return [p for g in self.optimizers[name].param_groups for p in g["params"]]
 
     def state_dict(self) -> dict:
         return {
@@ -62,32 +135,64 @@ class SACAgent:
             "optimizers": {k: v.state_dict() for k, v in self.optimizers.items()},
         }
 
+    def seed_state_dict(self, k: int) -> dict:
+        """Seed ``k``'s part of :meth:`state_dict`, as the same agent run alone would hold it."""
+        return {
+            "loss": seed_state.loss_state(self.loss.state_dict(), k),
+            "masks": self.masks.seed_state_dict(k),
+            "optimizers": {
+                name: seed_state.optimizer_state(opt, self.seed_dims[name], k)
+                for name, opt in self.optimizers.items()
+            },
+        }
 
-def make_sac(algo: DictConfig, masks: MaskRouting, env: EnvBase, device: str) -> SACAgent:
-    """SAC of Appendix C.1 for ``env``'s observation and action specs."""
+
+def make_sac(
+    algo: DictConfig,
+    masks: MaskRouting,
+    env: EnvBase,
+    device: str,
+    init_generators: list[torch.Generator],
+    noise: SeedNoise,
+    precision: Precision | None = None,
+) -> SACAgent:
+    """SAC of Appendix C.1 for ``env``'s observation and action specs, one agent per generator of
+    ``init_generators`` (seed ``k``'s weights come from ``init_generators[k]``)."""
+    n_seeds = len(init_generators)
     obs_dim = env.observation_spec["observation"].shape[-1]
-    action_spec = env.action_spec_unbatched.to(device)
-    policy = make_gaussian_actor(
+    action_spec = env.full_action_spec_unbatched["action"].to(device)
+    actor = make_gaussian_actor(
         obs_dim,
         action_spec,
         algo.hidden_sizes,
         algo.activation,
         masks.actor_in_key,
         masks.actor_module(),
+        init_generators,
+        noise,
         device=device,
     )
     q_nets = make_q_networks(
-        obs_dim, action_spec.shape[-1], algo, masks.critic_in_key, masks.critic_module(), device
+        obs_dim,
+        action_spec.shape[-1],
+        algo,
+        masks.critic_in_key,
+        masks.critic_module(),
+        init_generators,
+        device,
     )
-    loss = SACLoss(
-        policy,
+    loss = SeedBatchedSACLoss(
+        actor,
         q_nets,
         num_qvalue_nets=algo.num_q_nets,
         loss_function="l2",
         alpha_init=algo.alpha_init,
         target_entropy=algo.target_entropy,
         action_spec=action_spec,
+        reduction="none",
+        scalar_output_mode="exclude",
     )
+    loss.log_alpha = nn.Parameter(torch.full((n_seeds, 1), math.log(algo.alpha_init), device=device))
     loss.make_value_estimator(ValueEstimators.TD0, gamma=algo.gamma)
     target_updater = SoftUpdate(loss, tau=algo.tau)
 
@@ -102,9 +207,28 @@ def make_sac(algo: DictConfig, masks: MaskRouting, env: EnvBase, device: str) ->
         "actor": adam_with_masks(actor_params, algo.actor_lr, actor_masks, masks.lr),
         "alpha": Adam([loss.log_alpha], lr=algo.alpha_lr, foreach=True),
     }
+    seed_dims = {
+        "critic": [1] * len(critic_params) + [0] * len(critic_masks),
+        "actor": [0] * len(actor_params) + [0] * len(actor_masks),
+        "alpha": [0],
+    }
     trained = {
         "critic": critic_params + masks.trained_parameters("critic"),
         "actor": actor_params + masks.trained_parameters("actor"),
         "alpha": [loss.log_alpha],
     }
-    return SACAgent(policy, loss, target_updater, optimizers, trained, masks, algo.max_grad_norm)
+    low, high = action_spec.space.low, action_spec.space.high
+    policy = WarmupPolicy(actor, low, high, noise)
+    return SACAgent(
+        policy,
+        actor,
+        loss,
+        target_updater,
+        optimizers,
+        trained,
+        seed_dims,
+        masks,
+        algo.max_grad_norm,
+        noise,
+        precision or Precision(),
+    )

@@ -1,64 +1,88 @@
-"""TD3 with the input mask, through TorchRL's ``TD3Loss`` (Appendix C.3).
+"""TD3 with the input mask, through TorchRL's ``TD3Loss`` (Appendix C.3), for a batch of K
+independent seeds at once.
 
 ``TD3Agent.update`` is Fujimoto et al.'s schedule: the critics every update; the actor *and* the
 target networks every ``policy_delay``-th update, the actor loss computed with the freshly updated
 critic. Each backward is restricted to the parameters its loss trains, so a mask trained by one
 loss never receives the other's gradient; with ``mask=shared`` the mask is in both optimizers and
 each loss steps it.
+
+Seed batching works as for SAC (see :mod:`absmask_rl.algos.sac`): seed-batched networks, a
+``[K, B]`` replay batch, ``TD3Loss(reduction="none")`` and one backward of the per-seed means.
+Exploration noise is drawn per seed (:class:`GaussianActionNoise`); the target-policy smoothing
+noise is drawn inside ``TD3Loss`` from the global generator, the one stream a batch does not draw
+per seed.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 
 import torch
 from omegaconf import DictConfig
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import Tensor
-from torch.nn.utils import clip_grad_norm_
 from torch.optim import Adam
 from torchrl.envs import EnvBase
-from torchrl.modules import MLP, AdditiveGaussianModule, TanhModule
+from torchrl.modules import TanhModule
 from torchrl.objectives import SoftUpdate, TD3Loss, ValueEstimators
 
-from absmask_rl.algos.optimizers import adam_with_masks, trainable
+from absmask_rl.algos import seed_state
+from absmask_rl.algos.optimizers import adam_with_masks, clip_grad_norm_per_seed, trainable
+from absmask_rl.algos.precision import Precision
 from absmask_rl.modules.mask import MaskRouting
 from absmask_rl.modules.networks import activation_class, make_q_networks, prepend
+from absmask_rl.modules.seed_batched import SeedBatchedMLP
+from absmask_rl.modules.seed_noise import GaussianActionNoise, SeedNoise, WarmupPolicy
 
 
 @dataclass
 class TD3Agent:
-    """``policy`` adds exploration noise; under ``ExplorationType.DETERMINISTIC`` it is the bare actor."""
+    """``policy`` acts in the training env (uniform warm-up, then the actor plus exploration
+    noise); ``actor`` is the deterministic policy that is evaluated."""
 
-    policy: TensorDictSequential
+    policy: WarmupPolicy
+    actor: TensorDictSequential
     loss: TD3Loss
     target_updater: SoftUpdate
     optimizers: dict[str, Adam]
     trained: dict[str, list[Tensor]]
+    seed_dims: dict[str, list[int]]
     masks: MaskRouting
     policy_delay: int
     max_grad_norm: float | None
+    noise: SeedNoise
+    precision: Precision = field(default_factory=Precision)
     updates: int = 0
     last_actor_loss: Tensor | None = None
 
-    def _step(self, name: str, loss: Tensor) -> None:
+    @property
+    def n_seeds(self) -> int:
+        return self.noise.n_seeds
+
+    def _step(self, name: str, loss: Tensor) -> Tensor:
+        """``loss`` is ``[K, B]``: each seed's mean, summed, one backward; returns the ``[K]`` means."""
+        per_seed = loss.float().mean(-1)
         optimizer = self.optimizers[name]
         optimizer.zero_grad(set_to_none=True)
-        loss.backward(inputs=self.trained[name])
+        per_seed.sum().backward(inputs=self.trained[name])
         if self.max_grad_norm is not None:
-            clip_grad_norm_([p for g in optimizer.param_groups for p in g["params"]], self.max_grad_norm)
+            params = [p for g in optimizer.param_groups for p in g["params"]]
+            clip_grad_norm_per_seed(params, self.seed_dims[name], self.max_grad_norm)
         optimizer.step()
+        return per_seed.detach()
 
     def update_critic(self, batch: TensorDictBase) -> Tensor:
-        loss, _ = self.loss.value_loss(batch)
-        self._step("critic", loss)
-        return loss.detach()
+        with self.precision.autocast():
+            loss, _ = self.loss.value_loss(batch)
+        return self._step("critic", loss)
 
     def update_actor(self, batch: TensorDictBase) -> Tensor:
-        loss, _ = self.loss.actor_loss(batch)
-        self._step("actor", loss)
-        return loss.detach()
+        with self.precision.autocast():
+            loss, _ = self.loss.actor_loss(batch)
+        return self._step("actor", loss)
 
     def update(self, batch: TensorDictBase) -> TensorDictBase:
         """One critic step; every ``policy_delay``-th call also an actor step and a target update."""
@@ -70,7 +94,9 @@ class TD3Agent:
         elif self.last_actor_loss is None:
             self.last_actor_loss = torch.zeros_like(loss_qvalue)  # on the loss's device
         # loss_actor: the most recent actor loss (the actor is not updated at every call).
-        return TensorDict(loss_qvalue=loss_qvalue, loss_actor=self.last_actor_loss)
+        return TensorDict(
+            loss_qvalue=loss_qvalue, loss_actor=self.last_actor_loss, batch_size=loss_qvalue.shape
+        )
 
     def state_dict(self) -> dict:
         return {
@@ -80,17 +106,36 @@ class TD3Agent:
             "updates": self.updates,
         }
 
+    def seed_state_dict(self, k: int) -> dict:
+        """Seed ``k``'s part of :meth:`state_dict`, as the same agent run alone would hold it."""
+        return {
+            "loss": seed_state.loss_state(self.loss.state_dict(), k),
+            "masks": self.masks.seed_state_dict(k),
+            "optimizers": {
+                name: seed_state.optimizer_state(opt, self.seed_dims[name], k)
+                for name, opt in self.optimizers.items()
+            },
+            "updates": self.updates,
+        }
+
 
 def make_deterministic_actor(
-    obs_dim: int, action_spec, algo: DictConfig, in_key: str, mask: TensorDictModuleBase | None, device: str
+    obs_dim: int,
+    action_spec,
+    algo: DictConfig,
+    in_key: str,
+    mask: TensorDictModuleBase | None,
+    generators: Sequence[torch.Generator],
+    device: str,
 ) -> TensorDictSequential:
     """``a = tanh(MLP(s))`` scaled to the action bounds."""
-    net = MLP(
-        in_features=obs_dim,
-        out_features=action_spec.shape[-1],
-        num_cells=list(algo.hidden_sizes),
-        activation_class=activation_class(algo.activation),
-        device=device,
+    net = SeedBatchedMLP(
+        obs_dim,
+        action_spec.shape[-1],
+        algo.hidden_sizes,
+        activation_class(algo.activation),
+        generators,
+        device,
     )
     return prepend(
         mask,
@@ -99,15 +144,30 @@ def make_deterministic_actor(
     )
 
 
-def make_td3(algo: DictConfig, masks: MaskRouting, env: EnvBase, device: str) -> TD3Agent:
-    """TD3 of Appendix C.3 for ``env``'s observation and action specs."""
+def make_td3(
+    algo: DictConfig,
+    masks: MaskRouting,
+    env: EnvBase,
+    device: str,
+    init_generators: list[torch.Generator],
+    noise: SeedNoise,
+    precision: Precision | None = None,
+) -> TD3Agent:
+    """TD3 of Appendix C.3 for ``env``'s observation and action specs, one agent per generator of
+    ``init_generators``."""
     obs_dim = env.observation_spec["observation"].shape[-1]
     action_spec = env.action_spec_unbatched.to(device)
     actor = make_deterministic_actor(
-        obs_dim, action_spec, algo, masks.actor_in_key, masks.actor_module(), device
+        obs_dim, action_spec, algo, masks.actor_in_key, masks.actor_module(), init_generators, device
     )
     q_nets = make_q_networks(
-        obs_dim, action_spec.shape[-1], algo, masks.critic_in_key, masks.critic_module(), device
+        obs_dim,
+        action_spec.shape[-1],
+        algo,
+        masks.critic_in_key,
+        masks.critic_module(),
+        init_generators,
+        device,
     )
     loss = TD3Loss(
         actor,
@@ -117,18 +177,13 @@ def make_td3(algo: DictConfig, masks: MaskRouting, env: EnvBase, device: str) ->
         policy_noise=algo.target_noise,
         noise_clip=algo.target_noise_clip,
         loss_function="l2",
+        reduction="none",
     )
     loss.make_value_estimator(ValueEstimators.TD0, gamma=algo.gamma)
     target_updater = SoftUpdate(loss, tau=algo.tau)
-    exploration = AdditiveGaussianModule(
-        action_spec,
-        sigma_init=algo.exploration_noise,
-        sigma_end=algo.exploration_noise,
-        annealing_num_steps=1,
-        safe=True,
-        device=device,
-    )
-    policy = TensorDictSequential(actor, exploration)
+    low, high = action_spec.space.low, action_spec.space.high
+    exploring = TensorDictSequential(actor, GaussianActionNoise(algo.exploration_noise, low, high, noise))
+    policy = WarmupPolicy(exploring, low, high, noise)
 
     actor_params = trainable(loss.actor_network_params)
     critic_params = trainable(loss.qvalue_network_params)
@@ -137,7 +192,22 @@ def make_td3(algo: DictConfig, masks: MaskRouting, env: EnvBase, device: str) ->
         "critic": adam_with_masks(critic_params, algo.critic_lr, critic_masks, masks.lr),
         "actor": adam_with_masks(actor_params, algo.actor_lr, actor_masks, masks.lr),
     }
+    seed_dims = {
+        "critic": [1] * len(critic_params) + [0] * len(critic_masks),
+        "actor": [0] * len(actor_params) + [0] * len(actor_masks),
+    }
     trained = {"critic": critic_params + critic_masks, "actor": actor_params + actor_masks}
     return TD3Agent(
-        policy, loss, target_updater, optimizers, trained, masks, algo.policy_delay, algo.max_grad_norm
+        policy,
+        actor,
+        loss,
+        target_updater,
+        optimizers,
+        trained,
+        seed_dims,
+        masks,
+        algo.policy_delay,
+        algo.max_grad_norm,
+        noise,
+        precision or Precision(),
     )

@@ -112,57 +112,88 @@ def label_group(label: str) -> str:
 class Distractors(Transform):
     """Append controllable and uncontrollable distractors to ``observation``.
 
-    All sub-envs of a batched env share one set of parameters; on a partial reset only the reset
-    sub-envs get new values. ``resample(generator)`` draws a new set (used by the
-    evaluation env, which re-draws at every evaluation as the released code does).
+    The env's sub-envs form ``G`` equal groups, seed-major, one per seed of a seed batch: group
+    ``g`` has its own parameters ``parameters[g]`` and draws its noise from its own generator
+    ``noise_generators[g]``, so a seed's distractors are those it would have alone. Sub-envs of
+    a group (the episodes of one seed's evaluation) share the group's parameters. On a partial
+    reset only the reset sub-envs get new values. ``resample(generators)`` draws a new set per
+    group (the evaluation env re-draws at every evaluation, as the released code does).
+    A single parameter set and generator is the one-group case.
     """
 
     def __init__(
         self,
-        parameters: DistractorParameters,
-        noise_generator: torch.Generator,
+        parameters: DistractorParameters | Sequence[DistractorParameters],
+        noise_generators: torch.Generator | Sequence[torch.Generator],
         ranges: DistractorRanges = DistractorRanges(),
         in_key: str = OBSERVATION_KEY,
     ) -> None:
         super().__init__(in_keys=[in_key], out_keys=[in_key])
         self.ranges = ranges
-        self.noise_generator = noise_generator
+        if isinstance(noise_generators, torch.Generator):
+            noise_generators = [noise_generators]
+        self.noise_generators = list(noise_generators)
         self.set_parameters(parameters)
 
-    def set_parameters(self, parameters: DistractorParameters) -> None:
-        self.parameters_ = parameters
-        # W a + b as one addmm with W transposed once here, not at every step.
-        self._weight_t = parameters.weight.t().contiguous()
-        self._bias = parameters.bias
-        self._unc_low = parameters.mean - parameters.delta
-        self._unc_width = 2 * parameters.delta
+    def set_parameters(self, parameters: DistractorParameters | Sequence[DistractorParameters]) -> None:
+        if isinstance(parameters, DistractorParameters):
+            parameters = [parameters]
+        if len(parameters) != len(self.noise_generators):
+            raise ValueError(
+                f"one noise generator per parameter set: {len(parameters)} sets, "
+                f"{len(self.noise_generators)} generators"
+            )
+        self.parameters_ = list(parameters)
+        # W a + b as one baddbmm over the groups, W transposed once here, not at every step.
+        self._weight_t = torch.stack([p.weight.t() for p in parameters])  # [G, |A|, n_con]
+        self._bias = torch.stack([p.bias for p in parameters]).unsqueeze(1)  # [G, 1, n_con]
+        self._unc_low = torch.stack([p.mean - p.delta for p in parameters]).unsqueeze(1)
+        self._unc_width = torch.stack([2 * p.delta for p in parameters]).unsqueeze(1)
 
-    def resample(self, generator: torch.Generator) -> None:
-        p = self.parameters_
+    def resample(self, generators: torch.Generator | Sequence[torch.Generator]) -> None:
+        if isinstance(generators, torch.Generator):
+            generators = [generators]
+        p = self.parameters_[0]
+        device = p.bias.device
         self.set_parameters(
-            sample_distractor_parameters(
-                p.n_controllable, p.n_uncontrollable, p.weight.shape[-1], generator, self.ranges
-            ).to(p.bias.device)
+            [
+                sample_distractor_parameters(
+                    p.n_controllable, p.n_uncontrollable, p.weight.shape[-1], g, self.ranges
+                ).to(device)
+                for g in generators
+            ]
         )
 
     @property
+    def n_groups(self) -> int:
+        return len(self.parameters_)
+
+    @property
     def n_distractors(self) -> int:
-        return self.parameters_.n_controllable + self.parameters_.n_uncontrollable
+        return self.parameters_[0].n_controllable + self.parameters_[0].n_uncontrollable
+
+    def _per_group(self, batch: torch.Size) -> int:
+        n = batch.numel()
+        if n % self.n_groups:
+            raise ValueError(f"{n} sub-envs cannot be split into {self.n_groups} equal seed groups")
+        return n // self.n_groups
+
+    def _uniform(self, batch: torch.Size, n: int, device: torch.device) -> Tensor:
+        """``U(0, 1)`` of shape ``[G, M, n]``, each group's from its own generator."""
+        m = self._per_group(batch)
+        return torch.stack([torch.rand((m, n), generator=g, device=device) for g in self.noise_generators])
 
     def _uncontrollable(self, batch: torch.Size) -> Tensor:
-        u = torch.rand(
-            (*batch, self._unc_low.numel()),
-            generator=self.noise_generator,
-            device=self._unc_low.device,
-        )
-        return torch.addcmul(self._unc_low, u, self._unc_width)
+        u = self._uniform(batch, self._unc_low.shape[-1], self._unc_low.device)
+        return torch.addcmul(self._unc_low, u, self._unc_width).reshape(*batch, -1)
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action").to(self._weight_t.dtype)
         x_rel = next_tensordict.get(self.in_keys[0])
-        x_con = torch.addmm(self._bias, action.reshape(-1, action.shape[-1]), self._weight_t)
-        x_con = x_con.reshape(*action.shape[:-1], -1).to(x_rel.dtype)
-        x = torch.cat([x_rel, x_con, self._uncontrollable(x_rel.shape[:-1])], -1)
+        batch = x_rel.shape[:-1]
+        grouped = action.reshape(self.n_groups, -1, action.shape[-1])
+        x_con = torch.baddbmm(self._bias, grouped, self._weight_t).reshape(*batch, -1).to(x_rel.dtype)
+        x = torch.cat([x_rel, x_con, self._uncontrollable(batch).to(x_rel.dtype)], -1)
         next_tensordict.set(self.out_keys[0], x)
         return next_tensordict
 
@@ -171,9 +202,9 @@ class Distractors(Transform):
         # of the sub-envs that were not reset (EnvBase.reset merges on ``_reset``).
         x_rel = tensordict_reset.get(self.in_keys[0])
         batch = x_rel.shape[:-1]
-        u = torch.rand((*batch, self._bias.numel()), generator=self.noise_generator, device=self._bias.device)
-        x_con = (self._bias - 1 + 2 * u).to(x_rel.dtype)
-        x = torch.cat([x_rel, x_con, self._uncontrollable(batch)], -1)
+        u = self._uniform(batch, self._bias.shape[-1], self._bias.device)
+        x_con = (self._bias - 1 + 2 * u).reshape(*batch, -1).to(x_rel.dtype)
+        x = torch.cat([x_rel, x_con, self._uncontrollable(batch).to(x_rel.dtype)], -1)
         tensordict_reset.set(self.out_keys[0], x)
         return tensordict_reset
 

@@ -1,37 +1,27 @@
-"""DeepMind Control Suite envs with the paper's distractors, built from TorchRL transforms.
+"""DeepMind Control Suite envs with the paper's distractors, for a batch of seeds.
 
-Transform order (``make_env``): scale velocities (the released code's per-task constant) ->
-float32 -> concatenate DMC's observation dict in spec order -> append distractors -> episode return.
+``make_env`` builds, on :class:`DMCBatch` (the lean batched DMC env: velocity scaling, float32 and
+the concatenated observation happen inside it), the transforms ``[relevant-input transforms] ->
+append distractors -> episode return [-> action clipping, reward transforms]``. Its sub-envs are
+seed-major: seed ``k`` of the batch owns ``envs_per_seed`` consecutive sub-envs, seeded from its
+own env seed, with its own distractor parameters and noise.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
-from torchrl.envs import (
-    CatTensors,
-    ClipTransform,
-    Compose,
-    DMControlEnv,
-    DoubleToFloat,
-    EnvBase,
-    ObservationNorm,
-    RewardSum,
-    SerialEnv,
-    Transform,
-    TransformedEnv,
-)
+from torchrl.envs import ClipTransform, Compose, RewardSum, Transform, TransformedEnv
 
 from absmask_rl.envs.distractors import (
-    OBSERVATION_KEY,
     DistractorRanges,
     Distractors,
     input_labels,
-    relevant_labels,
     sample_distractor_parameters,
 )
+from absmask_rl.envs.dmc_batch import DMCBatch
 
 
 @dataclass(frozen=True)
@@ -43,59 +33,47 @@ class TaskSpec:
     velocity_scale: float = 1.0
 
 
-def make_base_env(task: TaskSpec, seed: int) -> EnvBase:
-    """One bare DMC env, seeded (DMC's own RNG drives its initial states)."""
-    env = DMControlEnv(task.domain, task.task)
-    env.set_seed(seed)
-    return env
+def sub_env_seeds(env_seeds: Sequence[int], envs_per_seed: int) -> list[int]:
+    """DMC seeds of every sub-env, seed-major: seed ``k``'s ``j``-th sub-env gets ``env_seeds[k] + j``."""
+    return [(int(s) + j) % 2**32 for s in env_seeds for j in range(envs_per_seed)]
 
 
 def make_env(
     task: TaskSpec,
     n_controllable: int,
     n_uncontrollable: int,
-    seed: int,
-    parameter_generator: torch.Generator,
-    noise_generator: torch.Generator,
+    env_seeds: Sequence[int],
+    parameter_generators: Sequence[torch.Generator],
+    noise_generators: Sequence[torch.Generator],
     ranges: DistractorRanges = DistractorRanges(),
-    num_envs: int = 1,
+    envs_per_seed: int = 1,
     relevant_transforms: Sequence[Transform] = (),
     clip_actions: bool = False,
     reward_transforms: Sequence[Transform] = (),
 ) -> TransformedEnv:
-    """The env the agent sees: ``observation = (x_rel, x_con, x_unc)`` as one float32 vector.
+    """The env K seeds see (``K = len(env_seeds)``): ``observation = (x_rel, x_con, x_unc)``, one
+    float32 vector per sub-env, batch ``[K * envs_per_seed]``.
 
-    The distractor parameters are drawn here from ``parameter_generator``; per-step noise comes
-    from ``noise_generator``. ``num_envs > 1`` gives a ``SerialEnv`` whose sub-envs share one set
-    of parameters (batched evaluation). ``env.input_labels`` names every observation dimension.
+    Seed ``k``'s distractor parameters are drawn here from ``parameter_generators[k]`` and its
+    per-step noise comes from ``noise_generators[k]``; its sub-envs (an evaluation's episodes)
+    share them. ``env.input_labels`` names every observation dimension.
 
     ``relevant_transforms`` act on the relevant observation before the distractors are appended
     (PPO's normalisation); ``clip_actions`` clips the action the physics (and the controllable
     distractors) see to the bounds while the agent keeps its sampled one; ``reward_transforms``
     come after ``RewardSum``, so ``episode_reward`` is always the task's own return.
     """
-    if num_envs == 1:
-        base: EnvBase = make_base_env(task, seed)
-    else:
-        base = SerialEnv(num_envs, _env_factory(task, seed))
-        base.set_seed(seed)
-    keys = list(base.observation_spec.keys())
-    distractors = sample_distractor_parameters(
-        n_controllable, n_uncontrollable, base.action_spec.shape[-1], parameter_generator, ranges
-    )
-    transforms = []
-    velocity_keys = [k for k in keys if "velocity" in k]
-    if velocity_keys and task.velocity_scale != 1.0:
-        transforms.append(
-            ObservationNorm(
-                loc=0.0, scale=1.0 / task.velocity_scale, in_keys=velocity_keys, standard_normal=False
-            )
-        )
-    transforms += [
-        DoubleToFloat(in_keys=[*keys, "reward"], in_keys_inv=["action"]),
-        CatTensors(keys, OBSERVATION_KEY, sort=False, unsqueeze_if_oor=True),
+    if not len(env_seeds) == len(parameter_generators) == len(noise_generators):
+        raise ValueError("one env seed, parameter generator and noise generator per seed of the batch")
+    base = DMCBatch(task.domain, task.task, sub_env_seeds(env_seeds, envs_per_seed), task.velocity_scale)
+    action_dim = base.action_spec.shape[-1]
+    parameters = [
+        sample_distractor_parameters(n_controllable, n_uncontrollable, action_dim, g, ranges)
+        for g in parameter_generators
+    ]
+    transforms = [
         *relevant_transforms,
-        Distractors(distractors, noise_generator, ranges),
+        Distractors(parameters, noise_generators, ranges),
         RewardSum(),
     ]
     if clip_actions:
@@ -104,16 +82,8 @@ def make_env(
         transforms.append(ClipTransform(in_keys_inv=["action"], low=low, high=high))
     transforms += list(reward_transforms)
     env = TransformedEnv(base, Compose(*transforms))
-    relevant = relevant_labels(base.observation_spec, keys, batch_ndim=len(base.batch_size))
-    env.input_labels = input_labels(relevant, distractors.n_controllable, distractors.n_uncontrollable)
+    env.input_labels = input_labels(base.relevant_labels, n_controllable, n_uncontrollable)
     return env
-
-
-def _env_factory(task: TaskSpec, seed: int) -> Callable[[], EnvBase]:
-    def factory() -> EnvBase:
-        return make_base_env(task, seed)
-
-    return factory
 
 
 def distractor_transform(env: TransformedEnv) -> Distractors:

@@ -18,9 +18,10 @@ OBSERVATION_KEY = "observation"
 
 
 def observation_normalization(clip: float) -> list[Transform]:
-    """Running standardisation of ``observation`` with exact (non-decaying) statistics, then clip."""
+    """Running standardisation of ``observation`` with exact (non-decaying) statistics shared by
+    all sub-envs (``[obs_dim]``, whatever the env's batch size), then clip."""
     return [
-        VecNormV2(in_keys=[OBSERVATION_KEY], decay=1.0, eps=1e-8),
+        VecNormV2(in_keys=[OBSERVATION_KEY], decay=1.0, eps=1e-8, reduce_batch_dims=True),
         ClipTransform(in_keys=[OBSERVATION_KEY], low=-clip, high=clip),
     ]
 

@@ -9,15 +9,15 @@ from torchrl.envs import EnvBase
 
 
 def make_collector(
-    cfg: DictConfig, env: EnvBase, policy: TensorDictModuleBase, init_random_frames: int | None = None
+    cfg: DictConfig, env: EnvBase, policy: TensorDictModuleBase, n_seeds: int = 1
 ) -> Collector:
-    """``algo.frames_per_batch`` frames per batch up to ``total_frames``, stored on the CPU."""
+    """``algo.frames_per_batch`` frames of each of the ``n_seeds`` seeds per batch (``[K, T]``), up to
+    ``total_frames`` per seed, stored on the CPU."""
     return Collector(
         env,
         policy,
-        frames_per_batch=cfg.algo.frames_per_batch,
-        total_frames=cfg.total_frames,
-        init_random_frames=init_random_frames,
+        frames_per_batch=cfg.algo.frames_per_batch * n_seeds,
+        total_frames=cfg.total_frames * n_seeds,
         env_device="cpu",
         policy_device=cfg.device,
         storing_device="cpu",

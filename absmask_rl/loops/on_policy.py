@@ -6,6 +6,8 @@ Per rollout of ``frames_per_batch`` frames: advantages once (GAE with the curren
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 from omegaconf import DictConfig
 from torchrl.data import LazyTensorStorage, SamplerWithoutReplacement, TensorDictReplayBuffer
@@ -14,9 +16,13 @@ from torchrl.envs import EnvBase
 from absmask_rl.algos.ppo import PPOAgent
 from absmask_rl.loops.collection import make_collector
 from absmask_rl.monitor import TrainingMonitor
+from absmask_rl.seeding import Seeds
 
 
-def train_on_policy(cfg: DictConfig, env: EnvBase, agent: PPOAgent, monitor: TrainingMonitor) -> None:
+def train_on_policy(
+    cfg: DictConfig, env: EnvBase, agent: PPOAgent, monitor: TrainingMonitor, seeds: Sequence[Seeds]
+) -> None:
+    """One seed (``batch_seeds=1``; the config check rejects more for PPO)."""
     algo = cfg.algo
     collector = make_collector(cfg, env, agent.policy)
     rollout = TensorDictReplayBuffer(
@@ -26,8 +32,8 @@ def train_on_policy(cfg: DictConfig, env: EnvBase, agent: PPOAgent, monitor: Tra
     )
     frames = 0
     try:
-        for data in collector:
-            frames += data.numel()
+        for data in collector:  # [1, T]
+            frames += data.shape[-1]
             with torch.no_grad():
                 advantaged = agent.advantage(data.to(cfg.device))
             rollout.empty()
@@ -35,7 +41,7 @@ def train_on_policy(cfg: DictConfig, env: EnvBase, agent: PPOAgent, monitor: Tra
             for _ in range(algo.epochs):
                 for _ in range(algo.num_minibatches):
                     monitor.add_update(agent.update(rollout.sample()))
-            monitor.after_batch(data.reshape(-1), frames)
+            monitor.after_batch(data, frames)
     finally:
         collector.shutdown()
     monitor.finish(frames)

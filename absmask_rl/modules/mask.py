@@ -32,14 +32,15 @@ CRITIC_INPUT_KEY = "critic_input"
 
 
 class InputMask(nn.Module):
-    """One learnable gate per input variable: ``alpha = sigmoid(temperature * phi)``."""
+    """One learnable gate per (seed, input variable): ``alpha = sigmoid(temperature * phi)``,
+    ``phi`` of shape ``[n_seeds, n_inputs]`` (one row per seed of a seed batch)."""
 
-    def __init__(self, n_inputs: int, temperature: float = 1.0, init: float = 0.0) -> None:
+    def __init__(self, n_inputs: int, temperature: float = 1.0, init: float = 0.0, n_seeds: int = 1) -> None:
         super().__init__()
         if temperature <= 0:
             raise ValueError(f"mask temperature must be > 0, got {temperature}")
         self.temperature = float(temperature)
-        self.phi = nn.Parameter(torch.full((n_inputs,), float(init)))
+        self.phi = nn.Parameter(torch.full((n_seeds, n_inputs), float(init)))
 
     def alpha(self) -> Tensor:
         if self.temperature == 1.0:  # one op fewer on the hot path (the paper's setting)
@@ -47,10 +48,20 @@ class InputMask(nn.Module):
         return torch.sigmoid(self.temperature * self.phi)
 
     def forward(self, x: Tensor) -> Tensor:
-        return self.alpha() * x
+        return gate(x, self.alpha())
 
     def extra_repr(self) -> str:
-        return f"n_inputs={self.phi.numel()}, temperature={self.temperature}"
+        n_seeds, n_inputs = self.phi.shape
+        return f"n_seeds={n_seeds}, n_inputs={n_inputs}, temperature={self.temperature}"
+
+
+def gate(x: Tensor, alpha: Tensor) -> Tensor:
+    """``alpha[k] * x[k]`` for each seed ``k``: ``alpha`` is ``[K, n]``, ``x`` is ``[K, ..., n]`` or
+    seed-major ``[K * M, n]`` (a batched env with M sub-envs per seed)."""
+    k, n = alpha.shape
+    if x.ndim == 2 and x.shape[0] == k:
+        return x * alpha
+    return (x.reshape(k, -1, n) * alpha.unsqueeze(1)).reshape(x.shape)
 
 
 class MaskedInput(nn.Module):
@@ -69,7 +80,7 @@ class MaskedInput(nn.Module):
         alpha = self.mask.alpha()
         if self.detach:
             alpha = alpha.detach()
-        return alpha * x
+        return gate(x, alpha)
 
     forward = apply
 
@@ -134,11 +145,15 @@ class MaskRouting:
         return [self.masks[name].phi for name in self.trained_by.get(loss, [])]
 
     def alphas(self) -> dict[str, Tensor]:
-        """The current gates of every mask, detached."""
+        """The current gates of every mask, detached, ``[n_seeds, n_inputs]`` each."""
         return {name: mask.alpha().detach() for name, mask in self.masks.items()}
 
     def state_dict(self) -> dict[str, dict[str, Tensor]]:
         return {name: mask.state_dict() for name, mask in self.masks.items()}
+
+    def seed_state_dict(self, k: int) -> dict[str, dict[str, Tensor]]:
+        """Seed ``k``'s gates, its seed dimension kept (``phi`` of shape ``[1, n_inputs]``)."""
+        return {name: {"phi": mask.phi.detach()[k : k + 1].clone()} for name, mask in self.masks.items()}
 
     def load_state_dict(self, state: dict[str, dict[str, Tensor]]) -> None:
         for name, mask in self.masks.items():
@@ -152,6 +167,7 @@ def make_mask_routing(
     init: float = 0.0,
     lr: float | None = None,
     device: torch.device | str = "cpu",
+    n_seeds: int = 1,
 ) -> MaskRouting:
     """Build the masks and views for one of the paper's variants (§4, §5.2).
 
@@ -161,7 +177,8 @@ def make_mask_routing(
     - ``separate``: an actor mask and a critic mask, each trained by its own loss (-AC).
     - ``shared``: one mask trained by both losses (the ablation that degenerates for SAC).
 
-    ``lr=None`` steps each mask at the learning rate of the optimizer that steps it.
+    ``lr=None`` steps each mask at the learning rate of the optimizer that steps it. Each mask
+    holds one row of gates per seed of the batch (``n_seeds``).
     """
     if mode not in MODES:
         raise ValueError(f"mask mode must be one of {MODES}, got {mode!r}")
@@ -169,7 +186,7 @@ def make_mask_routing(
         return MaskRouting(mode, lr=lr)
 
     def new() -> InputMask:
-        return InputMask(n_inputs, temperature, init).to(device)
+        return InputMask(n_inputs, temperature, init, n_seeds).to(device)
 
     if mode == "separate":
         actor_mask, critic_mask = new(), new()

@@ -1,20 +1,26 @@
-"""Actor and critic factories: TorchRL MLPs with the input mask prepended (§4, Appendix C).
+"""Actor and critic factories: seed-batched MLPs with the input mask prepended (§4, Appendix C).
 
 Each factory returns plain TorchRL/tensordict types (``ProbabilisticActor``,
-``TensorDictSequential``) so TorchRL's losses consume them directly. When a mask view is given it is
-the first module of the sequence and the MLP reads its output key; the action input of a critic is
-never masked.
+``TensorDictSequential``) so TorchRL's losses consume them directly. The MLPs are
+:class:`SeedBatchedMLP`: one independent network per seed of the batch, initialised from that
+seed's own generator (``generators``, one per seed, consumed in construction order: actor, then
+each Q net). When a mask view is given it is the first module of the sequence and the MLP reads
+its output key; the action input of a critic is never masked.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
+import torch
 from omegaconf import DictConfig
 from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
 from torchrl.data import TensorSpec
-from torchrl.modules import MLP, ProbabilisticActor, TanhNormal
+from torchrl.modules import ProbabilisticActor
+
+from absmask_rl.modules.seed_batched import SeedBatchedMLP
+from absmask_rl.modules.seed_noise import SeedNoise, SeedTanhNormal
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "tanh": nn.Tanh}
 
@@ -37,16 +43,15 @@ def make_gaussian_actor(
     activation: str,
     in_key: str,
     mask: TensorDictModuleBase | None,
+    generators: Sequence[torch.Generator],
+    noise: SeedNoise,
     device: str = "cpu",
 ) -> ProbabilisticActor:
-    """SAC's tanh-Gaussian policy: ``MLP -> (loc, scale)`` on ``in_key``."""
+    """SAC's tanh-Gaussian policy: ``MLP -> (loc, scale)`` on ``in_key``; samples draw each seed's
+    noise from its own generator (``noise``)."""
     action_dim = action_spec.shape[-1]
-    net = MLP(
-        in_features=obs_dim,
-        out_features=2 * action_dim,
-        num_cells=list(hidden_sizes),
-        activation_class=activation_class(activation),
-        device=device,
+    net = SeedBatchedMLP(
+        obs_dim, 2 * action_dim, hidden_sizes, activation_class(activation), generators, device
     )
     params = TensorDictModule(
         nn.Sequential(net, NormalParamExtractor()), in_keys=[in_key], out_keys=["loc", "scale"]
@@ -55,10 +60,11 @@ def make_gaussian_actor(
         prepend(mask, params),
         in_keys=["loc", "scale"],
         spec=action_spec,
-        distribution_class=TanhNormal,
+        distribution_class=SeedTanhNormal,
         distribution_kwargs={
             "low": action_spec.space.low.to(device),
             "high": action_spec.space.high.to(device),
+            "noise": noise,
         },
         return_log_prob=False,
         default_interaction_type="random",
@@ -71,22 +77,19 @@ def make_q_networks(
     algo: DictConfig,
     in_key: str,
     mask: TensorDictModuleBase | None,
+    generators: Sequence[torch.Generator],
     device: str = "cpu",
 ) -> list[TensorDictSequential]:
     """``algo.num_q_nets`` independently initialised ``Q(s, a)`` nets (twin critics), each behind
     the mask, with ``algo.hidden_sizes`` and ``algo.activation``.
 
-    Passing a list to ``SACLoss``/``TD3Loss`` keeps PyTorch's default initialisation of each net
-    (a single net would be copied and its copies re-sampled uniformly by TorchRL).
+    Passing a list to ``SACLoss``/``TD3Loss`` keeps each net's own initialisation (a single net
+    would be copied and its copies re-sampled by TorchRL from the global generator).
     """
     nets = []
     for _ in range(algo.num_q_nets):
-        mlp = MLP(
-            in_features=obs_dim + action_dim,
-            out_features=1,
-            num_cells=list(algo.hidden_sizes),
-            activation_class=activation_class(algo.activation),
-            device=device,
+        mlp = SeedBatchedMLP(
+            obs_dim + action_dim, 1, algo.hidden_sizes, activation_class(algo.activation), generators, device
         )
         q = TensorDictModule(mlp, in_keys=[in_key, "action"], out_keys=["state_action_value"])
         nets.append(prepend(mask, q))

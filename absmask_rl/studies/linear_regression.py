@@ -114,7 +114,7 @@ class LinearModels:
     """The three models for ``S`` seeds: weights ``(S, 3)`` each, the gated model's mask.
 
     The oracle's ``w2`` is 0 and never updated; the oracle and the full model have gates 1. The
-    gated model's ``S x 2`` gates are one :class:`InputMask` read as an ``(S, 2)`` view.
+    gated model's ``S x 2`` gates are one :class:`InputMask` with a row per seed.
     """
 
     def __init__(self, initial_w: Tensor, temperature: float) -> None:
@@ -122,13 +122,13 @@ class LinearModels:
         oracle = initial_w.clone()
         oracle[:, 2] = 0.0
         self.w = {"oracle": oracle, "full": initial_w.clone(), "gated": initial_w.clone()}
-        self.mask = InputMask(n_seeds * 2, temperature).to(initial_w.dtype)
+        self.mask = InputMask(2, temperature, n_seeds=n_seeds).to(initial_w.dtype)
         self.temperature = temperature
         self._ones = torch.ones(n_seeds, 2, dtype=initial_w.dtype)
 
     def alpha(self, model: str) -> Tensor:
         if model == "gated":
-            return self.mask.alpha().view(-1, 2)
+            return self.mask.alpha()
         return self._ones
 
     def expected_step(self, step_size: float, p: Problem) -> None:
@@ -141,7 +141,7 @@ class LinearModels:
                 self.w["gated"], self.alpha("gated"), self.temperature, p
             )
             self.w["gated"] -= step_size * grad_w
-            self.mask.phi -= step_size * grad_phi.reshape(-1)
+            self.mask.phi -= step_size * grad_phi
 
     def sampled_step(self, step_size: float, x: Tensor, d: Tensor, p: Problem) -> None:
         """One autograd step on ``1/2 mean (f - y)^2`` of the batch ``x, d`` (S, N), per seed."""

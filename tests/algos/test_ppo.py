@@ -39,7 +39,7 @@ def ppo_env(algo, seed: int = 0, task: TaskSpec = REACHER, **overrides):
     s = derive_seeds(seed)
     options = {**ppo.env_options(algo), **overrides}
     return make_env(
-        task, 4, 3, s.train_env, s.generator("train_distractors"), s.generator("train_noise"), **options
+        task, 4, 3, [s.train_env], [s.generator("train_distractors")], [s.generator("train_noise")], **options
     )
 
 
@@ -51,7 +51,7 @@ def make_agent(mode: str):
     agent = ppo.make_ppo(cfg.algo, masks, env, "cpu", cfg.total_frames)
     with torch.no_grad():
         data = agent.advantage(env.rollout(64, agent.policy))
-    return agent, data
+    return agent, data[0]  # the one env's 64 steps
 
 
 def test_lr_anneals_linearly_to_zero_at_the_end_of_the_budget(tmp_path):
@@ -76,9 +76,9 @@ def test_observation_normalisation_touches_only_the_relevant_inputs():
     normalised = ppo_env(cfg.algo)
     raw = ppo_env(cfg.algo, relevant_transforms=[])
     torch.manual_seed(3)
-    a = normalised.rollout(200)
+    a = normalised.rollout(200)[0]
     torch.manual_seed(3)
-    b = raw.rollout(200)
+    b = raw.rollout(200)[0]
     torch.testing.assert_close(a["action"], b["action"])
     obs_a, obs_b = a["next", "observation"], b["next", "observation"]
     torch.testing.assert_close(obs_a[:, N_REL:], obs_b[:, N_REL:])  # distractors untouched
@@ -97,9 +97,9 @@ def test_rewards_are_scaled_but_episode_return_is_the_tasks_own():
     cheetah = TaskSpec("cheetah", "run")
     scaled, raw = ppo_env(cfg.algo, task=cheetah), ppo_env(cfg.algo, task=cheetah, reward_transforms=[])
     torch.manual_seed(0)
-    a = scaled.rollout(300)
+    a = scaled.rollout(300)[0]
     torch.manual_seed(0)
-    b = raw.rollout(300)
+    b = raw.rollout(300)[0]
     torch.testing.assert_close(a["next", "episode_reward"], b["next", "episode_reward"])
     torch.testing.assert_close(a["next", "episode_reward"][-1], b["next", "reward"].sum(0))
     scaling = next(t for t in scaled.transform if isinstance(t, ReturnScaling))
@@ -111,13 +111,13 @@ def test_rewards_are_scaled_but_episode_return_is_the_tasks_own():
 def test_controllable_distractors_see_the_clipped_action():
     cfg = compose_config(TINY_PPO)
     env = ppo_env(cfg.algo)
-    p = distractor_transform(env).parameters_
+    p = distractor_transform(env).parameters_[0]
     td = env.reset()
-    td["action"] = torch.tensor([3.0, -0.25])
+    td["action"] = torch.tensor([[3.0, -0.25]])
     td = env.step(td)
-    x_con = td["next", "observation"][N_REL : N_REL + 4]
+    x_con = td["next", "observation"][0, N_REL : N_REL + 4]
     torch.testing.assert_close(x_con, p.weight @ torch.tensor([1.0, -0.25]) + p.bias)
-    assert td["action"][0] == 3.0  # the agent keeps its sample for the log-probability
+    assert td["action"][0, 0] == 3.0  # the agent keeps its sample for the log-probability
 
 
 @pytest.mark.parametrize("mode", ["none", *TRAINED_BY])

@@ -6,11 +6,8 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from absmask_rl.algos.sac import make_sac
-from absmask_rl.envs.dmc import TaskSpec, make_env
-from absmask_rl.modules.mask import ACTOR_INPUT_KEY, CRITIC_INPUT_KEY, make_mask_routing
-from absmask_rl.seeding import derive_seeds
-from tests.conftest import compose_config
+from absmask_rl.modules.mask import ACTOR_INPUT_KEY, CRITIC_INPUT_KEY
+from tests.algos.agents import make_agent as make_batched_agent
 
 # Which mask each loss must reach (loss -> mask names), per mode.
 EXPECTED_GRADIENTS = {
@@ -22,32 +19,21 @@ EXPECTED_GRADIENTS = {
 
 
 def make_agent(mode: str, seed: int = 0):
-    cfg = compose_config([f"mask={mode}", "algo.hidden_sizes=[32,32]"])
-    seeds = derive_seeds(seed)
-    torch.manual_seed(seed)
-    env = make_env(
-        TaskSpec("reacher", "hard"),
-        3,
-        3,
-        seeds.train_env,
-        seeds.generator("train_distractors"),
-        seeds.generator("train_noise"),
-    )
-    masks = make_mask_routing(mode, len(env.input_labels), 1.0, 0.0, None)
-    agent = make_sac(cfg.algo, masks, env, "cpu")
-    with torch.no_grad():
-        batch = env.rollout(64, agent.policy)
-    return agent, masks, batch
+    return make_batched_agent("sac", mode, seeds=(seed,))
 
 
-def loss_gradients(agent, batch: TensorDict, seed: int) -> dict[str, dict[str, torch.Tensor]]:
-    """d(loss)/d(phi) of each loss taken alone, with the same action samples as the update."""
+def loss_gradients(agent, batch: TensorDict) -> dict[str, dict[str, torch.Tensor]]:
+    """d(loss)/d(phi) of each loss taken alone, with the same action samples as the next update
+    (the per-seed noise generators are rewound after the forward)."""
     phis = {name: m.phi for name, m in agent.masks.masks.items()}
-    torch.manual_seed(seed)
-    losses = agent.loss(batch.clone())
+    noise_state = agent.noise.state_dict()
+    losses = agent.losses(batch.clone())
+    agent.noise.load_state_dict(noise_state)
     out = {}
-    for loss_name, key in (("critic", "loss_qvalue"), ("actor", "loss_actor")):
-        grads = torch.autograd.grad(losses[key], list(phis.values()), retain_graph=True, allow_unused=True)
+    for loss_name in ("critic", "actor"):
+        grads = torch.autograd.grad(
+            losses[loss_name].sum(), list(phis.values()), retain_graph=True, allow_unused=True
+        )
         out[loss_name] = {
             n: torch.zeros_like(p) if g is None else g for (n, p), g in zip(phis.items(), grads, strict=True)
         }
@@ -57,8 +43,7 @@ def loss_gradients(agent, batch: TensorDict, seed: int) -> dict[str, dict[str, t
 @pytest.mark.parametrize("mode", list(EXPECTED_GRADIENTS))
 def test_each_mask_gets_gradient_from_exactly_its_losses(mode):
     agent, masks, batch = make_agent(mode)
-    reference = loss_gradients(agent, batch, seed=7)
-    torch.manual_seed(7)
+    reference = loss_gradients(agent, batch)
     agent.update(batch.clone())
     for name, mask in masks.masks.items():
         expected = sum(
@@ -73,7 +58,7 @@ def test_actor_loss_does_reach_the_critic_mask_unless_routed():
     # Guards the test above: in mode "critic" the actor loss depends on the mask through Q(alpha s, pi),
     # so only the routing in SACAgent.update keeps that gradient out.
     agent, _, batch = make_agent("critic")
-    assert loss_gradients(agent, batch, seed=0)["actor"]["critic"].abs().sum() > 0
+    assert loss_gradients(agent, batch)["actor"]["critic"].abs().sum() > 0
 
 
 @pytest.mark.parametrize("mode", ["none", *EXPECTED_GRADIENTS])
@@ -108,8 +93,8 @@ def test_one_update_moves_exactly_the_parameters_it_should(mode):
 @pytest.mark.parametrize("mode", ["critic", "actor", "shared"])
 def test_actor_and_critic_see_the_same_alpha_when_sharing(mode):
     agent, masks, batch = make_agent(mode)
-    td = batch[:5].clone()
-    agent.policy(td)
+    td = batch[:, :5].clone()
+    agent.actor(td)
     masks.critic_module()(td)
     mask = next(iter(masks.masks.values()))
     torch.testing.assert_close(td[ACTOR_INPUT_KEY], td[CRITIC_INPUT_KEY])
@@ -126,7 +111,7 @@ def test_q_network_masks_the_observation_but_not_the_action():
     agent, masks, batch = make_agent("critic")
     with torch.no_grad():
         masks.masks["critic"].phi.uniform_(-3, 3)
-    td = batch[:8].clone()
+    td = batch[:, :8].clone()
     q_nets = agent.loss.qvalue_network  # the functional template, used with each net's params
     params = agent.loss.qvalue_network_params[0]
     with params.to_module(q_nets):
@@ -139,8 +124,7 @@ def test_q_network_masks_the_observation_but_not_the_action():
 
 def test_target_critics_use_the_online_mask_after_updates():
     agent, masks, batch = make_agent("critic")
-    for seed in range(5):
-        torch.manual_seed(seed)
+    for _ in range(5):
         agent.update(batch.clone())
     alpha = masks.masks["critic"].alpha().detach()
     assert (alpha - 0.5).abs().max() > 1e-4  # the mask has moved away from its initial 0.5
@@ -149,8 +133,8 @@ def test_target_critics_use_the_online_mask_after_updates():
     assert not all(
         torch.equal(a, b) for a, b in zip(target.values(True, True), online.values(True, True), strict=True)
     )
-    td = batch["next"][:8].clone()
-    td["action"] = batch["action"][:8]
+    td = batch["next"][:, :8].clone()
+    td["action"] = batch["action"][:, :8]
     values = loss._vmap_qnetworkN0(td.clone(), target)["state_action_value"]
     template = loss.qvalue_network
     for i in range(loss.num_qvalue_nets):
@@ -162,7 +146,7 @@ def test_target_critics_use_the_online_mask_after_updates():
 @pytest.mark.parametrize("mode", list(EXPECTED_GRADIENTS))
 def test_a_network_sees_the_mask_detached_unless_its_loss_trains_it(mode):
     _, masks, batch = make_agent(mode)
-    td = batch[:4].clone()
+    td = batch[:, :4].clone()
     masks.actor_module()(td)
     masks.critic_module()(td)
     trains = {loss for loss, names in EXPECTED_GRADIENTS[mode].items() if names}

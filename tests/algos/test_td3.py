@@ -5,11 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from absmask_rl.algos.td3 import make_td3
-from absmask_rl.envs.dmc import TaskSpec, make_env
-from absmask_rl.modules.mask import make_mask_routing
-from absmask_rl.seeding import derive_seeds
-from tests.conftest import compose_config
+from tests.algos.agents import make_agent as make_batched_agent
 
 TRAINED_BY = {  # loss -> masks it must train
     "none": {"critic": [], "actor": []},
@@ -21,21 +17,7 @@ TRAINED_BY = {  # loss -> masks it must train
 
 
 def make_agent(mode: str, overrides: tuple[str, ...] = ()):
-    cfg = compose_config(["algo=td3", f"mask={mode}", "algo.hidden_sizes=[32,32]", *overrides])
-    seeds = derive_seeds(0)
-    torch.manual_seed(0)
-    env = make_env(
-        TaskSpec("reacher", "hard"),
-        3,
-        3,
-        seeds.train_env,
-        seeds.generator("train_distractors"),
-        seeds.generator("train_noise"),
-    )
-    masks = make_mask_routing(mode, len(env.input_labels))
-    agent = make_td3(cfg.algo, masks, env, "cpu")
-    with torch.no_grad():
-        batch = env.rollout(64, agent.policy)
+    agent, _, batch = make_batched_agent("td3", mode, overrides=overrides)
     return agent, batch
 
 
@@ -88,8 +70,10 @@ def test_each_loss_reaches_exactly_its_masks(mode):
     agent, batch = make_agent(mode)
     phis = {n: m.phi for n, m in agent.masks.masks.items()}
 
-    def reference(loss_value):
-        grads = torch.autograd.grad(loss_value, list(phis.values()), allow_unused=True, retain_graph=True)
+    def reference(loss_value):  # [K, B] per-sample losses: each seed's mean, summed over seeds
+        grads = torch.autograd.grad(
+            loss_value.mean(-1).sum(), list(phis.values()), allow_unused=True, retain_graph=True
+        )
         return {n: None if g is None else g.clone() for n, g in zip(phis, grads, strict=True)}
 
     for p in phis.values():
@@ -119,7 +103,7 @@ def test_actor_loss_would_reach_the_critic_mask_without_routing():
     # Guards the test above: Q(alpha s, mu(s)) depends on the critic's mask in mode "critic".
     agent, batch = make_agent("critic")
     phi = agent.masks.masks["critic"].phi
-    (grad,) = torch.autograd.grad(agent.loss.actor_loss(batch.clone())[0], [phi])
+    (grad,) = torch.autograd.grad(agent.loss.actor_loss(batch.clone())[0].sum(), [phi])
     assert grad.abs().sum() > 0
 
 
@@ -154,7 +138,7 @@ def test_exploration_noise_is_added_and_clipped_to_bounds_but_not_at_evaluation(
     from torchrl.envs import ExplorationType, set_exploration_type
 
     agent, batch = make_agent("critic", ("algo.exploration_noise=5.0",))
-    td = batch[:32].clone()
+    td = batch[:, :32].clone()
     with torch.no_grad():
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             clean = agent.policy(td.clone())["action"]

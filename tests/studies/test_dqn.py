@@ -25,26 +25,27 @@ def _qnet(seeds: list[int], n_inputs: int, mask: bool = False, temperature: floa
 def test_batched_qnet_equals_each_seeds_own_mlp() -> None:
     net = _qnet([0, 1, 2], 4, mask=True, temperature=2.0)
     with torch.no_grad():
-        net.mask.phi.copy_(torch.randn(12))
+        net.mask.phi.copy_(torch.randn(3, 4))
     x = torch.randn(3, 5, 4)
     out = net(x)
     for k in range(3):
-        h = x[k] * torch.sigmoid(2.0 * net.mask.phi.view(3, 4)[k])
-        for i, (w, b) in enumerate(zip(net.weights, net.biases, strict=True)):
-            h = h @ w[k] + b[k, 0]
+        h = x[k] * torch.sigmoid(2.0 * net.mask.phi[k])
+        for i, layer in enumerate(net.mlp.layers):
+            h = h @ layer.weight[k] + layer.bias[k, 0]
             h = torch.relu(h) if i < 2 else h
         torch.testing.assert_close(out[k], h)
     assert isinstance(net.mask, InputMask)
-    torch.testing.assert_close(net.alpha(), net.mask.alpha().view(3, 4))
+    torch.testing.assert_close(net.alpha(), torch.sigmoid(2.0 * net.mask.phi))
 
 
 def test_seed_networks_start_independent_and_share_no_gradient() -> None:
     net = _qnet([0, 1], 3)
-    assert not torch.equal(net.weights[0][0], net.weights[0][1])
+    first = net.mlp.layers[0].weight
+    assert not torch.equal(first[0], first[1])
     bound = 1 / 3**0.5
-    assert net.weights[0].abs().max() <= bound
+    assert first.abs().max() <= bound
     net(torch.randn(2, 8, 3))[0].sum().backward()  # a loss of seed 0 only
-    assert net.weights[0].grad[1].abs().sum() == 0 and net.weights[0].grad[0].abs().sum() > 0
+    assert first.grad[1].abs().sum() == 0 and first.grad[0].abs().sum() > 0
 
 
 def _sample(terminated: bool) -> tuple[SeedBatchedQNet, torch.Tensor, dict]:

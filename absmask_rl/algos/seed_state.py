@@ -1,0 +1,54 @@
+"""One seed's slice of a seed-batched agent's state: what each seed's ``checkpoint.pt`` holds.
+
+A batched agent's tensors carry the seed dimension: dim 0 for the actor, the masks, SAC's
+``log_alpha`` and their optimizer states; dim 1 for the Q nets, which TorchRL's losses stack in
+front (``[num_q, K, ...]``). Everything else (action bounds, ``alpha_init``, Adam's step count) is
+shared by the seeds and copied as is. A seed's slice keeps its seed dimension with size 1, so it
+is exactly the state of the same agent run alone (``batch_seeds=1``) and slices concatenate back
+along the same dimensions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+from torch import Tensor
+from torch.optim import Optimizer
+
+# Seed-batched leaves of a loss state dict: the weights of every SeedBatchedMLP (``...layers.<i>.weight``
+# / ``.bias``), Q-net ones stacked behind TorchRL's num_q dimension, and SAC's per-seed log_alpha.
+Q_PREFIXES = ("qvalue_network_params.", "target_qvalue_network_params.")
+
+
+def take_seed(tensor: Tensor, dim: int | None, k: int) -> Tensor:
+    """Seed ``k``'s slice along ``dim`` (kept, size 1), or a copy of a shared tensor (``dim=None``)."""
+    return tensor.detach().clone() if dim is None else tensor.detach().narrow(dim, k, 1).clone()
+
+
+def loss_seed_dim(key: str) -> int | None:
+    """The seed dimension of a TorchRL loss state-dict entry, ``None`` if shared by the seeds."""
+    if key == "log_alpha":
+        return 0
+    parts = key.split(".")
+    if len(parts) < 3 or parts[-3] != "layers" or parts[-1] not in ("weight", "bias"):
+        return None
+    return 1 if key.startswith(Q_PREFIXES) else 0
+
+
+def loss_state(state: Mapping[str, Tensor], k: int) -> dict[str, Tensor]:
+    return {key: take_seed(v, loss_seed_dim(key), k) for key, v in state.items()}
+
+
+def optimizer_state(optimizer: Optimizer, seed_dims: Sequence[int], k: int) -> dict:
+    """Seed ``k``'s slice of an optimizer's ``state_dict`` (``seed_dims`` in param-group order)."""
+    state = optimizer.state_dict()
+    sliced = {
+        i: {
+            name: take_seed(v, seed_dims[i] if isinstance(v, Tensor) and v.ndim > 0 else None, k)
+            if isinstance(v, Tensor)
+            else v
+            for name, v in s.items()
+        }
+        for i, s in state["state"].items()
+    }
+    return {"state": sliced, "param_groups": state["param_groups"]}

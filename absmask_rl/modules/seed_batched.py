@@ -1,0 +1,89 @@
+"""Seed-batched networks: K independent copies of one MLP, each layer one batched matrix product.
+
+Why: a seed batch (``batch_seeds=K``) trains K independent agents in one process. One agent's
+matrix products (batch 256 x 256 units) leave most of a CPU core or a GPU idle behind per-op
+overhead; the same products for K agents in one ``baddbmm`` cost little more than one. Each seed
+keeps its own weights, drawn from its own generator with PyTorch's default ``nn.Linear``
+initialisation (``U(-1/sqrt(fan_in), 1/sqrt(fan_in))`` for weights and biases); no weight or
+gradient is shared, and Adam, being elementwise, keeps the seeds independent.
+
+Every parameter leads with the seed dimension (weights ``[K, in, out]``), and inputs are
+``[K, ..., in]`` or, seed-major, ``[K * M, in]``. TorchRL's losses stack the Q nets in front of it
+(``[num_q, K, in, out]``) and ``vmap`` over that dimension, which this module does not notice.
+Outputs come back in the input's dtype, so under ``torch.autocast`` only the matrix products and
+activations run in low precision while losses and distributions stay in float32.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from torch import Tensor, nn
+
+
+class SeedBatchedLinear(nn.Module):
+    """``y[k] = x[k] @ W[k] + b[k]`` for every seed ``k``; ``x`` is ``[K, N, in]``."""
+
+    def __init__(
+        self,
+        in_features: int,
+        out_features: int,
+        generators: Sequence[torch.Generator],
+        device: torch.device | str | None = None,
+    ) -> None:
+        super().__init__()
+        self.in_features, self.out_features = in_features, out_features
+        bound = 1.0 / math.sqrt(in_features)
+        weights, biases = [], []
+        for g in generators:  # weight then bias from each seed's own generator
+            weights.append((torch.rand(out_features, in_features, generator=g) * 2 - 1) * bound)
+            biases.append((torch.rand(out_features, generator=g) * 2 - 1) * bound)
+        # Stored as [K, in, out]: a layer is baddbmm(b, x, W) without a transpose.
+        self.weight = nn.Parameter(torch.stack(weights).transpose(1, 2).contiguous().to(device))
+        self.bias = nn.Parameter(torch.stack(biases).unsqueeze(1).to(device))
+
+    @property
+    def n_seeds(self) -> int:
+        return self.weight.shape[0]
+
+    def forward(self, x: Tensor) -> Tensor:
+        return torch.baddbmm(self.bias, x, self.weight)
+
+    def extra_repr(self) -> str:
+        return f"n_seeds={self.n_seeds}, in_features={self.in_features}, out_features={self.out_features}"
+
+
+class SeedBatchedMLP(nn.Module):
+    """K independent MLPs ``in -> hidden... -> out``; several inputs are concatenated (as TorchRL's
+    ``MLP`` does for ``Q(s, a)``)."""
+
+    def __init__(
+        self,
+        in_features: int,
+        out_features: int,
+        hidden_sizes: Sequence[int],
+        activation_class: type[nn.Module],
+        generators: Sequence[torch.Generator],
+        device: torch.device | str | None = None,
+    ) -> None:
+        super().__init__()
+        sizes = [in_features, *hidden_sizes, out_features]
+        self.layers = nn.ModuleList(
+            SeedBatchedLinear(i, o, generators, device) for i, o in zip(sizes[:-1], sizes[1:], strict=True)
+        )
+        self.activation = activation_class()
+        self.in_features, self.out_features = in_features, out_features
+        self.n_seeds = len(generators)
+
+    def forward(self, *inputs: Tensor) -> Tensor:
+        x = inputs[0] if len(inputs) == 1 else torch.cat(inputs, -1)
+        lead = x.shape[:-1]
+        h = x.reshape(self.n_seeds, -1, self.in_features)
+        last = len(self.layers) - 1
+        for i, layer in enumerate(self.layers):
+            h = layer(h)
+            if i < last:
+                h = self.activation(h)
+        return h.reshape(*lead, self.out_features).to(x.dtype)

@@ -1,0 +1,142 @@
+"""Per-seed random streams for acting and for SAC's reparameterised samples.
+
+Why not the global generator: in a seed batch every seed must draw its own noise, from its own
+``exploration`` stream, so that seed ``s`` draws the same numbers whether it runs alone or in a
+batch and whichever seeds run beside it. TorchRL's ``TanhNormal``, ``AdditiveGaussianModule`` and
+the collector's random warm-up policy all draw one tensor for the whole batch from the global
+generator. :class:`SeedNoise` keeps one generator per seed and draws each seed's slice from it;
+the distribution and modules here are thin uses of it (hand-written: no library offers per-slice
+generators). The cost is K small draws per call instead of one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torch import Tensor
+from torch import distributions as D
+from torchrl.envs.utils import ExplorationType, exploration_type
+from torchrl.modules import TanhNormal
+
+ACTION_KEY = "action"
+
+
+class SeedNoise:
+    """One generator per seed; every draw has the seed dimension first (``shape[0] == K``)."""
+
+    def __init__(self, generators: Sequence[torch.Generator]) -> None:
+        self.generators = list(generators)
+
+    @property
+    def n_seeds(self) -> int:
+        return len(self.generators)
+
+    def _draw(self, fn, shape: Sequence[int], dtype: torch.dtype, device: torch.device) -> Tensor:
+        if shape[0] != self.n_seeds:
+            raise ValueError(
+                f"a draw for {self.n_seeds} seeds needs a leading dim of {self.n_seeds}, got {shape}"
+            )
+        gen_device = self.generators[0].device
+        slices = [fn(tuple(shape[1:]), generator=g, dtype=dtype, device=gen_device) for g in self.generators]
+        return torch.stack(slices).to(device, non_blocking=True)
+
+    def normal(self, shape: Sequence[int], dtype: torch.dtype, device: torch.device) -> Tensor:
+        return self._draw(torch.randn, shape, dtype, device)
+
+    def uniform(self, shape: Sequence[int], dtype: torch.dtype, device: torch.device) -> Tensor:
+        return self._draw(torch.rand, shape, dtype, device)
+
+    def state_dict(self) -> list[Tensor]:
+        return [g.get_state() for g in self.generators]
+
+    def load_state_dict(self, states: Sequence[Tensor]) -> None:
+        for g, s in zip(self.generators, states, strict=True):
+            g.set_state(s)
+
+
+class _SeedNormal(D.Normal):
+    """``loc + scale * eps`` with ``eps`` from :class:`SeedNoise` (rsample and sample)."""
+
+    def __init__(self, loc: Tensor, scale: Tensor, noise: SeedNoise) -> None:
+        super().__init__(loc, scale, validate_args=False)
+        self.noise = noise
+
+    def rsample(self, sample_shape: Sequence[int] = ()) -> Tensor:
+        if len(sample_shape):
+            raise ValueError("per-seed sampling draws one sample per element (no sample_shape)")
+        eps = self.noise.normal(self.loc.shape, self.loc.dtype, self.loc.device)
+        return self.loc + eps * self.scale
+
+    def sample(self, sample_shape: Sequence[int] = ()) -> Tensor:
+        with torch.no_grad():
+            return self.rsample(sample_shape)
+
+
+class SeedTanhNormal(TanhNormal):
+    """TorchRL's ``TanhNormal`` (bounds, safe tanh, log-prob correction unchanged) whose Gaussian
+    draws come from per-seed generators. ``noise`` is passed through the actor's
+    ``distribution_kwargs``; ``loc`` and ``scale`` lead with the seed dimension."""
+
+    def __init__(self, loc: Tensor, scale: Tensor, noise: SeedNoise, **kwargs) -> None:
+        self.noise = noise
+        super().__init__(loc, scale, **kwargs)
+
+    def update(self, loc: Tensor, scale: Tensor) -> None:
+        super().update(loc, scale)
+        if not isinstance(self.root_dist, _SeedNormal):
+            normal = _SeedNormal(self.loc, self.scale, self.noise)
+            self.base_dist = D.Independent(normal, self._event_dims) if self._event_dims > 0 else normal
+
+
+class GaussianActionNoise(TensorDictModuleBase):
+    """TD3's exploration: ``clip(a + N(0, sigma^2), low, high)`` with per-seed noise; the bare
+    action under ``ExplorationType.DETERMINISTIC`` (evaluation), as TorchRL's
+    ``AdditiveGaussianModule``."""
+
+    def __init__(self, sigma: float, low: Tensor, high: Tensor, noise: SeedNoise) -> None:
+        super().__init__()
+        self.in_keys = [ACTION_KEY]
+        self.out_keys = [ACTION_KEY]
+        self.sigma = float(sigma)
+        self.register_buffer("low", low)
+        self.register_buffer("high", high)
+        self.noise = noise
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if exploration_type() in (ExplorationType.RANDOM, None):
+            action = tensordict.get(ACTION_KEY)
+            eps = self.noise.normal(action.shape, action.dtype, action.device)
+            tensordict.set(ACTION_KEY, torch.clamp(action + self.sigma * eps, self.low, self.high))
+        return tensordict
+
+
+class WarmupPolicy(TensorDictModuleBase):
+    """The acting policy of an off-policy run: uniform random actions while ``warmup`` is set (the
+    first ``learning_starts`` frames, Appendix C), then ``policy``.
+
+    Only ``action`` is written to the collected data, so the replay buffer does not store the
+    policy's intermediate entries (masked inputs, ``loc``, ``scale``).
+    """
+
+    def __init__(self, policy: TensorDictModuleBase, low: Tensor, high: Tensor, noise: SeedNoise) -> None:
+        super().__init__()
+        self.policy = policy
+        self.in_keys = list(policy.in_keys)
+        self.out_keys = [ACTION_KEY]
+        self.register_buffer("low", low)
+        self.register_buffer("high", high)
+        self.noise = noise
+        self.warmup = True
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if self.warmup:
+            shape = (*tensordict.batch_size, self.low.shape[-1])
+            u = self.noise.uniform(shape, self.low.dtype, self.low.device)
+            action = self.low + (self.high - self.low) * u
+        else:
+            action = self.policy(tensordict.select(*self.in_keys)).get(ACTION_KEY)
+        tensordict.set(ACTION_KEY, action)
+        return tensordict
