@@ -97,6 +97,10 @@ def test_unknown_choice_lists_the_available_ones(group, choice):
         ("algo.family=offline", "algo.family"),
         ("algo.num_minibatches=7", "algo.num_minibatches"),
         ("algo.gae_lambda=2", "algo.gae_lambda"),
+        ("batch_seeds=0", "batch_seeds"),
+        ("batch_seeds=2.5", "batch_seeds"),
+        ("batch_seeds=many", "batch_seeds"),
+        ("precision=fp16", "precision"),
     ],
 )
 def test_bad_values_name_the_key_and_value(override, key):
@@ -148,3 +152,11 @@ def test_unknown_choice_message_lists_choices():
         compose_config(["mask=both"])
     message = str(err.value)
     assert all(choice in message for choice in ("critic", "actor", "separate", "shared", "none"))
+
+
+def test_seed_batches_are_rejected_for_ppo_with_a_clear_error():
+    with pytest.raises(ConfigError, match=r"batch_seeds=2 is invalid: must be 1 with algo=ppo"):
+        validate(compose_config(["algo=ppo", "batch_seeds=2"]))
+    validate(compose_config(["algo=ppo", "batch_seeds=1"]))
+    for algo in ("sac", "td3"):
+        validate(compose_config([f"algo={algo}", "batch_seeds=10"]))

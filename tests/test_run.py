@@ -172,3 +172,30 @@ def test_paper_protocol_evaluates_after_every_training_episode(tmp_path):
     rows = read_evaluations(tmp_path)
     assert [int(r["frame"]) for r in rows] == [1000, 1100]
     assert summary["evaluations"] == 2 and all(int(r["episodes"]) == 2 for r in rows)
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_a_seed_batch_writes_one_complete_run_directory_per_seed(tmp_path, algo):
+    out = tmp_path / "job"
+    args = [f"algo={algo}", "task=reacher-hard", "seed=3", "batch_seeds=2", *TINY, "logger=csv"]
+    proc = run_cli([*args, f"hydra.run.dir={out}"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "2 seeds" in proc.stderr  # the progress bar shows the batch
+    assert run_dirs(out) == [out / "seed3", out / "seed4"]
+    states, alphas = [], []
+    for seed in (3, 4):
+        d = out / f"seed{seed}"
+        assert OmegaConf.load(d / "config.yaml").seed == seed
+        summary = json.loads((d / "summary.json").read_text())
+        assert summary["status"] == "completed" and summary["seed"] == seed and summary["frames"] == 600
+        assert [int(r["frame"]) for r in read_evaluations(d)] == [300, 600]
+        assert (d / "logs" / "scalars" / "train" / "loss_qvalue.csv").exists()  # logged per seed
+        state = torch.load(d / "checkpoint.pt", weights_only=False)
+        assert state["frame"] == 600 and state["masks"]["critic"]["phi"].shape == (1, 46)
+        states.append(state)
+        alphas.append(summary["final_alpha"]["critic"])
+    for key in ("weight", "bias", "mean"):
+        assert not torch.allclose(
+            states[0]["distractors"]["train"][key], states[1]["distractors"]["train"][key]
+        )
+    assert alphas[0] != alphas[1]
