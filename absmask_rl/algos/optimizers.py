@@ -10,15 +10,21 @@ from torch import Tensor
 from torch.optim import Adam
 
 
+def adam(params: list[Tensor] | list[dict], lr: float | None = None) -> Adam:
+    """Adam with PyTorch's fused kernel (one kernel per step on CPU and CUDA; measured 7-8 % faster
+    per SAC update than ``foreach`` here)."""
+    return Adam(params, fused=True) if lr is None else Adam(params, lr=lr, fused=True)
+
+
 def adam_with_masks(
     params: list[Tensor], lr: float, mask_params: list[Tensor], mask_lr: float | None
 ) -> Adam:
     """``mask_lr=None`` (the paper's setting): the masks join the network's param group; otherwise
-    they get a group of their own. ``foreach``: one fused update per group instead of a Python loop
-    over tensors (measured: an extra single-tensor group costs more than the mask's forward)."""
+    they get a group of their own (measured: an extra single-tensor group costs more than the
+    mask's forward)."""
     if mask_lr is None or mask_lr == lr:
-        return Adam([{"params": params + mask_params, "lr": lr}], foreach=True)
-    return Adam([{"params": params, "lr": lr}, {"params": mask_params, "lr": mask_lr}], foreach=True)
+        return adam([{"params": params + mask_params, "lr": lr}])
+    return adam([{"params": params, "lr": lr}, {"params": mask_params, "lr": mask_lr}])
 
 
 def trainable(params: TensorDictBase) -> list[Tensor]:

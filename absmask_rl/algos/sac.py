@@ -2,9 +2,10 @@
 batch of K independent seeds at once.
 
 ``make_sac`` builds networks, loss, target updater and optimizers from ``cfg.algo``;
-``SACAgent.update`` is one gradient step of each loss on one replay batch of every seed. Each
-loss's backward is restricted to the parameters it trains (``backward(inputs=...)``), which is how
-the mask's gradient routing of §4 is enforced: in ``mask=critic`` the actor loss, whose
+``SACAgent.update`` is one gradient step of each loss on one replay batch of every seed. The
+mask's gradient routing of §4 is in what each loss sees: the network whose loss does not train a
+mask sees it detached, and inside the actor loss the critic's mask is detached along with the
+critic's parameters (:meth:`MaskRouting.critic_fixed`); in ``mask=critic`` the actor loss, whose
 ``Q(alpha * s, pi(s))`` term would otherwise reach the mask, leaves it untouched.
 
 Seed batching, and why this design: the networks are seed-batched (:mod:`seed_batched`, every
@@ -15,8 +16,9 @@ seed exactly the gradient of its own loss because no parameter is shared. ``torc
 per-seed copies of the loss was the alternative: it cannot give each seed its own sampling noise
 inside ``TanhNormal.rsample`` (``randomness="different"`` fails there, ``"same"`` shares noise).
 What a batch needs on top of TorchRL's loss: one entropy coefficient per seed
-(:class:`SeedBatchedSACLoss`), gradient clipping per seed, and per-seed sampling noise (the
-actor's :class:`SeedTanhNormal`). ``batch_seeds=1`` is the same code with K = 1.
+(:class:`SeedBatchedSACLoss`), gradient clipping per seed, and per-seed sampling noise, drawn
+before the loss and read by the actor's :class:`SeedTanhNormal` (the loss itself draws nothing).
+``batch_seeds=1`` is the same code with K = 1.
 """
 
 from __future__ import annotations
@@ -27,18 +29,18 @@ from dataclasses import dataclass, field
 import torch
 from omegaconf import DictConfig
 from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictSequential
 from torch import Tensor, nn
 from torch.optim import Adam
 from torchrl.envs import EnvBase
-from torchrl.modules import ProbabilisticActor
 from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
 
 from absmask_rl.algos import seed_state
-from absmask_rl.algos.optimizers import adam_with_masks, clip_grad_norm_per_seed, trainable
+from absmask_rl.algos.optimizers import adam, adam_with_masks, clip_grad_norm_per_seed, trainable
 from absmask_rl.algos.precision import Precision
 from absmask_rl.modules.mask import MaskRouting
 from absmask_rl.modules.networks import make_gaussian_actor, make_q_networks
-from absmask_rl.modules.seed_noise import SeedNoise, WarmupPolicy
+from absmask_rl.modules.seed_noise import NOISE_KEY, NoiseInput, SeedNoise, WarmupPolicy
 
 
 class SeedBatchedSACLoss(SACLoss):
@@ -68,14 +70,14 @@ class SeedBatchedSACLoss(SACLoss):
 @dataclass
 class SACAgent:
     """Everything one SAC update touches, for K seeds. ``policy`` acts in the training env
-    (uniform warm-up, then the actor's samples); ``actor`` is the policy that is evaluated."""
+    (uniform warm-up, then the actor's samples); ``actor`` is the policy that is evaluated.
+    """
 
     policy: WarmupPolicy
-    actor: ProbabilisticActor
+    actor: TensorDictSequential
     loss: SeedBatchedSACLoss
     target_updater: SoftUpdate
     optimizers: dict[str, Adam]
-    trained: dict[str, list[Tensor]]
     seed_dims: dict[str, list[int]]
     masks: MaskRouting
     max_grad_norm: float | None
@@ -88,28 +90,51 @@ class SACAgent:
     def n_seeds(self) -> int:
         return self.loss.log_alpha.shape[0]
 
-    def losses(self, batch: TensorDictBase) -> dict[str, Tensor]:
-        """Per-seed losses ``[K]`` of ``batch`` (``[K, B]``) and the per-seed entropy."""
+    def draw_noise(self, batch: TensorDictBase) -> TensorDictBase:
+        """Each seed's reparameterisation noise for the update, from its own stream: the soft
+        target's (``("next", "noise")``), then the actor loss's (``"noise"``)."""
+        shape = (*batch.batch_size, self.policy.low.shape[-1])
+        batch.set(("next", NOISE_KEY), self.noise.normal(shape, torch.float32, batch.device))
+        batch.set(NOISE_KEY, self.noise.normal(shape, torch.float32, batch.device))
+        return batch
+
+    def critic_terms(self, batch: TensorDictBase) -> dict[str, Tensor]:
         with self.precision.autocast():
             loss_qvalue, _ = self.loss.qvalue_v2_loss(batch)
+        return {"critic": loss_qvalue.float().mean(-1)}
+
+    def actor_terms(self, batch: TensorDictBase) -> dict[str, Tensor]:
+        with self.precision.autocast():
             loss_actor, metadata = self.loss.actor_loss(batch)
             loss_alpha = self.loss.alpha_loss(metadata["log_prob"])
         return {
-            "critic": loss_qvalue.float().mean(-1),
             "actor": loss_actor.float().mean(-1),
             "alpha": loss_alpha.float().mean(-1),
             "entropy": -metadata["log_prob"].float().mean(-1),
         }
 
+    def losses(self, batch: TensorDictBase) -> dict[str, Tensor]:
+        """Per-seed losses ``[K]`` of ``batch`` (``[K, B]``), with fresh per-seed noise, and the
+        per-seed entropy. The actor loss sees the critic, mask included, as a fixed function."""
+        batch = self.draw_noise(batch)
+        critic = self.critic_terms(batch)
+        with self.masks.critic_fixed():
+            actor = self.actor_terms(batch)
+        return {**critic, **actor}
+
     def update(self, batch: TensorDictBase) -> TensorDictBase:
         """One step of critic, actor and entropy coefficient per seed; returns detached ``[K]``
-        metrics."""
+        metrics.
+
+        One backward of the three losses summed over seeds: each parameter is reached by exactly
+        one loss (TorchRL detaches the critic in the actor loss and the log-probabilities in the
+        alpha loss; :meth:`MaskRouting.critic_fixed` the critic's mask) and each seed by its own
+        losses only, so every gradient is that of its own loss and seed.
+        """
         losses = self.losses(batch)
         for optimizer in self.optimizers.values():
             optimizer.zero_grad(set_to_none=True)
-        # All backwards before any step: the actor loss reads (detached views of) the critic params.
-        for name in self.optimizers:
-            losses[name].sum().backward(inputs=self.trained[name])
+        (losses["critic"] + losses["actor"] + losses["alpha"]).sum().backward()
         for name, optimizer in self.optimizers.items():
             if self.max_grad_norm is not None and name in self.CLIPPED:
                 clip_grad_norm_per_seed(self.trained_by(name), self.seed_dims[name], self.max_grad_norm)
@@ -169,7 +194,6 @@ def make_sac(
         masks.actor_in_key,
         masks.actor_module(),
         init_generators,
-        noise,
         device=device,
     )
     q_nets = make_q_networks(
@@ -198,34 +222,29 @@ def make_sac(
 
     actor_params = trainable(loss.actor_network_params)
     critic_params = trainable(loss.qvalue_network_params)
-    # One forward, all backwards, then all steps (as TorchRL's SAC example): a mask trained by both
+    # One forward, one backward, then all steps (as TorchRL's SAC example): a mask trained by both
     # losses (mask=shared) gets the sum of both gradients and is stepped once, by the critic optimizer.
     critic_masks = masks.trained_parameters("critic")
     actor_masks = [p for p in masks.trained_parameters("actor") if all(p is not q for q in critic_masks)]
     optimizers = {
         "critic": adam_with_masks(critic_params, algo.critic_lr, critic_masks, masks.lr),
         "actor": adam_with_masks(actor_params, algo.actor_lr, actor_masks, masks.lr),
-        "alpha": Adam([loss.log_alpha], lr=algo.alpha_lr, foreach=True),
+        "alpha": adam([loss.log_alpha], lr=algo.alpha_lr),
     }
     seed_dims = {
         "critic": [1] * len(critic_params) + [0] * len(critic_masks),
         "actor": [0] * len(actor_params) + [0] * len(actor_masks),
         "alpha": [0],
     }
-    trained = {
-        "critic": critic_params + masks.trained_parameters("critic"),
-        "actor": actor_params + masks.trained_parameters("actor"),
-        "alpha": [loss.log_alpha],
-    }
     low, high = action_spec.space.low, action_spec.space.high
-    policy = WarmupPolicy(actor, low, high, noise)
+    acting = TensorDictSequential(NoiseInput(action_spec.shape[-1], noise), actor)
+    policy = WarmupPolicy(acting, low, high, noise)
     return SACAgent(
         policy,
-        actor,
+        acting,
         loss,
         target_updater,
         optimizers,
-        trained,
         seed_dims,
         masks,
         algo.max_grad_norm,

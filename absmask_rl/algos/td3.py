@@ -80,7 +80,8 @@ class TD3Agent:
         return self._step("critic", loss)
 
     def update_actor(self, batch: TensorDictBase) -> Tensor:
-        with self.precision.autocast():
+        """The actor loss sees the critic, mask included, as a fixed function."""
+        with self.precision.autocast(), self.masks.critic_fixed():
             loss, _ = self.loss.actor_loss(batch)
         return self._step("actor", loss)
 

@@ -12,11 +12,14 @@ So the parameters live in :class:`InputMask`, owned by the agent, and each netwo
 :class:`MaskModule` holding a :class:`MaskedInput` *view* that reads the live parameters without
 registering them. As a result both Q nets and their targets always apply the current online mask.
 Which loss trains a mask is set by ``MaskRouting``: the views of the other network are detached,
-and each algorithm restricts every loss's backward to the parameters and masks it trains.
+and inside an actor loss the critic's view is detached as the critic's parameters are
+(:meth:`MaskRouting.critic_fixed`), so each loss's gradient reaches exactly the masks it trains.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import torch
@@ -139,6 +142,23 @@ class MaskRouting:
     def critic_module(self) -> MaskModule | None:
         """The tensordict module to prepend to each critic, or ``None`` without a mask."""
         return None if self.critic_view is None else MaskModule(self.critic_view, CRITIC_INPUT_KEY)
+
+    @contextmanager
+    def critic_fixed(self) -> Iterator[None]:
+        """Inside an actor loss the critic is a fixed function: TorchRL's losses detach the critic's
+        parameters there, and this detaches the critic's view of the mask too, unless the actor
+        loss trains that mask (``mask=shared``). Without it, the actor loss
+        ``-Q(alpha * s, pi(s))`` would reach the critic's mask (``mask=critic``, ``separate``)."""
+        view = self.critic_view
+        name = next((n for n, m in self.masks.items() if view is not None and m is view.mask), None)
+        if view is None or view.detach or name in self.trained_by.get("actor", []):
+            yield
+            return
+        view.detach = True
+        try:
+            yield
+        finally:
+            view.detach = False
 
     def trained_parameters(self, loss: str) -> list[nn.Parameter]:
         """The mask parameters the gradient of ``loss`` must reach."""

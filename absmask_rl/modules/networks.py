@@ -20,7 +20,7 @@ from torchrl.data import TensorSpec
 from torchrl.modules import ProbabilisticActor
 
 from absmask_rl.modules.seed_batched import SeedBatchedMLP
-from absmask_rl.modules.seed_noise import SeedNoise, SeedTanhNormal
+from absmask_rl.modules.seed_noise import NOISE_KEY, SeedTanhNormal
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "tanh": nn.Tanh}
 
@@ -44,11 +44,11 @@ def make_gaussian_actor(
     in_key: str,
     mask: TensorDictModuleBase | None,
     generators: Sequence[torch.Generator],
-    noise: SeedNoise,
     device: str = "cpu",
 ) -> ProbabilisticActor:
-    """SAC's tanh-Gaussian policy: ``MLP -> (loc, scale)`` on ``in_key``; samples draw each seed's
-    noise from its own generator (``noise``)."""
+    """SAC's tanh-Gaussian policy: ``MLP -> (loc, scale)`` on ``in_key``; its sample is
+    ``tanh(loc + scale * noise)`` scaled to the bounds, with ``noise`` read from the tensordict
+    (see :class:`SeedTanhNormal`)."""
     action_dim = action_spec.shape[-1]
     net = SeedBatchedMLP(
         obs_dim, 2 * action_dim, hidden_sizes, activation_class(activation), generators, device
@@ -58,13 +58,12 @@ def make_gaussian_actor(
     )
     return ProbabilisticActor(
         prepend(mask, params),
-        in_keys=["loc", "scale"],
+        in_keys=["loc", "scale", NOISE_KEY],
         spec=action_spec,
         distribution_class=SeedTanhNormal,
         distribution_kwargs={
             "low": action_spec.space.low.to(device),
             "high": action_spec.space.high.to(device),
-            "noise": noise,
         },
         return_log_prob=False,
         default_interaction_type="random",

@@ -4,9 +4,13 @@ Why not the global generator: in a seed batch every seed must draw its own noise
 ``exploration`` stream, so that seed ``s`` draws the same numbers whether it runs alone or in a
 batch and whichever seeds run beside it. TorchRL's ``TanhNormal``, ``AdditiveGaussianModule`` and
 the collector's random warm-up policy all draw one tensor for the whole batch from the global
-generator. :class:`SeedNoise` keeps one generator per seed and draws each seed's slice from it;
-the distribution and modules here are thin uses of it (hand-written: no library offers per-slice
-generators). The cost is K small draws per call instead of one.
+generator. :class:`SeedNoise` keeps one generator per seed and draws each seed's slice from it
+(hand-written: no library offers per-slice generators); the cost is K small draws per call.
+
+SAC's Gaussian noise ``eps`` is an *input* of the policy, the ``noise`` entry of a tensordict, and
+:class:`SeedTanhNormal` reparameterises with it (``u = loc + scale * eps``) instead of drawing: the
+agent draws it per seed before each update (:class:`NoiseInput` does when acting), so the loss
+itself draws nothing and a test can hand a batch and a lone seed the same noise.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import TanhNormal
 
 ACTION_KEY = "action"
+NOISE_KEY = "noise"
 
 
 class SeedNoise:
@@ -57,18 +62,17 @@ class SeedNoise:
             g.set_state(s)
 
 
-class _SeedNormal(D.Normal):
-    """``loc + scale * eps`` with ``eps`` from :class:`SeedNoise` (rsample and sample)."""
+class _GivenNoiseNormal(D.Normal):
+    """``loc + scale * eps`` with a given ``eps`` (rsample and sample)."""
 
-    def __init__(self, loc: Tensor, scale: Tensor, noise: SeedNoise) -> None:
+    def __init__(self, loc: Tensor, scale: Tensor, eps: Tensor) -> None:
         super().__init__(loc, scale, validate_args=False)
-        self.noise = noise
+        self.eps = eps
 
     def rsample(self, sample_shape: Sequence[int] = ()) -> Tensor:
         if len(sample_shape):
-            raise ValueError("per-seed sampling draws one sample per element (no sample_shape)")
-        eps = self.noise.normal(self.loc.shape, self.loc.dtype, self.loc.device)
-        return self.loc + eps * self.scale
+            raise ValueError("a given-noise sample is one sample per element (no sample_shape)")
+        return self.loc + self.eps.to(self.loc.dtype) * self.scale
 
     def sample(self, sample_shape: Sequence[int] = ()) -> Tensor:
         with torch.no_grad():
@@ -77,18 +81,42 @@ class _SeedNormal(D.Normal):
 
 class SeedTanhNormal(TanhNormal):
     """TorchRL's ``TanhNormal`` (bounds, safe tanh, log-prob correction unchanged) whose Gaussian
-    draws come from per-seed generators. ``noise`` is passed through the actor's
-    ``distribution_kwargs``; ``loc`` and ``scale`` lead with the seed dimension."""
+    sample is ``loc + scale * noise`` with ``noise`` read from the tensordict (the actor's
+    ``noise`` in-key), drawn per seed by the agent."""
 
-    def __init__(self, loc: Tensor, scale: Tensor, noise: SeedNoise, **kwargs) -> None:
+    def __init__(self, loc: Tensor, scale: Tensor, noise: Tensor, **kwargs) -> None:
         self.noise = noise
         super().__init__(loc, scale, **kwargs)
 
     def update(self, loc: Tensor, scale: Tensor) -> None:
         super().update(loc, scale)
-        if not isinstance(self.root_dist, _SeedNormal):
-            normal = _SeedNormal(self.loc, self.scale, self.noise)
+        if not isinstance(self.root_dist, _GivenNoiseNormal):
+            normal = _GivenNoiseNormal(self.loc, self.scale, self.noise)
             self.base_dist = D.Independent(normal, self._event_dims) if self._event_dims > 0 else normal
+
+
+class NoiseInput(TensorDictModuleBase):
+    """Writes the ``noise`` entry SAC's actor reparameterises with: a per-seed standard normal
+    draw of shape ``[*batch, action_dim]`` when acting, zeros under
+    ``ExplorationType.DETERMINISTIC`` (evaluation draws nothing, so it never shifts the
+    exploration stream)."""
+
+    def __init__(self, action_dim: int, noise: SeedNoise) -> None:
+        super().__init__()
+        self.in_keys = []
+        self.out_keys = [NOISE_KEY]
+        self.action_dim = action_dim
+        self.noise = noise
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        shape = (*tensordict.batch_size, self.action_dim)
+        device = tensordict.device or torch.device("cpu")
+        if exploration_type() == ExplorationType.DETERMINISTIC:
+            eps = torch.zeros(shape, device=device)
+        else:
+            eps = self.noise.normal(shape, torch.float32, device)
+        tensordict.set(NOISE_KEY, eps)
+        return tensordict
 
 
 class GaussianActionNoise(TensorDictModuleBase):

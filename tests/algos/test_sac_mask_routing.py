@@ -56,9 +56,13 @@ def test_each_mask_gets_gradient_from_exactly_its_losses(mode):
 
 def test_actor_loss_does_reach_the_critic_mask_unless_routed():
     # Guards the test above: in mode "critic" the actor loss depends on the mask through Q(alpha s, pi),
-    # so only the routing in SACAgent.update keeps that gradient out.
-    agent, _, batch = make_agent("critic")
-    assert loss_gradients(agent, batch)["actor"]["critic"].abs().sum() > 0
+    # so only the routing (the critic's view detached inside the actor loss) keeps that gradient out.
+    agent, masks, batch = make_agent("critic")
+    phi = masks.masks["critic"].phi
+    unrouted = agent.actor_terms(agent.draw_noise(batch.clone()))["actor"].sum()
+    assert torch.autograd.grad(unrouted, [phi])[0].abs().sum() > 0
+    assert loss_gradients(agent, batch)["actor"]["critic"].abs().sum() == 0
+    assert not masks.critic_view.detach  # the critic loss still trains it
 
 
 @pytest.mark.parametrize("mode", ["none", *EXPECTED_GRADIENTS])
