@@ -70,7 +70,8 @@ class Evaluator:
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             td = self.env.reset()
             for _ in range(self.max_steps):
-                action = policy(td.select(*in_keys).to(self.device)).get("action")
+                obs = td.select(*in_keys)
+                action = policy(obs if self.device.type == "cpu" else obs.to(self.device)).get("action")
                 td.set("action", action.to(td.device))
                 td = self.env.step(td)
                 nxt = td.get("next")

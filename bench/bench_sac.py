@@ -5,8 +5,8 @@
 Prints, each as the median of ``--repeats`` interleaved A/B measurements:
 1. env steps/s with ``distractors=paper`` vs ``none`` (goal >= 0.95);
 2. SAC updates/s with ``mask=critic`` vs ``none`` (goal >= 0.97);
-3. our SAC update (TorchRL ``SACLoss``) vs a plain-PyTorch SAC update of the same networks and batch
-   written below (goal >= 0.9);
+3. our SAC update (TorchRL ``SACLoss``) vs the plain-PyTorch SAC update of ``bench/plain_sac.py``
+   (same networks and batch; goal >= 0.9);
 4. end-to-end training frames/s (collector + replay + one update per frame).
 Pin the process (see above): unpinned 2-thread torch can be many times slower on a busy machine.
 """
@@ -14,12 +14,10 @@ Pin the process (see above): unpinned 2-thread torch can be many times slower on
 from __future__ import annotations
 
 import argparse
-import copy
 
 import torch
 from common import agent_and_batches, build_env, compose_config, end_to_end, interleaved, task_spec, timed
-from torch import nn
-from torchrl.modules import MLP
+from plain_sac import PlainSAC
 
 
 def env_rate(env, steps: int):
@@ -35,62 +33,12 @@ def env_rate(env, steps: int):
     return lambda: timed(step, steps)
 
 
-class PlainSAC:
-    """The same SAC update in plain PyTorch (twin critics, targets, auto-entropy, clipping, Adam)."""
-
-    def __init__(self, obs_dim: int, action_dim: int, hidden: list[int]) -> None:
-        self.actor = MLP(
-            in_features=obs_dim, out_features=2 * action_dim, num_cells=hidden, activation_class=nn.ReLU
-        )
-        self.qs = nn.ModuleList(
-            MLP(in_features=obs_dim + action_dim, out_features=1, num_cells=hidden, activation_class=nn.ReLU)
-            for _ in range(2)
-        )
-        self.targets = copy.deepcopy(self.qs)
-        self.log_alpha = torch.zeros((), requires_grad=True)
-        self.target_entropy = -float(action_dim)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=3e-4)
-        self.q_opt = torch.optim.Adam(self.qs.parameters(), lr=1e-3)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=1e-3)
-
-    def policy(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        loc, raw_scale = self.actor(obs).chunk(2, -1)
-        scale = nn.functional.softplus(raw_scale) + 1e-4
-        dist = torch.distributions.Normal(loc, scale)
-        u = dist.rsample()
-        action = torch.tanh(u)
-        log_prob = (dist.log_prob(u) - torch.log1p(-action.pow(2) + 1e-6)).sum(-1)
-        return action, log_prob
-
-    def update(self, batch) -> None:
-        obs, action = batch["observation"], batch["action"]
-        nxt = batch["next"]
-        alpha = self.log_alpha.exp().detach()
-        with torch.no_grad():
-            next_action, next_logp = self.policy(nxt["observation"])
-            sa = torch.cat([nxt["observation"], next_action], -1)
-            q_next = torch.min(self.targets[0](sa), self.targets[1](sa)).squeeze(-1) - alpha * next_logp
-            target = nxt["reward"].squeeze(-1) + 0.99 * (~nxt["terminated"].squeeze(-1)) * q_next
-        sa = torch.cat([obs, action], -1)
-        q_loss = sum((q(sa).squeeze(-1) - target).pow(2).mean() for q in self.qs)
-        self.q_opt.zero_grad()
-        q_loss.backward()
-        nn.utils.clip_grad_norm_(self.qs.parameters(), 10.0)
-        self.q_opt.step()
-        new_action, logp = self.policy(obs)
-        sa = torch.cat([obs, new_action], -1)
-        q_pi = torch.min(self.qs[0](sa), self.qs[1](sa)).squeeze(-1)
-        actor_loss = (alpha * logp - q_pi).mean()
-        self.actor_opt.zero_grad()
-        actor_loss.backward()
-        nn.utils.clip_grad_norm_(self.actor.parameters(), 10.0)
-        self.actor_opt.step()
-        alpha_loss = -(self.log_alpha * (logp.detach() + self.target_entropy)).mean()
-        self.alpha_opt.zero_grad()
-        alpha_loss.backward()
-        self.alpha_opt.step()
-        with torch.no_grad():
-            torch._foreach_lerp_(list(self.targets.parameters()), list(self.qs.parameters()), 0.005)
+def plain_batch(batch) -> tuple[torch.Tensor, ...]:
+    """A TorchRL replay batch of one seed (``[1, B]``) as ``PlainSAC.update``'s tensors."""
+    batch = batch[0]
+    nxt = batch["next"]
+    reward, terminated = nxt["reward"].squeeze(-1), nxt["terminated"].squeeze(-1).float()
+    return batch["observation"], batch["action"], reward, nxt["observation"], terminated
 
 
 def main() -> None:
@@ -118,10 +66,10 @@ def main() -> None:
     print(f"SAC updates/s: mask=critic {a:.1f}, none {b:.1f}, ratio {r:.3f} (goal >= 0.97)")
 
     obs_dim = sample()["observation"].shape[-1]
-    reference = PlainSAC(obs_dim, plain.policy.spec["action"].shape[-1], [256, 256])
+    reference = PlainSAC(obs_dim, plain.policy.low.shape[-1])
     a, b, r = interleaved(
         lambda: timed(lambda: plain.update(sample()), args.updates),
-        lambda: timed(lambda: reference.update(sample()), args.updates),
+        lambda: timed(lambda: reference.update(*plain_batch(sample())), args.updates),
         args.repeats,
     )
     print(f"SAC updates/s: ours (SACLoss) {a:.1f}, plain PyTorch {b:.1f}, ratio {r:.3f} (goal >= 0.9)")

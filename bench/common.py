@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from absmask_rl.envs.dmc import TaskSpec, make_env  # noqa: E402
-from absmask_rl.loops.off_policy import make_replay_buffer  # noqa: E402
+from absmask_rl.loops.replay import add_steps, make_replay_buffer  # noqa: E402
 from absmask_rl.modules.mask import make_mask_routing  # noqa: E402
 from absmask_rl.seeding import derive_seeds  # noqa: E402
 from absmask_rl.train import AGENTS, build_envs, build_experiment, run_experiment  # noqa: E402
@@ -57,28 +57,34 @@ def build_env(task: TaskSpec, n_distractors: int, seed: int = 0):
         task,
         n_distractors,
         n_distractors,
-        s.train_env,
-        s.generator("train_distractors"),
-        s.generator("train_noise"),
+        [s.train_env],
+        [s.generator("train_distractors")],
+        [s.generator("train_noise")],
     )
 
 
-def agent_and_batches(algo: str, mode: str, task: str, frames: int = 2000):
-    """A real agent built as ``run.py`` builds it, and a callable giving one training batch."""
-    cfg = compose_config([f"algo={algo}", f"mask={mode}", f"task={task}", "eval=training", "logger=none"])
-    torch.manual_seed(0)
-    env, _ = build_envs(cfg, derive_seeds(0), torch.Generator().manual_seed(0))
-    masks = make_mask_routing(mode, env.observation_spec["observation"].shape[-1])
-    agent = AGENTS[algo](cfg, masks, env)
+def agent_and_batches(algo: str, mode: str, task: str, frames: int = 2000, n_seeds: int = 1, overrides=()):
+    """A real agent of ``n_seeds`` seeds built as ``run.py`` builds it, and a callable giving one
+    training batch (``[K, batch_size]`` for SAC and TD3)."""
+    cfg = compose_config(
+        [f"algo={algo}", f"mask={mode}", f"task={task}", "eval=training", "logger=none", *overrides]
+    )
+    seeds = [derive_seeds(s) for s in range(n_seeds)]
+    torch.manual_seed(seeds[0].torch)
+    env, _ = build_envs(cfg, seeds, [s.generator("eval_distractors") for s in seeds])
+    masks = make_mask_routing(mode, env.observation_spec["observation"].shape[-1], n_seeds=n_seeds)
+    agent = AGENTS[algo](cfg, masks, env, seeds)
+    if algo != "ppo":
+        agent.policy.warmup = False
     with torch.no_grad():
         data = env.rollout(frames, agent.policy, break_when_any_done=False)
     if algo == "ppo":
         with torch.no_grad():
-            data = agent.advantage(data)
+            data = agent.advantage(data)[0]
         size = cfg.algo.frames_per_batch // cfg.algo.num_minibatches
         return agent, lambda: data[torch.randint(0, frames, (size,))]
-    buffer = make_replay_buffer(cfg.algo, frames, "cpu")
-    buffer.extend(data)
+    buffer = make_replay_buffer(cfg.algo, frames, "cpu", [s.generator("replay") for s in seeds])
+    add_steps(buffer, data)
     return agent, buffer.sample
 
 

@@ -39,7 +39,7 @@ from absmask_rl.algos import seed_state
 from absmask_rl.algos.optimizers import adam, adam_with_masks, clip_grad_norm_per_seed, trainable
 from absmask_rl.algos.precision import Precision
 from absmask_rl.modules.mask import MaskRouting
-from absmask_rl.modules.networks import make_gaussian_actor, make_q_networks
+from absmask_rl.modules.networks import deterministic_tanh_actor, make_gaussian_actor, make_q_networks
 from absmask_rl.modules.seed_noise import NOISE_KEY, NoiseInput, SeedNoise, WarmupPolicy
 
 
@@ -70,7 +70,8 @@ class SeedBatchedSACLoss(SACLoss):
 @dataclass
 class SACAgent:
     """Everything one SAC update touches, for K seeds. ``policy`` acts in the training env
-    (uniform warm-up, then the actor's samples); ``actor`` is the policy that is evaluated.
+    (uniform warm-up, then the actor's samples); ``actor`` is the deterministic policy that is
+    evaluated (``tanh(loc)``, the distribution's deterministic sample).
     """
 
     policy: WarmupPolicy
@@ -241,7 +242,7 @@ def make_sac(
     policy = WarmupPolicy(acting, low, high, noise)
     return SACAgent(
         policy,
-        acting,
+        deterministic_tanh_actor(actor, action_spec),
         loss,
         target_updater,
         optimizers,

@@ -17,7 +17,7 @@ from omegaconf import DictConfig
 from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
 from torchrl.data import TensorSpec
-from torchrl.modules import ProbabilisticActor
+from torchrl.modules import ProbabilisticActor, TanhModule
 
 from absmask_rl.modules.seed_batched import SeedBatchedMLP
 from absmask_rl.modules.seed_noise import NOISE_KEY, SeedTanhNormal
@@ -67,6 +67,15 @@ def make_gaussian_actor(
         },
         return_log_prob=False,
         default_interaction_type="random",
+    )
+
+
+def deterministic_tanh_actor(actor: ProbabilisticActor, action_spec: TensorSpec) -> TensorDictSequential:
+    """The deterministic policy of a tanh-Gaussian ``actor``, ``tanh(loc)`` scaled to the bounds
+    (what its distribution's deterministic sample is), without building a distribution at every
+    step: the evaluation policy. Shares ``actor``'s modules, hence its live parameters and mask."""
+    return TensorDictSequential(
+        actor[0], TanhModule(in_keys=["loc"], out_keys=["action"], spec=action_spec, clamp=True)
     )
 
 

@@ -156,3 +156,20 @@ def test_a_network_sees_the_mask_detached_unless_its_loss_trains_it(mode):
     trains = {loss for loss, names in EXPECTED_GRADIENTS[mode].items() if names}
     assert td[ACTOR_INPUT_KEY].requires_grad == ("actor" in trains)
     assert td[CRITIC_INPUT_KEY].requires_grad == ("critic" in trains)
+
+
+def test_the_evaluated_policy_is_the_distributions_deterministic_sample():
+    from torchrl.envs import ExplorationType, set_exploration_type
+
+    agent, masks, batch = make_agent("critic")
+    with torch.no_grad():
+        for p in agent.loss.actor_network_params.values(True, True):
+            p.mul_(30.0)  # large, saturating locs: the tanh's clamp matters too
+        masks.masks["critic"].phi.uniform_(-3, 3)
+    td = batch[:, :16].clone()
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        evaluated = agent.actor(td.clone())["action"]
+        dist = agent.loss.actor_network.get_dist(agent.policy.policy[0](td.clone()))
+        expected = dist.deterministic_sample
+    assert evaluated.abs().max() > 0.99
+    torch.testing.assert_close(evaluated, expected)

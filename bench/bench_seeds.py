@@ -1,0 +1,268 @@
+"""Seed batches against single seeds and the plain-PyTorch anchor, end to end, on this machine.
+
+    python bench/bench_seeds.py [--task cheetah-run] [--frames 1000] [--warmup 1000] [--ks 1 2 4 8]
+                                [--precision fp32] [--skip-profile]
+
+Every figure is training agent-frames/s: frames of all seeds together, one update per frame per
+seed, after the random warm-up (``mask=critic``, 20 + 20 distractors), read from the runs' own
+``train/frames_per_s`` logs. Runs are real ``run.py`` processes pinned with ``taskset``; "at the
+same time" means the processes run concurrently, one per core, and their rates are added.
+
+1. ``batch_seeds`` = K in one process using both cores (2 threads), for each ``--ks``; then two
+   single-thread processes, one per core, with ``batch_seeds=4`` each;
+2. one single-thread single-seed process per core, at the same time;
+3. the plain-PyTorch loop (``bench/plain_sac.py``), one single-thread process per core, at once;
+4. the paper protocol's 50-episode evaluation (``eval=paper``) vs raw dm_control stepping of the
+   same 50,000 steps, in one process (median of interleaved repeats);
+then the targets (best of 1 >= 2.0x of 2 and >= 1.5x of 3; batch_seeds=1 >= 1.0x of the plain loop
+per core; 4 <= 2.0x) and a profile of the best configuration's update.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from common import ROOT, agent_and_batches, compose_config
+
+BENCH = Path(__file__).resolve().parent
+ENV = {**os.environ, "WANDB_SILENT": "true", "HYDRA_FULL_ERROR": "1"}
+
+
+def run_cmd(args: list[str], cores: str, threads: int) -> subprocess.Popen:
+    env = {**ENV, "OMP_NUM_THREADS": str(threads)}
+    return subprocess.Popen(
+        ["taskset", "-c", cores, sys.executable, *args],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def stack_args(
+    task: str, k: int, threads: int, warmup: int, frames: int, precision: str, out: Path
+) -> list[str]:
+    log_every = max(frames // 4, 1)
+    return [
+        str(ROOT / "run.py"),
+        f"task={task}",
+        "mask=critic",
+        f"batch_seeds={k}",
+        f"num_threads={threads}",
+        f"precision={precision}",
+        f"total_frames={warmup + frames}",
+        f"algo.learning_starts={warmup}",
+        "eval=training",
+        f"eval.interval={warmup + frames}",
+        "logger=csv",
+        f"log_interval={log_every}",
+        f"hydra.run.dir={out}",
+    ]
+
+
+def training_rate(run_dir: Path, warmup: int, k: int) -> float:
+    """Agent-frames/s over the logged intervals that lie wholly after the warm-up."""
+    logs = sorted(run_dir.rglob("train/frames_per_s.csv"))[0]
+    with open(logs) as f:
+        rows = [(int(r[0]), float(r[1])) for r in csv.reader(f) if r and r[0].isdigit()]
+    steps = [s for s, _ in rows]
+    intervals = [(s - p, fps) for (s, fps), p in zip(rows, [0, *steps[:-1]], strict=True) if p >= warmup]
+    frames = sum(n for n, _ in intervals)
+    seconds = sum(n / fps for n, fps in intervals)
+    return k * frames / seconds
+
+
+def stack(jobs: list[tuple[int, str, int]], args: argparse.Namespace) -> list[float]:
+    """Run ``(batch_seeds, cores, threads)`` jobs at the same time; their agent-frames/s."""
+    with tempfile.TemporaryDirectory() as tmp:
+        procs = []
+        for i, (k, cores, threads) in enumerate(jobs):
+            out = Path(tmp) / str(i)
+            procs.append(
+                (
+                    run_cmd(
+                        stack_args(args.task, k, threads, args.warmup, args.frames, args.precision, out),
+                        cores,
+                        threads,
+                    ),
+                    out,
+                    k,
+                )
+            )
+        rates = []
+        for proc, out, k in procs:
+            _, err = proc.communicate()
+            if proc.returncode != 0:
+                raise RuntimeError(f"run.py failed:\n{err[-2000:]}")
+            rates.append(training_rate(out, args.warmup, k))
+        return rates
+
+
+def plain(args: argparse.Namespace, cores: list[str]) -> list[float]:
+    script = [str(BENCH / "plain_sac.py"), f"--task={args.task}", f"--frames={args.warmup + args.frames}"]
+    script += [f"--learning-starts={args.warmup}", "--threads=1"]
+    procs = [run_cmd(script, c, 1) for c in cores]
+    rates = []
+    for proc in procs:
+        out, err = proc.communicate()
+        if proc.returncode != 0:
+            raise RuntimeError(f"plain_sac.py failed:\n{err[-2000:]}")
+        rates.append(json.loads(out.strip().splitlines()[-1])["train_frames_per_s"])
+    return rates
+
+
+def evaluation_vs_physics(task: str, repeats: int) -> tuple[float, float]:
+    """Seconds of one ``eval=paper`` evaluation (50 episodes of 1000 steps in lockstep) and of raw
+    dm_control ``env.step`` of the same 50,000 steps: the same sub-env seeds and initial states,
+    replaying the actions the evaluation took (physics cost depends on the actions)."""
+    from dm_control import suite
+
+    from absmask_rl.envs.dmc import sub_env_seeds
+    from absmask_rl.train import build_experiment
+
+    cfg = compose_config([f"task={task}", "eval=paper", "logger=none", "total_frames=20000"])
+    with tempfile.TemporaryDirectory() as tmp:
+        exp = build_experiment(cfg, Path(tmp))
+        evaluator, policy = exp.monitor.evaluator, exp.monitor.policy
+        actions: list[np.ndarray] = []
+
+        def recording(td):
+            out = policy(td)
+            actions.append(out["action"].numpy().astype(np.float64))
+            return out
+
+        recording.in_keys = policy.in_keys
+        evaluator(recording)
+        seeds = sub_env_seeds([exp.seeds[0].eval_env], evaluator.episodes)
+
+        def ours() -> float:
+            start = time.perf_counter()
+            evaluator(policy)
+            return time.perf_counter() - start
+
+        def raw() -> float:
+            envs = [suite.load(cfg.task.domain, cfg.task.task, task_kwargs={"random": s}) for s in seeds]
+            for env in envs:  # as the evaluation env: reset at construction, then per evaluation
+                env.reset()
+                env.reset()
+            start = time.perf_counter()
+            for step_actions in actions:
+                for env, action in zip(envs, step_actions, strict=True):
+                    env.step(action)
+            return time.perf_counter() - start
+
+        ours_s, raw_s = [], []
+        for _ in range(repeats):
+            ours_s.append(ours())
+            raw_s.append(raw())
+        exp.monitor.bar.close()
+        return statistics.median(ours_s), statistics.median(raw_s)
+
+
+def profile_update(task: str, k: int, precision: str, threads: int) -> str:
+    """The ten costliest ops of ten batched updates, and the share outside them (Python, dispatch)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    torch.set_num_threads(threads)
+    agent, sample = agent_and_batches(
+        "sac", "critic", task, frames=1000, n_seeds=k, overrides=[f"precision={precision}"]
+    )
+    for _ in range(3):
+        agent.update(sample())
+    start = time.perf_counter()
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(10):
+            agent.update(sample())
+    wall = (time.perf_counter() - start) / 10
+    averages = prof.key_averages()
+    aten = sum(e.self_cpu_time_total for e in averages if e.key.startswith("aten::")) / 10 / 1e6
+    top = sorted((e for e in averages if e.key.startswith("aten::")), key=lambda e: -e.self_cpu_time_total)
+    lines = [
+        f"one batched update of {k} seeds ({precision}, {threads} threads, profiled): {wall * 1e3:.1f} ms"
+    ]
+    lines += [
+        f"  {e.key:<28} {e.self_cpu_time_total / 10 / 1e3:7.2f} ms  ({e.count // 10} calls)" for e in top[:10]
+    ]
+    lines.append(
+        f"  all aten ops {aten * 1e3:.1f} ms; outside them (Python, tensordict, dispatch) "
+        f"{(wall - aten) * 1e3:.1f} ms"
+    )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="cheetah-run")
+    parser.add_argument(
+        "--frames", type=int, default=1000, help="training frames per seed, after the warm-up"
+    )
+    parser.add_argument("--warmup", type=int, default=1000, help="random warm-up frames (learning_starts)")
+    parser.add_argument("--ks", type=int, nargs="+", default=[1, 2, 4, 8], help="batch_seeds of part 1")
+    parser.add_argument(
+        "--per-core", type=int, nargs="+", default=[4], help="batch_seeds of the two-process runs"
+    )
+    parser.add_argument("--precision", default="fp32", choices=["fp32", "bf16"])
+    parser.add_argument("--eval-repeats", type=int, default=3)
+    parser.add_argument("--skip-profile", action="store_true")
+    args = parser.parse_args()
+    print(
+        f"torch {torch.__version__}, {os.cpu_count()} cores, task {args.task}, precision {args.precision}, "
+        f"{args.frames} training frames per seed after {args.warmup} warm-up frames"
+    )
+
+    results: dict[str, float] = {}
+    for k in args.ks:
+        (rate,) = stack([(k, "0,1", 2)], args)
+        results[f"batch_seeds={k}, one process, 2 threads"] = rate
+        print(f"1. batch_seeds={k}, one process on both cores: {rate:.1f} agent-frames/s", flush=True)
+    for k in args.per_core:
+        rates = stack([(k, "0", 1), (k, "1", 1)], args)
+        results[f"batch_seeds={k}, two 1-thread processes"] = sum(rates)
+        print(
+            f"1. batch_seeds={k} x two 1-thread processes: {sum(rates):.1f} "
+            f"({rates[0]:.1f} + {rates[1]:.1f})",
+            flush=True,
+        )
+    singles = stack([(1, "0", 1), (1, "1", 1)], args)
+    print(
+        f"2. single seed x two 1-thread processes: {sum(singles):.1f} ({singles[0]:.1f} + {singles[1]:.1f})",
+        flush=True,
+    )
+    plains = plain(args, ["0", "1"])
+    print(
+        f"3. plain PyTorch x two 1-thread processes: {sum(plains):.1f} ({plains[0]:.1f} + {plains[1]:.1f})",
+        flush=True,
+    )
+    ours_s, raw_s = evaluation_vs_physics(args.task, args.eval_repeats)
+    print(
+        f"4. eval=paper evaluation {ours_s:.2f} s vs raw dm_control {raw_s:.2f} s: "
+        f"{ours_s / raw_s:.2f}x (target <= 2.0)"
+    )
+
+    best_name, best = max(results.items(), key=lambda kv: kv[1])
+    print(f"\nbest of 1: {best_name}, {best:.1f} agent-frames/s")
+    print(f"  vs 2 (single seeds, one per core): {best / sum(singles):.2f}x (target >= 2.0)")
+    print(f"  vs 3 (plain PyTorch, one per core): {best / sum(plains):.2f}x (target >= 1.5)")
+    per_core = statistics.mean(singles) / statistics.mean(plains)
+    print(f"batch_seeds=1 vs plain PyTorch, per core: {per_core:.2f}x (target >= 1.0)")
+    if not args.skip_profile:
+        k = int(best_name.split("=")[1].split(",")[0])
+        threads = 2 if "2 threads" in best_name else 1
+        print("\n" + profile_update(args.task, k, args.precision, threads))
+        print("\n" + profile_update(args.task, 1, args.precision, 1))
+
+
+if __name__ == "__main__":
+    main()
