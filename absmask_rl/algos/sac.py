@@ -155,22 +155,11 @@ class SACAgent:
         return [p for g in self.optimizers[name].param_groups for p in g["params"]]
 
     def state_dict(self) -> dict:
-        return {
-            "loss": self.loss.state_dict(),
-            "masks": self.masks.state_dict(),
-            "optimizers": {k: v.state_dict() for k, v in self.optimizers.items()},
-        }
+        return seed_state.agent_state(self)
 
     def seed_state_dict(self, k: int) -> dict:
         """Seed ``k``'s part of :meth:`state_dict`, as the same agent run alone would hold it."""
-        return {
-            "loss": seed_state.loss_state(self.loss.state_dict(), k),
-            "masks": self.masks.seed_state_dict(k),
-            "optimizers": {
-                name: seed_state.optimizer_state(opt, self.seed_dims[name], k)
-                for name, opt in self.optimizers.items()
-            },
-        }
+        return seed_state.agent_state(self, k)
 
 
 def make_sac(

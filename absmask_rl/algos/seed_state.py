@@ -52,3 +52,21 @@ def optimizer_state(optimizer: Optimizer, seed_dims: Sequence[int], k: int) -> d
         for i, s in state["state"].items()
     }
     return {"state": sliced, "param_groups": state["param_groups"]}
+
+
+def agent_state(agent, k: int | None = None) -> dict:
+    """An off-policy agent's ``loss``, ``masks`` and ``optimizers`` states: the whole batch's
+    (``k=None``) or seed ``k``'s, as the same agent run alone would hold them."""
+    if k is None:
+        return {
+            "loss": agent.loss.state_dict(),
+            "masks": agent.masks.state_dict(),
+            "optimizers": {name: opt.state_dict() for name, opt in agent.optimizers.items()},
+        }
+    return {
+        "loss": loss_state(agent.loss.state_dict(), k),
+        "masks": agent.masks.seed_state_dict(k),
+        "optimizers": {
+            name: optimizer_state(opt, agent.seed_dims[name], k) for name, opt in agent.optimizers.items()
+        },
+    }

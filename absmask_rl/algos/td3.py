@@ -100,24 +100,11 @@ class TD3Agent:
         )
 
     def state_dict(self) -> dict:
-        return {
-            "loss": self.loss.state_dict(),
-            "masks": self.masks.state_dict(),
-            "optimizers": {k: v.state_dict() for k, v in self.optimizers.items()},
-            "updates": self.updates,
-        }
+        return {**seed_state.agent_state(self), "updates": self.updates}
 
     def seed_state_dict(self, k: int) -> dict:
         """Seed ``k``'s part of :meth:`state_dict`, as the same agent run alone would hold it."""
-        return {
-            "loss": seed_state.loss_state(self.loss.state_dict(), k),
-            "masks": self.masks.seed_state_dict(k),
-            "optimizers": {
-                name: seed_state.optimizer_state(opt, self.seed_dims[name], k)
-                for name, opt in self.optimizers.items()
-            },
-            "updates": self.updates,
-        }
+        return {**seed_state.agent_state(self, k), "updates": self.updates}
 
 
 def make_deterministic_actor(
