@@ -7,6 +7,7 @@ from collections.abc import Sequence
 import torch
 from tensordict import TensorDictBase
 from torch import Tensor
+from torch.nn.utils import clip_grad_norm_
 from torch.optim import Adam
 
 
@@ -41,6 +42,8 @@ def clip_grad_norm_per_seed(params: Sequence[Tensor], seed_dims: Sequence[int], 
     Hand-written: PyTorch clips one global norm. Returns the per-seed norms before clipping.
     """
     grads = [(p.grad, d) for p, d in zip(params, seed_dims, strict=True) if p.grad is not None]
+    if all(g.shape[d] == 1 for g, d in grads):  # one seed: PyTorch's own (fused) clipping
+        return clip_grad_norm_([p for p in params if p.grad is not None], max_norm, foreach=True).reshape(1)
     norms = torch.stack(
         [torch.linalg.vector_norm(g, dim=[i for i in range(g.ndim) if i != d]) for g, d in grads]
     )

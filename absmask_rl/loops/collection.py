@@ -12,7 +12,11 @@ def make_collector(
     cfg: DictConfig, env: EnvBase, policy: TensorDictModuleBase, n_seeds: int = 1
 ) -> Collector:
     """``algo.frames_per_batch`` frames of each of the ``n_seeds`` seeds per batch (``[K, T]``), up to
-    ``total_frames`` per seed, stored on the CPU."""
+    ``total_frames`` per seed, stored on the CPU.
+
+    Per-step work the loops do not use is off: no trajectory ids, and the same output tensordict
+    every batch (the loops copy what they keep, into the replay or the rollout buffer, before the
+    next batch is collected)."""
     return Collector(
         env,
         policy,
@@ -22,4 +26,6 @@ def make_collector(
         policy_device=cfg.device,
         storing_device="cpu",
         auto_register_policy_transforms=False,
+        track_traj_ids=False,
+        return_same_td=True,
     )
