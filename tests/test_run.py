@@ -84,12 +84,14 @@ def test_run_writes_config_logs_checkpoint_table_and_summary(tmp_path, algo):
     assert max(abs(a - 0.5) for a in summary["final_alpha"]["critic"].values()) > 1e-4
 
 
-def test_wandb_offline_and_multirun_sweep(tmp_path):
+def test_wandb_offline_and_multirun_sweep_of_seed_batches(tmp_path):
+    """``-m mask=none,separate batch_seeds=2``: two jobs of two seeds, one wandb run per seed."""
     sweep = tmp_path / "sweep"
     args = [
         "-m",
         "mask=none,separate",
         "seed=0",
+        "batch_seeds=2",
         *[o for o in TINY if not o.startswith("logger")],
         "logger=wandb",
         "total_frames=450",
@@ -98,18 +100,20 @@ def test_wandb_offline_and_multirun_sweep(tmp_path):
     ]
     proc = run_cli(args, tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    jobs = sorted(p for p in sweep.iterdir() if p.is_dir() and (p / ".hydra").exists())
+    assert len(jobs) == 2
     dirs = run_dirs(sweep)
-    assert len(dirs) == 2
+    assert [d.relative_to(sweep).parts[1] for d in dirs] == ["seed0", "seed1"] * 2
     masks = sorted(json.loads((d / "summary.json").read_text())["mask"] for d in dirs)
-    assert masks == ["none", "separate"]
+    assert masks == ["none", "none", "separate", "separate"]
     for d in dirs:
-        assert list((d / "wandb").glob("offline-run-*")), "wandb did not write an offline run"
-    separate = next(d for d in dirs if "separate" in d.name)
+        assert list((d / "wandb").glob("offline-run-*")), "wandb did not write an offline run per seed"
+    separate = next(d for d in dirs if "separate" in d.parent.name)
     columns = read_evaluations(separate)[0].keys()
     assert any(c.startswith("alpha/actor/") for c in columns) and any(
         c.startswith("alpha/critic/") for c in columns
     )
-    none = next(d for d in dirs if "none" in d.name)
+    none = next(d for d in dirs if "none" in d.parent.name)
     assert not any(c.startswith("alpha/") for c in read_evaluations(none)[0])
 
 
@@ -188,7 +192,8 @@ def test_a_seed_batch_writes_one_complete_run_directory_per_seed(tmp_path, algo)
         assert OmegaConf.load(d / "config.yaml").seed == seed
         summary = json.loads((d / "summary.json").read_text())
         assert summary["status"] == "completed" and summary["seed"] == seed and summary["frames"] == 600
-        assert [int(r["frame"]) for r in read_evaluations(d)] == [300, 600]
+        rows = read_evaluations(d)
+        assert [int(r["frame"]) for r in rows] == [300, 600] and all(int(r["episodes"]) == 2 for r in rows)
         assert (d / "logs" / "scalars" / "train" / "loss_qvalue.csv").exists()  # logged per seed
         state = torch.load(d / "checkpoint.pt", weights_only=False)
         assert state["frame"] == 600 and state["masks"]["critic"]["phi"].shape == (1, 46)
