@@ -65,6 +65,22 @@ def test_perturbing_one_seeds_batch_leaves_the_other_seeds_untouched(algo):
     assert not torch.equal(a["/masks/critic/phi"], b["/masks/critic/phi"])
 
 
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+@pytest.mark.parametrize("mode", ["none", "actor", "separate", "shared"])
+def test_every_mask_mode_keeps_the_seeds_of_a_batch_apart(algo, mode):
+    plain, _, batch = make_agent(algo, mode, seeds=(0, 1), overrides=OVERRIDES[algo])
+    perturbed, _, _ = make_agent(algo, mode, seeds=(0, 1), overrides=OVERRIDES[algo])
+    bad = batch.clone()
+    bad["observation"][0] = torch.randn_like(bad["observation"][0])
+    for _ in range(2):
+        plain.update(batch.clone())
+        perturbed.update(bad.clone())
+    a, b = flat_state(plain, 1), flat_state(perturbed, 1)
+    assert all(torch.equal(a[key], b[key]) for key in a)
+    a, b = flat_state(plain, 0), flat_state(perturbed, 0)
+    assert not all(torch.equal(a[key], b[key]) for key in a)
+
+
 def test_per_seed_clipping_is_torchs_clipping_of_each_seed_alone():
     torch.manual_seed(0)
     params = [torch.randn(3, 4, 5, requires_grad=True), torch.randn(2, 3, 7, requires_grad=True)]
