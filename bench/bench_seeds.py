@@ -1,7 +1,7 @@
 """Seed batches against single seeds and the plain-PyTorch anchor, end to end, on this machine.
 
     python bench/bench_seeds.py [--task cheetah-run] [--frames 1000] [--warmup 1000] [--ks 1 2 4 8]
-                                [--precision fp32] [--skip-profile]
+                                [--per-core 4 8] [--precision fp32] [--rounds 1] [--skip-profile]
 
 Every figure is training agent-frames/s: frames of all seeds together, one update per frame per
 seed, after the random warm-up (``mask=critic``, 20 + 20 distractors), read from the runs' own
@@ -9,7 +9,7 @@ seed, after the random warm-up (``mask=critic``, 20 + 20 distractors), read from
 same time" means the processes run concurrently, one per core, and their rates are added.
 
 1. ``batch_seeds`` = K in one process using both cores (2 threads), for each ``--ks``; then two
-   single-thread processes, one per core, with ``batch_seeds=4`` each;
+   single-thread processes, one per core, with ``batch_seeds`` = each ``--per-core``;
 2. one single-thread single-seed process per core, at the same time;
 3. the plain-PyTorch loop (``bench/plain_sac.py``), one single-thread process per core, at once;
 4. the paper protocol's 50-episode evaluation (``eval=paper``) vs raw dm_control stepping of the
@@ -215,6 +215,7 @@ def main() -> None:
     )
     parser.add_argument("--precision", default="fp32", choices=["fp32", "bf16"])
     parser.add_argument("--eval-repeats", type=int, default=3)
+    parser.add_argument("--rounds", type=int, default=1, help="interleaved repeats of parts 1-3 (medians)")
     parser.add_argument("--skip-profile", action="store_true")
     args = parser.parse_args()
     print(
@@ -222,29 +223,38 @@ def main() -> None:
         f"{args.frames} training frames per seed after {args.warmup} warm-up frames"
     )
 
-    results: dict[str, float] = {}
+    # Each measurement once per round, rounds interleaved; medians over rounds (this machine's
+    # speed drifts between minutes, so a single pass can mislead by 10-20 %).
+    measurements: dict[str, tuple[str, object]] = {}
     for k in args.ks:
-        (rate,) = stack([(k, "0,1", 2)], args)
-        results[f"batch_seeds={k}, one process, 2 threads"] = rate
-        print(f"1. batch_seeds={k}, one process on both cores: {rate:.1f} agent-frames/s", flush=True)
-    for k in args.per_core:
-        rates = stack([(k, "0", 1), (k, "1", 1)], args)
-        results[f"batch_seeds={k}, two 1-thread processes"] = sum(rates)
-        print(
-            f"1. batch_seeds={k} x two 1-thread processes: {sum(rates):.1f} "
-            f"({rates[0]:.1f} + {rates[1]:.1f})",
-            flush=True,
+        measurements[f"batch_seeds={k}, one process, 2 threads"] = (
+            "1",
+            lambda k=k: stack([(k, "0,1", 2)], args),
         )
-    singles = stack([(1, "0", 1), (1, "1", 1)], args)
-    print(
-        f"2. single seed x two 1-thread processes: {sum(singles):.1f} ({singles[0]:.1f} + {singles[1]:.1f})",
-        flush=True,
+    for k in args.per_core:
+        measurements[f"batch_seeds={k}, two 1-thread processes"] = (
+            "1",
+            lambda k=k: stack([(k, "0", 1), (k, "1", 1)], args),
+        )
+    measurements["single seed, two 1-thread processes"] = (
+        "2",
+        lambda: stack([(1, "0", 1), (1, "1", 1)], args),
     )
-    plains = plain(args, ["0", "1"])
-    print(
-        f"3. plain PyTorch x two 1-thread processes: {sum(plains):.1f} ({plains[0]:.1f} + {plains[1]:.1f})",
-        flush=True,
-    )
+    measurements["plain PyTorch, two 1-thread processes"] = ("3", lambda: plain(args, ["0", "1"]))
+    rounds: dict[str, list[list[float]]] = {name: [] for name in measurements}
+    for r in range(args.rounds):
+        for name, (part, measure) in measurements.items():
+            rates = measure()
+            rounds[name].append(rates)
+            parts = " + ".join(f"{x:.1f}" for x in rates)
+            print(f"round {r + 1}, {part}. {name}: {sum(rates):.1f} agent-frames/s ({parts})", flush=True)
+    median = {name: statistics.median(sum(x) for x in rs) for name, rs in rounds.items()}
+    print()
+    for name, (part, _) in measurements.items():
+        print(f"{part}. {name}: {median[name]:.1f} agent-frames/s (median of {args.rounds})")
+    results = {name: v for name, v in median.items() if measurements[name][0] == "1"}
+    singles = median["single seed, two 1-thread processes"]
+    plains = median["plain PyTorch, two 1-thread processes"]
     ours_s, raw_s = evaluation_vs_physics(args.task, args.eval_repeats)
     print(
         f"4. eval=paper evaluation {ours_s:.2f} s vs raw dm_control {raw_s:.2f} s: "
@@ -253,10 +263,9 @@ def main() -> None:
 
     best_name, best = max(results.items(), key=lambda kv: kv[1])
     print(f"\nbest of 1: {best_name}, {best:.1f} agent-frames/s")
-    print(f"  vs 2 (single seeds, one per core): {best / sum(singles):.2f}x (target >= 2.0)")
-    print(f"  vs 3 (plain PyTorch, one per core): {best / sum(plains):.2f}x (target >= 1.5)")
-    per_core = statistics.mean(singles) / statistics.mean(plains)
-    print(f"batch_seeds=1 vs plain PyTorch, per core: {per_core:.2f}x (target >= 1.0)")
+    print(f"  vs 2 (single seeds, one per core): {best / singles:.2f}x (target >= 2.0)")
+    print(f"  vs 3 (plain PyTorch, one per core): {best / plains:.2f}x (target >= 1.5)")
+    print(f"batch_seeds=1 vs plain PyTorch, per core: {singles / plains:.2f}x (target >= 1.0)")
     if not args.skip_profile:
         k = int(best_name.split("=")[1].split(",")[0])
         threads = 2 if "2 threads" in best_name else 1
