@@ -152,6 +152,20 @@ def test_nan_loss_stops_the_run_and_keeps_what_was_logged(tmp_path):
     assert (tmp_path / "logs" / "scalars" / "eval" / "return_mean.csv").read_text().count("\n") >= 2
 
 
+def test_nan_in_one_seed_of_a_batch_stops_the_batch_and_names_the_seed(tmp_path):
+    overrides = [*TINY, "task=reacher-hard", "eval.interval=100", "algo.learning_starts=250", "batch_seeds=2"]
+    exp = build_experiment(compose_config([*overrides, "seed=4"]), tmp_path)
+    with torch.no_grad():  # seed 5's critic only: [num_q, seed, ...]
+        for p in exp.agent.loss.qvalue_network_params.values(True, True):
+            p[:, 1].fill_(math.nan)
+    with pytest.raises(FloatingPointError, match=r"at frame 251 \(seed \[5\]\)"):
+        run_experiment(exp)
+    for seed in (4, 5):
+        summary = json.loads((tmp_path / f"seed{seed}" / "summary.json").read_text())
+        assert summary["status"] == "failed" and "seed [5]" in summary["error"]
+        assert [int(r["frame"]) for r in read_evaluations(tmp_path / f"seed{seed}")] == [100, 200]
+
+
 @pytest.mark.parametrize("algo", list(ALGO_TINY))
 def test_same_seed_same_run(tmp_path, algo):
     tiny = [
