@@ -1,24 +1,43 @@
 """Train one agent: ``python run.py algo=sac task=reacher-hard mask=critic seed=3``; ten seeds in
-one process: ``python run.py task=reacher-hard batch_seeds=10``.
+one process: ``python run.py task=reacher-hard batch_seeds=10``; continue a preempted job:
+``python run.py <same overrides> resume=true hydra.run.dir=<job dir>``.
 
 ``python run.py --help`` lists the config groups and their choices; ``-m`` runs a Hydra sweep.
+
+Exit codes: 0 completed (or nothing left to resume); 1 failed; 2 bad config or unreadable
+checkpoint (one line on stderr; ``HYDRA_FULL_ERROR=1`` shows the traceback); 130 / 143
+interrupted by SIGINT / SIGTERM, with a checkpoint to resume from.
 """
 
+import os
+import sys
 from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from absmask_rl.config import validate
+from absmask_rl.checkpoint import CheckpointError
+from absmask_rl.config import ConfigError, validate
+from absmask_rl.interrupts import Interrupted
 from absmask_rl.train import train
 
 
 @hydra.main(config_path="conf", config_name="config", version_base=None)
 def main(cfg: DictConfig) -> float | None:
     """Returns the mean final evaluation return of the job's seeds (what Hydra sweepers optimise)."""
-    validate(cfg)
-    summaries = train(cfg, Path(HydraConfig.get().runtime.output_dir))
+    try:
+        validate(cfg)
+        summaries = train(cfg, Path(HydraConfig.get().runtime.output_dir))
+    except (ConfigError, CheckpointError) as e:
+        if os.environ.get("HYDRA_FULL_ERROR") == "1":
+            raise
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+    except Interrupted as e:
+        sys.exit(e.exit_code)
+    except KeyboardInterrupt:
+        sys.exit(130)
     finals = [s["final_return"] for s in summaries if s["final_return"] is not None]
     return sum(finals) / len(finals) if finals else None
 

@@ -60,6 +60,7 @@ def validate(cfg: DictConfig) -> None:
     """Raise :class:`ConfigError` on the first invalid value."""
     _require(cfg.algo.name in ALGOS, "algo.name", cfg.algo.name, f"must be one of {ALGOS}")
     _require(isinstance(cfg.seed, int) and cfg.seed >= 0, "seed", cfg.seed, "must be an integer >= 0")
+    _require(isinstance(cfg.resume, bool), "resume", cfg.resume, "must be true or false")
     _positive_int(cfg, "batch_seeds")
     _require(
         cfg.batch_seeds == 1 or cfg.algo.name in BATCHED_ALGOS,

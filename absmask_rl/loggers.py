@@ -16,19 +16,22 @@ BACKENDS = ("wandb", "csv", "none")
 WANDB_MODES = ("offline", "online")
 
 
-def make_logger(cfg: DictConfig, run_dir: Path, exp_name: str, batch: int = 1) -> Logger | None:
+def make_logger(
+    cfg: DictConfig, run_dir: Path, exp_name: str, batch: int = 1, wandb_id: str | None = None
+) -> Logger | None:
     """One seed's logger, writing into its run directory. In a seed batch (``batch > 1``) every
     seed is its own wandb run, all runs of a job in one wandb group (``logger.group``, or the
-    job's name without the seed)."""
+    job's name without the seed). ``wandb_id``: a resumed run continues that wandb run (offline,
+    wandb writes a second ``offline-run-*`` directory with the same id; ``wandb sync`` both)."""
     logger = cfg.logger
     if logger.backend == "none":
         return None
     if logger.backend == "csv":
         return CSVLogger("logs", log_dir=str(run_dir))
-    batched = {}
+    batched = {} if wandb_id is None else {"id": wandb_id, "resume": "allow"}
     if batch > 1:
         job = f"{cfg.algo.name}-{cfg.task.name}-{cfg.mask.mode}"
-        batched = {"reinit": "create_new", "group": logger.group or job}
+        batched |= {"reinit": "create_new", "group": logger.group or job}
     return WandbLogger(
         exp_name,
         offline=logger.mode == "offline",
@@ -38,6 +41,15 @@ def make_logger(cfg: DictConfig, run_dir: Path, exp_name: str, batch: int = 1) -
         config=OmegaConf.to_container(cfg, resolve=True),
         log_env_packages=False,
     )
+
+
+def truncate_csv_logs(run_dir: Path, frame: int) -> None:
+    """Drop the CSV logger's rows after ``frame`` (a resumed run logs them again)."""
+    for path in (Path(run_dir) / "logs" / "scalars").rglob("*.csv"):
+        lines = path.read_text().splitlines(keepends=True)
+        kept = [line for line in lines if int(line.split(",", 1)[0]) <= frame]
+        if len(kept) != len(lines):
+            path.write_text("".join(kept))
 
 
 def close_logger(logger: Logger | None) -> None:

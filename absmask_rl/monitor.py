@@ -36,10 +36,10 @@ class TrainingMonitor:
         evaluator: Evaluator | None,
         records: Sequence[RunRecords],
         loggers: Sequence[Logger | None],
-        checkpoint: Callable[[int], dict] | None = None,
+        checkpoint: Callable[[int], None] | None = None,
     ) -> None:
-        """``records`` and ``loggers``: one per seed; ``checkpoint(k)`` returns seed ``k``'s agent
-        state, saved after every evaluation; ``policy`` is the one evaluated."""
+        """``records`` and ``loggers``: one per seed; ``checkpoint(frames)`` commits a checkpoint of
+        the whole experiment, after every evaluation; ``policy`` is the one evaluated."""
         self.policy = policy
         self.checkpoint = checkpoint
         self.masks = masks
@@ -94,9 +94,9 @@ class TrainingMonitor:
             if episode_ended:
                 self.evaluate(frames)
         elif frames >= self.next_eval:
-            self.evaluate(frames)
-            while self.next_eval <= frames:
+            while self.next_eval <= frames:  # first: the checkpoint the evaluation commits holds it
                 self.next_eval += self.eval_interval
+            self.evaluate(frames)
 
     def _check_finite(self, metrics: TensorDictBase, frames: int) -> None:
         losses = torch.stack([v.float() for k, v in metrics.items() if k.startswith("loss")])
@@ -122,8 +122,6 @@ class TrainingMonitor:
             if seed_returns is None:
                 continue
             row = self.records[k].add_evaluation(frames, seed_returns, {n: a[k] for n, a in alphas.items()})
-            if self.checkpoint is not None:
-                self.records[k].save_checkpoint({**self.checkpoint(k), "frame": frames})
             self._log(
                 k, {"eval/return_mean": row["return_mean"], "eval/return_std": row["return_std"]}, frames
             )
@@ -132,6 +130,8 @@ class TrainingMonitor:
             self.last_eval_frame = frames
             self.last_eval_return = sum(means) / len(means)
             self.bar.set_postfix(self._postfix(), refresh=False)
+            if self.checkpoint is not None:
+                self.checkpoint(frames)
 
     def log(self, frames: int) -> None:
         per_seed: list[dict[str, float]] = [{} for _ in range(self.n_seeds)]
@@ -158,6 +158,24 @@ class TrainingMonitor:
             self._log(k, per_seed[k], frames)
         self._fps = fps
         self.bar.set_postfix(self._postfix(), refresh=False)
+
+    def state_dict(self) -> dict:
+        """The evaluation and logging schedule (a checkpoint's); pending per-update metrics are
+        not kept: at the default intervals a checkpoint follows a log."""
+        return {
+            "frames": self.frames,
+            "next_log": self.next_log,
+            "next_eval": self.next_eval,
+            "last_eval_frame": self.last_eval_frame,
+            "last_eval_return": self.last_eval_return,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.next_log, self.next_eval = state["next_log"], state["next_eval"]
+        self.last_eval_frame, self.last_eval_return = state["last_eval_frame"], state["last_eval_return"]
+        self.bar.n = self.bar.last_print_n = state["frames"]  # the bar starts where the run stopped
+        self.bar.refresh()
+        self._clock = (time.perf_counter(), state["frames"])
 
     def finish(self, frames: int) -> None:
         if self.last_eval_frame != frames:

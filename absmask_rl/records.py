@@ -1,22 +1,21 @@
 """The run-directory contract: the files every run writes, read later by sweep aggregation.
 
-Files (``SCHEMA_VERSION`` 1; documented in the README, changed only with a version bump):
+Files (``SCHEMA_VERSION`` 2; documented in the README, changed only with a version bump):
 
 - ``config.yaml``: the resolved Hydra config.
 - ``evaluations.csv``: one row per evaluation, written as soon as it happens (a crash keeps it):
   ``frame, wall_time_s, episodes, return_mean, return_std, return_min, return_max`` then one column
   ``alpha/<mask>/<label>`` per mask and input dimension (no alpha columns for ``mask=none``).
 - ``summary.json``: final and best evaluation return, final alpha per label, mean alpha per input
-  group, wall time, frames/s and the run's status.
-- ``checkpoint.pt``: ``torch.save`` of the agent's state dicts, rewritten after every evaluation
-  and at the end of the run (with the ``frame`` it was taken at).
+  group, wall time, frames/s and the run's status (``completed``, ``failed``, ``interrupted``).
+- ``checkpoint.pt`` (and the job's ``job_state.pt`` and ``replay/``): see
+  :mod:`absmask_rl.checkpoint`.
 """
 
 from __future__ import annotations
 
 import csv
 import json
-import os
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -27,7 +26,7 @@ from torch import Tensor
 
 from absmask_rl.envs.distractors import GROUPS, label_group
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 EVAL_COLUMNS = ("frame", "wall_time_s", "episodes", "return_mean", "return_std", "return_min", "return_max")
 
 
@@ -51,25 +50,53 @@ def alpha_group_means(alpha: Tensor, labels: Sequence[str]) -> dict[str, float |
 
 
 class RunRecords:
-    """Writes ``evaluations.csv``, ``summary.json`` and ``checkpoint.pt`` into ``run_dir``."""
+    """Writes ``evaluations.csv`` and ``summary.json`` into ``run_dir``.
+
+    ``resume_frame``: a resumed run keeps the rows up to that frame (a checkpoint's), drops the
+    ones written after it (they are made again) and continues the wall clock from ``wall_time_s``.
+    """
 
     def __init__(
-        self, run_dir: Path, labels: Sequence[str], mask_names: Sequence[str], seed: int = 0
+        self,
+        run_dir: Path,
+        labels: Sequence[str],
+        mask_names: Sequence[str],
+        seed: int = 0,
+        resume_frame: int | None = None,
+        wall_time_s: float = 0.0,
     ) -> None:
         self.run_dir = Path(run_dir)
         self.seed = seed
         self.labels = list(labels)
         self.mask_names = list(mask_names)
-        self.start = time.perf_counter()
+        self.start = time.perf_counter() - wall_time_s
         self.evaluations: list[dict[str, float]] = []
         self.final_alphas: dict[str, Tensor] = {}
         columns = list(EVAL_COLUMNS) + [
             f"alpha/{m}/{label}" for m in self.mask_names for label in self.labels
         ]
+        kept = self._rows_until(resume_frame, columns) if resume_frame is not None else []
         self._file = open(self.run_dir / "evaluations.csv", "w", newline="")
         self._writer = csv.writer(self._file)
         self._writer.writerow(columns)
+        for row in kept:
+            self._writer.writerow([row[c] for c in columns])
+            self.evaluations.append({c: float(row[c]) for c in EVAL_COLUMNS})
+            self.final_alphas = {
+                m: torch.tensor([float(row[f"alpha/{m}/{label}"]) for label in self.labels])
+                for m in self.mask_names
+            }
         self._file.flush()
+
+    def _rows_until(self, frame: int, columns: list[str]) -> list[dict[str, str]]:
+        path = self.run_dir / "evaluations.csv"
+        if not path.exists():
+            return []
+        with open(path, newline="") as f:
+            reader = csv.DictReader(f)
+            if reader.fieldnames != columns:
+                raise ValueError(f"{path} has other columns than this run writes; it cannot be resumed")
+            return [row for row in reader if int(row["frame"]) <= frame]
 
     @property
     def wall_time(self) -> float:
@@ -122,13 +149,6 @@ class RunRecords:
         with open(self.run_dir / "summary.json", "w") as f:
             json.dump(summary, f, indent=2)
         return summary
-
-    def save_checkpoint(self, state: dict) -> None:
-        """Write ``checkpoint.pt`` atomically: a crash mid-write leaves the previous one intact."""
-        path = self.run_dir / "checkpoint.pt"
-        partial = path.with_suffix(".pt.partial")
-        torch.save(state, partial)
-        os.replace(partial, path)
 
     def close(self) -> None:
         self._file.close()

@@ -3,8 +3,10 @@
 A job trains ``batch_seeds`` seeds ``seed, seed + 1, ...`` of one config in one process, each an
 independent experiment with its own run directory: the job directory itself for one seed,
 ``<job dir>/seed<s>/`` for a batch. Whatever happens in the loop, what was logged stays on disk:
-``evaluations.csv`` is written row by row, and on an error (a NaN loss included) every seed's
-``summary.json`` records ``status: failed`` and the message before the exception propagates.
+``evaluations.csv`` is written row by row, every evaluation commits a checkpoint of the whole
+experiment (:mod:`absmask_rl.checkpoint`), and on an error (a NaN loss included) or a signal every
+seed's ``summary.json`` records ``status: failed`` or ``interrupted`` before the exception
+propagates. ``resume=true`` continues a job from its last checkpoint (:mod:`absmask_rl.resume`).
 """
 
 from __future__ import annotations
@@ -16,21 +18,24 @@ from pathlib import Path
 
 import torch
 from omegaconf import DictConfig, OmegaConf
+from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs import TransformedEnv
 from torchrl.record.loggers import Logger
 
+from absmask_rl import checkpoint, experiment_state, interrupts, resume
 from absmask_rl.algos import ppo
 from absmask_rl.algos.ppo import PPOAgent, make_ppo
 from absmask_rl.algos.precision import Precision
 from absmask_rl.algos.sac import SACAgent, make_sac
 from absmask_rl.algos.td3 import TD3Agent, make_td3
 from absmask_rl.envs.distractors import DistractorRanges
-from absmask_rl.envs.dmc import TaskSpec, distractor_transform, make_env
+from absmask_rl.envs.dmc import TaskSpec, make_env
 from absmask_rl.envs.normalization import copy_normalization
 from absmask_rl.evaluation import Evaluator
-from absmask_rl.loggers import close_logger, make_logger
+from absmask_rl.loggers import close_logger, make_logger, truncate_csv_logs
 from absmask_rl.loops.off_policy import train_off_policy
 from absmask_rl.loops.on_policy import train_on_policy
+from absmask_rl.loops.replay import make_replay_buffer
 from absmask_rl.modules.mask import MaskRouting, make_mask_routing
 from absmask_rl.modules.seed_noise import SeedNoise
 from absmask_rl.monitor import TrainingMonitor
@@ -105,6 +110,7 @@ def build_envs(
         [s.generator("train_distractors") for s in seeds],
         [s.generator("train_noise") for s in seeds],
         ranges,
+        snapshot=True,
         **(ppo.env_options(cfg.algo) if on_policy else {}),
     )
     if cfg.eval.source != "eval_env":
@@ -127,6 +133,7 @@ class Experiment:
     """Everything one job is made of, built from the config before any step is taken."""
 
     cfg: DictConfig
+    job_dir: Path
     run_dirs: list[Path]
     seed_cfgs: list[DictConfig]
     seeds: list[Seeds]
@@ -134,6 +141,7 @@ class Experiment:
     eval_env: TransformedEnv | None
     masks: MaskRouting
     agent: SACAgent | TD3Agent | PPOAgent
+    replay: TensorDictReplayBuffer | None
     records: list[RunRecords]
     loggers: list[Logger | None]
     monitor: TrainingMonitor
@@ -144,8 +152,11 @@ class Experiment:
         return self.run_dirs[0]
 
 
-def build_experiment(cfg: DictConfig, job_dir: Path) -> Experiment:
-    """Seed, save each seed's resolved config, and build envs, masks, agents, loggers and records."""
+def build_experiment(cfg: DictConfig, job_dir: Path, resumed: dict | None = None) -> Experiment:
+    """Seed, save each seed's resolved config, and build envs, masks, agents, replay, loggers and
+    records. ``resumed``: the job state of the checkpoint a resumed run continues from (its records
+    keep their rows up to it, its loggers continue; the caller restores the rest)."""
+    job_dir = Path(job_dir)
     run_dirs = seed_run_dirs(cfg, job_dir)
     seed_values = batch_seeds(cfg)
     seed_cfgs = [seed_config(cfg, s) for s in seed_values]
@@ -170,6 +181,17 @@ def build_experiment(cfg: DictConfig, job_dir: Path) -> Experiment:
         n_seeds=len(seeds),
     )
     agent = AGENTS[cfg.algo.name](cfg, masks, train_env, seeds)
+    replay = None
+    if cfg.algo.family == "off_policy":
+        capacity = None if resumed is None else resumed["replay"]["capacity"]
+        replay = make_replay_buffer(
+            cfg.algo,
+            cfg.total_frames,
+            [s.generator("replay") for s in seeds],
+            job_dir / checkpoint.REPLAY_DIR,
+            fresh=resumed is None,
+            capacity=capacity,
+        )
     evaluator = None
     if eval_env is not None:
         # PPO's evaluation env normalises observations with the training statistics.
@@ -178,54 +200,68 @@ def build_experiment(cfg: DictConfig, job_dir: Path) -> Experiment:
         evaluator = Evaluator(
             eval_env, eval_distractors, e.resample_distractors, e.max_steps, cfg.device, before_each=sync
         )
+    frame = None if resumed is None else resumed["frame"]
+    wall = 0.0 if resumed is None else resumed["wall_time_s"]
     records = [
-        RunRecords(d, labels, list(masks.masks), seed=s) for d, s in zip(run_dirs, seed_values, strict=True)
+        RunRecords(d, labels, list(masks.masks), seed=s, resume_frame=frame, wall_time_s=wall)
+        for d, s in zip(run_dirs, seed_values, strict=True)
     ]
-    loggers = [
-        make_logger(
-            c, d, exp_name=f"{cfg.algo.name}-{cfg.task.name}-{cfg.mask.mode}-seed{c.seed}", batch=len(seeds)
-        )
-        for c, d in zip(seed_cfgs, run_dirs, strict=True)
-    ]
+    wandb_ids = [None] * len(seeds) if resumed is None else resumed["wandb_ids"]
+    loggers = []
+    for c, d, wandb_id in zip(seed_cfgs, run_dirs, wandb_ids, strict=True):
+        if frame is not None:
+            truncate_csv_logs(d, frame)
+        name = f"{cfg.algo.name}-{cfg.task.name}-{cfg.mask.mode}-seed{c.seed}"
+        loggers.append(make_logger(c, d, exp_name=name, batch=len(seeds), wandb_id=wandb_id))
     evaluated = agent.policy if cfg.algo.family == "on_policy" else agent.actor
-    monitor = TrainingMonitor(
+    monitor = TrainingMonitor(cfg, evaluated, masks, labels, evaluator, records, loggers)
+    exp = Experiment(
         cfg,
-        evaluated,
+        job_dir,
+        run_dirs,
+        seed_cfgs,
+        seeds,
+        train_env,
+        eval_env,
         masks,
-        labels,
-        evaluator,
+        agent,
+        replay,
         records,
         loggers,
-        checkpoint=partial(seed_checkpoint, agent, train_env),
+        monitor,
     )
-    return Experiment(
-        cfg, run_dirs, seed_cfgs, seeds, train_env, eval_env, masks, agent, records, loggers, monitor
-    )
-
-
-def seed_checkpoint(agent: SACAgent | TD3Agent | PPOAgent, train_env: TransformedEnv, k: int) -> dict:
-    """What seed ``k``'s ``checkpoint.pt`` holds: its agent state and its training distractors."""
-    p = distractor_transform(train_env).parameters_[k]
-    distractors = {"weight": p.weight, "bias": p.bias, "mean": p.mean, "delta": p.delta}
-    return {**agent.seed_state_dict(k), "distractors": {"train": distractors}}
+    monitor.checkpoint = partial(experiment_state.save, exp)
+    return exp
 
 
 def run_experiment(exp: Experiment) -> list[dict]:
-    """Train, checkpoint and summarise every seed; on any error, summarise each as failed and
-    re-raise. Returns each seed's ``summary.json`` content."""
+    """Train, checkpoint and summarise every seed; on a signal, checkpoint and summarise as
+    interrupted; on any other error, summarise as failed; then re-raise. Returns each seed's
+    ``summary.json`` content."""
     try:
-        LOOPS[exp.cfg.algo.family](exp.cfg, exp.train_env, exp.agent, exp.monitor, exp.seeds)
+        with interrupts.handling():
+            LOOPS[exp.cfg.algo.family](exp.cfg, exp.train_env, exp.agent, exp.monitor, exp.replay)
         frames = exp.monitor.frames
-        summaries = []
-        for k, (records, seed_cfg) in enumerate(zip(exp.records, exp.seed_cfgs, strict=True)):
-            records.save_checkpoint({**seed_checkpoint(exp.agent, exp.train_env, k), "frame": frames})
-            summaries.append(records.write_summary(seed_cfg, frames, status="completed"))
-        return summaries
+        experiment_state.save(exp, frames)
+        return [
+            r.write_summary(c, frames, status="completed")
+            for r, c in zip(exp.records, exp.seed_cfgs, strict=True)
+        ]
+    except interrupts.Interrupted as e:
+        frames = exp.monitor.frames
+        experiment_state.save(exp, frames)
+        for records, seed_cfg in zip(exp.records, exp.seed_cfgs, strict=True):
+            records.write_summary(seed_cfg, frames, status="interrupted", error=str(e))
+        log.warning(
+            "%s at frame %d: checkpoint written; resume with resume=true (%s)", e, frames, exp.job_dir
+        )
+        raise
     except BaseException as e:
         frames = exp.monitor.frames
+        status = "interrupted" if isinstance(e, KeyboardInterrupt) else "failed"
         for records, seed_cfg in zip(exp.records, exp.seed_cfgs, strict=True):
-            records.write_summary(seed_cfg, frames, status="failed", error=f"{type(e).__name__}: {e}")
-        log.error("run failed at frame %d: %s (what was logged is kept in %s)", frames, e, exp.run_dirs[0])
+            records.write_summary(seed_cfg, frames, status=status, error=f"{type(e).__name__}: {e}")
+        log.error("run %s at frame %d: %s (what was logged is kept in %s)", status, frames, e, exp.job_dir)
         raise
     finally:
         exp.monitor.bar.close()
@@ -239,5 +275,15 @@ def run_experiment(exp: Experiment) -> list[dict]:
 
 
 def train(cfg: DictConfig, job_dir: Path) -> list[dict]:
-    """Train every seed of the job as configured; returns each seed's ``summary.json`` content."""
-    return run_experiment(build_experiment(cfg, job_dir))
+    """Train every seed of the job as configured (or, with ``resume=true``, continue it from its
+    last checkpoint); returns each seed's ``summary.json`` content."""
+    run_dirs = seed_run_dirs(cfg, job_dir)
+    plan = resume.plan(cfg, Path(job_dir), run_dirs, [seed_config(cfg, s) for s in batch_seeds(cfg)])
+    if plan.completed is not None:
+        log.info("%s: every seed completed %d frames already; nothing to do", job_dir, cfg.total_frames)
+        return plan.completed
+    exp = build_experiment(cfg, job_dir, resumed=plan.job_state)
+    if plan.job_state is not None:
+        experiment_state.restore(exp, plan.job_state, plan.seed_states)
+        log.info("resumed %s at frame %d", job_dir, plan.job_state["frame"])
+    return run_experiment(exp)

@@ -9,6 +9,7 @@ defaults:
   - _self_
 
 seed: 0
+resume: false          # true: continue this job directory (hydra.run.dir / hydra.sweep.dir) from its last checkpoint
 batch_seeds: 1         # seeds seed, seed+1, ..., seed+batch_seeds-1 trained together in this process
 device: cpu            # cpu | cuda | cuda:N (envs always step on the CPU)
 precision: fp32        # fp32 | bf16 (autocast of the updates' networks; SAC and TD3)

@@ -54,7 +54,7 @@ def test_run_writes_config_logs_checkpoint_table_and_summary(tmp_path, algo):
     assert (out / "logs" / "scalars" / "train" / f"{LOSS_LOG[algo]}.csv").exists()
     assert (out / "logs" / "scalars" / "mask" / "critic" / "uncontrollable.csv").exists()
 
-    state = torch.load(out / "checkpoint.pt", weights_only=False)
+    state = torch.load(out / "checkpoint.pt", weights_only=True)
     assert {"loss", "masks", "optimizers"} <= set(state)
     assert state["masks"]["critic"]["phi"].shape == (1, 6 + 40)  # the seed dimension, size 1
     assert state["distractors"]["train"]["weight"].shape == (20, 2)
@@ -68,7 +68,10 @@ def test_run_writes_config_logs_checkpoint_table_and_summary(tmp_path, algo):
     assert all(int(r["episodes"]) == (1 if algo == "ppo" else 2) for r in rows)
 
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["status"] == "completed" and summary["schema_version"] == 1
+    assert summary["status"] == "completed" and summary["schema_version"] == 2
+    job_state = torch.load(out / "job_state.pt", weights_only=True)  # plain tensors and containers
+    assert job_state["frame"] == frames[-1] and job_state["schema_version"] == 2
+    assert (out / "replay" / "storage").is_dir() == (algo != "ppo")  # the memory-mapped replay
     assert summary["frames"] == frames[-1] and summary["evaluations"] == 2 and summary["algo"] == algo
     assert summary["final_return"] == pytest.approx(float(rows[-1]["return_mean"]))
     assert summary["best_return"] == pytest.approx(max(float(r["return_mean"]) for r in rows))
@@ -148,7 +151,7 @@ def test_nan_loss_stops_the_run_and_keeps_what_was_logged(tmp_path):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["status"] == "failed" and "FloatingPointError" in summary["error"]
     assert [int(r["frame"]) for r in read_evaluations(tmp_path)] == [100, 200]
-    assert torch.load(tmp_path / "checkpoint.pt", weights_only=False)["frame"] == 200  # last evaluated agent
+    assert torch.load(tmp_path / "checkpoint.pt", weights_only=True)["frame"] == 200  # last evaluated agent
     assert (tmp_path / "logs" / "scalars" / "eval" / "return_mean.csv").read_text().count("\n") >= 2
 
 
@@ -175,7 +178,7 @@ def test_same_seed_same_run(tmp_path, algo):
     results = []
     for i in range(2):
         run_experiment(build_experiment(compose_config([*overrides, "seed=5"]), tmp_path / str(i)))
-        state = torch.load(tmp_path / str(i) / "checkpoint.pt", weights_only=False)
+        state = torch.load(tmp_path / str(i) / "checkpoint.pt", weights_only=True)
         results.append(state["masks"]["critic"]["phi"])
     torch.testing.assert_close(results[0], results[1], rtol=0, atol=0)
     assert (results[0] != 0).any()  # the mask trained, so equality is not trivial
@@ -209,7 +212,7 @@ def test_a_seed_batch_writes_one_complete_run_directory_per_seed(tmp_path, algo)
         rows = read_evaluations(d)
         assert [int(r["frame"]) for r in rows] == [300, 600] and all(int(r["episodes"]) == 2 for r in rows)
         assert (d / "logs" / "scalars" / "train" / "loss_qvalue.csv").exists()  # logged per seed
-        state = torch.load(d / "checkpoint.pt", weights_only=False)
+        state = torch.load(d / "checkpoint.pt", weights_only=True)
         assert state["frame"] == 600 and state["masks"]["critic"]["phi"].shape == (1, 46)
         states.append(state)
         alphas.append(summary["final_alpha"]["critic"])

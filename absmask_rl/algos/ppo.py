@@ -72,6 +72,13 @@ class PPOAgent:
             raise IndexError(f"a PPO job trains one seed, there is no seed index {k}")
         return self.state_dict()
 
+    def load_seed_state_dicts(self, states: list[dict]) -> None:
+        (state,) = states
+        self.loss.load_state_dict(state["loss"])
+        self.masks.load_state_dict(state["masks"])
+        self.optimizer.load_state_dict(state["optimizers"]["adam"])
+        self.scheduler.load_state_dict(state["scheduler"])
+
 
 def orthogonal_mlp(
     in_features: int, out_features: int, algo: DictConfig, last_std: float, device: str

@@ -161,6 +161,10 @@ class SACAgent:
         """Seed ``k``'s part of :meth:`state_dict`, as the same agent run alone would hold it."""
         return seed_state.agent_state(self, k)
 
+    def load_seed_state_dicts(self, states: list[dict]) -> None:
+        """Seed ``k`` from ``states[k]`` (what :meth:`seed_state_dict` gave)."""
+        seed_state.load_agent_state(self, states)
+
 
 def make_sac(
     algo: DictConfig,

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
+import torch
 from torch import Tensor
 from torch.optim import Optimizer
 
@@ -70,3 +71,37 @@ def agent_state(agent, k: int | None = None) -> dict:
             name: optimizer_state(opt, agent.seed_dims[name], k) for name, opt in agent.optimizers.items()
         },
     }
+
+
+def join_loss_states(states: Sequence[Mapping[str, Tensor]]) -> dict[str, Tensor]:
+    """The batch's loss state from its seeds' slices (the inverse of :func:`loss_state`)."""
+    out = {}
+    for key, first in states[0].items():
+        dim = loss_seed_dim(key)
+        out[key] = first if dim is None else torch.cat([s[key] for s in states], dim)
+    return out
+
+
+def join_optimizer_states(states: Sequence[dict], seed_dims: Sequence[int]) -> dict:
+    """An optimizer's ``state_dict`` from its seeds' slices (the inverse of :func:`optimizer_state`)."""
+    joined = {}
+    for i, first in states[0]["state"].items():
+        joined[i] = {
+            name: torch.cat([s["state"][i][name] for s in states], seed_dims[i])
+            if isinstance(v, Tensor) and v.ndim > 0
+            else v
+            for name, v in first.items()
+        }
+    return {"state": joined, "param_groups": states[0]["param_groups"]}
+
+
+def load_agent_state(agent, states: Sequence[dict]) -> None:
+    """Load an off-policy agent from its seeds' states, seed ``k`` from ``states[k]``."""
+    agent.loss.load_state_dict(join_loss_states([s["loss"] for s in states]))
+    agent.masks.load_state_dict(
+        {name: {"phi": torch.cat([s["masks"][name]["phi"] for s in states])} for name in agent.masks.masks}
+    )
+    for name, opt in agent.optimizers.items():
+        opt.load_state_dict(
+            join_optimizer_states([s["optimizers"][name] for s in states], agent.seed_dims[name])
+        )

@@ -104,7 +104,15 @@ class TD3Agent:
 
     def seed_state_dict(self, k: int) -> dict:
         """Seed ``k``'s part of :meth:`state_dict`, as the same agent run alone would hold it."""
-        return {**seed_state.agent_state(self, k), "updates": self.updates}
+        last = None if self.last_actor_loss is None else self.last_actor_loss[k : k + 1].clone()
+        return {**seed_state.agent_state(self, k), "updates": self.updates, "last_actor_loss": last}
+
+    def load_seed_state_dicts(self, states: list[dict]) -> None:
+        """Seed ``k`` from ``states[k]`` (what :meth:`seed_state_dict` gave)."""
+        seed_state.load_agent_state(self, states)
+        self.updates = states[0]["updates"]
+        last = [s["last_actor_loss"] for s in states]
+        self.last_actor_loss = None if last[0] is None else torch.cat(last)
 
 
 def make_deterministic_actor(

@@ -164,6 +164,21 @@ class Distractors(Transform):
             ]
         )
 
+    def stream_state(self) -> dict:
+        """The per-group noise generator states and current parameters (what a resumed run needs)."""
+        return {
+            "noise": [g.get_state() for g in self.noise_generators],
+            "parameters": [
+                {"weight": p.weight, "bias": p.bias, "mean": p.mean, "delta": p.delta}
+                for p in self.parameters_
+            ],
+        }
+
+    def load_stream_state(self, state: dict) -> None:
+        for g, s in zip(self.noise_generators, state["noise"], strict=True):
+            g.set_state(s)
+        self.set_parameters([DistractorParameters(**p) for p in state["parameters"]])
+
     @property
     def n_groups(self) -> int:
         return len(self.parameters_)

@@ -22,6 +22,7 @@ from absmask_rl.envs.distractors import (
     sample_distractor_parameters,
 )
 from absmask_rl.envs.dmc_batch import DMCBatch
+from absmask_rl.envs.snapshot import ResetSnapshot
 
 
 @dataclass(frozen=True)
@@ -50,6 +51,7 @@ def make_env(
     relevant_transforms: Sequence[Transform] = (),
     clip_actions: bool = False,
     reward_transforms: Sequence[Transform] = (),
+    snapshot: bool = False,
 ) -> TransformedEnv:
     """The env K seeds see (``K = len(env_seeds)``): ``observation = (x_rel, x_con, x_unc)``, one
     float32 vector per sub-env, batch ``[K * envs_per_seed]``.
@@ -61,7 +63,9 @@ def make_env(
     ``relevant_transforms`` act on the relevant observation before the distractors are appended
     (PPO's normalisation); ``clip_actions`` clips the action the physics (and the controllable
     distractors) see to the bounds while the agent keeps its sampled one; ``reward_transforms``
-    come after ``RewardSum``, so ``episode_reward`` is always the task's own return.
+    come after ``RewardSum``, so ``episode_reward`` is always the task's own return. ``snapshot``:
+    a :class:`ResetSnapshot` first records the env's state before every reset (training envs,
+    for checkpoints).
     """
     if not len(env_seeds) == len(parameter_generators) == len(noise_generators):
         raise ValueError("one env seed, parameter generator and noise generator per seed of the batch")
@@ -72,6 +76,7 @@ def make_env(
         for g in parameter_generators
     ]
     transforms = [
+        *([ResetSnapshot()] if snapshot else []),
         *relevant_transforms,
         Distractors(parameters, noise_generators, ranges),
         RewardSum(),
@@ -82,6 +87,8 @@ def make_env(
         transforms.append(ClipTransform(in_keys_inv=["action"], low=low, high=high))
     transforms += list(reward_transforms)
     env = TransformedEnv(base, Compose(*transforms))
+    if snapshot:
+        env.transform[0].attach(env)
     env.input_labels = input_labels(base.relevant_labels, n_controllable, n_uncontrollable)
     return env
 

@@ -190,6 +190,25 @@ class DMCBatch(EnvBase):
             device=self.device,
         )
 
+    def rng_states(self) -> list[dict]:
+        """Each sub-env's task random state (what its next reset draws from), as plain tensors
+        and numbers (loadable with ``torch.load(weights_only=True)``)."""
+        return [_random_state(env.task.random) for env in self._envs]
+
+    def load_rng_states(self, states: Sequence[dict]) -> None:
+        if len(states) != self.num_envs:
+            raise ValueError(f"{len(states)} random states for {self.num_envs} sub-envs")
+        for env, state in zip(self._envs, states, strict=True):
+            env.task.random.set_state(
+                (
+                    "MT19937",
+                    state["keys"].numpy().astype(np.uint32),
+                    state["pos"],
+                    state["has_gauss"],
+                    state["gauss"],
+                )
+            )
+
     def _set_seed(self, seed: int | None) -> None:
         """Sub-env ``i`` gets ``RandomState(seed + i)`` and is reset (as ``DMControlEnv.set_seed``)."""
         if seed is None:
@@ -210,3 +229,13 @@ class DMCBatch(EnvBase):
             f"{type(self).__name__}(domain={self.domain!r}, task={self.task_name!r}, "
             f"num_envs={self.num_envs}, velocity_scale={self.velocity_scale})"
         )
+
+
+def _random_state(random: np.random.RandomState) -> dict:
+    _, keys, pos, has_gauss, gauss = random.get_state()
+    return {
+        "keys": torch.from_numpy(keys.astype(np.int64)),
+        "pos": int(pos),
+        "has_gauss": int(has_gauss),
+        "gauss": float(gauss),
+    }

@@ -72,6 +72,14 @@ class ReturnScaling(Transform):
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         raise RuntimeError("ReturnScaling keeps a per-episode return: it runs inside an env, not on data.")
 
+    def stream_state(self) -> dict:
+        """Running statistics and the per-episode discounted returns (checkpoints)."""
+        return {**{k: v.clone() for k, v in self.state_dict().items()}, "return": self._return}
+
+    def load_stream_state(self, state: dict) -> None:
+        self.load_state_dict({k: v for k, v in state.items() if k != "return"})
+        self._return = state["return"]
+
 
 def copy_normalization(source: TransformedEnv, target: TransformedEnv) -> None:
     """Give ``target``'s (frozen) observation normaliser the running statistics of ``source``'s."""

@@ -5,27 +5,31 @@ from __future__ import annotations
 from omegaconf import DictConfig
 from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector
-from torchrl.envs import EnvBase
+from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 
 
 def make_collector(
-    cfg: DictConfig, env: EnvBase, policy: TensorDictModuleBase, n_seeds: int = 1
+    cfg: DictConfig, env: EnvBase, policy: TensorDictModuleBase, n_seeds: int = 1, frames: int | None = None
 ) -> Collector:
     """``algo.frames_per_batch`` frames of each of the ``n_seeds`` seeds per batch (``[K, T]``), up to
-    ``total_frames`` per seed, stored on the CPU.
+    ``frames`` per seed (``total_frames``; what is left of it for a resumed run), stored on the CPU.
 
     Per-step work the loops do not use is off: no trajectory ids, and the same output tensordict
     every batch (the loops copy what they keep, into the replay or the rollout buffer, before the
-    next batch is collected)."""
-    return Collector(
-        env,
-        policy,
-        frames_per_batch=cfg.algo.frames_per_batch * n_seeds,
-        total_frames=cfg.total_frames * n_seeds,
-        env_device="cpu",
-        policy_device=cfg.device,
-        storing_device="cpu",
-        auto_register_policy_transforms=False,
-        track_traj_ids=False,
-        return_same_td=True,
-    )
+    next batch is collected). The collector is built under ``ExplorationType.DETERMINISTIC``: it
+    calls the policy once to learn its outputs, and that call must not draw from the seeds'
+    exploration streams (a resumed run builds a collector again)."""
+    frames = cfg.total_frames if frames is None else frames
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        return Collector(
+            env,
+            policy,
+            frames_per_batch=cfg.algo.frames_per_batch * n_seeds,
+            total_frames=frames * n_seeds,
+            env_device="cpu",
+            policy_device=cfg.device,
+            storing_device="cpu",
+            auto_register_policy_transforms=False,
+            track_traj_ids=False,
+            return_same_td=True,
+        )

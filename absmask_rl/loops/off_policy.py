@@ -6,21 +6,23 @@ actions and all go into the buffer; after that, one gradient update per collecte
 every update is one batched update of all K agents, each on its own replay sample. The collector
 hands over ``frames_per_batch`` frames of every seed at a time, so the policy acting in the env is
 at most ``frames_per_batch - 1`` updates stale (1 reproduces the paper's step-by-step loop).
+
+A resumed run starts at the monitor's frame count, with the replay buffer as it was then; after
+every collected batch a SIGTERM or SIGINT stops the loop (:mod:`absmask_rl.interrupts`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 from omegaconf import DictConfig
+from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 
+from absmask_rl import interrupts
 from absmask_rl.algos.sac import SACAgent
 from absmask_rl.algos.td3 import TD3Agent
 from absmask_rl.loops.collection import make_collector
-from absmask_rl.loops.replay import add_steps, make_replay_buffer
+from absmask_rl.loops.replay import add_steps
 from absmask_rl.monitor import TrainingMonitor
-from absmask_rl.seeding import Seeds
 
 
 def train_off_policy(
@@ -28,24 +30,23 @@ def train_off_policy(
     env: EnvBase,
     agent: SACAgent | TD3Agent,
     monitor: TrainingMonitor,
-    seeds: Sequence[Seeds],
+    replay: TensorDictReplayBuffer,
 ) -> None:
     algo = cfg.algo
-    n_seeds = len(seeds)
-    agent.policy.warmup = algo.learning_starts > 0
-    collector = make_collector(cfg, env, agent.policy, n_seeds)
-    buffer = make_replay_buffer(algo, cfg.total_frames, cfg.device, [s.generator("replay") for s in seeds])
-    frames = 0
+    frames = monitor.frames
+    agent.policy.warmup = frames < algo.learning_starts
+    collector = make_collector(cfg, env, agent.policy, agent.n_seeds, cfg.total_frames - frames)
     try:
         for data in collector:  # [K, T]: T steps of every seed
-            add_steps(buffer, data)
+            add_steps(replay, data)
             new_frames = data.shape[-1]
             frames += new_frames
             agent.policy.warmup = frames < algo.learning_starts  # for the next batch
             if frames > algo.learning_starts:
                 for _ in range(new_frames * algo.utd_ratio):
-                    monitor.add_update(agent.update(buffer.sample()))
+                    monitor.add_update(agent.update(replay.sample().to(cfg.device)))
             monitor.after_batch(data, frames)
+            interrupts.check()
     finally:
         collector.shutdown()
     monitor.finish(frames)

@@ -6,31 +6,30 @@ Per rollout of ``frames_per_batch`` frames: advantages once (GAE with the curren
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import torch
 from omegaconf import DictConfig
 from torchrl.data import LazyTensorStorage, SamplerWithoutReplacement, TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 
+from absmask_rl import interrupts
 from absmask_rl.algos.ppo import PPOAgent
 from absmask_rl.loops.collection import make_collector
 from absmask_rl.monitor import TrainingMonitor
-from absmask_rl.seeding import Seeds
 
 
 def train_on_policy(
-    cfg: DictConfig, env: EnvBase, agent: PPOAgent, monitor: TrainingMonitor, seeds: Sequence[Seeds]
+    cfg: DictConfig, env: EnvBase, agent: PPOAgent, monitor: TrainingMonitor, replay: None = None
 ) -> None:
-    """One seed (``batch_seeds=1``; the config check rejects more for PPO)."""
+    """One seed (``batch_seeds=1``; the config check rejects more for PPO). A resumed run starts at
+    the monitor's frame count; a SIGTERM or SIGINT stops the loop after a rollout's updates."""
     algo = cfg.algo
-    collector = make_collector(cfg, env, agent.policy)
+    frames = monitor.frames
+    collector = make_collector(cfg, env, agent.policy, frames=cfg.total_frames - frames)
     rollout = TensorDictReplayBuffer(
         storage=LazyTensorStorage(algo.frames_per_batch, device=cfg.device),
         sampler=SamplerWithoutReplacement(),
         batch_size=algo.frames_per_batch // algo.num_minibatches,
     )
-    frames = 0
     try:
         for data in collector:  # [1, T]
             frames += data.shape[-1]
@@ -42,6 +41,7 @@ def train_on_policy(
                 for _ in range(algo.num_minibatches):
                     monitor.add_update(agent.update(rollout.sample()))
             monitor.after_batch(data, frames)
+            interrupts.check()
     finally:
         collector.shutdown()
     monitor.finish(frames)

@@ -1,7 +1,8 @@
 """Uniform replay for a seed batch: one TorchRL storage, every seed sampling its own transitions.
 
 A storage item is one env step of all K seeds (a ``[K]`` tensordict), so the storage is
-``[capacity, K]`` and the seeds, stepping in lockstep, fill it together. Sampling is per seed:
+``[capacity, K]`` and the seeds, stepping in lockstep, fill it together. It is memory-mapped in
+the job directory (``replay/``), shared by the job's seeds. Sampling is per seed:
 :class:`PerSeedSampler` draws seed ``k``'s ``batch_size`` rows uniformly from the filled ones with
 seed ``k``'s own generator (its ``replay`` stream), so a seed draws the same indices alone as in a
 batch, and a batch is ``[K, batch_size]`` with row ``k`` from seed ``k``'s experience only.
@@ -10,13 +11,15 @@ batch, and a batch is ``[K, batch_size]`` with row ``k`` from seed ``k``'s exper
 
 from __future__ import annotations
 
+import shutil
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import torch
 from omegaconf import DictConfig
 from tensordict import TensorDictBase
-from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import Sampler
 from torchrl.data.replay_buffers.storages import Storage
 
@@ -66,14 +69,26 @@ class PerSeedSampler(Sampler):
 
 
 def make_replay_buffer(
-    algo: DictConfig, total_frames: int, device: str, generators: Sequence[torch.Generator]
+    algo: DictConfig,
+    total_frames: int,
+    generators: Sequence[torch.Generator],
+    directory: Path,
+    fresh: bool = True,
+    capacity: int | None = None,
 ) -> TensorDictReplayBuffer:
-    """``min(buffer_size, total_frames)`` steps of every seed on ``device``; ``sample()`` gives
-    ``[K, algo.batch_size]``, one generator per seed."""
+    """``min(buffer_size, total_frames)`` steps of every seed (or ``capacity``, a resumed run's),
+    memory-mapped under ``directory`` (TorchRL's ``LazyMemmapStorage``: the buffer is written to
+    disk as it fills, so a checkpoint saves its metadata only); ``sample()`` gives
+    ``[K, algo.batch_size]``, one generator per seed. ``fresh``: start empty (an earlier run's
+    buffer in ``directory`` is deleted); otherwise a resumed run loads it."""
+    directory = Path(directory)
+    if fresh and directory.exists():
+        shutil.rmtree(directory)
+    storage = LazyMemmapStorage(
+        capacity or min(algo.buffer_size, total_frames), scratch_dir=directory / "storage", existsok=not fresh
+    )
     return TensorDictReplayBuffer(
-        storage=LazyTensorStorage(min(algo.buffer_size, total_frames), device=device),
-        sampler=PerSeedSampler(generators),
-        batch_size=algo.batch_size,
+        storage=storage, sampler=PerSeedSampler(generators), batch_size=algo.batch_size
     )
 
 

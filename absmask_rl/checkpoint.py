@@ -1,0 +1,140 @@
+"""Checkpoint = the whole experiment state, so a preempted job resumes where it stopped.
+
+Files (run-directory schema 2, documented in the README):
+
+- ``<run dir>/checkpoint.pt``, one per seed: that seed's agent (networks, targets, masks,
+  optimizers, SAC's entropy coefficient, TD3's update counter), as the seed run alone holds it.
+- ``<job dir>/job_state.pt``: what the job's seeds share or only the job knows: the frame, every
+  random stream (torch, numpy and Python's global generators; each seed's exploration, replay,
+  evaluation-distractor generators; every sub-env's task random state and the distractors' noise
+  generators, taken before the episode boundary's reset, see :mod:`absmask_rl.envs.snapshot`),
+  PPO's running normalisers, the replay buffer's length and write cursor, the evaluation
+  schedule and counters, the wall time and the wandb run ids.
+- ``<job dir>/replay/``: the replay buffer, TorchRL's memory-mapped storage, written as it fills,
+  so a checkpoint writes its metadata only (a few KB), never the buffer.
+
+A checkpoint is committed in two phases: every seed's ``checkpoint.pt.partial``, then
+``job_state.pt`` atomically (``os.replace``: the commit), then each partial is renamed over its
+``checkpoint.pt``. A crash at any point leaves either the previous checkpoint or the new one, never
+a mix (loading finishes an interrupted rename). Everything is plain tensors and containers, loaded
+with ``torch.load(weights_only=True)``.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+
+SCHEMA_VERSION = 2
+JOB_STATE = "job_state.pt"
+CHECKPOINT = "checkpoint.pt"
+REPLAY_DIR = "replay"
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that cannot be read back; the message names the file."""
+
+
+def global_rng_state() -> dict:
+    """torch's, numpy's and Python's global generators (and CUDA's, when there is one)."""
+    _, keys, pos, has_gauss, gauss = np.random.get_state()
+    return {
+        "torch": torch.get_rng_state(),
+        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
+        "numpy": {
+            "keys": torch.from_numpy(keys.astype(np.int64)),
+            "pos": int(pos),
+            "has_gauss": int(has_gauss),
+            "gauss": float(gauss),
+        },
+        "python": random.getstate(),
+    }
+
+
+def load_global_rng_state(state: dict) -> None:
+    torch.set_rng_state(state["torch"])
+    if state["cuda"] is not None and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+    n = state["numpy"]
+    np.random.set_state(
+        ("MT19937", n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["gauss"])
+    )
+    version, internal, gauss_next = state["python"]
+    random.setstate((version, tuple(internal), gauss_next))
+
+
+def generator_states(generators: Sequence[torch.Generator]) -> list[torch.Tensor]:
+    return [g.get_state() for g in generators]
+
+
+def load_generator_states(generators: Sequence[torch.Generator], states: Sequence[torch.Tensor]) -> None:
+    for g, s in zip(generators, states, strict=True):
+        g.set_state(s)
+
+
+def _atomic_save(obj: dict, path: Path) -> None:
+    partial = path.with_name(path.name + ".partial")
+    torch.save(obj, partial)
+    os.replace(partial, path)
+
+
+def save(job_dir: Path, run_dirs: Sequence[Path], job_state: dict, seed_states: Sequence[dict]) -> None:
+    """Write one checkpoint of the job: the seeds' partial files, the commit, the renames."""
+    frame = job_state["frame"]
+    for run_dir, state in zip(run_dirs, seed_states, strict=True):
+        torch.save(
+            {"schema_version": SCHEMA_VERSION, **state, "frame": frame}, run_dir / f"{CHECKPOINT}.partial"
+        )
+    _atomic_save({"schema_version": SCHEMA_VERSION, **job_state}, Path(job_dir) / JOB_STATE)
+    for run_dir in run_dirs:
+        os.replace(run_dir / f"{CHECKPOINT}.partial", run_dir / CHECKPOINT)
+
+
+def _load(path: Path) -> dict:
+    try:
+        state = torch.load(path, weights_only=True)
+    except Exception as e:
+        raise CheckpointError(
+            f"{path} is truncated or corrupt and cannot be resumed from ({type(e).__name__}: {e})"
+        ) from e
+    if not isinstance(state, dict) or state.get("schema_version") != SCHEMA_VERSION:
+        found = state.get("schema_version") if isinstance(state, dict) else type(state).__name__
+        raise CheckpointError(
+            f"{path} has schema version {found!r}; this version resumes schema {SCHEMA_VERSION}"
+        )
+    return state
+
+
+def exists(job_dir: Path) -> bool:
+    return (Path(job_dir) / JOB_STATE).exists()
+
+
+def load(job_dir: Path, run_dirs: Sequence[Path]) -> tuple[dict, list[dict]]:
+    """The committed checkpoint of a job: its job state and each seed's state (finishing a commit
+    that a crash interrupted between the rename of two seeds)."""
+    job_state = _load(Path(job_dir) / JOB_STATE)
+    frame = job_state["frame"]
+    seed_states = []
+    for run_dir in run_dirs:
+        partial = run_dir / f"{CHECKPOINT}.partial"
+        if partial.exists():
+            pending = _load(partial)
+            if pending["frame"] == frame:
+                os.replace(partial, run_dir / CHECKPOINT)
+            else:
+                partial.unlink()  # written for a commit that never happened
+        path = run_dir / CHECKPOINT
+        if not path.exists():
+            raise CheckpointError(f"{path} is missing: the job state at {Path(job_dir) / JOB_STATE} needs it")
+        state = _load(path)
+        if state["frame"] != frame:
+            raise CheckpointError(
+                f"{path} is at frame {state['frame']} but {Path(job_dir) / JOB_STATE} at frame {frame}"
+            )
+        seed_states.append(state)
+    return job_state, seed_states

@@ -1,0 +1,86 @@
+"""``resume=true``: what a job directory holds decides what a run does, before anything is built.
+
+- no checkpoint (an empty or new directory, or a run stopped before its first evaluation): start
+  fresh;
+- every seed ``completed`` and the checkpoint at ``total_frames`` or beyond: nothing to do (a
+  re-run sweep skips its completed jobs);
+- otherwise: continue from the last committed checkpoint, after checking that the config is the
+  saved one but for ``resume``, ``total_frames`` (a longer budget extends the run) and the
+  logging keys (``logger.*``, ``log_interval``); any other difference is an error listing them.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from absmask_rl import checkpoint
+from absmask_rl.config import ConfigError
+
+MAY_DIFFER = ("resume", "total_frames", "algo.total_frames", "log_interval", "logger")
+
+
+class ResumeConfigError(ConfigError):
+    """The config of a resumed run is not the one its checkpoint was written with."""
+
+
+@dataclass
+class Plan:
+    """``completed``: the summaries of a job with nothing left to do; ``job_state`` and
+    ``seed_states``: the checkpoint to continue from; both ``None``: start fresh."""
+
+    completed: list[dict] | None = None
+    job_state: dict | None = None
+    seed_states: list[dict] | None = None
+
+
+def _flat(node: object, prefix: str = "") -> dict[str, object]:
+    if isinstance(node, dict):
+        out: dict[str, object] = {}
+        for key, value in node.items():
+            out.update(_flat(value, f"{prefix}{key}."))
+        return out
+    return {prefix[:-1]: node}
+
+
+def config_differences(saved: DictConfig, new: DictConfig) -> list[str]:
+    """``key: saved -> new`` for every key that differs, but those that may (``MAY_DIFFER``)."""
+    a = _flat(OmegaConf.to_container(saved, resolve=True))
+    b = _flat(OmegaConf.to_container(new, resolve=True))
+    differ = []
+    for key in sorted(set(a) | set(b)):
+        if any(key == k or key.startswith(k + ".") for k in MAY_DIFFER):
+            continue
+        if a.get(key, "<absent>") != b.get(key, "<absent>"):
+            differ.append(f"{key}: {a.get(key, '<absent>')!r} -> {b.get(key, '<absent>')!r}")
+    return differ
+
+
+def plan(cfg: DictConfig, job_dir: Path, run_dirs: Sequence[Path], seed_cfgs: Sequence[DictConfig]) -> Plan:
+    """What a run of ``cfg`` in ``job_dir`` does (see the module docstring)."""
+    if not cfg.resume or not checkpoint.exists(job_dir):
+        return Plan()
+    for run_dir, seed_cfg in zip(run_dirs, seed_cfgs, strict=True):
+        saved_path = run_dir / "config.yaml"
+        if not saved_path.exists():
+            raise ResumeConfigError(f"resume=true: {saved_path} is missing, so {job_dir} is not this job's")
+        differ = config_differences(OmegaConf.load(saved_path), seed_cfg)
+        if differ:
+            raise ResumeConfigError(
+                f"resume=true: the config differs from {saved_path} in "
+                + "; ".join(differ)
+                + " (only resume, total_frames and the logging keys may change)"
+            )
+    summaries = []
+    for run_dir in run_dirs:
+        path = run_dir / "summary.json"
+        summaries.append(json.loads(path.read_text()) if path.exists() else None)
+    job_state, seed_states = checkpoint.load(job_dir, run_dirs)
+    done = all(s is not None and s["status"] == "completed" for s in summaries)
+    if done and job_state["frame"] >= cfg.total_frames:
+        return Plan(completed=summaries)
+    return Plan(job_state=job_state, seed_states=seed_states)
