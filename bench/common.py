@@ -83,7 +83,8 @@ def agent_and_batches(algo: str, mode: str, task: str, frames: int = 2000, n_see
             data = agent.advantage(data)[0]
         size = cfg.algo.frames_per_batch // cfg.algo.num_minibatches
         return agent, lambda: data[torch.randint(0, frames, (size,))]
-    buffer = make_replay_buffer(cfg.algo, frames, "cpu", [s.generator("replay") for s in seeds])
+    replay_dir = Path(tempfile.mkdtemp()) / "replay"
+    buffer = make_replay_buffer(cfg.algo, frames, [s.generator("replay") for s in seeds], replay_dir)
     add_steps(buffer, data)
     return agent, buffer.sample
 
