@@ -146,7 +146,10 @@ class WarmupPolicy(TensorDictModuleBase):
     first ``learning_starts`` frames, Appendix C), then ``policy``.
 
     Only ``action`` is written to the collected data, so the replay buffer does not store the
-    policy's intermediate entries (masked inputs, ``loc``, ``scale``).
+    policy's intermediate entries (masked inputs, ``loc``, ``scale``). Outside
+    ``ExplorationType.RANDOM`` (the collector's construction call) a warm-up action is the middle
+    of the action box and draws nothing, so building a collector again on resume leaves the
+    exploration streams where the checkpoint left them.
     """
 
     def __init__(self, policy: TensorDictModuleBase, low: Tensor, high: Tensor, noise: SeedNoise) -> None:
@@ -162,7 +165,10 @@ class WarmupPolicy(TensorDictModuleBase):
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         if self.warmup:
             shape = (*tensordict.batch_size, self.low.shape[-1])
-            u = self.noise.uniform(shape, self.low.dtype, self.low.device)
+            if exploration_type() in (ExplorationType.RANDOM, None):
+                u = self.noise.uniform(shape, self.low.dtype, self.low.device)
+            else:
+                u = torch.full(shape, 0.5, dtype=self.low.dtype, device=self.low.device)
             action = self.low + (self.high - self.low) * u
         else:
             action = self.policy(tensordict.select(*self.in_keys)).get(ACTION_KEY)

@@ -1,0 +1,343 @@
+"""Preemption: checkpoints of the whole experiment, ``resume=true``, signals, exit codes.
+
+Real runs of ``run.py`` on real physics, tiny budgets: evaluations every 1000 frames fall on
+reacher-hard's episode boundaries, where a resumed run must be bit-identical to an uninterrupted
+one.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from torchrl.envs.utils import check_env_specs
+
+from absmask_rl import checkpoint
+from absmask_rl.envs.snapshot import ResetSnapshot, env_state
+from absmask_rl.resume import config_differences
+from tests.algos.agents import reacher_env
+from tests.conftest import ROOT, SCRIPT_ENV, compose_config, run_script
+
+OFF_POLICY = [
+    "task=reacher-hard",
+    "total_frames=3000",
+    "algo.learning_starts=1500",
+    "eval.interval=1000",
+    "eval.episodes=2",
+    "eval.max_steps=30",
+    "algo.hidden_sizes=[16,16]",
+    "algo.batch_size=16",
+    "logger=csv",
+    "log_interval=500",
+]
+PPO = [
+    "algo=ppo",
+    "task=reacher-hard",
+    "total_frames=3000",
+    "eval.interval=1000",
+    "algo.frames_per_batch=1000",
+    "algo.num_minibatches=4",
+    "algo.epochs=2",
+    "algo.hidden_sizes=[16,16]",
+    "logger=csv",
+    "log_interval=500",
+]
+CASES = {
+    "sac": ["algo=sac", *OFF_POLICY],
+    "td3": ["algo=td3", *OFF_POLICY],
+    "ppo": PPO,
+    "sac-batch_seeds=2": ["algo=sac", *OFF_POLICY, "batch_seeds=2"],
+}
+
+
+def start(args: list[str], cwd: Path, log: Path) -> subprocess.Popen:
+    """``run.py`` as its own process, with SIGINT not ignored (a background job's would be)."""
+    return subprocess.Popen(
+        [sys.executable, str(ROOT / "run.py"), *args],
+        cwd=cwd,
+        env=SCRIPT_ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=open(log, "w"),  # noqa: SIM115 (closed with the process)
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+
+
+def wait_for_rows(path: Path, n: int, proc: subprocess.Popen, timeout: float = 300) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if path.exists() and len(path.read_text().splitlines()) >= n + 1:
+            return
+        assert proc.poll() is None, f"the run ended (exit {proc.returncode}) before {n} evaluations"
+        time.sleep(0.05)
+    raise TimeoutError(f"{path} did not reach {n} rows")
+
+
+def wait_for_checkpoint(job: Path, frame: int, proc: subprocess.Popen, timeout: float = 300) -> None:
+    """Until the job's committed checkpoint (``job_state.pt``, renamed into place) is of ``frame``."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        path = job / "job_state.pt"
+        if path.exists() and torch.load(path, weights_only=True)["frame"] >= frame:
+            return
+        assert proc.poll() is None, f"the run ended (exit {proc.returncode}) before frame {frame}"
+        time.sleep(0.05)
+    raise TimeoutError(f"{path} did not reach frame {frame}")
+
+
+def rows(run_dir: Path) -> list[dict[str, str]]:
+    """``evaluations.csv`` without its wall-time column."""
+    with open(run_dir / "evaluations.csv") as f:
+        return [{k: v for k, v in r.items() if k != "wall_time_s"} for r in csv.DictReader(f)]
+
+
+def seed_dirs(job: Path) -> list[Path]:
+    return sorted(p.parent for p in job.rglob("summary.json"))
+
+
+@pytest.mark.parametrize(
+    ("case", "kill_after"), [*((case, 2000) for case in CASES), ("sac", 1000), ("td3", 1000)]
+)
+def test_sigkill_then_resume_equals_the_uninterrupted_run(tmp_path, case, kill_after):
+    """``kill_after`` 1000 is a checkpoint during the uniform warm-up (``learning_starts`` 1500):
+    the resumed collector must not draw from the exploration streams when it is built."""
+    args = CASES[case]
+    full, cut = tmp_path / "full", tmp_path / "cut"
+    reference = start([*args, f"hydra.run.dir={full}"], tmp_path, tmp_path / "full.log")
+    killed = start([*args, f"hydra.run.dir={cut}"], tmp_path, tmp_path / "cut.log")
+    wait_for_checkpoint(cut, kill_after, killed)
+    killed.kill()  # SIGKILL, right after a checkpoint
+    killed.wait()
+    assert reference.wait(timeout=600) == 0, (tmp_path / "full.log").read_text()[-2000:]
+    proc = run_script("run.py", [*args, "resume=true", f"hydra.run.dir={cut}"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "resumed" in proc.stdout + proc.stderr
+    full_dirs, cut_dirs = seed_dirs(full), seed_dirs(cut)
+    assert len(full_dirs) == len(cut_dirs) == (2 if "batch_seeds" in case else 1)
+    for a, b in zip(full_dirs, cut_dirs, strict=True):
+        assert [r["frame"] for r in rows(b)] == ["1000", "2000", "3000"]
+        assert rows(a) == rows(b)  # every column but the wall time, bit for bit
+        summary = json.loads((b / "summary.json").read_text())
+        assert summary["status"] == "completed" and summary["frames"] == 3000
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_checkpoints_marks_interrupted_and_the_run_resumes(tmp_path, signum):
+    args, job = [*CASES["sac"], "algo.learning_starts=500", "total_frames=2000"], tmp_path / "job"
+    proc = start([*args, f"hydra.run.dir={job}"], tmp_path, tmp_path / "run.log")
+    wait_for_rows(job / "evaluations.csv", 1, proc)
+    proc.send_signal(signum)
+    assert proc.wait(timeout=120) == 128 + signum
+    summary = json.loads((job / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and signal.Signals(signum).name in summary["error"]
+    state = torch.load(job / "job_state.pt", weights_only=True)
+    assert state["frame"] == summary["frames"] >= 1000
+    torch.load(job / "checkpoint.pt", weights_only=True)
+    resumed = run_script("run.py", [*args, "resume=true", f"hydra.run.dir={job}"], tmp_path)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    summary = json.loads((job / "summary.json").read_text())
+    assert summary["status"] == "completed" and summary["frames"] == 2000
+    frames = [int(r["frame"]) for r in rows(job)]
+    assert frames[0] == 1000 and frames[-1] == 2000 and frames == sorted(set(frames))  # none lost or twice
+
+
+def test_a_second_sigint_exits_at_once_and_leaves_a_resumable_run(tmp_path):
+    args, job = [*CASES["sac"], "total_frames=2000"], tmp_path / "job"
+    proc = start([*args, f"hydra.run.dir={job}"], tmp_path, tmp_path / "run.log")
+    wait_for_rows(job / "evaluations.csv", 1, proc)
+    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=120) == 130
+    assert json.loads((job / "summary.json").read_text())["status"] == "interrupted"
+    resumed = run_script("run.py", [*args, "resume=true", f"hydra.run.dir={job}"], tmp_path)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert json.loads((job / "summary.json").read_text())["status"] == "completed"
+
+
+@pytest.fixture(scope="module")
+def completed_run(tmp_path_factory) -> Path:
+    job = tmp_path_factory.mktemp("completed") / "job"
+    args = [*CASES["sac"], "total_frames=1000", "algo.learning_starts=500", f"hydra.run.dir={job}"]
+    proc = run_script("run.py", args, job.parent)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return job
+
+
+def test_resume_of_a_completed_run_is_a_no_op_that_says_so(completed_run, tmp_path):
+    before = (completed_run / "evaluations.csv").read_text()
+    args = [
+        *CASES["sac"],
+        "total_frames=1000",
+        "algo.learning_starts=500",
+        "resume=true",
+        f"hydra.run.dir={completed_run}",
+    ]
+    proc = run_script("run.py", args, tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "nothing to do" in proc.stdout + proc.stderr
+    assert (completed_run / "evaluations.csv").read_text() == before
+
+
+def test_resume_with_another_config_lists_the_differences_without_a_traceback(completed_run, tmp_path):
+    args = [
+        *CASES["sac"],
+        "total_frames=2000",
+        "algo.learning_starts=500",
+        "algo.gamma=0.5",
+        "mask=actor",
+        "resume=true",
+    ]
+    env = {k: v for k, v in SCRIPT_ENV.items() if k != "HYDRA_FULL_ERROR"}
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "run.py"), *args, f"hydra.run.dir={completed_run}", "logger=none"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 2
+    assert "algo.gamma: 0.99 -> 0.5" in proc.stderr and "mask.mode: 'critic' -> 'actor'" in proc.stderr
+    assert "total_frames" not in proc.stderr.split("differs", 1)[1].split("(only")[0]  # may change
+    assert "logger" not in proc.stderr.split("differs", 1)[1].split("(only")[0]
+    assert "Traceback" not in proc.stderr
+
+
+def test_a_corrupt_checkpoint_is_named_in_a_clear_error(completed_run, tmp_path):
+    job = tmp_path / "job"
+    shutil.copytree(completed_run, job)
+    data = (job / "checkpoint.pt").read_bytes()
+    (job / "checkpoint.pt").write_bytes(data[: len(data) // 3])
+    env = {k: v for k, v in SCRIPT_ENV.items() if k != "HYDRA_FULL_ERROR"}
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "run.py"),
+            *CASES["sac"],
+            "total_frames=1000",
+            "algo.learning_starts=500",
+            "resume=true",
+            f"hydra.run.dir={job}",
+        ],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 2
+    assert (
+        f"{job / 'checkpoint.pt'} is truncated or corrupt" in proc.stderr and "Traceback" not in proc.stderr
+    )
+
+
+def test_resume_in_an_empty_directory_starts_fresh(tmp_path):
+    job = tmp_path / "job"
+    proc = run_script(
+        "run.py",
+        [
+            *CASES["sac"],
+            "total_frames=1000",
+            "algo.learning_starts=500",
+            "resume=true",
+            f"hydra.run.dir={job}",
+        ],
+        tmp_path,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "resumed" not in proc.stdout + proc.stderr
+    assert json.loads((job / "summary.json").read_text())["status"] == "completed"
+
+
+def test_a_resumed_sweep_completes_only_its_interrupted_job(tmp_path):
+    sweep = tmp_path / "sweep"
+    args = ["-m", "seed=0,1", *CASES["sac"], "total_frames=2000", f"hydra.sweep.dir={sweep}"]
+    proc = start(args, tmp_path, tmp_path / "sweep.log")
+    second = None
+    deadline = time.monotonic() + 300
+    while second is None and time.monotonic() < deadline:
+        second = next((p for p in sweep.glob("1_*") if (p / "evaluations.csv").exists()), None)
+        time.sleep(0.05)
+    wait_for_rows(second / "evaluations.csv", 1, proc)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=120) == 143
+    first = next(sweep.glob("0_*"))
+    assert json.loads((first / "summary.json").read_text())["status"] == "completed"
+    assert json.loads((second / "summary.json").read_text())["status"] == "interrupted"
+    untouched = (first / "evaluations.csv").stat().st_mtime_ns
+    resumed = run_script("run.py", [*args, "resume=true"], tmp_path)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    output = resumed.stdout + resumed.stderr
+    assert output.count("nothing to do") == 1 and output.count("resumed /") == 1
+    assert (first / "evaluations.csv").stat().st_mtime_ns == untouched
+    summary = json.loads((second / "summary.json").read_text())
+    assert summary["status"] == "completed" and summary["frames"] == 2000
+
+
+def test_the_snapshot_is_the_state_before_the_latest_reset():
+    env = reacher_env([0, 1], snapshot=True)
+    check_env_specs(env)
+    env.rollout(5)  # steps, ending with a step
+    snapshot = next(t for t in env.transform if isinstance(t, ResetSnapshot))
+    assert not snapshot.latest_is_reset
+    before = env_state(env)
+    env.reset()
+    assert snapshot.latest_is_reset
+    after = env_state(env)
+    resume = snapshot.resume_state()
+    for saved, now in zip(resume["dmc"], before["dmc"], strict=True):
+        assert torch.equal(saved["keys"], now["keys"]) and saved["pos"] == now["pos"]
+    assert any(
+        a["pos"] != b["pos"] or not torch.equal(a["keys"], b["keys"])
+        for a, b in zip(after["dmc"], before["dmc"], strict=True)
+    )
+    noise = [s["noise"] for s in resume["transforms"].values() if "noise" in s][0]
+    assert all(
+        torch.equal(a, b)
+        for a, b in zip(
+            noise, [s["noise"] for s in before["transforms"].values() if "noise" in s][0], strict=True
+        )
+    )
+
+
+def test_a_commit_interrupted_between_two_seeds_is_finished_on_load(tmp_path):
+    dirs = [tmp_path / "seed0", tmp_path / "seed1"]
+    for d in dirs:
+        d.mkdir()
+    checkpoint.save(tmp_path, dirs, {"frame": 1000}, [{"w": torch.ones(1)}, {"w": torch.ones(1)}])
+    # A crash after the commit of frame 2000, before seed 1's rename:
+    torch.save(
+        {"schema_version": 2, "frame": 2000, "w": torch.full((1,), 2.0)}, dirs[1] / "checkpoint.pt.partial"
+    )
+    torch.save({"schema_version": 2, "frame": 2000, "w": torch.full((1,), 2.0)}, dirs[0] / "checkpoint.pt")
+    torch.save({"schema_version": 2, "frame": 2000}, tmp_path / "job_state.pt")
+    job, seeds = checkpoint.load(tmp_path, dirs)
+    assert job["frame"] == 2000 and [s["w"].item() for s in seeds] == [2.0, 2.0]
+    assert not (dirs[1] / "checkpoint.pt.partial").exists()
+    # A crash before the commit: the partial is of a frame never committed, the old state stands.
+    torch.save({"schema_version": 2, "frame": 3000, "w": torch.zeros(1)}, dirs[0] / "checkpoint.pt.partial")
+    job, seeds = checkpoint.load(tmp_path, dirs)
+    assert job["frame"] == 2000 and seeds[0]["w"].item() == 2.0
+    torch.save({"schema_version": 2, "frame": 1000, "w": torch.ones(1)}, dirs[1] / "checkpoint.pt")
+    with pytest.raises(checkpoint.CheckpointError, match="frame 1000 but .* frame 2000"):
+        checkpoint.load(tmp_path, dirs)
+
+
+def test_only_resume_total_frames_and_logging_may_differ():
+    saved = compose_config(["task=reacher-hard"])
+    assert (
+        config_differences(saved, compose_config(["task=reacher-hard", "total_frames=5", "resume=true"]))
+        == []
+    )
+    assert (
+        config_differences(saved, compose_config(["task=reacher-hard", "logger=csv", "log_interval=7"])) == []
+    )
+    differ = config_differences(saved, compose_config(["task=reacher-hard", "seed=4", "algo.tau=0.5"]))
+    assert differ == ["algo.tau: 0.005 -> 0.5", "seed: 0 -> 4"]
