@@ -92,6 +92,19 @@ def wait_for_checkpoint(job: Path, frame: int, proc: subprocess.Popen, timeout: 
     raise TimeoutError(f"{path} did not reach frame {frame}")
 
 
+def run_without_traceback(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
+    """``run.py`` as a user runs it: without the test suite's ``HYDRA_FULL_ERROR=1``."""
+    env = {k: v for k, v in SCRIPT_ENV.items() if k != "HYDRA_FULL_ERROR"}
+    return subprocess.run(
+        [sys.executable, str(ROOT / "run.py"), *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
 def rows(run_dir: Path) -> list[dict[str, str]]:
     """``evaluations.csv`` without its wall-time column."""
     with open(run_dir / "evaluations.csv") as f:
@@ -194,15 +207,7 @@ def test_resume_with_another_config_lists_the_differences_without_a_traceback(co
         "mask=actor",
         "resume=true",
     ]
-    env = {k: v for k, v in SCRIPT_ENV.items() if k != "HYDRA_FULL_ERROR"}
-    proc = subprocess.run(
-        [sys.executable, str(ROOT / "run.py"), *args, f"hydra.run.dir={completed_run}", "logger=none"],
-        cwd=tmp_path,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    proc = run_without_traceback([*args, f"hydra.run.dir={completed_run}", "logger=none"], tmp_path)
     assert proc.returncode == 2
     assert "algo.gamma: 0.99 -> 0.5" in proc.stderr and "mask.mode: 'critic' -> 'actor'" in proc.stderr
     assert "total_frames" not in proc.stderr.split("differs", 1)[1].split("(only")[0]  # may change
@@ -215,23 +220,8 @@ def test_a_corrupt_checkpoint_is_named_in_a_clear_error(completed_run, tmp_path)
     shutil.copytree(completed_run, job)
     data = (job / "checkpoint.pt").read_bytes()
     (job / "checkpoint.pt").write_bytes(data[: len(data) // 3])
-    env = {k: v for k, v in SCRIPT_ENV.items() if k != "HYDRA_FULL_ERROR"}
-    proc = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "run.py"),
-            *CASES["sac"],
-            "total_frames=1000",
-            "algo.learning_starts=500",
-            "resume=true",
-            f"hydra.run.dir={job}",
-        ],
-        cwd=tmp_path,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    args = [*CASES["sac"], "total_frames=1000", "algo.learning_starts=500", "resume=true"]
+    proc = run_without_traceback([*args, f"hydra.run.dir={job}"], tmp_path)
     assert proc.returncode == 2
     assert (
         f"{job / 'checkpoint.pt'} is truncated or corrupt" in proc.stderr and "Traceback" not in proc.stderr
