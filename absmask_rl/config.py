@@ -6,7 +6,7 @@ list of available options; this module checks the values inside the groups.
 
 from __future__ import annotations
 
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from absmask_rl.algos.precision import PRECISIONS
 from absmask_rl.loggers import BACKENDS, WANDB_MODES
@@ -36,6 +36,19 @@ def _positive_int(cfg: DictConfig, key: str, allow_zero: bool = False) -> None:
         key,
         value,
         f"must be an integer >= {low}",
+    )
+
+
+def _hidden_sizes(cfg: DictConfig, key: str, allow_empty: bool) -> None:
+    value = _select(cfg, key)
+    ok = OmegaConf.is_list(value) and all(
+        isinstance(h, int) and not isinstance(h, bool) and h > 0 for h in value
+    )
+    _require(
+        ok and (allow_empty or len(value) > 0),
+        key,
+        list(value) if OmegaConf.is_list(value) else value,
+        "must be a list of positive integers" + ("" if allow_empty else ", not empty"),
     )
 
 
@@ -112,10 +125,21 @@ def _validate_mask(cfg: DictConfig) -> None:
     _require(m.mode in MODES, "mask.mode", m.mode, f"must be one of {MODES}")
     if m.mode == "none":
         return
-    _positive_float(cfg, "mask.temperature")
-    _require(isinstance(m.init, (int, float)), "mask.init", m.init, "must be a number")
     if m.lr is not None:
         _positive_float(cfg, "mask.lr")
+    if m.mode == "madi":
+        _require(
+            cfg.algo.family == "off_policy",
+            "mask",
+            "madi",
+            f"is for SAC and TD3 (MaDi's masker is trained by a Q critic), not algo={cfg.algo.name}",
+        )
+        _hidden_sizes(cfg, "mask.hidden_sizes", allow_empty=True)
+        rule = f"must be one of {sorted(ACTIVATIONS)}"
+        _require(m.activation in ACTIVATIONS, "mask.activation", m.activation, rule)
+        return
+    _positive_float(cfg, "mask.temperature")
+    _require(isinstance(m.init, (int, float)), "mask.init", m.init, "must be a number")
 
 
 def _validate_algo(cfg: DictConfig) -> None:
@@ -126,12 +150,7 @@ def _validate_algo(cfg: DictConfig) -> None:
     _require(
         a.activation in ACTIVATIONS, "algo.activation", a.activation, f"must be one of {sorted(ACTIVATIONS)}"
     )
-    _require(
-        len(a.hidden_sizes) > 0 and all(isinstance(h, int) and h > 0 for h in a.hidden_sizes),
-        "algo.hidden_sizes",
-        list(a.hidden_sizes),
-        "must be a non-empty list of positive integers",
-    )
+    _hidden_sizes(cfg, "algo.hidden_sizes", allow_empty=False)
     if a.max_grad_norm is not None:
         _positive_float(cfg, "algo.max_grad_norm")
     if a.family == "off_policy":

@@ -109,19 +109,30 @@ class TrainingMonitor:
     def evaluate(self, frames: int) -> None:
         """One row of each seed's ``evaluations.csv``: deterministic episodes on the evaluation env
         or, without an evaluator (``eval.source=training_episodes``), the training episodes
-        completed since the previous row (no row for a seed if none completed)."""
+        completed since the previous row (no row for a seed if none completed). A state-conditioned
+        mask's (``madi``) alpha is its mean gate over the evaluation's states (without an
+        evaluator: over the batches sampled since the last training log)."""
+        window = "train"
         if self.evaluator is not None:
-            returns: list[torch.Tensor | None] = list(self.evaluator(self.policy))
+            window = "eval"
+            self.masks.reset_records(window)
+            with self.masks.recording(window):
+                returns: list[torch.Tensor | None] = list(self.evaluator(self.policy))
         else:
             returns = [torch.cat(r) if r else None for r in self._unevaluated_returns]
             for r in self._unevaluated_returns:
                 r.clear()
-        alphas = self.masks.alphas()
+        alphas, spreads = self.masks.alphas(window), self.masks.spreads(window)
         means = []
         for k, seed_returns in enumerate(returns):
             if seed_returns is None:
                 continue
-            row = self.records[k].add_evaluation(frames, seed_returns, {n: a[k] for n, a in alphas.items()})
+            row = self.records[k].add_evaluation(
+                frames,
+                seed_returns,
+                {n: a[k] for n, a in alphas.items()},
+                {n: s[k] for n, s in spreads.items()},
+            )
             self._log(
                 k, {"eval/return_mean": row["return_mean"], "eval/return_std": row["return_std"]}, frames
             )
@@ -148,13 +159,18 @@ class TrainingMonitor:
         now, then = time.perf_counter(), self._clock
         fps = (frames - then[1]) / max(now - then[0], 1e-9)
         self._clock = (now, frames)
-        alphas = self.masks.alphas()
+        # A state-conditioned mask: its mean gate (and spread) over the batches sampled since the last log.
+        alphas, spreads = self.masks.alphas("train"), self.masks.spreads("train")
+        self.masks.reset_records("train")
+        spread_values = {name: s.tolist() for name, s in spreads.items()}
         for k in range(self.n_seeds):
             per_seed[k]["train/frames_per_s"] = fps
             for name, alpha in alphas.items():
                 for group, value in alpha_group_means(alpha[k], self.labels).items():
                     if value is not None:
                         per_seed[k][f"mask/{name}/{group}"] = value
+            for name, values in spread_values.items():
+                per_seed[k][f"mask/{name}/spread"] = values[k]
             self._log(k, per_seed[k], frames)
         self._fps = fps
         self.bar.set_postfix(self._postfix(), refresh=False)

@@ -5,7 +5,8 @@ Files (``SCHEMA_VERSION`` 2; documented in the README, changed only with a versi
 - ``config.yaml``: the resolved Hydra config.
 - ``evaluations.csv``: one row per evaluation, written as soon as it happens (a crash keeps it):
   ``frame, wall_time_s, episodes, return_mean, return_std, return_min, return_max`` then one column
-  ``alpha/<mask>/<label>`` per mask and input dimension (no alpha columns for ``mask=none``).
+  ``alpha/<mask>/<label>`` per mask and input dimension (no alpha columns for ``mask=none``), and
+  for a state-conditioned mask (``madi``) ``gate_spread/<mask>`` (the gates' spread across states).
 - ``summary.json``: final and best evaluation return, final alpha per label, mean alpha per input
   group, wall time, frames/s and the run's status (``completed``, ``failed``, ``interrupted``).
 - ``checkpoint.pt`` (and the job's ``job_state.pt`` and ``replay/``): see
@@ -62,6 +63,7 @@ class RunRecords:
         labels: Sequence[str],
         mask_names: Sequence[str],
         seed: int = 0,
+        spread_names: Sequence[str] = (),
         resume_frame: int | None = None,
         wall_time_s: float = 0.0,
     ) -> None:
@@ -69,12 +71,16 @@ class RunRecords:
         self.seed = seed
         self.labels = list(labels)
         self.mask_names = list(mask_names)
+        self.spread_names = list(spread_names)
         self.start = time.perf_counter() - wall_time_s
         self.evaluations: list[dict[str, float]] = []
         self.final_alphas: dict[str, Tensor] = {}
-        columns = list(EVAL_COLUMNS) + [
-            f"alpha/{m}/{label}" for m in self.mask_names for label in self.labels
-        ]
+        self.final_spreads: dict[str, float] = {}
+        columns = (
+            list(EVAL_COLUMNS)
+            + [f"alpha/{m}/{label}" for m in self.mask_names for label in self.labels]
+            + [f"gate_spread/{m}" for m in self.spread_names]
+        )
         kept = self._rows_until(resume_frame, columns) if resume_frame is not None else []
         self._file = open(self.run_dir / "evaluations.csv", "w", newline="")
         self._writer = csv.writer(self._file)
@@ -86,6 +92,7 @@ class RunRecords:
                 m: torch.tensor([float(row[f"alpha/{m}/{label}"]) for label in self.labels])
                 for m in self.mask_names
             }
+            self.final_spreads = {m: float(row[f"gate_spread/{m}"]) for m in self.spread_names}
         self._file.flush()
 
     def _rows_until(self, frame: int, columns: list[str]) -> list[dict[str, str]]:
@@ -102,7 +109,14 @@ class RunRecords:
     def wall_time(self) -> float:
         return time.perf_counter() - self.start
 
-    def add_evaluation(self, frame: int, returns: Tensor, alphas: Mapping[str, Tensor]) -> dict[str, float]:
+    def add_evaluation(
+        self,
+        frame: int,
+        returns: Tensor,
+        alphas: Mapping[str, Tensor],
+        spreads: Mapping[str, Tensor] | None = None,
+    ) -> dict[str, float]:
+        """``alphas``: ``[n_inputs]`` per mask; ``spreads``: a scalar per state-conditioned mask."""
         returns = returns.detach().double().cpu()
         row = {
             "frame": frame,
@@ -116,7 +130,10 @@ class RunRecords:
         self.evaluations.append(row)
         self.final_alphas = {m: a.detach().cpu() for m, a in alphas.items()}
         alpha_values = [v for m in self.mask_names for v in self.final_alphas[m].tolist()]
-        self._writer.writerow([row[c] for c in EVAL_COLUMNS] + alpha_values)
+        spreads = spreads or {}
+        self.final_spreads = {m: float(spreads[m]) for m in self.spread_names}
+        spread_values = [self.final_spreads[m] for m in self.spread_names]
+        self._writer.writerow([row[c] for c in EVAL_COLUMNS] + alpha_values + spread_values)
         self._file.flush()
         return row
 
@@ -143,6 +160,7 @@ class RunRecords:
                 m: dict(zip(self.labels, a.tolist(), strict=True)) for m, a in self.final_alphas.items()
             },
             "alpha_group_mean": {m: alpha_group_means(a, self.labels) for m, a in self.final_alphas.items()},
+            "final_gate_spread": dict(self.final_spreads),
             "wall_time_s": round(wall, 3),
             "frames_per_s": frames / wall if wall > 0 else None,
         }

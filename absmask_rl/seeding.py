@@ -30,6 +30,7 @@ STREAMS = (
     "init",
     "replay",
     "exploration",
+    "masker",
 )
 
 
@@ -45,6 +46,7 @@ class Seeds:
     init: int
     replay: int
     exploration: int
+    masker: int
 
     def generator(self, stream: str, device: torch.device | str = "cpu") -> torch.Generator:
         """A ``torch.Generator`` on ``device`` seeded for ``stream``."""

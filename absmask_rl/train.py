@@ -36,7 +36,9 @@ from absmask_rl.loggers import close_logger, make_logger, truncate_csv_logs
 from absmask_rl.loops.off_policy import train_off_policy
 from absmask_rl.loops.on_policy import train_on_policy
 from absmask_rl.loops.replay import make_replay_buffer
+from absmask_rl.modules.madi import make_madi_routing
 from absmask_rl.modules.mask import MaskRouting, make_mask_routing
+from absmask_rl.modules.networks import activation_class
 from absmask_rl.modules.seed_noise import SeedNoise
 from absmask_rl.monitor import TrainingMonitor
 from absmask_rl.records import RunRecords, save_config
@@ -152,6 +154,19 @@ class Experiment:
         return self.run_dirs[0]
 
 
+def build_masks(cfg: DictConfig, n_inputs: int, seeds: list[Seeds]) -> MaskRouting:
+    """The ``mask`` group's masks for ``n_inputs`` inputs, one row (or masker) per seed."""
+    m = cfg.mask
+    if m.mode == "madi":
+        generators = [s.generator("masker") for s in seeds]
+        return make_madi_routing(
+            n_inputs, m.hidden_sizes, activation_class(m.activation), generators, m.lr, cfg.device
+        )
+    return make_mask_routing(
+        m.mode, n_inputs, m.get("temperature", 1.0), m.get("init", 0.0), m.get("lr"), cfg.device, len(seeds)
+    )
+
+
 def build_experiment(cfg: DictConfig, job_dir: Path, resumed: dict | None = None) -> Experiment:
     """Seed, save each seed's resolved config, and build envs, masks, agents, replay, loggers and
     records. ``resumed``: the job state of the checkpoint a resumed run continues from (its records
@@ -170,16 +185,7 @@ def build_experiment(cfg: DictConfig, job_dir: Path, resumed: dict | None = None
     eval_distractors = [s.generator("eval_distractors") for s in seeds]
     train_env, eval_env = build_envs(cfg, seeds, eval_distractors)
     labels = train_env.input_labels
-    m = cfg.mask
-    masks = make_mask_routing(
-        m.mode,
-        len(labels),
-        m.get("temperature", 1.0),
-        m.get("init", 0.0),
-        m.get("lr"),
-        cfg.device,
-        n_seeds=len(seeds),
-    )
+    masks = build_masks(cfg, len(labels), seeds)
     agent = AGENTS[cfg.algo.name](cfg, masks, train_env, seeds)
     replay = None
     if cfg.algo.family == "off_policy":
@@ -203,7 +209,15 @@ def build_experiment(cfg: DictConfig, job_dir: Path, resumed: dict | None = None
     frame = None if resumed is None else resumed["frame"]
     wall = 0.0 if resumed is None else resumed["wall_time_s"]
     records = [
-        RunRecords(d, labels, list(masks.masks), seed=s, resume_frame=frame, wall_time_s=wall)
+        RunRecords(
+            d,
+            labels,
+            list(masks.masks),
+            seed=s,
+            spread_names=masks.state_conditioned,
+            resume_frame=frame,
+            wall_time_s=wall,
+        )
         for d, s in zip(run_dirs, seed_values, strict=True)
     ]
     wandb_ids = [None] * len(seeds) if resumed is None else resumed["wandb_ids"]

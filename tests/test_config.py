@@ -33,12 +33,14 @@ def test_the_twelve_tasks_of_the_paper_are_there():
             "swimmer-swimmer6",
         ]
     )
-    assert MASKS == ["actor", "critic", "none", "separate", "shared"]
+    assert MASKS == ["actor", "critic", "madi", "none", "separate", "shared"]
 
 
 @pytest.mark.parametrize("algo", ALGOS)
 def test_every_combination_composes_and_validates(algo):
     for task, mask, distractors in itertools.product(TASKS, MASKS, DISTRACTORS):
+        if algo == "ppo" and mask == "madi":
+            continue  # rejected, see below
         cfg = compose_config([f"algo={algo}", f"task={task}", f"mask={mask}", f"distractors={distractors}"])
         validate(cfg)
         assert cfg.task.name == task and cfg.mask.mode == mask
@@ -160,3 +162,29 @@ def test_seed_batches_are_rejected_for_ppo_with_a_clear_error():
     validate(compose_config(["algo=ppo", "batch_seeds=1"]))
     for algo in ("sac", "td3"):
         validate(compose_config([f"algo={algo}", "batch_seeds=10"]))
+
+
+def test_madi_is_rejected_for_ppo_with_a_clear_error():
+    with pytest.raises(ConfigError, match=r"mask='madi' is invalid: is for SAC and TD3 .*not algo=ppo"):
+        validate(compose_config(["algo=ppo", "mask=madi"]))
+
+
+@pytest.mark.parametrize(
+    "override,key",
+    [
+        ("mask.hidden_sizes=[0]", "mask.hidden_sizes"),
+        ("mask.hidden_sizes=64", "mask.hidden_sizes"),
+        ("mask.activation=gelu", "mask.activation"),
+        ("mask.lr=0", "mask.lr"),
+    ],
+)
+def test_bad_madi_values_name_the_key_and_value(override, key):
+    with pytest.raises(ConfigError) as err:
+        validate(compose_config(["algo=td3", "mask=madi", override]))
+    assert key in str(err.value) and override.split("=", 1)[1] in str(err.value)
+
+
+def test_madi_defaults():
+    cfg = compose_config(["mask=madi"])
+    validate(cfg)
+    assert list(cfg.mask.hidden_sizes) == [64, 64] and cfg.mask.activation == "relu" and cfg.mask.lr is None

@@ -221,3 +221,40 @@ def test_a_seed_batch_writes_one_complete_run_directory_per_seed(tmp_path, algo)
             states[0]["distractors"]["train"][key], states[1]["distractors"]["train"][key]
         )
     assert alphas[0] != alphas[1]
+
+
+@pytest.mark.parametrize(("algo", "batch_seeds"), [("sac", 2), ("td3", 1)])
+def test_madi_runs_write_every_file_with_the_maskers_gates(tmp_path, algo, batch_seeds):
+    out = tmp_path / "job"
+    args = [
+        f"algo={algo}",
+        "task=reacher-hard",
+        "mask=madi",
+        f"batch_seeds={batch_seeds}",
+        *TINY,
+        "logger=csv",
+    ]
+    proc = run_cli([*args, f"hydra.run.dir={out}"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    dirs = run_dirs(out)
+    assert len(dirs) == batch_seeds
+    finals = []
+    for d in dirs:
+        rows = read_evaluations(d)
+        assert [int(r["frame"]) for r in rows] == [300, 600]
+        gates = [c for c in rows[0] if c.startswith("alpha/")]
+        assert len(gates) == 46 and gates[0] == "alpha/madi/relevant:position[0]"
+        assert all(0 <= float(r[c]) <= 1 for r in rows for c in gates)
+        assert all(float(r["gate_spread/madi"]) > 0 for r in rows)  # the gate varies with the state
+        summary = json.loads((d / "summary.json").read_text())
+        assert summary["status"] == "completed" and summary["mask"] == "madi"
+        assert set(summary["final_alpha"]["madi"]) == {c.removeprefix("alpha/madi/") for c in gates}
+        assert summary["alpha_group_mean"]["madi"]["uncontrollable"] is not None
+        assert summary["final_gate_spread"]["madi"] == pytest.approx(float(rows[-1]["gate_spread/madi"]))
+        for group in ("relevant", "uncontrollable", "spread"):
+            assert (d / "logs" / "scalars" / "mask" / "madi" / f"{group}.csv").exists()
+        state = torch.load(d / "checkpoint.pt", weights_only=True)
+        assert state["masks"]["madi"]["net.layers.0.weight"].shape == (1, 46, 64)  # a seed's masker
+        finals.append(summary["final_alpha"]["madi"])
+    if batch_seeds == 2:
+        assert finals[0] != finals[1]

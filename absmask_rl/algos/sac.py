@@ -118,9 +118,10 @@ class SACAgent:
         """Per-seed losses ``[K]`` of ``batch`` (``[K, B]``), with fresh per-seed noise, and the
         per-seed entropy. The actor loss sees the critic, mask included, as a fixed function."""
         batch = self.draw_noise(batch)
-        critic = self.critic_terms(batch)
-        with self.masks.critic_fixed():
-            actor = self.actor_terms(batch)
+        with self.masks.recording("train"):  # a state-conditioned mask's gates of the batch
+            critic = self.critic_terms(batch)
+            with self.masks.critic_fixed():
+                actor = self.actor_terms(batch)
         return {**critic, **actor}
 
     def update(self, batch: TensorDictBase) -> TensorDictBase:

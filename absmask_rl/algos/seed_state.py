@@ -99,7 +99,10 @@ def load_agent_state(agent, states: Sequence[dict]) -> None:
     """Load an off-policy agent from its seeds' states, seed ``k`` from ``states[k]``."""
     agent.loss.load_state_dict(join_loss_states([s["loss"] for s in states]))
     agent.masks.load_state_dict(
-        {name: {"phi": torch.cat([s["masks"][name]["phi"] for s in states])} for name in agent.masks.masks}
+        {
+            name: {key: torch.cat([s["masks"][name][key] for s in states]) for key in keys}
+            for name, keys in states[0]["masks"].items()
+        }
     )
     for name, opt in agent.optimizers.items():
         opt.load_state_dict(

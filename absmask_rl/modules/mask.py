@@ -27,7 +27,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import Tensor, nn
 
-MODES = ("none", "critic", "actor", "separate", "shared")
+MODES = ("none", "critic", "actor", "separate", "shared", "madi")  # madi: modules/madi.py
 
 OBSERVATION_KEY = "observation"
 ACTOR_INPUT_KEY = "actor_input"
@@ -162,18 +162,67 @@ class MaskRouting:
 
     def trained_parameters(self, loss: str) -> list[nn.Parameter]:
         """The mask parameters the gradient of ``loss`` must reach."""
-        return [self.masks[name].phi for name in self.trained_by.get(loss, [])]
+        return [p for name in self.trained_by.get(loss, []) for p in self.masks[name].parameters()]
 
-    def alphas(self) -> dict[str, Tensor]:
-        """The current gates of every mask, detached, ``[n_seeds, n_inputs]`` each."""
-        return {name: mask.alpha().detach() for name, mask in self.masks.items()}
+    @property
+    def state_conditioned(self) -> list[str]:
+        """The masks whose gates depend on the state (``madi``), not input masks."""
+        return [name for name, mask in self.masks.items() if not isinstance(mask, InputMask)]
+
+    def _record(self, window: str):
+        """The actor view's record of ``window`` for a state-conditioned mask, else ``None``."""
+        records = getattr(self.actor_view, "records", None)
+        return None if not records else records[window]
+
+    @contextmanager
+    def recording(self, window: str) -> Iterator[None]:
+        """Inside, a state-conditioned mask records the gates its actor view applies into
+        ``window``'s record (``"train"``: the updates' states, ``"eval"``: an evaluation's).
+        Input masks have nothing to record."""
+        record = self._record(window)
+        if record is None:
+            yield
+            return
+        self.actor_view.active = record
+        try:
+            yield
+        finally:
+            self.actor_view.active = None
+
+    def alphas(self, window: str = "train") -> dict[str, Tensor]:
+        """Every mask's gates, detached, ``[n_seeds, n_inputs]`` each: an input mask's ``alpha``;
+        a state-conditioned mask's (``madi``) mean gate over the states of ``window`` since
+        :meth:`reset_records` (left out if there were none)."""
+        out = {
+            name: mask.alpha().detach() for name, mask in self.masks.items() if isinstance(mask, InputMask)
+        }
+        record = self._record(window)
+        if record is not None and record.mean() is not None:
+            out[self.mode] = record.mean()
+        return out
+
+    def spreads(self, window: str = "train") -> dict[str, Tensor]:
+        """``[n_seeds]`` per state-conditioned mask: its gates' spread across the states of
+        ``window`` (mean over inputs of the per-input standard deviation); input masks have none."""
+        record = self._record(window)
+        return {} if record is None or record.spread() is None else {self.mode: record.spread()}
+
+    def reset_records(self, window: str) -> None:
+        """Start a new ``window`` of recorded states."""
+        record = self._record(window)
+        if record is not None:
+            record.reset()
 
     def state_dict(self) -> dict[str, dict[str, Tensor]]:
         return {name: mask.state_dict() for name, mask in self.masks.items()}
 
     def seed_state_dict(self, k: int) -> dict[str, dict[str, Tensor]]:
-        """Seed ``k``'s gates, its seed dimension kept (``phi`` of shape ``[1, n_inputs]``)."""
-        return {name: {"phi": mask.phi.detach()[k : k + 1].clone()} for name, mask in self.masks.items()}
+        """Seed ``k``'s mask parameters, the seed dimension (0) kept (``phi`` of shape
+        ``[1, n_inputs]``)."""
+        return {
+            name: {key: p.detach()[k : k + 1].clone() for key, p in mask.state_dict().items()}
+            for name, mask in self.masks.items()
+        }
 
     def load_state_dict(self, state: dict[str, dict[str, Tensor]]) -> None:
         for name, mask in self.masks.items():

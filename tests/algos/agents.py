@@ -9,9 +9,8 @@ from tensordict import TensorDict
 
 from absmask_rl.envs.dmc import TaskSpec, make_env
 from absmask_rl.loops.replay import STORED_KEYS
-from absmask_rl.modules.mask import make_mask_routing
 from absmask_rl.seeding import derive_seeds
-from absmask_rl.train import AGENTS
+from absmask_rl.train import AGENTS, build_masks
 from tests.conftest import compose_config
 
 REACHER = TaskSpec("reacher", "hard")
@@ -38,7 +37,7 @@ def make_agent(algo: str, mode: str, seeds: Sequence[int] = (0,), overrides: Seq
     derived = [derive_seeds(s) for s in seeds]
     torch.manual_seed(derived[0].torch)
     env = reacher_env(seeds)
-    masks = make_mask_routing(mode, len(env.input_labels), 1.0, 0.0, None, n_seeds=len(seeds))
+    masks = build_masks(cfg, len(env.input_labels), derived)
     agent = AGENTS[algo](cfg, masks, env, derived)
     agent.policy.warmup = False
     with torch.no_grad():
