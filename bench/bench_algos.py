@@ -2,16 +2,18 @@
 
     OMP_PROC_BIND=true OMP_PLACES=cores python bench/bench_algos.py [--task cheetah-run] [--repeats 5]
 
-For each algorithm: updates/s with ``mask=critic`` vs ``mask=none`` (median of interleaved repeats;
-goal >= 0.97), then end-to-end training frames/s of a short real run with ``mask=critic``.
+For each algorithm: updates/s with ``mask=critic`` and (SAC, TD3) ``mask=madi`` vs ``mask=none``
+(medians of interleaved repeats and of the per-repeat ratios; goal for the input mask >= 0.97),
+then end-to-end training frames/s of a short real run with ``mask=critic``.
 An update is one SAC step, one TD3 step (the actor every 2nd) or one PPO minibatch step.
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 
-from common import agent_and_batches, end_to_end, interleaved, timed
+from common import agent_and_batches, end_to_end, timed
 
 ALGOS = ("sac", "td3", "ppo")
 
@@ -25,14 +27,21 @@ def main() -> None:
     parser.add_argument("--algos", nargs="+", default=list(ALGOS), choices=ALGOS)
     args = parser.parse_args()
     for algo in args.algos:
-        masked, sample = agent_and_batches(algo, "critic", args.task)
-        plain, _ = agent_and_batches(algo, "none", args.task)
-        a, b, r = interleaved(
-            lambda: timed(lambda: masked.update(sample()), args.updates),  # noqa: B023
-            lambda: timed(lambda: plain.update(sample()), args.updates),  # noqa: B023
-            args.repeats,
+        modes = ["none", "critic"] + ([] if algo == "ppo" else ["madi"])
+        agents, sample = {}, None
+        for mode in modes:
+            agents[mode], batches = agent_and_batches(algo, mode, args.task)
+            sample = sample or batches  # one replay for all: the same batches
+        rates: dict[str, list[float]] = {m: [] for m in modes}
+        for _ in range(args.repeats):
+            for mode, agent in agents.items():
+                rates[mode].append(timed(lambda: agent.update(sample()), args.updates))  # noqa: B023
+        line = ", ".join(f"{m} {statistics.median(rates[m]):.1f}" for m in modes)
+        ratios = ", ".join(
+            f"{m}/none {statistics.median(a / b for a, b in zip(rates[m], rates['none'], strict=True)):.3f}"
+            for m in modes[1:]
         )
-        print(f"{algo}: updates/s mask=critic {a:.1f}, none {b:.1f}, ratio {r:.3f} (goal >= 0.97)")
+        print(f"{algo}: updates/s {line}; {ratios} (goal for critic >= 0.97)")
     for algo in args.algos:
         frames = args.e2e_frames
         fps = end_to_end(algo, args.task, frames)

@@ -18,9 +18,8 @@ sys.path.insert(0, str(ROOT))
 
 from absmask_rl.envs.dmc import TaskSpec, make_env  # noqa: E402
 from absmask_rl.loops.replay import add_steps, make_replay_buffer  # noqa: E402
-from absmask_rl.modules.mask import make_mask_routing  # noqa: E402
 from absmask_rl.seeding import derive_seeds  # noqa: E402
-from absmask_rl.train import AGENTS, build_envs, build_experiment, run_experiment  # noqa: E402
+from absmask_rl.train import AGENTS, build_envs, build_experiment, build_masks, run_experiment  # noqa: E402
 
 
 def compose_config(overrides: list[str]) -> DictConfig:
@@ -72,7 +71,7 @@ def agent_and_batches(algo: str, mode: str, task: str, frames: int = 2000, n_see
     seeds = [derive_seeds(s) for s in range(n_seeds)]
     torch.manual_seed(seeds[0].torch)
     env, _ = build_envs(cfg, seeds, [s.generator("eval_distractors") for s in seeds])
-    masks = make_mask_routing(mode, env.observation_spec["observation"].shape[-1], n_seeds=n_seeds)
+    masks = build_masks(cfg, env.observation_spec["observation"].shape[-1], seeds)
     agent = AGENTS[algo](cfg, masks, env, seeds)
     if algo != "ppo":
         agent.policy.warmup = False

@@ -124,7 +124,7 @@ def test_help_lists_config_groups_and_choices(tmp_path):
     proc = run_cli(["--help"], tmp_path)
     assert proc.returncode == 0
     for line in (
-        "mask: actor, critic, none, separate, shared",
+        "mask: actor, critic, madi, none, separate, shared",
         "distractors: none, paper",
         "eval: default, paper",
     ):
