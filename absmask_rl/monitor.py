@@ -23,7 +23,7 @@ from tqdm import tqdm
 
 from absmask_rl.evaluation import Evaluator
 from absmask_rl.modules.mask import MaskRouting
-from absmask_rl.records import RunRecords, alpha_group_means
+from absmask_rl.records import RunRecords, alpha_group_means, gate_auroc
 
 
 class TrainingMonitor:
@@ -169,6 +169,9 @@ class TrainingMonitor:
                 for group, value in alpha_group_means(alpha[k], self.labels).items():
                     if value is not None:
                         per_seed[k][f"mask/{name}/{group}"] = value
+                auroc = gate_auroc(alpha[k], self.labels)
+                if auroc is not None:
+                    per_seed[k][f"mask/{name}/auroc"] = auroc
             for name, values in spread_values.items():
                 per_seed[k][f"mask/{name}/spread"] = values[k]
             self._log(k, per_seed[k], frames)

@@ -8,7 +8,8 @@ Files (``SCHEMA_VERSION`` 2; documented in the README, changed only with a versi
   ``alpha/<mask>/<label>`` per mask and input dimension (no alpha columns for ``mask=none``), and
   for a state-conditioned mask (``madi``) ``gate_spread/<mask>`` (the gates' spread across states).
 - ``summary.json``: final and best evaluation return, final alpha per label, mean alpha per input
-  group, wall time, frames/s and the run's status (``completed``, ``failed``, ``interrupted``).
+  group, the final gates' relevant-vs-distractor AUROC, wall time, frames/s and the run's status
+  (``completed``, ``failed``, ``interrupted``).
 - ``checkpoint.pt`` (and the job's ``job_state.pt`` and ``replay/``): see
   :mod:`absmask_rl.checkpoint`.
 """
@@ -23,6 +24,7 @@ from pathlib import Path
 
 import torch
 from omegaconf import DictConfig, OmegaConf
+from scipy.stats import mannwhitneyu
 from torch import Tensor
 
 from absmask_rl.envs.distractors import GROUPS, label_group
@@ -48,6 +50,21 @@ def alpha_group_means(alpha: Tensor, labels: Sequence[str]) -> dict[str, float |
         ]
         out[group] = sum(members) / len(members) if members else None
     return out
+
+
+def gate_auroc(alpha: Tensor, labels: Sequence[str]) -> float | None:
+    """How well the gates separate relevant inputs from distractors: the probability that a
+    relevant input's gate exceeds a distractor's (ties count half), i.e. the area under the ROC
+    curve of the gate as a relevant-vs-distractor score; 1 is a perfect mask, 0.5 no better than
+    chance. ``None`` without relevant inputs or without distractors. Computed as the Mann-Whitney
+    U statistic over the number of (relevant, distractor) pairs (scipy)."""
+    values = alpha.detach().cpu().double().numpy()
+    relevant = [v for v, label in zip(values, labels, strict=True) if label_group(label) == "relevant"]
+    distractor = [v for v, label in zip(values, labels, strict=True) if label_group(label) != "relevant"]
+    if not relevant or not distractor:
+        return None
+    u = mannwhitneyu(relevant, distractor, alternative="two-sided").statistic
+    return float(u) / (len(relevant) * len(distractor))
 
 
 class RunRecords:
@@ -160,6 +177,7 @@ class RunRecords:
                 m: dict(zip(self.labels, a.tolist(), strict=True)) for m, a in self.final_alphas.items()
             },
             "alpha_group_mean": {m: alpha_group_means(a, self.labels) for m, a in self.final_alphas.items()},
+            "gate_auroc": {m: gate_auroc(a, self.labels) for m, a in self.final_alphas.items()},
             "final_gate_spread": dict(self.final_spreads),
             "wall_time_s": round(wall, 3),
             "frames_per_s": frames / wall if wall > 0 else None,

@@ -53,6 +53,7 @@ def test_run_writes_config_logs_checkpoint_table_and_summary(tmp_path, algo):
 
     assert (out / "logs" / "scalars" / "train" / f"{LOSS_LOG[algo]}.csv").exists()
     assert (out / "logs" / "scalars" / "mask" / "critic" / "uncontrollable.csv").exists()
+    assert (out / "logs" / "scalars" / "mask" / "critic" / "auroc.csv").exists()
 
     state = torch.load(out / "checkpoint.pt", weights_only=True)
     assert {"loss", "masks", "optimizers"} <= set(state)
@@ -83,6 +84,7 @@ def test_run_writes_config_logs_checkpoint_table_and_summary(tmp_path, algo):
         "distractor",
     }
     assert summary["frames_per_s"] > 0 and summary["wall_time_s"] > 0
+    assert 0 <= summary["gate_auroc"]["critic"] <= 1
     # The mask trained: its final gates are no longer all at their initial 0.5.
     assert max(abs(a - 0.5) for a in summary["final_alpha"]["critic"].values()) > 1e-4
 
