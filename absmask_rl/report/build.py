@@ -1,0 +1,132 @@
+"""Build a report: read the runs, draw every figure, write the tables and ``report.md``.
+
+What is compared with what: a figure holds the runs of one algorithm and one *base setting*
+(everything but the seed, the task, the mask's and the distractors' keys), so the oracle sits with
+the distractor variants it is the reference of; within it, a variant run in several settings
+(e.g. two distractor counts) is drawn once per setting, labelled ``[k]`` after the numbered
+settings of ``report.md``. Runs are never averaged across settings.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from absmask_rl.report import figures, tables
+from absmask_rl.results import Excluded, Group, load
+
+
+class ReportError(ValueError):
+    """Nothing to report (no completed run), or a requested figure has no runs."""
+
+
+@dataclass
+class Report:
+    out: Path
+    groups: list[Group]
+    settings: list[str]
+    excluded: list[Excluded]
+    figures: dict[str, list[Path]] = field(default_factory=dict)  # title -> files
+
+
+def _differences(settings: Sequence[str]) -> list[dict[str, str]]:
+    """Per setting, the ``key: value`` pairs in which the settings differ."""
+    parsed = [dict(line.split("=", 1) for line in s.splitlines()) for s in settings]
+    keys = sorted(set().union(*parsed))
+    differ = [k for k in keys if len({p.get(k) for p in parsed}) > 1]
+    return [{k: p.get(k, "(absent)") for k in differ} for p in parsed]
+
+
+def _stem(*parts: str) -> str:
+    return "_".join(p.replace("/", "-") for p in parts if p)
+
+
+def build(dirs: Sequence[Path], out: Path, gates: Sequence[str] = (), min_evaluations: int = 2) -> Report:
+    """Write the report of the runs below ``dirs`` into ``out``. ``gates``: ``algo/task/variant``
+    triples that get a Figure-2 style figure of their own (default: the first ``C`` group)."""
+    out = Path(out)
+    groups, settings, excluded = load(list(dirs), min_evaluations, skip=out)
+    if not groups:
+        raise ReportError(
+            f"no completed run with >= {min_evaluations} evaluations below {list(map(str, dirs))}"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    report = Report(out, groups, settings, excluded)
+
+    bases: list[str] = []
+    panels: dict[tuple[str, int], list[Group]] = {}
+    for g in groups:
+        base = g.runs[0].base_setting
+        if base not in bases:
+            bases.append(base)
+        panels.setdefault((g.algo, bases.index(base)), []).append(g)
+    for (algo, base), gs in panels.items():
+        suffix = f"base{base + 1}" if len(bases) > 1 else ""
+        numbers = ", ".join(f"[{s + 1}]" for s in sorted({g.setting for g in gs}))
+        title = f"{algo.upper()}" + (f" (settings {numbers})" if len(settings) > 1 else "")
+        report.figures[f"Figure 1: {title}, mean over tasks"] = figures.figure1(
+            algo, gs, out, _stem("figure1", algo, suffix)
+        )
+        report.figures[f"Appendix A: {title}, per task"] = figures.per_task(
+            algo, gs, out, _stem("tasks", algo, suffix)
+        )
+        for variant in sorted({g.variant for g in gs if g.runs[0].gates}):
+            for setting in sorted({g.setting for g in gs if g.variant == variant}):
+                vs = [g for g in gs if g.variant == variant and g.setting == setting]
+                report.figures[f"Gates over training: {algo.upper()}-{variant} [{setting + 1}], per task"] = (
+                    figures.gate_grid(algo, vs, out, _stem("gates", algo, variant, f"s{setting + 1}"))
+                )
+
+    chosen = list(gates) or [next((f"{g.algo}/{g.task}/{g.variant}" for g in groups if g.variant == "C"), "")]
+    for triple in filter(None, chosen):
+        algo, task, variant = triple.split("/")
+        matching = [g for g in groups if (g.algo, g.task, g.variant) == (algo, task, variant)]
+        if not matching:
+            raise ReportError(f"--gates {triple}: no completed runs of that algo/task/variant")
+        for g in matching:
+            report.figures[f"Figure 2: gates of {algo.upper()}-{variant} on {task} [{g.setting + 1}]"] = (
+                figures.gates(g, out, _stem("figure2", algo, task, variant, f"s{g.setting + 1}"))
+            )
+
+    rows = tables.group_rows(groups)
+    tables.write_csv(rows, out / "returns.csv")
+    (out / "returns.md").write_text(tables.markdown(rows))
+    (out / "report.md").write_text(document(report, rows))
+    return report
+
+
+def document(report: Report, rows: list[dict[str, object]]) -> str:
+    n_runs = sum(len(g.runs) for g in report.groups)
+    lines = [
+        "# Report",
+        "",
+        f"{n_runs} runs in {len(report.groups)} groups (algo, task, variant, setting); "
+        f"{len(report.excluded)} excluded (listed at the end). Curves: mean over seeds with a 95 % "
+        "percentile-bootstrap band over seeds; Figure 1 averages each seed over the tasks first.",
+        "",
+        "## Settings",
+        "",
+    ]
+    if len(report.settings) == 1:
+        lines.append("All runs share one setting ([1]).")
+    else:
+        for i, diff in enumerate(_differences(report.settings), start=1):
+            lines.append(f"- [{i}] " + ", ".join(f"`{k}={v}`" for k, v in diff.items()))
+    lines += ["", "## Figures", ""]
+    for title, paths in report.figures.items():
+        png = next(p for p in paths if p.suffix == ".png")
+        lines += [f"### {title}", "", f"![{title}]({png.name}) ([PDF]({png.with_suffix('.pdf').name}))", ""]
+    lines += [
+        "## Returns and gate AUROC",
+        "",
+        "Mean over seeds [95 % CI]; final = last evaluation, best = best evaluation; gate AUROC: "
+        "probability that a relevant input's final gate exceeds a distractor's. Also as "
+        "`returns.csv`.",
+        "",
+        tables.markdown(rows),
+        "## Excluded runs",
+        "",
+    ]
+    lines += [f"- `{e.path}`: {e.reason}" for e in report.excluded] or ["None."]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,202 @@
+"""Reading results back: the run directories below a sweep, as the one interface between training
+and everything that reads it (the report, users' notebooks).
+
+A run directory is any directory with a ``summary.json`` (single-seed runs and each ``seed<s>/``
+of a seed batch alike; see :mod:`absmask_rl.records` for the files). Runs are grouped by
+(algorithm, task, variant, setting): the *variant* is the paper's label of the mask mode (the
+oracle, -O, is ``distractors`` with no inputs and ``mask=none``), and the *setting* is everything
+else of the resolved config that could change a result (budget, distractors, hyperparameters,
+evaluation protocol...), so runs of different settings are never averaged together: they form
+separate groups whose differences the report names.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+VARIANTS = {  # mask mode -> the paper's label (Figure 1's suffixes)
+    "oracle": "O",
+    "none": "D",
+    "actor": "A",
+    "critic": "C",
+    "separate": "AC",
+    "shared": "shared",
+    "madi": "M",
+}
+# Keys that do not change what a run measures (or vary within a group by design).
+NOT_SETTINGS = ("seed", "batch_seeds", "task", "logger", "log_interval", "resume", "device", "num_threads")
+
+
+@dataclass
+class Run:
+    """One seed's run directory, read."""
+
+    path: Path
+    config: DictConfig
+    summary: dict
+    frames: np.ndarray  # [n_evaluations]
+    returns: np.ndarray  # [n_evaluations] mean evaluation return
+    gates: dict[str, np.ndarray] = field(default_factory=dict)  # mask -> [n_evaluations, n_inputs]
+    labels: list[str] = field(default_factory=list)
+
+    @property
+    def algo(self) -> str:
+        return self.config.algo.name
+
+    @property
+    def task(self) -> str:
+        return self.config.task.name
+
+    @property
+    def seed(self) -> int:
+        return int(self.config.seed)
+
+    @property
+    def variant(self) -> str:
+        """The paper's label: O, D, A, C, AC, shared, M."""
+        mode = self.config.mask.mode
+        d = self.config.distractors
+        if mode == "none" and d.n_controllable == 0 and d.n_uncontrollable == 0:
+            mode = "oracle"
+        return VARIANTS[mode]
+
+    def _settings(self) -> dict[str, object]:
+        cfg = OmegaConf.to_container(self.config, resolve=True)
+        for key in NOT_SETTINGS:
+            cfg.pop(key, None)
+        cfg["mask"] = {k: v for k, v in cfg["mask"].items() if k != "mode"}  # mode: the variant
+        if self.variant == "O":
+            cfg.pop("distractors")  # none by definition
+        return _flatten(cfg)
+
+    @property
+    def setting(self) -> str:
+        """Everything of the config but the seed, the task, the mask mode and what does not change
+        results, as sorted ``key=value`` lines: runs with equal settings may be averaged."""
+        return "\n".join(f"{k}={v}" for k, v in sorted(self._settings().items()))
+
+    @property
+    def base_setting(self) -> str:
+        """:attr:`setting` without the mask's and the distractors' keys: the runs whose variants
+        are compared in one figure (the oracle with the distractor variants)."""
+        kept = {k: v for k, v in self._settings().items() if not k.startswith(("mask.", "distractors."))}
+        return "\n".join(f"{k}={v}" for k, v in sorted(kept.items()))
+
+
+def _flatten(d: dict, prefix: str = "") -> dict[str, object]:
+    out: dict[str, object] = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def read_run(path: Path) -> Run:
+    """The run in ``path`` (a directory with ``summary.json``, ``config.yaml`` and
+    ``evaluations.csv``)."""
+    path = Path(path)
+    summary = json.loads((path / "summary.json").read_text())
+    config = OmegaConf.load(path / "config.yaml")
+    with open(path / "evaluations.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    frames = np.array([int(r["frame"]) for r in rows], dtype=np.int64)
+    returns = np.array([float(r["return_mean"]) for r in rows])
+    columns = list(rows[0]) if rows else _header(path / "evaluations.csv")
+    gates: dict[str, list[str]] = {}
+    for c in columns:
+        if c.startswith("alpha/"):
+            mask, label = c.removeprefix("alpha/").split("/", 1)
+            gates.setdefault(mask, []).append(label)
+    labels = next(iter(gates.values()), [])
+    gate_values = {
+        mask: np.array([[float(r[f"alpha/{mask}/{label}"]) for label in names] for r in rows]).reshape(
+            len(rows), len(names)
+        )
+        for mask, names in gates.items()
+    }
+    return Run(path, config, summary, frames, returns, gate_values, list(labels))
+
+
+def _header(path: Path) -> list[str]:
+    with open(path, newline="") as f:
+        return next(csv.reader(f), [])
+
+
+def find_runs(dirs: list[Path], skip: Path | None = None) -> list[Path]:
+    """Every run directory below ``dirs`` (those with a ``summary.json``), sorted; none below
+    ``skip`` (the report's own output)."""
+    found = set()
+    for d in dirs:
+        d = Path(d)
+        if not d.exists():
+            raise FileNotFoundError(f"{d} does not exist")
+        for summary in d.rglob("summary.json"):
+            if skip is None or Path(skip).resolve() not in summary.resolve().parents:
+                found.add(summary.parent)
+    return sorted(found)
+
+
+@dataclass
+class Group:
+    """The runs of one (algo, task, variant, setting), one per seed."""
+
+    algo: str
+    task: str
+    variant: str
+    setting: int  # index into the report's list of distinct settings
+    runs: list[Run]
+
+    @property
+    def seeds(self) -> list[int]:
+        return [r.seed for r in self.runs]
+
+
+@dataclass
+class Excluded:
+    path: Path
+    reason: str
+
+
+def load(dirs: list[Path], min_evaluations: int = 2, skip: Path | None = None):
+    """``(groups, settings, excluded)``: the completed runs below ``dirs`` grouped by (algo, task,
+    variant, setting); ``settings`` lists the distinct settings (a group's ``setting`` indexes it);
+    ``excluded`` names every run left out and why (unreadable, not completed, too few
+    evaluations, a seed twice in one group)."""
+    excluded: list[Excluded] = []
+    runs: list[Run] = []
+    for path in find_runs(dirs, skip):
+        try:
+            run = read_run(path)
+        except (OSError, ValueError, KeyError) as e:
+            excluded.append(Excluded(path, f"unreadable: {type(e).__name__}: {e}"))
+            continue
+        status = run.summary.get("status")
+        if status != "completed":
+            error = run.summary.get("error")
+            excluded.append(Excluded(path, f"status {status}" + (f" ({error})" if error else "")))
+        elif len(run.frames) < min_evaluations:
+            excluded.append(Excluded(path, f"{len(run.frames)} evaluations (< {min_evaluations})"))
+        else:
+            runs.append(run)
+    settings: list[str] = []
+    by_key: dict[tuple, list[Run]] = {}
+    for run in runs:
+        if run.setting not in settings:
+            settings.append(run.setting)
+        key = (run.algo, run.task, run.variant, settings.index(run.setting))
+        group = by_key.setdefault(key, [])
+        twin = next((r for r in group if r.seed == run.seed), None)
+        if twin is not None:
+            excluded.append(Excluded(run.path, f"seed {run.seed} twice in {key[:3]}; kept {twin.path}"))
+            continue
+        group.append(run)
+    groups = [Group(*key, sorted(rs, key=lambda r: r.seed)) for key, rs in sorted(by_key.items())]
+    return groups, settings, excluded

@@ -1,0 +1,45 @@
+"""The paper's figures and tables from the run directories of sweeps:
+``python report.py outputs/multirun/<time> [more dirs] [--out DIR]``.
+
+Finds every run below the given directories (single seeds and seed batches), groups them by
+(algo, task, variant, setting) and writes into ``--out`` (default ``<first dir>/report``):
+Figure 1 per algorithm (mean over tasks), the per-task curves of Appendix A, the gates over
+training (Figure 2 for ``--gates algo/task/variant``, a per-task grid per variant), ``returns.csv``
+/ ``returns.md`` and ``report.md``, which links them and lists every excluded run and why.
+Exit codes: 0 written, 2 nothing to report or a bad argument (one line on stderr).
+"""
+
+import argparse
+import sys
+from pathlib import Path
+
+from absmask_rl.report.build import ReportError, build
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("dirs", nargs="+", type=Path, help="sweep or run directories")
+    parser.add_argument("--out", type=Path, default=None, help="output directory (default: DIR/report)")
+    parser.add_argument(
+        "--gates",
+        action="append",
+        default=[],
+        metavar="ALGO/TASK/VARIANT",
+        help="a Figure-2 gate plot of this group (repeatable; default: the first -C group)",
+    )
+    parser.add_argument("--min-evaluations", type=int, default=2, help="runs with fewer are excluded")
+    args = parser.parse_args()
+    out = args.out or args.dirs[0] / "report"
+    try:
+        report = build(args.dirs, out, args.gates, args.min_evaluations)
+    except (ReportError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+    n_runs = sum(len(g.runs) for g in report.groups)
+    print(
+        f"{n_runs} runs, {len(report.groups)} groups, {len(report.excluded)} excluded -> {out / 'report.md'}"
+    )
+
+
+if __name__ == "__main__":
+    main()

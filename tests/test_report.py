@@ -1,0 +1,155 @@
+"""The report: synthetic run directories with known curves, written by the real run records."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from absmask_rl.records import RunRecords, save_config
+from absmask_rl.report.build import ReportError, build
+from absmask_rl.report.statistics import bootstrap, common_grid, on_grid, task_averaged
+from absmask_rl.report.tables import group_rows
+from absmask_rl.results import load, read_run
+from tests.conftest import compose_config, run_script
+
+LABELS = ["relevant:position[0]", "relevant:velocity[0]", "controllable[0]", "uncontrollable[0]"]
+
+
+def write_run(
+    root: Path,
+    name: str,
+    returns: list[float],
+    frames: list[int] | None = None,
+    overrides: tuple[str, ...] = (),
+    gates: list[list[float]] | None = None,
+    status: str = "completed",
+) -> Path:
+    """A run directory as ``run.py`` writes it, with the given evaluation returns and gates."""
+    cfg = compose_config(["task=reacher-hard", "total_frames=3000", *overrides])
+    mask = cfg.mask.mode
+    d = root / name
+    d.mkdir(parents=True)
+    save_config(cfg, d)
+    frames = frames or [1000 * (i + 1) for i in range(len(returns))]
+    names = [] if mask == "none" else [mask]
+    records = RunRecords(d, LABELS, names, seed=cfg.seed)
+    for i, (frame, value) in enumerate(zip(frames, returns, strict=True)):
+        g = torch.tensor(gates[i] if gates else [0.5] * len(LABELS))
+        records.add_evaluation(frame, torch.tensor([value]), {m: g for m in names})
+    records.write_summary(cfg, frames[-1], status=status, error=None if status == "completed" else "boom")
+    records.close()
+    return d
+
+
+def test_bootstrap_of_one_seed_is_the_value_and_of_two_seeds_spans_them():
+    one = bootstrap(np.array([[3.0, 4.0]]))
+    assert one.n_seeds == 1 and np.allclose([one.mean, one.low, one.high], [[3, 4]] * 3)
+    # Two seeds a < b: a resampled mean is a, (a+b)/2 or b with probability 1/4, 1/2, 1/4, so the
+    # 2.5th percentile is a and the 97.5th is b.
+    two = bootstrap(np.array([1.0, 5.0]))
+    assert (float(two.mean), float(two.low), float(two.high)) == (3.0, 1.0, 5.0)
+    many = bootstrap(np.arange(10.0))
+    assert many.low < 4.5 < many.high and many.mean == 4.5
+
+
+def test_curves_share_their_frames_or_are_interpolated_on_a_common_grid(tmp_path):
+    a = read_run(write_run(tmp_path, "a", [0.0, 10.0, 20.0]))  # frames 1000, 2000, 3000
+    b = read_run(write_run(tmp_path, "b", [5.0, 15.0], frames=[1500, 2500], overrides=("seed=1",)))
+    assert np.array_equal(common_grid([a, a]), [1000, 2000, 3000])
+    grid = common_grid([a, b])  # overlap 1500..2500, as many points as the longest run has evaluations
+    assert np.allclose(grid, [1500, 2000, 2500])
+    assert np.allclose(on_grid(a, grid), [5.0, 10.0, 15.0])
+    assert np.allclose(on_grid(b, grid), [5.0, 10.0, 15.0])
+
+
+def test_figure1_averages_each_seed_over_tasks_then_over_seeds(tmp_path):
+    for task, base in (("reacher-hard", 0.0), ("cheetah-run", 100.0)):
+        for seed in (0, 1):
+            write_run(
+                tmp_path,
+                f"{task}-{seed}",
+                [base + seed, base + 10 * seed],
+                overrides=(f"task={task}", f"seed={seed}"),
+            )
+    write_run(tmp_path, "only-one-task", [7.0, 7.0], overrides=("task=cheetah-run", "seed=2"))
+    groups, settings, excluded = load([tmp_path])
+    assert len(settings) == 1 and not excluded
+    band, seeds = task_averaged(groups, np.array([1000.0, 2000.0]))
+    assert seeds == [0, 1]  # seed 2 has no reacher-hard run
+    # seed 0: mean of (0, 0) and (100, 100) -> (50, 50); seed 1: (1, 10) and (101, 110) -> (51, 60)
+    assert np.allclose(band.mean, [50.5, 55.0])
+    assert np.allclose(band.low, [50, 50]) and np.allclose(band.high, [51, 60])
+
+
+def test_runs_are_grouped_by_variant_and_setting_and_bad_runs_are_listed(tmp_path):
+    write_run(tmp_path, "c0", [1.0, 2.0], overrides=("mask=critic",))
+    write_run(tmp_path, "c1", [1.0, 4.0], overrides=("mask=critic", "seed=1"))
+    write_run(tmp_path, "d0", [1.0, 2.0], overrides=("mask=none",))
+    write_run(tmp_path, "o0", [3.0, 3.0], overrides=("mask=none", "distractors=none"))
+    write_run(tmp_path, "longer", [1.0, 2.0, 3.0], overrides=("mask=critic", "total_frames=5000"))
+    write_run(tmp_path, "failed", [1.0, 2.0], overrides=("mask=critic", "seed=2"), status="failed")
+    write_run(tmp_path, "short", [1.0], overrides=("mask=critic", "seed=3"))
+    write_run(tmp_path, "twice", [9.0, 9.0], overrides=("mask=critic", "seed=1"))
+    groups, settings, excluded = load([tmp_path])
+    longer = next(g for g in groups if g.runs[0].path.name == "longer")
+    seeds = {g.variant: g.seeds for g in groups if g is not longer}
+    assert seeds == {"C": [0, 1], "D": [0], "O": [0]}
+    # The mask's own keys are part of a setting: C (and the longer C), D, O are 4 settings.
+    assert len(settings) == 4
+    assert longer.setting not in {g.setting for g in groups if g.variant == "C" and g is not longer}
+    reasons = {e.path.name: e.reason for e in excluded}
+    assert reasons["failed"].startswith("status failed") and "boom" in reasons["failed"]
+    assert reasons["short"] == "1 evaluations (< 2)"
+    assert "seed 1 twice" in reasons["twice"] or "seed 1 twice" in reasons.get("c1", "")
+    # The oracle is compared with the distractor variants of the same base setting.
+    oracle = next(g for g in groups if g.variant == "O")
+    critic = next(g for g in groups if g.variant == "C" and g is not longer)
+    assert oracle.runs[0].base_setting == critic.runs[0].base_setting != longer.runs[0].base_setting
+
+
+def test_tables_give_final_best_and_auroc_means_over_seeds(tmp_path):
+    perfect, chance = [0.9, 0.8, 0.1, 0.2], [0.5] * 4
+    write_run(tmp_path, "s0", [1.0, 3.0, 2.0], gates=[chance, chance, perfect])
+    write_run(tmp_path, "s1", [2.0, 4.0, 6.0], gates=[chance, chance, chance], overrides=("seed=1",))
+    groups, _, _ = load([tmp_path])
+    (row,) = group_rows(groups)
+    assert row["seeds"] == 2
+    assert row["final_return"] == pytest.approx(4.0)  # (2 + 6) / 2
+    assert row["best_return"] == pytest.approx(4.5)  # (3 + 6) / 2
+    assert row["gate_auroc"] == pytest.approx(0.75)  # (1.0 + 0.5) / 2
+    assert (row["gate_auroc_low"], row["gate_auroc_high"]) == pytest.approx((0.5, 1.0))
+
+
+def test_the_report_writes_every_figure_and_table_and_lists_exclusions(tmp_path):
+    runs = tmp_path / "sweep"
+    for mask in ("none", "critic", "madi"):
+        for seed in (0, 1):
+            write_run(
+                runs, f"{mask}{seed}", [seed, 2.0 + seed, 5.0], overrides=(f"mask={mask}", f"seed={seed}")
+            )
+    write_run(runs, "oracle", [3.0, 4.0, 8.0], overrides=("mask=none", "distractors=none"))
+    write_run(runs, "failed", [1.0, 1.0], overrides=("seed=5",), status="failed")
+    report = build([runs], runs / "report")
+    out = runs / "report"
+    for pattern in ("figure1_sac", "tasks_sac", "gates_sac_C_s*", "gates_sac_M_s*", "figure2_sac_*_C_s*"):
+        (png,) = out.glob(f"{pattern}.png")
+        assert png.stat().st_size > 0 and png.with_suffix(".pdf").exists(), pattern
+    text = (out / "report.md").read_text()
+    assert "failed" in text and "status failed (boom)" in text
+    assert "| sac | reacher-hard | C |" in (out / "returns.md").read_text()
+    assert (
+        (out / "returns.csv").read_text().count("\n") == 1 + len(report.groups) == 5
+    )  # O, D, C, M(+1 setting)
+    again = build([runs], out)  # the report's own directory is not read as runs
+    assert len(again.groups) == len(report.groups)
+
+
+def test_report_cli_errors_in_one_line_when_there_is_nothing_to_report(tmp_path):
+    proc = run_script("report.py", [str(tmp_path)], tmp_path)
+    assert proc.returncode == 2 and proc.stderr.startswith("error: no completed run")
+    with pytest.raises(ReportError, match="--gates sac/walker-walk/C"):
+        write_run(tmp_path, "r", [1.0, 2.0])
+        build([tmp_path], tmp_path / "report", gates=["sac/walker-walk/C"])
