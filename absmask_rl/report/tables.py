@@ -32,7 +32,7 @@ def group_rows(groups: Sequence[Group]) -> list[dict[str, object]]:
     rows = []
     for g in groups:
         row: dict[str, object] = dict(
-            zip(COLUMNS, (g.algo, g.task, g.variant, g.setting, len(g.runs)), strict=True)
+            zip(COLUMNS, (g.algo, g.task, g.variant, g.setting + 1, len(g.runs)), strict=True)
         )
         per_run = [run_metrics(r) for r in g.runs]
         for metric in METRICS:
