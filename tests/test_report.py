@@ -153,3 +153,37 @@ def test_report_cli_errors_in_one_line_when_there_is_nothing_to_report(tmp_path)
     with pytest.raises(ReportError, match="--gates sac/walker-walk/C"):
         write_run(tmp_path, "r", [1.0, 2.0])
         build([tmp_path], tmp_path / "report", gates=["sac/walker-walk/C"])
+
+
+def test_rliable_aggregates_and_probability_of_improvement_by_hand(tmp_path):
+    from absmask_rl.report.aggregates import aggregates
+
+    finals = {  # variant -> task -> final return of seeds 0, 1
+        "critic": {"reacher-hard": [500.0, 600.0], "cheetah-run": [200.0, 200.0]},
+        "none": {"reacher-hard": [100.0, 550.0], "cheetah-run": [200.0, 300.0]},
+    }
+    for mask, tasks in finals.items():
+        for task, values in tasks.items():
+            for seed, final in enumerate(values):
+                write_run(
+                    tmp_path,
+                    f"{mask}-{task}-{seed}",
+                    [0.0, final],
+                    overrides=(f"mask={mask}", f"task={task}", f"seed={seed}"),
+                )
+    groups, _, _ = load([tmp_path])
+    variants = {
+        "SAC-C": [g for g in groups if g.variant == "C"],
+        "SAC-D": [g for g in groups if g.variant == "D"],
+    }
+    rows = {r["variant"]: r for r in aggregates(variants, baseline="SAC-D", reps=200)}
+    c = rows["SAC-C"]
+    assert (c["tasks"], c["seeds"]) == (2, 2)
+    # Scores /1000: 0.5, 0.6 (reacher), 0.2, 0.2 (cheetah). Mean 0.375; median (rliable's: of the
+    # per-task means 0.55 and 0.2) 0.375; IQM: the middle half of the four, (0.2 + 0.5) / 2.
+    assert c["mean"] == pytest.approx(0.375) and c["median"] == pytest.approx(0.375)
+    assert c["iqm"] == pytest.approx(0.35) and c["optimality_gap"] == pytest.approx(0.625)
+    assert c["mean_low"] <= c["mean"] <= c["mean_high"]
+    # P(C > D): reacher 3 of 4 pairs; cheetah (0.2 vs 0.2: a half, 0.2 vs 0.3: 0) twice -> 1/4; mean 0.5.
+    assert c["p_improvement_over_D"] == pytest.approx(0.5)
+    assert rows["SAC-D"]["p_improvement_over_D"] is None

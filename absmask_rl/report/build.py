@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from absmask_rl.report import figures, tables
+from absmask_rl.report import aggregates, figures, tables
 from absmask_rl.results import Excluded, Group, load
 
 
@@ -92,11 +92,30 @@ def build(dirs: Sequence[Path], out: Path, gates: Sequence[str] = (), min_evalua
     rows = tables.group_rows(groups)
     tables.write_csv(rows, out / "returns.csv")
     (out / "returns.md").write_text(tables.markdown(rows))
-    (out / "report.md").write_text(document(report, rows))
+    aggregate_rows, aggregate_md = [], ""
+    for (algo, _), gs in panels.items():
+        by_label = _variants(algo, gs)
+        baselines = [label for label, vgs in by_label.items() if vgs[0].variant == aggregates.BASELINE]
+        rows_algo = aggregates.aggregates(by_label, baselines[0] if len(baselines) == 1 else None)
+        aggregate_rows += [{"algo": algo, **r} for r in rows_algo]
+        aggregate_md += aggregates.markdown(algo, rows_algo)
+    tables.write_csv(aggregate_rows, out / "aggregates.csv")
+    (out / "aggregates.md").write_text(aggregate_md)
+    (out / "report.md").write_text(document(report, rows, aggregate_md))
     return report
 
 
-def document(report: Report, rows: list[dict[str, object]]) -> str:
+def _variants(algo: str, groups: Sequence[Group]) -> dict[str, list[Group]]:
+    """The groups of one figure by variant label (``SAC-C``, or ``SAC-C [k]`` for a variant in
+    several settings), one group per task."""
+    several = len({(g.variant, g.setting) for g in groups}) > len({g.variant for g in groups})
+    out: dict[str, list[Group]] = {}
+    for g in sorted(groups, key=lambda g: (figures.ORDER.index(g.variant), g.setting, g.task)):
+        out.setdefault(figures.variant_name(algo, g, several), []).append(g)
+    return out
+
+
+def document(report: Report, rows: list[dict[str, object]], aggregate_md: str) -> str:
     n_runs = sum(len(g.runs) for g in report.groups)
     lines = [
         "# Report",
@@ -125,6 +144,13 @@ def document(report: Report, rows: list[dict[str, object]]) -> str:
         "`returns.csv`.",
         "",
         tables.markdown(rows),
+        "## Aggregates over tasks (rliable)",
+        "",
+        "Final returns / 1000; point estimate [95 % stratified-bootstrap CI]; a variant's runs are "
+        "its seeds present in every one of its tasks. P(> -D): probability of improvement over "
+        "the full-input baseline on the tasks both have. Also as `aggregates.csv`.",
+        "",
+        aggregate_md,
         "## Excluded runs",
         "",
     ]
