@@ -6,7 +6,10 @@ one process: ``python run.py task=reacher-hard batch_seeds=10``; continue a pree
 
 Exit codes: 0 completed (or nothing left to resume); 1 failed; 2 bad config or unreadable
 checkpoint (one line on stderr; ``HYDRA_FULL_ERROR=1`` shows the traceback); 130 / 143
-interrupted by SIGINT / SIGTERM, with a checkpoint to resume from.
+interrupted by SIGINT / SIGTERM, with a checkpoint to resume from. In a sweep (``-m``) a job that
+fails or has a bad config is recorded as failed and the other jobs go on; the sweep then exits 1.
+A signal stops the whole sweep. Under a parallel launcher (``hydra/launcher=joblib``) each job
+runs one torch thread unless ``num_threads`` says otherwise.
 """
 
 import os
@@ -15,6 +18,7 @@ from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from omegaconf import DictConfig
 
 from absmask_rl.checkpoint import CheckpointError
@@ -26,12 +30,15 @@ from absmask_rl.train import train
 @hydra.main(config_path="conf", config_name="config", version_base=None)
 def main(cfg: DictConfig) -> float | None:
     """Returns the mean final evaluation return of the job's seeds (what Hydra sweepers optimise)."""
+    hydra_cfg = HydraConfig.get()
+    if cfg.num_threads is None and "joblib" in str(hydra_cfg.launcher.get("_target_", "")).lower():
+        cfg.num_threads = 1  # parallel jobs on one machine: one thread each (README, "Results")
     try:
         validate(cfg)
-        summaries = train(cfg, Path(HydraConfig.get().runtime.output_dir))
+        summaries = train(cfg, Path(hydra_cfg.runtime.output_dir))
     except (ConfigError, CheckpointError) as e:
-        if os.environ.get("HYDRA_FULL_ERROR") == "1":
-            raise
+        if os.environ.get("HYDRA_FULL_ERROR") == "1" or hydra_cfg.mode == RunMode.MULTIRUN:
+            raise  # in a sweep: this job fails, the others go on
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
     except Interrupted as e:

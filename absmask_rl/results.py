@@ -144,6 +144,20 @@ def find_runs(dirs: list[Path], skip: Path | None = None) -> list[Path]:
     return sorted(found)
 
 
+def find_unstarted(dirs: list[Path], skip: Path | None = None) -> list[Path]:
+    """Hydra job directories (with ``.hydra/``) below ``dirs`` that hold no ``summary.json``: jobs
+    that failed before their first record (a bad config, an error while building)."""
+    jobs = set()
+    for d in dirs:
+        for hydra_dir in Path(d).rglob(".hydra"):
+            job = hydra_dir.parent
+            if skip is not None and Path(skip).resolve() in job.resolve().parents:
+                continue
+            if not any(job.rglob("summary.json")):
+                jobs.add(job)
+    return sorted(jobs)
+
+
 @dataclass
 class Group:
     """The runs of one (algo, task, variant, setting), one per seed."""
@@ -168,10 +182,13 @@ class Excluded:
 def load(dirs: list[Path], min_evaluations: int = 2, skip: Path | None = None):
     """``(groups, settings, excluded)``: the completed runs below ``dirs`` grouped by (algo, task,
     variant, setting); ``settings`` lists the distinct settings (a group's ``setting`` indexes it);
-    ``excluded`` names every run left out and why (unreadable, not completed, too few
-    evaluations, a seed twice in one group)."""
-    excluded: list[Excluded] = []
+    ``excluded`` names every run left out and why (a job that never started, unreadable, not
+    completed, too few evaluations, a seed twice in one group)."""
     runs: list[Run] = []
+    excluded = [
+        Excluded(job, "no summary.json: the job failed before training (see its run.log)")
+        for job in find_unstarted(dirs, skip)
+    ]
     for path in find_runs(dirs, skip):
         try:
             run = read_run(path)

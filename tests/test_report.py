@@ -7,13 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from omegaconf import OmegaConf
 
 from absmask_rl.records import RunRecords, save_config
 from absmask_rl.report.build import ReportError, build
 from absmask_rl.report.statistics import bootstrap, common_grid, on_grid, task_averaged
 from absmask_rl.report.tables import group_rows
 from absmask_rl.results import load, read_run
-from tests.conftest import compose_config, run_script
+from tests.conftest import TINY, compose_config, run_script
 
 LABELS = ["relevant:position[0]", "relevant:velocity[0]", "controllable[0]", "uncontrollable[0]"]
 
@@ -187,3 +188,32 @@ def test_rliable_aggregates_and_probability_of_improvement_by_hand(tmp_path):
     # P(C > D): reacher 3 of 4 pairs; cheetah (0.2 vs 0.2: a half, 0.2 vs 0.3: 0) twice -> 1/4; mean 0.5.
     assert c["p_improvement_over_D"] == pytest.approx(0.5)
     assert rows["SAC-D"]["p_improvement_over_D"] is None
+
+
+def test_a_parallel_sweep_with_a_failing_job_completes_and_reports(tmp_path):
+    """joblib, 2 jobs at a time: 2 masks x seeds 0, 1 and -1 (a bad seed: those two jobs fail)."""
+    sweep = tmp_path / "sweep"
+    args = ["-m", "hydra/launcher=local", "hydra.launcher.n_jobs=2", "task=reacher-hard", "mask=none,critic"]
+    args += ["seed=0,1,-1", *TINY, "total_frames=450", "eval.interval=150", f"hydra.sweep.dir={sweep}"]
+    proc = run_script("run.py", args, tmp_path)
+    assert proc.returncode == 1, proc.stderr[-3000:]  # the sweep ran to its end, then reports the failure
+    assert "seed=-1 is invalid" in proc.stderr
+    summaries = sorted(sweep.rglob("summary.json"))
+    assert len(summaries) == 4 and all('"completed"' in p.read_text() for p in summaries)
+    config = OmegaConf.load(summaries[0].parent / "config.yaml")
+    assert config.num_threads == 1  # one torch thread per parallel job
+    proc = run_script("report.py", [str(sweep)], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = sweep / "report"
+    for name in ("figure1_sac.png", "tasks_sac.png", "returns.csv", "aggregates.csv", "report.md"):
+        assert (out / name).exists(), name
+    text = (out / "report.md").read_text()
+    assert text.count("no summary.json: the job failed before training") == 2
+    assert "| sac | SAC-C | 1 | 2 |" in text  # two seeds of -C, with P(> -D)
+
+
+def test_the_slurm_preset_composes_for_submitit(tmp_path):
+    proc = run_script("run.py", ["hydra/launcher=slurm", "--cfg", "hydra"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "SlurmLauncher" in proc.stdout and "cpus_per_task: 2" in proc.stdout
+    assert "max_num_timeout: 20" in proc.stdout

@@ -1,0 +1,13 @@
+# The paper's grid on Slurm (pip install -e ".[cluster]"): one job per (algo, task, variant) with
+# batch_seeds=10. Always sweep with resume=true: a preempted or timed-out job is requeued by submitit
+# with the same overrides and continues from its last checkpoint. Set partition/account for your site.
+defaults:
+  - submitit_slurm
+
+cpus_per_task: 2          # a 10-seed batch runs one process on 2 cores
+mem_gb: 12                # 10 seeds x 1M transitions of replay are ~5 GB, memory-mapped in the run dir
+timeout_min: 2880         # 48 h per attempt; SAC 1M frames x 10 seeds: ~28 h on 2 CPU cores (README)
+max_num_timeout: 20       # requeues after a timeout or preemption (each resumes from the checkpoint)
+array_parallelism: 256
+partition: null
+additional_parameters: {}
