@@ -146,7 +146,8 @@ def find_runs(dirs: list[Path], skip: Path | None = None) -> list[Path]:
 
 def find_unstarted(dirs: list[Path], skip: Path | None = None) -> list[Path]:
     """Hydra job directories (with ``.hydra/``) below ``dirs`` that hold no ``summary.json``: jobs
-    that failed before their first record (a bad config, an error while building)."""
+    still running, or that stopped before writing one (a bad config, an error while building the
+    experiment, a SIGKILL)."""
     jobs = set()
     for d in dirs:
         for hydra_dir in Path(d).rglob(".hydra"):
@@ -186,7 +187,7 @@ def load(dirs: list[Path], min_evaluations: int = 2, skip: Path | None = None):
     completed, too few evaluations, a seed twice in one group)."""
     runs: list[Run] = []
     excluded = [
-        Excluded(job, "no summary.json: the job failed before training (see its run.log)")
+        Excluded(job, "no summary.json: still running, or stopped before writing one (see its run.log)")
         for job in find_unstarted(dirs, skip)
     ]
     for path in find_runs(dirs, skip):

@@ -208,7 +208,7 @@ def test_a_parallel_sweep_with_a_failing_job_completes_and_reports(tmp_path):
     for name in ("figure1_sac.png", "tasks_sac.png", "returns.csv", "aggregates.csv", "report.md"):
         assert (out / name).exists(), name
     text = (out / "report.md").read_text()
-    assert text.count("no summary.json: the job failed before training") == 2
+    assert text.count("no summary.json: still running, or stopped before writing one") == 2
     assert "| sac | SAC-C | 1 | 2 |" in text  # two seeds of -C, with P(> -D)
 
 
