@@ -54,7 +54,7 @@ def figure1(algo: str, groups: Sequence[Group], out: Path, stem: str) -> list[Pa
     variants = _by_variant(groups)
     several = len({s for _, s in variants}) > len({v for v, _ in variants})
     fig, ax = plt.subplots(figsize=(6, 4))
-    for (_, _), gs in variants.items():
+    for gs in variants.values():
         grid = common_grid([r for g in gs for r in g.runs])
         band, seeds = task_averaged(gs, grid)
         label = f"{variant_name(algo, gs[0], several)} ({len(gs)} tasks, {len(seeds)} seeds)"
