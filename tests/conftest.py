@@ -69,3 +69,17 @@ def run_script(script: str, args: list[str], cwd: Path, timeout: int = 600) -> s
         text=True,
         timeout=timeout,
     )
+
+
+def run_without_traceback(args: list[str], cwd: Path, timeout: int = 600) -> subprocess.CompletedProcess:
+    """``run.py`` as a user runs it: without the suite's ``HYDRA_FULL_ERROR=1``, so config errors
+    take their user-facing path (one line, exit 2; in a sweep, a failed job)."""
+    env = {k: v for k, v in SCRIPT_ENV.items() if k != "HYDRA_FULL_ERROR"}
+    return subprocess.run(
+        [sys.executable, str(ROOT / "run.py"), *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )

@@ -14,7 +14,7 @@ from absmask_rl.report.build import ReportError, build
 from absmask_rl.report.statistics import bootstrap, common_grid, on_grid, task_averaged
 from absmask_rl.report.tables import group_rows
 from absmask_rl.results import load, read_run
-from tests.conftest import TINY, compose_config, run_script
+from tests.conftest import TINY, compose_config, run_script, run_without_traceback
 
 LABELS = ["relevant:position[0]", "relevant:velocity[0]", "controllable[0]", "uncontrollable[0]"]
 
@@ -217,3 +217,15 @@ def test_the_slurm_preset_composes_for_submitit(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "SlurmLauncher" in proc.stdout and "cpus_per_task: 2" in proc.stdout
     assert "max_num_timeout: 20" in proc.stdout
+
+
+def test_a_bad_job_does_not_stop_a_sequential_sweep(tmp_path):
+    """Hydra's basic launcher runs the jobs one after the other: the first one's bad seed fails it
+    (a ConfigError, not an exit of the whole process), the second still runs. Run as a user runs
+    it, without the suite's HYDRA_FULL_ERROR=1 (which re-raises config errors anyway)."""
+    sweep = tmp_path / "sweep"
+    args = ["-m", "task=reacher-hard", "seed=-1,0", *TINY, "total_frames=450", f"hydra.sweep.dir={sweep}"]
+    proc = run_without_traceback(args, tmp_path)
+    assert proc.returncode == 1 and "seed=-1 is invalid" in proc.stderr
+    (summary,) = sweep.rglob("summary.json")
+    assert '"completed"' in summary.read_text()

@@ -24,7 +24,7 @@ from absmask_rl import checkpoint
 from absmask_rl.envs.snapshot import ResetSnapshot, env_state
 from absmask_rl.resume import config_differences
 from tests.algos.agents import reacher_env
-from tests.conftest import ROOT, SCRIPT_ENV, compose_config, run_script
+from tests.conftest import ROOT, SCRIPT_ENV, compose_config, run_script, run_without_traceback
 
 OFF_POLICY = [
     "task=reacher-hard",
@@ -91,19 +91,6 @@ def wait_for_checkpoint(job: Path, frame: int, proc: subprocess.Popen, timeout: 
         assert proc.poll() is None, f"the run ended (exit {proc.returncode}) before frame {frame}"
         time.sleep(0.05)
     raise TimeoutError(f"{path} did not reach frame {frame}")
-
-
-def run_without_traceback(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
-    """``run.py`` as a user runs it: without the test suite's ``HYDRA_FULL_ERROR=1``."""
-    env = {k: v for k, v in SCRIPT_ENV.items() if k != "HYDRA_FULL_ERROR"}
-    return subprocess.run(
-        [sys.executable, str(ROOT / "run.py"), *args],
-        cwd=cwd,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
 
 
 def rows(run_dir: Path) -> list[dict[str, str]]:

@@ -88,11 +88,12 @@ class TD3Agent:
     def update(self, batch: TensorDictBase) -> TensorDictBase:
         """One critic step; every ``policy_delay``-th call also an actor step and a target update."""
         self.updates += 1
+        actor_step = self.updates % self.policy_delay == 0
         with self.masks.recording("train"):  # a state-conditioned mask's gates of the batch
             loss_qvalue = self.update_critic(batch)
-            if self.updates % self.policy_delay == 0:
+            if actor_step:
                 self.last_actor_loss = self.update_actor(batch)
-        if self.updates % self.policy_delay == 0:
+        if actor_step:
             self.target_updater.step()
         elif self.last_actor_loss is None:
             self.last_actor_loss = torch.zeros_like(loss_qvalue)  # on the loss's device

@@ -94,7 +94,7 @@ def build(dirs: Sequence[Path], out: Path, gates: Sequence[str] = (), min_evalua
     (out / "returns.md").write_text(tables.markdown(rows))
     aggregate_rows, aggregate_md = [], ""
     for (algo, _), gs in panels.items():
-        by_label = _variants(algo, gs)
+        by_label = figures.by_variant(algo, gs)
         baselines = [label for label, vgs in by_label.items() if vgs[0].variant == aggregates.BASELINE]
         rows_algo = aggregates.aggregates(by_label, baselines[0] if len(baselines) == 1 else None)
         aggregate_rows += [{"algo": algo, **r} for r in rows_algo]
@@ -103,16 +103,6 @@ def build(dirs: Sequence[Path], out: Path, gates: Sequence[str] = (), min_evalua
     (out / "aggregates.md").write_text(aggregate_md)
     (out / "report.md").write_text(document(report, rows, aggregate_md))
     return report
-
-
-def _variants(algo: str, groups: Sequence[Group]) -> dict[str, list[Group]]:
-    """The groups of one figure by variant label (``SAC-C``, or ``SAC-C [k]`` for a variant in
-    several settings), one group per task."""
-    several = len({(g.variant, g.setting) for g in groups}) > len({g.variant for g in groups})
-    out: dict[str, list[Group]] = {}
-    for g in sorted(groups, key=lambda g: (figures.ORDER.index(g.variant), g.setting, g.task)):
-        out.setdefault(figures.variant_name(algo, g, several), []).append(g)
-    return out
 
 
 def document(report: Report, rows: list[dict[str, object]], aggregate_md: str) -> str:

@@ -41,24 +41,29 @@ def _band(ax: plt.Axes, grid: np.ndarray, band: Band, label: str) -> None:
     ax.fill_between(grid, band.low, band.high, color=line.get_color(), alpha=0.2, linewidth=0)
 
 
-def _by_variant(groups: Sequence[Group]) -> dict[tuple[str, int], list[Group]]:
-    out: dict[tuple[str, int], list[Group]] = {}
-    for g in sorted(groups, key=lambda g: (ORDER.index(g.variant), g.setting)):
-        out.setdefault((g.variant, g.setting), []).append(g)
+def _several_settings(groups: Sequence[Group]) -> bool:
+    """Whether some variant appears in more than one setting (its labels then carry ``[k]``)."""
+    return len({(g.variant, g.setting) for g in groups}) > len({g.variant for g in groups})
+
+
+def by_variant(algo: str, groups: Sequence[Group]) -> dict[str, list[Group]]:
+    """The groups of one figure by variant label (``SAC-C``, or ``SAC-C [k]`` for a variant in
+    several settings), in the paper's variant order, one group per task."""
+    several = _several_settings(groups)
+    out: dict[str, list[Group]] = {}
+    for g in sorted(groups, key=lambda g: (ORDER.index(g.variant), g.setting, g.task)):
+        out.setdefault(variant_name(algo, g, several), []).append(g)
     return out
 
 
 def figure1(algo: str, groups: Sequence[Group], out: Path, stem: str) -> list[Path]:
     """Return vs frames per variant, each seed averaged over the variant's tasks, then mean over
     seeds with its 95 % band (the paper's Figure 1, one algorithm)."""
-    variants = _by_variant(groups)
-    several = len({s for _, s in variants}) > len({v for v, _ in variants})
     fig, ax = plt.subplots(figsize=(6, 4))
-    for gs in variants.values():
+    for label, gs in by_variant(algo, groups).items():
         grid = common_grid([r for g in gs for r in g.runs])
         band, seeds = task_averaged(gs, grid)
-        label = f"{variant_name(algo, gs[0], several)} ({len(gs)} tasks, {len(seeds)} seeds)"
-        _band(ax, grid, band, label)
+        _band(ax, grid, band, f"{label} ({len(gs)} tasks, {len(seeds)} seeds)")
     ax.set(xlabel="frames", ylabel="return (mean over tasks)", title=algo.upper())
     ax.legend(fontsize=7)
     return _save(fig, out, stem)
@@ -70,7 +75,7 @@ def per_task(algo: str, groups: Sequence[Group], out: Path, stem: str) -> list[P
     cols = min(4, len(tasks))
     rows = math.ceil(len(tasks) / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 3 * rows), squeeze=False)
-    several = len({(g.variant, g.setting) for g in groups}) > len({g.variant for g in groups})
+    several = _several_settings(groups)
     for ax, task in zip(axes.flat, tasks, strict=False):
         for g in sorted(
             (g for g in groups if g.task == task), key=lambda g: (ORDER.index(g.variant), g.setting)
