@@ -7,6 +7,14 @@ Frames are counted per seed (every seed collects the same number, in lockstep).
 Host syncs happen only here: one per collected batch (is the last update's loss finite? a NaN
 must stop the run before a NaN policy acts in the env), one per ``log_interval`` frames (loss
 scalars) and at evaluations; never per update.
+
+Memory is flat in the length of a run: between two log rows the updates' metrics are summed in
+place into one preallocated tensor per metric (:class:`RunningMeans`), episode returns into two
+numbers per seed. Keeping each update's metrics until the log row (as this module once did) cost
+far more than their few bytes: every small tensor that outlives an update is allocated among the
+update's large temporaries, and the C allocator can neither reuse nor return the heap pages
+around it, so the resident set grew by ~80 KB per kept tensor (gigabytes per 8-seed process at
+``log_interval=5000``) and fell back only when the log row freed them.
 """
 
 from __future__ import annotations
@@ -24,6 +32,33 @@ from tqdm import tqdm
 from absmask_rl.evaluation import Evaluator
 from absmask_rl.modules.mask import MaskRouting
 from absmask_rl.records import RunRecords, alpha_group_means, gate_auroc
+
+
+class RunningMeans:
+    """Per-seed means of the updates' ``[K]`` metrics since the last :meth:`pop`: one float64 sum
+    per metric, allocated at the first update and added to in place, so memory does not depend on
+    how many updates a log row averages."""
+
+    def __init__(self) -> None:
+        self._sums: TensorDictBase | None = None
+        self.count = 0
+
+    def add(self, metrics: TensorDictBase) -> None:
+        if self._sums is None:
+            self._sums = metrics.apply(lambda x: x.detach().double())
+        else:
+            for key, value in metrics.items():
+                self._sums[key].add_(value.detach())
+        self.count += 1
+
+    def pop(self) -> dict[str, list[float]]:
+        """``{name: [mean of seed k, ...]}`` since the last pop (empty without updates); restarts."""
+        if self.count == 0:
+            return {}
+        means = {key: (value / self.count).tolist() for key, value in self._sums.items()}
+        self._sums.zero_()
+        self.count = 0
+        return means
 
 
 class TrainingMonitor:
@@ -54,9 +89,11 @@ class TrainingMonitor:
         self.next_eval = None if self.eval_interval == "episode" else self.eval_interval
         self.last_eval_frame = -1
         self.last_eval_return = float("nan")
-        self._updates: list[TensorDictBase] = []
-        self._episode_returns: list[list[torch.Tensor]] = [[] for _ in range(self.n_seeds)]
-        self._unevaluated_returns: list[list[torch.Tensor]] = [[] for _ in range(self.n_seeds)]
+        self._means = RunningMeans()
+        self._last_update: TensorDictBase | None = None
+        # Training episodes since the last log row (sum, count) and since the last evaluation row.
+        self._episode_sums = [[0.0, 0] for _ in range(self.n_seeds)]
+        self._unevaluated_returns: list[list[float]] = [[] for _ in range(self.n_seeds)]
         self._clock = (time.perf_counter(), 0)
         self._fps = float("nan")
         desc = f"{self.n_seeds} seeds" if self.n_seeds > 1 else None
@@ -68,22 +105,26 @@ class TrainingMonitor:
         return self.bar.n
 
     def add_update(self, metrics: TensorDictBase) -> None:
-        """``metrics``: one update's ``[K]`` scalars (one per seed)."""
-        self._updates.append(metrics)
+        """``metrics``: one update's ``[K]`` scalars (one per seed); summed, not kept."""
+        self._means.add(metrics)
+        self._last_update = metrics
 
     def after_batch(self, data: TensorDictBase, frames: int) -> None:
         """``data``: the batch just collected (on CPU), ``[K, T]``: seeds, then time;
         ``frames``: collected so far by each seed."""
-        if self._updates:
-            self._check_finite(self._updates[-1], frames)
+        if self._last_update is not None:
+            self._check_finite(self._last_update, frames)
+            self._last_update = None
         done = data["next", "done"].reshape(self.n_seeds, -1)
         episode_ended = bool(done.any())
         if episode_ended:
             returns = data["next", "episode_reward"].reshape(self.n_seeds, -1)
             for k in range(self.n_seeds):
                 if done[k].any():
-                    self._episode_returns[k].append(returns[k][done[k]])
-                    self._unevaluated_returns[k].append(returns[k][done[k]])
+                    ended = returns[k][done[k]].tolist()
+                    self._episode_sums[k][0] += sum(ended)
+                    self._episode_sums[k][1] += len(ended)
+                    self._unevaluated_returns[k].extend(ended)
         self.bar.update(frames - self.bar.n)
         if frames >= self.next_log:
             self.log(frames)
@@ -119,7 +160,7 @@ class TrainingMonitor:
             with self.masks.recording(window):
                 returns: list[torch.Tensor | None] = list(self.evaluator(self.policy))
         else:
-            returns = [torch.cat(r) if r else None for r in self._unevaluated_returns]
+            returns = [torch.tensor(r) if r else None for r in self._unevaluated_returns]
             for r in self._unevaluated_returns:
                 r.clear()
         alphas, spreads = self.masks.alphas(window), self.masks.spreads(window)
@@ -146,16 +187,13 @@ class TrainingMonitor:
 
     def log(self, frames: int) -> None:
         per_seed: list[dict[str, float]] = [{} for _ in range(self.n_seeds)]
-        if self._updates:
-            means = torch.stack(self._updates).apply(lambda x: x.float().mean(0), batch_size=[])
-            values = {k: v.tolist() for k, v in means.items()}
+        for name, values in self._means.pop().items():
             for k in range(self.n_seeds):
-                per_seed[k].update({f"train/{name}": v[k] for name, v in values.items()})
-            self._updates.clear()
-        for k, returns in enumerate(self._episode_returns):
-            if returns:
-                per_seed[k]["train/episode_return"] = torch.cat(returns).mean().item()
-                returns.clear()
+                per_seed[k][f"train/{name}"] = values[k]
+        for k, sums in enumerate(self._episode_sums):
+            if sums[1]:
+                per_seed[k]["train/episode_return"] = sums[0] / sums[1]
+                sums[:] = [0.0, 0]
         now, then = time.perf_counter(), self._clock
         fps = (frames - then[1]) / max(now - then[0], 1e-9)
         self._clock = (now, frames)

@@ -71,8 +71,11 @@ class GateRecord:
 
     def add(self, gates: Tensor) -> None:
         g = gates.detach().float().reshape(self.n_seeds, -1, self.n_inputs)
-        self._sum = self._sum + g.sum(1).double()
-        self._sum_sq = self._sum_sq + g.square().sum(1).double()
+        if self.count == 0:  # allocated once per window, then summed in place (see monitor.py)
+            self._sum, self._sum_sq = g.sum(1).double(), g.square().sum(1).double()
+        else:
+            self._sum.add_(g.sum(1))
+            self._sum_sq.add_(g.square().sum(1))
         self.count += g.shape[1]
 
     def mean(self) -> Tensor | None:
