@@ -4,12 +4,13 @@ one process: ``python run.py task=reacher-hard batch_seeds=10``; continue a pree
 
 ``python run.py --help`` lists the config groups and their choices; ``-m`` runs a Hydra sweep.
 
-Exit codes: 0 completed (or nothing left to resume); 1 failed; 2 bad config or unreadable
-checkpoint (one line on stderr; ``HYDRA_FULL_ERROR=1`` shows the traceback); 130 / 143
-interrupted by SIGINT / SIGTERM, with a checkpoint to resume from. In a sweep (``-m``) a job that
-fails or has a bad config is recorded as failed and the other jobs go on; the sweep then exits 1.
-A signal stops the whole sweep. Under a parallel launcher (``hydra/launcher=joblib``) each job
-runs one torch thread unless ``num_threads`` says otherwise.
+Exit codes: 0 completed (or nothing left to resume); 1 failed; 2 bad config, unreadable
+checkpoint or a job directory that another trainer holds (one line on stderr;
+``HYDRA_FULL_ERROR=1`` shows the traceback); 130 / 143 interrupted by SIGINT / SIGTERM, with a
+checkpoint to resume from. In a sweep (``-m``) a job that fails or has a bad config is recorded
+as failed and the other jobs go on; the sweep then exits 1. A signal stops the whole sweep.
+Under a parallel launcher (``hydra/launcher=joblib``) each job runs one torch thread unless
+``num_threads`` says otherwise.
 """
 
 import os
@@ -24,6 +25,7 @@ from omegaconf import DictConfig
 from absmask_rl.checkpoint import CheckpointError
 from absmask_rl.config import ConfigError, validate
 from absmask_rl.interrupts import Interrupted
+from absmask_rl.job_lock import JobLockedError
 from absmask_rl.train import train
 
 
@@ -36,7 +38,7 @@ def main(cfg: DictConfig) -> float | None:
     try:
         validate(cfg)
         summaries = train(cfg, Path(hydra_cfg.runtime.output_dir))
-    except (ConfigError, CheckpointError) as e:
+    except (ConfigError, CheckpointError, JobLockedError) as e:
         if os.environ.get("HYDRA_FULL_ERROR") == "1" or hydra_cfg.mode == RunMode.MULTIRUN:
             raise  # in a sweep: this job fails, the others go on
         print(f"error: {e}", file=sys.stderr)

@@ -22,7 +22,7 @@ from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs import TransformedEnv
 from torchrl.record.loggers import Logger
 
-from absmask_rl import checkpoint, experiment_state, interrupts, resume
+from absmask_rl import checkpoint, experiment_state, interrupts, job_lock, resume
 from absmask_rl.algos import ppo
 from absmask_rl.algos.ppo import PPOAgent, make_ppo
 from absmask_rl.algos.precision import Precision
@@ -290,14 +290,17 @@ def run_experiment(exp: Experiment) -> list[dict]:
 
 def train(cfg: DictConfig, job_dir: Path) -> list[dict]:
     """Train every seed of the job as configured (or, with ``resume=true``, continue it from its
-    last checkpoint); returns each seed's ``summary.json`` content."""
-    run_dirs = seed_run_dirs(cfg, job_dir)
-    plan = resume.plan(cfg, Path(job_dir), run_dirs, [seed_config(cfg, s) for s in batch_seeds(cfg)])
-    if plan.completed is not None:
-        log.info("%s: every seed completed %d frames already; nothing to do", job_dir, cfg.total_frames)
-        return plan.completed
-    exp = build_experiment(cfg, job_dir, resumed=plan.job_state)
-    if plan.job_state is not None:
-        experiment_state.restore(exp, plan.job_state, plan.seed_states)
-        log.info("resumed %s at frame %d", job_dir, plan.job_state["frame"])
-    return run_experiment(exp)
+    last checkpoint); returns each seed's ``summary.json`` content. The job directory's trainer
+    lock is held throughout (:mod:`absmask_rl.job_lock`): a second trainer of the same directory
+    stops with :class:`~absmask_rl.job_lock.JobLockedError` before reading or writing anything."""
+    with job_lock.hold(job_dir):
+        run_dirs = seed_run_dirs(cfg, job_dir)
+        plan = resume.plan(cfg, Path(job_dir), run_dirs, [seed_config(cfg, s) for s in batch_seeds(cfg)])
+        if plan.completed is not None:
+            log.info("%s: every seed completed %d frames already; nothing to do", job_dir, cfg.total_frames)
+            return plan.completed
+        exp = build_experiment(cfg, job_dir, resumed=plan.job_state)
+        if plan.job_state is not None:
+            experiment_state.restore(exp, plan.job_state, plan.seed_states)
+            log.info("resumed %s at frame %d", job_dir, plan.job_state["frame"])
+        return run_experiment(exp)
