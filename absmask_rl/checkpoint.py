@@ -1,6 +1,6 @@
 """Checkpoint = the whole experiment state, so a preempted job resumes where it stopped.
 
-Files (run-directory schema 2, documented in the README):
+Files (run-directory schema 3, documented in the README):
 
 - ``<run dir>/checkpoint.pt``, one per seed: that seed's agent (networks, targets, masks,
   optimizers, SAC's entropy coefficient, TD3's update counter), as the seed run alone holds it.
@@ -18,6 +18,10 @@ A checkpoint is committed in two phases: every seed's ``checkpoint.pt.partial``,
 ``checkpoint.pt``. A crash at any point leaves either the previous checkpoint or the new one, never
 a mix (loading finishes an interrupted rename). Everything is plain tensors and containers, loaded
 with ``torch.load(weights_only=True)``.
+
+Durable against a power cut, not only a crash: a rename can reach the disk before the data of the
+file it names, so every file is ``fsync``-ed before the rename that commits it, and each directory
+after the renames in it (the replay buffer's files before the commit, :func:`sync_files`).
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 JOB_STATE = "job_state.pt"
 CHECKPOINT = "checkpoint.pt"
 REPLAY_DIR = "replay"
@@ -77,22 +81,54 @@ def load_generator_states(generators: Sequence[torch.Generator], states: Sequenc
         g.set_state(s)
 
 
-def _atomic_save(obj: dict, path: Path) -> None:
-    partial = path.with_name(path.name + ".partial")
-    torch.save(obj, partial)
-    os.replace(partial, path)
+def _save_synced(obj: dict, path: Path) -> None:
+    with open(path, "wb") as f:
+        torch.save(obj, f)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def _sync_directories(directories: Sequence[Path]) -> None:
+    for directory in dict.fromkeys(Path(d) for d in directories):
+        fd = os.open(directory, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def sync_files(root: Path) -> None:
+    """``fsync`` every file below ``root`` (a memory-mapped replay buffer: its dirty pages) and
+    their directories."""
+    directories = [Path(root)]
+    for path in Path(root).rglob("*"):
+        if path.is_dir():
+            directories.append(path)
+        elif path.is_file():
+            fd = os.open(path, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+    _sync_directories(directories)
 
 
 def save(job_dir: Path, run_dirs: Sequence[Path], job_state: dict, seed_states: Sequence[dict]) -> None:
-    """Write one checkpoint of the job: the seeds' partial files, the commit, the renames."""
+    """Write one checkpoint of the job: the seeds' partial files, the commit, the renames, each
+    on disk before the next step depends on it."""
     frame = job_state["frame"]
     for run_dir, state in zip(run_dirs, seed_states, strict=True):
-        torch.save(
+        _save_synced(
             {"schema_version": SCHEMA_VERSION, **state, "frame": frame}, run_dir / f"{CHECKPOINT}.partial"
         )
-    _atomic_save({"schema_version": SCHEMA_VERSION, **job_state}, Path(job_dir) / JOB_STATE)
+    job_partial = Path(job_dir) / f"{JOB_STATE}.partial"
+    _save_synced({"schema_version": SCHEMA_VERSION, **job_state}, job_partial)
+    _sync_directories([*run_dirs, job_dir])  # the partials' names
+    os.replace(job_partial, Path(job_dir) / JOB_STATE)  # the commit
+    _sync_directories([job_dir])
     for run_dir in run_dirs:
         os.replace(run_dir / f"{CHECKPOINT}.partial", run_dir / CHECKPOINT)
+    _sync_directories(run_dirs)
 
 
 def _load(path: Path) -> dict:

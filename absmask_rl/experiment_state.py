@@ -50,6 +50,7 @@ def capture(exp: Experiment, frames: int) -> tuple[dict, list[dict]]:
             "capacity": replay.storage.max_size,
             "writer": replay.writer.state_dict(),
             "sampler": checkpoint.generator_states(replay.sampler.generators),
+            "kept": replay.storage.kept_state(),
         },
         "envs": {
             "train": _snapshot(exp).resume_state(),
@@ -69,9 +70,12 @@ def capture(exp: Experiment, frames: int) -> tuple[dict, list[dict]]:
 
 
 def save(exp: Experiment, frames: int) -> None:
-    """Commit a checkpoint of the experiment (the replay's metadata first, a few KB)."""
+    """Commit a checkpoint of the experiment (the replay's metadata first, a few KB, and the
+    buffer's pages written since the last checkpoint flushed to disk)."""
     if exp.replay is not None:
-        exp.replay.dumps(Path(exp.job_dir) / checkpoint.REPLAY_DIR)
+        replay_dir = Path(exp.job_dir) / checkpoint.REPLAY_DIR
+        exp.replay.dumps(replay_dir)
+        checkpoint.sync_files(replay_dir)
     job, seeds = capture(exp, frames)
     checkpoint.save(exp.job_dir, exp.run_dirs, job, seeds)
 
@@ -86,6 +90,7 @@ def restore(exp: Experiment, job: dict, seeds: list[dict]) -> None:
         replay.loads(Path(exp.job_dir) / checkpoint.REPLAY_DIR)
         if len(replay) != saved["len"]:  # the metadata was written for a commit that never happened
             replay.storage._len = saved["len"]
+        replay.storage.load_kept_state(saved["kept"])
         replay.writer.load_state_dict(saved["writer"])
         checkpoint.load_generator_states(replay.sampler.generators, saved["sampler"])
     # A reset first initialises lazily built transform state (VecNorm), then everything is overwritten.

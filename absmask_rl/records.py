@@ -1,6 +1,6 @@
 """The run-directory contract: the files every run writes, read later by sweep aggregation.
 
-Files (``SCHEMA_VERSION`` 2; documented in the README, changed only with a version bump):
+Files (``SCHEMA_VERSION`` 3; documented in the README, changed only with a version bump):
 
 - ``config.yaml``: the resolved Hydra config.
 - ``evaluations.csv``: one row per evaluation, written as soon as it happens (a crash keeps it):
@@ -29,7 +29,7 @@ from torch import Tensor
 
 from absmask_rl.envs.distractors import GROUPS, label_group
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 EVAL_COLUMNS = ("frame", "wall_time_s", "episodes", "return_mean", "return_std", "return_min", "return_max")
 
 

@@ -292,18 +292,18 @@ def test_a_commit_interrupted_between_two_seeds_is_finished_on_load(tmp_path):
     checkpoint.save(tmp_path, dirs, {"frame": 1000}, [{"w": torch.ones(1)}, {"w": torch.ones(1)}])
     # A crash after the commit of frame 2000, before seed 1's rename:
     torch.save(
-        {"schema_version": 2, "frame": 2000, "w": torch.full((1,), 2.0)}, dirs[1] / "checkpoint.pt.partial"
+        {"schema_version": 3, "frame": 2000, "w": torch.full((1,), 2.0)}, dirs[1] / "checkpoint.pt.partial"
     )
-    torch.save({"schema_version": 2, "frame": 2000, "w": torch.full((1,), 2.0)}, dirs[0] / "checkpoint.pt")
-    torch.save({"schema_version": 2, "frame": 2000}, tmp_path / "job_state.pt")
+    torch.save({"schema_version": 3, "frame": 2000, "w": torch.full((1,), 2.0)}, dirs[0] / "checkpoint.pt")
+    torch.save({"schema_version": 3, "frame": 2000}, tmp_path / "job_state.pt")
     job, seeds = checkpoint.load(tmp_path, dirs)
     assert job["frame"] == 2000 and [s["w"].item() for s in seeds] == [2.0, 2.0]
     assert not (dirs[1] / "checkpoint.pt.partial").exists()
     # A crash before the commit: the partial is of a frame never committed, the old state stands.
-    torch.save({"schema_version": 2, "frame": 3000, "w": torch.zeros(1)}, dirs[0] / "checkpoint.pt.partial")
+    torch.save({"schema_version": 3, "frame": 3000, "w": torch.zeros(1)}, dirs[0] / "checkpoint.pt.partial")
     job, seeds = checkpoint.load(tmp_path, dirs)
     assert job["frame"] == 2000 and seeds[0]["w"].item() == 2.0
-    torch.save({"schema_version": 2, "frame": 1000, "w": torch.ones(1)}, dirs[1] / "checkpoint.pt")
+    torch.save({"schema_version": 3, "frame": 1000, "w": torch.ones(1)}, dirs[1] / "checkpoint.pt")
     with pytest.raises(checkpoint.CheckpointError, match="frame 1000 but .* frame 2000"):
         checkpoint.load(tmp_path, dirs)
 

@@ -2,7 +2,8 @@
 
 A storage item is one env step of all K seeds (a ``[K]`` tensordict), so the storage is
 ``[capacity, K]`` and the seeds, stepping in lockstep, fill it together. It is memory-mapped in
-the job directory (``replay/``), shared by the job's seeds. Sampling is per seed:
+the job directory (``replay/``), shared by the job's seeds, and keeps each observation once
+(:class:`~absmask_rl.loops.compact_storage.CompactMemmapStorage`). Sampling is per seed:
 :class:`PerSeedSampler` draws seed ``k``'s ``batch_size`` rows uniformly from the filled ones with
 seed ``k``'s own generator (its ``replay`` stream), so a seed draws the same indices alone as in a
 batch, and a batch is ``[K, batch_size]`` with row ``k`` from seed ``k``'s experience only.
@@ -19,11 +20,14 @@ from typing import Any
 import torch
 from omegaconf import DictConfig
 from tensordict import TensorDictBase
-from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
+from torchrl.data import TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import Sampler
 from torchrl.data.replay_buffers.storages import Storage
 
-# What the SAC and TD3 losses read; the rest of the collected data is not stored.
+from absmask_rl.loops.compact_storage import CompactMemmapStorage
+
+# What the SAC and TD3 losses read; the rest of the collected data is not stored
+# (("next", "observation") is rebuilt from the successor's observation where it equals it).
 STORED_KEYS = (
     "observation",
     "action",
@@ -77,14 +81,15 @@ def make_replay_buffer(
     capacity: int | None = None,
 ) -> TensorDictReplayBuffer:
     """``min(buffer_size, total_frames)`` steps of every seed (or ``capacity``, a resumed run's),
-    memory-mapped under ``directory`` (TorchRL's ``LazyMemmapStorage``: the buffer is written to
-    disk as it fills, so a checkpoint saves its metadata only); ``sample()`` gives
+    memory-mapped under ``directory`` (a TorchRL ``LazyMemmapStorage`` that keeps each observation
+    once: the buffer is written to disk as it fills, so a checkpoint saves its metadata and the
+    few kept next observations only); ``sample()`` gives
     ``[K, algo.batch_size]``, one generator per seed. ``fresh``: start empty (an earlier run's
     buffer in ``directory`` is deleted); otherwise a resumed run loads it."""
     directory = Path(directory)
     if fresh and directory.exists():
         shutil.rmtree(directory)
-    storage = LazyMemmapStorage(
+    storage = CompactMemmapStorage(
         capacity or min(algo.buffer_size, total_frames), scratch_dir=directory / "storage", existsok=not fresh
     )
     return TensorDictReplayBuffer(

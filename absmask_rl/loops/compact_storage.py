@@ -1,0 +1,106 @@
+"""A memory-mapped replay storage that keeps each observation once.
+
+Why: a transition's ``("next", "observation")`` is, bit for bit, the ``observation`` of the step
+written right after it, except where an episode ended (the collector then resets the env: the
+next step starts from the reset observation, and the final observation, which a truncated
+episode's target must bootstrap from, exists nowhere else), at the newest row (whose successor
+is not written yet) and where a resumed run's collector started over. Storing both observations
+doubled the buffer (about 0.5 KB per transition per seed on cheetah-run with 20 + 20
+distractors). This storage writes ``observation`` and the rest of each transition to TorchRL's
+``LazyMemmapStorage`` and keeps a next observation itself only where it differs from the
+successor's observation (compared bit for bit when the successor is written), in a small
+in-memory table that checkpoints carry; sampling rebuilds ``("next", "observation")``, so a
+sampled batch is identical to the one a storage of both observations gives. The storage index
+that TorchRL's writer adds to every item (8 bytes per transition and seed) is not stored either:
+``TensorDictReplayBuffer.sample`` sets a batch's ``"index"`` from the sampler.
+
+Hand-written because TorchRL's compact path (``Collector(compact_obs=True)`` with the
+``NextStateReconstructor`` replay transform) rebuilds next observations only inside sampled
+slices and writes ``NaN`` at episode ends, which uniform transition sampling and bootstrapping
+from a truncated episode's final observation cannot use.
+
+Layout as in :mod:`absmask_rl.loops.replay`: an item is one env step of all K seeds, the storage
+``[capacity, K]``; a sample is indexed by ``(rows, seeds)``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torch import Tensor
+from torchrl.data import LazyMemmapStorage
+
+OBSERVATION = "observation"
+NEXT_OBSERVATION = ("next", "observation")
+KEPT = "next_observation_kept"  # [capacity, K] bool: the next observation is in the table
+
+
+def _bits(x: Tensor) -> Tensor:
+    """``x`` as integers of the same width, so equality is bit equality (``-0.0 != 0.0``, NaN == NaN)."""
+    return x.view({1: torch.uint8, 2: torch.int16, 4: torch.int32, 8: torch.int64}[x.element_size()])
+
+
+class CompactMemmapStorage(LazyMemmapStorage):
+    """``LazyMemmapStorage`` of transitions without ``("next", "observation")``, which
+    :meth:`get` rebuilds from the successor row or the kept table (see the module docstring).
+    Written by a round-robin writer (consecutive rows, wrapping around); :meth:`kept_state` and
+    :meth:`load_kept_state` are the table's part of a checkpoint."""
+
+    def __init__(self, max_size: int, **kwargs: Any) -> None:
+        super().__init__(max_size, **kwargs)
+        self._kept: dict[int, Tensor] = {}  # row -> [K, obs_dim]
+        self._newest: int | None = None
+
+    def set(self, cursor: Any, data: TensorDictBase, *, set_cursor: bool = True) -> None:
+        rows = torch.as_tensor(cursor).reshape(-1).tolist()
+        obs, next_obs = data.get(OBSERVATION), data.get(NEXT_OBSERVATION)
+        for row in rows:  # rows overwritten by the ring lose their kept observations
+            self._kept.pop(row, None)
+        differs = torch.ones(next_obs.shape[:-1], dtype=torch.bool)  # [T, K]; the newest: kept
+        differs[:-1] = (_bits(next_obs[:-1]) != _bits(obs[1:])).any(-1)
+        compact = data.exclude(NEXT_OBSERVATION, "index")  # sampling sets the index itself
+        compact.set(KEPT, differs)
+        super().set(cursor, compact, set_cursor=set_cursor)
+        previous = self._newest
+        if previous is not None and previous not in rows and previous in self._kept:
+            still = (_bits(self._kept[previous]) != _bits(obs[0])).any(-1)  # its successor arrived
+            self._storage[KEPT][previous] = still
+            if not bool(still.any()):
+                del self._kept[previous]
+        for t in differs.any(-1).nonzero().flatten().tolist():
+            self._kept[rows[t]] = next_obs[t].clone()
+        self._newest = rows[-1]
+
+    def get(self, index: Any) -> TensorDictBase:
+        """``index``: ``(rows, seeds)``, each ``[K, B]``."""
+        out = super().get(index)
+        rows, seeds = index
+        kept = out.pop(KEPT)
+        successor = torch.where(kept, rows, (rows + 1) % self.max_size)
+        next_obs = self._storage[OBSERVATION][successor, seeds]
+        if bool(kept.any()):
+            at = kept.nonzero(as_tuple=True)
+            next_obs[at] = torch.stack(
+                [self._kept[r][s] for r, s in zip(rows[at].tolist(), seeds[at].tolist(), strict=True)]
+            )
+        out.set(NEXT_OBSERVATION, next_obs)
+        return out
+
+    def kept_bytes(self) -> int:
+        return sum(t.numel() * t.element_size() for t in self._kept.values())
+
+    def kept_state(self) -> dict:
+        rows = sorted(self._kept)
+        return {
+            "rows": torch.tensor(rows, dtype=torch.long),
+            "observations": torch.stack([self._kept[r] for r in rows]) if rows else torch.empty(0),
+            "newest": self._newest,
+        }
+
+    def load_kept_state(self, state: dict) -> None:
+        """The table as a checkpoint saved it. Flags that the memory-mapped files hold from writes
+        after that checkpoint are rewritten by the resumed run's first write, before it samples."""
+        self._kept = {int(r): o.clone() for r, o in zip(state["rows"], state["observations"], strict=True)}
+        self._newest = state["newest"]
