@@ -11,8 +11,9 @@ after ``eval.interval`` new steps have been written into the buffer as a run wou
 evaluations. It prints:
 
 - write time of one checkpoint (median, max) and what it writes: each seed's ``checkpoint.pt``,
-  ``job_state.pt``, and the replay's metadata; the buffer itself (its size on disk is printed too)
-  is never rewritten;
+  ``job_state.pt`` (with the replay's kept next observations), and the replay's metadata, each
+  ``fsync``-ed, and the buffer's pages written since the last checkpoint flushed to disk; the
+  buffer itself (its size on disk is printed too) is never rewritten;
 - the time a resumed run takes to load the checkpoint and reopen the buffer;
 - the share of wall time the checkpoint costs at the default interval: one checkpoint against
   ``eval.interval`` training frames (timed here: collector steps with one update each, from the
@@ -119,6 +120,7 @@ def main() -> None:
             fresh=False,
         )
         replay.loads(job / checkpoint.REPLAY_DIR)
+        replay.storage.load_kept_state(state["replay"]["kept"])
         assert len(replay) == state["replay"]["len"]
         print(f"resume: checkpoint and replay loaded in {time.perf_counter() - start:.2f} s")
 
