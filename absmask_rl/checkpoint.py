@@ -7,7 +7,8 @@ Files (run-directory schema 3, documented in the README):
 - ``<job dir>/job_state.pt``: what the job's seeds share or only the job knows: the frame, every
   random stream (torch, numpy and Python's global generators; each seed's exploration, replay,
   evaluation-distractor generators; every sub-env's task random state and the distractors' noise
-  generators, taken before the episode boundary's reset, see :mod:`absmask_rl.envs.snapshot`),
+  generators, taken before the current episode's reset, and the training env's actions since,
+  see :mod:`absmask_rl.envs.snapshot`),
   PPO's running normalisers, the replay buffer's length and write cursor, the evaluation
   schedule and counters, the wall time and the wandb run ids.
 - ``<job dir>/replay/``: the replay buffer, TorchRL's memory-mapped storage, written as it fills,

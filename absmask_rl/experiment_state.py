@@ -4,8 +4,8 @@ files).
 
 Restoring order matters: the agent, envs, replay, evaluator and monitor first, the global random
 generators last, since building and loading may draw from them. A resumed run then builds its
-collector, whose first reset replays the episode boundary's reset (see
-:mod:`absmask_rl.envs.snapshot`).
+collector, whose first reset replays the reset of the interrupted episode, and which re-steps that
+episode's actions up to the checkpoint (see :mod:`absmask_rl.envs.snapshot`).
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ import torch
 from torchrl.envs.utils import check_env_specs
 
 from absmask_rl import checkpoint
-from absmask_rl.envs.snapshot import ResetSnapshot, env_state
+from absmask_rl.envs.snapshot import ResetSnapshot, continue_episode, env_state, load_env_state
 from absmask_rl.resume import config_differences
 from tests.algos.agents import reacher_env
 from tests.conftest import ROOT, SCRIPT_ENV, compose_config, run_script, run_without_traceback
@@ -127,6 +127,52 @@ def test_sigkill_then_resume_equals_the_uninterrupted_run(tmp_path, case, kill_a
         assert rows(a) == rows(b)  # every column but the wall time, bit for bit
         summary = json.loads((b / "summary.json").read_text())
         assert summary["status"] == "completed" and summary["frames"] == 3000
+
+
+MID_EPISODE = {  # checkpoints every 1500 frames: mid second episode (reacher-hard: 1000-step episodes)
+    "sac": [*CASES["sac"], "eval.interval=1500"],
+    "td3": [*CASES["td3"], "eval.interval=1500"],
+    "ppo": [*CASES["ppo"], "algo.frames_per_batch=500", "eval.interval=1500"],
+    "sac-batch_seeds=2": [*CASES["sac-batch_seeds=2"], "eval.interval=1500"],
+}
+
+
+@pytest.mark.parametrize("case", list(MID_EPISODE))
+def test_a_mid_episode_checkpoint_continues_the_same_episode_exactly(tmp_path, case):
+    """SIGKILL right after the frame-1500 checkpoint, then ``resume=true``: the resumed run re-steps
+    the interrupted episode's actions and its ``evaluations.csv`` equals the uninterrupted run's."""
+    args = MID_EPISODE[case]
+    full, cut = tmp_path / "full", tmp_path / "cut"
+    reference = start([*args, f"hydra.run.dir={full}"], tmp_path, tmp_path / "full.log")
+    killed = start([*args, f"hydra.run.dir={cut}"], tmp_path, tmp_path / "cut.log")
+    wait_for_checkpoint(cut, 1500, killed)
+    killed.kill()
+    killed.wait()
+    assert reference.wait(timeout=600) == 0, (tmp_path / "full.log").read_text()[-2000:]
+    assert torch.load(cut / "job_state.pt", weights_only=True)["frame"] == 1500
+    proc = run_script("run.py", [*args, "resume=true", f"hydra.run.dir={cut}"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    for a, b in zip(seed_dirs(full), seed_dirs(cut), strict=True):
+        assert [r["frame"] for r in rows(b)] == ["1500", "3000"]
+        assert rows(a) == rows(b)
+
+
+def test_a_sigterm_at_any_frame_resumes_the_same_episode_exactly(tmp_path):
+    """A signal arrives mid-episode, wherever the run is (what a preempting scheduler does)."""
+    args = [*CASES["sac"], "algo.learning_starts=500"]
+    full, cut = tmp_path / "full", tmp_path / "cut"
+    reference = start([*args, f"hydra.run.dir={full}"], tmp_path, tmp_path / "full.log")
+    stopped = start([*args, f"hydra.run.dir={cut}"], tmp_path, tmp_path / "cut.log")
+    wait_for_checkpoint(cut, 1000, stopped)
+    time.sleep(2.0)  # some way into the second episode
+    stopped.send_signal(signal.SIGTERM)
+    assert stopped.wait(timeout=120) == 128 + signal.SIGTERM
+    frame = torch.load(cut / "job_state.pt", weights_only=True)["frame"]
+    assert 1000 < frame < 2000, frame  # mid-episode
+    assert reference.wait(timeout=600) == 0, (tmp_path / "full.log").read_text()[-2000:]
+    proc = run_script("run.py", [*args, "resume=true", f"hydra.run.dir={cut}"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert rows(cut) == rows(full)
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
@@ -283,6 +329,27 @@ def test_the_snapshot_is_the_state_before_the_latest_reset():
             noise, [s["noise"] for s in before["transforms"].values() if "noise" in s][0], strict=True
         )
     )
+
+
+def test_continue_episode_puts_a_fresh_env_where_the_first_one_was_mid_episode():
+    first = reacher_env([0, 1], snapshot=True)
+    torch.manual_seed(0)
+    carrier = first.reset()
+    for _ in range(37):
+        carrier.set("action", first.action_spec.rand())
+        _, carrier = first.step_and_maybe_reset(carrier)
+    state = next(t for t in first.transform if isinstance(t, ResetSnapshot)).resume_state()
+    assert state["actions"].shape == (37, 2, 2)
+    second = reacher_env([0, 1], snapshot=True)
+    second.reset()  # a resumed run's env is used once before its state is loaded
+    load_env_state(second, state)
+    resumed = continue_episode(second, second.reset())
+    for key in ("observation", "episode_reward"):
+        assert torch.equal(resumed[key], carrier[key]), key
+    action = first.action_spec.rand()
+    a = first.step(carrier.set("action", action))["next"]
+    b = second.step(resumed.set("action", action))["next"]
+    assert torch.equal(a["observation"], b["observation"]) and torch.equal(a["reward"], b["reward"])
 
 
 def test_a_commit_interrupted_between_two_seeds_is_finished_on_load(tmp_path):

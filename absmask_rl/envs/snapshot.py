@@ -1,12 +1,19 @@
-"""An env's random and running state, and a transform that records it right before every reset.
+"""An env's random and running state, and a transform that records what it takes to put a
+training env back exactly where a checkpoint left it, mid-episode included.
 
-Why: a checkpoint taken at an episode boundary must let a resumed run continue exactly. The
-collector resets an env as soon as its episode ends, before the loop sees the batch, and a
-resumed run's new collector resets it again; so the state to restore is the one *before* that
-reset (each sub-env's task random state, the distractors' noise generators, PPO's running
-normalisers), and the resumed reset then draws the very initial state the uninterrupted run
-drew. :class:`ResetSnapshot`, the first transform of a training env, keeps that state;
-:func:`env_state` reads the current one.
+Why: a resumed run must continue the very trajectory the interrupted run was on. The collector
+resets an env as soon as its episode ends, before the loop sees the batch, and a resumed run's
+new collector resets it again; and a checkpoint can fall mid-episode (a signal, an evaluation
+interval that is not a multiple of the episode length), where the physics state, the task's
+hidden state (e.g. a target's position, drawn at reset into the model), the controllable
+distractors' values and the episode return all matter. :class:`ResetSnapshot`, the first
+transform of a training env, keeps the env's random and running state from right before the
+latest reset and the actions taken since. A resume puts that state back; the new collector's
+reset then draws the very initial state the interrupted run drew, and :func:`continue_episode`
+re-steps the recorded actions through the whole env (physics, distractors, running normalisers,
+episode return), which is exact because every step is deterministic given the restored streams.
+(TorchRL's ``Collector.load_state_dict`` starts a fresh trajectory instead: "runtime environment
+state is not generally serializable".) :func:`env_state` reads the current state.
 """
 
 from __future__ import annotations
@@ -40,6 +47,8 @@ def _clone(x: object) -> object:
 
 
 def load_env_state(env: TransformedEnv, state: dict) -> None:
+    """Put ``state`` (:func:`env_state`, or :meth:`ResetSnapshot.resume_state`, whose actions
+    then wait in the snapshot transform for :func:`continue_episode`) back into ``env``."""
     env.base_env.load_rng_states(state["dmc"])
     for i, t in enumerate(env.transform):
         saved = state["transforms"].get(str(i))
@@ -47,16 +56,24 @@ def load_env_state(env: TransformedEnv, state: dict) -> None:
             t.load_stream_state(saved)
         elif isinstance(t, VecNormV2):
             t.load_state_dict(saved)
+        elif isinstance(t, ResetSnapshot):
+            t.pending = state.get("actions")
 
 
 class ResetSnapshot(Transform):
-    """Records :func:`env_state` of its env right before every reset. ``latest_is_reset``: no step
-    has happened since, so a checkpoint now should hold the snapshot, not the current state."""
+    """Records :func:`env_state` of its env right before every reset and the actions of every step
+    since (``[steps, N, action_dim]``, in a buffer allocated once per episode length).
+    ``latest_is_reset``: no step has happened since the latest reset. ``pending``: actions a
+    resumed run still has to re-step (:func:`continue_episode`)."""
 
     def __init__(self) -> None:
         super().__init__()
         self.snapshot: dict | None = None
         self.latest_is_reset = False
+        self.pending: torch.Tensor | None = None
+        self._actions: torch.Tensor | None = None
+        self._steps = 0
+        self._whole_episode = False  # every sub-env was reset together at the latest reset
         self._env: weakref.ref | None = None
 
     def attach(self, env: TransformedEnv) -> None:
@@ -65,10 +82,21 @@ class ResetSnapshot(Transform):
     def _reset_env_preprocess(self, tensordict: TensorDictBase | None) -> TensorDictBase | None:
         if self._env is not None:
             self.snapshot = env_state(self._env())
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        self._whole_episode = mask is None or bool(mask.all())
+        self._steps = 0
         self.latest_is_reset = True
         return tensordict
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action")
+        if self._actions is None or self._steps == self._actions.shape[0]:
+            grown = torch.empty((max(2 * self._steps, 64), *action.shape), dtype=action.dtype)
+            if self._actions is not None:
+                grown[: self._steps] = self._actions
+            self._actions = grown
+        self._actions[self._steps].copy_(action)
+        self._steps += 1
         self.latest_is_reset = False
         return next_tensordict
 
@@ -79,7 +107,26 @@ class ResetSnapshot(Transform):
         return next_tensordict
 
     def resume_state(self) -> dict:
-        """The state a resumed run should start from: before the latest reset if that was the last
-        thing the env did (an episode boundary), otherwise the current one."""
+        """The state a resumed run starts from: the state before the latest reset and the actions
+        since (none at an episode boundary). Without a snapshot of a reset of every sub-env
+        (never at DMC's fixed-length, lockstep episodes), the current state and no actions: the
+        resumed run then starts a new episode."""
         env = self._env()
-        return self.snapshot if self.latest_is_reset and self.snapshot is not None else env_state(env)
+        if self.snapshot is None or not self._whole_episode:
+            return {**env_state(env), "actions": None}
+        return {**self.snapshot, "actions": self._actions[: self._steps].clone() if self._steps else None}
+
+
+def continue_episode(env: TransformedEnv, carrier: TensorDictBase) -> TensorDictBase:
+    """Re-step a resumed env's recorded actions from ``carrier`` (the collector's tensordict right
+    after its reset) and return the root tensordict the interrupted run's collector held: where
+    the episode was when the checkpoint was taken."""
+    snapshot = next(t for t in env.transform if isinstance(t, ResetSnapshot))
+    actions, snapshot.pending = snapshot.pending, None
+    if actions is None:
+        return carrier
+    current = carrier.copy()
+    for action in actions:
+        current.set("action", action.clone())
+        _, current = env.step_and_maybe_reset(current)
+    return current

@@ -7,6 +7,8 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 
+from absmask_rl.envs.snapshot import ResetSnapshot, continue_episode
+
 
 def make_collector(
     cfg: DictConfig, env: EnvBase, policy: TensorDictModuleBase, n_seeds: int = 1, frames: int | None = None
@@ -18,10 +20,11 @@ def make_collector(
     every batch (the loops copy what they keep, into the replay or the rollout buffer, before the
     next batch is collected). The collector is built under ``ExplorationType.DETERMINISTIC``: it
     calls the policy once to learn its outputs, and that call must not draw from the seeds'
-    exploration streams (a resumed run builds a collector again)."""
+    exploration streams (a resumed run builds a collector again). A resumed training env
+    continues its interrupted episode (:func:`~absmask_rl.envs.snapshot.continue_episode`)."""
     frames = cfg.total_frames if frames is None else frames
     with set_exploration_type(ExplorationType.DETERMINISTIC):
-        return Collector(
+        collector = Collector(
             env,
             policy,
             frames_per_batch=cfg.algo.frames_per_batch * n_seeds,
@@ -33,3 +36,10 @@ def make_collector(
             track_traj_ids=False,
             return_same_td=True,
         )
+    # A resumed run continues the interrupted episode: the collector's construction reset the
+    # env to that episode's initial state; re-step it to where the checkpoint was taken. The
+    # collector has no API for this (its own load_state_dict starts a fresh trajectory), so its
+    # carrier, the tensordict it steps from, is updated in place.
+    if any(isinstance(t, ResetSnapshot) for t in getattr(env, "transform", ())):
+        collector._carrier.update(continue_episode(env, collector._carrier))
+    return collector
