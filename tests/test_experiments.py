@@ -1,0 +1,64 @@
+"""The paper's grids as Hydra experiment presets (``python run.py -m +experiment=<name>``): every
+job each preset sweeps composes to a config that passes validation, and the grids have the
+paper's sizes. Sweep values are expanded with Hydra's own override parser, as its basic sweeper
+expands them."""
+
+from __future__ import annotations
+
+import itertools
+
+import pytest
+from hydra import compose
+from hydra.core.override_parser.overrides_parser import OverridesParser
+
+from absmask_rl.config import validate
+from tests.conftest import CONF, compose_config
+
+# preset -> (jobs, runs: jobs x seeds per job, algo, distractor count)
+PRESETS = {
+    "grid_sac": (60, 600, "sac", 40),
+    "grid_sac_oracle": (12, 120, "sac", 0),
+    "grid_td3": (60, 600, "td3", 40),
+    "grid_td3_oracle": (12, 120, "td3", 0),
+    "grid_ppo": (600, 600, "ppo", 40),
+    "grid_ppo_oracle": (120, 120, "ppo", 0),
+    "small_cpu": (4, 16, "sac", 40),
+}
+
+
+def test_every_preset_is_tested():
+    assert sorted(p.stem for p in (CONF / "experiment").glob("*.yaml")) == sorted(PRESETS)
+
+
+def sweep_jobs(preset: str) -> list[list[str]]:
+    compose_config()  # initialises Hydra on the project's config tree
+    hydra_cfg = compose(config_name="config", overrides=[f"+experiment={preset}"], return_hydra_config=True)
+    parser = OverridesParser.create()
+    axes = []
+    for key, value in hydra_cfg.hydra.sweeper.params.items():
+        override = parser.parse_overrides([f"{key}={value}"])[0]
+        axes.append([f"{key}={v}" for v in override.sweep_string_iterator()])
+    return [list(combo) for combo in itertools.product(*axes)]
+
+
+@pytest.mark.parametrize("preset", list(PRESETS))
+def test_every_job_of_a_preset_is_a_valid_config_of_the_paper_grid(preset):
+    jobs, runs, algo, distractors = PRESETS[preset]
+    combos = sweep_jobs(preset)
+    assert len(combos) == jobs
+    # Jobs that differ only in their seed share a config otherwise: each distinct one is composed once.
+    distinct = {tuple(o for o in combo if not o.startswith("seed=")) for combo in combos}
+    total_runs, variants = 0, set()
+    for combo in sorted(distinct):
+        cfg = compose_config([f"+experiment={preset}", *combo])
+        validate(cfg)
+        assert cfg.algo.name == algo and cfg.resume is True
+        assert cfg.distractors.n_controllable + cfg.distractors.n_uncontrollable == distractors
+        total_runs += cfg.batch_seeds * len(combos) // len(distinct)
+        variants.add(cfg.mask.mode)
+    assert total_runs == runs
+    if preset.startswith("grid_") and not preset.endswith("oracle"):
+        tasks = {o for c in combos for o in c if o.startswith("task=")}
+        assert len(tasks) == 12 and len(variants) == 5
+    if preset.endswith("oracle"):
+        assert variants == {"none"}
