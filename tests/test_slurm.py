@@ -1,5 +1,6 @@
 """Sweeps on a real one-node Slurm cluster (``scripts/local_slurm.sh``) through Hydra's submitit
-launcher: a sweep that completes and reports, a failing job that does not stop the others.
+launcher: a sweep that completes and reports, a failing job that does not stop the others, a
+requeued (preempted) job that continues exactly.
 
 Marked ``slurm``: ``python -m pytest -m slurm`` brings the cluster up (installing Debian's
 packages when run as root) and takes it down at the end.
@@ -11,11 +12,13 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
 from tests.conftest import ROOT, SCRIPT_ENV, TINY, run_script
+from tests.test_resume import rows
 
 pytestmark = pytest.mark.slurm
 
@@ -68,3 +71,58 @@ def test_a_failing_job_does_not_stop_the_others(tmp_path, slurm_env):
     report = run_script("report.py", [str(out)], tmp_path)
     assert report.returncode == 0, report.stderr[-3000:]
     assert "no summary.json" in (out / "report" / "report.md").read_text()
+
+
+LONGER = [
+    "task=reacher-hard",
+    "total_frames=3000",
+    "algo.learning_starts=1500",
+    "eval.interval=1000",
+    "eval.episodes=2",
+    "eval.max_steps=30",
+    "algo.hidden_sizes=[16,16]",
+    "algo.batch_size=16",
+    "logger=none",
+    "seed=0",
+]
+
+
+def test_a_requeued_job_continues_from_its_checkpoint_exactly(tmp_path, slurm_env):
+    """``scontrol requeue`` after the first checkpoint, as a preempting scheduler does: Slurm
+    SIGTERMs the job mid-episode, it checkpoints, waits in the queue (Slurm's requeue delay, about
+    2 min) and runs again with the same overrides; ``resume=true`` continues the same episode, and
+    its ``evaluations.csv`` equals an uninterrupted run's in every column but the wall time."""
+    reference = run_script("run.py", [*LONGER, f"hydra.run.dir={tmp_path / 'reference'}"], tmp_path)
+    assert reference.returncode == 0, reference.stderr[-3000:]
+    out = tmp_path / "sweep"
+    run_dir = out / "0_sac_reacher-hard_critic_seed0"
+    launcher = subprocess.Popen(
+        [
+            sys.executable,
+            str(ROOT / "run.py"),
+            "-m",
+            *SLURM,
+            *LONGER,
+            "resume=true",
+            f"hydra.sweep.dir={out}",
+        ],
+        cwd=tmp_path,
+        env={**SCRIPT_ENV, **slurm_env},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    deadline = time.monotonic() + 300
+    while not (run_dir / "job_state.pt").exists():
+        assert time.monotonic() < deadline and launcher.poll() is None, "no checkpoint"
+        time.sleep(0.5)
+    env = {**os.environ, **slurm_env}
+    (job,) = subprocess.run(
+        ["squeue", "-h", "-o", "%i"], env=env, capture_output=True, text=True
+    ).stdout.split()
+    subprocess.run(["scontrol", "requeue", job], env=env, check=True, timeout=60)
+    output, _ = launcher.communicate(timeout=900)
+    assert launcher.returncode == 0, output[-3000:]
+    log = (run_dir / "run.log").read_text()
+    assert "interrupted by SIGTERM" in log and "resumed" in log
+    assert rows(run_dir) == rows(tmp_path / "reference")
