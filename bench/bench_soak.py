@@ -9,8 +9,10 @@ the resident set split into anonymous memory (the heap: what a leak grows) and f
 (mostly the memory-mapped replay buffer, which grows with it by design and is reclaimable page
 cache), the replay buffer's bytes on disk (allocated blocks) and frames/s. At the end it stops the
 runs (SIGTERM: they checkpoint) and reports per process, after the random warm-up: the slope of
-each memory series in MB per 10k frames (least squares), replay bytes per stored transition and
-seed, frames/s in the first vs the last quarter of the samples, and the peak resident set.
+each memory series in MB per 10k frames (least squares, ± twice its standard error; for the heap
+also over the second half of the samples, after it has reached its working size), replay bytes
+per stored transition and seed, frames/s in the first vs the last quarter of the samples, and the
+peak resident set.
 
     python bench/bench_soak.py                       # ~20 min, two processes
     python bench/bench_soak.py --minutes 5 --log-intervals 1000 --out soak.json
@@ -126,6 +128,11 @@ def summarise(soak: Soak, args: argparse.Namespace) -> dict:
     for key in ("rss_mb", "anon_mb", "file_mb", "replay_mb"):
         b, err = slope(frames, [s[key] for s in trained])
         per10k[key] = {"slope": b * 10_000, "two_se": err * 10_000}
+    # The heap grows to its working size early (allocator pools, the first evaluation's buffers):
+    # a leak shows as growth in the second half too.
+    half = trained[len(trained) // 2 :]
+    b, err = slope([s["frame"] for s in half], [s["anon_mb"] for s in half])
+    per10k["anon_mb_second_half"] = {"slope": b * 10_000, "two_se": err * 10_000}
     fps = [
         (b["frame"] - a["frame"]) / (b["t"] - a["t"])
         for a, b in zip(trained, trained[1:], strict=False)
@@ -152,18 +159,17 @@ def summarise(soak: Soak, args: argparse.Namespace) -> dict:
 
 def table(results: list[dict]) -> str:
     lines = [
-        "| `log_interval` | frames/seed | RSS MB/10k fr | anon MB/10k fr | file-backed MB/10k fr | "
-        "replay MB/10k fr | replay B/transition | fr/s first -> last quarter | peak RSS MB |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| `log_interval` | frames/seed | RSS MB/10k fr | anon MB/10k fr | anon, 2nd half | "
+        "file-backed MB/10k fr | replay MB/10k fr | replay B/transition | fr/s first -> last quarter | "
+        "peak RSS MB |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in results:
         m, f = r["mb_per_10k_frames"], r["frames_per_s_per_seed"]
-        rss, anon, file, replay = (
-            f"{m[k]['slope']:.1f} ± {m[k]['two_se']:.1f}"
-            for k in ("rss_mb", "anon_mb", "file_mb", "replay_mb")
-        )
+        keys = ("rss_mb", "anon_mb", "anon_mb_second_half", "file_mb", "replay_mb")  # slope ± 2 SE
+        rss, anon, late, file, replay = (f"{m[k]['slope']:.1f} ± {m[k]['two_se']:.1f}" for k in keys)
         lines.append(
-            f"| {r['log_interval']} | {r['frames_per_seed']} | {rss} | {anon} | "
+            f"| {r['log_interval']} | {r['frames_per_seed']} | {rss} | {anon} | {late} | "
             f"{file} | {replay} | {r['replay_bytes_per_transition'] or 0:.0f} | "
             f"{f['first_quarter']:.2f} -> {f['last_quarter']:.2f} ({100 * (f['change'] or 0):+.1f} %) | "
             f"{r['peak_rss_mb']:.0f} |"
