@@ -45,7 +45,7 @@ class RunningMeans:
 
     def add(self, metrics: TensorDictBase) -> None:
         if self._sums is None:
-            self._sums = metrics.apply(lambda x: x.detach().double())
+            self._sums = metrics.apply(lambda x: x.detach().to(torch.float64, copy=True))
         else:
             for key, value in metrics.items():
                 self._sums[key].add_(value.detach())
