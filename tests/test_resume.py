@@ -310,10 +310,10 @@ def test_the_snapshot_is_the_state_before_the_latest_reset():
     check_env_specs(env)
     env.rollout(5)  # steps, ending with a step
     snapshot = next(t for t in env.transform if isinstance(t, ResetSnapshot))
-    assert not snapshot.latest_is_reset
+    assert snapshot.resume_state()["actions"].shape == (5, 2, 2)  # the steps since the reset
     before = env_state(env)
     env.reset()
-    assert snapshot.latest_is_reset
+    assert snapshot.resume_state()["actions"] is None  # an episode boundary: nothing to re-step
     after = env_state(env)
     resume = snapshot.resume_state()
     for saved, now in zip(resume["dmc"], before["dmc"], strict=True):

@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import ROOT, SCRIPT_ENV, TINY, run_script
-from tests.test_resume import rows
+from tests.test_resume import CASES, rows
 
 pytestmark = pytest.mark.slurm
 
@@ -73,18 +73,7 @@ def test_a_failing_job_does_not_stop_the_others(tmp_path, slurm_env):
     assert "no summary.json" in (out / "report" / "report.md").read_text()
 
 
-LONGER = [
-    "task=reacher-hard",
-    "total_frames=3000",
-    "algo.learning_starts=1500",
-    "eval.interval=1000",
-    "eval.episodes=2",
-    "eval.max_steps=30",
-    "algo.hidden_sizes=[16,16]",
-    "algo.batch_size=16",
-    "logger=none",
-    "seed=0",
-]
+LONGER = [*CASES["sac"], "seed=0"]  # reacher-hard, 3000 frames, evaluations every 1000
 
 
 def test_a_requeued_job_continues_from_its_checkpoint_exactly(tmp_path, slurm_env):

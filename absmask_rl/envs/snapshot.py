@@ -63,13 +63,11 @@ def load_env_state(env: TransformedEnv, state: dict) -> None:
 class ResetSnapshot(Transform):
     """Records :func:`env_state` of its env right before every reset and the actions of every step
     since (``[steps, N, action_dim]``, in a buffer allocated once per episode length).
-    ``latest_is_reset``: no step has happened since the latest reset. ``pending``: actions a
-    resumed run still has to re-step (:func:`continue_episode`)."""
+    ``pending``: actions a resumed run still has to re-step (:func:`continue_episode`)."""
 
     def __init__(self) -> None:
         super().__init__()
         self.snapshot: dict | None = None
-        self.latest_is_reset = False
         self.pending: torch.Tensor | None = None
         self._actions: torch.Tensor | None = None
         self._steps = 0
@@ -85,7 +83,6 @@ class ResetSnapshot(Transform):
         mask = None if tensordict is None else tensordict.get("_reset", None)
         self._whole_episode = mask is None or bool(mask.all())
         self._steps = 0
-        self.latest_is_reset = True
         return tensordict
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
@@ -97,7 +94,6 @@ class ResetSnapshot(Transform):
             self._actions = grown
         self._actions[self._steps].copy_(action)
         self._steps += 1
-        self.latest_is_reset = False
         return next_tensordict
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
