@@ -6,8 +6,9 @@ one process: ``python run.py task=reacher-hard batch_seeds=10``; continue a pree
 
 Exit codes: 0 completed (or nothing left to resume); 1 failed; 2 bad config, unreadable
 checkpoint or a job directory that another trainer holds (one line on stderr;
-``HYDRA_FULL_ERROR=1`` shows the traceback); 130 / 143 interrupted by SIGINT / SIGTERM, with a
-checkpoint to resume from. In a sweep (``-m``) a job that fails or has a bad config is recorded
+``HYDRA_FULL_ERROR=1`` shows the traceback); 130 / 143 / 138 / 140 interrupted by SIGINT /
+SIGTERM / SIGUSR1 / SIGUSR2, with a checkpoint to resume from (under submitit, its requeue
+handler runs after the checkpoint). In a sweep (``-m``) a job that fails or has a bad config is recorded
 as failed and the other jobs go on; the sweep then exits 1. A signal stops the whole sweep.
 Under a parallel launcher (``hydra/launcher=joblib``) each job runs one torch thread unless
 ``num_threads`` says otherwise.
@@ -44,6 +45,7 @@ def main(cfg: DictConfig) -> float | None:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
     except Interrupted as e:
+        e.hand_over()  # submitit's requeue, now that the checkpoint is on disk
         sys.exit(e.exit_code)
     except KeyboardInterrupt:
         sys.exit(130)
