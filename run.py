@@ -10,8 +10,8 @@ checkpoint or a job directory that another trainer holds (one line on stderr;
 SIGTERM / SIGUSR1 / SIGUSR2, with a checkpoint to resume from (under submitit, its requeue
 handler runs after the checkpoint). In a sweep (``-m``) a job that fails or has a bad config is recorded
 as failed and the other jobs go on; the sweep then exits 1. A signal stops the whole sweep.
-Under a parallel launcher (``hydra/launcher=joblib``) each job runs one torch thread unless
-``num_threads`` says otherwise.
+Under a launcher each job runs as many torch threads as it has CPUs (one under joblib, Ray's
+``num_cpus``, Slurm's ``cpus_per_task``) unless ``num_threads`` says otherwise.
 """
 
 import os
@@ -21,7 +21,7 @@ from pathlib import Path
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from absmask_rl.checkpoint import CheckpointError
 from absmask_rl.config import ConfigError, validate
@@ -30,12 +30,27 @@ from absmask_rl.job_lock import JobLockedError
 from absmask_rl.train import train
 
 
+def launcher_threads(launcher: DictConfig) -> int | None:
+    """Torch threads for a job that shares its machine with others: one under joblib, the job's
+    ``num_cpus`` under Ray and its ``cpus_per_task`` under Slurm (torch's default is one thread per
+    core of the machine, which packed jobs would oversubscribe where Slurm binds no CPUs);
+    ``None`` (torch's default) for a single local process."""
+    target = str(launcher.get("_target_", "")).lower()
+    if "joblib" in target:
+        return 1
+    if "ray" in target:
+        return max(1, int(OmegaConf.select(launcher, "ray.remote.num_cpus", default=1) or 1))
+    if "submitit" in target and launcher.get("cpus_per_task"):
+        return int(launcher.cpus_per_task)
+    return None
+
+
 @hydra.main(config_path="conf", config_name="config", version_base=None)
 def main(cfg: DictConfig) -> float | None:
     """Returns the mean final evaluation return of the job's seeds (what Hydra sweepers optimise)."""
     hydra_cfg = HydraConfig.get()
-    if cfg.num_threads is None and "joblib" in str(hydra_cfg.launcher.get("_target_", "")).lower():
-        cfg.num_threads = 1  # parallel jobs on one machine: one thread each (README, "Results")
+    if cfg.num_threads is None:
+        cfg.num_threads = launcher_threads(hydra_cfg.launcher)
     try:
         validate(cfg)
         summaries = train(cfg, Path(hydra_cfg.runtime.output_dir))

@@ -12,6 +12,7 @@ from hydra import compose
 from hydra.core.override_parser.overrides_parser import OverridesParser
 
 from absmask_rl.config import validate
+from run import launcher_threads
 from tests.conftest import CONF, compose_config
 
 # preset -> (jobs, runs: jobs x seeds per job, algo, distractor count)
@@ -62,3 +63,24 @@ def test_every_job_of_a_preset_is_a_valid_config_of_the_paper_grid(preset):
         assert len(tasks) == 12 and len(variants) == 5
     if preset.endswith("oracle"):
         assert variants == {"none"}
+
+
+# launcher -> (cpus_per_task, gpus_per_node, torch threads per job); ray_cluster needs the ray extra
+LAUNCHERS = {"local": (None, None, 1), "slurm": (2, None, 2), "slurm_per_core": (1, None, 1)}
+LAUNCHERS["slurm_gpu"] = (4, 1, 4)
+
+
+@pytest.mark.parametrize("launcher", sorted(LAUNCHERS))
+def test_every_launcher_preset_composes_with_its_threads(launcher):
+    compose_config()
+    hydra_cfg = compose(
+        config_name="config", overrides=[f"hydra/launcher={launcher}"], return_hydra_config=True
+    ).hydra.launcher
+    cpus, gpus, threads = LAUNCHERS[launcher]
+    assert hydra_cfg.get("cpus_per_task") == cpus and hydra_cfg.get("gpus_per_node") == gpus
+    assert launcher_threads(hydra_cfg) == threads
+
+
+def test_every_launcher_preset_is_tested():
+    presets = {p.stem for p in (CONF / "hydra" / "launcher").glob("*.yaml")}
+    assert presets == {*LAUNCHERS, "ray_cluster"}

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
+from omegaconf import OmegaConf
 
 from tests.conftest import ROOT, SCRIPT_ENV, TINY, run_script
 from tests.test_resume import CASES, rows
@@ -58,6 +59,7 @@ def test_a_sweep_completes_and_reports(tmp_path, slurm_env):
     summaries = sorted(out.rglob("summary.json"))
     assert len(summaries) == 4
     assert all(json.loads(p.read_text())["status"] == "completed" for p in summaries)
+    assert all(OmegaConf.load(p.parent / "config.yaml").num_threads == 1 for p in summaries)  # cpus_per_task
     report = run_script("report.py", [str(out)], tmp_path)
     assert report.returncode == 0, report.stderr[-3000:]
     for name in ("figure1_sac.png", "returns.csv", "report.md"):
