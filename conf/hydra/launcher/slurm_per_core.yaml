@@ -5,5 +5,5 @@ defaults:
   - slurm
 
 cpus_per_task: 1
-mem_gb: 6                 # peak RSS of an 8-seed SAC batch ~1.9 GB, plus its replay's page cache
+mem_gb: 4                 # peak RSS of an 8-seed SAC batch 1.85 GB (soak); the replay is file-backed, reclaimable
 timeout_min: 2880         # SAC 1M frames x 10 seeds on one core: ~41 h in fp32, ~26 h in bf16
