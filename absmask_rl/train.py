@@ -226,7 +226,9 @@ def build_experiment(cfg: DictConfig, job_dir: Path, resumed: dict | None = None
         if frame is not None:
             truncate_csv_logs(d, frame)
         name = f"{cfg.algo.name}-{cfg.task.name}-{cfg.mask.mode}-seed{c.seed}"
-        loggers.append(make_logger(c, d, exp_name=name, batch=len(seeds), wandb_id=wandb_id))
+        loggers.append(
+            make_logger(c, d, exp_name=name, batch=len(seeds), wandb_id=wandb_id, resume_frame=frame)
+        )
     evaluated = agent.policy if cfg.algo.family == "on_policy" else agent.actor
     monitor = TrainingMonitor(cfg, evaluated, masks, labels, evaluator, records, loggers)
     exp = Experiment(
