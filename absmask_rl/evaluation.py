@@ -10,7 +10,12 @@ statistics into the evaluation env).
 
 The loop is a plain ``step`` / ``step_mdp`` loop rather than ``env.rollout``: it keeps only the
 running returns, not every step of every episode (a 50-episode evaluation of 8 seeds would
-otherwise hold 400,000 transitions).
+otherwise hold 400,000 transitions); ``observe`` sees each step's policy input when a caller
+needs the states (the distractor-shift probe), with the mask of episodes not yet ended.
+
+``start_state`` is the env's state right before the latest evaluation's reset (its distractor
+parameters and random streams, after the re-draw and ``before_each``); the checkpoint keeps it,
+so ``evaluate.py`` can run that evaluation again and get its returns exactly.
 """
 
 from __future__ import annotations
@@ -18,12 +23,14 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import Tensor
 from torchrl.envs import ExplorationType, TransformedEnv, set_exploration_type
 from torchrl.envs.utils import step_mdp
 
 from absmask_rl.envs.dmc import distractor_transform
+from absmask_rl.envs.snapshot import env_state, load_env_state
 
 
 class Evaluator:
@@ -43,6 +50,7 @@ class Evaluator:
         self.device = torch.device(device)
         self.before_each = before_each
         self.count = 0
+        self.start_state: dict | None = None
 
     @property
     def n_seeds(self) -> int:
@@ -54,15 +62,26 @@ class Evaluator:
         return self.env.batch_size.numel() // self.n_seeds
 
     @torch.no_grad()
-    def __call__(self, policy: TensorDictModuleBase) -> Tensor:
+    def __call__(
+        self,
+        policy: TensorDictModuleBase,
+        start_state: dict | None = None,
+        observe: Callable[[TensorDictBase, Tensor], None] | None = None,
+    ) -> Tensor:
         """Returns ``[K, episodes]`` of deterministic episodes: each seed's first episode per
         sub-env (the task's own return, before any reward transform; an episode cut by
-        ``max_steps`` counts up to its last step)."""
-        if self.resample_distractors and self.count > 0:
-            distractor_transform(self.env).resample(self.distractor_generators)
-        self.count += 1
+        ``max_steps`` counts up to its last step). ``start_state``: run from that state (an
+        earlier evaluation's ``start_state``: the same episodes again) instead of the next draw."""
+        if start_state is None:
+            if self.resample_distractors and self.count > 0:
+                distractor_transform(self.env).resample(self.distractor_generators)
+            self.count += 1
         if self.before_each is not None:
             self.before_each()
+        if start_state is not None:
+            self.env.reset()  # builds lazily initialised transform state (VecNorm) before the load
+            load_env_state(self.env, start_state)
+        self.start_state = env_state(self.env)
         n = self.env.batch_size.numel()
         returns = torch.zeros(n)
         finished = torch.zeros(n, dtype=torch.bool)
@@ -71,6 +90,8 @@ class Evaluator:
             td = self.env.reset()
             for _ in range(self.max_steps):
                 obs = td.select(*in_keys)
+                if observe is not None:
+                    observe(obs, ~finished)
                 action = policy(obs if self.device.type == "cpu" else obs.to(self.device)).get("action")
                 td.set("action", action.to(td.device))
                 td = self.env.step(td)

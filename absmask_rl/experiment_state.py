@@ -61,6 +61,7 @@ def capture(exp: Experiment, frames: int) -> tuple[dict, list[dict]]:
         else {
             "count": evaluator.count,
             "distractors": checkpoint.generator_states(evaluator.distractor_generators),
+            "start_state": evaluator.start_state,
         },
         "monitor": exp.monitor.state_dict(),
         "wall_time_s": exp.records[0].wall_time,

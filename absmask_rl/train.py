@@ -130,6 +130,21 @@ def build_envs(
     return train_env, eval_env
 
 
+def build_evaluator(
+    cfg: DictConfig,
+    train_env: TransformedEnv,
+    eval_env: TransformedEnv | None,
+    eval_distractor_generators: list[torch.Generator],
+) -> Evaluator | None:
+    """The ``eval`` group's evaluator on ``eval_env`` (``None`` without one). PPO's evaluation env
+    normalises observations with the training env's statistics, copied before every evaluation."""
+    if eval_env is None:
+        return None
+    sync = partial(copy_normalization, train_env, eval_env) if cfg.algo.family == "on_policy" else None
+    e, generators = cfg.eval, eval_distractor_generators
+    return Evaluator(eval_env, generators, e.resample_distractors, e.max_steps, cfg.device, before_each=sync)
+
+
 @dataclass
 class Experiment:
     """Everything one job is made of, built from the config before any step is taken."""
@@ -198,14 +213,7 @@ def build_experiment(cfg: DictConfig, job_dir: Path, resumed: dict | None = None
             fresh=resumed is None,
             capacity=capacity,
         )
-    evaluator = None
-    if eval_env is not None:
-        # PPO's evaluation env normalises observations with the training statistics.
-        sync = partial(copy_normalization, train_env, eval_env) if cfg.algo.family == "on_policy" else None
-        e = cfg.eval
-        evaluator = Evaluator(
-            eval_env, eval_distractors, e.resample_distractors, e.max_steps, cfg.device, before_each=sync
-        )
+    evaluator = build_evaluator(cfg, train_env, eval_env, eval_distractors)
     frame = None if resumed is None else resumed["frame"]
     wall = 0.0 if resumed is None else resumed["wall_time_s"]
     records = [
