@@ -1,0 +1,111 @@
+"""``evaluate.py`` on tiny real runs: it re-runs a checkpoint's latest evaluation exactly (SAC,
+PPO, a seed batch), refuses what it cannot read with one line, and its probe measures a policy
+that ignores the distractors as insensitive to them (and one that does not as sensitive)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+import evaluate
+from absmask_rl.train import build_experiment, run_experiment
+from tests.conftest import compose_config
+
+CHEETAH = [
+    "task=cheetah-run",  # dense rewards: every episode's return differs
+    "total_frames=600",
+    "eval.interval=300",
+    "eval.episodes=3",
+    "eval.max_steps=50",
+    "logger=none",
+]
+SAC = ["algo.learning_starts=400", "algo.batch_size=32"]
+RUNS = {
+    "sac": [*SAC, "mask=critic"],
+    "sac-batch_seeds=2": [*SAC, "mask=critic", "batch_seeds=2"],
+    "ppo": [
+        "algo=ppo",
+        "eval=default",  # PPO's default protocol has no evaluation env
+        "eval.interval=300",
+        "eval.episodes=3",
+        "eval.max_steps=50",
+        "algo.frames_per_batch=300",
+        "algo.num_minibatches=3",
+        "algo.epochs=2",
+    ],
+    "sac-mask=none": [*SAC, "mask=none"],
+}
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory) -> dict[str, Path]:
+    jobs = {}
+    for name, overrides in RUNS.items():
+        job = tmp_path_factory.mktemp(name)
+        run_experiment(build_experiment(compose_config([*CHEETAH, *overrides]), job))
+        jobs[name] = job
+    return jobs
+
+
+def results(job: Path) -> list[dict]:
+    return [json.loads(p.read_text()) for p in sorted(job.rglob("evaluate/evaluation.json"))]
+
+
+@pytest.mark.parametrize("name", ["sac", "sac-batch_seeds=2", "ppo"])
+def test_evaluate_reproduces_the_last_evaluation_exactly(trained, name, capsys):
+    assert evaluate.main([str(trained[name])]) == 0
+    out = results(trained[name])
+    assert len(out) == (2 if "batch" in name else 1)  # every seed of a batch
+    for r in out:
+        assert r["matches_evaluations_csv"] is True and r["checkpoint_frame"] == 600
+        assert len(set(r["conditions"]["own"]["returns"])) == 3  # three different episodes
+    assert "= evaluations.csv" in capsys.readouterr().out
+
+
+def test_a_different_episode_count_is_a_new_evaluation(trained):
+    assert evaluate.main([str(trained["sac"]), "--episodes", "2"]) == 0
+    (r,) = results(trained["sac"])
+    assert set(r["conditions"]) == {"eval"} and r["matches_evaluations_csv"] is None
+    assert len(r["conditions"]["eval"]["returns"]) == 2
+
+
+def test_what_cannot_be_evaluated_is_one_line_and_exit_2(trained, tmp_path, capsys):
+    assert evaluate.main([str(tmp_path)]) == 2
+    assert "no checkpoint" in capsys.readouterr().err
+    assert evaluate.main([str(trained["sac"]), "--frame", "300"]) == 2
+    assert "frame 300 is not kept" in capsys.readouterr().err
+    old = tmp_path / "old"
+    old.mkdir()
+    state = torch.load(trained["sac"] / "job_state.pt", weights_only=True)
+    torch.save({**state, "schema_version": 2}, old / "job_state.pt")
+    (old / "config.yaml").write_text((trained["sac"] / "config.yaml").read_text())
+    assert evaluate.main([str(old)]) == 2
+    assert "schema version 2" in capsys.readouterr().err
+
+
+def test_the_probe_finds_a_policy_blind_to_the_distractors_insensitive(trained, tmp_path):
+    """The critic's mask set by hand to 0 on every distractor (the actor sees it too): actions do
+    not depend on the distractors, so the sensitivity is exactly 0 and every condition's episodes
+    have the same returns, whatever the distractors' parameters."""
+    blind = tmp_path / "blind"
+    blind.mkdir()
+    for f in ("config.yaml", "evaluations.csv", "job_state.pt"):
+        (blind / f).write_bytes((trained["sac"] / f).read_bytes())
+    state = torch.load(trained["sac"] / "checkpoint.pt", weights_only=True)
+    phi = state["masks"]["critic"]["phi"]
+    phi[:, -40:] = -1e4  # the 20 + 20 distractors follow the task's inputs: alpha = sigmoid(-1e4) = 0
+    state["masks"]["critic"]["phi"] = phi
+    torch.save(state, blind / "checkpoint.pt")
+    assert evaluate.main([str(blind), "--probe"]) == 0
+    (r,) = results(blind)
+    assert r["sensitivity"]["distractor"] == 0.0 and r["sensitivity"]["relative"] == 0.0
+    returns = {name: c["returns"] for name, c in r["conditions"].items() if name != "own"}
+    assert set(returns) == {"train", "fresh", "shift_x2", "shift_x5", "constant"}
+    assert all(v == returns["train"] for v in returns.values())
+
+    assert evaluate.main([str(trained["sac-mask=none"]), "--probe"]) == 0
+    (seen,) = results(trained["sac-mask=none"])
+    assert seen["sensitivity"]["distractor"] > 0 and seen["sensitivity"]["relative"] > 0
