@@ -44,6 +44,7 @@ class Run:
     returns: np.ndarray  # [n_evaluations] mean evaluation return
     gates: dict[str, np.ndarray] = field(default_factory=dict)  # mask -> [n_evaluations, n_inputs]
     labels: list[str] = field(default_factory=list)
+    probe: dict | None = None  # evaluate.py --probe's evaluate/evaluation.json, when there is one
 
     @property
     def algo(self) -> str:
@@ -122,7 +123,11 @@ def read_run(path: Path) -> Run:
         )
         for mask, names in gates.items()
     }
-    return Run(path, config, summary, frames, returns, gate_values, list(labels))
+    probe_path = path / "evaluate" / "evaluation.json"
+    probe = json.loads(probe_path.read_text()) if probe_path.exists() else None
+    if probe is not None and probe.get("sensitivity") is None:
+        probe = None  # an evaluation without --probe
+    return Run(path, config, summary, frames, returns, gate_values, list(labels), probe)
 
 
 def _header(path: Path) -> list[str]:

@@ -24,7 +24,6 @@ from absmask_rl.modules.mask import MaskRouting
 from absmask_rl.seeding import Seeds, derive_seeds, seed_everything
 from absmask_rl.train import AGENTS, batch_seeds, build_envs, build_evaluator, build_masks, seed_run_dirs
 
-
 DEFAULT_EVAL = Path(__file__).resolve().parents[1] / "conf" / "eval" / "default.yaml"
 
 

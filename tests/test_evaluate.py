@@ -11,6 +11,7 @@ import pytest
 import torch
 
 import evaluate
+from absmask_rl.report.build import build
 from absmask_rl.train import build_experiment, run_experiment
 from tests.conftest import compose_config
 
@@ -92,7 +93,7 @@ def test_the_probe_finds_a_policy_blind_to_the_distractors_insensitive(trained, 
     have the same returns, whatever the distractors' parameters."""
     blind = tmp_path / "blind"
     blind.mkdir()
-    for f in ("config.yaml", "evaluations.csv", "job_state.pt"):
+    for f in ("config.yaml", "evaluations.csv", "job_state.pt", "summary.json"):
         (blind / f).write_bytes((trained["sac"] / f).read_bytes())
     state = torch.load(trained["sac"] / "checkpoint.pt", weights_only=True)
     phi = state["masks"]["critic"]["phi"]
@@ -109,3 +110,10 @@ def test_the_probe_finds_a_policy_blind_to_the_distractors_insensitive(trained, 
     assert evaluate.main([str(trained["sac-mask=none"]), "--probe"]) == 0
     (seen,) = results(trained["sac-mask=none"])
     assert seen["sensitivity"]["distractor"] > 0 and seen["sensitivity"]["relative"] > 0
+
+    build([blind, trained["sac-mask=none"]], tmp_path / "report")  # the report's robustness table
+    table = (tmp_path / "report" / "robustness.md").read_text()
+    assert "| sac | cheetah-run | C |" in table and "| sac | cheetah-run | D |" in table
+    assert "0.000 [0.000, 0.000] |" in table  # C's sensitivity
+    assert (tmp_path / "report" / "robustness_sac.png").exists()
+    assert "Robustness to distractor shifts" in (tmp_path / "report" / "report.md").read_text()

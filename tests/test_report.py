@@ -229,3 +229,14 @@ def test_a_bad_job_does_not_stop_a_sequential_sweep(tmp_path):
     assert proc.returncode == 1 and "seed=-1 is invalid" in proc.stderr
     (summary,) = sweep.rglob("summary.json")
     assert '"completed"' in summary.read_text()
+
+
+def test_variants_that_differ_only_in_their_own_mask_keys_share_one_base_setting(tmp_path):
+    runs = tmp_path / "sweep"
+    for mask in ("none", "critic"):
+        write_run(runs, mask, [1.0, 2.0], overrides=(f"mask={mask}",))
+    report = build([runs], runs / "report")
+    assert len(report.settings) == 2  # -D has no mask.init, -C has
+    text = (runs / "report" / "report.md").read_text()
+    assert "All runs share one base setting" in text
+    assert not any("settings [" in title for title in report.figures)

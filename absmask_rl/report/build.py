@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from absmask_rl.report import aggregates, figures, tables
+from absmask_rl.report import aggregates, figures, robustness, tables
 from absmask_rl.results import Excluded, Group, load
 
 
@@ -64,7 +64,8 @@ def build(dirs: Sequence[Path], out: Path, gates: Sequence[str] = (), min_evalua
     for (algo, base), gs in panels.items():
         suffix = f"base{base + 1}" if len(bases) > 1 else ""
         numbers = ", ".join(f"[{s + 1}]" for s in sorted({g.setting for g in gs}))
-        title = f"{algo.upper()}" + (f" (settings {numbers})" if len(settings) > 1 else "")
+        several = len({(g.variant, g.setting) for g in gs}) > len({g.variant for g in gs})
+        title = f"{algo.upper()}" + (f" (settings {numbers})" if several else "")
         report.figures[f"Figure 1: {title}, mean over tasks"] = figures.figure1(
             algo, gs, out, _stem("figure1", algo, suffix)
         )
@@ -101,11 +102,19 @@ def build(dirs: Sequence[Path], out: Path, gates: Sequence[str] = (), min_evalua
         aggregate_md += aggregates.markdown(algo, rows_algo)
     tables.write_csv(aggregate_rows, out / "aggregates.csv")
     (out / "aggregates.md").write_text(aggregate_md)
-    (out / "report.md").write_text(document(report, rows, aggregate_md))
+    robust = robustness.rows(groups)
+    if robust:
+        tables.write_csv(robust, out / "robustness.csv")
+        (out / "robustness.md").write_text(robustness.markdown(robust))
+        for algo in dict.fromkeys(r["algo"] for r in robust):
+            report.figures[f"Robustness: {algo.upper()} under distractor shifts"] = robustness.figure(
+                algo, groups, out, _stem("robustness", algo)
+            )
+    (out / "report.md").write_text(document(report, rows, aggregate_md, robustness.markdown(robust)))
     return report
 
 
-def document(report: Report, rows: list[dict[str, object]], aggregate_md: str) -> str:
+def document(report: Report, rows: list[dict[str, object]], aggregate_md: str, robust_md: str = "") -> str:
     n_runs = sum(len(g.runs) for g in report.groups)
     lines = [
         "# Report",
@@ -117,8 +126,17 @@ def document(report: Report, rows: list[dict[str, object]], aggregate_md: str) -
         "## Settings",
         "",
     ]
+    bases = {r.base_setting for g in report.groups for r in g.runs}
     if len(report.settings) == 1:
         lines.append("All runs share one setting ([1]).")
+    elif len(bases) == 1:
+        lines.append(
+            "All runs share one base setting; the numbered settings differ only in their variants' "
+            "own `mask.*` / `distractors.*` keys (each variant's defaults), not in how they were run:"
+        )
+        lines.append("")
+        for i, diff in enumerate(_differences(report.settings), start=1):
+            lines.append(f"- [{i}] " + ", ".join(f"`{k}={v}`" for k, v in diff.items()))
     else:
         for i, diff in enumerate(_differences(report.settings), start=1):
             lines.append(f"- [{i}] " + ", ".join(f"`{k}={v}`" for k, v in diff.items()))
@@ -141,6 +159,20 @@ def document(report: Report, rows: list[dict[str, object]], aggregate_md: str) -
         "the full-input baseline on the tasks both have. Also as `aggregates.csv`.",
         "",
         aggregate_md,
+    ]
+    if robust_md:
+        lines += [
+            "## Robustness to distractor shifts (evaluate.py --probe)",
+            "",
+            "Mean return over seeds [95 % CI] under each distractor condition: `train` the training "
+            "env's parameters, `fresh` new in-distribution draws, `shift_x<f>` ranges scaled by f, "
+            "`constant` distractors at their mean; sensitivity: the mean action change when only the "
+            "distractor inputs are taken from another state, relative to the task inputs (0: ignored). "
+            "Also as `robustness.csv`.",
+            "",
+            robust_md,
+        ]
+    lines += [
         "## Excluded runs",
         "",
     ]
