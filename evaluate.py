@@ -26,6 +26,7 @@ from scipy import stats
 from absmask_rl.checkpoint import CheckpointError
 from absmask_rl.probe import run_probe
 from absmask_rl.saved_runs import LoadedAgent, SavedRunError, find_jobs, load_agent, load_job
+from absmask_rl.video import EpisodeRecorder
 
 SCHEMA_VERSION = 1
 
@@ -43,11 +44,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--factors", type=float, nargs="+", default=[2.0, 5.0], help="range scale factors")
     parser.add_argument("--seed", type=int, default=0, help="seeds the probe's distractor draws")
     parser.add_argument("--device", default=None, help="default: the run's device")
+    parser.add_argument("--video", action="store_true", help="an mp4 of each seed's first episode")
+    parser.add_argument("--video-every", type=int, default=2, help="render every k-th step")
+    parser.add_argument("--video-size", type=int, nargs=2, default=[240, 320], metavar=("H", "W"))
     args = parser.parse_args(argv)
     if args.episodes is not None and args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
     if any(f <= 0 for f in args.factors):
         parser.error(f"--factors must be > 0, got {args.factors}")
+    if args.video_every < 1 or min(args.video_size) < 1:
+        parser.error(f"--video-every, --video-size must be >= 1, got {args.video_every}, {args.video_size}")
     return args
 
 
@@ -83,6 +89,11 @@ def matches(row: dict[str, str] | None, returns: torch.Tensor) -> bool | None:
 def evaluate_job(loaded: LoadedAgent, args: argparse.Namespace, command: str) -> list[dict]:
     job = loaded.job
     sensitivity = None
+    recorder = None
+    if args.video:  # the first evaluation below: the run's own one when it can be run again
+        first = [k * loaded.cfg.eval.episodes for k in range(len(job.seeds))]
+        recorder = EpisodeRecorder(loaded.eval_env, first, args.video_every, *args.video_size, once=True)
+        loaded.evaluator.recorder = recorder
     if args.probe:
         generator = torch.Generator().manual_seed(args.seed)
         returns, sensitivity = run_probe(loaded, args.factors, generator)
@@ -117,6 +128,11 @@ def evaluate_job(loaded: LoadedAgent, args: argparse.Namespace, command: str) ->
         }
         out = run_dir / "evaluate"
         out.mkdir(exist_ok=True)
+        if recorder is not None:
+            recorded = next(iter(returns))
+            episode = returns[recorded][k, 0].item()
+            name = f"episode_{recorded}_frame{job.frame}_return{episode:.1f}.mp4"
+            result["video"] = str(recorder.write(k, out / name))
         (out / "evaluation.json").write_text(json.dumps(result, indent=2) + "\n")
         results.append(result)
     return results

@@ -227,9 +227,16 @@ def _validate_eval(cfg: DictConfig) -> None:
     interval_ok = e.interval == "episode" or (isinstance(e.interval, int) and e.interval > 0)
     _require(interval_ok, "eval.interval", e.interval, "must be a positive number of frames or 'episode'")
     if e.source == "training_episodes":
+        video = e.get("video", False)
+        _require(video is False, "eval.video", video, "needs eval.source=eval_env (an env to render)")
         return
     _positive_int(cfg, "eval.episodes")
     _positive_int(cfg, "eval.max_steps")
+    video = e.get("video", False)
+    _require(isinstance(video, bool), "eval.video", video, "must be true or false")
+    for key in ("video_every", "video_height", "video_width"):
+        if key in e:
+            _positive_int(cfg, f"eval.{key}")
     _require(
         isinstance(e.resample_distractors, bool),
         "eval.resample_distractors",

@@ -31,6 +31,7 @@ from torchrl.envs.utils import step_mdp
 
 from absmask_rl.envs.dmc import distractor_transform
 from absmask_rl.envs.snapshot import env_state, load_env_state
+from absmask_rl.video import EpisodeRecorder
 
 
 class Evaluator:
@@ -51,6 +52,7 @@ class Evaluator:
         self.before_each = before_each
         self.count = 0
         self.start_state: dict | None = None
+        self.recorder: EpisodeRecorder | None = None  # records the evaluation's video when set
 
     @property
     def n_seeds(self) -> int:
@@ -88,10 +90,17 @@ class Evaluator:
         in_keys = policy.in_keys
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             td = self.env.reset()
+            recorder = self.recorder
+            if recorder is not None:
+                recorder.start()
+                if recorder.once:
+                    self.recorder = None
             for _ in range(self.max_steps):
                 obs = td.select(*in_keys)
                 if observe is not None:
                     observe(obs, ~finished)
+                if recorder is not None:
+                    recorder.capture(finished)
                 action = policy(obs if self.device.type == "cpu" else obs.to(self.device)).get("action")
                 td.set("action", action.to(td.device))
                 td = self.env.step(td)

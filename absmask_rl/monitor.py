@@ -23,15 +23,17 @@ import time
 from collections.abc import Callable, Sequence
 
 import torch
+import wandb
 from omegaconf import DictConfig
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
-from torchrl.record.loggers import Logger
+from torchrl.record.loggers import Logger, TensorboardLogger, WandbLogger
 from tqdm import tqdm
 
 from absmask_rl.evaluation import Evaluator
 from absmask_rl.modules.mask import MaskRouting
 from absmask_rl.records import RunRecords, alpha_group_means, gate_auroc
+from absmask_rl.video import filmstrip
 
 
 class RunningMeans:
@@ -159,6 +161,8 @@ class TrainingMonitor:
             self.masks.reset_records(window)
             with self.masks.recording(window):
                 returns: list[torch.Tensor | None] = list(self.evaluator(self.policy))
+            if self.evaluator.recorder is not None:
+                self._write_videos(frames)
         else:
             returns = [torch.tensor(r) if r else None for r in self._unevaluated_returns]
             for r in self._unevaluated_returns:
@@ -184,6 +188,21 @@ class TrainingMonitor:
             self.bar.set_postfix(self._postfix(), refresh=False)
             if self.checkpoint is not None:
                 self.checkpoint(frames)
+
+    def _write_videos(self, frames: int) -> None:
+        """Each seed's recorded episode as ``<run dir>/videos/eval_frame<frames>.mp4``, logged to
+        wandb as a video and to TensorBoard as a strip of frames (it shows no mp4)."""
+        recorder = self.evaluator.recorder
+        for k, (records, logger) in enumerate(zip(self.records, self.loggers, strict=True)):
+            if not recorder.frames[k]:
+                continue
+            path = recorder.write(k, records.run_dir / "videos" / f"eval_frame{frames}.mp4")
+            if isinstance(logger, WandbLogger):
+                video = wandb.Video(str(path), format="mp4")
+                logger.experiment.log({"eval/video": video, "trainer/step": frames})
+            elif isinstance(logger, TensorboardLogger):
+                strip = filmstrip(recorder.frames[k])
+                logger.experiment.add_images("eval/video", strip, global_step=frames, dataformats="NHWC")
 
     def log(self, frames: int) -> None:
         per_seed: list[dict[str, float]] = [{} for _ in range(self.n_seeds)]

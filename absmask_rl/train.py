@@ -43,6 +43,7 @@ from absmask_rl.modules.seed_noise import SeedNoise
 from absmask_rl.monitor import TrainingMonitor
 from absmask_rl.records import RunRecords, save_config
 from absmask_rl.seeding import Seeds, derive_seeds, seed_everything
+from absmask_rl.video import EpisodeRecorder
 
 log = logging.getLogger(__name__)
 
@@ -137,12 +138,17 @@ def build_evaluator(
     eval_distractor_generators: list[torch.Generator],
 ) -> Evaluator | None:
     """The ``eval`` group's evaluator on ``eval_env`` (``None`` without one). PPO's evaluation env
-    normalises observations with the training env's statistics, copied before every evaluation."""
+    normalises observations with the training env's statistics, copied before every evaluation.
+    ``eval.video``: each seed's first episode of every evaluation is recorded."""
     if eval_env is None:
         return None
     sync = partial(copy_normalization, train_env, eval_env) if cfg.algo.family == "on_policy" else None
     e, generators = cfg.eval, eval_distractor_generators
-    return Evaluator(eval_env, generators, e.resample_distractors, e.max_steps, cfg.device, before_each=sync)
+    evaluator = Evaluator(eval_env, generators, e.resample_distractors, e.max_steps, cfg.device, sync)
+    if e.get("video", False):  # each seed's first evaluation episode
+        first = [k * e.episodes for k in range(len(generators))]
+        evaluator.recorder = EpisodeRecorder(eval_env, first, e.video_every, e.video_height, e.video_width)
+    return evaluator
 
 
 @dataclass

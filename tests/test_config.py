@@ -103,6 +103,8 @@ def test_unknown_choice_lists_the_available_ones(group, choice):
         ("batch_seeds=2.5", "batch_seeds"),
         ("batch_seeds=many", "batch_seeds"),
         ("precision=fp16", "precision"),
+        ("eval.video=yes", "eval.video"),
+        ("eval.video_every=0", "eval.video_every"),
     ],
 )
 def test_bad_values_name_the_key_and_value(override, key):
@@ -188,3 +190,8 @@ def test_madi_defaults():
     cfg = compose_config(["mask=madi"])
     validate(cfg)
     assert list(cfg.mask.hidden_sizes) == [64, 64] and cfg.mask.activation == "relu" and cfg.mask.lr is None
+
+
+def test_video_needs_an_evaluation_env():
+    with pytest.raises(ConfigError, match=r"eval.video=True is invalid: needs eval.source=eval_env"):
+        validate(compose_config(["algo=ppo", "eval=training", "+eval.video=true"]))

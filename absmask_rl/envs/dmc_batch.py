@@ -116,6 +116,16 @@ class DMCBatch(EnvBase):
     def num_envs(self) -> int:
         return len(self._envs)
 
+    @property
+    def control_timestep(self) -> float:
+        """Seconds of simulated time per step (the task's control timestep)."""
+        return float(self._envs[0].control_timestep())
+
+    def render(self, i: int, height: int, width: int, camera_id: int = 0) -> np.ndarray:
+        """Sub-env ``i``'s current frame, ``[height, width, 3]`` uint8 (MuJoCo offscreen rendering;
+        headless through EGL, see :mod:`absmask_rl.envs.headless`)."""
+        return self._envs[i].physics.render(height, width, camera_id=camera_id)
+
     def _write_observation(self, i: int, observation: dict) -> None:
         row = self._obs[i]
         for key, sl in self._slices:

@@ -4,3 +4,7 @@ interval: 10_000              # frames between evaluations, or "episode" (after 
 episodes: 10
 max_steps: 1000               # steps per evaluation episode (DMC episodes are 1000 steps)
 resample_distractors: true    # fresh evaluation distractor parameters at every evaluation (released code)
+video: false                  # record each seed's first episode of every evaluation (mp4; logged)
+video_every: 4                # render every 4th step (25 fps of cheetah's 100 Hz control)
+video_height: 120             # small: rendering is software-only without a GPU (~0.05 s a frame)
+video_width: 160

@@ -5,3 +5,7 @@ interval: episode
 episodes: 50
 max_steps: 1000
 resample_distractors: true
+video: false                  # record each seed's first episode of every evaluation (mp4; logged)
+video_every: 4                # render every 4th step (25 fps of cheetah's 100 Hz control)
+video_height: 120             # small: rendering is software-only without a GPU (~0.05 s a frame)
+video_width: 160
