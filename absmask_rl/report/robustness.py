@@ -89,6 +89,9 @@ def figure(algo: str, groups: Sequence[Group], out: Path, stem: str) -> list[Pat
         s_mean, s_low, s_high = _interval([r.probe["sensitivity"]["relative"] for r in runs])
         right.bar(i, s_mean, yerr=[[s_mean - s_low], [s_high - s_mean]], color=line.get_color(), capsize=3)
     left.set_xscale("log")
+    ticks = [1.0, *gs[0].runs[0].probe["factors"]]
+    left.set_xticks(ticks, [f"{f:g}" for f in ticks])
+    left.minorticks_off()
     left.set_xlabel("distractor ranges x factor (1: in distribution)")
     left.set_ylabel("return")
     left.legend(fontsize=8)
