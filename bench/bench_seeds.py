@@ -1,7 +1,8 @@
 """Seed batches against single seeds and the plain-PyTorch anchor, end to end, on this machine.
 
-    python bench/bench_seeds.py [--task cheetah-run] [--frames 1000] [--warmup 1000] [--ks 1 2 4 8]
-                                [--per-core 4 8] [--precision fp32] [--rounds 1] [--skip-profile]
+    python bench/bench_seeds.py [--algo sac] [--task cheetah-run] [--frames 1000] [--warmup 1000]
+                                [--ks 1 2 4 8] [--per-core 4 8] [--precision fp32] [--rounds 1]
+                                [--skip-profile]
 
 Every figure is training agent-frames/s: frames of all seeds together, one update per frame per
 seed, after the random warm-up (``mask=critic``, 20 + 20 distractors), read from the runs' own
@@ -52,11 +53,12 @@ def run_cmd(args: list[str], cores: str, threads: int) -> subprocess.Popen:
 
 
 def stack_args(
-    task: str, k: int, threads: int, warmup: int, frames: int, precision: str, out: Path
+    task: str, k: int, threads: int, warmup: int, frames: int, precision: str, out: Path, algo: str = "sac"
 ) -> list[str]:
     log_every = max(frames // 4, 1)
     return [
         str(ROOT / "run.py"),
+        f"algo={algo}",
         f"task={task}",
         "mask=critic",
         f"batch_seeds={k}",
@@ -93,7 +95,9 @@ def stack(jobs: list[tuple[int, str, int]], args: argparse.Namespace) -> list[fl
             procs.append(
                 (
                     run_cmd(
-                        stack_args(args.task, k, threads, args.warmup, args.frames, args.precision, out),
+                        stack_args(
+                            args.task, k, threads, args.warmup, args.frames, args.precision, out, args.algo
+                        ),
                         cores,
                         threads,
                     ),
@@ -171,13 +175,13 @@ def evaluation_vs_physics(task: str, repeats: int) -> tuple[float, float]:
         return statistics.median(ours_s), statistics.median(raw_s)
 
 
-def profile_update(task: str, k: int, precision: str, threads: int) -> str:
+def profile_update(task: str, k: int, precision: str, threads: int, algo: str = "sac") -> str:
     """The ten costliest ops of ten batched updates, and the share outside them (Python, dispatch)."""
     from torch.profiler import ProfilerActivity, profile
 
     torch.set_num_threads(threads)
     agent, sample = agent_and_batches(
-        "sac", "critic", task, frames=1000, n_seeds=k, overrides=[f"precision={precision}"]
+        algo, "critic", task, frames=1000, n_seeds=k, overrides=[f"precision={precision}"]
     )
     for _ in range(3):
         agent.update(sample())
@@ -205,6 +209,7 @@ def profile_update(task: str, k: int, precision: str, threads: int) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="cheetah-run")
+    parser.add_argument("--algo", default="sac", choices=["sac", "td3"], help="td3: no plain-loop anchor")
     parser.add_argument(
         "--frames", type=int, default=1000, help="training frames per seed, after the warm-up"
     )
@@ -219,7 +224,8 @@ def main() -> None:
     parser.add_argument("--skip-profile", action="store_true")
     args = parser.parse_args()
     print(
-        f"torch {torch.__version__}, {os.cpu_count()} cores, task {args.task}, precision {args.precision}, "
+        f"torch {torch.__version__}, {os.cpu_count()} cores, {args.algo}, task {args.task}, "
+        f"precision {args.precision}, "
         f"{args.frames} training frames per seed after {args.warmup} warm-up frames"
     )
 
@@ -240,7 +246,8 @@ def main() -> None:
         "2",
         lambda: stack([(1, "0", 1), (1, "1", 1)], args),
     )
-    measurements["plain PyTorch, two 1-thread processes"] = ("3", lambda: plain(args, ["0", "1"]))
+    if args.algo == "sac":  # the plain loop is SAC
+        measurements["plain PyTorch, two 1-thread processes"] = ("3", lambda: plain(args, ["0", "1"]))
     rounds: dict[str, list[list[float]]] = {name: [] for name in measurements}
     for r in range(args.rounds):
         for name, (part, measure) in measurements.items():
@@ -254,7 +261,7 @@ def main() -> None:
         print(f"{part}. {name}: {median[name]:.1f} agent-frames/s (median of {args.rounds})")
     results = {name: v for name, v in median.items() if measurements[name][0] == "1"}
     singles = median["single seed, two 1-thread processes"]
-    plains = median["plain PyTorch, two 1-thread processes"]
+    plains = median.get("plain PyTorch, two 1-thread processes")
     ours_s, raw_s = evaluation_vs_physics(args.task, args.eval_repeats)
     print(
         f"4. eval=paper evaluation {ours_s:.2f} s vs raw dm_control {raw_s:.2f} s: "
@@ -264,13 +271,14 @@ def main() -> None:
     best_name, best = max(results.items(), key=lambda kv: kv[1])
     print(f"\nbest of 1: {best_name}, {best:.1f} agent-frames/s")
     print(f"  vs 2 (single seeds, one per core): {best / singles:.2f}x (target >= 2.0)")
-    print(f"  vs 3 (plain PyTorch, one per core): {best / plains:.2f}x (target >= 1.5)")
-    print(f"batch_seeds=1 vs plain PyTorch, per core: {singles / plains:.2f}x (target >= 1.0)")
+    if plains is not None:
+        print(f"  vs 3 (plain PyTorch, one per core): {best / plains:.2f}x (target >= 1.5)")
+        print(f"batch_seeds=1 vs plain PyTorch, per core: {singles / plains:.2f}x (target >= 1.0)")
     if not args.skip_profile:
         k = int(best_name.split("=")[1].split(",")[0])
         threads = 2 if "2 threads" in best_name else 1
-        print("\n" + profile_update(args.task, k, args.precision, threads))
-        print("\n" + profile_update(args.task, 1, args.precision, 1))
+        print("\n" + profile_update(args.task, k, args.precision, threads, args.algo))
+        print("\n" + profile_update(args.task, 1, args.precision, 1, args.algo))
 
 
 if __name__ == "__main__":
