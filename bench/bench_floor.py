@@ -8,7 +8,8 @@ distractors, the real TorchRL loss on a real replay batch:
 
 - **GFLOP per update**: counted by ``torch.utils.flop_counter.FlopCounterMode`` (it counts the
   matrix products, which are all but a few percent of an MLP update's arithmetic);
-- **update ms** (median of ``--updates`` after warm-up) and the **achieved GFLOP/s**;
+- **update ms** (median over pairs of updates, one TD3 actor cycle, of ``--updates`` after
+  warm-up) and the **achieved GFLOP/s**;
 - **floor ms**: every matrix product the update runs (recorded at the dispatcher, forward and
   backward: the op, its operand shapes and dtype), each timed alone on fresh contiguous operands
   in this process, summed; **% of floor** = floor ms / update ms, and the floor's GFLOP/s (what the
@@ -36,6 +37,7 @@ from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
 
 aten = torch.ops.aten
+CYCLE = 2  # updates per measurement: one TD3 actor cycle (policy_delay=2); SAC updates alike
 MATMULS = {aten.mm.default, aten.bmm.default, aten.addmm.default, aten.baddbmm.default}
 MATMUL_NAMES = ("aten::mm", "aten::bmm", "aten::addmm", "aten::baddbmm", "aten::matmul", "aten::linear")
 SPLIT = ("matmul", "elementwise", "casts", "other aten", "rest")
@@ -101,22 +103,27 @@ def split(agent, sample, updates: int) -> dict[str, float]:
 
 def measure(algo: str, k: int, precision: str, task: str, updates: int) -> dict[str, float]:
     agent, sample = agent_and_batches(algo, "critic", task, n_seeds=k, overrides=[f"precision={precision}"])
-    for _ in range(5):
+    for _ in range(6):
         agent.update(sample())
+    # TD3 updates its actor every policy_delay (2) updates: count, record and time whole cycles.
     with FlopCounterMode(display=False) as counter:
-        agent.update(sample())
-    flops = counter.get_total_flops()
+        for _ in range(CYCLE):
+            agent.update(sample())
+    flops = counter.get_total_flops() / CYCLE
     recorder = MatmulRecorder()
     with recorder:
-        agent.update(sample())
+        for _ in range(CYCLE):
+            agent.update(sample())
     times = []
-    for _ in range(updates):
-        batch = sample()
+    for _ in range(max(1, updates // CYCLE)):
+        batches = [sample() for _ in range(CYCLE)]
         start = time.perf_counter()
-        agent.update(batch)
-        times.append(time.perf_counter() - start)
+        for b in batches:
+            agent.update(b)
+        times.append((time.perf_counter() - start) / CYCLE)
     update_s = statistics.median(times)
-    floor_s = sum(n * time_alone(func, shapes, dtype) for (func, shapes, dtype), n in recorder.calls.items())
+    calls = recorder.calls.items()
+    floor_s = sum(n * time_alone(func, shapes, dtype) for (func, shapes, dtype), n in calls) / CYCLE
     return {
         "gflop": flops / 1e9,
         "update_ms": update_s * 1e3,
@@ -124,7 +131,7 @@ def measure(algo: str, k: int, precision: str, task: str, updates: int) -> dict[
         "floor_ms": floor_s * 1e3,
         "floor_gflops": flops / floor_s / 1e9,
         "pct_floor": 100 * floor_s / update_s,
-        "products": sum(recorder.calls.values()),
+        "products": sum(recorder.calls.values()) / CYCLE,
         **{f"split {name}": v for name, v in split(agent, sample, max(5, updates // 3)).items()},
     }
 
