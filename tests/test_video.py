@@ -55,3 +55,11 @@ def test_eval_video_records_each_seeds_first_episode_at_every_evaluation(tmp_pat
         (video,) = (tmp_path / f"seed{seed}" / "evaluate").glob("episode_own_frame600_return*.mp4")
         frames = decode(video)
         assert len(frames) == math.ceil(20 / 4) and frames[0].shape == (60, 80, 3)
+
+
+def test_eval_video_is_logged_to_wandb_as_a_video(tmp_path):
+    overrides = [o for o in RUN if not o.startswith(("batch_seeds", "logger"))] + ["logger=wandb"]
+    run_experiment(build_experiment(compose_config(overrides), tmp_path))
+    logged = sorted(tmp_path.glob("wandb/offline-run-*/files/media/videos/eval/*.mp4"))
+    assert len(logged) == 2  # one per evaluation
+    assert all(len(decode(p)) == math.ceil(20 / 3) for p in logged)
