@@ -203,6 +203,7 @@ class TrainingMonitor:
             elif isinstance(logger, TensorboardLogger):
                 strip = filmstrip(recorder.frames[k])
                 logger.experiment.add_images("eval/video", strip, global_step=frames, dataformats="NHWC")
+        recorder.clear()
 
     def log(self, frames: int) -> None:
         per_seed: list[dict[str, float]] = [{} for _ in range(self.n_seeds)]

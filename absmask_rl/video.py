@@ -61,6 +61,10 @@ class EpisodeRecorder:
         write_mp4(self.frames[k], path, self.fps)
         return path
 
+    def clear(self) -> None:
+        """Drop the recorded frames (an episode of them is megabytes per seed)."""
+        self.frames = [[] for _ in self.sub_envs]
+
 
 def write_mp4(frames: Sequence[np.ndarray], path: Path, fps: float) -> None:
     path = Path(path)

@@ -58,12 +58,15 @@ def tiny_overrides() -> list[str]:
 SCRIPT_ENV = {**os.environ, "WANDB_SILENT": "true", "HYDRA_FULL_ERROR": "1", "OMP_NUM_THREADS": "1"}
 
 
-def run_script(script: str, args: list[str], cwd: Path, timeout: int = 600) -> subprocess.CompletedProcess:
-    """Run one of the project's entry points (``run.py``, ``study.py``) as a user would."""
+def run_script(
+    script: str, args: list[str], cwd: Path, timeout: int = 600, env: dict[str, str] | None = None
+) -> subprocess.CompletedProcess:
+    """Run one of the project's entry points (``run.py``, ``study.py``) as a user would; ``env``:
+    variables added to the suite's (a scheduler's address, say)."""
     return subprocess.run(
         [sys.executable, str(ROOT / script), *args],
         cwd=cwd,
-        env=SCRIPT_ENV,
+        env={**SCRIPT_ENV, **(env or {})},
         capture_output=True,
         text=True,
         timeout=timeout,

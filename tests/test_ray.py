@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 from omegaconf import OmegaConf
 
-from tests.conftest import ROOT, SCRIPT_ENV, TINY, run_script
+from tests.conftest import TINY, run_script
 from tests.test_resume import rows
 
 pytestmark = pytest.mark.ray
@@ -47,14 +47,7 @@ def ray_env() -> dict[str, str]:
 
 
 def sweep(args: list[str], cwd: Path, ray_env: dict[str, str]) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, str(ROOT / "run.py"), "-m", *RAY, *args],
-        cwd=cwd,
-        env={**SCRIPT_ENV, **ray_env},
-        capture_output=True,
-        text=True,
-        timeout=900,
-    )
+    return run_script("run.py", ["-m", *RAY, *args], cwd, timeout=900, env=ray_env)
 
 
 def test_a_sweep_runs_as_ray_tasks_completes_and_reports(tmp_path, ray_env):

@@ -39,14 +39,7 @@ def slurm_env(tmp_path_factory) -> dict[str, str]:
 
 
 def sweep(args: list[str], cwd: Path, slurm_env: dict[str, str]) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, str(ROOT / "run.py"), "-m", *SLURM, *args],
-        cwd=cwd,
-        env={**SCRIPT_ENV, **slurm_env},
-        capture_output=True,
-        text=True,
-        timeout=900,
-    )
+    return run_script("run.py", ["-m", *SLURM, *args], cwd, timeout=900, env=slurm_env)
 
 
 def test_a_sweep_completes_and_reports(tmp_path, slurm_env):
