@@ -4,14 +4,32 @@
 and activations in bf16 (CPUs with AMX and recent GPUs run them several times faster), float32
 master weights, optimizer states, losses and distributions (the seed-batched MLPs return float32).
 ``fp32`` (the default) changes nothing. Acting and evaluation always run in float32.
+
+Why :meth:`Precision.autocast` takes the loss and the parameter sets a block reads: TorchRL's
+losses call the Q ensemble under ``vmap``, where autocast sees ``baddbmm`` decomposed into a bf16
+product plus a float32 bias add, so the ensemble's activations stayed float32 between layers and
+were cast again at every layer's input (ten casts of ``[2, K, batch, 256]`` per SAC update; the
+actor, not vmapped, ran in bf16 throughout). And autocast caches a cast only for a leaf that
+requires grad, so the functional, target and detached weights were re-cast in every forward. So
+the block casts every seed-batched layer's weight and bias once, differentiably (the gradient
+reaches the float32 master weight through the cast, as through autocast's own), and lends the
+copies to the loss for its duration: every network then runs autocast's plain ``baddbmm``
+(products, bias adds, activations in bf16), vmapped or not, and one SAC ``batch_seeds=8`` update
+takes ~24 % less time on a CPU core (README "Benchmarks"). One cast per block, not per update:
+TD3 steps the critic between its two losses, so each block casts what it reads.
 """
 
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import torch
+from tensordict import TensorDict
+from torch import nn
+
+from absmask_rl.modules.seed_batched import SeedBatchedLinear
 
 PRECISIONS = ("fp32", "bf16")
 
@@ -25,7 +43,49 @@ class Precision:
         if self.name not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {self.name!r}")
 
-    def autocast(self) -> contextlib.AbstractContextManager:
+    @contextlib.contextmanager
+    def autocast(self, loss: nn.Module | None = None, params: tuple[str, ...] = ()) -> Iterator[None]:
+        """Autocast for a block of ``loss``'s calls; ``params`` names the loss's parameter sets the
+        block reads (``"qvalue_network_params"``, ``"target_actor_network_params"``, ...). A name
+        left out is still correct, only cast in every forward again."""
         if self.name == "fp32":
-            return contextlib.nullcontext()
-        return torch.autocast(self.device_type, dtype=torch.bfloat16)
+            yield
+            return
+        with torch.autocast(self.device_type, dtype=torch.bfloat16), _lend_bf16(loss, params):
+            yield
+
+
+def _matmul_keys(network: nn.Module) -> set[tuple[str, ...]]:
+    """The parameter keys of ``network``'s seed-batched layers (the operands of its products)."""
+    return {
+        (*name.split("."), leaf)
+        for name, module in network.named_modules()
+        if isinstance(module, SeedBatchedLinear)
+        for leaf in ("weight", "bias")
+    }
+
+
+@contextlib.contextmanager
+def _lend_bf16(loss: nn.Module | None, params: tuple[str, ...]) -> Iterator[None]:
+    """``loss.<name>`` reads a bf16 copy of each named parameter set's layer weights and biases
+    inside the block. The copy goes in the loss's instance ``__dict__``, which attribute lookup
+    reads before ``nn.Module``'s registry; TorchRL's cached derived sets (the detached critic) are
+    erased on the way in and out so that they derive from the copy inside and the master outside."""
+    if loss is None or not params:
+        yield
+        return
+    lent = {}
+    for name in params:
+        network = getattr(loss, name.removeprefix("target_").removesuffix("_params"))
+        keys = _matmul_keys(network)
+        master = getattr(loss, name)
+        cast = {k: v.to(torch.bfloat16) if k in keys else v for k, v in master.items(True, True)}
+        lent[name] = TensorDict(cast, batch_size=master.batch_size)
+    loss._erase_cache()
+    loss.__dict__.update(lent)
+    try:
+        yield
+    finally:
+        for name in lent:
+            del loss.__dict__[name]
+        loss._erase_cache()

@@ -86,6 +86,7 @@ class SACAgent:
     precision: Precision = field(default_factory=Precision)
 
     CLIPPED = ("critic", "actor")
+    PARAMS = ("actor_network_params", "qvalue_network_params", "target_qvalue_network_params")  # an update's
 
     @property
     def n_seeds(self) -> int:
@@ -118,7 +119,7 @@ class SACAgent:
         """Per-seed losses ``[K]`` of ``batch`` (``[K, B]``), with fresh per-seed noise, and the
         per-seed entropy. The actor loss sees the critic, mask included, as a fixed function."""
         batch = self.draw_noise(batch)
-        with self.masks.recording("train"):  # a state-conditioned mask's gates of the batch
+        with self.masks.recording("train"), self.precision.autocast(self.loss, self.PARAMS):
             critic = self.critic_terms(batch)
             with self.masks.critic_fixed():
                 actor = self.actor_terms(batch)

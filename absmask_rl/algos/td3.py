@@ -75,13 +75,15 @@ class TD3Agent:
         return per_seed.detach()
 
     def update_critic(self, batch: TensorDictBase) -> Tensor:
-        with self.precision.autocast():
+        params = ("target_actor_network_params", "target_qvalue_network_params", "qvalue_network_params")
+        with self.precision.autocast(self.loss, params):
             loss, _ = self.loss.value_loss(batch)
         return self._step("critic", loss)
 
     def update_actor(self, batch: TensorDictBase) -> Tensor:
         """The actor loss sees the critic, mask included, as a fixed function."""
-        with self.precision.autocast(), self.masks.critic_fixed():
+        params = ("actor_network_params", "qvalue_network_params")
+        with self.precision.autocast(self.loss, params), self.masks.critic_fixed():
             loss, _ = self.loss.actor_loss(batch)
         return self._step("actor", loss)
 

@@ -1,0 +1,86 @@
+"""``precision=bf16``: every network's products and activations in bf16, each weight cast once per
+loss block, float32 master weights trained through the casts."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from torch.utils._python_dispatch import TorchDispatchMode
+
+from tests.algos.agents import make_agent
+
+aten = torch.ops.aten
+BF16 = ("precision=bf16",)
+
+
+class OpRecorder(TorchDispatchMode):
+    """The output dtypes of every ``relu`` and the input shapes of every fp32 -> bf16 cast."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.relus: list[torch.dtype] = []
+        self.casts: list[tuple[int, ...]] = []
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        kwargs = kwargs or {}
+        out = func(*args, **kwargs)
+        if func in (aten.relu.default, aten.relu_.default):
+            self.relus.append(out.dtype)
+        if func is aten._to_copy.default and args[0].dtype == torch.float32 and out.dtype == torch.bfloat16:
+            self.casts.append(tuple(args[0].shape))
+        return out
+
+
+def recorded_update(algo: str, overrides=BF16, updates: int = 1) -> tuple[OpRecorder, object]:
+    agent, _, batch = make_agent(algo, "critic", seeds=(0, 1), overrides=overrides)
+    recorder = OpRecorder()
+    with recorder:
+        for _ in range(updates):
+            agent.update(batch.clone())
+    return recorder, agent
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_bf16_activations_in_every_network(algo):
+    """The Q ensemble runs vmapped, where autocast alone left its activations in float32."""
+    recorder, _ = recorded_update(algo, updates=2)
+    assert recorder.relus and set(recorder.relus) == {torch.bfloat16}
+    fp32, _ = recorded_update(algo, overrides=(), updates=2)
+    assert set(fp32.relus) == {torch.float32} and not fp32.casts
+
+
+def test_each_weight_cast_once_per_block():
+    """One SAC update reads the Q ensemble's hidden weight ``[2, K, 32, 32]`` as the trained and
+    the target copy: two casts (autocast alone: three, the fixed critic's too), and its hidden
+    activations ``[2, K, 64, 32]`` are never cast (autocast alone: ten casts, one per layer input)."""
+    recorder, agent = recorded_update("sac")
+    weight = agent.loss.qvalue_network_params["module", "1", "module", "layers", "1", "weight"]
+    activation = (*weight.shape[:2], 64, weight.shape[-1])
+    assert recorder.casts.count(tuple(weight.shape)) == 2
+    assert recorder.casts.count(activation) == 0
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_master_weights_stay_fp32_and_learn(algo):
+    agent, _, batch = make_agent(algo, "critic", seeds=(0, 1), overrides=BF16)
+    loss = agent.loss
+    before = {k: v.detach().clone() for k, v in loss.qvalue_network_params.items(True, True)}
+    for _ in range(2):
+        agent.update(batch.clone())
+    after = dict(loss.qvalue_network_params.items(True, True))
+    assert all(isinstance(v, torch.nn.Parameter) and v.dtype == torch.float32 for v in after.values())
+    assert all(not torch.equal(before[k], after[k]) for k in before)
+    assert "qvalue_network_params" not in loss.__dict__  # the lent copy is gone
+    detached = next(iter(loss._cached_detached_qvalue_params.values(True, True))) if algo == "sac" else None
+    assert detached is None or detached.dtype == torch.float32
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_bf16_losses_close_to_fp32(algo):
+    """Same agent, same batch: bf16's losses are fp32's within bf16's rounding."""
+    results = {}
+    for name, overrides in (("fp32", ()), ("bf16", BF16)):
+        agent, _, batch = make_agent(algo, "critic", seeds=(0, 1), overrides=overrides)
+        results[name] = agent.update(batch.clone())
+    for key in results["fp32"].keys():
+        torch.testing.assert_close(results["bf16"][key], results["fp32"][key], rtol=0.05, atol=0.05)
