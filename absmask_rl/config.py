@@ -14,7 +14,6 @@ from absmask_rl.modules.mask import MODES
 from absmask_rl.modules.networks import ACTIVATIONS
 
 ALGOS = ("sac", "td3", "ppo")
-BATCHED_ALGOS = ("sac", "td3")
 EVAL_SOURCES = ("eval_env", "training_episodes")
 FAMILIES = ("off_policy", "on_policy")
 
@@ -75,12 +74,6 @@ def validate(cfg: DictConfig) -> None:
     _require(isinstance(cfg.seed, int) and cfg.seed >= 0, "seed", cfg.seed, "must be an integer >= 0")
     _require(isinstance(cfg.resume, bool), "resume", cfg.resume, "must be true or false")
     _positive_int(cfg, "batch_seeds")
-    _require(
-        cfg.batch_seeds == 1 or cfg.algo.name in BATCHED_ALGOS,
-        "batch_seeds",
-        cfg.batch_seeds,
-        f"must be 1 with algo={cfg.algo.name} (seed batches are implemented for {BATCHED_ALGOS})",
-    )
     _require(cfg.precision in PRECISIONS, "precision", cfg.precision, f"must be one of {PRECISIONS}")
     device = str(cfg.device)
     _require(

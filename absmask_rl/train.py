@@ -62,7 +62,16 @@ def _off_policy_agent(make):
 AGENTS = {
     "sac": _off_policy_agent(make_sac),
     "td3": _off_policy_agent(make_td3),
-    "ppo": lambda cfg, masks, env, seeds: make_ppo(cfg.algo, masks, env, cfg.device, cfg.total_frames),
+    "ppo": lambda cfg, masks, env, seeds: make_ppo(
+        cfg.algo,
+        masks,
+        env,
+        cfg.device,
+        cfg.total_frames,
+        [s.generator("init") for s in seeds],
+        SeedNoise([s.generator("exploration", cfg.device) for s in seeds]),
+        [s.generator("replay") for s in seeds],  # PPO's replay: its minibatch permutations
+    ),
 }
 LOOPS = {"off_policy": train_off_policy, "on_policy": train_on_policy}
 

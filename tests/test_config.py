@@ -158,12 +158,11 @@ def test_unknown_choice_message_lists_choices():
     assert all(choice in message for choice in ("critic", "actor", "separate", "shared", "none"))
 
 
-def test_seed_batches_are_rejected_for_ppo_with_a_clear_error():
-    with pytest.raises(ConfigError, match=r"batch_seeds=2 is invalid: must be 1 with algo=ppo"):
-        validate(compose_config(["algo=ppo", "batch_seeds=2"]))
-    validate(compose_config(["algo=ppo", "batch_seeds=1"]))
-    for algo in ("sac", "td3"):
+def test_every_algorithm_takes_seed_batches_and_zero_seeds_is_a_clear_error():
+    for algo in ("sac", "td3", "ppo"):
         validate(compose_config([f"algo={algo}", "batch_seeds=10"]))
+    with pytest.raises(ConfigError, match=r"batch_seeds=0 is invalid"):
+        validate(compose_config(["algo=ppo", "batch_seeds=0"]))
 
 
 def test_madi_is_rejected_for_ppo_with_a_clear_error():

@@ -55,6 +55,7 @@ CASES = {
     "td3": ["algo=td3", *OFF_POLICY],
     "ppo": PPO,
     "sac-batch_seeds=2": ["algo=sac", *OFF_POLICY, "batch_seeds=2"],
+    "ppo-batch_seeds=2": [*PPO, "batch_seeds=2"],
     "sac-madi-batch_seeds=2": ["algo=sac", *OFF_POLICY, "mask=madi", "batch_seeds=2"],  # + gate columns
 }
 

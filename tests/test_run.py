@@ -197,10 +197,12 @@ def test_paper_protocol_evaluates_after_every_training_episode(tmp_path):
     assert summary["evaluations"] == 2 and all(int(r["episodes"]) == 2 for r in rows)
 
 
-@pytest.mark.parametrize("algo", ["sac", "td3"])
+@pytest.mark.parametrize("algo", ["sac", "td3", "ppo"])
 def test_a_seed_batch_writes_one_complete_run_directory_per_seed(tmp_path, algo):
     out = tmp_path / "job"
-    args = [f"algo={algo}", "task=reacher-hard", "seed=3", "batch_seeds=2", *TINY, "logger=csv"]
+    tiny = [o for o in TINY if algo != "ppo" or not o.startswith("algo.")]
+    ppo = ["eval=default", "mask=critic", *PPO_TINY] if algo == "ppo" else []  # evaluated on its own env
+    args = [f"algo={algo}", "task=reacher-hard", "seed=3", "batch_seeds=2", *tiny, *ppo, "logger=csv"]
     proc = run_cli([*args, f"hydra.run.dir={out}"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "2 seeds" in proc.stderr  # the progress bar shows the batch
@@ -213,7 +215,7 @@ def test_a_seed_batch_writes_one_complete_run_directory_per_seed(tmp_path, algo)
         assert summary["status"] == "completed" and summary["seed"] == seed and summary["frames"] == 600
         rows = read_evaluations(d)
         assert [int(r["frame"]) for r in rows] == [300, 600] and all(int(r["episodes"]) == 2 for r in rows)
-        assert (d / "logs" / "scalars" / "train" / "loss_qvalue.csv").exists()  # logged per seed
+        assert (d / "logs" / "scalars" / "train" / f"{LOSS_LOG[algo]}.csv").exists()  # logged per seed
         state = torch.load(d / "checkpoint.pt", weights_only=True)
         assert state["frame"] == 600 and state["masks"]["critic"]["phi"].shape == (1, 46)
         states.append(state)

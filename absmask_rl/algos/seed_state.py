@@ -1,11 +1,11 @@
 """One seed's slice of a seed-batched agent's state: what each seed's ``checkpoint.pt`` holds.
 
 A batched agent's tensors carry the seed dimension: dim 0 for the actor, the masks, SAC's
-``log_alpha`` and their optimizer states; dim 1 for the Q nets, which TorchRL's losses stack in
-front (``[num_q, K, ...]``). Everything else (action bounds, ``alpha_init``, Adam's step count) is
-shared by the seeds and copied as is. A seed's slice keeps its seed dimension with size 1, so it
-is exactly the state of the same agent run alone (``batch_seeds=1``) and slices concatenate back
-along the same dimensions.
+``log_alpha``, PPO's critic and log-stds, and their optimizer states; dim 1 for the Q nets, which
+TorchRL's losses stack in front (``[num_q, K, ...]``). Everything else (action bounds,
+``alpha_init``, Adam's step count) is shared by the seeds and copied as is. A seed's slice keeps
+its seed dimension with size 1, so it is exactly the state of the same agent run alone
+(``batch_seeds=1``) and slices concatenate back along the same dimensions.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ def take_seed(tensor: Tensor, dim: int | None, k: int) -> Tensor:
 
 def loss_seed_dim(key: str) -> int | None:
     """The seed dimension of a TorchRL loss state-dict entry, ``None`` if shared by the seeds."""
-    if key == "log_alpha":
+    if key == "log_alpha" or key.endswith(".log_std"):  # SAC's entropy coefficients, PPO's log-stds
         return 0
     parts = key.split(".")
     if len(parts) < 3 or parts[-3] != "layers" or parts[-1] not in ("weight", "bias"):
@@ -98,13 +98,18 @@ def join_optimizer_states(states: Sequence[dict], seed_dims: Sequence[int]) -> d
 def load_agent_state(agent, states: Sequence[dict]) -> None:
     """Load an off-policy agent from its seeds' states, seed ``k`` from ``states[k]``."""
     agent.loss.load_state_dict(join_loss_states([s["loss"] for s in states]))
-    agent.masks.load_state_dict(
+    load_mask_states(agent.masks, states)
+    for name, opt in agent.optimizers.items():
+        opt.load_state_dict(
+            join_optimizer_states([s["optimizers"][name] for s in states], agent.seed_dims[name])
+        )
+
+
+def load_mask_states(masks, states: Sequence[dict]) -> None:
+    """Load a batch's masks from its seeds' states (``states[k]["masks"]``, seed dimension 0)."""
+    masks.load_state_dict(
         {
             name: {key: torch.cat([s["masks"][name][key] for s in states]) for key in keys}
             for name, keys in states[0]["masks"].items()
         }
     )
-    for name, opt in agent.optimizers.items():
-        opt.load_state_dict(
-            join_optimizer_states([s["optimizers"][name] for s in states], agent.seed_dims[name])
-        )

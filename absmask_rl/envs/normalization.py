@@ -6,6 +6,10 @@
 - Reward: divided by the running std of the discounted return, then clipped at ``+-reward_clip``
   (gym's ``NormalizeReward``). No TorchRL transform scales by the *return's* statistics, so
   :class:`ReturnScaling` is written here.
+
+Both keep statistics per sub-env: the training env has one sub-env per seed of a seed batch, so
+each seed normalises by its own statistics, as it would alone. The evaluation env's ``M`` sub-envs
+per seed get their seed's training statistics (:func:`copy_normalization`).
 """
 
 from __future__ import annotations
@@ -18,10 +22,10 @@ OBSERVATION_KEY = "observation"
 
 
 def observation_normalization(clip: float) -> list[Transform]:
-    """Running standardisation of ``observation`` with exact (non-decaying) statistics shared by
-    all sub-envs (``[obs_dim]``, whatever the env's batch size), then clip."""
+    """Running standardisation of ``observation`` with exact (non-decaying) statistics of each
+    sub-env (``[n_envs, obs_dim]``), then clip."""
     return [
-        VecNormV2(in_keys=[OBSERVATION_KEY], decay=1.0, eps=1e-8, reduce_batch_dims=True),
+        VecNormV2(in_keys=[OBSERVATION_KEY], decay=1.0, eps=1e-8, reduce_batch_dims=False),
         ClipTransform(in_keys=[OBSERVATION_KEY], low=-clip, high=clip),
     ]
 
@@ -29,7 +33,8 @@ def observation_normalization(clip: float) -> list[Transform]:
 class ReturnScaling(Transform):
     """``r / sqrt(Var[G] + eps)``, clipped, with ``G = gamma * G + r`` reset at episode starts.
 
-    ``Var[G]`` is a running variance over every step's return (Chan et al.'s parallel update).
+    ``Var[G]`` is a running variance over every step's return of each sub-env (Welford's update);
+    the statistics take the env's batch shape at its first reset.
     """
 
     def __init__(self, gamma: float, clip: float, eps: float = 1e-8, in_key: str = "reward") -> None:
@@ -43,6 +48,9 @@ class ReturnScaling(Transform):
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         batch = tensordict_reset.batch_size
+        if self.count.shape != (*batch, 1):
+            for name in ("count", "mean", "var"):
+                setattr(self, name, getattr(self, name).expand(*batch, 1).clone())
         reset = None if tensordict is None else tensordict.get("_reset", None)
         if self._return is None or reset is None:
             self._return = torch.zeros((*batch, 1), dtype=torch.float64)
@@ -54,18 +62,17 @@ class ReturnScaling(Transform):
         reward = next_tensordict.get(self.in_keys[0])
         self._return = self._return * self.gamma + reward.double()
         if not self.frozen:
-            self._update(self._return.reshape(-1))
+            self._update(self._return)
         scaled = reward / torch.sqrt(self.var + self.eps).to(reward.dtype)
         next_tensordict.set(self.out_keys[0], scaled.clamp(-self.clip, self.clip))
         return next_tensordict
 
     def _update(self, x: torch.Tensor) -> None:
-        n = x.numel()
-        mean, var = x.mean(), x.var(unbiased=False) if n > 1 else torch.zeros((), dtype=x.dtype)
-        total = self.count + n
-        delta = mean - self.mean
-        m2 = self.var * self.count + var * n + delta.pow(2) * self.count * n / total
-        self.mean.copy_(self.mean + delta * n / total)
+        """One new return per sub-env (``x`` is ``[*batch, 1]``, like the statistics)."""
+        total = self.count + 1
+        delta = x - self.mean
+        m2 = self.var * self.count + delta.pow(2) * self.count / total
+        self.mean.copy_(self.mean + delta / total)
         self.var.copy_(m2 / total)
         self.count.copy_(total)
 
@@ -77,14 +84,24 @@ class ReturnScaling(Transform):
         return {**{k: v.clone() for k, v in self.state_dict().items()}, "return": self._return}
 
     def load_stream_state(self, state: dict) -> None:
-        self.load_state_dict({k: v for k, v in state.items() if k != "return"})
+        """Statistics of any shape: a state taken before the first reset has them unbatched."""
+        for name in ("count", "mean", "var"):
+            setattr(self, name, state[name].clone())
         self._return = state["return"]
 
 
 def copy_normalization(source: TransformedEnv, target: TransformedEnv) -> None:
-    """Give ``target``'s (frozen) observation normaliser the running statistics of ``source``'s."""
+    """Give ``target``'s (frozen) observation normaliser the running statistics of ``source``'s:
+    each of ``source``'s sub-envs (one per seed) to ``target``'s ``M`` consecutive sub-envs of the
+    same seed (``target`` is seed-major, ``[K * M]``)."""
     src = [t for t in source.transform if isinstance(t, VecNormV2)]
     dst = [t for t in target.transform if isinstance(t, VecNormV2)]
+    per_seed = target.batch_size.numel() // source.batch_size.numel()
     for s, d in zip(src, dst, strict=True):
-        d.load_state_dict(s.state_dict())
+        state = s.state_dict()
+        stats = state["_extra_state"]
+        state["_extra_state"] = {
+            key: v.repeat_interleave(per_seed, 0) if v.ndim > 0 else v.clone() for key, v in stats.items()
+        }
+        d.load_state_dict(state)
         d.freeze()

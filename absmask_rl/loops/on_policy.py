@@ -1,14 +1,14 @@
 """Rollouts + epochs + minibatches for on-policy agents (PPO, Appendix C.2).
 
-Per rollout of ``frames_per_batch`` frames: advantages once (GAE with the current critic), then
-``epochs`` passes over the rollout in ``num_minibatches`` minibatches drawn without replacement.
+Per rollout of ``frames_per_batch`` frames of each seed: advantages once (GAE with the current
+critic), then ``epochs`` passes over the rollout in ``num_minibatches`` minibatches drawn without
+replacement.
 """
 
 from __future__ import annotations
 
 import torch
 from omegaconf import DictConfig
-from torchrl.data import LazyTensorStorage, SamplerWithoutReplacement, TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 
 from absmask_rl import interrupts
@@ -20,26 +20,21 @@ from absmask_rl.monitor import TrainingMonitor
 def train_on_policy(
     cfg: DictConfig, env: EnvBase, agent: PPOAgent, monitor: TrainingMonitor, replay: None = None
 ) -> None:
-    """One seed (``batch_seeds=1``; the config check rejects more for PPO). A resumed run starts at
+    """Every seed of the batch in lockstep: ``[K, T]`` rollouts, each seed's own advantages and
+    minibatches (:class:`~absmask_rl.loops.minibatches.SeedMinibatches`). A resumed run starts at
     the monitor's frame count; a SIGTERM or SIGINT stops the loop after a rollout's updates."""
     algo = cfg.algo
     frames = monitor.frames
-    collector = make_collector(cfg, env, agent.policy, frames=cfg.total_frames - frames)
-    rollout = TensorDictReplayBuffer(
-        storage=LazyTensorStorage(algo.frames_per_batch, device=cfg.device),
-        sampler=SamplerWithoutReplacement(),
-        batch_size=algo.frames_per_batch // algo.num_minibatches,
-    )
+    left = cfg.total_frames - frames
+    collector = make_collector(cfg, env, agent.policy, n_seeds=agent.n_seeds, frames=left)
     try:
-        for data in collector:  # [1, T]
+        for data in collector:  # [K, T]
             frames += data.shape[-1]
             with torch.no_grad():
-                advantaged = agent.advantage(data.to(cfg.device))
-            rollout.empty()
-            rollout.extend(advantaged.reshape(-1))
+                rollout = agent.advantage(data.to(cfg.device))
             for _ in range(algo.epochs):
-                for _ in range(algo.num_minibatches):
-                    monitor.add_update(agent.update(rollout.sample()))
+                for minibatch in agent.minibatches.epoch(rollout):
+                    monitor.add_update(agent.update(minibatch))
             monitor.after_batch(data, frames)
             interrupts.check()
     finally:

@@ -87,3 +87,35 @@ class SeedBatchedMLP(nn.Module):
             if i < last:
                 h = self.activation(h)
         return h.reshape(*lead, self.out_features).to(x.dtype)
+
+
+def orthogonal_(mlp: SeedBatchedMLP, last_gain: float, generators: Sequence[torch.Generator]) -> nn.Module:
+    """PPO's initialisation (Appendix C.2, the released code's ``layer_init``), seed by seed:
+    orthogonal weights of gain ``sqrt(2)`` (``last_gain`` for the output layer) drawn from each
+    seed's own generator, layer after layer, and zero biases. Returns ``mlp``, re-initialised."""
+    last = len(mlp.layers) - 1
+    with torch.no_grad():
+        for i, layer in enumerate(mlp.layers):
+            gain = last_gain if i == last else math.sqrt(2)
+            for k, g in enumerate(generators):
+                w = torch.empty(layer.out_features, layer.in_features)
+                nn.init.orthogonal_(w, gain=gain, generator=g)
+                layer.weight[k].copy_(w.T)
+            layer.bias.zero_()
+    return mlp
+
+
+class SeedBatchedLogStd(nn.Module):
+    """``loc -> (loc, scale)`` with a state-independent ``scale = exp(log_std)`` per seed and action
+    dimension (``log_std`` is ``[K, action_dim]``), floored at 1e-4 as TorchRL's
+    ``AddStateIndependentNormalScale``, which keeps one scale for the whole batch. ``loc`` is
+    ``[K, ..., action_dim]`` or seed-major ``[K * M, action_dim]``."""
+
+    def __init__(self, n_seeds: int, action_dim: int, init: float, device: torch.device | str | None = None):
+        super().__init__()
+        self.log_std = nn.Parameter(torch.full((n_seeds, action_dim), float(init), device=device))
+
+    def forward(self, loc: Tensor) -> tuple[Tensor, Tensor]:
+        k, a = self.log_std.shape
+        scale = self.log_std.exp().clamp_min(1e-4).unsqueeze(1)
+        return loc, scale.expand(k, loc.numel() // (k * a), a).reshape(loc.shape)

@@ -1,4 +1,4 @@
-"""Per-seed random streams for acting and for SAC's reparameterised samples.
+"""Per-seed random streams for acting (SAC, TD3, PPO) and for SAC's reparameterised samples.
 
 Why not the global generator: in a seed batch every seed must draw its own noise, from its own
 ``exploration`` stream, so that seed ``s`` draws the same numbers whether it runs alone or in a
@@ -23,7 +23,7 @@ from tensordict.nn import TensorDictModuleBase
 from torch import Tensor
 from torch import distributions as D
 from torchrl.envs.utils import ExplorationType, exploration_type
-from torchrl.modules import TanhNormal
+from torchrl.modules import IndependentNormal, TanhNormal
 
 ACTION_KEY = "action"
 NOISE_KEY = "noise"
@@ -93,6 +93,29 @@ class SeedTanhNormal(TanhNormal):
         if not isinstance(self.root_dist, _GivenNoiseNormal):
             normal = _GivenNoiseNormal(self.loc, self.scale, self.noise)
             self.base_dist = D.Independent(normal, self._event_dims) if self._event_dims > 0 else normal
+
+
+class SeedNormal(IndependentNormal):
+    """TorchRL's ``IndependentNormal`` (PPO's policy) whose samples draw each seed's Gaussian noise
+    from its own stream (``noise``, passed through ``distribution_kwargs``): ``loc`` is
+    ``[K, ..., action_dim]`` or seed-major ``[K * M, action_dim]``. Log-probabilities and entropy
+    are TorchRL's; the loss never samples."""
+
+    def __init__(self, loc: Tensor, scale: Tensor, noise: SeedNoise, **kwargs) -> None:
+        self.noise = noise
+        super().__init__(loc, scale, **kwargs)
+
+    def rsample(self, sample_shape: Sequence[int] = ()) -> Tensor:
+        if len(sample_shape):
+            raise ValueError("a per-seed sample is one sample per element (no sample_shape)")
+        loc, scale = self.base_dist.loc, self.base_dist.scale
+        k = self.noise.n_seeds
+        eps = self.noise.normal((k, loc.numel() // k), loc.dtype, loc.device).reshape(loc.shape)
+        return loc + eps * scale
+
+    def sample(self, sample_shape: Sequence[int] = ()) -> Tensor:
+        with torch.no_grad():
+            return self.rsample(sample_shape)
 
 
 class NoiseInput(TensorDictModuleBase):

@@ -9,9 +9,8 @@ from torchrl.envs import VecNormV2
 from absmask_rl.algos import ppo
 from absmask_rl.envs.dmc import TaskSpec, distractor_transform, make_env
 from absmask_rl.envs.normalization import ReturnScaling
-from absmask_rl.modules.mask import make_mask_routing
 from absmask_rl.seeding import derive_seeds
-from absmask_rl.train import build_experiment, run_experiment
+from absmask_rl.train import AGENTS, build_experiment, build_masks, run_experiment
 from tests.conftest import compose_config
 
 REACHER = TaskSpec("reacher", "hard")
@@ -43,15 +42,25 @@ def ppo_env(algo, seed: int = 0, task: TaskSpec = REACHER, **overrides):
     )
 
 
-def make_agent(mode: str):
-    cfg = compose_config([*TINY_PPO, f"mask={mode}"])
-    env = ppo_env(cfg.algo)
-    torch.manual_seed(0)
-    masks = make_mask_routing(mode, len(env.input_labels))
-    agent = ppo.make_ppo(cfg.algo, masks, env, "cpu", cfg.total_frames)
+def make_agent(mode: str, seeds=(0,), overrides=()):
+    """A PPO agent of ``seeds`` as ``run.py`` builds it and a GAE-advantaged rollout ``[K, 64]``
+    of each seed's own env and policy."""
+    cfg = compose_config([*TINY_PPO, f"mask={mode}", *overrides])
+    derived = [derive_seeds(s) for s in seeds]
+    env = make_env(
+        REACHER,
+        4,
+        3,
+        [s.train_env for s in derived],
+        [s.generator("train_distractors") for s in derived],
+        [s.generator("train_noise") for s in derived],
+        **ppo.env_options(cfg.algo),
+    )
+    masks = build_masks(cfg, len(env.input_labels), derived)
+    agent = AGENTS["ppo"](cfg, masks, env, derived)
     with torch.no_grad():
         data = agent.advantage(env.rollout(64, agent.policy))
-    return agent, data[0]  # the one env's 64 steps
+    return agent, data
 
 
 def test_lr_anneals_linearly_to_zero_at_the_end_of_the_budget(tmp_path):
@@ -67,7 +76,7 @@ def test_lr_anneals_linearly_to_zero_at_the_end_of_the_budget(tmp_path):
 def test_lr_is_half_way_at_half_the_updates():
     agent, data = make_agent("shared")
     for _ in range(4):
-        agent.update(data[:32].clone())
+        agent.update(data[:, :32].clone())
     assert all(g["lr"] == pytest.approx(1.5e-4) for g in agent.optimizer.param_groups)
 
 
@@ -86,7 +95,7 @@ def test_observation_normalisation_touches_only_the_relevant_inputs():
     assert obs_a[:, :N_REL].abs().max() <= 10.0
     # Standardised with the running statistics of every relevant observation seen so far.
     vecnorm = next(t for t in normalised.transform if isinstance(t, VecNormV2))
-    loc, scale = vecnorm.loc["observation"], vecnorm.scale["observation"]
+    loc, scale = vecnorm.loc["observation"][0], vecnorm.scale["observation"][0]  # the one sub-env's
     torch.testing.assert_close(obs_a[-1, :N_REL], ((obs_b[-1, :N_REL] - loc) / scale).clamp(-10, 10))
     seen = torch.cat([b["observation"][:1, :N_REL], obs_b[:, :N_REL]])
     torch.testing.assert_close(loc, seen.mean(0), rtol=1e-3, atol=1e-4)
@@ -103,7 +112,7 @@ def test_rewards_are_scaled_but_episode_return_is_the_tasks_own():
     torch.testing.assert_close(a["next", "episode_reward"], b["next", "episode_reward"])
     torch.testing.assert_close(a["next", "episode_reward"][-1], b["next", "reward"].sum(0))
     scaling = next(t for t in scaled.transform if isinstance(t, ReturnScaling))
-    std = torch.sqrt(scaling.var + scaling.eps).float()
+    std = torch.sqrt(scaling.var + scaling.eps).float().reshape(-1)  # the one sub-env's
     torch.testing.assert_close(a["next", "reward"][-1], (b["next", "reward"][-1] / std).clamp(-10, 10))
     assert not torch.allclose(a["next", "reward"], b["next", "reward"])
 
@@ -124,7 +133,7 @@ def test_controllable_distractors_see_the_clipped_action():
 def test_one_update_moves_every_network_and_mask(mode):
     agent, data = make_agent(mode)
     before = [p.detach().clone() for p in agent.params]
-    agent.update(data[:32].clone())
+    agent.update(data[:, :32].clone())
     assert all(not torch.equal(a, b) for a, b in zip(before, agent.params, strict=True))
     assert len(agent.params) == 2 * 6 + 1 + len(agent.masks.masks)  # 2 MLPs (3 layers) + log-std + masks
 
@@ -132,18 +141,18 @@ def test_one_update_moves_every_network_and_mask(mode):
 @pytest.mark.parametrize("mode", list(TRAINED_BY))
 def test_each_ppo_loss_term_reaches_exactly_its_masks(mode):
     agent, data = make_agent(mode)
-    batch = data[:32].clone()
+    batch = data[:, :32].clone()
     losses = agent.loss(batch.clone())
     phis = agent.masks.masks
     for term, trained in TRAINED_BY[mode].items():
         grads = torch.autograd.grad(
-            losses[term], [m.phi for m in phis.values()], allow_unused=True, retain_graph=True
+            losses[term].mean(), [m.phi for m in phis.values()], allow_unused=True, retain_graph=True
         )
         for (name, _), grad in zip(phis.items(), grads, strict=True):
             reaches = grad is not None and grad.abs().sum() > 0
             assert reaches == (name in trained), f"{term} -> mask {name}"
     expected = torch.autograd.grad(
-        losses["loss_objective"] + losses["loss_critic"], [m.phi for m in phis.values()]
+        (losses["loss_objective"] + losses["loss_critic"]).mean(), [m.phi for m in phis.values()]
     )
     agent.max_grad_norm = None  # compare raw gradients (clipping rescales them in place)
     agent.update(batch.clone())
@@ -153,5 +162,5 @@ def test_each_ppo_loss_term_reaches_exactly_its_masks(mode):
 
 def test_entropy_coefficient_is_zero_not_torchrls_default():
     agent, _ = make_agent("shared")
-    losses = agent.loss(_[:8].clone())
-    assert "loss_entropy" not in losses.keys() or float(losses["loss_entropy"]) == 0.0
+    losses = agent.loss(_[:, :8].clone())
+    assert "loss_entropy" not in losses.keys() or bool((losses["loss_entropy"] == 0).all())
