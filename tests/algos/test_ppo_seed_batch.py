@@ -12,6 +12,7 @@ import torch
 from torchrl.envs import VecNormV2
 
 from absmask_rl.algos import ppo
+from absmask_rl.checkpoint import CheckpointError
 from absmask_rl.envs.dmc import TaskSpec, make_env
 from absmask_rl.envs.normalization import ReturnScaling, copy_normalization
 from absmask_rl.seeding import derive_seeds
@@ -142,3 +143,11 @@ def test_nan_in_one_ppo_seed_stops_the_batch_and_names_the_seed(tmp_path):
     for seed in (4, 5):
         summary = json.loads((tmp_path / f"seed{seed}" / "summary.json").read_text())
         assert summary["status"] == "failed" and "seed [5]" in summary["error"]
+
+
+def test_a_ppo_checkpoint_from_before_seed_batches_is_a_clear_error():
+    agent, _ = make_agent("shared")
+    old = {k: v for k, v in agent.seed_state_dict(0).items() if k != "minibatches"}
+    with pytest.raises(CheckpointError, match="written before PPO seed batches"):
+        agent.load_seed_state_dicts([old])
+    agent.load_seed_state_dicts([agent.seed_state_dict(0)])
