@@ -21,8 +21,8 @@ PRESETS = {
     "grid_sac_oracle": (12, 120, "sac", 0),
     "grid_td3": (60, 600, "td3", 40),
     "grid_td3_oracle": (12, 120, "td3", 0),
-    "grid_ppo": (600, 600, "ppo", 40),
-    "grid_ppo_oracle": (120, 120, "ppo", 0),
+    "grid_ppo": (60, 600, "ppo", 40),
+    "grid_ppo_oracle": (12, 120, "ppo", 0),
     "small_cpu": (4, 16, "sac", 40),
 }
 
