@@ -70,6 +70,10 @@ class SeedBatchedClipPPOLoss(ClipPPOLoss):
 
 @dataclass
 class PPOAgent:
+    """Everything a PPO update touches, for K seeds. ``policy`` acts (samples per seed) and is
+    evaluated (its deterministic action, the mean); ``params`` are the optimizer's tensors in its
+    order, ``seed_dims`` their seed dimensions (all 0)."""
+
     policy: ProbabilisticActor
     critic: TensorDictSequential
     loss: SeedBatchedClipPPOLoss
