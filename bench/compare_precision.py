@@ -65,19 +65,13 @@ def main() -> None:
             aurocs = [m["gate_auroc"] for m in metrics if m["gate_auroc"] is not None]
             p = ""
             if name == "bf16":
-                out = improvement_over("bf16", [g], "fp32", {"fp32": [fp32[g.task]]}, 2000, 0)
-                low, high = out["p_improvement_over_D_low"], out["p_improvement_over_D_high"]
-                p = f"{out['p_improvement_over_D']:.2f} [{low:.2f}, {high:.2f}]"
-            auroc = band(aurocs) if aurocs else "-"
-            print(
-                f"| {g.task} | {name} | {len(group.runs)} | {band(final)} | {band(last3)} | {auroc} | {p} |"
-            )
+                p = probability(improvement_over("bf16", [g], "fp32", {"fp32": [fp32[g.task]]}, 2000, 0))
+            auroc = band(aurocs, 2) if aurocs else "-"
+            cells = [g.task, name, len(group.runs), band(final), band(last3), auroc, p]
+            print("| " + " | ".join(map(str, cells)) + " |")
     tasks = sorted(set(fp32) & {g.task for g in by_precision["bf16"]})
     both = improvement_over("bf16", by_precision["bf16"], "fp32", {"fp32": by_precision["fp32"]}, 2000, 0)
-    low, high = both["p_improvement_over_D_low"], both["p_improvement_over_D_high"]
-    print(
-        f"\nP(bf16 > fp32) over {len(tasks)} tasks: {both['p_improvement_over_D']:.2f} [{low:.2f}, {high:.2f}]"
-    )
+    print(f"\nP(bf16 > fp32) over {len(tasks)} tasks: {probability(both)}")
 
 
 if __name__ == "__main__":
