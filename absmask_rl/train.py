@@ -25,7 +25,7 @@ from torchrl.record.loggers import Logger
 from absmask_rl import checkpoint, experiment_state, interrupts, job_lock, resume
 from absmask_rl.algos import ppo
 from absmask_rl.algos.ppo import PPOAgent, make_ppo
-from absmask_rl.algos.precision import Precision
+from absmask_rl.algos.precision import Precision, resolve_precision
 from absmask_rl.algos.sac import SACAgent, make_sac
 from absmask_rl.algos.td3 import TD3Agent, make_td3
 from absmask_rl.envs.distractors import DistractorRanges
@@ -318,6 +318,7 @@ def train(cfg: DictConfig, job_dir: Path) -> list[dict]:
     last checkpoint); returns each seed's ``summary.json`` content. The job directory's trainer
     lock is held throughout (:mod:`absmask_rl.job_lock`): a second trainer of the same directory
     stops with :class:`~absmask_rl.job_lock.JobLockedError` before reading or writing anything."""
+    cfg.precision = resolve_precision(cfg.precision, cfg.device)  # before it is compared or saved
     with job_lock.hold(job_dir):
         run_dirs = seed_run_dirs(cfg, job_dir)
         plan = resume.plan(cfg, Path(job_dir), run_dirs, [seed_config(cfg, s) for s in batch_seeds(cfg)])

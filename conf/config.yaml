@@ -12,7 +12,7 @@ seed: 0
 resume: false          # true: continue this job directory (hydra.run.dir / hydra.sweep.dir) from its last checkpoint
 batch_seeds: 1         # seeds seed, seed+1, ..., seed+batch_seeds-1 trained together in this process
 device: cpu            # cpu | cuda | cuda:N (envs always step on the CPU)
-precision: fp32        # fp32 | bf16 (autocast of the updates' networks; SAC and TD3)
+precision: fp32        # fp32 | bf16 (autocast of the updates' networks; SAC and TD3) | auto (bf16 where fast)
 total_frames: ${algo.total_frames}
 log_interval: 1000     # frames between logged training scalars
 num_threads: null      # torch intra-op threads; null: torch's default (one per core)

@@ -31,7 +31,21 @@ from torch import nn
 
 from absmask_rl.modules.seed_batched import SeedBatchedLinear
 
-PRECISIONS = ("fp32", "bf16")
+PRECISIONS = ("fp32", "bf16", "auto")
+
+
+def resolve_precision(name: str, device: str) -> str:
+    """``auto``: ``bf16`` where the device has fast bf16 matrix units, else ``fp32``; other names
+    as they are. Fast means a CUDA GPU of compute capability 8.0 or later (Ampere: bf16 tensor
+    cores) or a CPU with AMX tiles (where bf16 products measured 4.5x fp32's, README
+    "Benchmarks"); AVX512-BF16 alone is not counted. Resolved before a run starts, so its
+    ``config.yaml`` says which precision it trained in."""
+    if name != "auto":
+        return name
+    if str(device).startswith("cuda"):
+        return "bf16" if torch.cuda.get_device_capability(torch.device(device)) >= (8, 0) else "fp32"
+    amx = getattr(torch.cpu, "_is_amx_tile_supported", lambda: False)  # torch's own CPU probe
+    return "bf16" if amx() else "fp32"
 
 
 @dataclass(frozen=True)
@@ -40,8 +54,9 @@ class Precision:
     device_type: str = "cpu"
 
     def __post_init__(self) -> None:
-        if self.name not in PRECISIONS:
-            raise ValueError(f"precision must be one of {PRECISIONS}, got {self.name!r}")
+        if self.name not in PRECISIONS[:2]:
+            allowed = PRECISIONS[:2]  # "auto" is resolved to one of them first
+            raise ValueError(f"precision must be one of {allowed}, got {self.name!r}")
 
     @contextlib.contextmanager
     def autocast(self, loss: nn.Module | None = None, params: tuple[str, ...] = ()) -> Iterator[None]:

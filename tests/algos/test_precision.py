@@ -5,9 +5,13 @@ from __future__ import annotations
 
 import pytest
 import torch
+from omegaconf import OmegaConf
 from torch.utils._python_dispatch import TorchDispatchMode
 
+from absmask_rl.algos.precision import resolve_precision
+from absmask_rl.train import train
 from tests.algos.agents import make_agent
+from tests.conftest import TINY, compose_config
 
 aten = torch.ops.aten
 BF16 = ("precision=bf16",)
@@ -84,3 +88,18 @@ def test_bf16_losses_close_to_fp32(algo):
         results[name] = agent.update(batch.clone())
     for key in results["fp32"].keys():
         torch.testing.assert_close(results["bf16"][key], results["fp32"][key], rtol=0.05, atol=0.05)
+
+
+def test_auto_is_resolved_before_the_run_and_saved(tmp_path):
+    """``precision=auto`` becomes bf16 or fp32 before the config is compared or saved, so a run's
+    ``config.yaml`` says what it trained in (on this CPU: bf16 with AMX tiles, else fp32)."""
+    expected = "bf16" if torch.cpu._is_amx_tile_supported() else "fp32"
+    assert resolve_precision("auto", "cpu") == expected
+    assert resolve_precision("fp32", "cpu") == "fp32" and resolve_precision("bf16", "cpu") == "bf16"
+    overrides = [*TINY, "task=reacher-hard", "precision=auto", "total_frames=450"]
+    train(compose_config(overrides), tmp_path)
+    assert OmegaConf.load(tmp_path / "config.yaml").precision == expected
+    train(
+        compose_config([*TINY, "task=reacher-hard", "precision=auto", "total_frames=450", "resume=true"]),
+        tmp_path,
+    )
