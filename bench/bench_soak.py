@@ -92,7 +92,7 @@ def start(soak: Soak, args: argparse.Namespace) -> None:
         f"batch_seeds={args.batch_seeds}",
         "num_threads=1",
         f"precision={args.precision}",
-        f"algo.learning_starts={args.learning_starts}",
+        *([f"algo.learning_starts={args.learning_starts}"] if args.learning_starts else []),  # 0: PPO
         f"log_interval={soak.log_interval}",
         "logger=csv",
         f"hydra.run.dir={soak.job}",
@@ -186,7 +186,7 @@ def main() -> None:
     parser.add_argument("--task", default="cheetah-run")
     parser.add_argument("--batch-seeds", type=int, default=8)
     parser.add_argument("--precision", default="fp32")
-    parser.add_argument("--learning-starts", type=int, default=2000)
+    parser.add_argument("--learning-starts", type=int, default=2000, help="0 for algo=ppo (no warm-up)")
     parser.add_argument("--log-intervals", type=int, nargs="+", default=[1000, 5000], help="one process each")
     parser.add_argument("--out", type=Path, help="write the samples and the summary as JSON")
     parser.add_argument("overrides", nargs="*", help="more run.py overrides")
