@@ -1,0 +1,77 @@
+site_name: absmask-rl
+site_description: Learnable observation-independent input masks against task-irrelevant state variables in deep RL (TorchRL)
+docs_dir: docs
+site_dir: site
+strict: true
+
+theme:
+  name: material
+  font: false            # no Google Fonts: the site builds and renders offline
+  features:
+    - navigation.sections
+    - navigation.top
+    - toc.follow
+    - search.highlight
+    - content.code.copy
+  palette:
+    - scheme: default
+      toggle:
+        icon: material/brightness-7
+        name: Dark mode
+    - scheme: slate
+      toggle:
+        icon: material/brightness-4
+        name: Light mode
+
+nav:
+  - Home: index.md
+  - Configuration: configuration.md
+  - Seed batches: seed-batches.md
+  - Preemption and resume: preemption-and-resume.md
+  - Long runs: long-runs.md
+  - Run-directory schema: run-directory.md
+  - How it works: how-it-works.md
+  - After training: after-training.md
+  - Results and sweeps: results-and-sweeps.md
+  - Clusters: clusters.md
+  - Studies: studies.md
+  - Benchmarks: benchmarks.md
+  - Testing: testing.md
+  - API: api.md
+
+validation:
+  omitted_files: warn
+  links:
+    not_found: warn
+    anchors: warn
+    absolute_links: warn
+    unrecognized_links: warn
+
+markdown_extensions:
+  - admonition
+  - attr_list
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.highlight
+  - pymdownx.inlinehilite
+  - pymdownx.superfences
+
+plugins:
+  - search           # built at build time, no network
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [.]
+          options:
+            docstring_style: google
+            show_source: false
+            show_root_heading: true
+            show_root_full_path: true
+            show_root_toc_entry: true
+            heading_level: 3
+            members_order: source
+            show_signature_annotations: true
+            merge_init_into_class: true
+            show_submodules: false
