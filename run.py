@@ -23,11 +23,11 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from absmask_rl.checkpoint import CheckpointError
-from absmask_rl.config import ConfigError, validate
-from absmask_rl.interrupts import Interrupted
-from absmask_rl.job_lock import JobLockedError
-from absmask_rl.train import train
+from absmask_rl.run.checkpoint import CheckpointError
+from absmask_rl.run.config import ConfigError, validate
+from absmask_rl.run.interrupts import Interrupted
+from absmask_rl.run.job_lock import JobLockedError
+from absmask_rl.run.train import train
 
 
 def launcher_threads(launcher: DictConfig) -> int | None:

@@ -18,8 +18,8 @@ sys.path.insert(0, str(ROOT))
 
 from absmask_rl.envs.dmc import TaskSpec, make_env  # noqa: E402
 from absmask_rl.loops.replay import add_steps, make_replay_buffer  # noqa: E402
-from absmask_rl.seeding import derive_seeds  # noqa: E402
-from absmask_rl.train import AGENTS, build_envs, build_experiment, build_masks, run_experiment  # noqa: E402
+from absmask_rl.run.seeding import derive_seeds  # noqa: E402
+from absmask_rl.run.train import AGENTS, build_envs, build_experiment, build_masks, run_experiment  # noqa: E402
 
 
 def compose_config(overrides: list[str]) -> DictConfig:

@@ -7,7 +7,7 @@ import itertools
 import pytest
 from hydra.errors import ConfigCompositionException, MissingConfigException
 
-from absmask_rl.config import ConfigError, validate
+from absmask_rl.run.config import ConfigError, validate
 from tests.conftest import CONF, compose_config
 
 TASKS = sorted(p.stem for p in (CONF / "task").glob("*.yaml"))
@@ -36,6 +36,7 @@ def test_the_twelve_tasks_of_the_paper_are_there():
     assert MASKS == ["actor", "critic", "madi", "none", "separate", "shared"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", ALGOS)
 def test_every_combination_composes_and_validates(algo):
     for task, mask, distractors in itertools.product(TASKS, MASKS, DISTRACTORS):

@@ -12,7 +12,7 @@ import torch
 
 import evaluate
 from absmask_rl.report.build import build
-from absmask_rl.train import build_experiment, run_experiment
+from absmask_rl.run.train import build_experiment, run_experiment
 from tests.conftest import compose_config
 
 CHEETAH = [
@@ -55,6 +55,7 @@ def results(job: Path) -> list[dict]:
     return [json.loads(p.read_text()) for p in sorted(job.rglob("evaluate/evaluation.json"))]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["sac", "sac-batch_seeds=2", "ppo"])
 def test_evaluate_reproduces_the_last_evaluation_exactly(trained, name, capsys):
     assert evaluate.main([str(trained[name])]) == 0
@@ -66,6 +67,7 @@ def test_evaluate_reproduces_the_last_evaluation_exactly(trained, name, capsys):
     assert "= evaluations.csv" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_a_different_episode_count_is_a_new_evaluation(trained):
     assert evaluate.main([str(trained["sac"]), "--episodes", "2"]) == 0
     (r,) = results(trained["sac"])
@@ -73,6 +75,7 @@ def test_a_different_episode_count_is_a_new_evaluation(trained):
     assert len(r["conditions"]["eval"]["returns"]) == 2
 
 
+@pytest.mark.slow
 def test_what_cannot_be_evaluated_is_one_line_and_exit_2(trained, tmp_path, capsys):
     assert evaluate.main([str(tmp_path)]) == 2
     assert "no checkpoint" in capsys.readouterr().err
@@ -87,6 +90,7 @@ def test_what_cannot_be_evaluated_is_one_line_and_exit_2(trained, tmp_path, caps
     assert "schema version 2" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_the_probe_finds_a_policy_blind_to_the_distractors_insensitive(trained, tmp_path):
     """The critic's mask set by hand to 0 on every distractor (the actor sees it too): actions do
     not depend on the distractors, so the sensitivity is exactly 0 and every condition's episodes

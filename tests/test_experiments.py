@@ -11,7 +11,7 @@ import pytest
 from hydra import compose
 from hydra.core.override_parser.overrides_parser import OverridesParser
 
-from absmask_rl.config import validate
+from absmask_rl.run.config import validate
 from run import launcher_threads
 from tests.conftest import CONF, compose_config
 
@@ -42,6 +42,7 @@ def sweep_jobs(preset: str) -> list[list[str]]:
     return [list(combo) for combo in itertools.product(*axes)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("preset", list(PRESETS))
 def test_every_job_of_a_preset_is_a_valid_config_of_the_paper_grid(preset):
     jobs, runs, algo, distractors = PRESETS[preset]

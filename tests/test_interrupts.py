@@ -8,7 +8,7 @@ import signal
 
 import pytest
 
-from absmask_rl import interrupts
+from absmask_rl.run import interrupts
 
 
 @pytest.mark.parametrize("signum", [signal.SIGUSR1, signal.SIGUSR2, signal.SIGTERM])

@@ -10,7 +10,9 @@ import signal
 import socket
 from pathlib import Path
 
-from absmask_rl.job_lock import LOCK_FILE
+import pytest
+
+from absmask_rl.run.job_lock import LOCK_FILE
 from tests.conftest import run_script, run_without_traceback
 from tests.test_resume import CASES, start, wait_for_checkpoint
 
@@ -19,6 +21,7 @@ def snapshot(root: Path) -> dict[str, bytes]:
     return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
 
 
+@pytest.mark.slow
 def test_a_second_trainer_exits_2_naming_the_holder_and_the_lock_outlives_a_sigkill(tmp_path):
     args = [*CASES["sac"], "batch_seeds=2", "total_frames=3000"]
     job = tmp_path / "job"

@@ -6,11 +6,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 from omegaconf import OmegaConf
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from absmask_rl.loggers import close_logger, make_logger
-from absmask_rl.train import build_experiment, run_experiment
+from absmask_rl.run.loggers import close_logger, make_logger
+from absmask_rl.run.train import build_experiment, run_experiment
 from tests.conftest import TINY, compose_config
 
 
@@ -21,6 +22,7 @@ def scalars(run_dir: Path) -> dict[str, list[tuple[int, float]]]:
     return {tag: [(e.step, e.value) for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
 
 
+@pytest.mark.slow
 def test_a_tensorboard_batch_logs_evaluations_and_losses_per_seed(tmp_path):
     overrides = ["task=reacher-hard", "batch_seeds=2", "logger=tensorboard", "log_interval=100"]
     cfg = compose_config([*TINY, *overrides])

@@ -15,10 +15,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import torch
 from tensordict import TensorDict
 
-from absmask_rl.monitor import RunningMeans
+from absmask_rl.run.monitor import RunningMeans
 from tests.conftest import ROOT, SCRIPT_ENV
 
 UPDATES = 600
@@ -54,6 +55,7 @@ def peak_rss_mb(args: list[str], cwd: Path) -> float:
     return usage.ru_maxrss / 1024
 
 
+@pytest.mark.slow
 def test_peak_memory_does_not_depend_on_the_log_interval(tmp_path):
     often = peak_rss_mb([*LONG_RUN, "log_interval=50", f"hydra.run.dir={tmp_path / 'often'}"], tmp_path)
     rarely = peak_rss_mb(

@@ -26,7 +26,7 @@ from omegaconf import OmegaConf
 from tests.conftest import TINY, run_script
 from tests.test_resume import rows
 
-pytestmark = pytest.mark.ray
+pytestmark = [pytest.mark.ray, pytest.mark.slow]  # real clusters: never in the fast tier
 
 RAY = ["hydra/launcher=ray_cluster"]
 

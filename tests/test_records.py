@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from absmask_rl.records import alpha_group_means, gate_auroc
+from absmask_rl.run.records import alpha_group_means, gate_auroc
 
 LABELS = [
     "relevant:position[0]",

@@ -9,11 +9,11 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from absmask_rl.records import RunRecords, save_config
 from absmask_rl.report.build import ReportError, build
+from absmask_rl.report.results import load, read_run
 from absmask_rl.report.statistics import bootstrap, common_grid, on_grid, task_averaged
 from absmask_rl.report.tables import group_rows
-from absmask_rl.results import load, read_run
+from absmask_rl.run.records import RunRecords, save_config
 from tests.conftest import TINY, compose_config, run_script, run_without_traceback
 
 LABELS = ["relevant:position[0]", "relevant:velocity[0]", "controllable[0]", "uncontrollable[0]"]
@@ -124,6 +124,7 @@ def test_tables_give_final_best_and_auroc_means_over_seeds(tmp_path):
     assert (row["gate_auroc_low"], row["gate_auroc_high"]) == pytest.approx((0.5, 1.0))
 
 
+@pytest.mark.slow
 def test_the_report_writes_every_figure_and_table_and_lists_exclusions(tmp_path):
     runs = tmp_path / "sweep"
     for mask in ("none", "critic", "madi"):
@@ -148,6 +149,7 @@ def test_the_report_writes_every_figure_and_table_and_lists_exclusions(tmp_path)
     assert len(again.groups) == len(report.groups)
 
 
+@pytest.mark.slow
 def test_report_cli_errors_in_one_line_when_there_is_nothing_to_report(tmp_path):
     proc = run_script("report.py", [str(tmp_path)], tmp_path)
     assert proc.returncode == 2 and proc.stderr.startswith("error: no completed run")
@@ -190,6 +192,7 @@ def test_rliable_aggregates_and_probability_of_improvement_by_hand(tmp_path):
     assert rows["SAC-D"]["p_improvement_over_D"] is None
 
 
+@pytest.mark.slow
 def test_a_parallel_sweep_with_a_failing_job_completes_and_reports(tmp_path):
     """joblib, 2 jobs at a time: 2 masks x seeds 0, 1 and -1 (a bad seed: those two jobs fail)."""
     sweep = tmp_path / "sweep"
@@ -212,6 +215,7 @@ def test_a_parallel_sweep_with_a_failing_job_completes_and_reports(tmp_path):
     assert "| sac | SAC-C | 1 | 2 |" in text  # two seeds of -C, with P(> -D)
 
 
+@pytest.mark.slow
 def test_the_slurm_preset_composes_for_submitit(tmp_path):
     proc = run_script("run.py", ["hydra/launcher=slurm", "--cfg", "hydra"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -219,6 +223,7 @@ def test_the_slurm_preset_composes_for_submitit(tmp_path):
     assert "max_num_timeout: 20" in proc.stdout
 
 
+@pytest.mark.slow
 def test_a_bad_job_does_not_stop_a_sequential_sweep(tmp_path):
     """Hydra's basic launcher runs the jobs one after the other: the first one's bad seed fails it
     (a ConfigError, not an exit of the whole process), the second still runs. Run as a user runs

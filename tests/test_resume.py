@@ -20,9 +20,9 @@ import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
 
-from absmask_rl import checkpoint
 from absmask_rl.envs.snapshot import ResetSnapshot, continue_episode, env_state, load_env_state
-from absmask_rl.resume import config_differences
+from absmask_rl.run import checkpoint
+from absmask_rl.run.resume import config_differences
 from tests.algos.agents import reacher_env
 from tests.conftest import ROOT, SCRIPT_ENV, compose_config, run_script, run_without_traceback
 
@@ -104,6 +104,7 @@ def seed_dirs(job: Path) -> list[Path]:
     return sorted(p.parent for p in job.rglob("summary.json"))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("case", "kill_after"), [*((case, 2000) for case in CASES), ("sac", 1000), ("td3", 1000)]
 )
@@ -138,6 +139,7 @@ MID_EPISODE = {  # checkpoints every 1500 frames: mid second episode (reacher-ha
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", list(MID_EPISODE))
 def test_a_mid_episode_checkpoint_continues_the_same_episode_exactly(tmp_path, case):
     """SIGKILL right after the frame-1500 checkpoint, then ``resume=true``: the resumed run re-steps
@@ -158,6 +160,7 @@ def test_a_mid_episode_checkpoint_continues_the_same_episode_exactly(tmp_path, c
         assert rows(a) == rows(b)
 
 
+@pytest.mark.slow
 def test_a_sigterm_at_any_frame_resumes_the_same_episode_exactly(tmp_path):
     """A signal arrives mid-episode, wherever the run is (what a preempting scheduler does)."""
     args = [*CASES["sac"], "algo.learning_starts=500"]
@@ -176,6 +179,7 @@ def test_a_sigterm_at_any_frame_resumes_the_same_episode_exactly(tmp_path):
     assert rows(cut) == rows(full)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
 def test_a_signal_checkpoints_marks_interrupted_and_the_run_resumes(tmp_path, signum):
     args, job = [*CASES["sac"], "algo.learning_starts=500", "total_frames=2000"], tmp_path / "job"
@@ -196,6 +200,7 @@ def test_a_signal_checkpoints_marks_interrupted_and_the_run_resumes(tmp_path, si
     assert frames[0] == 1000 and frames[-1] == 2000 and frames == sorted(set(frames))  # none lost or twice
 
 
+@pytest.mark.slow
 def test_a_second_sigint_exits_at_once_and_leaves_a_resumable_run(tmp_path):
     args, job = [*CASES["sac"], "total_frames=2000"], tmp_path / "job"
     proc = start([*args, f"hydra.run.dir={job}"], tmp_path, tmp_path / "run.log")
@@ -218,6 +223,7 @@ def completed_run(tmp_path_factory) -> Path:
     return job
 
 
+@pytest.mark.slow
 def test_resume_of_a_completed_run_is_a_no_op_that_says_so(completed_run, tmp_path):
     before = (completed_run / "evaluations.csv").read_text()
     args = [
@@ -233,6 +239,7 @@ def test_resume_of_a_completed_run_is_a_no_op_that_says_so(completed_run, tmp_pa
     assert (completed_run / "evaluations.csv").read_text() == before
 
 
+@pytest.mark.slow
 def test_resume_with_another_config_lists_the_differences_without_a_traceback(completed_run, tmp_path):
     args = [
         *CASES["sac"],
@@ -250,6 +257,7 @@ def test_resume_with_another_config_lists_the_differences_without_a_traceback(co
     assert "Traceback" not in proc.stderr
 
 
+@pytest.mark.slow
 def test_a_corrupt_checkpoint_is_named_in_a_clear_error(completed_run, tmp_path):
     job = tmp_path / "job"
     shutil.copytree(completed_run, job)
@@ -263,6 +271,7 @@ def test_a_corrupt_checkpoint_is_named_in_a_clear_error(completed_run, tmp_path)
     )
 
 
+@pytest.mark.slow
 def test_resume_in_an_empty_directory_starts_fresh(tmp_path):
     job = tmp_path / "job"
     proc = run_script(
@@ -281,6 +290,7 @@ def test_resume_in_an_empty_directory_starts_fresh(tmp_path):
     assert json.loads((job / "summary.json").read_text())["status"] == "completed"
 
 
+@pytest.mark.slow
 def test_a_resumed_sweep_completes_only_its_interrupted_job(tmp_path):
     sweep = tmp_path / "sweep"
     args = ["-m", "seed=0,1", *CASES["sac"], "total_frames=2000", f"hydra.sweep.dir={sweep}"]

@@ -12,7 +12,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from absmask_rl.train import build_experiment, run_experiment
+from absmask_rl.run.train import build_experiment, run_experiment
 from tests.conftest import TINY, compose_config, run_script
 
 
@@ -34,6 +34,7 @@ ALGO_TINY = {"sac": [], "td3": [], "ppo": PPO_TINY}
 LOSS_LOG = {"sac": "loss_qvalue", "td3": "loss_qvalue", "ppo": "loss_critic"}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", list(ALGO_TINY))
 def test_run_writes_config_logs_checkpoint_table_and_summary(tmp_path, algo):
     out = tmp_path / "run"
@@ -89,6 +90,7 @@ def test_run_writes_config_logs_checkpoint_table_and_summary(tmp_path, algo):
     assert max(abs(a - 0.5) for a in summary["final_alpha"]["critic"].values()) > 1e-4
 
 
+@pytest.mark.slow
 def test_wandb_offline_and_multirun_sweep_of_seed_batches(tmp_path):
     """``-m mask=none,separate batch_seeds=2``: two jobs of two seeds, one wandb run per seed."""
     sweep = tmp_path / "sweep"
@@ -122,6 +124,7 @@ def test_wandb_offline_and_multirun_sweep_of_seed_batches(tmp_path):
     assert not any(c.startswith("alpha/") for c in read_evaluations(none)[0])
 
 
+@pytest.mark.slow
 def test_help_lists_config_groups_and_choices(tmp_path):
     proc = run_cli(["--help"], tmp_path)
     assert proc.returncode == 0
@@ -135,6 +138,7 @@ def test_help_lists_config_groups_and_choices(tmp_path):
     assert "study:" not in proc.stdout  # the section-6 studies have their own entry point and config tree
 
 
+@pytest.mark.slow
 def test_bad_value_fails_before_any_env_is_built(tmp_path):
     proc = run_cli(["mask.temperature=0", f"hydra.run.dir={tmp_path / 'bad'}"], tmp_path)
     assert proc.returncode != 0
@@ -171,6 +175,7 @@ def test_nan_in_one_seed_of_a_batch_stops_the_batch_and_names_the_seed(tmp_path)
         assert [int(r["frame"]) for r in read_evaluations(tmp_path / f"seed{seed}")] == [100, 200]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", list(ALGO_TINY))
 def test_same_seed_same_run(tmp_path, algo):
     tiny = [
@@ -197,6 +202,7 @@ def test_paper_protocol_evaluates_after_every_training_episode(tmp_path):
     assert summary["evaluations"] == 2 and all(int(r["episodes"]) == 2 for r in rows)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", ["sac", "td3", "ppo"])
 def test_a_seed_batch_writes_one_complete_run_directory_per_seed(tmp_path, algo):
     out = tmp_path / "job"
@@ -227,6 +233,7 @@ def test_a_seed_batch_writes_one_complete_run_directory_per_seed(tmp_path, algo)
     assert alphas[0] != alphas[1]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("algo", "batch_seeds"), [("sac", 2), ("td3", 1)])
 def test_madi_runs_write_every_file_with_the_maskers_gates(tmp_path, algo, batch_seeds):
     out = tmp_path / "job"

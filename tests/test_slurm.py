@@ -22,7 +22,7 @@ from omegaconf import OmegaConf
 from tests.conftest import ROOT, SCRIPT_ENV, TINY, run_script
 from tests.test_resume import CASES, rows
 
-pytestmark = pytest.mark.slurm
+pytestmark = [pytest.mark.slurm, pytest.mark.slow]  # real clusters: never in the fast tier
 
 CLUSTER = ROOT / "scripts" / "local_slurm.sh"
 SLURM = ["hydra/launcher=slurm", "hydra.launcher.cpus_per_task=1", "hydra.launcher.mem_gb=3"]

@@ -9,10 +9,11 @@ from pathlib import Path
 
 import av
 import numpy as np
+import pytest
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 import evaluate
-from absmask_rl.train import build_experiment, run_experiment
+from absmask_rl.run.train import build_experiment, run_experiment
 from tests.conftest import compose_config
 
 RUN = [
@@ -35,6 +36,7 @@ def decode(path: Path) -> list[np.ndarray]:
         return [f.to_ndarray(format="rgb24") for f in video.decode(video=0)]
 
 
+@pytest.mark.slow
 def test_eval_video_records_each_seeds_first_episode_at_every_evaluation(tmp_path):
     run_experiment(build_experiment(compose_config(RUN), tmp_path))
     for seed in (0, 1):
@@ -57,6 +59,7 @@ def test_eval_video_records_each_seeds_first_episode_at_every_evaluation(tmp_pat
         assert len(frames) == math.ceil(20 / 4) and frames[0].shape == (60, 80, 3)
 
 
+@pytest.mark.slow
 def test_eval_video_is_logged_to_wandb_as_a_video(tmp_path):
     overrides = [o for o in RUN if not o.startswith(("batch_seeds", "logger"))] + ["logger=wandb"]
     run_experiment(build_experiment(compose_config(overrides), tmp_path))

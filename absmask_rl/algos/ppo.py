@@ -39,7 +39,6 @@ from torchrl.objectives.value import GAE
 
 from absmask_rl.algos import seed_state
 from absmask_rl.algos.optimizers import adam_with_masks, clip_grad_norm_per_seed, trainable
-from absmask_rl.checkpoint import CheckpointError
 from absmask_rl.envs.normalization import ReturnScaling, observation_normalization
 from absmask_rl.loops.minibatches import SeedMinibatches
 from absmask_rl.modules.mask import MaskRouting
@@ -130,7 +129,7 @@ class PPOAgent:
 
     def load_seed_state_dicts(self, states: list[dict]) -> None:
         if any("minibatches" not in s for s in states):
-            raise CheckpointError(
+            raise seed_state.IncompatibleStateError(
                 "this PPO checkpoint was written before PPO seed batches (its networks are TorchRL "
                 "MLPs, not seed-batched ones) and cannot be loaded; train the run again"
             )

@@ -16,6 +16,12 @@ import torch
 from torch import Tensor
 from torch.optim import Optimizer
 
+
+class IncompatibleStateError(ValueError):
+    """A seed state that this version of an agent cannot load (for example one written before its
+    networks changed shape). The run lifecycle reports it as a bad checkpoint, naming the file."""
+
+
 # Seed-batched leaves of a loss state dict: the weights of every SeedBatchedMLP (``...layers.<i>.weight``
 # / ``.bias``), Q-net ones stacked behind TorchRL's num_q dimension, and SAC's per-seed log_alpha.
 Q_PREFIXES = ("qvalue_network_params.", "target_qvalue_network_params.")

@@ -8,21 +8,25 @@ hands over ``frames_per_batch`` frames of every seed at a time, so the policy ac
 at most ``frames_per_batch - 1`` updates stale (1 reproduces the paper's step-by-step loop).
 
 A resumed run starts at the monitor's frame count, with the replay buffer as it was then; after
-every collected batch a SIGTERM or SIGINT stops the loop (:mod:`absmask_rl.interrupts`).
+every collected batch the monitor may stop the loop (a SIGTERM or SIGINT:
+:mod:`absmask_rl.run.interrupts`).
 """
 
 from __future__ import annotations
+
+from typing import TYPE_CHECKING
 
 from omegaconf import DictConfig
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 
-from absmask_rl import interrupts
-from absmask_rl.algos.sac import SACAgent
-from absmask_rl.algos.td3 import TD3Agent
 from absmask_rl.loops.collection import make_collector
 from absmask_rl.loops.replay import add_steps
-from absmask_rl.monitor import TrainingMonitor
+
+if TYPE_CHECKING:  # what the loop is handed; the run lifecycle builds it
+    from absmask_rl.algos.sac import SACAgent
+    from absmask_rl.algos.td3 import TD3Agent
+    from absmask_rl.run.monitor import TrainingMonitor
 
 
 def train_off_policy(
@@ -46,7 +50,6 @@ def train_off_policy(
                 for _ in range(new_frames * algo.utd_ratio):
                     monitor.add_update(agent.update(replay.sample().to(cfg.device)))
             monitor.after_batch(data, frames)
-            interrupts.check()
     finally:
         collector.shutdown()
     monitor.finish(frames)

@@ -7,14 +7,17 @@ replacement.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import torch
 from omegaconf import DictConfig
 from torchrl.envs import EnvBase
 
-from absmask_rl import interrupts
-from absmask_rl.algos.ppo import PPOAgent
 from absmask_rl.loops.collection import make_collector
-from absmask_rl.monitor import TrainingMonitor
+
+if TYPE_CHECKING:  # what the loop is handed; the run lifecycle builds it
+    from absmask_rl.algos.ppo import PPOAgent
+    from absmask_rl.run.monitor import TrainingMonitor
 
 
 def train_on_policy(
@@ -22,7 +25,8 @@ def train_on_policy(
 ) -> None:
     """Every seed of the batch in lockstep: ``[K, T]`` rollouts, each seed's own advantages and
     minibatches (:class:`~absmask_rl.loops.minibatches.SeedMinibatches`). A resumed run starts at
-    the monitor's frame count; a SIGTERM or SIGINT stops the loop after a rollout's updates."""
+    the monitor's frame count; a SIGTERM or SIGINT stops the loop after a rollout's updates
+    (the monitor raises it)."""
     algo = cfg.algo
     frames = monitor.frames
     left = cfg.total_frames - frames
@@ -36,7 +40,6 @@ def train_on_policy(
                 for minibatch in agent.minibatches.epoch(rollout):
                     monitor.add_update(agent.update(minibatch))
             monitor.after_batch(data, frames)
-            interrupts.check()
     finally:
         collector.shutdown()
     monitor.finish(frames)

@@ -17,7 +17,7 @@ import numpy as np
 from rliable import library as rly
 from rliable import metrics
 
-from absmask_rl.results import Group
+from absmask_rl.report.results import Group
 
 MAX_RETURN = 1000.0  # DMC rewards are in [0, 1] per step, 1000 steps per episode
 METRICS = {

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from absmask_rl.report import aggregates, figures, robustness, tables
-from absmask_rl.results import Excluded, Group, load
+from absmask_rl.report.results import Excluded, Group, load
 
 
 class ReportError(ValueError):

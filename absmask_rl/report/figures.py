@@ -15,8 +15,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from absmask_rl.envs.distractors import label_group  # noqa: E402
+from absmask_rl.report.results import VARIANTS, Group  # noqa: E402
 from absmask_rl.report.statistics import Band, bootstrap, common_grid, on_grid, task_averaged  # noqa: E402
-from absmask_rl.results import VARIANTS, Group  # noqa: E402
 
 ORDER = list(VARIANTS.values())  # O, D, A, C, AC, shared, M
 GATE_COLOURS = {"relevant": "tab:blue", "controllable": "tab:orange", "uncontrollable": "tab:red"}

@@ -1,7 +1,7 @@
 """The report's robustness table and figure, from ``evaluate.py --probe`` (``evaluate/
 evaluation.json`` in a run directory): per (algo, task, variant, setting) the mean return under
 each distractor condition and the policy's sensitivity to the distractors, mean over seeds with a
-95 % bootstrap interval (:mod:`absmask_rl.probe` defines the conditions)."""
+95 % bootstrap interval (:mod:`absmask_rl.analysis.probe` defines the conditions)."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from absmask_rl.report.results import Group  # noqa: E402
 from absmask_rl.report.statistics import bootstrap  # noqa: E402
-from absmask_rl.results import Group  # noqa: E402
 
 COLUMNS = ("algo", "task", "variant", "setting", "seeds")
 

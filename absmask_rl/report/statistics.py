@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from absmask_rl.results import Group, Run
+from absmask_rl.report.results import Group, Run
 
 CONFIDENCE = 0.95
 

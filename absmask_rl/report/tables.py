@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from absmask_rl.report.results import Group, Run
 from absmask_rl.report.statistics import bootstrap
-from absmask_rl.results import Group, Run
 
 COLUMNS = ("algo", "task", "variant", "setting", "seeds")
 METRICS = ("final_return", "best_return", "gate_auroc")

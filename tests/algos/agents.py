@@ -9,8 +9,8 @@ from tensordict import TensorDict
 
 from absmask_rl.envs.dmc import TaskSpec, make_env
 from absmask_rl.loops.replay import STORED_KEYS
-from absmask_rl.seeding import derive_seeds
-from absmask_rl.train import AGENTS, build_masks
+from absmask_rl.run.seeding import derive_seeds
+from absmask_rl.run.train import AGENTS, build_masks
 from tests.conftest import compose_config
 
 REACHER = TaskSpec("reacher", "hard")

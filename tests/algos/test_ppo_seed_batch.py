@@ -12,11 +12,11 @@ import torch
 from torchrl.envs import VecNormV2
 
 from absmask_rl.algos import ppo
-from absmask_rl.checkpoint import CheckpointError
+from absmask_rl.algos.seed_state import IncompatibleStateError
 from absmask_rl.envs.dmc import TaskSpec, make_env
 from absmask_rl.envs.normalization import ReturnScaling, copy_normalization
-from absmask_rl.seeding import derive_seeds
-from absmask_rl.train import build_experiment, run_experiment
+from absmask_rl.run.seeding import derive_seeds
+from absmask_rl.run.train import build_experiment, run_experiment
 from tests.algos.test_ppo import TINY_PPO, make_agent
 from tests.algos.test_seed_batch import flat_state
 from tests.conftest import compose_config
@@ -148,6 +148,6 @@ def test_nan_in_one_ppo_seed_stops_the_batch_and_names_the_seed(tmp_path):
 def test_a_ppo_checkpoint_from_before_seed_batches_is_a_clear_error():
     agent, _ = make_agent("shared")
     old = {k: v for k, v in agent.seed_state_dict(0).items() if k != "minibatches"}
-    with pytest.raises(CheckpointError, match="written before PPO seed batches"):
+    with pytest.raises(IncompatibleStateError, match="written before PPO seed batches"):
         agent.load_seed_state_dicts([old])
     agent.load_seed_state_dicts([agent.seed_state_dict(0)])

@@ -9,7 +9,7 @@ from omegaconf import OmegaConf
 from torch.utils._python_dispatch import TorchDispatchMode
 
 from absmask_rl.algos.precision import resolve_precision
-from absmask_rl.train import train
+from absmask_rl.run.train import train
 from tests.algos.agents import make_agent
 from tests.conftest import TINY, compose_config
 

@@ -9,7 +9,7 @@ from torchrl.envs.utils import check_env_specs, step_mdp
 
 from absmask_rl.envs.distractors import sample_distractor_parameters
 from absmask_rl.envs.dmc import TaskSpec, distractor_transform, make_env
-from absmask_rl.seeding import derive_seeds
+from absmask_rl.run.seeding import derive_seeds
 
 REACHER = TaskSpec("reacher", "hard")
 N_CON, N_UNC = 4, 3

@@ -6,11 +6,14 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
 from tests.conftest import ROOT, SCRIPT_ENV, TINY
 
 HEADLESS = {k: v for k, v in SCRIPT_ENV.items() if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY")}
 
 
+@pytest.mark.slow
 def test_a_cheetah_run_without_display_prints_neither_warning(tmp_path):
     proc = subprocess.run(
         [sys.executable, str(ROOT / "run.py"), "task=cheetah-run", *TINY, f"hydra.run.dir={tmp_path}"],

@@ -61,6 +61,7 @@ def _run(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
     return run_script("study.py", args, cwd, timeout=300)
 
 
+@pytest.mark.slow
 def test_study_a_command_writes_config_curves_figure_and_summary(tmp_path: Path) -> None:
     result = _run([*TINY_A, f"hydra.run.dir={tmp_path}"], ROOT)
     assert result.returncode == 0, result.stderr
@@ -77,6 +78,7 @@ def test_study_a_command_writes_config_curves_figure_and_summary(tmp_path: Path)
     assert float(rows[-1]["oracle_mean"]) < float(rows[0]["oracle_mean"])
 
 
+@pytest.mark.slow
 def test_study_b_multirun_over_temperatures(tmp_path: Path) -> None:
     result = _run(["-m", *TINY_B, "study.temperature=1,10", f"hydra.sweep.dir={tmp_path}"], ROOT)
     assert result.returncode == 0, result.stderr

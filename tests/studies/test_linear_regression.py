@@ -101,6 +101,7 @@ def test_oracle_converges_to_intercept_and_slope() -> None:
     assert dyn.loss["oracle"][-1].max() < 1e-10
 
 
+@pytest.mark.slow
 def test_expected_mode_gate_suppresses_the_distractor() -> None:
     """After the paper's 20,000 expected steps every seed's distractor gate is below 0.5.
 

@@ -11,7 +11,7 @@ Files (``SCHEMA_VERSION`` 3; documented in the README, changed only with a versi
   group, the final gates' relevant-vs-distractor AUROC, wall time, frames/s and the run's status
   (``completed``, ``failed``, ``interrupted``).
 - ``checkpoint.pt`` (and the job's ``job_state.pt`` and ``replay/``): see
-  :mod:`absmask_rl.checkpoint`.
+  :mod:`absmask_rl.run.checkpoint`.
 """
 
 from __future__ import annotations

@@ -17,12 +17,13 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import TransformedEnv
 
-from absmask_rl import checkpoint
+from absmask_rl.algos.seed_state import IncompatibleStateError
 from absmask_rl.envs.snapshot import load_env_state
-from absmask_rl.evaluation import Evaluator
+from absmask_rl.evaluation.evaluator import Evaluator
 from absmask_rl.modules.mask import MaskRouting
-from absmask_rl.seeding import Seeds, derive_seeds, seed_everything
-from absmask_rl.train import AGENTS, batch_seeds, build_envs, build_evaluator, build_masks, seed_run_dirs
+from absmask_rl.run import checkpoint
+from absmask_rl.run.seeding import Seeds, derive_seeds, seed_everything
+from absmask_rl.run.train import AGENTS, batch_seeds, build_envs, build_evaluator, build_masks, seed_run_dirs
 
 DEFAULT_EVAL = Path(__file__).resolve().parents[1] / "conf" / "eval" / "default.yaml"
 
@@ -132,7 +133,10 @@ def load_agent(job: SavedJob, episodes: int | None = None, device: str | None = 
     labels = list(train_env.input_labels)
     masks = build_masks(cfg, len(labels), seeds)
     agent = AGENTS[cfg.algo.name](cfg, masks, train_env, seeds)
-    agent.load_seed_state_dicts(job.seed_states)
+    try:
+        agent.load_seed_state_dicts(job.seed_states)
+    except IncompatibleStateError as e:
+        raise checkpoint.CheckpointError(f"{job.job_dir}: {e}") from e
     if cfg.algo.family == "on_policy":  # the observation statistics live in the training env
         train_env.reset()
         load_env_state(train_env, job.job_state["envs"]["train"])

@@ -2,7 +2,7 @@
 and everything that reads it (the report, users' notebooks).
 
 A run directory is any directory with a ``summary.json`` (single-seed runs and each ``seed<s>/``
-of a seed batch alike; see :mod:`absmask_rl.records` for the files). Runs are grouped by
+of a seed batch alike; see :mod:`absmask_rl.run.records` for the files). Runs are grouped by
 (algorithm, task, variant, setting): the *variant* is the paper's label of the mask mode (the
 oracle, -O, is ``distractors`` with no inputs and ``mask=none``), and the *setting* is everything
 else of the resolved config that could change a result (budget, distractors, hyperparameters,

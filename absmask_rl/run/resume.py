@@ -18,8 +18,8 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from absmask_rl import checkpoint
-from absmask_rl.config import ConfigError
+from absmask_rl.run import checkpoint
+from absmask_rl.run.config import ConfigError
 
 MAY_DIFFER = ("resume", "total_frames", "algo.total_frames", "log_interval", "logger")
 

@@ -31,10 +31,10 @@ from tensordict import TensorDict, TensorDictBase
 from torch import Tensor
 from torchrl.envs import ExplorationType, set_exploration_type
 
+from absmask_rl.analysis.saved_runs import LoadedAgent
 from absmask_rl.envs.distractors import DistractorParameters, DistractorRanges, sample_distractor_parameters
 from absmask_rl.envs.dmc import distractor_transform
 from absmask_rl.envs.snapshot import env_state, load_env_state
-from absmask_rl.saved_runs import LoadedAgent
 
 
 def scaled_ranges(ranges: DistractorRanges, factor: float, action_dim: int) -> DistractorRanges:

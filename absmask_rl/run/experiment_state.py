@@ -1,5 +1,5 @@
-"""Read a whole experiment's state out of a built :class:`~absmask_rl.train.Experiment`, and put a
-checkpoint's state back into a freshly built one (the contents of :mod:`absmask_rl.checkpoint`'s
+"""Read a whole experiment's state out of a built :class:`~absmask_rl.run.experiment.Experiment`, and put a
+checkpoint's state back into a freshly built one (the contents of :mod:`absmask_rl.run.checkpoint`'s
 files).
 
 Restoring order matters: the agent, envs, replay, evaluator and monitor first, the global random
@@ -15,12 +15,13 @@ from typing import TYPE_CHECKING
 
 from torchrl.record.loggers import WandbLogger
 
-from absmask_rl import checkpoint
+from absmask_rl.algos.seed_state import IncompatibleStateError
 from absmask_rl.envs.dmc import distractor_transform
 from absmask_rl.envs.snapshot import ResetSnapshot, env_state, load_env_state
+from absmask_rl.run import checkpoint
 
 if TYPE_CHECKING:
-    from absmask_rl.train import Experiment
+    from absmask_rl.run.experiment import Experiment
 
 
 def seed_checkpoint(exp: Experiment, k: int) -> dict:
@@ -83,7 +84,10 @@ def save(exp: Experiment, frames: int) -> None:
 
 def restore(exp: Experiment, job: dict, seeds: list[dict]) -> None:
     """Put a checkpoint back into a freshly built experiment (global generators last)."""
-    exp.agent.load_seed_state_dicts(seeds)
+    try:
+        exp.agent.load_seed_state_dicts(seeds)
+    except IncompatibleStateError as e:
+        raise checkpoint.CheckpointError(f"{Path(exp.job_dir) / checkpoint.JOB_STATE}: {e}") from e
     if job["exploration"] is not None:
         checkpoint.load_generator_states(exp.agent.noise.generators, job["exploration"])
     if exp.replay is not None:

@@ -9,9 +9,9 @@ from __future__ import annotations
 from omegaconf import DictConfig, OmegaConf
 
 from absmask_rl.algos.precision import PRECISIONS
-from absmask_rl.loggers import BACKENDS, WANDB_MODES
 from absmask_rl.modules.mask import MODES
 from absmask_rl.modules.networks import ACTIVATIONS
+from absmask_rl.run.loggers import BACKENDS, WANDB_MODES
 
 ALGOS = ("sac", "td3", "ppo")
 EVAL_SOURCES = ("eval_env", "training_episodes")

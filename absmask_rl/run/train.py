@@ -4,35 +4,31 @@ A job trains ``batch_seeds`` seeds ``seed, seed + 1, ...`` of one config in one 
 independent experiment with its own run directory: the job directory itself for one seed,
 ``<job dir>/seed<s>/`` for a batch. Whatever happens in the loop, what was logged stays on disk:
 ``evaluations.csv`` is written row by row, every evaluation commits a checkpoint of the whole
-experiment (:mod:`absmask_rl.checkpoint`), and on an error (a NaN loss included) or a signal every
+experiment (:mod:`absmask_rl.run.checkpoint`), and on an error (a NaN loss included) or a signal every
 seed's ``summary.json`` records ``status: failed`` or ``interrupted`` before the exception
-propagates. ``resume=true`` continues a job from its last checkpoint (:mod:`absmask_rl.resume`).
+propagates. ``resume=true`` continues a job from its last checkpoint (:mod:`absmask_rl.run.resume`).
 """
 
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 
 import torch
 from omegaconf import DictConfig, OmegaConf
-from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs import TransformedEnv
-from torchrl.record.loggers import Logger
 
-from absmask_rl import checkpoint, experiment_state, interrupts, job_lock, resume
 from absmask_rl.algos import ppo
-from absmask_rl.algos.ppo import PPOAgent, make_ppo
+from absmask_rl.algos.ppo import make_ppo
 from absmask_rl.algos.precision import Precision, resolve_precision
-from absmask_rl.algos.sac import SACAgent, make_sac
-from absmask_rl.algos.td3 import TD3Agent, make_td3
+from absmask_rl.algos.sac import make_sac
+from absmask_rl.algos.td3 import make_td3
 from absmask_rl.envs.distractors import DistractorRanges
 from absmask_rl.envs.dmc import TaskSpec, make_env
 from absmask_rl.envs.normalization import copy_normalization
-from absmask_rl.evaluation import Evaluator
-from absmask_rl.loggers import close_logger, make_logger, truncate_csv_logs
+from absmask_rl.evaluation.evaluator import Evaluator
+from absmask_rl.evaluation.video import EpisodeRecorder
 from absmask_rl.loops.off_policy import train_off_policy
 from absmask_rl.loops.on_policy import train_on_policy
 from absmask_rl.loops.replay import make_replay_buffer
@@ -40,10 +36,12 @@ from absmask_rl.modules.madi import make_madi_routing
 from absmask_rl.modules.mask import MaskRouting, make_mask_routing
 from absmask_rl.modules.networks import activation_class
 from absmask_rl.modules.seed_noise import SeedNoise
-from absmask_rl.monitor import TrainingMonitor
-from absmask_rl.records import RunRecords, save_config
-from absmask_rl.seeding import Seeds, derive_seeds, seed_everything
-from absmask_rl.video import EpisodeRecorder
+from absmask_rl.run import checkpoint, experiment_state, interrupts, job_lock, resume
+from absmask_rl.run.experiment import Experiment
+from absmask_rl.run.loggers import close_logger, make_logger, truncate_csv_logs
+from absmask_rl.run.monitor import TrainingMonitor
+from absmask_rl.run.records import RunRecords, save_config
+from absmask_rl.run.seeding import Seeds, derive_seeds, seed_everything
 
 log = logging.getLogger(__name__)
 
@@ -158,30 +156,6 @@ def build_evaluator(
         first = [k * e.episodes for k in range(len(generators))]
         evaluator.recorder = EpisodeRecorder(eval_env, first, e.video_every, e.video_height, e.video_width)
     return evaluator
-
-
-@dataclass
-class Experiment:
-    """Everything one job is made of, built from the config before any step is taken."""
-
-    cfg: DictConfig
-    job_dir: Path
-    run_dirs: list[Path]
-    seed_cfgs: list[DictConfig]
-    seeds: list[Seeds]
-    train_env: TransformedEnv
-    eval_env: TransformedEnv | None
-    masks: MaskRouting
-    agent: SACAgent | TD3Agent | PPOAgent
-    replay: TensorDictReplayBuffer | None
-    records: list[RunRecords]
-    loggers: list[Logger | None]
-    monitor: TrainingMonitor
-
-    @property
-    def run_dir(self) -> Path:
-        """The first seed's run directory (the only one for ``batch_seeds=1``)."""
-        return self.run_dirs[0]
 
 
 def build_masks(cfg: DictConfig, n_inputs: int, seeds: list[Seeds]) -> MaskRouting:
@@ -316,8 +290,8 @@ def run_experiment(exp: Experiment) -> list[dict]:
 def train(cfg: DictConfig, job_dir: Path) -> list[dict]:
     """Train every seed of the job as configured (or, with ``resume=true``, continue it from its
     last checkpoint); returns each seed's ``summary.json`` content. The job directory's trainer
-    lock is held throughout (:mod:`absmask_rl.job_lock`): a second trainer of the same directory
-    stops with :class:`~absmask_rl.job_lock.JobLockedError` before reading or writing anything."""
+    lock is held throughout (:mod:`absmask_rl.run.job_lock`): a second trainer of the same directory
+    stops with :class:`~absmask_rl.run.job_lock.JobLockedError` before reading or writing anything."""
     cfg.precision = resolve_precision(cfg.precision, cfg.device)  # before it is compared or saved
     with job_lock.hold(job_dir):
         run_dirs = seed_run_dirs(cfg, job_dir)

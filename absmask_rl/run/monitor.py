@@ -30,10 +30,11 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.record.loggers import Logger, TensorboardLogger, WandbLogger
 from tqdm import tqdm
 
-from absmask_rl.evaluation import Evaluator
+from absmask_rl.evaluation.evaluator import Evaluator
+from absmask_rl.evaluation.video import filmstrip
 from absmask_rl.modules.mask import MaskRouting
-from absmask_rl.records import RunRecords, alpha_group_means, gate_auroc
-from absmask_rl.video import filmstrip
+from absmask_rl.run import interrupts
+from absmask_rl.run.records import RunRecords, alpha_group_means, gate_auroc
 
 
 class RunningMeans:
@@ -113,7 +114,9 @@ class TrainingMonitor:
 
     def after_batch(self, data: TensorDictBase, frames: int) -> None:
         """``data``: the batch just collected (on CPU), ``[K, T]``: seeds, then time;
-        ``frames``: collected so far by each seed."""
+        ``frames``: collected so far by each seed. Last, a pending SIGTERM or SIGINT raises
+        :class:`~absmask_rl.run.interrupts.Interrupted` (after this batch's evaluation and
+        checkpoint), so a loop stops cleanly without knowing about signals."""
         if self._last_update is not None:
             self._check_finite(self._last_update, frames)
             self._last_update = None
@@ -140,6 +143,7 @@ class TrainingMonitor:
             while self.next_eval <= frames:  # first: the checkpoint the evaluation commits holds it
                 self.next_eval += self.eval_interval
             self.evaluate(frames)
+        interrupts.check()
 
     def _check_finite(self, metrics: TensorDictBase, frames: int) -> None:
         losses = torch.stack([v.float() for k, v in metrics.items() if k.startswith("loss")])

@@ -31,7 +31,7 @@ from torchrl.envs.utils import step_mdp
 
 from absmask_rl.envs.dmc import distractor_transform
 from absmask_rl.envs.snapshot import env_state, load_env_state
-from absmask_rl.video import EpisodeRecorder
+from absmask_rl.evaluation.video import EpisodeRecorder
 
 
 class Evaluator:

@@ -1,0 +1,105 @@
+"""The package's import graph: layers import downwards only, and no module imports itself back.
+
+Lower layers (``envs``, ``modules``, ``algos``, ``loops``, ``evaluation``) are what an experiment is
+made of; ``run`` is the run lifecycle that builds and checkpoints them; ``analysis`` and ``report``
+read finished runs. A lower layer may name an upper one's types under ``if TYPE_CHECKING:`` (a
+loop is handed its monitor); cycles are counted with those type-only imports too.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "absmask_rl"
+LOWER = ("envs", "modules", "algos", "loops", "evaluation")
+UPPER = ("run", "analysis", "report", "studies")
+
+
+def module_name(path: Path) -> str:
+    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def imports(path: Path, type_only_too: bool = False) -> set[str]:
+    """The ``absmask_rl`` modules ``path`` imports when it runs (and, with ``type_only_too``, under
+    ``if TYPE_CHECKING:``)."""
+    tree = ast.parse(path.read_text())
+    type_only = {
+        id(node)
+        for block in ast.walk(tree)
+        if isinstance(block, ast.If) and "TYPE_CHECKING" in ast.unparse(block.test)
+        for stmt in block.body
+        for node in ast.walk(stmt)
+    }
+    found = set()
+    for node in ast.walk(tree):
+        if id(node) in type_only and not type_only_too:
+            continue
+        project = isinstance(node, ast.ImportFrom) and (node.module or "").startswith("absmask_rl")
+        if project and node.level == 0:
+            for alias in node.names:  # ``from absmask_rl.run import checkpoint`` imports a module
+                candidate = f"{node.module}.{alias.name}"
+                found.add(candidate if modules().get(candidate) else node.module)
+        elif isinstance(node, ast.Import):
+            found |= {a.name for a in node.names if a.name.startswith("absmask_rl")}
+    return found
+
+
+_modules: dict[str, Path] = {}
+
+
+def modules() -> dict[str, Path]:
+    if not _modules:
+        _modules.update({module_name(p): p for p in PACKAGE.rglob("*.py")})
+    return _modules
+
+
+def graph(type_only_too: bool = False) -> dict[str, set[str]]:
+    return {name: imports(path, type_only_too) & set(modules()) for name, path in modules().items()}
+
+
+def layer(module: str) -> str | None:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else None
+
+
+@pytest.mark.parametrize("lower", LOWER)
+def test_lower_layers_never_import_the_run_lifecycle(lower: str) -> None:
+    bad = {
+        m: sorted(d for d in deps if layer(d) in UPPER)
+        for m, deps in graph().items()
+        if layer(m) == lower and any(layer(d) in UPPER for d in deps)
+    }
+    assert not bad, f"{lower} imports upper layers at run time: {bad}"
+
+
+def test_the_package_root_holds_no_loose_modules() -> None:
+    loose = sorted(p.name for p in PACKAGE.glob("*.py") if p.name != "__init__.py")
+    assert not loose, f"modules directly under absmask_rl/: {loose} (put each in the package of its job)"
+
+
+def test_no_import_cycles() -> None:
+    g = graph(type_only_too=True)
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+    path: list[str] = []
+
+    def visit(m: str) -> None:
+        state[m] = 1
+        path.append(m)
+        for d in sorted(g[m]):
+            if d == m or layer(d) is None and d == "absmask_rl":
+                continue
+            if state.get(d) == 1:
+                cycle = path[path.index(d) :] + [d]
+                raise AssertionError("import cycle: " + " -> ".join(cycle))
+            if d not in state:
+                visit(d)
+        path.pop()
+        state[m] = 2
+
+    for m in sorted(g):
+        if m not in state:
+            visit(m)
