@@ -14,6 +14,18 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "absmask_rl"
+# Each package's layer: a module imports from its own layer or those below, never above.
+RANK = {
+    "envs": 1,
+    "modules": 1,
+    "algos": 2,
+    "loops": 3,
+    "evaluation": 3,
+    "run": 4,
+    "analysis": 5,
+    "report": 5,
+    "studies": 5,
+}
 LOWER = ("envs", "modules", "algos", "loops", "evaluation")
 UPPER = ("run", "analysis", "report", "studies")
 
@@ -74,6 +86,14 @@ def test_lower_layers_never_import_the_run_lifecycle(lower: str) -> None:
         if layer(m) == lower and any(layer(d) in UPPER for d in deps)
     }
     assert not bad, f"{lower} imports upper layers at run time: {bad}"
+
+
+def test_every_import_goes_down_or_sideways_in_the_layers() -> None:
+    assert set(RANK) == {layer(m) for m in modules()} - {None}, "give every package its layer in RANK"
+    upward = sorted(
+        f"{m} -> {d}" for m, deps in graph().items() for d in deps if RANK[layer(d)] > RANK[layer(m)]
+    )
+    assert not upward, f"imports up the layers: {upward}"
 
 
 def test_the_package_root_holds_no_loose_modules() -> None:

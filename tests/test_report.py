@@ -236,6 +236,7 @@ def test_a_bad_job_does_not_stop_a_sequential_sweep(tmp_path):
     assert '"completed"' in summary.read_text()
 
 
+@pytest.mark.slow
 def test_variants_that_differ_only_in_their_own_mask_keys_share_one_base_setting(tmp_path):
     runs = tmp_path / "sweep"
     for mask in ("none", "critic"):

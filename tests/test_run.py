@@ -191,6 +191,7 @@ def test_same_seed_same_run(tmp_path, algo):
     assert (results[0] != 0).any()  # the mask trained, so equality is not trivial
 
 
+@pytest.mark.slow
 def test_paper_protocol_evaluates_after_every_training_episode(tmp_path):
     # reacher episodes are 1000 steps: one evaluation at the end of the first episode, one final.
     tiny = [o for o in TINY if not o.startswith("eval.")]

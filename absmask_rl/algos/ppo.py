@@ -38,9 +38,9 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from absmask_rl.algos import seed_state
+from absmask_rl.algos.minibatches import SeedMinibatches
 from absmask_rl.algos.optimizers import adam_with_masks, clip_grad_norm_per_seed, trainable
 from absmask_rl.envs.normalization import ReturnScaling, observation_normalization
-from absmask_rl.loops.minibatches import SeedMinibatches
 from absmask_rl.modules.mask import MaskRouting
 from absmask_rl.modules.networks import activation_class, prepend
 from absmask_rl.modules.seed_batched import SeedBatchedLogStd, SeedBatchedMLP, orthogonal_

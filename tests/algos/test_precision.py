@@ -90,6 +90,7 @@ def test_bf16_losses_close_to_fp32(algo):
         torch.testing.assert_close(results["bf16"][key], results["fp32"][key], rtol=0.05, atol=0.05)
 
 
+@pytest.mark.slow
 def test_auto_is_resolved_before_the_run_and_saved(tmp_path):
     """``precision=auto`` becomes bf16 or fp32 before the config is compared or saved, so a run's
     ``config.yaml`` says what it trained in (on this CPU: bf16 with AMX tiles, else fp32)."""
