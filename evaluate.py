@@ -7,7 +7,9 @@ which reproduces that ``evaluations.csv`` row exactly (the table says whether it
 ``--probe`` adds the distractor-shift conditions and the policy's sensitivity to the distractors
 (:mod:`absmask_rl.analysis.probe`). Results: a table on stdout and ``<run dir>/evaluate/evaluation.json``
 per seed. Exit codes: 0 done; 2 a directory without a readable checkpoint, from an older schema,
-or a frame not kept (one line naming it).
+or a frame not kept (one line naming it; among several jobs the others are still evaluated and
+the skipped ones listed). A run's ``summary.json`` is not read, so a missing or empty one (what a
+crash or a full disk can leave) does not stop its evaluation.
 """
 
 from __future__ import annotations
@@ -160,9 +162,19 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     command = " ".join(["python evaluate.py", *map(shlex.quote, sys.argv[1:] if argv is None else argv)])
     try:
-        jobs = [load_job(d, args.frame) for d in find_jobs(args.dirs)]
-    except (SavedRunError, CheckpointError) as e:
+        found = find_jobs(args.dirs)
+    except SavedRunError as e:
         print(f"error: {e}", file=sys.stderr)
+        return 2
+    jobs, skipped = [], []
+    for d in found:  # what a crash can leave (a missing config, a corrupt checkpoint) skips that job
+        try:
+            jobs.append(load_job(d, args.frame))
+        except (SavedRunError, CheckpointError, OSError, ValueError) as e:
+            skipped.append(f"{d}: {e}")
+    for line in skipped:
+        print(f"error: skipped {line}", file=sys.stderr)
+    if not jobs:
         return 2
     results = []
     for job in jobs:
@@ -172,7 +184,9 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             loaded.close()
     print_table(results)
-    return 0
+    if skipped:
+        print(f"{len(skipped)} of {len(found)} jobs skipped (listed above)", file=sys.stderr)
+    return 2 if skipped else 0
 
 
 if __name__ == "__main__":

@@ -28,6 +28,7 @@ nav:
   - Configuration: configuration.md
   - Seed batches: seed-batches.md
   - Preemption and resume: preemption-and-resume.md
+  - Crashes, full disks, corrupt files: failures.md
   - Long runs: long-runs.md
   - Run-directory schema: run-directory.md
   - How it works: how-it-works.md

@@ -4,9 +4,11 @@ one process: ``python run.py task=reacher-hard batch_seeds=10``; continue a pree
 
 ``python run.py --help`` lists the config groups and their choices; ``-m`` runs a Hydra sweep.
 
-Exit codes: 0 completed (or nothing left to resume); 1 failed; 2 bad config, unreadable
-checkpoint or a job directory that another trainer holds (one line on stderr;
-``HYDRA_FULL_ERROR=1`` shows the traceback); 130 / 143 / 138 / 140 interrupted by SIGINT /
+Exit codes: 0 completed (or nothing left to resume); 1 failed; 2 bad config, unreadable or
+corrupt checkpoint or replay buffer, or a job directory that another trainer holds (one line on
+stderr; ``HYDRA_FULL_ERROR=1`` shows the traceback); 3 a full disk or quota (one line naming the
+file and the bytes needed; the last committed checkpoint is intact: free space, then
+``resume=true``); 130 / 143 / 138 / 140 interrupted by SIGINT /
 SIGTERM / SIGUSR1 / SIGUSR2, with a checkpoint to resume from (under submitit, its requeue
 handler runs after the checkpoint). In a sweep (``-m``) a job that fails or has a bad config is recorded
 as failed and the other jobs go on; the sweep then exits 1. A signal stops the whole sweep.
@@ -23,6 +25,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
+from absmask_rl.run.atomic import DISK_FULL_EXIT, DiskFullError
 from absmask_rl.run.checkpoint import CheckpointError
 from absmask_rl.run.config import ConfigError, validate
 from absmask_rl.run.interrupts import Interrupted
@@ -59,6 +62,11 @@ def main(cfg: DictConfig) -> float | None:
             raise  # in a sweep: this job fails, the others go on
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
+    except DiskFullError as e:  # the last checkpoint is intact: free space, then resume
+        if os.environ.get("HYDRA_FULL_ERROR") == "1" or hydra_cfg.mode == RunMode.MULTIRUN:
+            raise
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(DISK_FULL_EXIT)
     except Interrupted as e:
         e.hand_over()  # submitit's requeue, now that the checkpoint is on disk
         sys.exit(e.exit_code)

@@ -14,7 +14,10 @@ evaluations. It prints:
   ``job_state.pt`` (with the replay's kept next observations), and the replay's metadata, each
   ``fsync``-ed, and the buffer's pages written since the last checkpoint flushed to disk; the
   buffer itself (its size on disk is printed too) is never rewritten;
-- the time a resumed run takes to load the checkpoint and reopen the buffer;
+- the part of it the replay checksums take (the blocks written since the last checkpoint), and
+  what checksumming the whole buffer at once costs;
+- the time a resumed run takes to load the checkpoint and reopen the buffer, and to verify the
+  buffer against the checksums (every row);
 - the share of wall time the checkpoint costs at the default interval: one checkpoint against
   ``eval.interval`` training frames (timed here: collector steps with one update each, from the
   full buffer) plus one evaluation (timed here too).
@@ -99,16 +102,25 @@ def main() -> None:
             f"filled in {fill:.1f} s ({args.capacity * k / fill:,.0f} transitions/s)"
         )
 
-        times = []
+        start = time.perf_counter()
+        exp.replay.storage.checksum_state()  # the first checkpoint's checksums: every block
+        first = time.perf_counter() - start
+        times, sums = [], []
         for _ in range(args.repeats):
             for _ in range(interval // chunk.shape[-1]):  # what a run writes between two checkpoints
                 add_steps(exp.replay, chunk)
             start = time.perf_counter()
+            exp.replay.storage.checksum_state()  # what save() does first; timed apart
+            sums.append(time.perf_counter() - start)
             experiment_state.save(exp, len(exp.replay))
             times.append(time.perf_counter() - start)
         median = statistics.median(times)
         ms = f"median {median * 1e3:.1f} ms, max {max(times) * 1e3:.1f} ms"
         print(f"checkpoint write: {ms} ({args.repeats} runs)")
+        print(
+            f"  of which replay checksums of the rows written since the last one: median "
+            f"{statistics.median(sums) * 1e3:.1f} ms (all {len(exp.replay):,} rows at once: {first:.2f} s)"
+        )
         for name, size in written_per_checkpoint(job, exp.run_dirs).items():
             print(f"  writes {name}: {size / 1e3:,.1f} KB")
         on_disk = du(job / checkpoint.REPLAY_DIR) / 1e9
@@ -126,6 +138,12 @@ def main() -> None:
         replay.storage.load_kept_state(state["replay"]["kept"])
         assert len(replay) == state["replay"]["len"]
         print(f"resume: checkpoint and replay loaded in {time.perf_counter() - start:.2f} s")
+        start = time.perf_counter()
+        replay.storage.checksums.load_state_dict(state["replay"]["checksums"])
+        bad = replay.storage.verify_checksums(window=0)
+        assert not bad, bad
+        verified = time.perf_counter() - start
+        print(f"resume: replay verified ({len(replay):,} rows x {k} seeds) in {verified:.2f} s")
 
         exp.agent.policy.warmup = False
         collector = make_collector(cfg, exp.train_env, exp.agent.policy, k, args.train_frames + 1)
@@ -150,7 +168,7 @@ def main() -> None:
         )
         print(
             f"every {interval:,} frames: {between:.0f} s of training and evaluation, {median:.2f} s of "
-            f"checkpoint -> {100 * median / (between + median):.3f} % of wall time (goal <= 2 %)"
+            f"checkpoint -> {100 * median / (between + median):.3f} % of wall time (goal < 0.1 %)"
         )
     finally:
         if exp is not None:

@@ -10,6 +10,7 @@ defaults:
 
 seed: 0
 resume: false          # true: continue this job directory (hydra.run.dir / hydra.sweep.dir) from its last checkpoint
+replay_check: true     # on resume, verify the replay buffer's files against the checkpoint's checksums (false: skip)
 batch_seeds: 1         # seeds seed, seed+1, ..., seed+batch_seeds-1 trained together in this process
 device: cpu            # cpu | cuda | cuda:N (envs always step on the CPU)
 precision: fp32        # fp32 | bf16 (autocast of the updates' networks; SAC and TD3) | auto (bf16 where fast)

@@ -25,12 +25,16 @@ Layout as in :mod:`absmask_rl.loops.replay`: an item is one env step of all K se
 
 from __future__ import annotations
 
+import errno
+import os
 from typing import Any
 
 import torch
 from tensordict import TensorDictBase
 from torch import Tensor
 from torchrl.data import LazyMemmapStorage
+
+from absmask_rl.loops.replay_checksums import ReplayChecksums, memmap_files
 
 OBSERVATION = "observation"
 NEXT_OBSERVATION = ("next", "observation")
@@ -52,10 +56,56 @@ class CompactMemmapStorage(LazyMemmapStorage):
         super().__init__(max_size, **kwargs)
         self._kept: dict[int, Tensor] = {}  # row -> [K, obs_dim]
         self._newest: int | None = None
+        self.checksums = ReplayChecksums()
+
+    def _init(self, data: TensorDictBase) -> None:
+        super()._init(data)
+        self.reserve()
+
+    def reserve(self) -> None:
+        """Allocate every memory-mapped file's blocks on disk now. TorchRL creates them sparse, so
+        a full disk would otherwise surface hours later as a ``SIGBUS`` on the page fault of a
+        write into the mapping (what happens on a full ``tmpfs`` here), killing the process
+        without a word; reserved, it is an ``ENOSPC`` ``OSError`` at the first write, naming the
+        file and the bytes the whole buffer needs."""
+        files = memmap_files(self._storage)
+        needed = sum(t.numel() * t.element_size() for t in files.values())
+        for tensor in files.values():
+            fd = os.open(tensor.filename, os.O_RDWR)
+            try:
+                os.posix_fallocate(fd, 0, tensor.numel() * tensor.element_size())
+            except OSError as e:
+                if e.errno not in (errno.ENOSPC, errno.EDQUOT):
+                    raise
+                error = OSError(e.errno, f"{os.strerror(e.errno)}: the replay buffer needs {needed} bytes")
+                error.filename, error.needed = tensor.filename, needed
+                raise error from e
+            finally:
+                os.close(fd)
+
+    def checksum_state(self) -> dict:
+        """The checksums of every block of rows, recomputed where written since the last call
+        (:class:`~absmask_rl.loops.replay_checksums.ReplayChecksums`); a checkpoint keeps them."""
+        if not self.initialized:
+            return self.checksums.state_dict()
+        return self.checksums.update(memmap_files(self._storage), len(self), self._newest, f"{KEPT}.memmap")
+
+    def verify_checksums(self, window: int) -> list[tuple[str, int, int]]:
+        """``(file path, first row, last row + 1)`` of the blocks whose bytes differ from the loaded
+        checksums (the ``window`` rows after the write cursor are not compared)."""
+        if not self.initialized or len(self) == 0:
+            return []
+        files = memmap_files(self._storage)
+        cursor = 0 if self._newest is None else (self._newest + 1) % self.max_size
+        bad = self.checksums.verify(
+            files, len(self), self.max_size, cursor, window, self._newest, f"{KEPT}.memmap"
+        )
+        return [(files[name].filename, start, stop) for name, start, stop in bad]
 
     def set(self, cursor: Any, data: TensorDictBase, *, set_cursor: bool = True) -> None:
         rows = torch.as_tensor(cursor).reshape(-1).tolist()
         obs, next_obs = data.get(OBSERVATION), data.get(NEXT_OBSERVATION)
+        self.checksums.mark(rows)
         for row in rows:  # rows overwritten by the ring lose their kept observations
             self._kept.pop(row, None)
         differs = torch.ones(next_obs.shape[:-1], dtype=torch.bool)  # [T, K]; the newest: kept
@@ -67,6 +117,7 @@ class CompactMemmapStorage(LazyMemmapStorage):
         if previous is not None and previous not in rows and previous in self._kept:
             still = (_bits(self._kept[previous]) != _bits(obs[0])).any(-1)  # its successor arrived
             self._storage[KEPT][previous] = still
+            self.checksums.mark([previous])
             if not bool(still.any()):
                 del self._kept[previous]
         for t in differs.any(-1).nonzero().flatten().tolist():

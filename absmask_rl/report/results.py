@@ -150,18 +150,23 @@ def find_runs(dirs: list[Path], skip: Path | None = None) -> list[Path]:
 
 
 def find_unstarted(dirs: list[Path], skip: Path | None = None) -> list[Path]:
-    """Hydra job directories (with ``.hydra/``) below ``dirs`` that hold no ``summary.json``: jobs
-    still running, or that stopped before writing one (a bad config, an error while building the
-    experiment, a SIGKILL)."""
-    jobs = set()
+    """Directories below ``dirs`` where a run should have a ``summary.json`` and has none: Hydra
+    job directories (with ``.hydra/``) without any, and run directories (a seed's saved
+    ``config.yaml``) without their own. Jobs still running, or that stopped before writing one
+    (a bad config, an error while building the experiment, a SIGKILL, a full disk)."""
+    found = set()
     for d in dirs:
-        for hydra_dir in Path(d).rglob(".hydra"):
-            job = hydra_dir.parent
+        candidates = [h.parent for h in Path(d).rglob(".hydra")]
+        candidates += [c.parent for c in Path(d).rglob("config.yaml") if c.parent.name != ".hydra"]
+        for job in candidates:
             if skip is not None and Path(skip).resolve() in job.resolve().parents:
                 continue
-            if not any(job.rglob("summary.json")):
-                jobs.add(job)
-    return sorted(jobs)
+            if (job / "config.yaml").exists() and ".hydra" not in job.parts:
+                if not (job / "summary.json").exists():
+                    found.add(job)
+            elif not any(job.glob("seed*/config.yaml")) and not any(job.rglob("summary.json")):
+                found.add(job)  # stopped before its seeds' directories were written
+    return sorted(found)
 
 
 @dataclass

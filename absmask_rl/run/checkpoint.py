@@ -20,6 +20,10 @@ A checkpoint is committed in two phases: every seed's ``checkpoint.pt.partial``,
 a mix (loading finishes an interrupted rename). Everything is plain tensors and containers, loaded
 with ``torch.load(weights_only=True)``.
 
+A full disk (``ENOSPC``, ``EDQUOT``) while writing any of these files is a
+:class:`~absmask_rl.run.atomic.DiskFullError` naming the file and the bytes the checkpoint needs;
+the partial files are removed, so the previous checkpoint stays the committed one.
+
 Durable against a power cut, not only a crash: a rename can reach the disk before the data of the
 file it names, so every file is ``fsync``-ed before the rename that commits it, and each directory
 after the renames in it (the replay buffer's files before the commit, :func:`sync_files`).
@@ -27,6 +31,7 @@ after the renames in it (the replay buffer's files before the commit, :func:`syn
 
 from __future__ import annotations
 
+import io
 import os
 import random
 from collections.abc import Sequence
@@ -34,6 +39,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
+
+from absmask_rl.run import atomic
+from absmask_rl.run.atomic import DiskFullError
 
 SCHEMA_VERSION = 3
 JOB_STATE = "job_state.pt"
@@ -82,11 +90,27 @@ def load_generator_states(generators: Sequence[torch.Generator], states: Sequenc
         g.set_state(s)
 
 
-def _save_synced(obj: dict, path: Path) -> None:
-    with open(path, "wb") as f:
-        torch.save(obj, f)
-        f.flush()
-        os.fsync(f.fileno())
+def _serialized(obj: dict) -> bytes:
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
+    return buffer.getvalue()
+
+
+def _write_synced(data: bytes, path: Path) -> None:
+    """``data`` into ``path``, on disk before this returns; a full disk is a :class:`DiskFullError`."""
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view) :]
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+    except OSError as e:
+        if e.errno in atomic.NO_SPACE:
+            raise DiskFullError(path, len(data), e) from e
+        raise
 
 
 def _sync_directories(directories: Sequence[Path]) -> None:
@@ -116,16 +140,30 @@ def sync_files(root: Path) -> None:
 
 def save(job_dir: Path, run_dirs: Sequence[Path], job_state: dict, seed_states: Sequence[dict]) -> None:
     """Write one checkpoint of the job: the seeds' partial files, the commit, the renames, each
-    on disk before the next step depends on it."""
+    on disk before the next step depends on it. Every file is serialised in memory first, so a
+    write that runs out of space is one :class:`DiskFullError` naming the bytes the checkpoint
+    needs; its partial files are removed and the previous checkpoint stays the committed one."""
     frame = job_state["frame"]
-    for run_dir, state in zip(run_dirs, seed_states, strict=True):
-        _save_synced(
-            {"schema_version": SCHEMA_VERSION, **state, "frame": frame}, run_dir / f"{CHECKPOINT}.partial"
-        )
-    job_partial = Path(job_dir) / f"{JOB_STATE}.partial"
-    _save_synced({"schema_version": SCHEMA_VERSION, **job_state}, job_partial)
+    job_dir = Path(job_dir)
+    files = [
+        (d / f"{CHECKPOINT}.partial", _serialized({"schema_version": SCHEMA_VERSION, **s, "frame": frame}))
+        for d, s in zip(run_dirs, seed_states, strict=True)
+    ]
+    job_partial = job_dir / f"{JOB_STATE}.partial"
+    files.append((job_partial, _serialized({"schema_version": SCHEMA_VERSION, **job_state})))
+    try:
+        for path, data in files:
+            _write_synced(data, path)
+    except DiskFullError as e:
+        for path, _ in files:
+            path.unlink(missing_ok=True)
+        raise DiskFullError(e.path, sum(len(data) for _, data in files), e.__cause__) from e.__cause__
+    except BaseException:
+        for path, _ in files:
+            path.unlink(missing_ok=True)
+        raise
     _sync_directories([*run_dirs, job_dir])  # the partials' names
-    os.replace(job_partial, Path(job_dir) / JOB_STATE)  # the commit
+    os.replace(job_partial, job_dir / JOB_STATE)  # the commit
     _sync_directories([job_dir])
     for run_dir in run_dirs:
         os.replace(run_dir / f"{CHECKPOINT}.partial", run_dir / CHECKPOINT)

@@ -73,6 +73,8 @@ def validate(cfg: DictConfig) -> None:
     _require(cfg.algo.name in ALGOS, "algo.name", cfg.algo.name, f"must be one of {ALGOS}")
     _require(isinstance(cfg.seed, int) and cfg.seed >= 0, "seed", cfg.seed, "must be an integer >= 0")
     _require(isinstance(cfg.resume, bool), "resume", cfg.resume, "must be true or false")
+    check = cfg.get("replay_check", True)
+    _require(isinstance(check, bool), "replay_check", check, "must be true or false")
     _positive_int(cfg, "batch_seeds")
     _require(cfg.precision in PRECISIONS, "precision", cfg.precision, f"must be one of {PRECISIONS}")
     device = str(cfg.device)

@@ -10,15 +10,21 @@ episode's actions up to the checkpoint (see :mod:`absmask_rl.envs.snapshot`).
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import torch
+from omegaconf import DictConfig
 from torchrl.record.loggers import WandbLogger
 
 from absmask_rl.algos.seed_state import IncompatibleStateError
 from absmask_rl.envs.dmc import distractor_transform
 from absmask_rl.envs.snapshot import ResetSnapshot, env_state, load_env_state
-from absmask_rl.run import checkpoint
+from absmask_rl.run import atomic, checkpoint
+
+log = logging.getLogger(__name__)
+EPISODE_STEPS = 1000  # a DMC episode at the suite's default control timestep
 
 if TYPE_CHECKING:
     from absmask_rl.run.experiment import Experiment
@@ -52,6 +58,8 @@ def capture(exp: Experiment, frames: int) -> tuple[dict, list[dict]]:
             "writer": replay.writer.state_dict(),
             "sampler": checkpoint.generator_states(replay.sampler.generators),
             "kept": replay.storage.kept_state(),
+            "checksums": replay.storage.checksum_state(),
+            "metadata": _replay_metadata(Path(exp.job_dir) / checkpoint.REPLAY_DIR),
         },
         "envs": {
             "train": _snapshot(exp).resume_state(),
@@ -71,19 +79,93 @@ def capture(exp: Experiment, frames: int) -> tuple[dict, list[dict]]:
     return job, [seed_checkpoint(exp, k) for k in range(len(exp.run_dirs))]
 
 
+def _replay_metadata(replay_dir: Path) -> dict[str, torch.Tensor]:
+    """The small files TorchRL's ``dumps`` writes beside the buffer's memory-mapped ones (JSON
+    metadata, the prefetch state), as bytes. TorchRL rewrites them in place, so a crash can leave
+    them half-written; the checkpoint keeps their committed version and a resume writes it back."""
+    return {
+        str(path.relative_to(replay_dir)): torch.frombuffer(bytearray(path.read_bytes()), dtype=torch.uint8)
+        for path in sorted(replay_dir.rglob("*"))
+        if path.is_file() and path.suffix != ".memmap"
+    }
+
+
+def rewritable_rows(cfg: DictConfig, frames_after_checkpoint: int | None, budget: int | None = None) -> int:
+    """The replay rows the stopped run may have written after its checkpoint: the frames its
+    summaries say it collected after it, plus one collector batch (written before the frame
+    count moves on); when they cannot tell (a SIGKILL), an upper bound: the rows a run writes
+    between two checkpoints (one per evaluation: every ``eval.interval`` frames, or every
+    training episode with the paper's protocol). Never more than the stopped run's ``budget``
+    (its ``total_frames`` less the checkpoint's frame)."""
+    batch = int(cfg.algo.get("frames_per_batch", 1))
+    if frames_after_checkpoint == 0:
+        return 0
+    if frames_after_checkpoint is not None:
+        rows = frames_after_checkpoint + batch
+    else:
+        rows = int(cfg.eval.get("interval") or EPISODE_STEPS) + batch + EPISODE_STEPS
+    return rows if budget is None else min(rows, budget)
+
+
 def save(exp: Experiment, frames: int) -> None:
     """Commit a checkpoint of the experiment (the replay's metadata first, a few KB, and the
-    buffer's pages written since the last checkpoint flushed to disk)."""
+    buffer's pages written since the last checkpoint flushed to disk). A full disk on the way is
+    a :class:`~absmask_rl.run.atomic.DiskFullError`; the previous checkpoint stays committed."""
     if exp.replay is not None:
         replay_dir = Path(exp.job_dir) / checkpoint.REPLAY_DIR
-        exp.replay.dumps(replay_dir)
-        checkpoint.sync_files(replay_dir)
+        try:
+            exp.replay.dumps(replay_dir)
+            checkpoint.sync_files(replay_dir)
+        except Exception as e:
+            if atomic.is_disk_full(e):
+                raise atomic.DiskFullError(getattr(e, "filename", None) or replay_dir, None, e) from e
+            raise
     job, seeds = capture(exp, frames)
     checkpoint.save(exp.job_dir, exp.run_dirs, job, seeds)
 
 
-def restore(exp: Experiment, job: dict, seeds: list[dict]) -> None:
-    """Put a checkpoint back into a freshly built experiment (global generators last)."""
+class ReplayCorruptError(checkpoint.CheckpointError):
+    """The replay buffer's files differ from what the checkpoint committed."""
+
+
+def _reserve_replay(exp: Experiment) -> None:
+    """A job copied to another disk may hold sparse files: reserve their blocks again."""
+    if not exp.replay.storage.initialized:
+        return
+    try:
+        exp.replay.storage.reserve()
+    except OSError as e:
+        if atomic.is_disk_full(e):
+            raise atomic.DiskFullError(e.filename, getattr(e, "needed", None), e) from e
+        raise
+
+
+def _verify_replay(exp: Experiment, frame: int, after: int | None, budget: int | None) -> None:
+    storage, window = exp.replay.storage, rewritable_rows(exp.cfg, after, budget)
+    if window >= storage.max_size:
+        log.warning("replay not verified: the stopped run may have rewritten all of it after its checkpoint")
+    bad = storage.verify_checksums(window)
+    if bad:
+        where = "; ".join(f"{Path(f).relative_to(exp.job_dir)} rows {a}-{b - 1}" for f, a, b in bad[:5])
+        more = f" (and {len(bad) - 5} more blocks)" if len(bad) > 5 else ""
+        raise ReplayCorruptError(
+            f"the replay buffer differs from the checkpoint at frame {frame}: {where}{more}; "
+            "its transitions cannot be trusted (train the job again, or resume with "
+            "replay_check=false to accept them)"
+        )
+
+
+def restore(
+    exp: Experiment,
+    job: dict,
+    seeds: list[dict],
+    frames_after_checkpoint: int | None = None,
+    budget_after_checkpoint: int | None = None,
+) -> None:
+    """Put a checkpoint back into a freshly built experiment (global generators last), the replay
+    buffer's files checked against the checkpoint's checksums (``replay_check``) but for the rows
+    the stopped run wrote after it (``frames_after_checkpoint``; ``None``: unknown, at most
+    ``budget_after_checkpoint``)."""
     try:
         exp.agent.load_seed_state_dicts(seeds)
     except IncompatibleStateError as e:
@@ -92,10 +174,18 @@ def restore(exp: Experiment, job: dict, seeds: list[dict]) -> None:
         checkpoint.load_generator_states(exp.agent.noise.generators, job["exploration"])
     if exp.replay is not None:
         replay, saved = exp.replay, job["replay"]
-        replay.loads(Path(exp.job_dir) / checkpoint.REPLAY_DIR)
+        replay_dir = Path(exp.job_dir) / checkpoint.REPLAY_DIR
+        for name, data in saved.get("metadata", {}).items():  # the committed version
+            atomic.write_bytes(replay_dir / name, data.numpy().tobytes())
+        replay.loads(replay_dir)
         if len(replay) != saved["len"]:  # the metadata was written for a commit that never happened
             replay.storage._len = saved["len"]
         replay.storage.load_kept_state(saved["kept"])
+        _reserve_replay(exp)
+        if "checksums" in saved:  # checkpoints from before replay checksums have none
+            replay.storage.checksums.load_state_dict(saved["checksums"])
+            if exp.cfg.get("replay_check", True):
+                _verify_replay(exp, job["frame"], frames_after_checkpoint, budget_after_checkpoint)
         replay.writer.load_state_dict(saved["writer"])
         checkpoint.load_generator_states(replay.sampler.generators, saved["sampler"])
     # A reset first initialises lazily built transform state (VecNorm), then everything is overwritten.

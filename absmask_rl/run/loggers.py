@@ -13,6 +13,8 @@ from omegaconf import DictConfig, OmegaConf
 from torch.utils.tensorboard import SummaryWriter
 from torchrl.record.loggers import CSVLogger, Logger, TensorboardLogger, WandbLogger
 
+from absmask_rl.run import atomic
+
 BACKENDS = ("wandb", "csv", "tensorboard", "none")
 WANDB_MODES = ("offline", "online")
 
@@ -64,7 +66,7 @@ def truncate_csv_logs(run_dir: Path, frame: int) -> None:
         lines = path.read_text().splitlines(keepends=True)
         kept = [line for line in lines if int(line.split(",", 1)[0]) <= frame]
         if len(kept) != len(lines):
-            path.write_text("".join(kept))
+            atomic.write_text(path, "".join(kept))
 
 
 def close_logger(logger: Logger | None) -> None:

@@ -17,6 +17,7 @@ Files (``SCHEMA_VERSION`` 3; documented in the README, changed only with a versi
 from __future__ import annotations
 
 import csv
+import io
 import json
 import time
 from collections.abc import Mapping, Sequence
@@ -28,13 +29,14 @@ from scipy.stats import mannwhitneyu
 from torch import Tensor
 
 from absmask_rl.envs.distractors import GROUPS, label_group
+from absmask_rl.run import atomic
 
 SCHEMA_VERSION = 3
 EVAL_COLUMNS = ("frame", "wall_time_s", "episodes", "return_mean", "return_std", "return_min", "return_max")
 
 
 def save_config(cfg: DictConfig, run_dir: Path) -> None:
-    OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
+    atomic.write_text(run_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
 
 
 def alpha_group_means(alpha: Tensor, labels: Sequence[str]) -> dict[str, float | None]:
@@ -99,11 +101,17 @@ class RunRecords:
             + [f"gate_spread/{m}" for m in self.spread_names]
         )
         kept = self._rows_until(resume_frame, columns) if resume_frame is not None else []
-        self._file = open(self.run_dir / "evaluations.csv", "w", newline="")
-        self._writer = csv.writer(self._file)
-        self._writer.writerow(columns)
+        # The header and the rows kept from before a resume are written atomically (a crash here
+        # must not lose the rows up to the checkpoint), then every evaluation appends its row.
+        text = io.StringIO()
+        head = csv.writer(text)
+        head.writerow(columns)
         for row in kept:
-            self._writer.writerow([row[c] for c in columns])
+            head.writerow([row[c] for c in columns])
+        atomic.write_text(self.run_dir / "evaluations.csv", text.getvalue())
+        self._file = open(self.run_dir / "evaluations.csv", "a", newline="")
+        self._writer = csv.writer(self._file)
+        for row in kept:
             self.evaluations.append({c: float(row[c]) for c in EVAL_COLUMNS})
             self.final_alphas = {
                 m: torch.tensor([float(row[f"alpha/{m}/{label}"]) for label in self.labels])
@@ -182,8 +190,7 @@ class RunRecords:
             "wall_time_s": round(wall, 3),
             "frames_per_s": frames / wall if wall > 0 else None,
         }
-        with open(self.run_dir / "summary.json", "w") as f:
-            json.dump(summary, f, indent=2)
+        atomic.write_text(self.run_dir / "summary.json", json.dumps(summary, indent=2))
         return summary
 
     def close(self) -> None:

@@ -5,7 +5,7 @@
 - every seed ``completed`` and the checkpoint at ``total_frames`` or beyond: nothing to do (a
   re-run sweep skips its completed jobs);
 - otherwise: continue from the last committed checkpoint, after checking that the config is the
-  saved one but for ``resume``, ``total_frames`` (a longer budget extends the run) and the
+  saved one but for ``resume``, ``replay_check``, ``total_frames`` (a longer budget extends the run) and the
   logging keys (``logger.*``, ``log_interval``); any other difference is an error listing them.
 """
 
@@ -21,7 +21,7 @@ from omegaconf import DictConfig, OmegaConf
 from absmask_rl.run import checkpoint
 from absmask_rl.run.config import ConfigError
 
-MAY_DIFFER = ("resume", "total_frames", "algo.total_frames", "log_interval", "logger")
+MAY_DIFFER = ("resume", "replay_check", "total_frames", "algo.total_frames", "log_interval", "logger")
 
 
 class ResumeConfigError(ConfigError):
@@ -36,6 +36,8 @@ class Plan:
     completed: list[dict] | None = None
     job_state: dict | None = None
     seed_states: list[dict] | None = None
+    frames_after_checkpoint: int | None = None  # collected after it (``None``: unknown, a SIGKILL)
+    budget_after_checkpoint: int | None = None  # what the stopped run had left to collect
 
 
 def _flat(node: object, prefix: str = "") -> dict[str, object]:
@@ -73,7 +75,7 @@ def plan(cfg: DictConfig, job_dir: Path, run_dirs: Sequence[Path], seed_cfgs: Se
             raise ResumeConfigError(
                 f"resume=true: the config differs from {saved_path} in "
                 + "; ".join(differ)
-                + " (only resume, total_frames and the logging keys may change)"
+                + " (only resume, replay_check, total_frames and the logging keys may change)"
             )
     summaries = []
     for run_dir in run_dirs:
@@ -83,4 +85,18 @@ def plan(cfg: DictConfig, job_dir: Path, run_dirs: Sequence[Path], seed_cfgs: Se
     done = all(s is not None and s["status"] == "completed" for s in summaries)
     if done and job_state["frame"] >= cfg.total_frames:
         return Plan(completed=summaries)
-    return Plan(job_state=job_state, seed_states=seed_states)
+    after = _after(summaries, job_state)
+    budget = max(0, int(OmegaConf.load(run_dirs[0] / "config.yaml").total_frames) - job_state["frame"])
+    return Plan(None, job_state, seed_states, frames_after_checkpoint=after, budget_after_checkpoint=budget)
+
+
+def _after(summaries: list[dict | None], job_state: dict) -> int | None:
+    """Frames the stopped run collected after its checkpoint, as its summaries tell: none after a
+    completed run or a signal's checkpoint, up to the summary's count after an error, unknown
+    when a summary is missing or older than the checkpoint (a SIGKILL leaves it so)."""
+    frame = job_state["frame"]
+    if any(s is None or not isinstance(s.get("frames"), int) or s["frames"] < frame for s in summaries):
+        return None
+    if all(s["frames"] == frame and s.get("status") in ("completed", "interrupted") for s in summaries):
+        return 0
+    return max(s["frames"] for s in summaries) - frame

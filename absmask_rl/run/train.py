@@ -36,7 +36,7 @@ from absmask_rl.modules.madi import make_madi_routing
 from absmask_rl.modules.mask import MaskRouting, make_mask_routing
 from absmask_rl.modules.networks import activation_class
 from absmask_rl.modules.seed_noise import SeedNoise
-from absmask_rl.run import checkpoint, experiment_state, interrupts, job_lock, resume
+from absmask_rl.run import atomic, checkpoint, experiment_state, interrupts, job_lock, resume
 from absmask_rl.run.experiment import Experiment
 from absmask_rl.run.loggers import close_logger, make_logger, truncate_csv_logs
 from absmask_rl.run.monitor import TrainingMonitor
@@ -271,20 +271,49 @@ def run_experiment(exp: Experiment) -> list[dict]:
         raise
     except BaseException as e:
         frames = exp.monitor.frames
+        full = disk_full(e, exp.job_dir)
         status = "interrupted" if isinstance(e, KeyboardInterrupt) else "failed"
+        error = full or e
         for records, seed_cfg in zip(exp.records, exp.seed_cfgs, strict=True):
-            records.write_summary(seed_cfg, frames, status=status, error=f"{type(e).__name__}: {e}")
-        log.error("run %s at frame %d: %s (what was logged is kept in %s)", status, frames, e, exp.job_dir)
+            try:
+                message = f"{type(error).__name__}: {error}"
+                records.write_summary(seed_cfg, frames, status=status, error=message)
+            except OSError as w:  # a full disk: the previous summary.json (if any) stays as it was
+                log.warning("could not write %s's summary: %s", records.run_dir, w)
+        log.error(
+            "run %s at frame %d: %s (what was logged is kept in %s)", status, frames, error, exp.job_dir
+        )
+        if full is not None and full is not e:
+            raise full from e
         raise
     finally:
-        exp.monitor.bar.close()
-        for records in exp.records:
-            records.close()
-        for logger in exp.loggers:
-            close_logger(logger)
-        exp.train_env.close()
-        if exp.eval_env is not None:
-            exp.eval_env.close()
+        close_experiment(exp)
+
+
+def close_experiment(exp: Experiment) -> None:
+    """Close the progress bar, the records, loggers and envs of ``exp`` (after its run, or when
+    restoring its checkpoint failed)."""
+    exp.monitor.bar.close()
+    for records in exp.records:
+        records.close()
+    for logger in exp.loggers:
+        close_logger(logger)
+    exp.train_env.close()
+    if exp.eval_env is not None:
+        exp.eval_env.close()
+
+
+def disk_full(error: BaseException, job_dir: Path) -> atomic.DiskFullError | None:
+    """``error`` as a :class:`~absmask_rl.run.atomic.DiskFullError` naming its file if it is a
+    full disk (raised anywhere: a replay write, a log row, a checkpoint), else ``None``."""
+    if isinstance(error, atomic.DiskFullError):
+        return error
+    if not atomic.is_disk_full(error):
+        return None
+    cause = error
+    while not (isinstance(cause, OSError) and cause.errno in atomic.NO_SPACE):
+        cause = cause.__cause__ or cause.__context__
+    return atomic.DiskFullError(cause.filename or job_dir, getattr(cause, "needed", None), cause)
 
 
 def train(cfg: DictConfig, job_dir: Path) -> list[dict]:
@@ -301,6 +330,11 @@ def train(cfg: DictConfig, job_dir: Path) -> list[dict]:
             return plan.completed
         exp = build_experiment(cfg, job_dir, resumed=plan.job_state)
         if plan.job_state is not None:
-            experiment_state.restore(exp, plan.job_state, plan.seed_states)
+            after = (plan.frames_after_checkpoint, plan.budget_after_checkpoint)
+            try:
+                experiment_state.restore(exp, plan.job_state, plan.seed_states, *after)
+            except BaseException:
+                close_experiment(exp)
+                raise
             log.info("resumed %s at frame %d", job_dir, plan.job_state["frame"])
         return run_experiment(exp)
