@@ -20,25 +20,11 @@ from absmask_rl.run.atomic import DISK_FULL_EXIT
 from absmask_rl.run.experiment_state import ReplayCorruptError
 from absmask_rl.run.train import train
 from tests.conftest import compose_config, run_without_traceback
+from tests.test_checkpoint_compat import OVERRIDES
 
 pytestmark = pytest.mark.slow
 
-JOB = [
-    "algo=sac",
-    "task=reacher-hard",
-    "batch_seeds=2",
-    "algo.hidden_sizes=[16,16]",
-    "algo.learning_starts=200",
-    "algo.batch_size=16",
-    "eval.interval=200",
-    "eval.episodes=2",
-    "eval.max_steps=50",
-    "log_interval=100",
-    "logger=csv",
-    "distractors.n_controllable=2",
-    "distractors.n_uncontrollable=2",
-    "total_frames=400",
-]
+JOB = [*[o for o in OVERRIDES if o != "logger=none"], "logger=csv", "total_frames=400"]
 
 
 @contextlib.contextmanager

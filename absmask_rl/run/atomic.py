@@ -81,6 +81,14 @@ def sync_directory(directory: Path) -> None:
         os.close(fd)
 
 
+def write_all(fd: int, data: bytes) -> None:
+    """All of ``data`` to the open file ``fd``, then ``fsync``: on disk when this returns."""
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view) :]
+    os.fsync(fd)
+
+
 def write_bytes(path: Path, data: bytes) -> None:
     """Replace ``path`` by ``data`` atomically and durably (see the module docstring)."""
     path = Path(path)
@@ -88,10 +96,7 @@ def write_bytes(path: Path, data: bytes) -> None:
     try:
         try:
             os.fchmod(fd, 0o644)  # mkstemp's 0600 would hide the file from a group's readers
-            view = memoryview(data)
-            while view:
-                view = view[os.write(fd, view) :]
-            os.fsync(fd)
+            write_all(fd, data)
         finally:
             os.close(fd)
         os.replace(tmp, path)

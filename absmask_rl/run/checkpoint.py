@@ -101,10 +101,7 @@ def _write_synced(data: bytes, path: Path) -> None:
     try:
         fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         try:
-            view = memoryview(data)
-            while view:
-                view = view[os.write(fd, view) :]
-            os.fsync(fd)
+            atomic.write_all(fd, data)
         finally:
             os.close(fd)
     except OSError as e:
