@@ -48,7 +48,7 @@ from bench.common import ROOT, compose_config  # noqa: E402
 
 
 def du(path: Path) -> int:
-    """Bytes allocated on disk under ``path`` (memory-mapped files are sparse until written)."""
+    """Bytes allocated on disk under ``path`` (the replay's files are reserved whole when created)."""
     return sum(p.stat().st_blocks * 512 for p in path.rglob("*") if p.is_file())
 
 
@@ -124,7 +124,7 @@ def main() -> None:
         for name, size in written_per_checkpoint(job, exp.run_dirs).items():
             print(f"  writes {name}: {size / 1e3:,.1f} KB")
         on_disk = du(job / checkpoint.REPLAY_DIR) / 1e9
-        print(f"  replay on disk (written as it fills, never by a checkpoint): {on_disk:.2f} GB")
+        print(f"  replay on disk (reserved at creation, never written by a checkpoint): {on_disk:.2f} GB")
         start = time.perf_counter()
         state, _ = checkpoint.load(job, exp.run_dirs)
         replay = make_replay_buffer(

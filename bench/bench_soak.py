@@ -7,11 +7,12 @@ the interval that once took a 24 GB machine down), so the same run also shows th
 depend on it. Every ``--interval`` seconds it samples, per process: the frame (its progress bar),
 the resident set split into anonymous memory (the heap: what a leak grows) and file-backed pages
 (mostly the memory-mapped replay buffer, which grows with it by design and is reclaimable page
-cache), the replay buffer's bytes on disk (allocated blocks) and frames/s. At the end it stops the
+cache), the replay buffer's bytes on disk (allocated blocks: all reserved when the buffer is
+created, so the series must stay flat) and frames/s. At the end it stops the
 runs (SIGTERM: they checkpoint) and reports per process, after the random warm-up: the slope of
 each memory series in MB per 10k frames (least squares, ± twice its standard error; for the heap
 also over the second half of the samples, after it has reached its working size), replay bytes
-per stored transition and seed, frames/s in the first vs the last quarter of the samples, and the
+per transition and seed of its capacity, frames/s in the first vs the last quarter of the samples, and the
 peak resident set.
 
     python bench/bench_soak.py                       # ~20 min, two processes
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import re
 import signal
@@ -141,13 +143,14 @@ def summarise(soak: Soak, args: argparse.Namespace) -> dict:
     quarter = max(len(fps) // 4, 1)
     first, last = statistics.mean(fps[:quarter]) if fps else 0, statistics.mean(fps[-quarter:]) if fps else 0
     last_sample = soak.samples[-1]
-    stored = last_sample["frame"] * args.batch_seeds
+    meta = soak.job / "replay" / "storage" / "meta.json"  # its blocks are reserved at creation
+    slots = math.prod(json.loads(meta.read_text())["shape"]) if meta.exists() else 0
     return {
         "log_interval": soak.log_interval,
         "frames_per_seed": last_sample["frame"],
         "samples_after_warmup": len(trained),
         "mb_per_10k_frames": per10k,
-        "replay_bytes_per_transition": last_sample["replay_mb"] * 2**20 / stored if stored else None,
+        "replay_bytes_per_transition": last_sample["replay_mb"] * 2**20 / slots if slots else None,
         "frames_per_s_per_seed": {
             "first_quarter": first,
             "last_quarter": last,

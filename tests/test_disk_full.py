@@ -151,3 +151,24 @@ def test_an_intact_replay_passes_and_the_checksums_cover_every_file(checkpointed
     }
     assert names == files, (names, files)
     assert all(len(c) == 1 for c in state["checksums"]["crcs"].values())  # 200 rows: one block
+
+
+@pytest.mark.parametrize("damage", ["truncated", "deleted"])
+def test_a_truncated_or_missing_replay_file_is_one_line_and_exit_2(
+    checkpointed: Path, tmp_path: Path, damage: str
+) -> None:
+    """A copy cut short (what a full disk at the destination of ``cp`` leaves; the reservation
+    refills it with zeros, which the checksums see) or a file lost on the way (which TorchRL's
+    loading silently leaves out of the storage)."""
+    job = tmp_path / "job"
+    shutil.copytree(checkpointed, job)
+    observations = job / "replay" / "storage" / "observation.memmap"
+    if damage == "truncated":
+        os.truncate(observations, observations.stat().st_size // 2)
+    else:
+        observations.unlink()
+    args = [*JOB, "logger=none", "total_frames=400", "resume=true", f"hydra.run.dir={job}"]
+    result = run_without_traceback(args, tmp_path)
+    assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr[-3000:]
+    (error,) = [line for line in result.stderr.splitlines() if line.startswith("error:")]
+    assert "replay buffer differs" in error and "replay/storage/observation.memmap rows 0-199" in error, error

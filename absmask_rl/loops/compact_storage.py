@@ -100,7 +100,10 @@ class CompactMemmapStorage(LazyMemmapStorage):
         bad = self.checksums.verify(
             files, len(self), self.max_size, cursor, window, self._newest, f"{KEPT}.memmap"
         )
-        return [(files[name].filename, start, stop) for name, start, stop in bad]
+        def path(name: str) -> str:
+            return files[name].filename if name in files else os.path.join(self.scratch_dir, name)
+
+        return [(path(name), start, stop) for name, start, stop in bad]
 
     def set(self, cursor: Any, data: TensorDictBase, *, set_cursor: bool = True) -> None:
         rows = torch.as_tensor(cursor).reshape(-1).tolist()

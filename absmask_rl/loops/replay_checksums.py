@@ -98,6 +98,8 @@ class ReplayChecksums:
                     continue
                 if _crc(tensor, start, stop, newest if name == kept else None) != saved[b]:
                     bad.append((name, start, stop))
+        # TorchRL loads a storage without the leaves whose files are gone, not a word said
+        bad += [(name, 0, length) for name in sorted(self.crcs.keys() - files.keys())]
         return bad
 
     def state_dict(self) -> dict:

@@ -15,6 +15,7 @@ exits with :data:`DISK_FULL_EXIT` on it.
 from __future__ import annotations
 
 import errno
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -29,10 +30,8 @@ class DiskFullError(OSError):
     def __init__(self, path: Path, needed: int | None, cause: OSError | None = None) -> None:
         self.path, self.needed = Path(path), needed
         free = free_bytes(self.path.parent)
-        size = "" if needed is None else f" ({_size(needed)} needed"
-        size += "" if free is None or needed is None else f", {_size(free)} free)"
-        if needed is not None and free is None:
-            size += ")"
+        sizes = [f"{_size(n)} {what}" for n, what in ((needed, "needed"), (free, "free")) if n is not None]
+        size = f" ({', '.join(sizes)})" if sizes else ""
         reason = os.strerror(cause.errno) if cause is not None and cause.errno else "No space left on device"
         super().__init__(
             cause.errno if cause is not None else errno.ENOSPC,
@@ -46,11 +45,10 @@ class DiskFullError(OSError):
 
 
 def _size(n: int) -> str:
-    for unit in ("B", "KiB", "MiB", "GiB"):
-        if n < 1024 or unit == "GiB":
-            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
-        n /= 1024
-    return f"{n} B"
+    if n < 1024:
+        return f"{n} B"
+    exponent = min(int(math.log(n, 1024)), 3)
+    return f"{n / 1024**exponent:.1f} {('KiB', 'MiB', 'GiB')[exponent - 1]}"
 
 
 def free_bytes(directory: Path) -> int | None:
@@ -62,15 +60,30 @@ def free_bytes(directory: Path) -> int | None:
     return st.f_bavail * st.f_frsize
 
 
-def is_disk_full(error: BaseException) -> bool:
-    """Whether ``error`` (or what it was raised from, as torch's writer wraps it) is a full disk."""
+def _no_space_cause(error: BaseException | None) -> OSError | None:
+    """The ``ENOSPC`` / ``EDQUOT`` error ``error`` is or was raised from (libraries wrap it)."""
     seen = set()
     while error is not None and id(error) not in seen:
         seen.add(id(error))
         if isinstance(error, OSError) and error.errno in NO_SPACE:
-            return True
+            return error
         error = error.__cause__ or error.__context__
-    return False
+    return None
+
+
+def is_disk_full(error: BaseException) -> bool:
+    return _no_space_cause(error) is not None
+
+
+def as_disk_full(error: BaseException, where: Path) -> DiskFullError | None:
+    """``error`` as a :class:`DiskFullError` naming the file it failed on (``where`` when it names
+    none) and the bytes needed when known, if it is a full disk; else ``None``."""
+    if isinstance(error, DiskFullError):
+        return error
+    cause = _no_space_cause(error)
+    if cause is None:
+        return None
+    return DiskFullError(cause.filename or where, getattr(cause, "needed", None), cause)
 
 
 def sync_directory(directory: Path) -> None:

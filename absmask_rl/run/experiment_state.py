@@ -117,8 +117,9 @@ def save(exp: Experiment, frames: int) -> None:
             exp.replay.dumps(replay_dir)
             checkpoint.sync_files(replay_dir)
         except Exception as e:
-            if atomic.is_disk_full(e):
-                raise atomic.DiskFullError(getattr(e, "filename", None) or replay_dir, None, e) from e
+            full = atomic.as_disk_full(e, replay_dir)
+            if full is not None:
+                raise full from e
             raise
     job, seeds = capture(exp, frames)
     checkpoint.save(exp.job_dir, exp.run_dirs, job, seeds)
@@ -135,8 +136,9 @@ def _reserve_replay(exp: Experiment) -> None:
     try:
         exp.replay.storage.reserve()
     except OSError as e:
-        if atomic.is_disk_full(e):
-            raise atomic.DiskFullError(e.filename, getattr(e, "needed", None), e) from e
+        full = atomic.as_disk_full(e, Path(exp.job_dir) / checkpoint.REPLAY_DIR)
+        if full is not None:
+            raise full from e
         raise
 
 
@@ -177,7 +179,13 @@ def restore(
         replay_dir = Path(exp.job_dir) / checkpoint.REPLAY_DIR
         for name, data in saved.get("metadata", {}).items():  # the committed version
             atomic.write_bytes(replay_dir / name, data.numpy().tobytes())
-        replay.loads(replay_dir)
+        try:
+            replay.loads(replay_dir)
+        except Exception as e:  # a file missing or cut short (a truncated copy)
+            raise ReplayCorruptError(
+                f"the replay buffer in {replay_dir} cannot be loaded ({type(e).__name__}: {e}); "
+                "train the job again"
+            ) from e
         if len(replay) != saved["len"]:  # the metadata was written for a commit that never happened
             replay.storage._len = saved["len"]
         replay.storage.load_kept_state(saved["kept"])

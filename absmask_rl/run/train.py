@@ -271,7 +271,7 @@ def run_experiment(exp: Experiment) -> list[dict]:
         raise
     except BaseException as e:
         frames = exp.monitor.frames
-        full = disk_full(e, exp.job_dir)
+        full = atomic.as_disk_full(e, exp.job_dir)
         status = "interrupted" if isinstance(e, KeyboardInterrupt) else "failed"
         error = full or e
         for records, seed_cfg in zip(exp.records, exp.seed_cfgs, strict=True):
@@ -301,19 +301,6 @@ def close_experiment(exp: Experiment) -> None:
     exp.train_env.close()
     if exp.eval_env is not None:
         exp.eval_env.close()
-
-
-def disk_full(error: BaseException, job_dir: Path) -> atomic.DiskFullError | None:
-    """``error`` as a :class:`~absmask_rl.run.atomic.DiskFullError` naming its file if it is a
-    full disk (raised anywhere: a replay write, a log row, a checkpoint), else ``None``."""
-    if isinstance(error, atomic.DiskFullError):
-        return error
-    if not atomic.is_disk_full(error):
-        return None
-    cause = error
-    while not (isinstance(cause, OSError) and cause.errno in atomic.NO_SPACE):
-        cause = cause.__cause__ or cause.__context__
-    return atomic.DiskFullError(cause.filename or job_dir, getattr(cause, "needed", None), cause)
 
 
 def train(cfg: DictConfig, job_dir: Path) -> list[dict]:
