@@ -118,6 +118,7 @@ def evaluate_job(loaded: LoadedAgent, args: argparse.Namespace, command: str) ->
             "algo": job.cfg.algo.name,
             "task": job.cfg.task.name,
             "mask": job.cfg.mask.mode,
+            "distractors": job.cfg.distractors.family,
             "seed": seed,
             "checkpoint_frame": job.frame,
             "episodes": loaded.cfg.eval.episodes,

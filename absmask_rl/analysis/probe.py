@@ -4,27 +4,29 @@ sensitivity to them.
 The paper's claim is that a masked agent abstracts the distractors away; returns and the gates'
 AUROC show it indirectly. This measures it on the policy itself. Every condition runs the same
 deterministic episodes (the same initial physics states and noise streams) with different
-distractor parameters (§3.1: controllable ``x = W a + b``, uncontrollable ``x ~ U(mu - delta, mu +
-delta)``):
+distractor parameters of the run's family (§3.1 for the paper's: controllable ``x = W a + b``,
+uncontrollable ``x ~ U(mu - delta, mu + delta)``):
 
 - ``own``: the checkpoint's latest evaluation run again (its own draw); equals that row of
   ``evaluations.csv`` exactly;
 - ``train``: the training env's own parameters;
 - ``fresh``: new in-distribution draws (as evaluation draws);
-- ``shift_x<f>``: draws from the ranges of ``W``, ``b``, ``mu`` and ``delta`` scaled by ``f``;
-- ``constant``: the distractors held at their mean (``W = 0``, ``delta = 0``: ``x = b``, ``x = mu``).
+- ``shift_x<f>``: draws with every kind's scale options times ``f`` (its ``scaled`` options: the
+  paper's ranges of ``W``, ``b``, ``mu`` and ``delta``; a walk's range and step; a noisy TV's or
+  marginal's gain; see :mod:`~absmask_rl.envs.distractor_kinds`);
+- ``constant``: the ``fresh`` draws with every input held at its kind's centre (the paper's: ``x =
+  b``, ``x = mu``; zero-centred kinds: 0).
 
 **Sensitivity** (on the states of the ``fresh`` episodes, every ``stride``-th step of each episode
 before it ends): the mean distance between the action for a state and for the same state with only
-its distractor inputs taken from another state of the same episode, divided by the same quantity
-for the task inputs. 0: the policy ignores the distractors; 1: they move it as much as the task's
-own state does.
+its distractor inputs taken from another state of the same seed's evaluation (any episode), divided
+by the same quantity for the task inputs. 0: the policy ignores the distractors; 1: they move it as
+much as the task's own state does. The absolute distance (``distractor``) is reported beside it.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import replace
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -32,27 +34,10 @@ from torch import Tensor
 from torchrl.envs import ExplorationType, set_exploration_type
 
 from absmask_rl.analysis.saved_runs import LoadedAgent
-from absmask_rl.envs.distractors import DistractorParameters, DistractorRanges, sample_distractor_parameters
-from absmask_rl.envs.dmc import distractor_transform
+from absmask_rl.envs.distractor_kinds import Parameters
+from absmask_rl.envs.distractors import is_distractor
+from absmask_rl.envs.dmc import distractor_transform, projection_transform
 from absmask_rl.envs.snapshot import env_state, load_env_state
-
-
-def scaled_ranges(ranges: DistractorRanges, factor: float, action_dim: int) -> DistractorRanges:
-    """Every range's bounds (and ``delta``) times ``factor``."""
-    weight_high = 1.0 / action_dim if ranges.weight_high is None else ranges.weight_high
-    return DistractorRanges(
-        weight_low=ranges.weight_low * factor,
-        weight_high=weight_high * factor,
-        bias_low=ranges.bias_low * factor,
-        bias_high=ranges.bias_high * factor,
-        mean_low=ranges.mean_low * factor,
-        mean_high=ranges.mean_high * factor,
-        delta=ranges.delta * factor,
-    )
-
-
-def _held_at_mean(p: DistractorParameters) -> DistractorParameters:
-    return replace(p, weight=torch.zeros_like(p.weight), delta=torch.zeros_like(p.delta))
 
 
 class StateSample:
@@ -79,29 +64,49 @@ def _actions(policy, observation: Tensor) -> Tensor:
         return policy(td).get("action")
 
 
+def _donors(states: Tensor, live: Tensor, n_seeds: int, generator: torch.Generator) -> Tensor:
+    """For every entry of ``states`` ``[T, N, D]``, another live state of the same seed, drawn
+    uniformly from all of that seed's evaluation episodes (not only its own: a policy that barely
+    moves has same-episode states too alike to swap)."""
+    steps, n, dim = states.shape
+    per_seed = n // n_seeds
+    pools = states.view(steps, n_seeds, per_seed, dim).transpose(0, 1).reshape(n_seeds, steps * per_seed, dim)
+    weights = live.view(steps, n_seeds, per_seed).transpose(0, 1).reshape(n_seeds, -1).float().cpu()
+    weights[weights.sum(1) == 0] = 1.0  # a seed with no live state: any (its entries weigh 0 anyway)
+    index = torch.multinomial(weights, steps * per_seed, replacement=True, generator=generator)
+    donors = torch.gather(pools, 1, index.to(states.device).unsqueeze(-1).expand(-1, -1, dim))
+    return donors.view(n_seeds, steps, per_seed, dim).transpose(0, 1).reshape(steps, n, dim)
+
+
 @torch.no_grad()
 def sensitivity(
     loaded: LoadedAgent, sample: StateSample, generator: torch.Generator
 ) -> dict[str, list[float]]:
-    """Per seed: ``distractor`` and ``task`` mean action distances and their ratio ``relative``."""
+    """Per seed: ``distractor`` and ``task`` mean action distances and their ratio ``relative``.
+    With ``projection`` the swap happens in the unmixed inputs (the policy sees them mixed again)."""
     states = torch.stack(sample.states)  # [T, N, D]
     live = torch.stack(sample.live)  # [T, N]
     steps, n, _ = states.shape
-    is_distractor = [not label.startswith("relevant") for label in loaded.labels]
-    distractor = torch.tensor(is_distractor, device=states.device)
-    perm = torch.randperm(steps, generator=generator)  # another state of the same sub-env's episode
-    donor = states[perm]
+    k = len(loaded.seeds)
+    projection = projection_transform(loaded.eval_env)
+    labels = loaded.eval_env.source_labels
+    if projection is not None:
+        states = torch.stack([projection.unmix(s) for s in states])
+    distractor = torch.tensor([is_distractor(label) for label in labels], device=states.device)
+    donor = _donors(states, live, k, generator)
     swap_d = torch.where(distractor, donor, states)
     swap_t = torch.where(distractor, states, donor)
-    both_live = (live & live[perm]).cpu()
+
+    def act(x: Tensor) -> Tensor:
+        return _actions(loaded.policy, x if projection is None else projection.mix(x))
+
+    weights = live.float().cpu().view(steps, k, -1)
     dist_d, dist_t = torch.zeros(steps, n), torch.zeros(steps, n)
     for t in range(steps):
-        a = _actions(loaded.policy, states[t])
-        dist_d[t] = (a - _actions(loaded.policy, swap_d[t])).norm(dim=-1).cpu()
-        dist_t[t] = (a - _actions(loaded.policy, swap_t[t])).norm(dim=-1).cpu()
-    k = len(loaded.seeds)
+        a = act(states[t])
+        dist_d[t] = (a - act(swap_d[t])).norm(dim=-1).cpu()
+        dist_t[t] = (a - act(swap_t[t])).norm(dim=-1).cpu()
     per_seed = {"distractor": [], "task": [], "relative": []}
-    weights = both_live.float().view(steps, k, -1)
     for name, dist in (("distractor", dist_d), ("task", dist_t)):
         d = dist.view(steps, k, -1)
         per_seed[name] = ((d * weights).sum((0, 2)) / weights.sum((0, 2)).clamp_min(1)).tolist()
@@ -117,23 +122,17 @@ def run_probe(
     ``own`` condition is present when :attr:`LoadedAgent.own_protocol` holds."""
     evaluator, env = loaded.evaluator, loaded.eval_env
     transform = distractor_transform(env)
-    d = loaded.cfg.distractors
-    ranges = DistractorRanges(
-        d.weight_low, d.weight_high, d.bias_low, d.bias_high, d.mean_low, d.mean_high, d.delta
-    )
-    template = transform.parameters_[0]
-    action_dim = template.weight.shape[-1]
+    device = next(iter(transform.parameters_[0].values())).device if transform.parameters_[0] else "cpu"
 
-    def draw(r: DistractorRanges) -> list[DistractorParameters]:
-        counts = (template.n_controllable, template.n_uncontrollable, action_dim)
-        return [sample_distractor_parameters(*counts, generator, r) for _ in loaded.seeds]
+    def draw(scale: float) -> list[Parameters]:
+        return [transform.draw(generator, scale) for _ in loaded.seeds]
 
-    train = [DistractorParameters(**s["distractors"]["train"]) for s in loaded.job.seed_states]
-    fresh = draw(ranges)
-    conditions: dict[str, list[DistractorParameters]] = {"train": train, "fresh": fresh}
+    train = [dict(s["distractors"]["train"]) for s in loaded.job.seed_states]
+    fresh = draw(1.0)
+    conditions: dict[str, list[Parameters]] = {"train": train, "fresh": fresh}
     for f in factors:
-        conditions[f"shift_x{f:g}"] = draw(scaled_ranges(ranges, f, action_dim))
-    conditions["constant"] = [_held_at_mean(p) for p in fresh]
+        conditions[f"shift_x{f:g}"] = draw(f)
+    conditions["constant"] = fresh
 
     returns: dict[str, Tensor] = {}
     if loaded.own_protocol:
@@ -144,6 +143,8 @@ def run_probe(
     sample = StateSample(stride)
     for name, params in conditions.items():
         load_env_state(env, start)
-        transform.set_parameters([p.to(template.bias.device) for p in params])
+        transform.set_parameters([{k: v.to(device) for k, v in p.items()} for p in params])
+        transform.hold = name == "constant"
         returns[name] = evaluator(loaded.policy, observe=sample if name == "fresh" else None)
+    transform.hold = False
     return returns, sensitivity(loaded, sample, generator)

@@ -22,6 +22,7 @@ from absmask_rl.envs.snapshot import load_env_state
 from absmask_rl.evaluation.evaluator import Evaluator
 from absmask_rl.modules.mask import MaskRouting
 from absmask_rl.run import checkpoint
+from absmask_rl.run.config import load_saved_config
 from absmask_rl.run.seeding import Seeds, derive_seeds, seed_everything
 from absmask_rl.run.train import AGENTS, batch_seeds, build_envs, build_evaluator, build_masks, seed_run_dirs
 
@@ -74,7 +75,7 @@ def load_job(job_dir: Path, frame: int | None = None) -> SavedJob:
         if not seed_dirs:
             raise SavedRunError(f"{job_dir} has a checkpoint but no config.yaml (not a run directory)")
         first = min(seed_dirs, key=lambda p: OmegaConf.load(p).seed)
-    cfg = OmegaConf.load(first)
+    cfg = load_saved_config(first)
     run_dirs = seed_run_dirs(cfg, job_dir)
     job_state, seed_states = checkpoint.load(job_dir, run_dirs)
     job = SavedJob(job_dir, run_dirs, cfg, job_state, seed_states)

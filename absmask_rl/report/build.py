@@ -1,10 +1,11 @@
 """Build a report: read the runs, draw every figure, write the tables and ``report.md``.
 
-What is compared with what: a figure holds the runs of one algorithm and one *base setting*
-(everything but the seed, the task, the mask's and the distractors' keys), so the oracle sits with
-the distractor variants it is the reference of; within it, a variant run in several settings
-(e.g. two distractor counts) is drawn once per setting, labelled ``[k]`` after the numbered
-settings of ``report.md``. Runs are never averaged across settings.
+What is compared with what: a figure holds the runs of one algorithm, one *base setting*
+(everything but the seed, the task, the mask's and the distractors' keys) and one distractor
+family, so the oracle sits with the distractor variants of every family it is the reference of;
+within it, a variant run in several settings (e.g. two distractor counts) is drawn once per
+setting, labelled ``[k]`` after the numbered settings of ``report.md``. Runs are never averaged
+across settings.
 """
 
 from __future__ import annotations
@@ -55,17 +56,28 @@ def build(dirs: Sequence[Path], out: Path, gates: Sequence[str] = (), min_evalua
     report = Report(out, groups, settings, excluded)
 
     bases: list[str] = []
-    panels: dict[tuple[str, int], list[Group]] = {}
+    panels: dict[tuple[str, int, str], list[Group]] = {}
     for g in groups:
         base = g.runs[0].base_setting
         if base not in bases:
             bases.append(base)
-        panels.setdefault((g.algo, bases.index(base)), []).append(g)
-    for (algo, base), gs in panels.items():
-        suffix = f"base{base + 1}" if len(bases) > 1 else ""
+    families = {(g.algo, bases.index(g.runs[0].base_setting)): set() for g in groups}
+    for g in groups:
+        if g.family != "-":
+            families[(g.algo, bases.index(g.runs[0].base_setting))].add(g.family)
+    for g in groups:  # one panel per distractor family; the oracle is the reference of each
+        key = (g.algo, bases.index(g.runs[0].base_setting))
+        for family in sorted(families[key]) if g.family == "-" else [g.family]:
+            panels.setdefault((*key, family), []).append(g)
+        if g.family == "-" and not families[key]:
+            panels.setdefault((*key, "-"), []).append(g)
+    several_families = len({f for (_, _, f) in panels} - {"-"}) > 1
+    for (algo, base, family), gs in panels.items():
+        suffix = _stem(f"base{base + 1}" if len(bases) > 1 else "", family if several_families else "")
         numbers = ", ".join(f"[{s + 1}]" for s in sorted({g.setting for g in gs}))
         several = len({(g.variant, g.setting) for g in gs}) > len({g.variant for g in gs})
-        title = f"{algo.upper()}" + (f" (settings {numbers})" if several else "")
+        title = f"{algo.upper()}" + (f", {family} distractors" if several_families else "")
+        title += f" (settings {numbers})" if several else ""
         report.figures[f"Figure 1: {title}, mean over tasks"] = figures.figure1(
             algo, gs, out, _stem("figure1", algo, suffix)
         )
@@ -166,8 +178,9 @@ def document(report: Report, rows: list[dict[str, object]], aggregate_md: str, r
             "",
             "Mean return over seeds [95 % CI] under each distractor condition: `train` the training "
             "env's parameters, `fresh` new in-distribution draws, `shift_x<f>` ranges scaled by f, "
-            "`constant` distractors at their mean; sensitivity: the mean action change when only the "
-            "distractor inputs are taken from another state, relative to the task inputs (0: ignored). "
+            "`constant` distractors held at their centre; sensitivity: the mean action change when only "
+            "the distractor inputs are taken from another state of the seed's evaluation episodes, "
+            "relative to the task inputs (0: ignored); distractor_distance: that action change itself. "
             "Also as `robustness.csv`.",
             "",
             robust_md,

@@ -19,7 +19,13 @@ from absmask_rl.report.results import VARIANTS, Group  # noqa: E402
 from absmask_rl.report.statistics import Band, bootstrap, common_grid, on_grid, task_averaged  # noqa: E402
 
 ORDER = list(VARIANTS.values())  # O, D, A, C, AC, shared, M
-GATE_COLOURS = {"relevant": "tab:blue", "controllable": "tab:orange", "uncontrollable": "tab:red"}
+GATE_COLOURS = {
+    "relevant": "tab:blue",
+    "controllable": "tab:orange",
+    "uncontrollable": "tab:red",
+    "redundant": "tab:purple",
+    "mixed": "tab:gray",
+}
 
 
 def variant_name(algo: str, group: Group, multiple_settings: bool) -> str:

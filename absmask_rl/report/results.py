@@ -20,6 +20,8 @@ from pathlib import Path
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from absmask_rl.run.config import load_saved_config
+
 VARIANTS = {  # mask mode -> the paper's label (Figure 1's suffixes)
     "oracle": "O",
     "none": "D",
@@ -45,6 +47,11 @@ class Run:
     gates: dict[str, np.ndarray] = field(default_factory=dict)  # mask -> [n_evaluations, n_inputs]
     labels: list[str] = field(default_factory=list)
     probe: dict | None = None  # evaluate.py --probe's evaluate/evaluation.json, when there is one
+
+    @property
+    def family(self) -> str:
+        """The distractor family (``conf/distractors/``); ``-`` for the oracle, which has none."""
+        return "-" if self.variant == "O" else str(self.config.distractors.family)
 
     @property
     def algo(self) -> str:
@@ -105,7 +112,7 @@ def read_run(path: Path) -> Run:
     ``evaluations.csv``)."""
     path = Path(path)
     summary = json.loads((path / "summary.json").read_text())
-    config = OmegaConf.load(path / "config.yaml")
+    config = load_saved_config(path / "config.yaml")
     with open(path / "evaluations.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     frames = np.array([int(r["frame"]) for r in rows], dtype=np.int64)
@@ -182,6 +189,10 @@ class Group:
     @property
     def seeds(self) -> list[int]:
         return [r.seed for r in self.runs]
+
+    @property
+    def family(self) -> str:
+        return self.runs[0].family
 
 
 @dataclass

@@ -17,7 +17,7 @@ import numpy as np  # noqa: E402
 from absmask_rl.report.results import Group  # noqa: E402
 from absmask_rl.report.statistics import bootstrap  # noqa: E402
 
-COLUMNS = ("algo", "task", "variant", "setting", "seeds")
+COLUMNS = ("algo", "task", "variant", "family", "setting", "seeds")
 
 
 def probed(groups: Sequence[Group]) -> list[Group]:
@@ -41,14 +41,16 @@ def _interval(values: Sequence[float]) -> tuple[float, float, float]:
 
 def rows(groups: Sequence[Group]) -> list[dict[str, object]]:
     """One row per probed group: ``<condition>``, ``_low``, ``_high`` and the same for
-    ``sensitivity`` (the relative one)."""
+    ``sensitivity`` (the relative one) and ``distractor_distance`` (the absolute action change
+    it is the numerator of: a policy that barely moves has a small one whatever its ratio)."""
     out = []
     for g in probed(groups):
         row: dict[str, object] = dict(
-            zip(COLUMNS, (g.algo, g.task, g.variant, g.setting + 1, len(g.runs)), strict=True)
+            zip(COLUMNS, (g.algo, g.task, g.variant, g.family, g.setting + 1, len(g.runs)), strict=True)
         )
         metrics = {c: [r.probe["conditions"][c]["mean"] for r in g.runs] for c in conditions(g)}
         metrics["sensitivity"] = [r.probe["sensitivity"]["relative"] for r in g.runs]
+        metrics["distractor_distance"] = [r.probe["sensitivity"]["distractor"] for r in g.runs]
         for name, values in metrics.items():
             row[name], row[f"{name}_low"], row[f"{name}_high"] = _interval(values)
         out.append(row)
@@ -56,7 +58,7 @@ def rows(groups: Sequence[Group]) -> list[dict[str, object]]:
 
 
 def _cell(row: dict[str, object], name: str) -> str:
-    d = 3 if name == "sensitivity" else 1
+    d = 3 if name in ("sensitivity", "distractor_distance") else 1
     return f"{row[name]:.{d}f} [{row[f'{name}_low']:.{d}f}, {row[f'{name}_high']:.{d}f}]"
 
 

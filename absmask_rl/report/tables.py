@@ -1,5 +1,6 @@
-"""The report's tables: per (algo, task, variant, setting), the final and best evaluation return
-and the gate AUROC, each as the mean over seeds with its 95 % bootstrap interval; CSV and Markdown."""
+"""The report's tables: per (algo, task, variant, setting; its distractor family named), the final
+and best evaluation return and the gate AUROC, each as the mean over seeds with its 95 % bootstrap
+interval; CSV and Markdown."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import numpy as np
 from absmask_rl.report.results import Group, Run
 from absmask_rl.report.statistics import bootstrap
 
-COLUMNS = ("algo", "task", "variant", "setting", "seeds")
+COLUMNS = ("algo", "task", "variant", "family", "setting", "seeds")
 METRICS = ("final_return", "best_return", "gate_auroc")
 
 
@@ -32,7 +33,7 @@ def group_rows(groups: Sequence[Group]) -> list[dict[str, object]]:
     rows = []
     for g in groups:
         row: dict[str, object] = dict(
-            zip(COLUMNS, (g.algo, g.task, g.variant, g.setting + 1, len(g.runs)), strict=True)
+            zip(COLUMNS, (g.algo, g.task, g.variant, g.family, g.setting + 1, len(g.runs)), strict=True)
         )
         per_run = [run_metrics(r) for r in g.runs]
         for metric in METRICS:
@@ -61,8 +62,8 @@ def _cell(row: dict[str, object], metric: str, digits: int) -> str:
 
 def markdown(rows: list[dict[str, object]]) -> str:
     """The table as Markdown: mean [95 % CI] per metric."""
-    head = "| algo | task | variant | setting | seeds | final return | best return | gate AUROC |"
-    lines = [head, "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    head = "| algo | task | variant | family | setting | seeds | final return | best return | gate AUROC |"
+    lines = [head, "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         cells = [str(r[c]) for c in COLUMNS]
         cells += [_cell(r, "final_return", 1), _cell(r, "best_return", 1), _cell(r, "gate_auroc", 3)]

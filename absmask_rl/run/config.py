@@ -6,9 +6,13 @@ list of available options; this module checks the values inside the groups.
 
 from __future__ import annotations
 
+import math
+from pathlib import Path
+
 from omegaconf import DictConfig, OmegaConf
 
 from absmask_rl.algos.precision import PRECISIONS
+from absmask_rl.envs.distractor_family import DistractorFamily
 from absmask_rl.modules.mask import MODES
 from absmask_rl.modules.networks import ACTIVATIONS
 from absmask_rl.run.loggers import BACKENDS, WANDB_MODES
@@ -16,6 +20,30 @@ from absmask_rl.run.loggers import BACKENDS, WANDB_MODES
 ALGOS = ("sac", "td3", "ppo")
 EVAL_SOURCES = ("eval_env", "training_episodes")
 FAMILIES = ("off_policy", "on_policy")
+
+
+# Keys added after runs were first written, with the value an absent key means: a run directory
+# saved before them resumes, evaluates and reports as the paper's family it ran.
+ADDED_KEYS = {
+    "distractors.family": "paper",
+    "distractors.controllable": "linear",
+    "distractors.uncontrollable": "uniform",
+    "distractors.projection": False,
+    "distractors.reward_coupling": 0.0,
+}
+
+
+def with_added_keys(cfg: DictConfig) -> DictConfig:
+    """``cfg`` with every key of :data:`ADDED_KEYS` it lacks set to its old meaning."""
+    for key, value in ADDED_KEYS.items():
+        if OmegaConf.select(cfg, key, default="<absent>") == "<absent>":
+            OmegaConf.update(cfg, key, value, force_add=True)
+    return cfg
+
+
+def load_saved_config(path: Path) -> DictConfig:
+    """A run directory's ``config.yaml``, with the keys added since it was written."""
+    return with_added_keys(OmegaConf.load(path))
 
 
 class ConfigError(ValueError):
@@ -107,12 +135,75 @@ def _validate_distractors(cfg: DictConfig) -> None:
     d = cfg.distractors
     for key in ("n_controllable", "n_uncontrollable"):
         _positive_int(cfg, f"distractors.{key}", allow_zero=True)
-    for low, high in (("weight_low", "weight_high"), ("bias_low", "bias_high"), ("mean_low", "mean_high")):
-        if d[high] is not None:
+    try:
+        family = DistractorFamily.from_config(OmegaConf.to_container(d, resolve=True))
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    _require(isinstance(d.projection, bool), "distractors.projection", d.projection, "must be true or false")
+    c = d.reward_coupling
+    _require(
+        isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c),
+        "distractors.reward_coupling",
+        c,
+        "must be a finite number (0: off)",
+    )
+    if c != 0:
+        _require(
+            d.n_uncontrollable > 0,
+            "distractors.reward_coupling",
+            c,
+            "couples the uncontrollable inputs to the reward: needs distractors.n_uncontrollable > 0",
+        )
+    options = family.options
+    for low, high in (
+        ("weight_low", "weight_high"),
+        ("bias_low", "bias_high"),
+        ("mean_low", "mean_high"),
+        ("theta_low", "theta_high"),
+    ):
+        if low in options and options.get(high) is not None:
             _require(
                 d[low] <= d[high], f"distractors.{low}", d[low], f"must be <= distractors.{high}={d[high]}"
             )
-    _require(d.delta >= 0, "distractors.delta", d.delta, "must be >= 0")
+    for key in ("delta", "sigma", "weight_scale"):
+        if key in options:
+            _require(
+                _number(options[key]) and options[key] >= 0,
+                f"distractors.{key}",
+                options[key],
+                "must be a number >= 0",
+            )
+    if "theta_low" in options:
+        for key in ("theta_low", "theta_high"):
+            v = options[key]
+            _require(
+                _number(v) and 0 < v <= 1, f"distractors.{key}", v, "must be in (0, 1] (theta = 1: i.i.d.)"
+            )
+    if "rho" in options:
+        _require(
+            _number(options["rho"]) and 0 <= options["rho"] < 1,
+            "distractors.rho",
+            options["rho"],
+            "must be in [0, 1)",
+        )
+    if "gain" in options:
+        _require(_number(options["gain"]), "distractors.gain", options["gain"], "must be a number")
+    if "marginal_frames" in options:
+        _positive_int(cfg, "distractors.marginal_frames")
+    if family.uncontrollable == "noisy_tv":
+        from dm_control import suite
+
+        tv = (str(d.tv_domain), str(d.tv_task))
+        _require(
+            tv in suite.ALL_TASKS,
+            "distractors.tv_domain/tv_task",
+            "-".join(tv),
+            "is not a dm_control suite task (dm_control.suite.ALL_TASKS), e.g. humanoid-run, dog-run",
+        )
+
+
+def _number(v: object) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def _validate_mask(cfg: DictConfig) -> None:

@@ -32,8 +32,7 @@ if TYPE_CHECKING:
 
 def seed_checkpoint(exp: Experiment, k: int) -> dict:
     """Seed ``k``'s ``checkpoint.pt``: its agent state and its training distractor parameters."""
-    p = distractor_transform(exp.train_env).parameters_[k]
-    distractors = {"weight": p.weight, "bias": p.bias, "mean": p.mean, "delta": p.delta}
+    distractors = dict(distractor_transform(exp.train_env).parameters_[k])
     return {**exp.agent.seed_state_dict(k), "distractors": {"train": distractors}}
 
 

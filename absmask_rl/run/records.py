@@ -28,10 +28,12 @@ from omegaconf import DictConfig, OmegaConf
 from scipy.stats import mannwhitneyu
 from torch import Tensor
 
-from absmask_rl.envs.distractors import GROUPS, label_group
+from absmask_rl.envs.distractor_family import limit_of
+from absmask_rl.envs.distractors import DISTRACTOR_GROUPS, GROUPS, is_distractor, label_group
 from absmask_rl.run import atomic
 
 SCHEMA_VERSION = 3
+PAPER_GROUPS = GROUPS[:3]  # always in a summary (None when empty), as before the families
 EVAL_COLUMNS = ("frame", "wall_time_s", "episodes", "return_mean", "return_std", "return_min", "return_max")
 
 
@@ -39,16 +41,34 @@ def save_config(cfg: DictConfig, run_dir: Path) -> None:
     atomic.write_text(run_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
 
 
+def distractor_summary(d: DictConfig) -> dict:
+    """The family, its block kinds and counts, and ``limit``: why it is a limit case (``None``:
+    a case an input mask should solve)."""
+    uncontrollable = d.get("uncontrollable", "uniform")
+    projection, coupling = d.get("projection", False), d.get("reward_coupling", 0.0)
+    return {
+        "family": d.get("family", "paper"),
+        "n_controllable": d.n_controllable,
+        "n_uncontrollable": d.n_uncontrollable,
+        "controllable": d.get("controllable", "linear"),
+        "uncontrollable": uncontrollable,
+        "projection": projection,
+        "reward_coupling": coupling,
+        "limit": limit_of(uncontrollable, projection, coupling),
+    }
+
+
 def alpha_group_means(alpha: Tensor, labels: Sequence[str]) -> dict[str, float | None]:
-    """Mean gate over relevant, controllable, uncontrollable and all distractor inputs (None: empty)."""
+    """Mean gate over the relevant, controllable and uncontrollable inputs and over all distractor
+    inputs (None: empty), plus the ``redundant`` and ``mixed`` groups of the families that have them."""
     groups = [label_group(label) for label in labels]
     values = alpha.detach().cpu().tolist()
     out: dict[str, float | None] = {}
-    for group in (*GROUPS, "distractor"):
+    for group in (*[g for g in GROUPS if g in PAPER_GROUPS or g in groups], "distractor"):
         members = [
             v
             for v, g in zip(values, groups, strict=True)
-            if g == group or (group == "distractor" and g != "relevant")
+            if g == group or (group == "distractor" and g in DISTRACTOR_GROUPS)
         ]
         out[group] = sum(members) / len(members) if members else None
     return out
@@ -62,7 +82,7 @@ def gate_auroc(alpha: Tensor, labels: Sequence[str]) -> float | None:
     U statistic over the number of (relevant, distractor) pairs (scipy)."""
     values = alpha.detach().cpu().double().numpy()
     relevant = [v for v, label in zip(values, labels, strict=True) if label_group(label) == "relevant"]
-    distractor = [v for v, label in zip(values, labels, strict=True) if label_group(label) != "relevant"]
+    distractor = [v for v, label in zip(values, labels, strict=True) if is_distractor(label)]
     if not relevant or not distractor:
         return None
     u = mannwhitneyu(relevant, distractor, alternative="two-sided").statistic
@@ -172,10 +192,7 @@ class RunRecords:
             "algo": cfg.algo.name,
             "task": cfg.task.name,
             "mask": cfg.mask.mode,
-            "distractors": {
-                "n_controllable": cfg.distractors.n_controllable,
-                "n_uncontrollable": cfg.distractors.n_uncontrollable,
-            },
+            "distractors": distractor_summary(cfg.distractors),
             "seed": cfg.seed,
             "frames": frames,
             "evaluations": len(returns),

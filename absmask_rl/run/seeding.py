@@ -31,6 +31,7 @@ STREAMS = (
     "replay",
     "exploration",
     "masker",
+    "world",
 )
 
 
@@ -47,6 +48,7 @@ class Seeds:
     replay: int
     exploration: int
     masker: int
+    world: int  # what a seed's training and evaluation envs share: a projection, recorded task inputs
 
     def generator(self, stream: str, device: torch.device | str = "cpu") -> torch.Generator:
         """A ``torch.Generator`` on ``device`` seeded for ``stream``."""

@@ -24,7 +24,7 @@ from absmask_rl.algos.ppo import make_ppo
 from absmask_rl.algos.precision import Precision, resolve_precision
 from absmask_rl.algos.sac import make_sac
 from absmask_rl.algos.td3 import make_td3
-from absmask_rl.envs.distractors import DistractorRanges
+from absmask_rl.envs.distractor_family import DistractorFamily
 from absmask_rl.envs.dmc import TaskSpec, make_env
 from absmask_rl.envs.normalization import copy_normalization
 from absmask_rl.evaluation.evaluator import Evaluator
@@ -99,18 +99,11 @@ def build_envs(
     """Training env (one DMC env per seed) and, with ``eval.source=eval_env``, the evaluation env
     (``eval.episodes`` envs per seed in lockstep, each seed's distractor parameters drawn from its
     ``eval_distractor_generators`` entry, which the evaluator keeps drawing from when it
-    re-samples)."""
+    re-samples). The ``distractors`` group's family decides the kinds; both envs of a seed share
+    its ``world`` stream (a projection, the recorded task inputs of ``marginal``)."""
     task = TaskSpec(cfg.task.domain, cfg.task.task, cfg.task.velocity_scale)
     d = cfg.distractors
-    ranges = DistractorRanges(
-        weight_low=d.weight_low,
-        weight_high=d.weight_high,
-        bias_low=d.bias_low,
-        bias_high=d.bias_high,
-        mean_low=d.mean_low,
-        mean_high=d.mean_high,
-        delta=d.delta,
-    )
+    family = DistractorFamily.from_config(OmegaConf.to_container(d, resolve=True))
     counts = (d.n_controllable, d.n_uncontrollable)
     on_policy = cfg.algo.family == "on_policy"
     train_env = make_env(
@@ -119,8 +112,9 @@ def build_envs(
         [s.train_env for s in seeds],
         [s.generator("train_distractors") for s in seeds],
         [s.generator("train_noise") for s in seeds],
-        ranges,
+        family,
         snapshot=True,
+        world_generators=[s.generator("world") for s in seeds],
         **(ppo.env_options(cfg.algo) if on_policy else {}),
     )
     if cfg.eval.source != "eval_env":
@@ -131,8 +125,9 @@ def build_envs(
         [s.eval_env for s in seeds],
         eval_distractor_generators,
         [s.generator("eval_noise") for s in seeds],
-        ranges,
+        family,
         envs_per_seed=cfg.eval.episodes,
+        world_generators=[s.generator("world") for s in seeds],
         **(ppo.env_options(cfg.algo, evaluation=True) if on_policy else {}),
     )
     return train_env, eval_env

@@ -1,7 +1,7 @@
 """The toy MDP's distractors, one independent set of constants per seed (§6.2, Eq. 3-4).
 
-The constants come from the foundation's :func:`sample_distractor_parameters` with
-``DistractorRanges(weight_high=0.5)`` (``W ~ U(0, 1/2)`` for the scalar action, ``b, mu ~ U(1, 2)``,
+The constants come from the paper family's kinds (:func:`~absmask_rl.envs.distractors.draw_parameters`)
+with ``weight_high=0.5`` (``W ~ U(0, 1/2)`` for the scalar action, ``b, mu ~ U(1, 2)``,
 ``delta = 1``), and the values follow the foundation's ``Distractors`` transform: ``x_con = W a + b``
 after a step, ``x_con ~ U(b - 1, b + 1)`` at reset, ``x_unc ~ U(mu - delta, mu + delta)`` always.
 
@@ -18,10 +18,11 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from absmask_rl.envs.distractors import DistractorRanges, sample_distractor_parameters
+from absmask_rl.envs.distractor_family import PAPER_OPTIONS, DistractorFamily
+from absmask_rl.envs.distractors import draw_parameters
 from absmask_rl.studies.seeds import generators
 
-TOY_RANGES = DistractorRanges(weight_high=0.5)
+TOY_FAMILY = DistractorFamily(options={**PAPER_OPTIONS, "weight_high": 0.5})
 
 
 @dataclass(frozen=True)
@@ -38,15 +39,19 @@ class SeedDistractors:
         cls, seeds: Sequence[int], n_controllable: int, n_uncontrollable: int, stream: str = "distractors"
     ) -> SeedDistractors:
         """Draw each seed's constants from that seed's own generator."""
-        params = [
-            sample_distractor_parameters(n_controllable, n_uncontrollable, 1, g, TOY_RANGES)
-            for g in generators(seeds, stream)
-        ]
+        kinds = TOY_FAMILY.kinds(n_controllable, n_uncontrollable, action_dim=1, relevant_dim=1)
+        params = [draw_parameters(kinds, g) for g in generators(seeds, stream)]
+
+        def stacked(name: str, n: int) -> Tensor:
+            return torch.stack([p[name] for p in params]) if n else torch.zeros(len(params), 0)
+
         return cls(
-            weight=torch.stack([p.weight[:, 0] for p in params]),
-            bias=torch.stack([p.bias for p in params]),
-            mean=torch.stack([p.mean for p in params]),
-            delta=torch.stack([p.delta for p in params]),
+            weight=stacked("weight", n_controllable)[..., 0]
+            if n_controllable
+            else torch.zeros(len(params), 0),
+            bias=stacked("bias", n_controllable),
+            mean=stacked("mean", n_uncontrollable),
+            delta=stacked("delta", n_uncontrollable),
         )
 
     @property

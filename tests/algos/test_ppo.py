@@ -125,7 +125,7 @@ def test_controllable_distractors_see_the_clipped_action():
     td["action"] = torch.tensor([[3.0, -0.25]])
     td = env.step(td)
     x_con = td["next", "observation"][0, N_REL : N_REL + 4]
-    torch.testing.assert_close(x_con, p.weight @ torch.tensor([1.0, -0.25]) + p.bias)
+    torch.testing.assert_close(x_con, p["weight"] @ torch.tensor([1.0, -0.25]) + p["bias"])
     assert td["action"][0, 0] == 3.0  # the agent keeps its sample for the log-probability
 
 

@@ -132,7 +132,7 @@ def test_a_seed_in_a_batch_is_evaluated_on_its_own_evaluation_distractors():
         distractor_transform(batch_eval).parameters_[1],
         distractor_transform(alone_eval).parameters_[0],
     )
-    torch.testing.assert_close(ours.weight, theirs.weight)
-    torch.testing.assert_close(ours.mean, theirs.mean)
-    assert not torch.allclose(ours.weight, distractor_transform(batch_eval).parameters_[0].weight)
+    torch.testing.assert_close(ours["weight"], theirs["weight"])
+    torch.testing.assert_close(ours["mean"], theirs["mean"])
+    assert not torch.allclose(ours["weight"], distractor_transform(batch_eval).parameters_[0]["weight"])
     torch.testing.assert_close(batch_eval.reset()["observation"][3:], alone_eval.reset()["observation"])

@@ -7,7 +7,8 @@ import torch
 from torchrl.envs import DMControlEnv
 from torchrl.envs.utils import check_env_specs, step_mdp
 
-from absmask_rl.envs.distractors import sample_distractor_parameters
+from absmask_rl.envs.distractor_family import DistractorFamily
+from absmask_rl.envs.distractors import draw_parameters
 from absmask_rl.envs.dmc import TaskSpec, distractor_transform, make_env
 from absmask_rl.run.seeding import derive_seeds
 
@@ -49,7 +50,7 @@ def test_controllable_is_affine_in_the_applied_action(num_envs):
     p = parameters(env)
     rollout = env.rollout(20)
     _, x_con, _ = blocks(rollout["next", "observation"])
-    expected = rollout["action"] @ p.weight.T + p.bias
+    expected = rollout["action"] @ p["weight"].T + p["bias"]
     torch.testing.assert_close(x_con, expected)
 
 
@@ -62,17 +63,17 @@ def test_controllable_follows_action_after_partial_reset():
     td = env.reset(td)
     torch.testing.assert_close(td["observation"][1:], before[1:])  # untouched sub-envs keep theirs
     _, x_con_reset, _ = blocks(td["observation"][0])
-    assert ((x_con_reset >= p.bias - 1) & (x_con_reset <= p.bias + 1)).all()
+    assert ((x_con_reset >= p["bias"] - 1) & (x_con_reset <= p["bias"] + 1)).all()
     td = env.rand_step(td)
     _, x_con, _ = blocks(td["next", "observation"])
-    torch.testing.assert_close(x_con, td["action"] @ p.weight.T + p.bias)
+    torch.testing.assert_close(x_con, td["action"] @ p["weight"].T + p["bias"])
 
 
 def test_reset_draws_controllable_around_bias():
     env = build()
     p = parameters(env)
     draws = torch.stack([blocks(env.reset()["observation"])[1] for _ in range(30)])
-    assert ((draws >= p.bias - 1) & (draws <= p.bias + 1)).all()
+    assert ((draws >= p["bias"] - 1) & (draws <= p["bias"] + 1)).all()
     assert draws.std(0).min() > 0.1  # random, not the constant b
 
 
@@ -80,7 +81,7 @@ def test_uncontrollable_in_range_and_fresh_every_step():
     env = build()
     p = parameters(env)
     x_unc = blocks(env.rollout(50)["next", "observation"])[2][0]  # [time, n_unc]
-    assert ((x_unc >= p.mean - p.delta) & (x_unc <= p.mean + p.delta)).all()
+    assert ((x_unc >= p["mean"] - p["delta"]) & (x_unc <= p["mean"] + p["delta"])).all()
     assert (x_unc[1:] != x_unc[:-1]).all()
     # Spread over the whole interval, not a point mass near mu.
     assert (x_unc.max(0).values - x_unc.min(0).values).min() > 1.0
@@ -89,12 +90,12 @@ def test_uncontrollable_in_range_and_fresh_every_step():
 def test_parameters_fixed_across_steps_and_episodes():
     env = build()
     p = parameters(env)
-    weight, bias, mean = p.weight.clone(), p.bias.clone(), p.mean.clone()
+    weight, bias, mean = p["weight"].clone(), p["bias"].clone(), p["mean"].clone()
     for _ in range(3):
         rollout = env.rollout(10)
         _, x_con, _ = blocks(rollout["next", "observation"])
         torch.testing.assert_close(x_con, rollout["action"] @ weight.T + bias)
-    torch.testing.assert_close(parameters(env).mean, mean)
+    torch.testing.assert_close(parameters(env)["mean"], mean)
 
 
 def test_parameters_equal_for_equal_seeds_and_differ_otherwise():
@@ -102,34 +103,35 @@ def test_parameters_equal_for_equal_seeds_and_differ_otherwise():
     b = parameters(build(seed=1))
     c = parameters(build(seed=2))
     e = parameters(build(seed=1, stream="eval"))
-    torch.testing.assert_close(a.weight, b.weight)
-    torch.testing.assert_close(a.mean, b.mean)
+    torch.testing.assert_close(a["weight"], b["weight"])
+    torch.testing.assert_close(a["mean"], b["mean"])
     for other in (c, e):
-        assert not torch.allclose(a.weight, other.weight)
-        assert not torch.allclose(a.bias, other.bias)
-        assert not torch.allclose(a.mean, other.mean)
+        assert not torch.allclose(a["weight"], other["weight"])
+        assert not torch.allclose(a["bias"], other["bias"])
+        assert not torch.allclose(a["mean"], other["mean"])
 
 
 def test_resample_draws_new_parameters_from_its_generator():
     env = build(stream="eval")
     t = distractor_transform(env)
-    before = parameters(env).bias.clone()
+    before = parameters(env)["bias"].clone()
     t.resample([torch.Generator().manual_seed(123)])
-    assert not torch.allclose(before, parameters(env).bias)
+    assert not torch.allclose(before, parameters(env)["bias"])
     p = parameters(env)
     rollout = env.rollout(5)
     torch.testing.assert_close(
-        blocks(rollout["next", "observation"])[1], rollout["action"] @ p.weight.T + p.bias
+        blocks(rollout["next", "observation"])[1], rollout["action"] @ p["weight"].T + p["bias"]
     )
 
 
 def test_default_ranges_are_the_released_codes():
-    p = sample_distractor_parameters(200, 200, 4, torch.Generator().manual_seed(0))
-    assert p.weight.shape == (200, 4)
-    assert p.weight.min() >= 0 and p.weight.max() <= 1 / 4 and p.weight.max() > 0.2
-    assert p.bias.min() >= 1 and p.bias.max() <= 2
-    assert p.mean.min() >= 1 and p.mean.max() <= 2
-    assert (p.delta == 1).all()
+    kinds = DistractorFamily().kinds(200, 200, action_dim=4, relevant_dim=6)
+    p = draw_parameters(kinds, torch.Generator().manual_seed(0))
+    assert p["weight"].shape == (200, 4)
+    assert p["weight"].min() >= 0 and p["weight"].max() <= 1 / 4 and p["weight"].max() > 0.2
+    assert p["bias"].min() >= 1 and p["bias"].max() <= 2
+    assert p["mean"].min() >= 1 and p["mean"].max() <= 2
+    assert (p["delta"] == 1).all()
 
 
 def test_no_distractors_gives_the_bare_observation():
@@ -179,9 +181,9 @@ def test_each_seed_of_a_batch_has_its_own_parameters_and_noise():
     _, x_con, x_unc = blocks(rollout["next", "observation"])
     for group, envs in ((0, slice(0, 2)), (1, slice(2, 4))):
         p = parameters(env, group)
-        torch.testing.assert_close(x_con[envs], rollout["action"][envs] @ p.weight.T + p.bias)
-        assert ((x_unc[envs] >= p.mean - p.delta) & (x_unc[envs] <= p.mean + p.delta)).all()
-    assert not torch.allclose(parameters(env, 0).weight, parameters(env, 1).weight)
+        torch.testing.assert_close(x_con[envs], rollout["action"][envs] @ p["weight"].T + p["bias"])
+        assert ((x_unc[envs] >= p["mean"] - p["delta"]) & (x_unc[envs] <= p["mean"] + p["delta"])).all()
+    assert not torch.allclose(parameters(env, 0)["weight"], parameters(env, 1)["weight"])
 
 
 def test_a_seed_in_a_batch_sees_what_it_sees_alone():
@@ -189,7 +191,7 @@ def test_a_seed_in_a_batch_sees_what_it_sees_alone():
     uncontrollable noise as the env of that seed alone."""
     batch, alone = build(seed=[3, 5, 7]), build(seed=5)
     for name in ("weight", "bias", "mean"):
-        torch.testing.assert_close(getattr(parameters(batch, 1), name), getattr(parameters(alone), name))
+        torch.testing.assert_close(parameters(batch, 1)[name], parameters(alone)[name])
     torch.testing.assert_close(batch.reset()["observation"][1], alone.reset()["observation"][0])
     action = torch.rand(3, 2) * 2 - 1
     stepped = batch.step(batch.reset().set("action", action))["next", "observation"]

@@ -15,7 +15,8 @@ from torchrl.envs import (
 )
 from torchrl.envs.utils import check_env_specs, step_mdp
 
-from absmask_rl.envs.distractors import Distractors, relevant_labels, sample_distractor_parameters
+from absmask_rl.envs.distractor_family import DistractorFamily
+from absmask_rl.envs.distractors import Distractors, draw_parameters, relevant_labels
 from absmask_rl.envs.dmc_batch import DMCBatch
 
 
@@ -74,8 +75,9 @@ def test_check_env_specs(domain, task, seeds):
 def test_check_env_specs_with_distractors(domain, task, seeds):
     env = DMCBatch(domain, task, seeds)
     a = env.action_spec.shape[-1]
-    parameters = sample_distractor_parameters(20, 20, a, torch.Generator().manual_seed(0))
-    distractors = Distractors(parameters, torch.Generator().manual_seed(1))
+    kinds = DistractorFamily().kinds(20, 20, a, len(env.relevant_labels))
+    parameters = draw_parameters(kinds, torch.Generator().manual_seed(0))
+    distractors = Distractors(kinds, parameters, torch.Generator().manual_seed(1))
     wrapped = TransformedEnv(env, Compose(distractors, RewardSum()))
     check_env_specs(wrapped)
     assert wrapped.observation_spec["observation"].shape == (len(seeds), len(env.relevant_labels) + 40)

@@ -1,0 +1,116 @@
+"""A distractor family: which kind fills each block, its options, and the two transforms that
+change the whole observation or the reward (``conf/distractors/<family>.yaml``).
+
+``limit`` names the families where an input mask should not suffice or "relevant" is not well
+defined; the run's ``summary.json`` and the README label them so.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+from absmask_rl.envs.distractor_kinds import CONTROLLABLE, UNCONTROLLABLE, Kind
+
+PAPER_OPTIONS = {
+    "weight_low": 0.0,
+    "weight_high": None,
+    "bias_low": 1.0,
+    "bias_high": 2.0,
+    "mean_low": 1.0,
+    "mean_high": 2.0,
+    "delta": 1.0,
+}
+
+STRUCTURE = ("family", "controllable", "uncontrollable", "projection", "reward_coupling")
+
+LIMITS = {
+    "projection": "negative control: the inputs are a random mixing of task state and distractors; "
+    "no per-input mask can separate them",
+    "state_correlated": "limit: the distractors are noisy functions of the task state (redundant, "
+    "not needed), so 'irrelevant' is not well defined",
+    "reward_coupled": "limit: the uncontrollable distractors add to the reward (relevant for value "
+    "prediction, irrelevant for control)",
+}
+
+
+def limit_of(uncontrollable: str, projection: bool, reward_coupling: float) -> str | None:
+    """The :data:`LIMITS` entry of a family with these structure keys (``None``: not a limit)."""
+    if projection:
+        return LIMITS["projection"]
+    if uncontrollable == "state_correlated":
+        return LIMITS["state_correlated"]
+    if reward_coupling != 0:
+        return LIMITS["reward_coupled"]
+    return None
+
+
+@dataclass(frozen=True)
+class DistractorFamily:
+    """``controllable`` / ``uncontrollable``: the kinds of the two blocks (see
+    :mod:`~absmask_rl.envs.distractor_kinds`); ``options``: every ``distractors.*`` key the kinds
+    read; ``projection``: mix all inputs (:mod:`~absmask_rl.envs.projection`);
+    ``reward_coupling``: ``c`` of :mod:`~absmask_rl.envs.reward_coupling` (0: off)."""
+
+    name: str = "paper"
+    controllable: str = "linear"
+    uncontrollable: str = "uniform"
+    options: Mapping[str, object] = field(default_factory=lambda: dict(PAPER_OPTIONS))
+    projection: bool = False
+    reward_coupling: float = 0.0
+
+    def __post_init__(self) -> None:
+        for block, name, allowed in (
+            ("controllable", self.controllable, CONTROLLABLE),
+            ("uncontrollable", self.uncontrollable, UNCONTROLLABLE),
+        ):
+            if name not in allowed:
+                raise ValueError(f"distractors.{block}={name!r} is not a kind; allowed: {sorted(allowed)}")
+        for block, name, kinds in (
+            ("controllable", self.controllable, CONTROLLABLE),
+            ("uncontrollable", self.uncontrollable, UNCONTROLLABLE),
+        ):
+            missing = [k for k in kinds[name].options if k not in self.options]
+            if missing:
+                raise ValueError(
+                    f"distractors.{block}={name!r} needs "
+                    + ", ".join(f"distractors.{k}" for k in missing)
+                    + " (set with +distractors.<key>=<value>, or start from a preset that has it)"
+                )
+
+    def required_options(self) -> list[str]:
+        return list(
+            dict.fromkeys(
+                [*CONTROLLABLE[self.controllable].options, *UNCONTROLLABLE[self.uncontrollable].options]
+            )
+        )
+
+    def kinds(
+        self, n_controllable: int, n_uncontrollable: int, action_dim: int, relevant_dim: int
+    ) -> list[Kind]:
+        return [
+            CONTROLLABLE[self.controllable](n_controllable, self.options, action_dim, relevant_dim),
+            UNCONTROLLABLE[self.uncontrollable](n_uncontrollable, self.options, action_dim, relevant_dim),
+        ]
+
+    @property
+    def limit(self) -> str | None:
+        """Why this family is a limit case (``None``: a mask should be able to solve it)."""
+        return limit_of(self.uncontrollable, self.projection, self.reward_coupling)
+
+    @classmethod
+    def from_config(cls, d: Mapping[str, object]) -> DistractorFamily:
+        """From the ``distractors`` config group (keys absent in a run saved before the families
+        existed take the paper's values)."""
+        reserved = {*STRUCTURE, "n_controllable", "n_uncontrollable"}
+        return cls(
+            name=str(d.get("family", "paper")),
+            controllable=str(d.get("controllable", "linear")),
+            uncontrollable=str(d.get("uncontrollable", "uniform")),
+            options={k: v for k, v in d.items() if k not in reserved},
+            projection=bool(d.get("projection", False)),
+            reward_coupling=float(d.get("reward_coupling", 0.0)),
+        )
+
+
+PAPER = DistractorFamily()

@@ -1,0 +1,432 @@
+"""The generative processes of the distractor families: one class per kind of distractor input.
+
+A family (``conf/distractors/<name>.yaml``) fills two slots: ``controllable`` (``linear``, the
+paper's ``x = W a + b``, or ``integrated``) with ``n_controllable`` inputs and ``uncontrollable``
+(``uniform``, the paper's; ``gaussian``, ``random_walk``, ``ou``, ``switching``, ``noisy_tv``,
+``marginal``, ``state_correlated``) with ``n_uncontrollable`` inputs. A kind draws one seed's
+parameters once per experiment (:meth:`Kind.draw`, from that seed's parameter generator) and then
+computes its inputs for ``G`` seed groups of ``M`` sub-envs at once, ``[G, M, n]``, its noise from
+each group's own generator (:class:`GroupNoise`), so a seed's inputs never depend on the others of
+a batch. Kinds with memory (``x_{t+1}`` depends on ``x_t``) get the previous values from the
+transform, which keeps them per sub-env.
+
+Why hand-written: TorchRL has no transform for exogenous observation processes; these are a few
+tensor operations each, batched over seeds (no per-sub-env Python).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import ClassVar
+
+import torch
+from tensordict import TensorDict
+from torch import Tensor
+
+Parameters = dict[str, Tensor]
+
+
+class GroupNoise:
+    """Noise of shape ``[G, M, n]``, group ``g``'s rows from ``generators[g]`` only."""
+
+    def __init__(self, generators: Sequence[torch.Generator], per_group: int) -> None:
+        self.generators, self.m = generators, per_group
+
+    def uniform(self, n: int) -> Tensor:
+        return torch.stack([torch.rand((self.m, n), generator=g) for g in self.generators])
+
+    def normal(self, n: int) -> Tensor:
+        return torch.stack([torch.randn((self.m, n), generator=g) for g in self.generators])
+
+    def integers(self, high: int, n: int) -> Tensor:
+        return torch.stack([torch.randint(high, (self.m, n), generator=g) for g in self.generators])
+
+
+def _uniform(generator: torch.Generator, shape: tuple[int, ...], low: float, high: float) -> Tensor:
+    return torch.rand(shape, generator=generator) * (high - low) + low
+
+
+class Kind:
+    """One kind of distractor input. Subclasses set ``name``, ``group`` (the label group),
+    ``parameters`` (what :meth:`draw` returns), ``options`` (the ``distractors.*`` keys it reads),
+    ``scaled`` (the options the probe's ``shift_x<f>`` multiplies by ``f``) and ``memory``
+    (whether a step reads the previous state).
+
+    ``context``: ``action_dim`` and ``relevant_dim`` of the task; stateful kinds (``noisy_tv``,
+    ``marginal``) get what they need through :meth:`bind`."""
+
+    name: ClassVar[str]
+    group: ClassVar[str]
+    parameters: ClassVar[tuple[str, ...]]  # the names of what :meth:`draw` returns
+    options: ClassVar[tuple[str, ...]] = ()
+    scaled: ClassVar[tuple[str, ...]] = ()
+    memory: ClassVar[bool] = False
+    label_prefix: ClassVar[str | None] = None  # None: "<group>:<name>"
+
+    def __init__(self, n: int, options: Mapping[str, object], action_dim: int, relevant_dim: int) -> None:
+        self.n, self.action_dim, self.relevant_dim = n, action_dim, relevant_dim
+        self.opts = {k: options[k] for k in self.options}
+
+    def option(self, key: str, scale: float = 1.0) -> float:
+        value = self.opts[key]
+        return float(value) * (scale if key in self.scaled else 1.0)
+
+    def labels(self) -> list[str]:
+        prefix = self.label_prefix or f"{self.group}:{self.name}"
+        return [f"{prefix}[{i}]" for i in range(self.n)]
+
+    def draw(self, generator: torch.Generator, scale: float = 1.0) -> Parameters:
+        """One seed's parameters, drawn once per experiment (``scale``: the probe's shift)."""
+        raise NotImplementedError
+
+    def reset(self, p: Parameters, noise: GroupNoise, relevant: Tensor) -> Tensor:
+        """The state ``[G, M, s]`` at reset (stacked parameters ``p``, relevant inputs ``[G, M, R]``)."""
+        raise NotImplementedError
+
+    def step(
+        self, p: Parameters, state: Tensor, action: Tensor, relevant: Tensor, noise: GroupNoise
+    ) -> Tensor:
+        """The state after a step with ``action`` ``[G, M, |A|]`` (``state``: the one before)."""
+        raise NotImplementedError
+
+    def observe(self, p: Parameters, state: Tensor) -> Tensor:
+        """The inputs ``[G, M, n]`` the networks see in ``state`` (most kinds: the state itself)."""
+        return state
+
+    def prepare_reset(self, reset: Tensor | None) -> None:
+        """Called before :meth:`reset` with the sub-envs being reset (``None``: all)."""
+
+    def center(self, p: Parameters) -> Tensor:
+        """``[G, 1, n]``: the value the probe's ``constant`` condition holds the inputs at."""
+        raise NotImplementedError
+
+    def stream_state(self) -> dict:
+        return {}
+
+    def load_stream_state(self, state: dict) -> None:
+        pass
+
+
+class Linear(Kind):
+    """The paper's controllable distractors (Eq. 3): ``x = W a_t + b`` after a step, ``x ~ U(b - 1,
+    b + 1)`` at reset; ``W ~ U(weight_low, weight_high)`` (``null``: ``1/|A|``), ``b ~ U(bias_low,
+    bias_high)`` (the released code's ranges)."""
+
+    name, group, label_prefix = "linear", "controllable", "controllable"
+    parameters = ("weight", "bias")
+    options = ("weight_low", "weight_high", "bias_low", "bias_high")
+    scaled = options
+
+    def _weight_high(self, scale: float) -> float:
+        high = self.opts["weight_high"]
+        return (1.0 / self.action_dim if high is None else float(high)) * scale
+
+    def draw(self, generator: torch.Generator, scale: float = 1.0) -> Parameters:
+        w = _uniform(
+            generator, (self.n, self.action_dim), self.option("weight_low", scale), self._weight_high(scale)
+        )
+        b = _uniform(generator, (self.n,), self.option("bias_low", scale), self.option("bias_high", scale))
+        return {"weight": w, "bias": b}
+
+    def reset(self, p: Parameters, noise: GroupNoise, relevant: Tensor) -> Tensor:
+        return p["bias"].unsqueeze(1) - 1 + 2 * noise.uniform(self.n)
+
+    def step(self, p, state, action, relevant, noise):
+        return torch.baddbmm(p["bias"].unsqueeze(1), action, p["weight"].transpose(1, 2))
+
+    def center(self, p: Parameters) -> Tensor:
+        return p["bias"].unsqueeze(1)
+
+
+class Integrated(Linear):
+    """Controllable with memory, an object the agent pushes that does not matter for reward:
+    ``x_{t+1} = rho x_t + W a_t + b``; at reset ``x ~ U(c - 1, c + 1)`` around the action-free fixed
+    point ``c = b / (1 - rho)``."""
+
+    name, label_prefix = "integrated", None
+    parameters = ("weight", "bias", "rho")
+    options = (*Linear.options, "rho")
+    scaled = Linear.options
+    memory = True
+
+    def draw(self, generator: torch.Generator, scale: float = 1.0) -> Parameters:
+        p = super().draw(generator, scale)
+        return {**p, "rho": torch.full((self.n,), self.option("rho"))}
+
+    def reset(self, p: Parameters, noise: GroupNoise, relevant: Tensor) -> Tensor:
+        return self.center(p) - 1 + 2 * noise.uniform(self.n)
+
+    def step(self, p, state, action, relevant, noise):
+        drift = p["bias"].unsqueeze(1) + p["rho"].unsqueeze(1) * state
+        return torch.baddbmm(drift, action, p["weight"].transpose(1, 2))
+
+    def center(self, p: Parameters) -> Tensor:
+        return (p["bias"] / (1 - p["rho"])).unsqueeze(1)
+
+
+class Uniform(Kind):
+    """The paper's uncontrollable distractors (Eq. 4): ``x ~ U(mu - delta, mu + delta)`` at every
+    step and reset, ``mu ~ U(mean_low, mean_high)``."""
+
+    name, group, label_prefix = "uniform", "uncontrollable", "uncontrollable"
+    parameters = ("mean", "delta")
+    options = ("mean_low", "mean_high", "delta")
+    scaled = options
+
+    def draw(self, generator: torch.Generator, scale: float = 1.0) -> Parameters:
+        mean = _uniform(generator, (self.n,), self.option("mean_low", scale), self.option("mean_high", scale))
+        return {"mean": mean, "delta": torch.full((self.n,), self.option("delta", scale))}
+
+    def _draw_values(self, p: Parameters, noise: GroupNoise) -> Tensor:
+        low = (p["mean"] - p["delta"]).unsqueeze(1)
+        return torch.addcmul(low, noise.uniform(self.n), 2 * p["delta"].unsqueeze(1))
+
+    def reset(self, p, noise, relevant):
+        return self._draw_values(p, noise)
+
+    def step(self, p, state, action, relevant, noise):
+        return self._draw_values(p, noise)
+
+    def center(self, p: Parameters) -> Tensor:
+        return p["mean"].unsqueeze(1)
+
+
+class Gaussian(Uniform):
+    """I.i.d. Gaussian noise dimensions, ``x ~ N(mu, sigma^2)`` at every step, ``mu ~ U(mean_low,
+    mean_high)`` (the common "noise dimensions" setup of state-based DMC, e.g. the metric-learning
+    studies)."""
+
+    name, label_prefix = "gaussian", None
+    parameters = ("mean", "sigma")
+    options = ("mean_low", "mean_high", "sigma")
+    scaled = options
+
+    def draw(self, generator: torch.Generator, scale: float = 1.0) -> Parameters:
+        mean = _uniform(generator, (self.n,), self.option("mean_low", scale), self.option("mean_high", scale))
+        return {"mean": mean, "sigma": torch.full((self.n,), self.option("sigma", scale))}
+
+    def _draw_values(self, p: Parameters, noise: GroupNoise) -> Tensor:
+        return torch.addcmul(p["mean"].unsqueeze(1), noise.normal(self.n), p["sigma"].unsqueeze(1))
+
+
+class RandomWalk(Uniform):
+    """A bounded random walk, temporally correlated and uncontrollable: ``x_{t+1} = clip(x_t +
+    sigma * eps, mu - delta, mu + delta)``, ``eps ~ N(0, 1)``; at reset ``x ~ U(mu - delta, mu +
+    delta)``, the walk's stationary law (a clipped walk is uniform on its interval in the limit)."""
+
+    name, label_prefix = "random_walk", None
+    parameters = ("mean", "delta", "sigma")
+    options = ("mean_low", "mean_high", "delta", "sigma")
+    scaled = options
+    memory = True
+
+    def draw(self, generator: torch.Generator, scale: float = 1.0) -> Parameters:
+        return {**super().draw(generator, scale), "sigma": torch.full((self.n,), self.option("sigma", scale))}
+
+    def step(self, p, state, action, relevant, noise):
+        x = torch.addcmul(state, noise.normal(self.n), p["sigma"].unsqueeze(1))
+        mean, delta = p["mean"].unsqueeze(1), p["delta"].unsqueeze(1)
+        return torch.clamp(x, mean - delta, mean + delta)
+
+
+class OrnsteinUhlenbeck(Uniform):
+    """Discretised Ornstein-Uhlenbeck noise: ``x_{t+1} = x_t + theta (mu - x_t) + sigma * eps``, a
+    mean-reverting AR(1) with lag-1 autocorrelation ``1 - theta``; ``theta ~ U(theta_low,
+    theta_high)`` per dimension, ``mu ~ U(mean_low, mean_high)``; at reset ``x`` is drawn from the
+    stationary law ``N(mu, sigma^2 / (1 - (1 - theta)^2))``."""
+
+    name, label_prefix = "ou", None
+    parameters = ("mean", "theta", "sigma")
+    options = ("mean_low", "mean_high", "theta_low", "theta_high", "sigma")
+    scaled = ("mean_low", "mean_high", "sigma")
+    memory = True
+
+    def draw(self, generator: torch.Generator, scale: float = 1.0) -> Parameters:
+        mean = _uniform(generator, (self.n,), self.option("mean_low", scale), self.option("mean_high", scale))
+        theta = _uniform(generator, (self.n,), self.option("theta_low"), self.option("theta_high"))
+        return {"mean": mean, "theta": theta, "sigma": torch.full((self.n,), self.option("sigma", scale))}
+
+    def reset(self, p, noise, relevant):
+        std = p["sigma"] / torch.sqrt(1 - (1 - p["theta"]) ** 2)
+        return torch.addcmul(p["mean"].unsqueeze(1), noise.normal(self.n), std.unsqueeze(1))
+
+    def step(self, p, state, action, relevant, noise):
+        mean, theta = p["mean"].unsqueeze(1), p["theta"].unsqueeze(1)
+        return state + theta * (mean - state) + p["sigma"].unsqueeze(1) * noise.normal(self.n)
+
+
+class Switching(Kind):
+    """VaGraM's distractor dimensions (Voelcker et al., ICLR 2022, ``mbrl/env/distractor_dimensions.py``,
+    linear=False, switching=True): ``y = A d_t``, ``d_{t+1} = y + 0.1 sin(B y)``, each dimension
+    reset to a fixed random vector ``r`` when ``|d| > 20``; ``A ~ N(0, 1)``, ``B ~ N(0, 10)^2``,
+    ``r ~ N(0, 1)``, ``d_0 ~ N(0, 0.1^2)``. Chaotic and uncontrollable; the input is ``gain * d``."""
+
+    name, group = "switching", "uncontrollable"
+    parameters = ("dynamics", "frequencies", "restart", "gain")
+    options = ("gain",)
+    scaled = ("gain",)
+    memory = True
+    threshold = 20.0
+
+    def draw(self, generator: torch.Generator, scale: float = 1.0) -> Parameters:
+        n = self.n
+        return {
+            "dynamics": torch.randn((n, n), generator=generator),
+            "frequencies": (10 * torch.randn((n, n), generator=generator)) ** 2,
+            "restart": torch.randn((n,), generator=generator),
+            "gain": torch.full((n,), self.option("gain", scale)),
+        }
+
+    def reset(self, p, noise, relevant):
+        return 0.1 * noise.normal(self.n)
+
+    def step(self, p, state, action, relevant, noise):
+        y = torch.bmm(state, p["dynamics"].transpose(1, 2))
+        d = y + 0.1 * torch.sin(torch.bmm(y, p["frequencies"].transpose(1, 2)))
+        return torch.where(d.abs() > self.threshold, p["restart"].unsqueeze(1), d)
+
+    def observe(self, p: Parameters, state: Tensor) -> Tensor:
+        return p["gain"].unsqueeze(1) * state
+
+    def center(self, p: Parameters) -> Tensor:
+        return torch.zeros_like(p["gain"]).unsqueeze(1)
+
+
+class StateCorrelated(Kind):
+    """Redundant inputs, noisy linear functions of the task's own (relevant) inputs: ``x = C s +
+    sigma * eps``, ``C ~ N(0, weight_scale^2 / R)`` over the ``R`` relevant inputs. Not needed
+    (the state is there) but informative, so "irrelevant" is not well defined: a limit case."""
+
+    name, group = "state_correlated", "redundant"
+    parameters = ("coupling", "sigma")
+    options = ("weight_scale", "sigma")
+    scaled = options
+
+    def draw(self, generator: torch.Generator, scale: float = 1.0) -> Parameters:
+        std = self.option("weight_scale", scale) / math.sqrt(max(1, self.relevant_dim))
+        return {
+            "coupling": torch.randn((self.n, self.relevant_dim), generator=generator) * std,
+            "sigma": torch.full((self.n,), self.option("sigma", scale)),
+        }
+
+    def _values(self, p: Parameters, relevant: Tensor, noise: GroupNoise) -> Tensor:
+        x = torch.bmm(relevant.to(p["coupling"].dtype), p["coupling"].transpose(1, 2))
+        return torch.addcmul(x, noise.normal(self.n), p["sigma"].unsqueeze(1))
+
+    def reset(self, p, noise, relevant):
+        return self._values(p, relevant, noise)
+
+    def step(self, p, state, action, relevant, noise):
+        return self._values(p, relevant, noise)
+
+    def center(self, p: Parameters) -> Tensor:
+        return torch.zeros_like(p["sigma"]).unsqueeze(1)
+
+
+class Marginal(Kind):
+    """Marginal-matched noise: input ``j`` is an i.i.d. draw from the empirical marginal of one of
+    the task's own relevant inputs, ``source[j]``, recorded once per experiment from
+    ``marginal_frames`` random-action steps of the task (:func:`record_relevant`), so no scale or
+    range tells it apart from a relevant input (the idea of Grooten et al.'s noise features);
+    ``source ~ U{0, ..., R - 1}`` per experiment; the input is ``gain * value``."""
+
+    name, group = "marginal", "uncontrollable"
+    parameters = ("source", "gain")
+    options = ("marginal_frames", "gain")
+    scaled = ("gain",)
+
+    def bind_table(self, tables: Tensor) -> None:
+        """``[G, T, R]``: each seed's recorded relevant inputs."""
+        self.tables = tables
+
+    def draw(self, generator: torch.Generator, scale: float = 1.0) -> Parameters:
+        return {
+            "source": torch.randint(self.relevant_dim, (self.n,), generator=generator),
+            "gain": torch.full((self.n,), self.option("gain", scale)),
+        }
+
+    def _values(self, p: Parameters, noise: GroupNoise) -> Tensor:
+        g, t, r = self.tables.shape
+        rows = noise.integers(t, self.n)  # [G, M, n]
+        flat = rows * r + p["source"].unsqueeze(1)
+        values = torch.gather(self.tables.reshape(g, 1, t * r).expand(-1, rows.shape[1], -1), 2, flat)
+        return p["gain"].unsqueeze(1) * values
+
+    def reset(self, p, noise, relevant):
+        return self._values(p, noise)
+
+    def step(self, p, state, action, relevant, noise):
+        return self._values(p, noise)
+
+    def center(self, p: Parameters) -> Tensor:
+        means = self.tables.mean(1)  # [G, R]
+        return (p["gain"] * torch.gather(means, 1, p["source"])).unsqueeze(1)
+
+
+class NoisyTV(Kind):
+    """A "noisy TV": the full state of a second dm_control env (``tv_domain``-``tv_task``, default
+    humanoid-run) driven by uniform random actions, the control of Voelcker et al. (RLC 2024):
+    physically structured, temporally correlated and uncontrollable. Input ``j`` is dimension
+    ``dims[j]`` (drawn per experiment) of ``ceil(n / D)`` TV copies per sub-env, times ``gain``;
+    a TV episode restarts with its task episode. Costs a second physics step per env step."""
+
+    name, group = "noisy_tv", "uncontrollable"
+    parameters = ("dims", "gain")
+    options = ("tv_domain", "tv_task", "gain")
+    scaled = ("gain",)
+    memory = True
+
+    def __init__(self, n: int, options: Mapping[str, object], action_dim: int, relevant_dim: int) -> None:
+        super().__init__(n, options, action_dim, relevant_dim)
+        self.tv = None
+
+    def bind_tv(self, tv, copies: int, tv_dim: int) -> None:
+        """``tv``: a :class:`~absmask_rl.envs.dmc_batch.DMCBatch` of ``G * M * copies`` sub-envs."""
+        self.tv, self.copies, self.tv_dim = tv, copies, tv_dim
+        space = tv.action_spec.space
+        self._low, self._width = space.low[0], space.high[0] - space.low[0]
+
+    def draw(self, generator: torch.Generator, scale: float = 1.0) -> Parameters:
+        dims = torch.randperm(self.copies * self.tv_dim, generator=generator)[: self.n]
+        return {"dims": dims, "gain": torch.full((self.n,), self.option("gain", scale))}
+
+    def observe(self, p: Parameters, state: Tensor) -> Tensor:
+        dims = p["dims"].unsqueeze(1).expand(-1, state.shape[1], -1)
+        return p["gain"].unsqueeze(1) * torch.gather(state, 2, dims)
+
+    def prepare_reset(self, reset: Tensor | None) -> None:
+        td = None
+        if reset is not None:
+            td = TensorDict(
+                {"_reset": reset.reshape(-1).repeat_interleave(self.copies).unsqueeze(-1)}, self.tv.batch_size
+            )
+        self._tv_reset = self.tv.reset(td)["observation"]
+
+    def _grouped(self, obs: Tensor, groups: int) -> Tensor:
+        return obs.reshape(groups, -1, self.copies * self.tv_dim)
+
+    def reset(self, p, noise, relevant):
+        return self._grouped(self._tv_reset, relevant.shape[0])
+
+    def step(self, p, state, action, relevant, noise):
+        a = self._low + self._width * noise.uniform(self.copies * self.tv.action_spec.shape[-1])
+        td = TensorDict({"action": a.reshape(self.tv.batch_size[0], -1)}, self.tv.batch_size)
+        return self._grouped(self.tv.step(td)["next", "observation"], relevant.shape[0])
+
+    def center(self, p: Parameters) -> Tensor:
+        return torch.zeros_like(p["gain"]).unsqueeze(1)
+
+    def stream_state(self) -> dict:
+        return {"tv": self.tv.rng_states()}
+
+    def load_stream_state(self, state: dict) -> None:
+        if "tv" in state:
+            self.tv.load_rng_states(state["tv"])
+
+
+CONTROLLABLE: dict[str, type[Kind]] = {k.name: k for k in (Linear, Integrated)}
+UNCONTROLLABLE: dict[str, type[Kind]] = {
+    k.name: k
+    for k in (Uniform, Gaussian, RandomWalk, OrnsteinUhlenbeck, Switching, NoisyTV, Marginal, StateCorrelated)
+}
