@@ -30,6 +30,7 @@ from absmask_rl.run.checkpoint import CheckpointError
 from absmask_rl.run.config import ConfigError, validate
 from absmask_rl.run.interrupts import Interrupted
 from absmask_rl.run.job_lock import JobLockedError
+from absmask_rl.run.overrides import unknown_choices
 from absmask_rl.run.train import train
 
 
@@ -77,4 +78,8 @@ def main(cfg: DictConfig) -> float | None:
 
 
 if __name__ == "__main__":
+    unknown = unknown_choices(sys.argv[1:], Path(__file__).parent / "conf")
+    if unknown:
+        print("\n".join(f"error: {line}" for line in unknown), file=sys.stderr)
+        sys.exit(2)
     main()

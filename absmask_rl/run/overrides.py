@@ -1,0 +1,46 @@
+"""Group choices on the command line checked before Hydra composes anything: ``distractors=foo``
+is one line naming the allowed presets (and the closest), exit 2, instead of Hydra's multi-line
+``MissingConfigException`` and exit 1.
+
+Why by hand: Hydra reports an unknown choice only while composing, inside ``hydra.main``, in its
+own format. The overrides are parsed with Hydra's own ``OverridesParser``, so sweeps
+(``distractors=paper,ou``), ``+experiment=...`` and quoting behave exactly as Hydra reads them.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Sequence
+from pathlib import Path
+
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.core.override_parser.types import OverrideType
+
+
+def available(conf_dir: Path, group: str) -> list[str]:
+    """The presets of config group ``group`` (``conf/<group>/*.yaml``), sorted."""
+    return sorted(p.stem for p in (Path(conf_dir) / group).glob("*.yaml"))
+
+
+def unknown_choices(argv: Sequence[str], conf_dir: Path) -> list[str]:
+    """One message per command-line choice of a config group of ``conf_dir`` that has no preset."""
+    overrides = [a for a in argv if "=" in a and not a.startswith("-")]
+    try:
+        parsed = OverridesParser.create().parse_overrides(overrides)
+    except Exception:  # Hydra reports a malformed override itself, with its grammar's message
+        return []
+    errors = []
+    for override in parsed:
+        group = override.key_or_group
+        if override.type == OverrideType.DEL or not (Path(conf_dir) / group).is_dir():
+            continue
+        values = (
+            list(override.sweep_string_iterator()) if override.is_sweep_override() else [override.value()]
+        )
+        choices = available(conf_dir, group)
+        for value in values:
+            if isinstance(value, str) and value not in choices:
+                close = difflib.get_close_matches(value, choices, n=1)
+                hint = f" (did you mean {close[0]}?)" if close else ""
+                errors.append(f"{group}={value} is not a preset{hint}; allowed: {', '.join(choices)}")
+    return errors

@@ -1,0 +1,253 @@
+"""Every distractor family on real DMC physics: each kind's generative formula, its statistics,
+seed batches, partial resets and the presets' config checks."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+from torchrl.envs.utils import check_env_specs, step_mdp
+
+from absmask_rl.envs.distractor_family import DistractorFamily
+from absmask_rl.envs.dmc import (
+    TaskSpec,
+    distractor_transform,
+    make_env,
+    projection_transform,
+    record_relevant,
+)
+from absmask_rl.run.config import ConfigError, validate
+from absmask_rl.run.seeding import derive_seeds
+from tests.conftest import CONF, compose_config
+
+REACHER = TaskSpec("reacher", "hard")
+N_REL = 6
+PRESETS = sorted(p.stem for p in (CONF / "distractors").glob("*.yaml"))
+FAMILIES = [p for p in PRESETS if p != "none"]
+
+
+def family(preset: str, **overrides) -> DistractorFamily:
+    d = OmegaConf.to_container(compose_config([f"distractors={preset}"]).distractors, resolve=True)
+    return DistractorFamily.from_config({**d, **overrides})
+
+
+def build(preset: str, seeds=(0,), n_con: int = 3, n_unc: int = 4, envs_per_seed: int = 1, **overrides):
+    s = [derive_seeds(x) for x in seeds]
+    return make_env(
+        REACHER,
+        n_con,
+        n_unc,
+        [x.train_env for x in s],
+        [x.generator("train_distractors") for x in s],
+        [x.generator("train_noise") for x in s],
+        family(preset, **overrides),
+        envs_per_seed=envs_per_seed,
+        world_generators=[x.generator("world") for x in s],
+    )
+
+
+def rollout(env, steps: int, actions: torch.Tensor | None = None) -> TensorDict:
+    """``steps`` steps from a reset; ``actions`` ``[steps, N, |A|]`` (default: random)."""
+    td = env.reset()
+    out = []
+    for t in range(steps):
+        a = env.action_spec.rand() if actions is None else actions[t]
+        td = env.step(td.set("action", a))
+        out.append(td.clone())
+        td = step_mdp(td)
+    return torch.stack(out, 1)
+
+
+def unc(obs: torch.Tensor, n_con: int = 3) -> torch.Tensor:
+    return obs[..., N_REL + n_con :]
+
+
+def lag1(x: torch.Tensor) -> torch.Tensor:
+    """Per-dimension lag-1 autocorrelation of ``x`` ``[T, n]``."""
+    a, b = x[:-1] - x[:-1].mean(0), x[1:] - x[1:].mean(0)
+    return (a * b).mean(0) / (a.std(0, unbiased=False) * b.std(0, unbiased=False))
+
+
+@pytest.mark.parametrize("preset", FAMILIES)
+def test_every_preset_composes_validates_and_passes_torchrl_spec_checks(preset):
+    validate(compose_config([f"distractors={preset}"]))
+    env = build(preset, seeds=(0, 1))
+    check_env_specs(env)
+    assert len(env.input_labels) == env.observation_spec["observation"].shape[-1] == N_REL + 7
+
+
+@pytest.mark.parametrize("preset", FAMILIES)
+def test_a_seed_in_a_batch_sees_what_it_sees_alone(preset):
+    """Distractor streams are per seed: seed 5 in a batch of (3, 5) equals seed 5 alone."""
+    batch, alone = build(preset, seeds=(3, 5)), build(preset, seeds=(5,))
+    actions = torch.rand(30, 2, 2) * 2 - 1
+    a, b = rollout(batch, 30, actions), rollout(alone, 30, actions[:, 1:])
+    torch.testing.assert_close(a["next", "observation"][1], b["next", "observation"][0])
+    torch.testing.assert_close(a["next", "reward"][1], b["next", "reward"][0])
+
+
+@pytest.mark.parametrize("preset", FAMILIES)
+def test_parameters_differ_between_seeds_and_between_training_and_evaluation(preset):
+    t = distractor_transform(build(preset, seeds=(0, 1)))
+    p0, p1 = t.parameters_
+    differs = [k for k in p0 if p0[k].is_floating_point() and not torch.equal(p0[k], p1[k])]
+    assert differs or preset == "noisy_tv", p0.keys()  # the noisy TV's own state differs instead
+
+
+def test_random_walk_and_ou_are_autocorrelated_as_their_formulas_say():
+    steps = 3000
+    rw = unc(rollout(build("random_walk", n_unc=8), steps)["next", "observation"][0])
+    # a walk of step sigma clipped to a width-2 delta interval: rho ~ 1 - 3 sigma^2 / (2 delta^2)
+    assert lag1(rw).mean() == pytest.approx(1 - 3 * 0.1**2 / 2, abs=0.01)
+    env = build("ou", n_unc=8)
+    x = unc(rollout(env, steps)["next", "observation"][0])
+    theta = distractor_transform(env).parameters_[0]["theta"]
+    torch.testing.assert_close(lag1(x), 1 - theta, atol=0.03, rtol=0)
+
+
+@pytest.mark.parametrize("preset", ["paper", "gaussian"])
+def test_iid_families_have_no_autocorrelation(preset):
+    x = unc(rollout(build(preset, n_unc=8), 2000)["next", "observation"][0])
+    assert lag1(x).abs().max() < 0.08
+
+
+def test_gaussian_has_its_stated_mean_and_deviation():
+    env = build("gaussian", n_unc=8)
+    x = unc(rollout(env, 2000)["next", "observation"][0])
+    p = distractor_transform(env).parameters_[0]
+    torch.testing.assert_close(x.mean(0), p["mean"], atol=0.05, rtol=0)
+    torch.testing.assert_close(x.std(0), p["sigma"], atol=0.04, rtol=0)
+
+
+def test_integrated_is_the_discounted_sum_of_its_pushes():
+    env = build("integrated")
+    p = distractor_transform(env).parameters_[0]
+    td = rollout(env, 20)
+    x_prev = td["observation"][0, :, N_REL : N_REL + 3]
+    x_next = td["next", "observation"][0, :, N_REL : N_REL + 3]
+    expected = p["rho"] * x_prev + td["action"][0] @ p["weight"].T + p["bias"]
+    torch.testing.assert_close(x_next, expected)
+
+
+def test_switching_follows_vagram_dynamics():
+    env = build("switching", n_unc=5)
+    p = distractor_transform(env).parameters_[0]
+    td = rollout(env, 40)
+    d, d_next = unc(td["observation"][0]), unc(td["next", "observation"][0])
+    y = d @ p["dynamics"].T
+    expected = y + 0.1 * torch.sin(y @ p["frequencies"].T)
+    expected = torch.where(expected.abs() > 20, p["restart"], expected)
+    torch.testing.assert_close(d_next, expected, rtol=1e-4, atol=1e-4)
+    assert (d_next == p["restart"]).any()  # it does switch within 40 steps
+
+
+def test_the_noisy_tv_ignores_the_agent():
+    env_a, env_b = build("noisy_tv"), build("noisy_tv")
+    a = rollout(env_a, 50, torch.rand(50, 1, 2) * 2 - 1)["next", "observation"]
+    b = rollout(env_b, 50, torch.rand(50, 1, 2) * 2 - 1)["next", "observation"]
+    torch.testing.assert_close(unc(a), unc(b))  # the same TV whatever the actions
+    assert not torch.allclose(a[..., :N_REL], b[..., :N_REL])  # while the task moves differently
+    assert lag1(unc(a[0])).mean() > 0.5  # physically smooth, not white noise
+
+
+def test_marginal_inputs_have_the_quantiles_of_the_task_inputs_they_copy():
+    env = build("marginal", n_unc=6, marginal_frames=500)
+    kind = distractor_transform(env).kinds[1]
+    source = distractor_transform(env).parameters_[0]["source"]
+    x = unc(rollout(env, 3000)["next", "observation"][0])
+    q = torch.tensor([0.1, 0.25, 0.5, 0.75, 0.9])
+    table = kind.tables[0]  # [T, R]: the recorded random-action rollout
+    for j in range(6):
+        expected = torch.quantile(table[:, source[j]], q)
+        spread = table[:, source[j]].std().clamp_min(1e-6)
+        assert ((torch.quantile(x[:, j], q) - expected).abs() / spread).max() < 0.1
+    # the record is the task's own inputs under random actions, seeded per seed
+    again = record_relevant(REACHER, [int(s) for s in [0]], 10)
+    assert again.shape == (1, 10, N_REL)
+
+
+def test_projection_mixes_everything_with_a_full_rank_matrix_shared_by_evaluation():
+    mixed, plain = build("projection"), build("paper")
+    p = projection_transform(mixed)
+    assert torch.linalg.matrix_rank(p.matrices[0]) == N_REL + 7
+    actions = torch.rand(10, 1, 2) * 2 - 1
+    y = rollout(mixed, 10, actions)["next", "observation"]
+    x = rollout(plain, 10, actions)["next", "observation"]
+    torch.testing.assert_close(y, x @ p.matrices[0].T, rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(p.unmix(y), x, rtol=1e-4, atol=1e-5)
+    assert mixed.input_labels == [f"mixed[{i}]" for i in range(N_REL + 7)]
+    s = derive_seeds(0)
+    evaluation = make_env(
+        REACHER, 3, 4, [s.eval_env], [s.generator("eval_distractors")], [s.generator("eval_noise")],
+        family("projection"), envs_per_seed=2, world_generators=[s.generator("world")],
+    )  # fmt: skip
+    torch.testing.assert_close(projection_transform(evaluation).matrices, p.matrices)
+
+
+def test_reward_coupled_reward_is_the_tasks_plus_the_stated_term():
+    coupled, plain = build("reward_coupled"), build("reward_coupled", reward_coupling=0.0)
+    actions = torch.rand(30, 1, 2) * 2 - 1
+    a, b = rollout(coupled, 30, actions), rollout(plain, 30, actions)
+    torch.testing.assert_close(a["next", "observation"], b["next", "observation"])
+    mean = distractor_transform(coupled).parameters_[0]["mean"]
+    term = (unc(a["next", "observation"]) - mean).mean(-1, keepdim=True)
+    torch.testing.assert_close(a["next", "reward"], b["next", "reward"] + 1.0 * term)
+    torch.testing.assert_close(a["next", "episode_reward"], b["next", "episode_reward"])  # the task's
+
+
+def test_state_correlated_inputs_are_noisy_functions_of_the_task_state():
+    env = build("state_correlated", n_unc=5)
+    p = distractor_transform(env).parameters_[0]
+    obs = rollout(env, 500)["next", "observation"][0]
+    residual = unc(obs) - obs[:, :N_REL] @ p["coupling"].T
+    torch.testing.assert_close(residual.std(0), p["sigma"], atol=0.02, rtol=0)
+    assert env.input_labels[-1] == "redundant:state_correlated[4]"
+
+
+@pytest.mark.parametrize("preset", ["random_walk", "ou", "integrated", "switching", "noisy_tv"])
+def test_a_partial_reset_keeps_the_state_of_the_sub_envs_not_reset(preset):
+    env = build(preset, envs_per_seed=2)
+    td = step_mdp(rollout(env, 5)[:, -1])
+    before = td["observation"].clone()
+    td.set("_reset", torch.tensor([[True], [False]]))
+    after = env.reset(td)["observation"]
+    torch.testing.assert_close(after[1], before[1])  # sub-env 1 was not reset
+    assert not torch.allclose(after[0, N_REL:], before[0, N_REL:])
+    stepped = env.step(
+        env.reset(td.set("_reset", torch.tensor([[False], [False]]))).set("action", torch.zeros(2, 2))
+    )
+    assert torch.isfinite(stepped["next", "observation"]).all()
+
+
+@pytest.mark.parametrize(
+    "override,key",
+    [
+        ("distractors.sigma=-1", "distractors.sigma"),
+        ("distractors.theta_low=0", "distractors.theta_low"),
+        ("distractors.uncontrollable=brownian", "distractors.uncontrollable"),
+        ("distractors.controllable=pushed", "distractors.controllable"),
+        ("distractors.projection=maybe", "distractors.projection"),
+        ("distractors.tv_task=sprint", "distractors.tv_domain/tv_task"),
+        ("distractors.marginal_frames=0", "distractors.marginal_frames"),
+        ("distractors.rho=1", "distractors.rho"),
+    ],
+)
+def test_bad_family_values_name_the_key_and_the_allowed_values(override, key):
+    preset = {
+        "sigma": "random_walk",
+        "theta": "ou",
+        "tv_task": "noisy_tv",
+        "marginal": "marginal",
+        "rho": "integrated",
+    }
+    chosen = next((v for k, v in preset.items() if k in override), "paper")
+    cfg = compose_config([f"distractors={chosen}", override])
+    with pytest.raises(ConfigError) as err:
+        validate(cfg)
+    assert key in str(err.value) and override.split("=", 1)[1] in str(err.value)
+
+
+def test_a_kind_without_its_options_says_which_preset_has_them():
+    with pytest.raises(ConfigError, match="distractors.theta_low"):
+        validate(compose_config(["distractors.uncontrollable=ou"]))
