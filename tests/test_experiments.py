@@ -15,7 +15,7 @@ from absmask_rl.run.config import validate
 from run import launcher_threads
 from tests.conftest import CONF, compose_config
 
-# preset -> (jobs, runs: jobs x seeds per job, algo, distractor count)
+# preset -> (jobs, runs: jobs x seeds per job, algo, distractor counts)
 PRESETS = {
     "grid_sac": (60, 600, "sac", 40),
     "grid_sac_oracle": (12, 120, "sac", 0),
@@ -24,6 +24,8 @@ PRESETS = {
     "grid_ppo": (60, 600, "ppo", 40),
     "grid_ppo_oracle": (12, 120, "ppo", 0),
     "small_cpu": (4, 16, "sac", 40),
+    "distractor_families": (44, 132, "sac", 40),
+    "distractor_scaling": (16, 80, "sac", (24, 72, 240, 720)),  # 1:1 .. 30:1 of 24 relevant inputs
 }
 
 
@@ -55,7 +57,8 @@ def test_every_job_of_a_preset_is_a_valid_config_of_the_paper_grid(preset):
         cfg = compose_config([f"+experiment={preset}", *combo])
         validate(cfg)
         assert cfg.algo.name == algo and cfg.resume is True
-        assert cfg.distractors.n_controllable + cfg.distractors.n_uncontrollable == distractors
+        total = cfg.distractors.n_controllable + cfg.distractors.n_uncontrollable
+        assert total in distractors if isinstance(distractors, tuple) else total == distractors
         total_runs += cfg.batch_seeds * len(combos) // len(distinct)
         variants.add(cfg.mask.mode)
     assert total_runs == runs
@@ -64,6 +67,10 @@ def test_every_job_of_a_preset_is_a_valid_config_of_the_paper_grid(preset):
         assert len(tasks) == 12 and len(variants) == 5
     if preset.endswith("oracle"):
         assert variants == {"none"}
+    if preset == "distractor_families":
+        families = {o for c in combos for o in c if o.startswith("distractors=")}
+        presets = {f"distractors={p.stem}" for p in (CONF / "distractors").glob("*.yaml") if p.stem != "none"}
+        assert families == presets and variants == {"none", "critic"}
 
 
 # launcher -> (cpus_per_task, gpus_per_node, torch threads per job); ray_cluster needs the ray extra
