@@ -8,7 +8,7 @@ import pytest
 from hydra.errors import ConfigCompositionException, MissingConfigException
 
 from absmask_rl.run.config import ConfigError, validate
-from tests.conftest import CONF, compose_config
+from tests.conftest import CONF, compose_config, run_without_traceback
 
 TASKS = sorted(p.stem for p in (CONF / "task").glob("*.yaml"))
 MASKS = sorted(p.stem for p in (CONF / "mask").glob("*.yaml"))
@@ -195,3 +195,19 @@ def test_madi_defaults():
 def test_video_needs_an_evaluation_env():
     with pytest.raises(ConfigError, match=r"eval.video=True is invalid: needs eval.source=eval_env"):
         validate(compose_config(["algo=ppo", "eval=training", "+eval.video=true"]))
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["distractors=brownian"], "distractors=brownian is not a preset; allowed: gaussian, integrated"),
+        (["-m", "distractors=paper,randomwalk"], "(did you mean random_walk?)"),
+        (["distractors=ou", "distractors.theta_low=0"], "distractors.theta_low=0 is invalid"),
+    ],
+)
+def test_a_bad_family_is_one_line_and_exit_2_before_any_env(tmp_path, args, message):
+    proc = run_without_traceback([*args, f"hydra.run.dir={tmp_path / 'run'}"], tmp_path, timeout=120)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], proc.stderr
+    assert not (tmp_path / "run" / "config.yaml").exists()

@@ -203,8 +203,10 @@ class Distractors(Transform):
         return tensordict_reset
 
     def deviation(self) -> Tensor:
-        """``[N, 1]``: the mean over the last kind's inputs of their distance from its centre, in the
-        current step (what ``reward_coupled`` adds to the reward, :class:`RewardCoupling`)."""
+        """``[N, 1]``: the mean over the uncontrollable inputs of their distance from their kind's
+        centre, in the current step (what ``reward_coupled`` adds to the reward)."""
+        if not self.kinds or self.kinds[-1].group == "controllable":
+            raise ValueError("reward coupling needs uncontrollable inputs (n_uncontrollable > 0)")
         kind, p, s = self.kinds[-1], self._stacked[-1], self._states[-1]
         x = kind.center(p).expand_as(kind.observe(p, s)) if self.hold else kind.observe(p, s)
         return (x - kind.center(p)).mean(-1).reshape(-1, 1)

@@ -148,6 +148,8 @@ def make_env(
         )
         labels = [f"mixed[{i}]" for i in range(dim)]
     if family.reward_coupling != 0:
+        if n_uncontrollable == 0:
+            raise ValueError("reward coupling needs uncontrollable inputs (n_uncontrollable > 0)")
         transforms.append(RewardCoupling(distractors, family.reward_coupling))
     if clip_actions:
         space = base.action_spec.space

@@ -33,6 +33,8 @@ def family(preset: str, **overrides) -> DistractorFamily:
 
 
 def build(preset: str, seeds=(0,), n_con: int = 3, n_unc: int = 4, envs_per_seed: int = 1, **overrides):
+    if preset == "marginal":
+        overrides = {"marginal_frames": 200, **overrides}  # a short recording keeps the tests fast
     s = [derive_seeds(x) for x in seeds]
     return make_env(
         REACHER,
