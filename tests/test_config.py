@@ -8,6 +8,7 @@ import pytest
 from hydra.errors import ConfigCompositionException, MissingConfigException
 
 from absmask_rl.run.config import ConfigError, validate
+from absmask_rl.run.overrides import unknown_choices
 from tests.conftest import CONF, compose_config, run_without_traceback
 
 TASKS = sorted(p.stem for p in (CONF / "task").glob("*.yaml"))
@@ -205,9 +206,21 @@ def test_video_needs_an_evaluation_env():
         (["distractors=ou", "distractors.theta_low=0"], "distractors.theta_low=0 is invalid"),
     ],
 )
+@pytest.mark.slow
 def test_a_bad_family_is_one_line_and_exit_2_before_any_env(tmp_path, args, message):
     proc = run_without_traceback([*args, f"hydra.run.dir={tmp_path / 'run'}"], tmp_path, timeout=120)
     assert proc.returncode == 2, proc.stderr[-2000:]
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], proc.stderr
     assert not (tmp_path / "run" / "config.yaml").exists()
+
+
+def test_unknown_choices_are_found_in_sweeps_and_plus_groups_with_the_closest_preset():
+    errors = unknown_choices(["-m", "distractors=paper,randomwalk", "+experiment=nope", "seed=1,2"], CONF)
+    assert errors == [
+        "distractors=randomwalk is not a preset (did you mean random_walk?); allowed: "
+        + ", ".join(sorted(p.stem for p in (CONF / "distractors").glob("*.yaml"))),
+        "experiment=nope is not a preset; allowed: "
+        + ", ".join(sorted(p.stem for p in (CONF / "experiment").glob("*.yaml"))),
+    ]
+    assert unknown_choices(["distractors=ou", "task=cheetah-run", "hydra/launcher=local"], CONF) == []

@@ -136,10 +136,15 @@ MID_EPISODE = {  # checkpoints every 1500 frames: mid second episode (reacher-ha
     "td3": [*CASES["td3"], "eval.interval=1500"],
     "ppo": [*CASES["ppo"], "algo.frames_per_batch=500", "eval.interval=1500"],
     "sac-batch_seeds=2": [*CASES["sac-batch_seeds=2"], "eval.interval=1500"],
-    # families with memory: the walk's values, the noisy TV's physics, the pushed object
-    "sac-random_walk": [*CASES["sac"], "eval.interval=1500", "distractors=random_walk"],
+    # families with memory: the noisy TV's physics; the pushed object and the walk, in one run
     "sac-noisy_tv-batch_seeds=2": [*CASES["sac-batch_seeds=2"], "eval.interval=1500", "distractors=noisy_tv"],
-    "td3-integrated": [*CASES["td3"], "eval.interval=1500", "distractors=integrated"],
+    "td3-integrated+random_walk": [
+        *CASES["td3"],
+        "eval.interval=1500",
+        "distractors=integrated",
+        "distractors.uncontrollable=random_walk",
+        "+distractors.sigma=0.1",
+    ],
 }
 
 

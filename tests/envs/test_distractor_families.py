@@ -3,6 +3,8 @@ seed batches, partial resets and the presets' config checks."""
 
 from __future__ import annotations
 
+import functools
+
 import pytest
 import torch
 from omegaconf import OmegaConf
@@ -27,9 +29,13 @@ PRESETS = sorted(p.stem for p in (CONF / "distractors").glob("*.yaml"))
 FAMILIES = [p for p in PRESETS if p != "none"]
 
 
+@functools.cache
+def preset_keys(preset: str) -> dict:
+    return OmegaConf.to_container(compose_config([f"distractors={preset}"]).distractors, resolve=True)
+
+
 def family(preset: str, **overrides) -> DistractorFamily:
-    d = OmegaConf.to_container(compose_config([f"distractors={preset}"]).distractors, resolve=True)
-    return DistractorFamily.from_config({**d, **overrides})
+    return DistractorFamily.from_config({**preset_keys(preset), **overrides})
 
 
 def build(preset: str, seeds=(0,), n_con: int = 3, n_unc: int = 4, envs_per_seed: int = 1, **overrides):
@@ -66,9 +72,11 @@ def unc(obs: torch.Tensor, n_con: int = 3) -> torch.Tensor:
 
 
 def lag1(x: torch.Tensor) -> torch.Tensor:
-    """Per-dimension lag-1 autocorrelation of ``x`` ``[T, n]``."""
-    a, b = x[:-1] - x[:-1].mean(0), x[1:] - x[1:].mean(0)
-    return (a * b).mean(0) / (a.std(0, unbiased=False) * b.std(0, unbiased=False))
+    """Per-dimension lag-1 autocorrelation of ``x`` ``[T, n]`` (or ``[E, T, n]``: pooled over the
+    sub-envs ``E``, each series centred on its own mean)."""
+    x = x if x.dim() == 3 else x.unsqueeze(0)
+    a, b = x[:, :-1] - x[:, :-1].mean(1, keepdim=True), x[:, 1:] - x[:, 1:].mean(1, keepdim=True)
+    return (a * b).mean((0, 1)) / torch.sqrt((a * a).mean((0, 1)) * (b * b).mean((0, 1)))
 
 
 @pytest.mark.parametrize("preset", FAMILIES)
@@ -98,25 +106,25 @@ def test_parameters_differ_between_seeds_and_between_training_and_evaluation(pre
 
 
 def test_random_walk_and_ou_are_autocorrelated_as_their_formulas_say():
-    steps = 3000
-    rw = unc(rollout(build("random_walk", n_unc=8), steps)["next", "observation"][0])
+    steps = 750  # x 4 sub-envs
+    rw = unc(rollout(build("random_walk", n_unc=8, envs_per_seed=4), steps)["next", "observation"])
     # a walk of step sigma clipped to a width-2 delta interval: rho ~ 1 - 3 sigma^2 / (2 delta^2)
     assert lag1(rw).mean() == pytest.approx(1 - 3 * 0.1**2 / 2, abs=0.01)
-    env = build("ou", n_unc=8)
-    x = unc(rollout(env, steps)["next", "observation"][0])
+    env = build("ou", n_unc=8, envs_per_seed=4)
+    x = unc(rollout(env, steps)["next", "observation"])
     theta = distractor_transform(env).parameters_[0]["theta"]
     torch.testing.assert_close(lag1(x), 1 - theta, atol=0.03, rtol=0)
 
 
 @pytest.mark.parametrize("preset", ["paper", "gaussian"])
 def test_iid_families_have_no_autocorrelation(preset):
-    x = unc(rollout(build(preset, n_unc=8), 2000)["next", "observation"][0])
+    x = unc(rollout(build(preset, n_unc=8, envs_per_seed=4), 500)["next", "observation"])
     assert lag1(x).abs().max() < 0.08
 
 
 def test_gaussian_has_its_stated_mean_and_deviation():
-    env = build("gaussian", n_unc=8)
-    x = unc(rollout(env, 2000)["next", "observation"][0])
+    env = build("gaussian", n_unc=8, envs_per_seed=4)
+    x = unc(rollout(env, 500)["next", "observation"]).reshape(-1, 8)
     p = distractor_transform(env).parameters_[0]
     torch.testing.assert_close(x.mean(0), p["mean"], atol=0.05, rtol=0)
     torch.testing.assert_close(x.std(0), p["sigma"], atol=0.04, rtol=0)
@@ -154,10 +162,10 @@ def test_the_noisy_tv_ignores_the_agent():
 
 
 def test_marginal_inputs_have_the_quantiles_of_the_task_inputs_they_copy():
-    env = build("marginal", n_unc=6, marginal_frames=500)
+    env = build("marginal", n_unc=6, marginal_frames=500, envs_per_seed=4)
     kind = distractor_transform(env).kinds[1]
     source = distractor_transform(env).parameters_[0]["source"]
-    x = unc(rollout(env, 3000)["next", "observation"][0])
+    x = unc(rollout(env, 750)["next", "observation"]).reshape(-1, 6)
     q = torch.tensor([0.1, 0.25, 0.5, 0.75, 0.9])
     table = kind.tables[0]  # [T, R]: the recorded random-action rollout
     for j in range(6):
