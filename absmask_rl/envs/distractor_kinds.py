@@ -7,7 +7,7 @@ paper's ``x = W a + b``, or ``integrated``) with ``n_controllable`` inputs and `
 parameters once per experiment (:meth:`Kind.draw`, from that seed's parameter generator) and then
 computes its inputs for ``G`` seed groups of ``M`` sub-envs at once, ``[G, M, n]``, its noise from
 each group's own generator (:class:`GroupNoise`), so a seed's inputs never depend on the others of
-a batch. Kinds with memory (``x_{t+1}`` depends on ``x_t``) get the previous values from the
+a batch. Kinds with memory (``x_{t+1}`` depends on ``x_t``) get their previous state from the
 transform, which keeps them per sub-env.
 
 Why hand-written: TorchRL has no transform for exogenous observation processes; these are a few
@@ -327,8 +327,8 @@ class StateCorrelated(Kind):
 class Marginal(Kind):
     """Marginal-matched noise: input ``j`` is an i.i.d. draw from the empirical marginal of one of
     the task's own relevant inputs, ``source[j]``, recorded once per experiment from
-    ``marginal_frames`` random-action steps of the task (:func:`record_relevant`), so no scale or
-    range tells it apart from a relevant input (the idea of Grooten et al.'s noise features);
+    ``marginal_frames`` random-action steps of the task (``envs.dmc.record_relevant``), so no
+    scale or range tells it apart from a relevant input (the idea of Grooten et al.'s noise features);
     ``source ~ U{0, ..., R - 1}`` per experiment; the input is ``gain * value``."""
 
     name, group = "marginal", "uncontrollable"
