@@ -106,11 +106,13 @@ def build(dirs: Sequence[Path], out: Path, gates: Sequence[str] = (), min_evalua
     tables.write_csv(rows, out / "returns.csv")
     (out / "returns.md").write_text(tables.markdown(rows))
     aggregate_rows, aggregate_md = [], ""
-    for (algo, _), gs in panels.items():
+    for (algo, _, family), gs in panels.items():
         by_label = figures.by_variant(algo, gs)
         baselines = [label for label, vgs in by_label.items() if vgs[0].variant == aggregates.BASELINE]
         rows_algo = aggregates.aggregates(by_label, baselines[0] if len(baselines) == 1 else None)
-        aggregate_rows += [{"algo": algo, **r} for r in rows_algo]
+        aggregate_rows += [{"algo": algo, "family": family, **r} for r in rows_algo]
+        if several_families:
+            aggregate_md += f"{family} distractors:\n\n"
         aggregate_md += aggregates.markdown(algo, rows_algo)
     tables.write_csv(aggregate_rows, out / "aggregates.csv")
     (out / "aggregates.md").write_text(aggregate_md)
