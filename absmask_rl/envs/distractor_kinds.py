@@ -34,9 +34,13 @@ class GroupNoise:
         self.generators, self.m = generators, per_group
 
     def uniform(self, n: int) -> Tensor:
+        if len(self.generators) == 1:
+            return torch.rand((1, self.m, n), generator=self.generators[0])
         return torch.stack([torch.rand((self.m, n), generator=g) for g in self.generators])
 
     def normal(self, n: int) -> Tensor:
+        if len(self.generators) == 1:
+            return torch.randn((1, self.m, n), generator=self.generators[0])
         return torch.stack([torch.randn((self.m, n), generator=g) for g in self.generators])
 
     def integers(self, high: int, n: int) -> Tensor:
@@ -101,6 +105,12 @@ class Kind:
         """``[G, 1, n]``: the value the probe's ``constant`` condition holds the inputs at."""
         raise NotImplementedError
 
+    def prepare(self, p: Parameters) -> Parameters:
+        """The stacked parameters as :meth:`reset` and :meth:`step` read them, computed once per
+        parameter set rather than at every step: vectors ``[G, 1, n]`` (ready to broadcast over the
+        sub-envs), plus whatever a kind derives from them."""
+        return {k: v.unsqueeze(1) if v.dim() == 2 else v for k, v in p.items()}
+
     def stream_state(self) -> dict:
         return {}
 
@@ -130,13 +140,16 @@ class Linear(Kind):
         return {"weight": w, "bias": b}
 
     def reset(self, p: Parameters, noise: GroupNoise, relevant: Tensor) -> Tensor:
-        return p["bias"].unsqueeze(1) - 1 + 2 * noise.uniform(self.n)
+        return p["bias"] - 1 + 2 * noise.uniform(self.n)
+
+    def prepare(self, p: Parameters) -> Parameters:
+        return {**super().prepare(p), "weight_t": p["weight"].transpose(1, 2).contiguous()}
 
     def step(self, p, state, action, relevant, noise):
-        return torch.baddbmm(p["bias"].unsqueeze(1), action, p["weight"].transpose(1, 2))
+        return torch.baddbmm(p["bias"], action, p["weight_t"])
 
     def center(self, p: Parameters) -> Tensor:
-        return p["bias"].unsqueeze(1)
+        return p["bias"]
 
 
 class Integrated(Linear):
@@ -158,11 +171,10 @@ class Integrated(Linear):
         return self.center(p) - 1 + 2 * noise.uniform(self.n)
 
     def step(self, p, state, action, relevant, noise):
-        drift = p["bias"].unsqueeze(1) + p["rho"].unsqueeze(1) * state
-        return torch.baddbmm(drift, action, p["weight"].transpose(1, 2))
+        return torch.baddbmm(torch.addcmul(p["bias"], p["rho"], state), action, p["weight_t"])
 
     def center(self, p: Parameters) -> Tensor:
-        return (p["bias"] / (1 - p["rho"])).unsqueeze(1)
+        return p["bias"] / (1 - p["rho"])
 
 
 class Uniform(Kind):
@@ -178,9 +190,14 @@ class Uniform(Kind):
         mean = _uniform(generator, (self.n,), self.option("mean_low", scale), self.option("mean_high", scale))
         return {"mean": mean, "delta": torch.full((self.n,), self.option("delta", scale))}
 
+    def prepare(self, p: Parameters) -> Parameters:
+        q = super().prepare(p)
+        if "delta" not in q:  # the Gaussian and OU subclasses have a mean but no range
+            return q
+        return {**q, "low": q["mean"] - q["delta"], "high": q["mean"] + q["delta"], "width": 2 * q["delta"]}
+
     def _draw_values(self, p: Parameters, noise: GroupNoise) -> Tensor:
-        low = (p["mean"] - p["delta"]).unsqueeze(1)
-        return torch.addcmul(low, noise.uniform(self.n), 2 * p["delta"].unsqueeze(1))
+        return torch.addcmul(p["low"], noise.uniform(self.n), p["width"])
 
     def reset(self, p, noise, relevant):
         return self._draw_values(p, noise)
@@ -189,7 +206,7 @@ class Uniform(Kind):
         return self._draw_values(p, noise)
 
     def center(self, p: Parameters) -> Tensor:
-        return p["mean"].unsqueeze(1)
+        return p["mean"]
 
 
 class Gaussian(Uniform):
@@ -207,7 +224,7 @@ class Gaussian(Uniform):
         return {"mean": mean, "sigma": torch.full((self.n,), self.option("sigma", scale))}
 
     def _draw_values(self, p: Parameters, noise: GroupNoise) -> Tensor:
-        return torch.addcmul(p["mean"].unsqueeze(1), noise.normal(self.n), p["sigma"].unsqueeze(1))
+        return torch.addcmul(p["mean"], noise.normal(self.n), p["sigma"])
 
 
 class RandomWalk(Uniform):
@@ -225,9 +242,7 @@ class RandomWalk(Uniform):
         return {**super().draw(generator, scale), "sigma": torch.full((self.n,), self.option("sigma", scale))}
 
     def step(self, p, state, action, relevant, noise):
-        x = torch.addcmul(state, noise.normal(self.n), p["sigma"].unsqueeze(1))
-        mean, delta = p["mean"].unsqueeze(1), p["delta"].unsqueeze(1)
-        return torch.clamp(x, mean - delta, mean + delta)
+        return torch.clamp(torch.addcmul(state, noise.normal(self.n), p["sigma"]), p["low"], p["high"])
 
 
 class OrnsteinUhlenbeck(Uniform):
@@ -249,11 +264,10 @@ class OrnsteinUhlenbeck(Uniform):
 
     def reset(self, p, noise, relevant):
         std = p["sigma"] / torch.sqrt(1 - (1 - p["theta"]) ** 2)
-        return torch.addcmul(p["mean"].unsqueeze(1), noise.normal(self.n), std.unsqueeze(1))
+        return torch.addcmul(p["mean"], noise.normal(self.n), std)
 
     def step(self, p, state, action, relevant, noise):
-        mean, theta = p["mean"].unsqueeze(1), p["theta"].unsqueeze(1)
-        return state + theta * (mean - state) + p["sigma"].unsqueeze(1) * noise.normal(self.n)
+        return torch.addcmul(torch.lerp(state, p["mean"], p["theta"]), p["sigma"], noise.normal(self.n))
 
 
 class Switching(Kind):
@@ -278,19 +292,27 @@ class Switching(Kind):
             "gain": torch.full((n,), self.option("gain", scale)),
         }
 
+    def prepare(self, p: Parameters) -> Parameters:
+        q = super().prepare(p)
+        return {
+            **q,
+            "dynamics_t": p["dynamics"].transpose(1, 2),
+            "frequencies_t": p["frequencies"].transpose(1, 2),
+        }
+
     def reset(self, p, noise, relevant):
         return 0.1 * noise.normal(self.n)
 
     def step(self, p, state, action, relevant, noise):
-        y = torch.bmm(state, p["dynamics"].transpose(1, 2))
-        d = y + 0.1 * torch.sin(torch.bmm(y, p["frequencies"].transpose(1, 2)))
-        return torch.where(d.abs() > self.threshold, p["restart"].unsqueeze(1), d)
+        y = torch.bmm(state, p["dynamics_t"])
+        d = y + 0.1 * torch.sin(torch.bmm(y, p["frequencies_t"]))
+        return torch.where(d.abs() > self.threshold, p["restart"], d)
 
     def observe(self, p: Parameters, state: Tensor) -> Tensor:
-        return p["gain"].unsqueeze(1) * state
+        return p["gain"] * state
 
     def center(self, p: Parameters) -> Tensor:
-        return torch.zeros_like(p["gain"]).unsqueeze(1)
+        return torch.zeros_like(p["gain"])
 
 
 class StateCorrelated(Kind):
@@ -310,9 +332,12 @@ class StateCorrelated(Kind):
             "sigma": torch.full((self.n,), self.option("sigma", scale)),
         }
 
+    def prepare(self, p: Parameters) -> Parameters:
+        return {**super().prepare(p), "coupling_t": p["coupling"].transpose(1, 2)}
+
     def _values(self, p: Parameters, relevant: Tensor, noise: GroupNoise) -> Tensor:
-        x = torch.bmm(relevant.to(p["coupling"].dtype), p["coupling"].transpose(1, 2))
-        return torch.addcmul(x, noise.normal(self.n), p["sigma"].unsqueeze(1))
+        x = torch.bmm(relevant.to(p["coupling_t"].dtype), p["coupling_t"])
+        return torch.addcmul(x, noise.normal(self.n), p["sigma"])
 
     def reset(self, p, noise, relevant):
         return self._values(p, relevant, noise)
@@ -321,7 +346,7 @@ class StateCorrelated(Kind):
         return self._values(p, relevant, noise)
 
     def center(self, p: Parameters) -> Tensor:
-        return torch.zeros_like(p["sigma"]).unsqueeze(1)
+        return torch.zeros_like(p["sigma"])
 
 
 class Marginal(Kind):
@@ -349,9 +374,9 @@ class Marginal(Kind):
     def _values(self, p: Parameters, noise: GroupNoise) -> Tensor:
         g, t, r = self.tables.shape
         rows = noise.integers(t, self.n)  # [G, M, n]
-        flat = rows * r + p["source"].unsqueeze(1)
+        flat = rows * r + p["source"]
         values = torch.gather(self.tables.reshape(g, 1, t * r).expand(-1, rows.shape[1], -1), 2, flat)
-        return p["gain"].unsqueeze(1) * values
+        return p["gain"] * values
 
     def reset(self, p, noise, relevant):
         return self._values(p, noise)
@@ -361,7 +386,7 @@ class Marginal(Kind):
 
     def center(self, p: Parameters) -> Tensor:
         means = self.tables.mean(1)  # [G, R]
-        return (p["gain"] * torch.gather(means, 1, p["source"])).unsqueeze(1)
+        return p["gain"] * torch.gather(means, 1, p["source"][:, 0]).unsqueeze(1)
 
 
 class NoisyTV(Kind):
@@ -392,8 +417,8 @@ class NoisyTV(Kind):
         return {"dims": dims, "gain": torch.full((self.n,), self.option("gain", scale))}
 
     def observe(self, p: Parameters, state: Tensor) -> Tensor:
-        dims = p["dims"].unsqueeze(1).expand(-1, state.shape[1], -1)
-        return p["gain"].unsqueeze(1) * torch.gather(state, 2, dims)
+        dims = p["dims"].expand(-1, state.shape[1], -1)
+        return p["gain"] * torch.gather(state, 2, dims)
 
     def prepare_reset(self, reset: Tensor | None) -> None:
         td = None
@@ -415,7 +440,7 @@ class NoisyTV(Kind):
         return self._grouped(self.tv.step(td)["next", "observation"], relevant.shape[0])
 
     def center(self, p: Parameters) -> Tensor:
-        return torch.zeros_like(p["gain"]).unsqueeze(1)
+        return torch.zeros_like(p["gain"])
 
     def stream_state(self) -> dict:
         return {"tv": self.tv.rng_states()}

@@ -116,7 +116,7 @@ class Distractors(Transform):
                 f"{len(self.noise_generators)} generators"
             )
         self.parameters_ = [dict(p) for p in parameters]
-        self._stacked = [_stack(self.parameters_, k.parameters) for k in self.kinds]
+        self._stacked = [k.prepare(_stack(self.parameters_, k.parameters)) for k in self.kinds]
 
     def resample(self, generators: torch.Generator | Sequence[torch.Generator], scale: float = 1.0) -> None:
         if isinstance(generators, torch.Generator):
@@ -171,7 +171,7 @@ class Distractors(Transform):
         batch = x_rel.shape[:-1]
         noise = GroupNoise(self.noise_generators, self._per_group(batch))
         action = tensordict.get("action")
-        grouped_action = action.reshape(self.n_groups, -1, action.shape[-1]).float()
+        grouped_action = action.reshape(self.n_groups, -1, action.shape[-1]).to(torch.float32)
         relevant = x_rel.reshape(self.n_groups, -1, x_rel.shape[-1])
         self._states = [
             kind.step(p, s, grouped_action, relevant, noise)
@@ -208,8 +208,9 @@ class Distractors(Transform):
         if not self.kinds or self.kinds[-1].group == "controllable":
             raise ValueError("reward coupling needs uncontrollable inputs (n_uncontrollable > 0)")
         kind, p, s = self.kinds[-1], self._stacked[-1], self._states[-1]
-        x = kind.center(p).expand_as(kind.observe(p, s)) if self.hold else kind.observe(p, s)
-        return (x - kind.center(p)).mean(-1).reshape(-1, 1)
+        if self.hold:
+            return torch.zeros((s.shape[0] * s.shape[1], 1), dtype=s.dtype)
+        return (kind.observe(p, s) - kind.center(p)).mean(-1).reshape(-1, 1)
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         raise RuntimeError("Distractors needs the action: it runs inside an env's step, not on data.")

@@ -32,12 +32,12 @@ class Projection(Transform):
     def __init__(self, matrices: Sequence[Tensor], in_key: str = "observation") -> None:
         super().__init__(in_keys=[in_key], out_keys=[in_key])
         self.register_buffer("matrices", torch.stack(list(matrices)))  # [G, D, D]
+        self.register_buffer("_transposed", self.matrices.transpose(1, 2).contiguous(), persistent=False)
 
     def mix(self, x: Tensor) -> Tensor:
         g = self.matrices.shape[0]
         shape = x.shape
-        y = torch.bmm(x.reshape(g, -1, shape[-1]), self.matrices.transpose(1, 2))
-        return y.reshape(shape)
+        return torch.bmm(x.reshape(g, -1, shape[-1]), self._transposed).reshape(shape)
 
     def unmix(self, y: Tensor) -> Tensor:
         """The inverse of :meth:`mix` (``A`` is orthogonal: ``A^-1 = A^T``)."""

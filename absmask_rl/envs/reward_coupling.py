@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import weakref
 
+import torch
 from tensordict import TensorDictBase
 from torchrl.envs import Transform
 
@@ -28,8 +29,8 @@ class RewardCoupling(Transform):
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         reward = next_tensordict.get("reward")
-        term = self._distractors().deviation().to(reward.dtype).reshape(reward.shape)
-        next_tensordict.set("reward", reward + self.coupling * term)
+        term = self._distractors().deviation().view(reward.shape)
+        next_tensordict.set("reward", torch.add(reward, term, alpha=self.coupling))
         return next_tensordict
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
