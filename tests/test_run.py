@@ -130,7 +130,8 @@ def test_help_lists_config_groups_and_choices(tmp_path):
     assert proc.returncode == 0
     for line in (
         "mask: actor, critic, madi, none, separate, shared",
-        "distractors: none, paper",
+        "distractors: gaussian, integrated, marginal, noisy_tv, none, ou, paper, projection, random_walk, "
+        "reward_coupled, state_correlated, switching",
         "eval: default, paper",
     ):
         assert line in proc.stdout
