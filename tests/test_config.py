@@ -223,4 +223,4 @@ def test_unknown_choices_are_found_in_sweeps_and_plus_groups_with_the_closest_pr
         "experiment=nope is not a preset; allowed: "
         + ", ".join(sorted(p.stem for p in (CONF / "experiment").glob("*.yaml"))),
     ]
-    assert unknown_choices(["distractors=ou", "task=cheetah-run", "hydra/launcher=local"], CONF) == []
+    assert unknown_choices(["distractors=ou", "task=cheetah-run", "hydra/launcher=basic"], CONF) == []

@@ -23,7 +23,8 @@ def available(conf_dir: Path, group: str) -> list[str]:
 
 
 def unknown_choices(argv: Sequence[str], conf_dir: Path) -> list[str]:
-    """One message per command-line choice of a config group of ``conf_dir`` that has no preset."""
+    """One message per command-line choice of a config group of ``conf_dir`` that has no preset
+    (the project's own groups; ``hydra/...`` is left to Hydra)."""
     overrides = [a for a in argv if "=" in a and not a.startswith("-")]
     try:
         parsed = OverridesParser.create().parse_overrides(overrides)
@@ -32,8 +33,12 @@ def unknown_choices(argv: Sequence[str], conf_dir: Path) -> list[str]:
     errors = []
     for override in parsed:
         group = override.key_or_group
-        if override.type == OverrideType.DEL or not (Path(conf_dir) / group).is_dir():
-            continue
+        if (
+            override.type == OverrideType.DEL
+            or group.startswith("hydra")
+            or not (Path(conf_dir) / group).is_dir()
+        ):
+            continue  # hydra/*: Hydra and its plugins add choices of their own (basic, joblib, ...)
         values = (
             list(override.sweep_string_iterator()) if override.is_sweep_override() else [override.value()]
         )
