@@ -2,8 +2,8 @@
 # Every distractor family, -D vs -C, on cheetah-run and walker-walk: 11 families x 2 masks x 2 tasks
 # = 44 SAC jobs of a 3-seed batch, 20k frames per seed (5k random), sized for one CPU machine.
 #   python run.py -m +experiment=distractor_families hydra.launcher.n_jobs=<cores>
-# Expected wall time (README, "Distractor families"): about 22 core-hours (2 cores: about 11 h;
-# 16 cores: under 1.5 h); noisy_tv jobs take about twice as long as the others.
+# Expected wall time (README, "Distractor families"; AVX2 EPYC, one job per core): about 14
+# core-hours (2 cores: about 7 h; 16 cores: about 1 h); a noisy_tv job about 25 min, others 19.
 defaults:
   - override /hydra/launcher: local
 

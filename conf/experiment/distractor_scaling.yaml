@@ -4,7 +4,8 @@
 # fish-swim both have 24 relevant inputs, so 12 + 12, 36 + 36, 120 + 120 and 360 + 360 distractors
 # are those ratios exactly. 4 ratios x 2 masks x 2 tasks = 16 jobs of a 5-seed batch, 300k frames.
 #   python run.py -m +experiment=distractor_scaling hydra/launcher=slurm_per_core
-# Expected cost (README, "Distractor families"): about 100 core-hours; a cluster job each.
+# Expected cost (README, "Distractor families"; AVX2 EPYC): about 200 core-hours, 9 h (12 + 12)
+# to 18 h (360 + 360) per job on one core; a cluster job each.
 batch_seeds: 5
 total_frames: 300000
 logger:
