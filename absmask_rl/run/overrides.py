@@ -44,7 +44,7 @@ def unknown_choices(argv: Sequence[str], conf_dir: Path) -> list[str]:
         )
         choices = available(conf_dir, group)
         for value in values:
-            if isinstance(value, str) and value not in choices:
+            if isinstance(value, str) and "${" not in value and value not in choices:
                 close = difflib.get_close_matches(value, choices, n=1)
                 hint = f" (did you mean {close[0]}?)" if close else ""
                 errors.append(f"{group}={value} is not a preset{hint}; allowed: {', '.join(choices)}")
