@@ -122,7 +122,6 @@ def run_probe(
     ``own`` condition is present when :attr:`LoadedAgent.own_protocol` holds."""
     evaluator, env = loaded.evaluator, loaded.eval_env
     transform = distractor_transform(env)
-    device = next(iter(transform.parameters_[0].values())).device if transform.parameters_[0] else "cpu"
 
     def draw(scale: float) -> list[Parameters]:
         return [transform.draw(generator, scale) for _ in loaded.seeds]
@@ -143,7 +142,7 @@ def run_probe(
     sample = StateSample(stride)
     for name, params in conditions.items():
         load_env_state(env, start)
-        transform.set_parameters([{k: v.to(device) for k, v in p.items()} for p in params])
+        transform.set_parameters([{k: v.to(transform.device) for k, v in p.items()} for p in params])
         transform.hold = name == "constant"
         returns[name] = evaluator(loaded.policy, observe=sample if name == "fresh" else None)
     transform.hold = False

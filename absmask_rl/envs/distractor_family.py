@@ -22,7 +22,15 @@ PAPER_OPTIONS = {
     "delta": 1.0,
 }
 
-STRUCTURE = ("family", "controllable", "uncontrollable", "projection", "reward_coupling")
+# The keys that say what a family is, with the paper's values: what a key absent from a run saved
+# before the families existed means.
+STRUCTURE = {
+    "family": "paper",
+    "controllable": "linear",
+    "uncontrollable": "uniform",
+    "projection": False,
+    "reward_coupling": 0.0,
+}
 
 LIMITS = {
     "projection": "negative control: the inputs are a random mixing of task state and distractors; "
@@ -32,6 +40,11 @@ LIMITS = {
     "reward_coupled": "limit: the uncontrollable distractors add to the reward (relevant for value "
     "prediction, irrelevant for control)",
 }
+
+
+def structure_of(d: Mapping[str, object]) -> dict[str, object]:
+    """The :data:`STRUCTURE` keys of a ``distractors`` config, the paper's where absent."""
+    return {k: d.get(k, v) for k, v in STRUCTURE.items()}
 
 
 def limit_of(uncontrollable: str, projection: bool, reward_coupling: float) -> str | None:
@@ -66,24 +79,13 @@ class DistractorFamily:
         ):
             if name not in allowed:
                 raise ValueError(f"distractors.{block}={name!r} is not a kind; allowed: {sorted(allowed)}")
-        for block, name, kinds in (
-            ("controllable", self.controllable, CONTROLLABLE),
-            ("uncontrollable", self.uncontrollable, UNCONTROLLABLE),
-        ):
-            missing = [k for k in kinds[name].options if k not in self.options]
+            missing = [k for k in allowed[name].options if k not in self.options]
             if missing:
                 raise ValueError(
                     f"distractors.{block}={name!r} needs "
                     + ", ".join(f"distractors.{k}" for k in missing)
                     + " (set with +distractors.<key>=<value>, or start from a preset that has it)"
                 )
-
-    def required_options(self) -> list[str]:
-        return list(
-            dict.fromkeys(
-                [*CONTROLLABLE[self.controllable].options, *UNCONTROLLABLE[self.uncontrollable].options]
-            )
-        )
 
     def kinds(
         self, n_controllable: int, n_uncontrollable: int, action_dim: int, relevant_dim: int
@@ -103,13 +105,14 @@ class DistractorFamily:
         """From the ``distractors`` config group (keys absent in a run saved before the families
         existed take the paper's values)."""
         reserved = {*STRUCTURE, "n_controllable", "n_uncontrollable"}
+        st = structure_of(d)
         return cls(
-            name=str(d.get("family", "paper")),
-            controllable=str(d.get("controllable", "linear")),
-            uncontrollable=str(d.get("uncontrollable", "uniform")),
+            name=str(st["family"]),
+            controllable=str(st["controllable"]),
+            uncontrollable=str(st["uncontrollable"]),
             options={k: v for k, v in d.items() if k not in reserved},
-            projection=bool(d.get("projection", False)),
-            reward_coupling=float(d.get("reward_coupling", 0.0)),
+            projection=bool(st["projection"]),
+            reward_coupling=float(st["reward_coupling"]),
         )
 
 

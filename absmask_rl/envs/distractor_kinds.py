@@ -53,19 +53,16 @@ def _uniform(generator: torch.Generator, shape: tuple[int, ...], low: float, hig
 
 class Kind:
     """One kind of distractor input. Subclasses set ``name``, ``group`` (the label group),
-    ``parameters`` (what :meth:`draw` returns), ``options`` (the ``distractors.*`` keys it reads),
-    ``scaled`` (the options the probe's ``shift_x<f>`` multiplies by ``f``) and ``memory``
-    (whether a step reads the previous state).
-
-    ``context``: ``action_dim`` and ``relevant_dim`` of the task; stateful kinds (``noisy_tv``,
-    ``marginal``) get what they need through :meth:`bind`."""
+    ``parameters`` (what :meth:`draw` returns), ``options`` (the ``distractors.*`` keys it reads)
+    and ``scaled`` (the options the probe's ``shift_x<f>`` multiplies by ``f``). ``action_dim``
+    and ``relevant_dim`` are the task's; the kinds that need more (``noisy_tv``'s second env,
+    ``marginal``'s recording) get it from ``make_env`` before their parameters are drawn."""
 
     name: ClassVar[str]
     group: ClassVar[str]
     parameters: ClassVar[tuple[str, ...]]  # the names of what :meth:`draw` returns
     options: ClassVar[tuple[str, ...]] = ()
     scaled: ClassVar[tuple[str, ...]] = ()
-    memory: ClassVar[bool] = False
     label_prefix: ClassVar[str | None] = None  # None: "<group>:<name>"
 
     def __init__(self, n: int, options: Mapping[str, object], action_dim: int, relevant_dim: int) -> None:
@@ -161,7 +158,6 @@ class Integrated(Linear):
     parameters = ("weight", "bias", "rho")
     options = (*Linear.options, "rho")
     scaled = Linear.options
-    memory = True
 
     def draw(self, generator: torch.Generator, scale: float = 1.0) -> Parameters:
         p = super().draw(generator, scale)
@@ -177,54 +173,62 @@ class Integrated(Linear):
         return p["bias"] / (1 - p["rho"])
 
 
-class Uniform(Kind):
-    """The paper's uncontrollable distractors (Eq. 4): ``x ~ U(mu - delta, mu + delta)`` at every
-    step and reset, ``mu ~ U(mean_low, mean_high)``."""
+class _AroundMean(Kind):
+    """Uncontrollable kinds centred on a per-input mean ``mu ~ U(mean_low, mean_high)``."""
 
-    name, group, label_prefix = "uniform", "uncontrollable", "uncontrollable"
-    parameters = ("mean", "delta")
-    options = ("mean_low", "mean_high", "delta")
-    scaled = options
+    group = "uncontrollable"
 
-    def draw(self, generator: torch.Generator, scale: float = 1.0) -> Parameters:
-        mean = _uniform(generator, (self.n,), self.option("mean_low", scale), self.option("mean_high", scale))
-        return {"mean": mean, "delta": torch.full((self.n,), self.option("delta", scale))}
+    def _mean(self, generator: torch.Generator, scale: float) -> Tensor:
+        return _uniform(generator, (self.n,), self.option("mean_low", scale), self.option("mean_high", scale))
 
-    def prepare(self, p: Parameters) -> Parameters:
-        q = super().prepare(p)
-        if "delta" not in q:  # the Gaussian and OU subclasses have a mean but no range
-            return q
-        return {**q, "low": q["mean"] - q["delta"], "high": q["mean"] + q["delta"], "width": 2 * q["delta"]}
-
-    def _draw_values(self, p: Parameters, noise: GroupNoise) -> Tensor:
-        return torch.addcmul(p["low"], noise.uniform(self.n), p["width"])
-
-    def reset(self, p, noise, relevant):
-        return self._draw_values(p, noise)
-
-    def step(self, p, state, action, relevant, noise):
-        return self._draw_values(p, noise)
+    def _full(self, key: str, scale: float = 1.0) -> Tensor:
+        return torch.full((self.n,), self.option(key, scale))
 
     def center(self, p: Parameters) -> Tensor:
         return p["mean"]
 
 
-class Gaussian(Uniform):
+class Uniform(_AroundMean):
+    """The paper's uncontrollable distractors (Eq. 4): ``x ~ U(mu - delta, mu + delta)`` at every
+    step and reset, ``mu ~ U(mean_low, mean_high)``."""
+
+    name, label_prefix = "uniform", "uncontrollable"
+    parameters = ("mean", "delta")
+    options = ("mean_low", "mean_high", "delta")
+    scaled = options
+
+    def draw(self, generator: torch.Generator, scale: float = 1.0) -> Parameters:
+        return {"mean": self._mean(generator, scale), "delta": self._full("delta", scale)}
+
+    def prepare(self, p: Parameters) -> Parameters:
+        q = super().prepare(p)
+        return {**q, "low": q["mean"] - q["delta"], "high": q["mean"] + q["delta"], "width": 2 * q["delta"]}
+
+    def reset(self, p, noise, relevant):
+        return torch.addcmul(p["low"], noise.uniform(self.n), p["width"])
+
+    def step(self, p, state, action, relevant, noise):
+        return self.reset(p, noise, relevant)
+
+
+class Gaussian(_AroundMean):
     """I.i.d. Gaussian noise dimensions, ``x ~ N(mu, sigma^2)`` at every step, ``mu ~ U(mean_low,
     mean_high)`` (the common "noise dimensions" setup of state-based DMC, e.g. the metric-learning
     studies)."""
 
-    name, label_prefix = "gaussian", None
+    name = "gaussian"
     parameters = ("mean", "sigma")
     options = ("mean_low", "mean_high", "sigma")
     scaled = options
 
     def draw(self, generator: torch.Generator, scale: float = 1.0) -> Parameters:
-        mean = _uniform(generator, (self.n,), self.option("mean_low", scale), self.option("mean_high", scale))
-        return {"mean": mean, "sigma": torch.full((self.n,), self.option("sigma", scale))}
+        return {"mean": self._mean(generator, scale), "sigma": self._full("sigma", scale)}
 
-    def _draw_values(self, p: Parameters, noise: GroupNoise) -> Tensor:
+    def reset(self, p, noise, relevant):
         return torch.addcmul(p["mean"], noise.normal(self.n), p["sigma"])
+
+    def step(self, p, state, action, relevant, noise):
+        return self.reset(p, noise, relevant)
 
 
 class RandomWalk(Uniform):
@@ -236,31 +240,29 @@ class RandomWalk(Uniform):
     parameters = ("mean", "delta", "sigma")
     options = ("mean_low", "mean_high", "delta", "sigma")
     scaled = options
-    memory = True
 
     def draw(self, generator: torch.Generator, scale: float = 1.0) -> Parameters:
-        return {**super().draw(generator, scale), "sigma": torch.full((self.n,), self.option("sigma", scale))}
+        return {**super().draw(generator, scale), "sigma": self._full("sigma", scale)}
 
     def step(self, p, state, action, relevant, noise):
         return torch.clamp(torch.addcmul(state, noise.normal(self.n), p["sigma"]), p["low"], p["high"])
 
 
-class OrnsteinUhlenbeck(Uniform):
+class OrnsteinUhlenbeck(_AroundMean):
     """Discretised Ornstein-Uhlenbeck noise: ``x_{t+1} = x_t + theta (mu - x_t) + sigma * eps``, a
     mean-reverting AR(1) with lag-1 autocorrelation ``1 - theta``; ``theta ~ U(theta_low,
     theta_high)`` per dimension, ``mu ~ U(mean_low, mean_high)``; at reset ``x`` is drawn from the
     stationary law ``N(mu, sigma^2 / (1 - (1 - theta)^2))``."""
 
-    name, label_prefix = "ou", None
+    name = "ou"
     parameters = ("mean", "theta", "sigma")
     options = ("mean_low", "mean_high", "theta_low", "theta_high", "sigma")
     scaled = ("mean_low", "mean_high", "sigma")
-    memory = True
 
     def draw(self, generator: torch.Generator, scale: float = 1.0) -> Parameters:
-        mean = _uniform(generator, (self.n,), self.option("mean_low", scale), self.option("mean_high", scale))
+        mean = self._mean(generator, scale)
         theta = _uniform(generator, (self.n,), self.option("theta_low"), self.option("theta_high"))
-        return {"mean": mean, "theta": theta, "sigma": torch.full((self.n,), self.option("sigma", scale))}
+        return {"mean": mean, "theta": theta, "sigma": self._full("sigma", scale)}
 
     def reset(self, p, noise, relevant):
         std = p["sigma"] / torch.sqrt(1 - (1 - p["theta"]) ** 2)
@@ -280,7 +282,6 @@ class Switching(Kind):
     parameters = ("dynamics", "frequencies", "restart", "gain")
     options = ("gain",)
     scaled = ("gain",)
-    memory = True
     threshold = 20.0
 
     def draw(self, generator: torch.Generator, scale: float = 1.0) -> Parameters:
@@ -400,7 +401,6 @@ class NoisyTV(Kind):
     parameters = ("dims", "gain")
     options = ("tv_domain", "tv_task", "gain")
     scaled = ("gain",)
-    memory = True
 
     def __init__(self, n: int, options: Mapping[str, object], action_dim: int, relevant_dim: int) -> None:
         super().__init__(n, options, action_dim, relevant_dim)

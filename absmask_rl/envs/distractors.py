@@ -121,8 +121,15 @@ class Distractors(Transform):
     def resample(self, generators: torch.Generator | Sequence[torch.Generator], scale: float = 1.0) -> None:
         if isinstance(generators, torch.Generator):
             generators = [generators]
-        device = next(iter(self.parameters_[0].values())).device if self.parameters_[0] else "cpu"
-        self.set_parameters([{k: v.to(device) for k, v in self.draw(g, scale).items()} for g in generators])
+        self.set_parameters(
+            [{k: v.to(self.device) for k, v in self.draw(g, scale).items()} for g in generators]
+        )
+
+    @property
+    def device(self) -> torch.device:
+        """Where the parameters live (the env's device: the CPU)."""
+        first = next(iter(self.parameters_[0].values()), None)
+        return torch.device("cpu") if first is None else first.device
 
     def stream_state(self) -> dict:
         """The per-group noise generator states, current parameters, each kind's per-sub-env state

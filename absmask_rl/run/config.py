@@ -12,7 +12,7 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from absmask_rl.algos.precision import PRECISIONS
-from absmask_rl.envs.distractor_family import DistractorFamily
+from absmask_rl.envs.distractor_family import STRUCTURE, DistractorFamily
 from absmask_rl.modules.mask import MODES
 from absmask_rl.modules.networks import ACTIVATIONS
 from absmask_rl.run.loggers import BACKENDS, WANDB_MODES
@@ -24,13 +24,7 @@ FAMILIES = ("off_policy", "on_policy")
 
 # Keys added after runs were first written, with the value an absent key means: a run directory
 # saved before them resumes, evaluates and reports as the paper's family it ran.
-ADDED_KEYS = {
-    "distractors.family": "paper",
-    "distractors.controllable": "linear",
-    "distractors.uncontrollable": "uniform",
-    "distractors.projection": False,
-    "distractors.reward_coupling": 0.0,
-}
+ADDED_KEYS = {f"distractors.{k}": v for k, v in STRUCTURE.items()}
 
 
 def with_added_keys(cfg: DictConfig) -> DictConfig:

@@ -28,7 +28,7 @@ from omegaconf import DictConfig, OmegaConf
 from scipy.stats import mannwhitneyu
 from torch import Tensor
 
-from absmask_rl.envs.distractor_family import limit_of
+from absmask_rl.envs.distractor_family import limit_of, structure_of
 from absmask_rl.envs.distractors import DISTRACTOR_GROUPS, GROUPS, is_distractor, label_group
 from absmask_rl.run import atomic
 
@@ -44,17 +44,16 @@ def save_config(cfg: DictConfig, run_dir: Path) -> None:
 def distractor_summary(d: DictConfig) -> dict:
     """The family, its block kinds and counts, and ``limit``: why it is a limit case (``None``:
     a case an input mask should solve)."""
-    uncontrollable = d.get("uncontrollable", "uniform")
-    projection, coupling = d.get("projection", False), d.get("reward_coupling", 0.0)
+    st = structure_of(d)
     return {
-        "family": d.get("family", "paper"),
+        "family": st["family"],
         "n_controllable": d.n_controllable,
         "n_uncontrollable": d.n_uncontrollable,
-        "controllable": d.get("controllable", "linear"),
-        "uncontrollable": uncontrollable,
-        "projection": projection,
-        "reward_coupling": coupling,
-        "limit": limit_of(uncontrollable, projection, coupling),
+        "controllable": st["controllable"],
+        "uncontrollable": st["uncontrollable"],
+        "projection": st["projection"],
+        "reward_coupling": st["reward_coupling"],
+        "limit": limit_of(st["uncontrollable"], st["projection"], st["reward_coupling"]),
     }
 
 

@@ -21,6 +21,7 @@ from absmask_rl.envs.dmc import (
 )
 from absmask_rl.run.config import ConfigError, validate
 from absmask_rl.run.seeding import derive_seeds
+from tests.algos.agents import reacher_env
 from tests.conftest import CONF, compose_config
 
 REACHER = TaskSpec("reacher", "hard")
@@ -41,17 +42,13 @@ def family(preset: str, **overrides) -> DistractorFamily:
 def build(preset: str, seeds=(0,), n_con: int = 3, n_unc: int = 4, envs_per_seed: int = 1, **overrides):
     if preset == "marginal":
         overrides = {"marginal_frames": 200, **overrides}  # a short recording keeps the tests fast
-    s = [derive_seeds(x) for x in seeds]
-    return make_env(
-        REACHER,
+    return reacher_env(
+        seeds,
         n_con,
         n_unc,
-        [x.train_env for x in s],
-        [x.generator("train_distractors") for x in s],
-        [x.generator("train_noise") for x in s],
-        family(preset, **overrides),
+        family=family(preset, **overrides),
         envs_per_seed=envs_per_seed,
-        world_generators=[x.generator("world") for x in s],
+        world_generators=[derive_seeds(x).generator("world") for x in seeds],
     )
 
 
@@ -215,19 +212,22 @@ def test_state_correlated_inputs_are_noisy_functions_of_the_task_state():
     assert env.input_labels[-1] == "redundant:state_correlated[4]"
 
 
-@pytest.mark.parametrize("preset", ["random_walk", "ou", "integrated", "switching", "noisy_tv"])
-def test_a_partial_reset_keeps_the_state_of_the_sub_envs_not_reset(preset):
-    env = build(preset, envs_per_seed=2)
-    td = step_mdp(rollout(env, 5)[:, -1])
-    before = td["observation"].clone()
-    td.set("_reset", torch.tensor([[True], [False]]))
-    after = env.reset(td)["observation"]
-    torch.testing.assert_close(after[1], before[1])  # sub-env 1 was not reset
-    assert not torch.allclose(after[0, N_REL:], before[0, N_REL:])
-    stepped = env.step(
-        env.reset(td.set("_reset", torch.tensor([[False], [False]]))).set("action", torch.zeros(2, 2))
-    )
-    assert torch.isfinite(stepped["next", "observation"]).all()
+@pytest.mark.parametrize(
+    ("preset", "block"), [("integrated", slice(N_REL, N_REL + 3)), ("switching", slice(N_REL + 3, None))]
+)
+def test_a_partial_reset_keeps_the_state_of_the_sub_envs_not_reset(preset, block):
+    """Sub-env 1 is not reset: its next step continues from its own state, as in an env where
+    nothing was reset (the block compared has a noise-free step, so the extra reset draw of
+    sub-env 0 cannot move it)."""
+    kept, plain = build(preset, envs_per_seed=2), build(preset, envs_per_seed=2)
+    actions = torch.rand(6, 2, 2) * 2 - 1
+    td_kept, td_plain = (step_mdp(rollout(env, 5, actions[:5])[:, -1]) for env in (kept, plain))
+    before = td_kept["observation"].clone()
+    td_kept = kept.reset(td_kept.set("_reset", torch.tensor([[True], [False]])))
+    assert not torch.allclose(td_kept["observation"][0, block], before[0, block])  # sub-env 0: fresh
+    after = kept.step(td_kept.set("action", actions[5]))["next", "observation"][1, block]
+    expected = plain.step(td_plain.set("action", actions[5]))["next", "observation"][1, block]
+    torch.testing.assert_close(after, expected)
 
 
 @pytest.mark.parametrize(
