@@ -30,7 +30,8 @@ from absmask_rl.run.checkpoint import CheckpointError
 from absmask_rl.run.config import ConfigError, validate
 from absmask_rl.run.interrupts import Interrupted
 from absmask_rl.run.job_lock import JobLockedError
-from absmask_rl.run.overrides import unknown_choices
+from absmask_rl.run.overrides import missing_values, unknown_choices
+from absmask_rl.run.task_presets import register
 from absmask_rl.run.train import train
 
 
@@ -47,6 +48,10 @@ def launcher_threads(launcher: DictConfig) -> int | None:
     if "submitit" in target and launcher.get("cpus_per_task"):
         return int(launcher.cpus_per_task)
     return None
+
+
+CONF = Path(__file__).parent / "conf"
+register(CONF)  # task=<any dm_control suite task or Gymnasium MuJoCo v5 id>
 
 
 @hydra.main(config_path="conf", config_name="config", version_base=None)
@@ -78,7 +83,7 @@ def main(cfg: DictConfig) -> float | None:
 
 
 if __name__ == "__main__":
-    unknown = unknown_choices(sys.argv[1:], Path(__file__).parent / "conf")
+    unknown = unknown_choices(sys.argv[1:], CONF) + missing_values(sys.argv[1:])
     if unknown:
         print("\n".join(f"error: {line}" for line in unknown), file=sys.stderr)
         sys.exit(2)

@@ -20,7 +20,9 @@ import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
 
-from absmask_rl.envs.snapshot import ResetSnapshot, continue_episode, env_state, load_env_state
+from absmask_rl.envs.lockstep import PhysicsMismatchError
+from absmask_rl.envs.snapshot import continue_episode, load_env_state, resume_state
+from absmask_rl.envs.tasks import TaskSpec
 from absmask_rl.run import checkpoint
 from absmask_rl.run.resume import config_differences
 from tests.algos.agents import reacher_env
@@ -325,51 +327,68 @@ def test_a_resumed_sweep_completes_only_its_interrupted_job(tmp_path):
     assert summary["status"] == "completed" and summary["frames"] == 2000
 
 
-def test_the_snapshot_is_the_state_before_the_latest_reset():
-    env = reacher_env([0, 1], snapshot=True)
+def hopper_env(seeds, **options):
+    """Hopper-v5 (it terminates within tens of random steps) with 3 + 3 distractors."""
+    return reacher_env(seeds, task=TaskSpec(backend="gym", id="Hopper-v5"), **options)
+
+
+def run_with_resets(env, steps: int, seed: int = 0):
+    """``steps`` random steps through ``step_and_maybe_reset`` (a collector's loop); the carrier."""
+    torch.manual_seed(seed)
+    carrier = env.reset()
+    for _ in range(steps):
+        carrier.set("action", env.action_spec.rand())
+        _, carrier = env.step_and_maybe_reset(carrier)
+    return carrier
+
+
+def test_the_replay_record_is_each_sub_envs_state_before_its_own_latest_reset():
+    env = reacher_env([0, 1], resumable=True)
     check_env_specs(env)
-    env.rollout(5)  # steps, ending with a step
-    snapshot = next(t for t in env.transform if isinstance(t, ResetSnapshot))
-    assert snapshot.resume_state()["actions"].shape == (5, 2, 2)  # the steps since the reset
-    before = env_state(env)
-    env.reset()
-    assert snapshot.resume_state()["actions"] is None  # an episode boundary: nothing to re-step
-    after = env_state(env)
-    resume = snapshot.resume_state()
-    for saved, now in zip(resume["dmc"], before["dmc"], strict=True):
-        assert torch.equal(saved["keys"], now["keys"]) and saved["pos"] == now["pos"]
-    assert any(
-        a["pos"] != b["pos"] or not torch.equal(a["keys"], b["keys"])
-        for a, b in zip(after["dmc"], before["dmc"], strict=True)
-    )
-    noise = [s["noise"] for s in resume["transforms"].values() if "noise" in s][0]
-    assert all(
-        torch.equal(a, b)
-        for a, b in zip(
-            noise, [s["noise"] for s in before["transforms"].values() if "noise" in s][0], strict=True
-        )
-    )
+    carrier = run_with_resets(env, 5)
+    before = env.base_env.rng_states()
+    state = resume_state(env, carrier)
+    assert [a.shape for a in state["base"]["actions"]] == [(5, 2), (5, 2)]  # the steps since the reset
+    env.reset(carrier.set("_reset", torch.tensor([[False], [True]])))  # sub-env 1 only
+    after = resume_state(env, carrier)["base"]
+    assert [len(a) for a in after["actions"]] == [5, 0]
+    same = [
+        a["pos"] == b["pos"] and torch.equal(a["keys"], b["keys"])
+        for a, b in zip(after["rng"], before, strict=True)
+    ]
+    assert same == [False, True]  # sub-env 1's state right before its reset; sub-env 0's before step 0
+    assert after["rng"][0]["pos"] == state["base"]["rng"][0]["pos"]
+    assert env.base_env.rng_states()[1]["pos"] != before[1]["pos"]
 
 
-def test_continue_episode_puts_a_fresh_env_where_the_first_one_was_mid_episode():
-    first = reacher_env([0, 1], snapshot=True)
-    torch.manual_seed(0)
-    carrier = first.reset()
-    for _ in range(37):
-        carrier.set("action", first.action_spec.rand())
-        _, carrier = first.step_and_maybe_reset(carrier)
-    state = next(t for t in first.transform if isinstance(t, ResetSnapshot)).resume_state()
-    assert state["actions"].shape == (37, 2, 2)
-    second = reacher_env([0, 1], snapshot=True)
+@pytest.mark.parametrize("make", [reacher_env, hopper_env], ids=["reacher-hard", "Hopper-v5"])
+def test_continue_episode_puts_a_fresh_env_where_the_first_one_was_mid_episode(make):
+    first = make([0, 1], resumable=True)
+    carrier = run_with_resets(first, 97)
+    state = resume_state(first, carrier)
+    if make is hopper_env:  # terminations: the sub-envs' episodes started at different steps
+        lengths = [len(a) for a in state["base"]["actions"]]
+        assert lengths[0] != lengths[1] and max(lengths) < 97
+    second = make([0, 1], resumable=True)
     second.reset()  # a resumed run's env is used once before its state is loaded
     load_env_state(second, state)
-    resumed = continue_episode(second, second.reset())
+    resumed = continue_episode(second, second.reset())  # after its collector's reset
     for key in ("observation", "episode_reward"):
         assert torch.equal(resumed[key], carrier[key]), key
-    action = first.action_spec.rand()
-    a = first.step(carrier.set("action", action))["next"]
-    b = second.step(resumed.set("action", action))["next"]
-    assert torch.equal(a["observation"], b["observation"]) and torch.equal(a["reward"], b["reward"])
+    for _ in range(30):  # and it goes on as the first one does, through resets
+        action = first.action_spec.rand()
+        a, carrier = first.step_and_maybe_reset(carrier.set("action", action))
+        b, resumed = second.step_and_maybe_reset(resumed.set("action", action))
+        for key in ("observation", "reward", "terminated"):
+            assert torch.equal(a["next", key], b["next", key]), key
+
+
+def test_a_replay_on_other_physics_refuses_to_continue():
+    first = hopper_env([0], resumable=True)
+    state = resume_state(first, run_with_resets(first, 5))
+    state["base"]["physics"][0] = "0" * 64  # what another MuJoCo build's integration gives
+    with pytest.raises(PhysicsMismatchError, match="sub-env 0's physics after re-stepping its 5 recorded"):
+        hopper_env([0]).base_env.load_replay_state(state["base"])
 
 
 def test_a_commit_interrupted_between_two_seeds_is_finished_on_load(tmp_path):

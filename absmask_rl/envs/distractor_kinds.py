@@ -443,10 +443,13 @@ class NoisyTV(Kind):
         return torch.zeros_like(p["gain"])
 
     def stream_state(self) -> dict:
-        return {"tv": self.tv.rng_states()}
+        """The TV's replay record: its physics mid-episode, not only its next reset."""
+        return {"tv_replay": self.tv.replay_state()}
 
     def load_stream_state(self, state: dict) -> None:
-        if "tv" in state:
+        if "tv_replay" in state:
+            self.tv.load_replay_state(state["tv_replay"])
+        elif "tv" in state:  # written before replay records: the TV is re-stepped with its env
             self.tv.load_rng_states(state["tv"])
 
 

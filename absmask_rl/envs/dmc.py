@@ -1,7 +1,8 @@
-"""DeepMind Control Suite envs with distractors, for a batch of seeds.
+"""Envs with distractors, for a batch of seeds, on either backend (dm_control or Gymnasium).
 
-``make_env`` builds, on :class:`DMCBatch` (the lean batched DMC env: velocity scaling, float32 and
-the concatenated observation happen inside it), the transforms ``[relevant-input transforms] ->
+``make_env`` builds, on the task's :class:`~absmask_rl.envs.lockstep.LockstepEnv` (the lean
+batched env: velocity scaling, float32 and the concatenated observation happen inside it), the
+transforms ``[relevant-input transforms] ->
 append distractors [-> projection] -> episode return [-> reward coupling, action clipping, reward
 transforms]``. Its sub-envs are
 seed-major: seed ``k`` of the batch owns ``envs_per_seed`` consecutive sub-envs, seeded from its
@@ -12,7 +13,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -26,16 +26,8 @@ from absmask_rl.envs.distractors import Distractors, draw_parameters, input_labe
 from absmask_rl.envs.dmc_batch import DMCBatch
 from absmask_rl.envs.projection import Projection, random_orthogonal
 from absmask_rl.envs.reward_coupling import RewardCoupling
-from absmask_rl.envs.snapshot import ResetSnapshot
-
-
-@dataclass(frozen=True)
-class TaskSpec:
-    """A DMC task and the released code's velocity scaling (``velocity`` keys divided by it)."""
-
-    domain: str
-    task: str
-    velocity_scale: float = 1.0
+from absmask_rl.envs.snapshot import ResumePoint
+from absmask_rl.envs.tasks import TaskSpec
 
 
 def sub_env_seeds(env_seeds: Sequence[int], envs_per_seed: int) -> list[int]:
@@ -50,7 +42,7 @@ def _draw_seed(generator: torch.Generator) -> int:
 def record_relevant(task: TaskSpec, seeds: Sequence[int], frames: int) -> torch.Tensor:
     """``[K, frames, R]``: the task's relevant inputs over ``frames`` uniform-random-action steps,
     one rollout per seed (``seeds[k]`` seeds its task and its actions), for the ``marginal`` kind."""
-    env = DMCBatch(task.domain, task.task, seeds, task.velocity_scale)
+    env = task.make_batch(seeds)
     space = env.action_spec.space
     low, high = space.low[0].numpy(), space.high[0].numpy()
     rngs = [np.random.default_rng(s) for s in seeds]
@@ -102,7 +94,7 @@ def make_env(
     relevant_transforms: Sequence[Transform] = (),
     clip_actions: bool = False,
     reward_transforms: Sequence[Transform] = (),
-    snapshot: bool = False,
+    resumable: bool = False,
     world_generators: Sequence[torch.Generator] | None = None,
 ) -> TransformedEnv:
     """The env K seeds see (``K = len(env_seeds)``): ``observation = (x_rel, x_con, x_unc)``, one
@@ -119,12 +111,13 @@ def make_env(
     (PPO's normalisation); ``clip_actions`` clips the action the physics (and the controllable
     distractors) see to the bounds while the agent keeps its sampled one; ``reward_transforms``
     come after ``RewardSum``, so ``episode_reward`` is always the task's own return (and so does
-    the family's reward coupling). ``snapshot``: a :class:`ResetSnapshot` first records the env's
-    state before every reset (training envs, for checkpoints).
+    the family's reward coupling). ``resumable``: a
+    :class:`~absmask_rl.envs.snapshot.ResumePoint` marks a training env, whose checkpoints
+    continue its episodes exactly.
     """
     if not len(env_seeds) == len(parameter_generators) == len(noise_generators):
         raise ValueError("one env seed, parameter generator and noise generator per seed of the batch")
-    base = DMCBatch(task.domain, task.task, sub_env_seeds(env_seeds, envs_per_seed), task.velocity_scale)
+    base = task.make_batch(sub_env_seeds(env_seeds, envs_per_seed))
     action_dim = base.action_spec.shape[-1]
     relevant_dim = len(base.relevant_labels)
     kinds = family.kinds(n_controllable, n_uncontrollable, action_dim, relevant_dim)
@@ -132,7 +125,7 @@ def make_env(
     parameters = [draw_parameters(kinds, g) for g in parameter_generators]
     distractors = Distractors(kinds, parameters, noise_generators)
     transforms = [
-        *([ResetSnapshot()] if snapshot else []),
+        *([ResumePoint()] if resumable else []),
         *relevant_transforms,
         distractors,
         RewardSum(),
@@ -157,8 +150,6 @@ def make_env(
         transforms.append(ClipTransform(in_keys_inv=["action"], low=low, high=high))
     transforms += list(reward_transforms)
     env = TransformedEnv(base, Compose(*transforms))
-    if snapshot:
-        env.transform[0].attach(env)
     env.input_labels = labels  # what the networks see (``mixed[i]`` under a projection)
     env.source_labels = source_labels  # the inputs before any projection
     env.distractor_family = family

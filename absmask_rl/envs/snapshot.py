@@ -1,42 +1,58 @@
-"""An env's random and running state, and a transform that records what it takes to put a
-training env back exactly where a checkpoint left it, mid-episode included.
+"""An env's random and running state, and what it takes to put a training env back exactly where
+a checkpoint left it, mid-episode included.
 
-Why: a resumed run must continue the very trajectory the interrupted run was on. The collector
-resets an env as soon as its episode ends, before the loop sees the batch, and a resumed run's
-new collector resets it again; and a checkpoint can fall mid-episode (a signal, an evaluation
-interval that is not a multiple of the episode length), where the physics state, the task's
-hidden state (e.g. a target's position, drawn at reset into the model), the controllable
-distractors' values and the episode return all matter. :class:`ResetSnapshot`, the first
-transform of a training env, keeps the env's random and running state from right before the
-latest reset and the actions taken since. A resume puts that state back; the new collector's
-reset then draws the very initial state the interrupted run drew, and :func:`continue_episode`
-re-steps the recorded actions through the whole env (physics, distractors, running normalisers,
-episode return), which is exact because every step is deterministic given the restored streams.
+Why: a resumed run must continue the very trajectories the interrupted run was on. A checkpoint
+can fall mid-episode (a signal, an evaluation interval that is not a multiple of the episode
+length), and with terminations (Gymnasium's Hopper, Walker2d, Ant...) the sub-envs of a seed
+batch are never at an episode boundary together. What matters then is the physics and the task's
+hidden state of every sub-env (a target drawn at reset into the model), the transforms' running
+state (distractor values and noise streams, normalisers) and the collector's carrier, the
+tensordict it steps from (the observation the policy sees next, the episode return so far).
 (TorchRL's ``Collector.load_state_dict`` starts a fresh trajectory instead: "runtime environment
-state is not generally serializable".) :func:`env_state` reads the current state.
+state is not generally serializable".)
+
+:func:`resume_state` saves the three: the base env's per-sub-env replay record
+(:meth:`~absmask_rl.envs.lockstep.LockstepEnv.replay_state`: each sub-env's random state before
+its latest reset, its actions since, a hash of its physics), every transform's state, and the
+carrier. A resumed run builds its collector (which resets the env), then :func:`continue_episode`
+replays each sub-env's episode, puts the transforms' state back over what that reset changed and
+hands the carrier to the collector. :func:`env_state` is the lighter state of an env between
+episodes (random streams and transforms), for evaluation envs.
 """
 
 from __future__ import annotations
 
-import weakref
-
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from torchrl.envs import Transform, TransformedEnv, VecNormV2
 
 from absmask_rl.envs.distractors import Distractors
 from absmask_rl.envs.normalization import ReturnScaling
 
 
-def env_state(env: TransformedEnv) -> dict:
-    """Everything of ``env`` that a reset or a step changes and its seeds do not determine."""
-    state: dict = {"dmc": env.base_env.rng_states(), "transforms": {}}
+def _transform_states(env: TransformedEnv) -> dict:
+    states = {}
     for i, t in enumerate(env.transform):
         if isinstance(t, (Distractors, ReturnScaling)):
-            state["transforms"][str(i)] = t.stream_state()
+            states[str(i)] = t.stream_state()
         elif isinstance(t, VecNormV2):
-            state["transforms"][str(i)] = _clone(dict(t.state_dict()))
-    return state
+            states[str(i)] = _clone(dict(t.state_dict()))
+    return states
+
+
+def _load_transform_states(env: TransformedEnv, states: dict) -> None:
+    for i, t in enumerate(env.transform):
+        saved = states.get(str(i))
+        if isinstance(t, (Distractors, ReturnScaling)):
+            t.load_stream_state(saved)
+        elif isinstance(t, VecNormV2):
+            t.load_state_dict(saved)
+
+
+def env_state(env: TransformedEnv) -> dict:
+    """The random streams of ``env``'s sub-envs (what their next resets draw) and its transforms'
+    state: all a run needs to start the same episodes again."""
+    return {"dmc": env.base_env.rng_states(), "transforms": _transform_states(env)}
 
 
 def _clone(x: object) -> object:
@@ -47,54 +63,46 @@ def _clone(x: object) -> object:
 
 
 def load_env_state(env: TransformedEnv, state: dict) -> None:
-    """Put ``state`` (:func:`env_state`, or :meth:`ResetSnapshot.resume_state`, whose actions
-    then wait in the snapshot transform for :func:`continue_episode`) back into ``env``."""
+    """Put ``state`` back into ``env``: an :func:`env_state` at once; a :func:`resume_state` of a
+    training env (one with a :class:`ResumePoint`) its transforms at once, the rest when the
+    resumed run's collector has reset the env (:func:`continue_episode`)."""
+    point = resume_point(env)
+    if "base" in state:
+        _load_transform_states(env, state["transforms"])
+        if point is not None:
+            point.pending = state
+        else:
+            env.base_env.load_replay_state(state["base"])
+        return
     env.base_env.load_rng_states(state["dmc"])
-    for i, t in enumerate(env.transform):
-        saved = state["transforms"].get(str(i))
-        if isinstance(t, (Distractors, ReturnScaling)):
-            t.load_stream_state(saved)
-        elif isinstance(t, VecNormV2):
-            t.load_state_dict(saved)
-        elif isinstance(t, ResetSnapshot):
-            t.pending = state.get("actions")
+    _load_transform_states(env, state["transforms"])
+    if point is not None and "actions" in state:  # a checkpoint from before per-sub-env replay
+        point.pending = {"whole_episode_actions": state["actions"]}
 
 
-class ResetSnapshot(Transform):
-    """Records :func:`env_state` of its env right before every reset and the actions of every step
-    since (``[steps, N, action_dim]``, in a buffer allocated once per episode length).
-    ``pending``: actions a resumed run still has to re-step (:func:`continue_episode`)."""
+class ResumePoint(Transform):
+    """Marks a training env as resumable, and carries what a resume needs beyond the env: the
+    collector whose carrier a checkpoint saves (:meth:`watch`; its last carrier is kept when it
+    shuts down), and the saved state still ``pending`` until the resumed collector has reset
+    the env. Passes every step and reset through unchanged."""
 
     def __init__(self) -> None:
         super().__init__()
-        self.snapshot: dict | None = None
-        self.pending: torch.Tensor | None = None
-        self._actions: torch.Tensor | None = None
-        self._steps = 0
-        self._whole_episode = False  # every sub-env was reset together at the latest reset
-        self._env: weakref.ref | None = None
+        self.pending: dict | None = None
+        self._watched = None
+        self.last_carrier: TensorDictBase | None = None
 
-    def attach(self, env: TransformedEnv) -> None:
-        self._env = weakref.ref(env)  # not a submodule: the env owns this transform
+    def watch(self, collector) -> None:
+        self._watched, self.last_carrier = collector, None
 
-    def _reset_env_preprocess(self, tensordict: TensorDictBase | None) -> TensorDictBase | None:
-        if self._env is not None:
-            self.snapshot = env_state(self._env())
-        mask = None if tensordict is None else tensordict.get("_reset", None)
-        self._whole_episode = mask is None or bool(mask.all())
-        self._steps = 0
-        return tensordict
+    def release(self) -> None:
+        """Keep the watched collector's carrier (it is deleted when the collector shuts down)."""
+        if self._watched is not None:
+            self.last_carrier = self._watched._carrier.clone()
+            self._watched = None
 
-    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get("action")
-        if self._actions is None or self._steps == self._actions.shape[0]:
-            grown = torch.empty((max(2 * self._steps, 64), *action.shape), dtype=action.dtype)
-            if self._actions is not None:
-                grown[: self._steps] = self._actions
-            self._actions = grown
-        self._actions[self._steps].copy_(action)
-        self._steps += 1
-        return next_tensordict
+    def carrier(self) -> TensorDictBase | None:
+        return self._watched._carrier if self._watched is not None else self.last_carrier
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         return tensordict_reset
@@ -102,27 +110,43 @@ class ResetSnapshot(Transform):
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         return next_tensordict
 
-    def resume_state(self) -> dict:
-        """The state a resumed run starts from: the state before the latest reset and the actions
-        since (none at an episode boundary). Without a snapshot of a reset of every sub-env
-        (never at DMC's fixed-length, lockstep episodes), the current state and no actions: the
-        resumed run then starts a new episode."""
-        env = self._env()
-        if self.snapshot is None or not self._whole_episode:
-            return {**env_state(env), "actions": None}
-        return {**self.snapshot, "actions": self._actions[: self._steps].clone() if self._steps else None}
+
+def resume_point(env: TransformedEnv) -> ResumePoint | None:
+    return next((t for t in getattr(env, "transform", ()) if isinstance(t, ResumePoint)), None)
+
+
+def resume_state(env: TransformedEnv, carrier: TensorDictBase | None = None) -> dict:
+    """Everything a resumed run needs to continue ``env``'s episodes where they are: the base
+    env's replay record, the transforms' state and ``carrier`` (default: the watched collector's;
+    none before any collector ran, and the resumed run then starts new episodes)."""
+    if carrier is None:
+        point = resume_point(env)
+        carrier = None if point is None else point.carrier()
+    return {
+        "base": env.base_env.replay_state(),
+        "transforms": _transform_states(env),
+        "carrier": None if carrier is None else carrier.to_dict(),
+    }
 
 
 def continue_episode(env: TransformedEnv, carrier: TensorDictBase) -> TensorDictBase:
-    """Re-step a resumed env's recorded actions from ``carrier`` (the collector's tensordict right
-    after its reset) and return the root tensordict the interrupted run's collector held: where
-    the episode was when the checkpoint was taken."""
-    snapshot = next(t for t in env.transform if isinstance(t, ResetSnapshot))
-    actions, snapshot.pending = snapshot.pending, None
-    if actions is None:
+    """After a resumed run's collector reset ``env`` (``carrier``: its tensordict from that
+    reset), put the pending :func:`resume_state` back and return the carrier the interrupted
+    run's collector held. Without one, ``carrier`` itself."""
+    point = resume_point(env)
+    state, point.pending = point.pending, None
+    if state is None:
         return carrier
-    current = carrier.copy()
-    for action in actions:
-        current.set("action", action.clone())
-        _, current = env.step_and_maybe_reset(current)
-    return current
+    if "whole_episode_actions" in state:  # every sub-env was reset together: re-step the whole env
+        current = carrier.copy()
+        actions = state["whole_episode_actions"]
+        for action in () if actions is None else actions:
+            current.set("action", action.clone())
+            _, current = env.step_and_maybe_reset(current)
+        return current
+    if state["carrier"] is None:
+        return carrier
+    env.base_env.load_replay_state(state["base"])
+    _load_transform_states(env, state["transforms"])
+    saved = TensorDict(state["carrier"], batch_size=carrier.batch_size)
+    return carrier.copy().update(saved)

@@ -7,7 +7,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 
-from absmask_rl.envs.snapshot import ResetSnapshot, continue_episode
+from absmask_rl.envs.snapshot import continue_episode, resume_point
 
 
 def make_collector(
@@ -40,6 +40,17 @@ def make_collector(
     # env to that episode's initial state; re-step it to where the checkpoint was taken. The
     # collector has no API for this (its own load_state_dict starts a fresh trajectory), so its
     # carrier, the tensordict it steps from, is updated in place.
-    if any(isinstance(t, ResetSnapshot) for t in getattr(env, "transform", ())):
+    point = resume_point(env)
+    if point is not None:
         collector._carrier.update(continue_episode(env, collector._carrier))
+        point.watch(collector)  # a checkpoint saves its carrier
     return collector
+
+
+def shutdown(collector: Collector) -> None:
+    """Shut ``collector`` down, keeping its last carrier for the final checkpoint and its env
+    open (the run closes it once its last checkpoint is written)."""
+    point = resume_point(collector.env)
+    if point is not None:
+        point.release()
+    collector.shutdown(close_env=False)

@@ -20,7 +20,7 @@ from omegaconf import DictConfig
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs import EnvBase
 
-from absmask_rl.loops.collection import make_collector
+from absmask_rl.loops.collection import make_collector, shutdown
 from absmask_rl.loops.replay import add_steps
 
 if TYPE_CHECKING:  # what the loop is handed; the run lifecycle builds it
@@ -51,5 +51,5 @@ def train_off_policy(
                     monitor.add_update(agent.update(replay.sample().to(cfg.device)))
             monitor.after_batch(data, frames)
     finally:
-        collector.shutdown()
+        shutdown(collector)
     monitor.finish(frames)

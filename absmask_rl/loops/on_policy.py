@@ -13,7 +13,7 @@ import torch
 from omegaconf import DictConfig
 from torchrl.envs import EnvBase
 
-from absmask_rl.loops.collection import make_collector
+from absmask_rl.loops.collection import make_collector, shutdown
 
 if TYPE_CHECKING:  # what the loop is handed; the run lifecycle builds it
     from absmask_rl.algos.ppo import PPOAgent
@@ -41,5 +41,5 @@ def train_on_policy(
                     monitor.add_update(agent.update(minibatch))
             monitor.after_batch(data, frames)
     finally:
-        collector.shutdown()
+        shutdown(collector)
     monitor.finish(frames)

@@ -13,6 +13,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from absmask_rl.algos.precision import PRECISIONS
 from absmask_rl.envs.distractor_family import STRUCTURE, DistractorFamily
+from absmask_rl.envs.tasks import GENERIC_GYM_HINT, TaskSpec
 from absmask_rl.modules.mask import MODES
 from absmask_rl.modules.networks import ACTIVATIONS
 from absmask_rl.run.loggers import BACKENDS, WANDB_MODES
@@ -24,7 +25,11 @@ FAMILIES = ("off_policy", "on_policy")
 
 # Keys added after runs were first written, with the value an absent key means: a run directory
 # saved before them resumes, evaluates and reports as the paper's family it ran.
-ADDED_KEYS = {f"distractors.{k}": v for k, v in STRUCTURE.items()}
+ADDED_KEYS = {
+    **{f"distractors.{k}": v for k, v in STRUCTURE.items()},
+    "task.backend": "dmc",
+    "task.time_limit": None,
+}
 
 
 def with_added_keys(cfg: DictConfig) -> DictConfig:
@@ -108,7 +113,7 @@ def validate(cfg: DictConfig) -> None:
 
         _require(torch.cuda.is_available(), "device", device, "CUDA is not available on this machine")
 
-    _positive_float(cfg, "task.velocity_scale")
+    _validate_task(cfg)
     _validate_distractors(cfg)
     _validate_mask(cfg)
     _validate_algo(cfg)
@@ -123,6 +128,31 @@ def validate(cfg: DictConfig) -> None:
         _require(
             cfg.logger.mode in WANDB_MODES, "logger.mode", cfg.logger.mode, f"must be one of {WANDB_MODES}"
         )
+
+
+def _optional_positive(cfg: DictConfig, key: str, kind: type) -> None:
+    value = OmegaConf.select(cfg, key)
+    if value is None:
+        return
+    ok = isinstance(value, (int, float) if kind is float else int) and not isinstance(value, bool)
+    what = "a number" if kind is float else "an integer"
+    _require(ok and value > 0, key, value, f"must be null or {what} > 0")
+
+
+def _validate_task(cfg: DictConfig) -> None:
+    """The task exists on its backend (closest names when it does not), with a continuous
+    action space and a time limit."""
+    _positive_float(cfg, "task.velocity_scale")
+    _optional_positive(cfg, "task.time_limit", float)
+    _optional_positive(cfg, "task.max_episode_steps", int)
+    kwargs = OmegaConf.select(cfg, "task.kwargs")
+    _require(kwargs is None or OmegaConf.is_dict(kwargs), "task.kwargs", kwargs, "must be a mapping")
+    if OmegaConf.select(cfg, "task.backend") == "gym" and OmegaConf.is_missing(cfg.task, "id"):
+        raise ConfigError(f"task.id is missing: {GENERIC_GYM_HINT}")
+    try:
+        TaskSpec.from_config(OmegaConf.to_container(cfg.task, resolve=True)).check()
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
 
 
 def _validate_distractors(cfg: DictConfig) -> None:
@@ -311,7 +341,8 @@ def _validate_eval(cfg: DictConfig) -> None:
         _require(video is False, "eval.video", video, "needs eval.source=eval_env (an env to render)")
         return
     _positive_int(cfg, "eval.episodes")
-    _positive_int(cfg, "eval.max_steps")
+    if e.max_steps is not None:  # null: the task's episode length
+        _positive_int(cfg, "eval.max_steps")
     video = e.get("video", False)
     _require(isinstance(video, bool), "eval.video", video, "must be true or false")
     for key in ("video_every", "video_height", "video_width"):

@@ -20,7 +20,7 @@ from torchrl.record.loggers import WandbLogger
 
 from absmask_rl.algos.seed_state import IncompatibleStateError
 from absmask_rl.envs.dmc import distractor_transform
-from absmask_rl.envs.snapshot import ResetSnapshot, env_state, load_env_state
+from absmask_rl.envs.snapshot import env_state, load_env_state, resume_state
 from absmask_rl.run import atomic, checkpoint
 
 log = logging.getLogger(__name__)
@@ -34,10 +34,6 @@ def seed_checkpoint(exp: Experiment, k: int) -> dict:
     """Seed ``k``'s ``checkpoint.pt``: its agent state and its training distractor parameters."""
     distractors = dict(distractor_transform(exp.train_env).parameters_[k])
     return {**exp.agent.seed_state_dict(k), "distractors": {"train": distractors}}
-
-
-def _snapshot(exp: Experiment) -> ResetSnapshot:
-    return next(t for t in exp.train_env.transform if isinstance(t, ResetSnapshot))
 
 
 def capture(exp: Experiment, frames: int) -> tuple[dict, list[dict]]:
@@ -61,7 +57,7 @@ def capture(exp: Experiment, frames: int) -> tuple[dict, list[dict]]:
             "metadata": _replay_metadata(Path(exp.job_dir) / checkpoint.REPLAY_DIR),
         },
         "envs": {
-            "train": _snapshot(exp).resume_state(),
+            "train": resume_state(exp.train_env),
             "eval": None if exp.eval_env is None else env_state(exp.eval_env),
         },
         "evaluator": None

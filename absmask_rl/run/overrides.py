@@ -13,13 +13,24 @@ import difflib
 from collections.abc import Sequence
 from pathlib import Path
 
+from hydra.core.config_store import ConfigStore
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import OverrideType
 
+from absmask_rl.envs.tasks import GENERIC_GYM_HINT
+
+LISTED = 20  # a group with more presets is summarised, not listed, in an error
+
 
 def available(conf_dir: Path, group: str) -> list[str]:
-    """The presets of config group ``group`` (``conf/<group>/*.yaml``), sorted."""
-    return sorted(p.stem for p in (Path(conf_dir) / group).glob("*.yaml"))
+    """The presets of config group ``group`` (``conf/<group>/*.yaml`` and those registered with
+    Hydra's ConfigStore, e.g. every task name), sorted."""
+    names = {p.stem for p in (Path(conf_dir) / group).glob("*.yaml")}
+    try:
+        names |= {n.removesuffix(".yaml") for n in ConfigStore.instance().list(group)}
+    except OSError:  # ConfigStore.list: no such group
+        pass
+    return sorted(names)
 
 
 def unknown_choices(argv: Sequence[str], conf_dir: Path) -> list[str]:
@@ -45,7 +56,21 @@ def unknown_choices(argv: Sequence[str], conf_dir: Path) -> list[str]:
         choices = available(conf_dir, group)
         for value in values:
             if isinstance(value, str) and "${" not in value and value not in choices:
-                close = difflib.get_close_matches(value, choices, n=1)
-                hint = f" (did you mean {close[0]}?)" if close else ""
-                errors.append(f"{group}={value} is not a preset{hint}; allowed: {', '.join(choices)}")
+                close = difflib.get_close_matches(value, choices, n=3)
+                hint = f" (did you mean {' or '.join(close)}?)" if close else ""
+                allowed = (
+                    ", ".join(choices)
+                    if len(choices) <= LISTED
+                    else f"{len(choices)} presets, listed by python run.py --help"
+                )
+                errors.append(f"{group}={value} is not a preset{hint}; allowed: {allowed}")
     return errors
+
+
+def missing_values(argv: Sequence[str]) -> list[str]:
+    """One message per choice that needs a value the command line does not give: ``task=gym``
+    without ``task.id=`` (Hydra would report it as a missing ``hydra.run.dir``)."""
+    overrides = [a.lstrip("+") for a in argv if "=" in a and not a.startswith("-")]
+    if "task=gym" in overrides and not any(a.startswith("task.id=") for a in overrides):
+        return [f"task.id is missing: {GENERIC_GYM_HINT}"]
+    return []

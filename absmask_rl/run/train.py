@@ -25,8 +25,9 @@ from absmask_rl.algos.precision import Precision, resolve_precision
 from absmask_rl.algos.sac import make_sac
 from absmask_rl.algos.td3 import make_td3
 from absmask_rl.envs.distractor_family import DistractorFamily
-from absmask_rl.envs.dmc import TaskSpec, make_env
+from absmask_rl.envs.dmc import make_env
 from absmask_rl.envs.normalization import copy_normalization
+from absmask_rl.envs.tasks import TaskSpec
 from absmask_rl.evaluation.evaluator import Evaluator
 from absmask_rl.evaluation.video import EpisodeRecorder
 from absmask_rl.loops.off_policy import train_off_policy
@@ -101,7 +102,7 @@ def build_envs(
     ``eval_distractor_generators`` entry, which the evaluator keeps drawing from when it
     re-samples). The ``distractors`` group's family decides the kinds; both envs of a seed share
     its ``world`` stream (a projection, the recorded task inputs of ``marginal``)."""
-    task = TaskSpec(cfg.task.domain, cfg.task.task, cfg.task.velocity_scale)
+    task = TaskSpec.from_config(OmegaConf.to_container(cfg.task, resolve=True))
     d = cfg.distractors
     family = DistractorFamily.from_config(OmegaConf.to_container(d, resolve=True))
     counts = (d.n_controllable, d.n_uncontrollable)
@@ -113,7 +114,7 @@ def build_envs(
         [s.generator("train_distractors") for s in seeds],
         [s.generator("train_noise") for s in seeds],
         family,
-        snapshot=True,
+        resumable=True,
         world_generators=[s.generator("world") for s in seeds],
         **(ppo.env_options(cfg.algo) if on_policy else {}),
     )
@@ -146,7 +147,8 @@ def build_evaluator(
         return None
     sync = partial(copy_normalization, train_env, eval_env) if cfg.algo.family == "on_policy" else None
     e, generators = cfg.eval, eval_distractor_generators
-    evaluator = Evaluator(eval_env, generators, e.resample_distractors, e.max_steps, cfg.device, sync)
+    steps = e.max_steps or eval_env.base_env.max_episode_steps  # null: the task's episode length
+    evaluator = Evaluator(eval_env, generators, e.resample_distractors, steps, cfg.device, sync)
     if e.get("video", False):  # each seed's first evaluation episode
         first = [k * e.episodes for k in range(len(generators))]
         evaluator.recorder = EpisodeRecorder(eval_env, first, e.video_every, e.video_height, e.video_width)

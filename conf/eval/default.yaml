@@ -2,7 +2,7 @@
 source: eval_env              # eval_env | training_episodes
 interval: 10_000              # frames between evaluations, or "episode" (after every training episode)
 episodes: 10
-max_steps: 1000               # steps per evaluation episode (DMC episodes are 1000 steps)
+max_steps: null               # steps per evaluation episode; null: the task's episode length (1000 on DMC)
 resample_distractors: true    # fresh evaluation distractor parameters at every evaluation (released code)
 video: false                  # record each seed's first episode of every evaluation (mp4; logged)
 video_every: 4                # render every 4th step (25 fps of cheetah's 100 Hz control)

@@ -3,7 +3,7 @@
 source: eval_env              # eval_env | training_episodes
 interval: episode
 episodes: 50
-max_steps: 1000
+max_steps: null               # null: the task's episode length (1000 on DMC)
 resample_distractors: true
 video: false                  # record each seed's first episode of every evaluation (mp4; logged)
 video_every: 4                # render every 4th step (25 fps of cheetah's 100 Hz control)

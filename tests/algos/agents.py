@@ -16,11 +16,11 @@ from tests.conftest import compose_config
 REACHER = TaskSpec("reacher", "hard")
 
 
-def reacher_env(seeds: Sequence[int], n_con: int = 3, n_unc: int = 3, **options):
-    """reacher-hard with ``n_con + n_unc`` distractors, one sub-env per seed."""
+def reacher_env(seeds: Sequence[int], n_con: int = 3, n_unc: int = 3, task: TaskSpec = REACHER, **options):
+    """reacher-hard (or ``task``) with ``n_con + n_unc`` distractors, one sub-env per seed."""
     s = [derive_seeds(seed) for seed in seeds]
     return make_env(
-        REACHER,
+        task,
         n_con,
         n_unc,
         [x.train_env for x in s],

@@ -1,0 +1,108 @@
+"""Tasks by name, on either backend: every dm_control suite task and any Gymnasium id.
+
+``task=<domain>-<task>`` names a task of ``dm_control.suite.ALL_TASKS`` (``quadruped-run``,
+``ball_in_cup-catch``), ``task=<id>`` one of the Gymnasium MuJoCo v5 tasks (``Hopper-v5``), and
+``task=gym task.id=<id>`` any other registered Gymnasium id with a continuous ``Box`` action
+space. :func:`presets` gives the config of each name (the run layer registers them with Hydra's
+ConfigStore); the twelve tasks of the paper keep their YAML presets in ``conf/task/`` with the
+released code's velocity scales. :class:`TaskSpec` is a task config as the env builders read it.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+from dm_control import suite
+
+from absmask_rl.envs.dmc_batch import DMCBatch
+from absmask_rl.envs.gym_batch import MUJOCO_V5, GymBatch, check_gym_id
+from absmask_rl.envs.lockstep import LockstepEnv
+
+BACKENDS = ("dmc", "gym")
+GENERIC_GYM = "gym"  # task=gym task.id=<id>
+GENERIC_GYM_HINT = (
+    "task=gym needs task.id=<a Gymnasium id with a continuous Box action space>, e.g. Pendulum-v1"
+)
+
+
+def dmc_names() -> list[str]:
+    """``<domain>-<task>`` of every task in ``dm_control.suite.ALL_TASKS``."""
+    return [f"{domain}-{task}" for domain, task in suite.ALL_TASKS]
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """A task and how its envs are made. DMC: ``domain``, ``task``, ``velocity_scale`` (the
+    released code divides the ``velocity`` keys by it) and ``time_limit`` (seconds per episode;
+    ``None``: the task's own). Gymnasium: ``id``, ``max_episode_steps`` (``None``: the id's
+    registered ``TimeLimit``) and ``kwargs`` for ``gymnasium.make``."""
+
+    domain: str = ""
+    task: str = ""
+    velocity_scale: float = 1.0
+    backend: str = "dmc"
+    id: str = ""
+    time_limit: float | None = None
+    max_episode_steps: int | None = None
+    kwargs: Mapping = field(default_factory=dict)
+
+    @classmethod
+    def from_config(cls, task: Mapping) -> TaskSpec:
+        """From a resolved ``task`` group (keys absent from older configs read as DMC's)."""
+        return cls(
+            domain=str(task.get("domain") or ""),
+            task=str(task.get("task") or ""),
+            velocity_scale=float(task.get("velocity_scale", 1.0)),
+            backend=str(task.get("backend", "dmc")),
+            id=str(task.get("id") or ""),
+            time_limit=task.get("time_limit"),
+            max_episode_steps=task.get("max_episode_steps"),
+            kwargs=dict(task.get("kwargs") or {}),
+        )
+
+    @property
+    def name(self) -> str:
+        return self.id if self.backend == "gym" else f"{self.domain}-{self.task}"
+
+    def check(self) -> None:
+        """Raise ``ValueError`` (one line naming the value and the allowed ones) unless the
+        task exists on its backend and can be trained here."""
+        if self.backend not in BACKENDS:
+            raise ValueError(f"task.backend={self.backend!r} is invalid: must be one of {BACKENDS}")
+        if self.backend == "gym":
+            if not self.id:
+                raise ValueError(f"task.id is missing: {GENERIC_GYM_HINT}")
+            check_gym_id(self.id, self.max_episode_steps, self.kwargs)
+            return
+        if (self.domain, self.task) not in suite.ALL_TASKS:
+            close = difflib.get_close_matches(self.name, dmc_names(), n=3)
+            hint = f" (closest: {', '.join(close)})" if close else ""
+            raise ValueError(f"{self.name!r} is not a dm_control suite task{hint}")
+
+    def make_batch(self, seeds: Sequence[int]) -> LockstepEnv:
+        """One sub-env per seed, in lockstep."""
+        if self.backend == "gym":
+            return GymBatch(self.id, seeds, self.max_episode_steps, self.kwargs)
+        return DMCBatch(self.domain, self.task, seeds, self.velocity_scale, self.time_limit)
+
+
+def presets(skip: Sequence[str] = ()) -> dict[str, dict]:
+    """The ``task`` config of every name (but ``skip``: the names with a YAML preset)."""
+    out: dict[str, dict] = {}
+    for domain, task in suite.ALL_TASKS:
+        name = f"{domain}-{task}"
+        out[name] = {
+            "name": name,
+            "backend": "dmc",
+            "domain": domain,
+            "task": task,
+            "velocity_scale": 1.0,
+            "time_limit": None,
+        }
+    gym = {"backend": "gym", "velocity_scale": 1.0, "max_episode_steps": None, "kwargs": {}}
+    for env_id in MUJOCO_V5:
+        out[env_id] = {"name": env_id, "id": env_id, **gym}
+    out[GENERIC_GYM] = {"name": "${.id}", "id": "???", **gym}
+    return {k: v for k, v in out.items() if k not in set(skip)}
