@@ -100,6 +100,7 @@ class CompactMemmapStorage(LazyMemmapStorage):
         bad = self.checksums.verify(
             files, len(self), self.max_size, cursor, window, self._newest, f"{KEPT}.memmap"
         )
+
         def path(name: str) -> str:
             return files[name].filename if name in files else os.path.join(self.scratch_dir, name)
 

@@ -106,13 +106,23 @@ def build(dirs: Sequence[Path], out: Path, gates: Sequence[str] = (), min_evalua
     tables.write_csv(rows, out / "returns.csv")
     (out / "returns.md").write_text(tables.markdown(rows))
     aggregate_rows, aggregate_md = [], ""
-    for (algo, _, family), gs in panels.items():
+    for (algo, _, family), all_gs in panels.items():
+        # Returns / 1000 compare only DMC tasks: Gymnasium returns have no common maximum.
+        gs = [g for g in all_gs if g.backend == "dmc"]
+        left_out = sorted({g.task for g in all_gs if g.backend != "dmc"})
+        if several_families:
+            aggregate_md += f"{family} distractors:\n\n"
+        if left_out:
+            aggregate_md += (
+                f"{algo.upper()}: {', '.join(left_out)} left out of the aggregates (Gymnasium "
+                "returns have no common maximum to normalise by; see returns.md).\n\n"
+            )
+        if not gs:
+            continue
         by_label = figures.by_variant(algo, gs)
         baselines = [label for label, vgs in by_label.items() if vgs[0].variant == aggregates.BASELINE]
         rows_algo = aggregates.aggregates(by_label, baselines[0] if len(baselines) == 1 else None)
         aggregate_rows += [{"algo": algo, "family": family, **r} for r in rows_algo]
-        if several_families:
-            aggregate_md += f"{family} distractors:\n\n"
         aggregate_md += aggregates.markdown(algo, rows_algo)
     tables.write_csv(aggregate_rows, out / "aggregates.csv")
     (out / "aggregates.md").write_text(aggregate_md)

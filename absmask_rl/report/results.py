@@ -58,6 +58,11 @@ class Run:
         return self.config.algo.name
 
     @property
+    def backend(self) -> str:
+        """``dmc`` or ``gym`` (the task's backend; runs from before Gymnasium tasks are DMC's)."""
+        return str(self.config.task.get("backend", "dmc"))
+
+    @property
     def task(self) -> str:
         return self.config.task.name
 
@@ -193,6 +198,10 @@ class Group:
     @property
     def family(self) -> str:
         return self.runs[0].family
+
+    @property
+    def backend(self) -> str:
+        return self.runs[0].backend
 
 
 @dataclass

@@ -336,6 +336,13 @@ def _validate_eval(cfg: DictConfig) -> None:
     _require(e.source in EVAL_SOURCES, "eval.source", e.source, f"must be one of {EVAL_SOURCES}")
     interval_ok = e.interval == "episode" or (isinstance(e.interval, int) and e.interval > 0)
     _require(interval_ok, "eval.interval", e.interval, "must be a positive number of frames or 'episode'")
+    _require(
+        not (e.interval == "episode" and cfg.task.get("backend", "dmc") == "gym"),
+        "eval.interval",
+        e.interval,
+        "'episode' needs fixed-length episodes (DMC's); Gymnasium episodes end when the agent "
+        "falls, at a different step for each seed: give a number of frames",
+    )
     if e.source == "training_episodes":
         video = e.get("video", False)
         _require(video is False, "eval.video", video, "needs eval.source=eval_env (an env to render)")

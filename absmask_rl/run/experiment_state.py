@@ -24,7 +24,6 @@ from absmask_rl.envs.snapshot import env_state, load_env_state, resume_state
 from absmask_rl.run import atomic, checkpoint
 
 log = logging.getLogger(__name__)
-EPISODE_STEPS = 1000  # a DMC episode at the suite's default control timestep
 
 if TYPE_CHECKING:
     from absmask_rl.run.experiment import Experiment
@@ -85,20 +84,23 @@ def _replay_metadata(replay_dir: Path) -> dict[str, torch.Tensor]:
     }
 
 
-def rewritable_rows(cfg: DictConfig, frames_after_checkpoint: int | None, budget: int | None = None) -> int:
+def rewritable_rows(
+    cfg: DictConfig, frames_after_checkpoint: int | None, budget: int | None = None, episode_steps: int = 1000
+) -> int:
     """The replay rows the stopped run may have written after its checkpoint: the frames its
     summaries say it collected after it, plus one collector batch (written before the frame
     count moves on); when they cannot tell (a SIGKILL), an upper bound: the rows a run writes
     between two checkpoints (one per evaluation: every ``eval.interval`` frames, or every
-    training episode with the paper's protocol). Never more than the stopped run's ``budget``
-    (its ``total_frames`` less the checkpoint's frame)."""
+    training episode of at most ``episode_steps`` with the paper's protocol). Never more than the
+    stopped run's ``budget`` (its ``total_frames`` less the checkpoint's frame)."""
     batch = int(cfg.algo.get("frames_per_batch", 1))
     if frames_after_checkpoint == 0:
         return 0
     if frames_after_checkpoint is not None:
         rows = frames_after_checkpoint + batch
     else:
-        rows = int(cfg.eval.get("interval") or EPISODE_STEPS) + batch + EPISODE_STEPS
+        interval = cfg.eval.get("interval")
+        rows = (episode_steps if interval in (None, "episode") else int(interval)) + batch + episode_steps
     return rows if budget is None else min(rows, budget)
 
 
@@ -138,7 +140,10 @@ def _reserve_replay(exp: Experiment) -> None:
 
 
 def _verify_replay(exp: Experiment, frame: int, after: int | None, budget: int | None) -> None:
-    storage, window = exp.replay.storage, rewritable_rows(exp.cfg, after, budget)
+    storage, window = (
+        exp.replay.storage,
+        rewritable_rows(exp.cfg, after, budget, exp.train_env.base_env.max_episode_steps),
+    )
     if window >= storage.max_size:
         log.warning("replay not verified: the stopped run may have rewritten all of it after its checkpoint")
     bad = storage.verify_checksums(window)
