@@ -133,6 +133,11 @@ def test_sigkill_then_resume_equals_the_uninterrupted_run(tmp_path, case, kill_a
         assert summary["status"] == "completed" and summary["frames"] == 3000
 
 
+def on(task: str, args: list[str]) -> list[str]:
+    """``args`` with ``task=`` replaced."""
+    return [f"task={task}" if a.startswith("task=") else a for a in args]
+
+
 MID_EPISODE = {  # checkpoints every 1500 frames: mid second episode (reacher-hard: 1000-step episodes)
     "sac": [*CASES["sac"], "eval.interval=1500"],
     "td3": [*CASES["td3"], "eval.interval=1500"],
@@ -140,6 +145,9 @@ MID_EPISODE = {  # checkpoints every 1500 frames: mid second episode (reacher-ha
     "sac-batch_seeds=2": [*CASES["sac-batch_seeds=2"], "eval.interval=1500"],
     # families with memory: the noisy TV's physics; the pushed object and the walk, in one run
     "sac-noisy_tv-batch_seeds=2": [*CASES["sac-batch_seeds=2"], "eval.interval=1500", "distractors=noisy_tv"],
+    # terminations: the seeds' episodes desynchronise, each sub-env replays its own (Gymnasium)
+    "sac-Hopper-v5-batch_seeds=2": [*on("Hopper-v5", CASES["sac-batch_seeds=2"]), "eval.interval=1500"],
+    "sac-quadruped-run": [*on("quadruped-run", CASES["sac"]), "eval.interval=1500"],
     "td3-integrated+random_walk": [
         *CASES["td3"],
         "eval.interval=1500",

@@ -28,23 +28,35 @@ Parameters = dict[str, Tensor]
 
 
 class GroupNoise:
-    """Noise of shape ``[G, M, n]``, group ``g``'s rows from ``generators[g]`` only."""
+    """Noise of shape ``[G, M, n]``, group ``g``'s rows from ``generators[g]`` only. ``active``
+    (``[G]`` bools, default all): the groups that draw; the others' rows are zeros and their
+    generators untouched, so a seed's stream never depends on when another seed's episode ends
+    (a partial reset after a termination)."""
 
-    def __init__(self, generators: Sequence[torch.Generator], per_group: int) -> None:
+    def __init__(
+        self, generators: Sequence[torch.Generator], per_group: int, active: Sequence[bool] | None = None
+    ) -> None:
         self.generators, self.m = generators, per_group
+        self.active = [True] * len(generators) if active is None else [bool(a) for a in active]
+
+    def _draw(self, draw, n: int, dtype: torch.dtype = torch.float32) -> Tensor:
+        if len(self.generators) == 1 and self.active[0]:
+            return draw(self.generators[0]).unsqueeze(0)
+        return torch.stack(
+            [
+                draw(g) if on else torch.zeros((self.m, n), dtype=dtype)
+                for g, on in zip(self.generators, self.active, strict=True)
+            ]
+        )
 
     def uniform(self, n: int) -> Tensor:
-        if len(self.generators) == 1:
-            return torch.rand((1, self.m, n), generator=self.generators[0])
-        return torch.stack([torch.rand((self.m, n), generator=g) for g in self.generators])
+        return self._draw(lambda g: torch.rand((self.m, n), generator=g), n)
 
     def normal(self, n: int) -> Tensor:
-        if len(self.generators) == 1:
-            return torch.randn((1, self.m, n), generator=self.generators[0])
-        return torch.stack([torch.randn((self.m, n), generator=g) for g in self.generators])
+        return self._draw(lambda g: torch.randn((self.m, n), generator=g), n)
 
     def integers(self, high: int, n: int) -> Tensor:
-        return torch.stack([torch.randint(high, (self.m, n), generator=g) for g in self.generators])
+        return self._draw(lambda g: torch.randint(high, (self.m, n), generator=g), n, torch.int64)
 
 
 def _uniform(generator: torch.Generator, shape: tuple[int, ...], low: float, high: float) -> Tensor:

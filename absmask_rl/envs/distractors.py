@@ -195,7 +195,8 @@ class Distractors(Transform):
             return tensordict_reset
         batch = x_rel.shape[:-1]
         mask = None if tensordict is None else tensordict.get("_reset", None)
-        noise = GroupNoise(self.noise_generators, self._per_group(batch))
+        active = None if mask is None else mask.reshape(self.n_groups, -1).any(1).tolist()
+        noise = GroupNoise(self.noise_generators, self._per_group(batch), active)
         relevant = x_rel.reshape(self.n_groups, -1, x_rel.shape[-1])
         fresh = []
         for kind, p in zip(self.kinds, self._stacked, strict=True):
