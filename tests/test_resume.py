@@ -20,6 +20,7 @@ import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
 
+from absmask_rl.algos import ppo
 from absmask_rl.envs.lockstep import PhysicsMismatchError
 from absmask_rl.envs.snapshot import continue_episode, load_env_state, resume_state
 from absmask_rl.envs.tasks import TaskSpec
@@ -369,11 +370,19 @@ def test_the_replay_record_is_each_sub_envs_state_before_its_own_latest_reset():
     assert env.base_env.rng_states()[1]["pos"] != before[1]["pos"]
 
 
-@pytest.mark.parametrize("make", [reacher_env, hopper_env], ids=["reacher-hard", "Hopper-v5"])
-def test_continue_episode_puts_a_fresh_env_where_the_first_one_was_mid_episode(make):
+def ppo_reacher_env(seeds, **options):
+    """reacher-hard with PPO's transforms: observation and return normalisers, action clipping."""
+    return reacher_env(seeds, **ppo.env_options(compose_config(["algo=ppo"]).algo), **options)
+
+
+@pytest.mark.parametrize(
+    "make", [reacher_env, ppo_reacher_env, hopper_env], ids=["reacher-hard", "reacher-hard-ppo", "Hopper-v5"]
+)
+def test_continue_episode_puts_a_fresh_env_where_the_first_one_was_mid_episode(make, tmp_path):
     first = make([0, 1], resumable=True)
     carrier = run_with_resets(first, 97)
-    state = resume_state(first, carrier)
+    torch.save(resume_state(first, carrier), tmp_path / "state.pt")  # as a checkpoint holds it
+    state = torch.load(tmp_path / "state.pt", weights_only=True)
     if make is hopper_env:  # terminations: the sub-envs' episodes started at different steps
         lengths = [len(a) for a in state["base"]["actions"]]
         assert lengths[0] != lengths[1] and max(lengths) < 97

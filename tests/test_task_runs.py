@@ -101,7 +101,9 @@ def test_evaluate_and_report_read_a_gymnasium_run(trained, tmp_path):
     assert evaluate.main([str(job), "--probe", "--factors", "2"]) == 0
     result = json.loads((job / "evaluate" / "evaluation.json").read_text())
     assert result["matches_evaluations_csv"] is True
-    report = build([trained["sac-Hopper-v5"], trained["sac-quadruped-run"]], tmp_path / "report", min_evaluations=2)
+    report = build(
+        [trained["sac-Hopper-v5"], trained["sac-quadruped-run"]], tmp_path / "report", min_evaluations=2
+    )
     assert report.figures
     aggregates = (tmp_path / "report" / "aggregates.md").read_text()
     assert "Hopper-v5 left out of the aggregates" in aggregates

@@ -46,7 +46,7 @@ def _load_transform_states(env: TransformedEnv, states: dict) -> None:
         if isinstance(t, (Distractors, ReturnScaling)):
             t.load_stream_state(saved)
         elif isinstance(t, VecNormV2):
-            t.load_state_dict(saved)
+            t.load_state_dict(_clone(saved))  # VecNormV2 keeps the loaded tensors and updates them
 
 
 def env_state(env: TransformedEnv) -> dict:

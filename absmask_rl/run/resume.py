@@ -19,7 +19,7 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from absmask_rl.run import checkpoint
-from absmask_rl.run.config import ConfigError, load_saved_config
+from absmask_rl.run.config import ConfigError, load_saved_config, with_added_keys
 
 MAY_DIFFER = ("resume", "replay_check", "total_frames", "algo.total_frames", "log_interval", "logger")
 
@@ -70,7 +70,8 @@ def plan(cfg: DictConfig, job_dir: Path, run_dirs: Sequence[Path], seed_cfgs: Se
         saved_path = run_dir / "config.yaml"
         if not saved_path.exists():
             raise ResumeConfigError(f"resume=true: {saved_path} is missing, so {job_dir} is not this job's")
-        differ = config_differences(load_saved_config(saved_path), seed_cfg)
+        # Both read with the keys added since: a key one of them lacks means its old value.
+        differ = config_differences(load_saved_config(saved_path), with_added_keys(seed_cfg.copy()))
         if differ:
             raise ResumeConfigError(
                 f"resume=true: the config differs from {saved_path} in "
