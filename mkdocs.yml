@@ -31,6 +31,7 @@ nav:
   - Crashes, full disks, corrupt files: failures.md
   - Long runs: long-runs.md
   - Run-directory schema: run-directory.md
+  - Tasks: tasks.md
   - Distractor families: distractor-families.md
   - How it works: how-it-works.md
   - After training: after-training.md
