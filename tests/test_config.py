@@ -6,7 +6,9 @@ import itertools
 
 import pytest
 from hydra.errors import ConfigCompositionException, MissingConfigException
+from omegaconf import OmegaConf
 
+from absmask_rl.envs.tasks import TaskSpec, presets
 from absmask_rl.run.config import ConfigError, validate
 from absmask_rl.run.overrides import unknown_choices
 from tests.conftest import CONF, compose_config, run_without_traceback
@@ -204,15 +206,35 @@ def test_video_needs_an_evaluation_env():
         (["distractors=brownian"], "distractors=brownian is not a preset; allowed: gaussian, integrated"),
         (["-m", "distractors=paper,randomwalk"], "(did you mean random_walk?)"),
         (["distractors=ou", "distractors.theta_low=0"], "distractors.theta_low=0 is invalid"),
+        (["task=quadrupd-run"], "task=quadrupd-run is not a preset (did you mean quadruped-run or"),
+        (["task=gym", "task.id=CartPole-v1"], "task.id='CartPole-v1' has the action space Discrete(2)"),
+        (["task=gym"], "task.id is missing: task=gym needs task.id="),
     ],
 )
 @pytest.mark.slow
-def test_a_bad_family_is_one_line_and_exit_2_before_any_env(tmp_path, args, message):
+def test_a_bad_family_or_task_is_one_line_and_exit_2_before_any_env(tmp_path, args, message):
     proc = run_without_traceback([*args, f"hydra.run.dir={tmp_path / 'run'}"], tmp_path, timeout=120)
     assert proc.returncode == 2, proc.stderr[-2000:]
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], proc.stderr
     assert not (tmp_path / "run" / "config.yaml").exists()
+
+
+@pytest.mark.parametrize("name", sorted(presets(skip=[p.stem for p in (CONF / "task").glob("*.yaml")])))
+def test_every_task_name_composes_and_validates(name):
+    cfg = compose_config([f"task={name}", *(["task.id=Pendulum-v1"] if name == "gym" else [])])
+    if name.startswith("lqr-"):  # no time limit of its own: refused until task.time_limit is set
+        with pytest.raises(ConfigError, match=f"{name} has no time limit"):
+            validate(cfg)
+        cfg = compose_config([f"task={name}", "task.time_limit=20"])
+    validate(cfg)
+    assert cfg.task.name == ("Pendulum-v1" if name == "gym" else name)
+
+
+def test_an_lqr_task_runs_with_the_time_limit_it_is_given():
+    cfg = compose_config(["task=lqr-lqr_2_1", "task.time_limit=0.3"])
+    env = TaskSpec.from_config(OmegaConf.to_container(cfg.task, resolve=True)).make_batch([0])
+    assert env.max_episode_steps == 10  # 0.3 s at lqr's 0.03 s control timestep
 
 
 def test_unknown_choices_are_found_in_sweeps_and_plus_groups_with_the_closest_preset():

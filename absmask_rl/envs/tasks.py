@@ -80,6 +80,13 @@ class TaskSpec:
             close = difflib.get_close_matches(self.name, dmc_names(), n=3)
             hint = f" (closest: {', '.join(close)})" if close else ""
             raise ValueError(f"{self.name!r} is not a dm_control suite task{hint}")
+        # The suite's domain modules name their default episode length; reading it loads no env.
+        default = getattr(suite._DOMAINS[self.domain], "_DEFAULT_TIME_LIMIT", None)
+        if self.time_limit is None and default == float("inf"):
+            raise ValueError(
+                f"{self.name} has no time limit (its episodes end only on success): set "
+                "task.time_limit to an episode length in seconds"
+            )
 
     def make_batch(self, seeds: Sequence[int]) -> LockstepEnv:
         """One sub-env per seed, in lockstep."""
