@@ -191,6 +191,7 @@ def make_sac(
         masks.actor_module(),
         init_generators,
         device=device,
+        layer_norm=algo.get("layer_norm", False),
     )
     q_nets = make_q_networks(
         obs_dim,

@@ -22,8 +22,9 @@ class IncompatibleStateError(ValueError):
     networks changed shape). The run lifecycle reports it as a bad checkpoint, naming the file."""
 
 
-# Seed-batched leaves of a loss state dict: the weights of every SeedBatchedMLP (``...layers.<i>.weight``
-# / ``.bias``), Q-net ones stacked behind TorchRL's num_q dimension, and SAC's per-seed log_alpha.
+# Seed-batched leaves of a loss state dict: the weights of every SeedBatchedMLP
+# (``...layers.<i>.weight`` / ``.bias``, its LayerNorms' ``...norms.<i>.*``), Q-net ones stacked
+# behind TorchRL's num_q dimension, and SAC's per-seed log_alpha.
 Q_PREFIXES = ("qvalue_network_params.", "target_qvalue_network_params.")
 
 
@@ -37,7 +38,7 @@ def loss_seed_dim(key: str) -> int | None:
     if key == "log_alpha" or key.endswith(".log_std"):  # SAC's entropy coefficients, PPO's log-stds
         return 0
     parts = key.split(".")
-    if len(parts) < 3 or parts[-3] != "layers" or parts[-1] not in ("weight", "bias"):
+    if len(parts) < 3 or parts[-3] not in ("layers", "norms") or parts[-1] not in ("weight", "bias"):
         return None
     return 1 if key.startswith(Q_PREFIXES) else 0
 

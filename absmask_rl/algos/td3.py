@@ -137,6 +137,7 @@ def make_deterministic_actor(
         activation_class(algo.activation),
         generators,
         device,
+        algo.get("layer_norm", False),
     )
     return prepend(
         mask,

@@ -45,13 +45,14 @@ def make_gaussian_actor(
     mask: TensorDictModuleBase | None,
     generators: Sequence[torch.Generator],
     device: str = "cpu",
+    layer_norm: bool = False,
 ) -> ProbabilisticActor:
     """SAC's tanh-Gaussian policy: ``MLP -> (loc, scale)`` on ``in_key``; its sample is
     ``tanh(loc + scale * noise)`` scaled to the bounds, with ``noise`` read from the tensordict
     (see :class:`SeedTanhNormal`)."""
     action_dim = action_spec.shape[-1]
     net = SeedBatchedMLP(
-        obs_dim, 2 * action_dim, hidden_sizes, activation_class(activation), generators, device
+        obs_dim, 2 * action_dim, hidden_sizes, activation_class(activation), generators, device, layer_norm
     )
     params = TensorDictModule(
         nn.Sequential(net, NormalParamExtractor()), in_keys=[in_key], out_keys=["loc", "scale"]
@@ -89,7 +90,7 @@ def make_q_networks(
     device: str = "cpu",
 ) -> list[TensorDictSequential]:
     """``algo.num_q_nets`` independently initialised ``Q(s, a)`` nets (twin critics), each behind
-    the mask, with ``algo.hidden_sizes`` and ``algo.activation``.
+    the mask, with ``algo.hidden_sizes``, ``algo.activation`` and ``algo.layer_norm``.
 
     Passing a list to ``SACLoss``/``TD3Loss`` keeps each net's own initialisation (a single net
     would be copied and its copies re-sampled by TorchRL from the global generator).
@@ -97,7 +98,13 @@ def make_q_networks(
     nets = []
     for _ in range(algo.num_q_nets):
         mlp = SeedBatchedMLP(
-            obs_dim + action_dim, 1, algo.hidden_sizes, activation_class(algo.activation), generators, device
+            obs_dim + action_dim,
+            1,
+            algo.hidden_sizes,
+            activation_class(algo.activation),
+            generators,
+            device,
+            algo.get("layer_norm", False),
         )
         q = TensorDictModule(mlp, in_keys=[in_key, "action"], out_keys=["state_action_value"])
         nets.append(prepend(mask, q))

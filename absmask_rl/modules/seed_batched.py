@@ -55,9 +55,23 @@ class SeedBatchedLinear(nn.Module):
         return f"n_seeds={self.n_seeds}, in_features={self.in_features}, out_features={self.out_features}"
 
 
+class SeedBatchedLayerNorm(nn.Module):
+    """``nn.LayerNorm`` over the last dimension with one affine pair per seed (``[K, 1, features]``,
+    initialised as ``nn.LayerNorm``'s: weight 1, bias 0); ``x`` is ``[K, N, features]``."""
+
+    def __init__(self, features: int, n_seeds: int, device: torch.device | str | None = None) -> None:
+        super().__init__()
+        self.weight = nn.Parameter(torch.ones(n_seeds, 1, features, device=device))
+        self.bias = nn.Parameter(torch.zeros(n_seeds, 1, features, device=device))
+
+    def forward(self, x: Tensor) -> Tensor:
+        return torch.nn.functional.layer_norm(x, x.shape[-1:]) * self.weight + self.bias
+
+
 class SeedBatchedMLP(nn.Module):
     """K independent MLPs ``in -> hidden... -> out``; several inputs are concatenated (as TorchRL's
-    ``MLP`` does for ``Q(s, a)``)."""
+    ``MLP`` does for ``Q(s, a)``). ``layer_norm``: a :class:`SeedBatchedLayerNorm` after every
+    hidden linear layer, before its activation (the LayerNorm MLP of recent state-based agents)."""
 
     def __init__(
         self,
@@ -67,11 +81,15 @@ class SeedBatchedMLP(nn.Module):
         activation_class: type[nn.Module],
         generators: Sequence[torch.Generator],
         device: torch.device | str | None = None,
+        layer_norm: bool = False,
     ) -> None:
         super().__init__()
         sizes = [in_features, *hidden_sizes, out_features]
         self.layers = nn.ModuleList(
             SeedBatchedLinear(i, o, generators, device) for i, o in zip(sizes[:-1], sizes[1:], strict=True)
+        )
+        self.norms = nn.ModuleList(
+            SeedBatchedLayerNorm(h, len(generators), device) for h in (hidden_sizes if layer_norm else ())
         )
         self.activation = activation_class()
         self.in_features, self.out_features = in_features, out_features
@@ -82,10 +100,11 @@ class SeedBatchedMLP(nn.Module):
         lead = x.shape[:-1]
         h = x.reshape(self.n_seeds, -1, self.in_features)
         last = len(self.layers) - 1
+        norms = self.norms
         for i, layer in enumerate(self.layers):
             h = layer(h)
             if i < last:
-                h = self.activation(h)
+                h = self.activation(norms[i](h) if norms else h)
         return h.reshape(*lead, self.out_features).to(x.dtype)
 
 

@@ -29,6 +29,7 @@ ADDED_KEYS = {
     **{f"distractors.{k}": v for k, v in STRUCTURE.items()},
     "task.backend": "dmc",
     "task.time_limit": None,
+    "algo.layer_norm": False,
 }
 
 
@@ -261,6 +262,14 @@ def _validate_algo(cfg: DictConfig) -> None:
         a.activation in ACTIVATIONS, "algo.activation", a.activation, f"must be one of {sorted(ACTIVATIONS)}"
     )
     _hidden_sizes(cfg, "algo.hidden_sizes", allow_empty=False)
+    layer_norm = a.get("layer_norm", False)
+    _require(isinstance(layer_norm, bool), "algo.layer_norm", layer_norm, "must be true or false")
+    _require(
+        not (layer_norm and a.name == "ppo"),
+        "algo.layer_norm",
+        layer_norm,
+        "is for SAC and TD3 (PPO's MLPs follow the paper's Appendix C.2)",
+    )
     if a.max_grad_norm is not None:
         _positive_float(cfg, "algo.max_grad_norm")
     if a.family == "off_policy":

@@ -9,6 +9,7 @@ family: on_policy
 total_frames: 3_000_000
 hidden_sizes: [64, 64]         # separate actor and critic MLPs
 activation: tanh
+layer_norm: false              # SAC and TD3 only
 gamma: 0.99
 gae_lambda: 0.95
 frames_per_batch: 2000         # rollout length

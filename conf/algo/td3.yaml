@@ -4,6 +4,7 @@ family: off_policy
 total_frames: 1_000_000
 hidden_sizes: [256, 256]
 activation: relu
+layer_norm: false         # true: LayerNorm after every hidden layer of actor and critics (the stronger -D baseline)
 num_q_nets: 2
 gamma: 0.99
 tau: 0.005                 # soft target update, every policy_delay-th critic update

@@ -102,10 +102,12 @@ def test_per_seed_clipping_is_torchs_clipping_of_each_seed_alone():
     assert norms[0] > 15.0 and (norms[1:] < 15.0).all()
 
 
+@pytest.mark.parametrize("layer_norm", [False, True], ids=["mlp", "layer_norm"])
 @pytest.mark.parametrize("algo", ["sac", "td3"])
-def test_a_seed_in_a_batch_starts_and_updates_as_it_would_alone(algo):
-    batched, _, batch = make_agent(algo, "critic", seeds=(4, 5, 6), overrides=OVERRIDES[algo])
-    alone, _, _ = make_agent(algo, "critic", seeds=(5,), overrides=OVERRIDES[algo])
+def test_a_seed_in_a_batch_starts_and_updates_as_it_would_alone(algo, layer_norm):
+    overrides = (*OVERRIDES[algo], f"algo.layer_norm={str(layer_norm).lower()}")
+    batched, _, batch = make_agent(algo, "critic", seeds=(4, 5, 6), overrides=overrides)
+    alone, _, _ = make_agent(algo, "critic", seeds=(5,), overrides=overrides)
     start_batched, start_alone = flat_state(batched, 1), flat_state(alone, 0)
     assert start_batched.keys() == start_alone.keys()
     for key, value in start_alone.items():  # bit-identical weights, targets, masks, entropy coefficient
@@ -118,6 +120,7 @@ def test_a_seed_in_a_batch_starts_and_updates_as_it_would_alone(algo):
     after_batched, after_alone = flat_state(batched, 1), flat_state(alone, 0)
     moved = [k for k in start_alone if not torch.equal(after_alone[k], start_alone[k])]
     assert any("actor_network_params" in k for k in moved) and any("qvalue" in k for k in moved)
+    assert any(".norms." in k for k in moved) == layer_norm  # the LayerNorms' affine pairs train
     for key, value in after_alone.items():
         torch.testing.assert_close(after_batched[key], value, rtol=1e-5, atol=1e-6, msg=key)
 
