@@ -136,6 +136,7 @@ def test_help_lists_config_groups_and_choices(tmp_path):
     ):
         assert line in proc.stdout
     assert "reacher-hard" in proc.stdout
+    assert all(name in proc.stdout for name in ("quadruped-run", "dog-trot", "Hopper-v5", "gym"))
     assert "study:" not in proc.stdout  # the section-6 studies have their own entry point and config tree
 
 
