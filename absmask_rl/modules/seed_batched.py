@@ -65,7 +65,7 @@ class SeedBatchedLayerNorm(nn.Module):
         self.bias = nn.Parameter(torch.zeros(n_seeds, 1, features, device=device))
 
     def forward(self, x: Tensor) -> Tensor:
-        return torch.nn.functional.layer_norm(x, x.shape[-1:]) * self.weight + self.bias
+        return torch.addcmul(self.bias, torch.nn.functional.layer_norm(x, x.shape[-1:]), self.weight)
 
 
 class SeedBatchedMLP(nn.Module):
