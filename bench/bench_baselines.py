@@ -4,7 +4,7 @@
 
 For SAC and TD3: updates/s of ``mask=critic`` and of every baseline on the same replay batches,
 interleaved repeats, medians of the rates and of the per-repeat ratios to ``mask=critic`` (goal
-for ``algo.layer_norm=true``: within 1.15x, i.e. a ratio >= 0.87).
+for ``mask=stg`` and ``algo.layer_norm=true``: within 1.15x, i.e. a ratio >= 0.87).
 """
 
 from __future__ import annotations
@@ -14,7 +14,11 @@ import statistics
 
 from common import agent_and_batches, timed
 
-BASELINES = {"critic": ("critic", ()), "layer_norm": ("critic", ("algo.layer_norm=true",))}
+BASELINES = {
+    "critic": ("critic", ()),
+    "stg": ("critic", ("mask=stg",)),
+    "layer_norm": ("critic", ("algo.layer_norm=true",)),
+}
 
 
 def main() -> None:

@@ -36,18 +36,18 @@ def test_the_twelve_tasks_of_the_paper_are_there():
             "swimmer-swimmer6",
         ]
     )
-    assert MASKS == ["actor", "critic", "madi", "none", "separate", "shared"]
+    assert MASKS == ["actor", "critic", "madi", "none", "separate", "shared", "stg"]
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("algo", ALGOS)
 def test_every_combination_composes_and_validates(algo):
     for task, mask, distractors in itertools.product(TASKS, MASKS, DISTRACTORS):
-        if algo == "ppo" and mask == "madi":
-            continue  # rejected, see below
+        if algo == "ppo" and mask in ("madi", "stg"):
+            continue  # rejected, see below and tests/algos/test_stochastic_gates.py
         cfg = compose_config([f"algo={algo}", f"task={task}", f"mask={mask}", f"distractors={distractors}"])
         validate(cfg)
-        assert cfg.task.name == task and cfg.mask.mode == mask
+        assert cfg.task.name == task and cfg.mask.mode == ("critic" if mask == "stg" else mask)
         assert cfg.total_frames == cfg.algo.total_frames
 
 

@@ -129,7 +129,7 @@ def test_help_lists_config_groups_and_choices(tmp_path):
     proc = run_cli(["--help"], tmp_path)
     assert proc.returncode == 0
     for line in (
-        "mask: actor, critic, madi, none, separate, shared",
+        "mask: actor, critic, madi, none, separate, shared, stg",
         "distractors: gaussian, integrated, marginal, noisy_tv, none, ou, paper, projection, random_walk, "
         "reward_coupled, state_correlated, switching",
         "eval: default, paper",

@@ -119,10 +119,18 @@ class SACAgent:
         """Per-seed losses ``[K]`` of ``batch`` (``[K, B]``), with fresh per-seed noise, and the
         per-seed entropy. The actor loss sees the critic, mask included, as a fixed function."""
         batch = self.draw_noise(batch)
-        with self.masks.recording("train"), self.precision.autocast(self.loss, self.PARAMS):
+        with (
+            self.masks.sampled(self.noise),
+            self.masks.recording("train"),
+            self.precision.autocast(self.loss, self.PARAMS),
+        ):
             critic = self.critic_terms(batch)
             with self.masks.critic_fixed():
                 actor = self.actor_terms(batch)
+        for name, terms in (("critic", critic), ("actor", actor)):
+            penalty = self.masks.penalty(name)  # stochastic gates' expected open gates
+            if penalty is not None:
+                terms[name] = terms[name] + penalty
         return {**critic, **actor}
 
     def update(self, batch: TensorDictBase) -> TensorDictBase:

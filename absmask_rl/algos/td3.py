@@ -63,8 +63,12 @@ class TD3Agent:
         return self.noise.n_seeds
 
     def _step(self, name: str, loss: Tensor) -> Tensor:
-        """``loss`` is ``[K, B]``: each seed's mean, summed, one backward; returns the ``[K]`` means."""
+        """``loss`` is ``[K, B]``: each seed's mean (plus the penalty of the stochastic gates it
+        trains), summed, one backward; returns the ``[K]`` means."""
         per_seed = loss.float().mean(-1)
+        penalty = self.masks.penalty(name)
+        if penalty is not None:
+            per_seed = per_seed + penalty
         optimizer = self.optimizers[name]
         optimizer.zero_grad(set_to_none=True)
         per_seed.sum().backward(inputs=self.trained[name])
@@ -92,9 +96,11 @@ class TD3Agent:
         self.updates += 1
         actor_step = self.updates % self.policy_delay == 0
         with self.masks.recording("train"):  # a state-conditioned mask's gates of the batch
-            loss_qvalue = self.update_critic(batch)
+            with self.masks.sampled(self.noise):
+                loss_qvalue = self.update_critic(batch)
             if actor_step:
-                self.last_actor_loss = self.update_actor(batch)
+                with self.masks.sampled(self.noise):
+                    self.last_actor_loss = self.update_actor(batch)
         if actor_step:
             self.target_updater.step()
         elif self.last_actor_loss is None:

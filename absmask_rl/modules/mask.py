@@ -28,6 +28,7 @@ from tensordict.nn import TensorDictModuleBase
 from torch import Tensor, nn
 
 MODES = ("none", "critic", "actor", "separate", "shared", "madi")  # madi: modules/madi.py
+GATES = ("sigmoid", "stg")  # the paper's mask; stochastic gates (StochasticGates)
 
 OBSERVATION_KEY = "observation"
 ACTOR_INPUT_KEY = "actor_input"
@@ -50,12 +51,50 @@ class InputMask(nn.Module):
             return torch.sigmoid(self.phi)
         return torch.sigmoid(self.temperature * self.phi)
 
+    def gates(self) -> Tensor:
+        """The gates a network's input is multiplied by (``alpha``; stochastic ones may differ)."""
+        return self.alpha()
+
     def forward(self, x: Tensor) -> Tensor:
-        return gate(x, self.alpha())
+        return gate(x, self.gates())
 
     def extra_repr(self) -> str:
         n_seeds, n_inputs = self.phi.shape
         return f"n_seeds={n_seeds}, n_inputs={n_inputs}, temperature={self.temperature}"
+
+
+class StochasticGates(InputMask):
+    """Stochastic gates (Yamada et al., ICML 2020, "Feature selection using stochastic gates"):
+    ``z = clamp(mu + sigma * eps + 0.5, 0, 1)``, ``mu`` (stored as ``phi``, initialised to
+    ``init``: 0 gives the paper mask's 0.5) per seed and input. ``eps ~ N(0, 1)`` while
+    :attr:`noise` is set (an update, :meth:`MaskRouting.sampled`), else ``eps = 0``: acting,
+    evaluation and the recorded gates, ``alpha = clamp(mu + 0.5, 0, 1)``. :meth:`penalty` is the
+    expected number of open gates, ``sum_j Phi((mu_j + 0.5) / sigma)``, weighted by ``weight``."""
+
+    def __init__(
+        self, n_inputs: int, sigma: float, weight: float, init: float = 0.0, n_seeds: int = 1
+    ) -> None:
+        super().__init__(n_inputs, 1.0, init, n_seeds)
+        if sigma <= 0 or weight < 0:
+            raise ValueError(f"stochastic gates need sigma > 0 and weight >= 0, got {sigma}, {weight}")
+        self.sigma, self.weight = float(sigma), float(weight)
+        self.noise: Tensor | None = None
+
+    def alpha(self) -> Tensor:
+        return torch.clamp(self.phi + 0.5, 0.0, 1.0)
+
+    def gates(self) -> Tensor:
+        if self.noise is None:
+            return self.alpha()
+        return torch.clamp(self.phi + self.sigma * self.noise + 0.5, 0.0, 1.0)
+
+    def penalty(self) -> Tensor:
+        """``[n_seeds]``: ``weight * sum_j Phi((mu_j + 0.5) / sigma)``."""
+        return self.weight * torch.special.ndtr((self.phi + 0.5) / self.sigma).sum(-1)
+
+    def extra_repr(self) -> str:
+        n_seeds, n_inputs = self.phi.shape
+        return f"n_seeds={n_seeds}, n_inputs={n_inputs}, sigma={self.sigma}, weight={self.weight}"
 
 
 def gate(x: Tensor, alpha: Tensor) -> Tensor:
@@ -80,7 +119,7 @@ class MaskedInput(nn.Module):
         self.detach = detach
 
     def apply(self, x: Tensor) -> Tensor:
-        alpha = self.mask.alpha()
+        alpha = self.mask.gates()
         if self.detach:
             alpha = alpha.detach()
         return gate(x, alpha)
@@ -160,6 +199,29 @@ class MaskRouting:
         finally:
             view.detach = False
 
+    @contextmanager
+    def sampled(self, noise) -> Iterator[None]:
+        """Inside, every stochastic gate draws its ``eps`` (``[n_seeds, n_inputs]``, from each seed's
+        own stream of ``noise``, a :class:`~absmask_rl.modules.seed_noise.SeedNoise`): one draw per
+        update, shared by its actor and critic forwards. Outside, the gates are deterministic."""
+        gates = [m for m in self.masks.values() if isinstance(m, StochasticGates)]
+        for m in gates:
+            m.noise = noise.normal(tuple(m.phi.shape), m.phi.dtype, m.phi.device)
+        try:
+            yield
+        finally:
+            for m in gates:
+                m.noise = None
+
+    def penalty(self, loss: str) -> Tensor | None:
+        """``[n_seeds]``: the penalties of the stochastic gates ``loss`` trains (``None``: none)."""
+        terms = [
+            self.masks[name].penalty()
+            for name in self.trained_by.get(loss, [])
+            if isinstance(self.masks[name], StochasticGates)
+        ]
+        return None if not terms else torch.stack(terms).sum(0)
+
     def trained_parameters(self, loss: str) -> list[nn.Parameter]:
         """The mask parameters the gradient of ``loss`` must reach."""
         return [p for name in self.trained_by.get(loss, []) for p in self.masks[name].parameters()]
@@ -237,6 +299,9 @@ def make_mask_routing(
     lr: float | None = None,
     device: torch.device | str = "cpu",
     n_seeds: int = 1,
+    gate: str = "sigmoid",
+    sigma: float = 0.5,
+    weight: float = 0.0,
 ) -> MaskRouting:
     """Build the masks and views for one of the paper's variants (§4, §5.2).
 
@@ -247,14 +312,20 @@ def make_mask_routing(
     - ``shared``: one mask trained by both losses (the ablation that degenerates for SAC).
 
     ``lr=None`` steps each mask at the learning rate of the optimizer that steps it. Each mask
-    holds one row of gates per seed of the batch (``n_seeds``).
+    holds one row of gates per seed of the batch (``n_seeds``). ``gate``: ``sigmoid`` (the
+    paper's ``alpha = sigmoid(temperature * phi)``) or ``stg`` (:class:`StochasticGates` of
+    ``sigma``, their penalty weighted by ``weight``), routed the same way.
     """
     if mode not in MODES:
         raise ValueError(f"mask mode must be one of {MODES}, got {mode!r}")
+    if gate not in GATES:
+        raise ValueError(f"mask gate must be one of {GATES}, got {gate!r}")
     if mode == "none":
         return MaskRouting(mode, lr=lr)
 
     def new() -> InputMask:
+        if gate == "stg":
+            return StochasticGates(n_inputs, sigma, weight, init, n_seeds).to(device)
         return InputMask(n_inputs, temperature, init, n_seeds).to(device)
 
     if mode == "separate":

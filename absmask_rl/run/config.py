@@ -14,7 +14,7 @@ from omegaconf import DictConfig, OmegaConf
 from absmask_rl.algos.precision import PRECISIONS
 from absmask_rl.envs.distractor_family import STRUCTURE, DistractorFamily
 from absmask_rl.envs.tasks import GENERIC_GYM_HINT, TaskSpec
-from absmask_rl.modules.mask import MODES
+from absmask_rl.modules.mask import GATES, MODES
 from absmask_rl.modules.networks import ACTIVATIONS
 from absmask_rl.run.loggers import BACKENDS, WANDB_MODES
 
@@ -234,6 +234,13 @@ def _number(v: object) -> bool:
 def _validate_mask(cfg: DictConfig) -> None:
     m = cfg.mask
     _require(m.mode in MODES, "mask.mode", m.mode, f"must be one of {MODES}")
+    routed = ("critic", "actor", "separate", "shared")
+    _require(
+        m.get("gate", "sigmoid") == "sigmoid" or m.mode in routed,
+        "mask.mode",
+        m.mode,
+        f"stochastic gates (mask.gate=stg) are routed as the input mask: must be one of {routed}",
+    )
     if m.mode == "none":
         return
     if m.lr is not None:
@@ -249,8 +256,26 @@ def _validate_mask(cfg: DictConfig) -> None:
         rule = f"must be one of {sorted(ACTIVATIONS)}"
         _require(m.activation in ACTIVATIONS, "mask.activation", m.activation, rule)
         return
-    _positive_float(cfg, "mask.temperature")
     _require(isinstance(m.init, (int, float)), "mask.init", m.init, "must be a number")
+    gate = m.get("gate", "sigmoid")
+    _require(gate in GATES, "mask.gate", gate, f"must be one of {GATES}")
+    if gate == "sigmoid":
+        _positive_float(cfg, "mask.temperature")
+        return
+    _require(
+        cfg.algo.family == "off_policy",
+        "mask.gate",
+        gate,
+        f"is for SAC and TD3 (their updates sample the gates and add the penalty), not algo={cfg.algo.name}",
+    )
+    _positive_float(cfg, "mask.sigma")
+    weight = m.get("lambda")
+    _require(
+        isinstance(weight, (int, float)) and not isinstance(weight, bool) and weight >= 0,
+        "mask.lambda",
+        weight,
+        "must be a number >= 0",
+    )
 
 
 def _validate_algo(cfg: DictConfig) -> None:

@@ -164,7 +164,16 @@ def build_masks(cfg: DictConfig, n_inputs: int, seeds: list[Seeds]) -> MaskRouti
             n_inputs, m.hidden_sizes, activation_class(m.activation), generators, m.lr, cfg.device
         )
     return make_mask_routing(
-        m.mode, n_inputs, m.get("temperature", 1.0), m.get("init", 0.0), m.get("lr"), cfg.device, len(seeds)
+        m.mode,
+        n_inputs,
+        m.get("temperature", 1.0),
+        m.get("init", 0.0),
+        m.get("lr"),
+        cfg.device,
+        len(seeds),
+        m.get("gate", "sigmoid"),
+        m.get("sigma", 0.5),
+        m.get("lambda", 0.0),
     )
 
 

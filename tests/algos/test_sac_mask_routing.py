@@ -18,8 +18,9 @@ EXPECTED_GRADIENTS = {
 }
 
 
-def make_agent(mode: str, seed: int = 0):
-    return make_batched_agent("sac", mode, seeds=(seed,))
+def make_agent(mode: str, seed: int = 0, gate: str = "sigmoid"):
+    overrides = [] if gate == "sigmoid" else ["mask=stg", f"mask.mode={mode}", "mask.lambda=0.1"]
+    return make_batched_agent("sac", mode, seeds=(seed,), overrides=overrides)
 
 
 def loss_gradients(agent, batch: TensorDict) -> dict[str, dict[str, torch.Tensor]]:
@@ -40,9 +41,10 @@ def loss_gradients(agent, batch: TensorDict) -> dict[str, dict[str, torch.Tensor
     return out
 
 
+@pytest.mark.parametrize("gate", ["sigmoid", "stg"])
 @pytest.mark.parametrize("mode", list(EXPECTED_GRADIENTS))
-def test_each_mask_gets_gradient_from_exactly_its_losses(mode):
-    agent, masks, batch = make_agent(mode)
+def test_each_mask_gets_gradient_from_exactly_its_losses(mode, gate):
+    agent, masks, batch = make_agent(mode, gate=gate)
     reference = loss_gradients(agent, batch)
     agent.update(batch.clone())
     for name, mask in masks.masks.items():

@@ -1,0 +1,10 @@
+# Stochastic gates (Yamada et al., ICML 2020; runopti/stg) instead of the paper's sigmoid mask:
+# z = clamp(mu + sigma * eps + 0.5, 0, 1), eps ~ N(0, 1) in updates, eps = 0 when acting and
+# evaluating; lambda * sum_j Phi((mu_j + 0.5) / sigma) is added to the loss that trains the gates.
+# Routed as the input mask: mask=stg mask.mode=actor|separate|shared.
+mode: critic
+gate: stg
+sigma: 0.5         # the STG paper's
+lambda: 0.01       # weight of the expected number of open gates (per seed, summed over inputs)
+init: 0.0          # initial mu (gates 0.5, as the paper's mask at phi = 0)
+lr: null           # null: the lr of the optimizer that steps the gates
