@@ -1,0 +1,48 @@
+"""The baselines end to end on tiny real runs: stochastic gates (SAC; TD3 in a seed batch) and
+the LayerNorm full agent complete, and the gates' records and AUROC are written."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from absmask_rl.run.train import build_experiment, run_experiment
+from tests.conftest import compose_config
+
+TINY = [
+    "task=reacher-hard",
+    "total_frames=600",
+    "eval.interval=300",
+    "eval.episodes=2",
+    "eval.max_steps=50",
+    "logger=none",
+    "algo.hidden_sizes=[32,32]",
+    "algo.learning_starts=400",
+    "algo.batch_size=32",
+]
+RUNS = {
+    "sac-stg": ["mask=stg"],
+    "td3-stg-separate": ["algo=td3", "mask=stg", "mask.mode=separate", "batch_seeds=2"],
+    "sac-layer_norm-none": ["mask=none", "algo.layer_norm=true"],
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(RUNS))
+def test_a_baseline_trains_and_writes_its_gates(tmp_path, name):
+    summaries = run_experiment(build_experiment(compose_config([*TINY, *RUNS[name]]), tmp_path))
+    assert all(s["status"] == "completed" for s in summaries)
+    for path in sorted(Path(tmp_path).rglob("summary.json")):
+        summary = json.loads(path.read_text())
+        with open(path.parent / "evaluations.csv", newline="") as f:
+            columns = list(next(csv.DictReader(f)))
+        if "stg" in name:
+            masks = ["actor", "critic"] if "separate" in name else ["critic"]
+            assert sorted(summary["gate_auroc"]) == masks
+            assert all(0 <= summary["gate_auroc"][m] <= 1 for m in masks)
+            assert all(f"alpha/{m}/relevant:position[0]" in columns for m in masks)
+        else:
+            assert summary["gate_auroc"] == {} and not any(c.startswith("alpha/") for c in columns)
