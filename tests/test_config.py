@@ -42,7 +42,10 @@ def test_the_twelve_tasks_of_the_paper_are_there():
 @pytest.mark.slow
 @pytest.mark.parametrize("algo", ALGOS)
 def test_every_combination_composes_and_validates(algo):
-    for task, mask, distractors in itertools.product(TASKS, MASKS, DISTRACTORS):
+    """Every task and every distractor family with every mask (validation reads no task into a
+    family's checks, so the task x family product would compose the same checks again)."""
+    pairs = [(task, "paper") for task in TASKS] + [("cheetah-run", d) for d in DISTRACTORS]
+    for (task, distractors), mask in itertools.product(pairs, MASKS):
         if algo == "ppo" and mask in ("madi", "stg"):
             continue  # rejected, see below and tests/algos/test_stochastic_gates.py
         cfg = compose_config([f"algo={algo}", f"task={task}", f"mask={mask}", f"distractors={distractors}"])
