@@ -291,7 +291,7 @@ class LockstepEnv(EnvBase):
             self._log[length - len(taken) : length, i] = steps
             self._log_stepped[length - len(taken) : length, i] = True
             for a in steps:
-                self._reward[i, 0], *_ = env.step(a, self._obs[i])
+                env.step(a, self._obs[i])
         for i, (now, saved) in enumerate(zip(self.physics_hashes(), state["physics"], strict=True)):
             if now != saved:
                 raise PhysicsMismatchError(

@@ -41,7 +41,10 @@ def test_a_gate_far_below_zero_closes_its_inputs_gradient_path():
     m.noise = torch.randn(1, 2, generator=torch.Generator().manual_seed(0)).clamp(-3, 3)
     x = torch.randn(1, 8, 2, requires_grad=True)
     MaskedInput(m, detach=False).apply(x).sum().backward()
-    assert torch.all(x.grad[..., 0] == 0) and torch.all(x.grad[..., 1] != 0)
+    assert torch.all(x.grad[..., 0] == 0)
+    sampled = torch.clamp(m.phi[0, 1] + sigma * m.noise[0, 1] + 0.5, 0, 1).detach()
+    assert 0 < sampled < 1 and sampled != 0.5  # the sampled gate, not alpha, reaches the network
+    torch.testing.assert_close(x.grad[..., 1], sampled.expand(1, 8))
 
 
 @pytest.mark.parametrize("algo", ["sac", "td3"])

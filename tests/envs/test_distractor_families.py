@@ -261,3 +261,16 @@ def test_bad_family_values_name_the_key_and_the_allowed_values(override, key):
 def test_a_kind_without_its_options_says_which_preset_has_them():
     with pytest.raises(ConfigError, match="distractors.theta_low"):
         validate(compose_config(["distractors.uncontrollable=ou"]))
+
+
+@pytest.mark.parametrize("preset", ["paper", "ou", "marginal"])
+def test_a_seeds_noise_stream_is_untouched_by_another_seeds_reset(preset):
+    """After a termination only that seed's sub-env resets: the other seeds' noise generators
+    must not draw for it, or a seed in a batch would stop seeing what it sees alone."""
+    env = build(preset, seeds=(0, 1))
+    distractors = distractor_transform(env)
+    td = step_mdp(rollout(env, 3)[:, -1])
+    before = [g.get_state() for g in distractors.noise_generators]
+    env.reset(td.set("_reset", torch.tensor([[True], [False]])))  # seed 0 only
+    after = [g.get_state() for g in distractors.noise_generators]
+    assert not torch.equal(after[0], before[0]) and torch.equal(after[1], before[1])
