@@ -1,5 +1,6 @@
-"""The baselines end to end on tiny real runs: stochastic gates (SAC; TD3 in a seed batch) and
-the LayerNorm full agent complete, and the gates' records and AUROC are written."""
+"""The baselines end to end on tiny real runs: stochastic gates (SAC; TD3 in a seed batch), group
+lasso (SAC; TD3 in a seed batch) and the LayerNorm full agent complete, and their gates' or
+relevance scores' records and AUROC are written."""
 
 from __future__ import annotations
 
@@ -23,26 +24,26 @@ TINY = [
     "algo.learning_starts=400",
     "algo.batch_size=32",
 ]
-RUNS = {
-    "sac-stg": ["mask=stg"],
-    "td3-stg-separate": ["algo=td3", "mask=stg", "mask.mode=separate", "batch_seeds=2"],
-    "sac-layer_norm-none": ["mask=none", "algo.layer_norm=true"],
+RUNS = {  # name -> (overrides, the gates or scores recorded)
+    "sac-stg": (["mask=stg"], ["critic"]),
+    "td3-stg-separate": (["algo=td3", "mask=stg", "mask.mode=separate", "batch_seeds=2"], ["actor", "critic"]),
+    "sac-group_lasso": (["mask=group_lasso"], ["actor", "critic"]),
+    "td3-group_lasso": (["algo=td3", "mask=group_lasso", "batch_seeds=2"], ["actor", "critic"]),
+    "sac-layer_norm-none": (["mask=none", "algo.layer_norm=true"], []),
 }
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", list(RUNS))
 def test_a_baseline_trains_and_writes_its_gates(tmp_path, name):
-    summaries = run_experiment(build_experiment(compose_config([*TINY, *RUNS[name]]), tmp_path))
+    overrides, masks = RUNS[name]
+    summaries = run_experiment(build_experiment(compose_config([*TINY, *overrides]), tmp_path))
     assert all(s["status"] == "completed" for s in summaries)
     for path in sorted(Path(tmp_path).rglob("summary.json")):
         summary = json.loads(path.read_text())
         with open(path.parent / "evaluations.csv", newline="") as f:
             columns = list(next(csv.DictReader(f)))
-        if "stg" in name:
-            masks = ["actor", "critic"] if "separate" in name else ["critic"]
-            assert sorted(summary["gate_auroc"]) == masks
-            assert all(0 <= summary["gate_auroc"][m] <= 1 for m in masks)
-            assert all(f"alpha/{m}/relevant:position[0]" in columns for m in masks)
-        else:
-            assert summary["gate_auroc"] == {} and not any(c.startswith("alpha/") for c in columns)
+        assert sorted(summary["gate_auroc"]) == masks
+        assert all(0 <= summary["gate_auroc"][m] <= 1 for m in masks)
+        assert all(f"alpha/{m}/relevant:position[0]" in columns for m in masks)
+        assert len([c for c in columns if c.startswith("alpha/")]) == len(masks) * 46  # reacher 6 + 20 + 20

@@ -38,6 +38,7 @@ from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
 from absmask_rl.algos import seed_state
 from absmask_rl.algos.optimizers import adam, adam_with_masks, clip_grad_norm_per_seed, trainable
 from absmask_rl.algos.precision import Precision
+from absmask_rl.modules import group_lasso
 from absmask_rl.modules.mask import MaskRouting
 from absmask_rl.modules.networks import deterministic_tanh_actor, make_gaussian_actor, make_q_networks
 from absmask_rl.modules.seed_noise import NOISE_KEY, NoiseInput, SeedNoise, WarmupPolicy
@@ -224,6 +225,8 @@ def make_sac(
     loss.log_alpha = nn.Parameter(torch.full((n_seeds, 1), math.log(algo.alpha_init), device=device))
     loss.make_value_estimator(ValueEstimators.TD0, gamma=algo.gamma)
     target_updater = SoftUpdate(loss, tau=algo.tau)
+    if masks.mode == "group_lasso":
+        group_lasso.attach(masks, loss, obs_dim)
 
     actor_params = trainable(loss.actor_network_params)
     critic_params = trainable(loss.qvalue_network_params)

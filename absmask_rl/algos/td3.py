@@ -32,6 +32,7 @@ from torchrl.objectives import SoftUpdate, TD3Loss, ValueEstimators
 from absmask_rl.algos import seed_state
 from absmask_rl.algos.optimizers import adam_with_masks, clip_grad_norm_per_seed, trainable
 from absmask_rl.algos.precision import Precision
+from absmask_rl.modules import group_lasso
 from absmask_rl.modules.mask import MaskRouting
 from absmask_rl.modules.networks import activation_class, make_q_networks, prepend
 from absmask_rl.modules.seed_batched import SeedBatchedMLP
@@ -189,6 +190,8 @@ def make_td3(
     )
     loss.make_value_estimator(ValueEstimators.TD0, gamma=algo.gamma)
     target_updater = SoftUpdate(loss, tau=algo.tau)
+    if masks.mode == "group_lasso":
+        group_lasso.attach(masks, loss, obs_dim)
     low, high = action_spec.space.low, action_spec.space.high
     exploring = TensorDictSequential(actor, GaussianActionNoise(algo.exploration_noise, low, high, noise))
     policy = WarmupPolicy(exploring, low, high, noise)

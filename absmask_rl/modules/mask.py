@@ -18,7 +18,7 @@ and inside an actor loss the critic's view is detached as the critic's parameter
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
@@ -27,7 +27,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import Tensor, nn
 
-MODES = ("none", "critic", "actor", "separate", "shared", "madi")  # madi: modules/madi.py
+MODES = ("none", "critic", "actor", "separate", "shared", "madi", "group_lasso")  # madi.py, group_lasso.py
 GATES = ("sigmoid", "stg")  # the paper's mask; stochastic gates (StochasticGates)
 
 OBSERVATION_KEY = "observation"
@@ -157,6 +157,11 @@ class MaskRouting:
     ``trained_by`` maps a loss (``"actor"``, ``"critic"``) to the masks its gradient reaches. How
     a mask trained by both losses is stepped is the algorithm's choice (see ``algos/``). ``lr=None``:
     each mask at the learning rate of the optimizer that steps it.
+
+    A method without gates (``group_lasso``, an ``aux`` encoder) has no masks; the algorithm
+    registers its loss terms in ``penalties`` (loss -> ``[n_seeds]`` callables) and its
+    ``[n_seeds, n_inputs]`` relevance scores in ``relevance``, recorded and scored as gates are.
+    ``lasso``: the group-lasso weight (``mask=group_lasso``), ``None`` otherwise.
     """
 
     mode: str
@@ -165,6 +170,14 @@ class MaskRouting:
     critic_view: MaskedInput | None = None
     trained_by: dict[str, list[str]] = field(default_factory=dict)
     lr: float | None = None
+    lasso: float | None = None
+    penalties: dict[str, list[Callable[[], Tensor]]] = field(default_factory=dict)
+    relevance: dict[str, Callable[[], Tensor]] = field(default_factory=dict)
+
+    @property
+    def names(self) -> list[str]:
+        """Every recorded gate or score: the masks', then the relevance scores'."""
+        return [*self.masks, *self.relevance]
 
     @property
     def actor_in_key(self) -> str:
@@ -214,12 +227,13 @@ class MaskRouting:
                 m.noise = None
 
     def penalty(self, loss: str) -> Tensor | None:
-        """``[n_seeds]``: the penalties of the stochastic gates ``loss`` trains (``None``: none)."""
+        """``[n_seeds]``: the penalties of the stochastic gates ``loss`` trains and the registered
+        ones of ``loss`` (group lasso's); ``None``: none."""
         terms = [
             self.masks[name].penalty()
             for name in self.trained_by.get(loss, [])
             if isinstance(self.masks[name], StochasticGates)
-        ]
+        ] + [term() for term in self.penalties.get(loss, [])]
         return None if not terms else torch.stack(terms).sum(0)
 
     def trained_parameters(self, loss: str) -> list[nn.Parameter]:
@@ -254,10 +268,11 @@ class MaskRouting:
     def alphas(self, window: str = "train") -> dict[str, Tensor]:
         """Every mask's gates, detached, ``[n_seeds, n_inputs]`` each: an input mask's ``alpha``;
         a state-conditioned mask's (``madi``) mean gate over the states of ``window`` since
-        :meth:`reset_records` (left out if there were none)."""
+        :meth:`reset_records` (left out if there were none); a method's relevance scores."""
         out = {
             name: mask.alpha().detach() for name, mask in self.masks.items() if isinstance(mask, InputMask)
         }
+        out.update({name: score().detach() for name, score in self.relevance.items()})
         record = self._record(window)
         if record is not None and record.mean() is not None:
             out[self.mode] = record.mean()
@@ -310,6 +325,8 @@ def make_mask_routing(
     - ``actor``: one mask, trained by the actor loss; the critics see it detached (-A).
     - ``separate``: an actor mask and a critic mask, each trained by its own loss (-AC).
     - ``shared``: one mask trained by both losses (the ablation that degenerates for SAC).
+    - ``group_lasso``: no mask; ``weight`` is the group-lasso weight the algorithm attaches to its
+      networks' first layers (:mod:`absmask_rl.modules.group_lasso`).
 
     ``lr=None`` steps each mask at the learning rate of the optimizer that steps it. Each mask
     holds one row of gates per seed of the batch (``n_seeds``). ``gate``: ``sigmoid`` (the
@@ -322,6 +339,10 @@ def make_mask_routing(
         raise ValueError(f"mask gate must be one of {GATES}, got {gate!r}")
     if mode == "none":
         return MaskRouting(mode, lr=lr)
+    if mode == "group_lasso":
+        if weight < 0:
+            raise ValueError(f"group lasso needs a weight >= 0, got {weight}")
+        return MaskRouting(mode, lasso=float(weight))
 
     def new() -> InputMask:
         if gate == "stg":

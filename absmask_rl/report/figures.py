@@ -15,10 +15,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from absmask_rl.envs.distractors import label_group  # noqa: E402
-from absmask_rl.report.results import VARIANTS, Group  # noqa: E402
+from absmask_rl.report.results import Group, variant_rank  # noqa: E402
 from absmask_rl.report.statistics import Band, bootstrap, common_grid, on_grid, task_averaged  # noqa: E402
 
-ORDER = list(VARIANTS.values())  # O, D, A, C, AC, shared, M
 GATE_COLOURS = {
     "relevant": "tab:blue",
     "controllable": "tab:orange",
@@ -57,7 +56,7 @@ def by_variant(algo: str, groups: Sequence[Group]) -> dict[str, list[Group]]:
     several settings), in the paper's variant order, one group per task."""
     several = _several_settings(groups)
     out: dict[str, list[Group]] = {}
-    for g in sorted(groups, key=lambda g: (ORDER.index(g.variant), g.setting, g.task)):
+    for g in sorted(groups, key=lambda g: (variant_rank(g.variant), g.setting, g.task)):
         out.setdefault(variant_name(algo, g, several), []).append(g)
     return out
 
@@ -84,7 +83,7 @@ def per_task(algo: str, groups: Sequence[Group], out: Path, stem: str) -> list[P
     several = _several_settings(groups)
     for ax, task in zip(axes.flat, tasks, strict=False):
         for g in sorted(
-            (g for g in groups if g.task == task), key=lambda g: (ORDER.index(g.variant), g.setting)
+            (g for g in groups if g.task == task), key=lambda g: (variant_rank(g.variant), g.setting)
         ):
             grid = common_grid(g.runs)
             band = bootstrap(np.stack([on_grid(r, grid) for r in g.runs]))

@@ -30,7 +30,19 @@ VARIANTS = {  # mask mode -> the paper's label (Figure 1's suffixes)
     "separate": "AC",
     "shared": "shared",
     "madi": "M",
+    "group_lasso": "GL",
 }
+AUX_VARIANTS = {"deepmdp": "DeepMDP", "dbc": "DBC"}  # aux.name -> label (an encoder, mask=none)
+ORDER = [*VARIANTS.values(), *AUX_VARIANTS.values()]
+# The keys that choose a method rather than a setting: they are in its label, so its runs share
+# figures with the variants they are compared with.
+METHOD_KEYS = ("algo.layer_norm",)
+
+
+def variant_rank(label: str) -> tuple[int, str]:
+    """Sort key of a variant label: the paper's order (:data:`ORDER`) of its base, then the label."""
+    base = label.removeprefix("STG-").removesuffix("+LN")
+    return (ORDER.index(base) if base in ORDER else len(ORDER), label)
 # Keys that do not change what a run measures (or vary within a group by design).
 NOT_SETTINGS = ("seed", "batch_seeds", "task", "logger", "log_interval", "resume", "device", "num_threads")
 
@@ -72,12 +84,21 @@ class Run:
 
     @property
     def variant(self) -> str:
-        """The paper's label: O, D, A, C, AC, shared, M."""
-        mode = self.config.mask.mode
-        d = self.config.distractors
+        """The paper's label (O, D, A, C, AC, shared, M) or a baseline's: ``GL`` (group lasso),
+        ``DeepMDP``, ``DBC``, ``STG-<routing>`` for stochastic gates (``STG-C``), and ``+LN`` for
+        the LayerNorm networks (``D+LN``)."""
+        cfg = self.config
+        mode = cfg.mask.mode
+        d = cfg.distractors
         if mode == "none" and d.n_controllable == 0 and d.n_uncontrollable == 0:
             mode = "oracle"
-        return VARIANTS[mode]
+        aux = OmegaConf.select(cfg, "aux.name", default="none")
+        label = AUX_VARIANTS[aux] if aux in AUX_VARIANTS else VARIANTS[mode]
+        if cfg.mask.get("gate", "sigmoid") == "stg":
+            label = f"STG-{label}"
+        if cfg.algo.get("layer_norm", False):
+            label = f"{label}+LN"
+        return label
 
     def _settings(self) -> dict[str, object]:
         cfg = OmegaConf.to_container(self.config, resolve=True)
@@ -98,7 +119,11 @@ class Run:
     def base_setting(self) -> str:
         """:attr:`setting` without the mask's and the distractors' keys: the runs whose variants
         are compared in one figure (the oracle with the distractor variants)."""
-        kept = {k: v for k, v in self._settings().items() if not k.startswith(("mask.", "distractors."))}
+        kept = {
+            k: v
+            for k, v in self._settings().items()
+            if not k.startswith(("mask.", "distractors.", "aux.")) and k not in METHOD_KEYS
+        }
         return "\n".join(f"{k}={v}" for k, v in sorted(kept.items()))
 
 

@@ -243,6 +243,15 @@ def _validate_mask(cfg: DictConfig) -> None:
     )
     if m.mode == "none":
         return
+    if m.mode == "group_lasso":
+        _require(
+            cfg.algo.family == "off_policy",
+            "mask",
+            "group_lasso",
+            f"is for SAC and TD3 (the penalty is a term of their actor and critic losses), not algo={cfg.algo.name}",
+        )
+        _non_negative(m, "mask.lambda")
+        return
     if m.lr is not None:
         _positive_float(cfg, "mask.lr")
     if m.mode == "madi":
@@ -269,11 +278,15 @@ def _validate_mask(cfg: DictConfig) -> None:
         f"is for SAC and TD3 (their updates sample the gates and add the penalty), not algo={cfg.algo.name}",
     )
     _positive_float(cfg, "mask.sigma")
-    weight = m.get("lambda")
+    _non_negative(m, "mask.lambda")
+
+
+def _non_negative(group: DictConfig, key: str) -> None:
+    value = group.get(key.split(".")[-1])
     _require(
-        isinstance(weight, (int, float)) and not isinstance(weight, bool) and weight >= 0,
-        "mask.lambda",
-        weight,
+        isinstance(value, (int, float)) and not isinstance(value, bool) and value >= 0,
+        key,
+        value,
         "must be a number >= 0",
     )
 

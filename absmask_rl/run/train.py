@@ -215,7 +215,7 @@ def build_experiment(cfg: DictConfig, job_dir: Path, resumed: dict | None = None
         RunRecords(
             d,
             labels,
-            list(masks.masks),
+            masks.names,
             seed=s,
             spread_names=masks.state_conditioned,
             resume_frame=frame,

@@ -102,10 +102,19 @@ def test_per_seed_clipping_is_torchs_clipping_of_each_seed_alone():
     assert norms[0] > 15.0 and (norms[1:] < 15.0).all()
 
 
-@pytest.mark.parametrize("layer_norm", [False, True], ids=["mlp", "layer_norm"])
+# The baselines whose parameters or loss terms a batch must keep per seed.
+METHODS = {
+    "mlp": (),
+    "layer_norm": ("algo.layer_norm=true",),
+    "group_lasso": ("mask=group_lasso", "mask.lambda=0.1"),
+}
+
+
+@pytest.mark.parametrize("method", list(METHODS))
 @pytest.mark.parametrize("algo", ["sac", "td3"])
-def test_a_seed_in_a_batch_starts_and_updates_as_it_would_alone(algo, layer_norm):
-    overrides = (*OVERRIDES[algo], f"algo.layer_norm={str(layer_norm).lower()}")
+def test_a_seed_in_a_batch_starts_and_updates_as_it_would_alone(algo, method):
+    overrides = (*OVERRIDES[algo], *METHODS[method])
+    layer_norm = method == "layer_norm"
     batched, _, batch = make_agent(algo, "critic", seeds=(4, 5, 6), overrides=overrides)
     alone, _, _ = make_agent(algo, "critic", seeds=(5,), overrides=overrides)
     start_batched, start_alone = flat_state(batched, 1), flat_state(alone, 0)

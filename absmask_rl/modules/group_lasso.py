@@ -1,0 +1,74 @@
+"""Group lasso on the first layer's input columns (``mask=group_lasso``): no gate, a sparsity
+prior on the weights instead.
+
+The actor's first layer gets ``lambda * sum_j ||W[:, j]||_2`` added to the actor loss, each Q net's
+first layer the same to the critic loss, ``j`` running over the observation's inputs (a critic's
+action inputs are not penalised, as no mask gates them). A column driven to zero removes its
+input from the network, which is what an input mask's closed gate does.
+
+Plain subgradient, not a proximal step, because the networks are trained by Adam: a proximal
+step (group soft-thresholding by ``lr * lambda`` after each step) solves the penalised problem
+for plain gradient descent, and under Adam's per-coordinate step sizes its threshold no longer
+matches the step taken, so where it zeroes a column would depend on Adam's state rather than on
+``lambda``. As a term of the loss, the penalty goes through the same optimizer, seed batch,
+gradient clipping and checkpoint as every other loss term, with nothing to add for exact resume.
+The cost: columns shrink towards zero but do not reach it exactly (torch's norm has gradient 0 at
+0, a valid subgradient, so a zero column is not pushed away). The relevance score of an input is
+its column norm, scaled to [0, 1] by the largest one of that network and seed; the AUROC depends
+only on its order.
+"""
+
+from __future__ import annotations
+
+from tensordict import TensorDictBase
+from torch import Tensor, linalg
+
+FIRST_WEIGHT = ("layers", "0", "weight")  # the first SeedBatchedLinear of a loss's network
+
+
+def first_layer_weight(params: TensorDictBase) -> Tensor:
+    """The first layer's weight among a TorchRL loss module's functional ``params`` (the tensor
+    the optimizer steps): ``[K, in, out]`` for an actor, ``[num_q, K, in, out]`` for stacked Q nets."""
+    for key, value in params.items(True, True):
+        if isinstance(key, tuple) and key[-3:] == FIRST_WEIGHT:
+            return value
+    raise KeyError(f"no first-layer weight ({'.'.join(FIRST_WEIGHT)}) in {list(params.keys(True, True))}")
+
+
+def column_norms(weight: Tensor, n_inputs: int) -> Tensor:
+    """``||W[:, j]||_2`` of the first ``n_inputs`` input columns, per seed: ``[K, n_inputs]`` for an
+    actor's ``[K, in, out]``, ``[num_q, K, n_inputs]`` for stacked Q nets."""
+    return linalg.vector_norm(weight[..., :n_inputs, :], dim=-1)
+
+
+def penalty(weight: Tensor, n_inputs: int, lam: float) -> Tensor:
+    """``[K]``: ``lambda * sum_j ||W[:, j]||_2``, summed over the Q nets of a stacked critic."""
+    norms = column_norms(weight, n_inputs)
+    per_seed = norms.sum(-1)
+    return lam * (per_seed if weight.ndim == 3 else per_seed.sum(0))
+
+
+def relevance(weight: Tensor, n_inputs: int) -> Tensor:
+    """``[K, n_inputs]`` in [0, 1]: each input's column norm (over every Q net of a stacked critic)
+    over the seed's largest."""
+    norms = column_norms(weight, n_inputs).detach()
+    if weight.ndim == 4:
+        norms = linalg.vector_norm(norms, dim=0)
+    return norms / norms.amax(-1, keepdim=True).clamp_min(1e-12)
+
+
+def attach(masks, loss, n_inputs: int) -> None:
+    """Register ``loss``'s (a TorchRL ``SACLoss``/``TD3Loss``) first layers with ``masks`` (a
+    ``mask=group_lasso`` :class:`~absmask_rl.modules.mask.MaskRouting`): the actor's penalty with
+    the actor loss, the critic's with the critic loss, and both relevance scores."""
+    actor = first_layer_weight(loss.actor_network_params)
+    critic = first_layer_weight(loss.qvalue_network_params)
+    lam = masks.lasso
+    masks.penalties = {
+        "actor": [lambda: penalty(actor, n_inputs, lam)],
+        "critic": [lambda: penalty(critic, n_inputs, lam)],
+    }
+    masks.relevance = {
+        "actor": lambda: relevance(actor, n_inputs),
+        "critic": lambda: relevance(critic, n_inputs),
+    }
