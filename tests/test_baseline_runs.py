@@ -26,7 +26,10 @@ TINY = [
 ]
 RUNS = {  # name -> (overrides, the gates or scores recorded)
     "sac-stg": (["mask=stg"], ["critic"]),
-    "td3-stg-separate": (["algo=td3", "mask=stg", "mask.mode=separate", "batch_seeds=2"], ["actor", "critic"]),
+    "td3-stg-separate": (
+        ["algo=td3", "mask=stg", "mask.mode=separate", "batch_seeds=2"],
+        ["actor", "critic"],
+    ),
     "sac-group_lasso": (["mask=group_lasso"], ["actor", "critic"]),
     "td3-group_lasso": (["algo=td3", "mask=group_lasso", "batch_seeds=2"], ["actor", "critic"]),
     "sac-layer_norm-none": (["mask=none", "algo.layer_norm=true"], []),

@@ -43,6 +43,8 @@ def variant_rank(label: str) -> tuple[int, str]:
     """Sort key of a variant label: the paper's order (:data:`ORDER`) of its base, then the label."""
     base = label.removeprefix("STG-").removesuffix("+LN")
     return (ORDER.index(base) if base in ORDER else len(ORDER), label)
+
+
 # Keys that do not change what a run measures (or vary within a group by design).
 NOT_SETTINGS = ("seed", "batch_seeds", "task", "logger", "log_interval", "resume", "device", "num_threads")
 

@@ -248,7 +248,7 @@ def _validate_mask(cfg: DictConfig) -> None:
             cfg.algo.family == "off_policy",
             "mask",
             "group_lasso",
-            f"is for SAC and TD3 (the penalty is a term of their actor and critic losses), not algo={cfg.algo.name}",
+            f"is for SAC and TD3 (a term of their actor and critic losses), not algo={cfg.algo.name}",
         )
         _non_negative(m, "mask.lambda")
         return
