@@ -3,6 +3,7 @@ defaults:
   - task: cheetah-run
   - distractors: paper
   - mask: critic
+  - aux: none         # deepmdp | dbc: the auxiliary-loss baselines (SAC, mask=none)
   - logger: wandb
   - eval: default
   - algo: sac        # last: an algo may override the mask/eval defaults (ppo does)

@@ -1,6 +1,6 @@
 """The baselines end to end on tiny real runs: stochastic gates (SAC; TD3 in a seed batch), group
-lasso (SAC; TD3 in a seed batch) and the LayerNorm full agent complete, and their gates' or
-relevance scores' records and AUROC are written."""
+lasso (SAC; TD3 in a seed batch), the LayerNorm full agent, DeepMDP and DBC (in a seed batch)
+complete, and their gates' or relevance scores' records and AUROC are written."""
 
 from __future__ import annotations
 
@@ -33,6 +33,8 @@ RUNS = {  # name -> (overrides, the gates or scores recorded)
     "sac-group_lasso": (["mask=group_lasso"], ["actor", "critic"]),
     "td3-group_lasso": (["algo=td3", "mask=group_lasso", "batch_seeds=2"], ["actor", "critic"]),
     "sac-layer_norm-none": (["mask=none", "algo.layer_norm=true"], []),
+    "sac-deepmdp": (["mask=none", "aux=deepmdp"], ["encoder"]),
+    "sac-dbc": (["mask=none", "aux=dbc", "batch_seeds=2"], ["encoder"]),
 }
 
 

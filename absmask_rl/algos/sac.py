@@ -19,6 +19,12 @@ What a batch needs on top of TorchRL's loss: one entropy coefficient per seed
 (:class:`SeedBatchedSACLoss`), gradient clipping per seed, and per-seed sampling noise, drawn
 before the loss and read by the actor's :class:`SeedTanhNormal` (the loss itself draws nothing).
 ``batch_seeds=1`` is the same code with K = 1.
+
+``aux=deepmdp|dbc`` puts a shared state encoder in front of both networks
+(:mod:`absmask_rl.modules.encoder`) and adds its auxiliary loss
+(:mod:`absmask_rl.algos.latent_losses`) to the same backward: the encoder is reached by the critic
+loss and the auxiliary loss only (the actor sees it detached, and the actor loss's critic reads the
+batch's latent detached) and stepped by the ``aux`` optimizer with the latent models.
 """
 
 from __future__ import annotations
@@ -36,9 +42,11 @@ from torchrl.envs import EnvBase
 from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
 
 from absmask_rl.algos import seed_state
+from absmask_rl.algos.latent_losses import LatentLosses, LatentModels
 from absmask_rl.algos.optimizers import adam, adam_with_masks, clip_grad_norm_per_seed, trainable
 from absmask_rl.algos.precision import Precision
 from absmask_rl.modules import group_lasso
+from absmask_rl.modules.encoder import ACTOR_LATENT_KEY, CRITIC_LATENT_KEY, LatentEncoder
 from absmask_rl.modules.mask import MaskRouting
 from absmask_rl.modules.networks import deterministic_tanh_actor, make_gaussian_actor, make_q_networks
 from absmask_rl.modules.seed_noise import NOISE_KEY, NoiseInput, SeedNoise, WarmupPolicy
@@ -85,6 +93,8 @@ class SACAgent:
     max_grad_norm: float | None
     noise: SeedNoise
     precision: Precision = field(default_factory=Precision)
+    encoder: LatentEncoder | None = None
+    latent_losses: LatentLosses | None = None
 
     CLIPPED = ("critic", "actor")
     PARAMS = ("actor_network_params", "qvalue_network_params", "target_qvalue_network_params")  # an update's
@@ -120,19 +130,38 @@ class SACAgent:
         """Per-seed losses ``[K]`` of ``batch`` (``[K, B]``), with fresh per-seed noise, and the
         per-seed entropy. The actor loss sees the critic, mask included, as a fixed function."""
         batch = self.draw_noise(batch)
+        z = None
         with (
             self.masks.sampled(self.noise),
             self.masks.recording("train"),
             self.precision.autocast(self.loss, self.PARAMS),
         ):
+            if self.encoder is not None:
+                z = self.encoder.encode(batch)
             critic = self.critic_terms(batch)
+            if z is not None:  # the actor loss's critic: a fixed function of a fixed latent
+                batch.set(CRITIC_LATENT_KEY, z.detach())
             with self.masks.critic_fixed():
                 actor = self.actor_terms(batch)
         for name, terms in (("critic", critic), ("actor", actor)):
-            penalty = self.masks.penalty(name)  # stochastic gates' expected open gates
+            penalty = self.masks.penalty(name)  # stochastic gates' open gates, group lasso's norms
             if penalty is not None:
                 terms[name] = terms[name] + penalty
-        return {**critic, **actor}
+        aux = {} if z is None else self.latent_terms(batch, z)
+        return {**critic, **actor, **aux}
+
+    def latent_terms(self, batch: TensorDictBase, z: Tensor) -> dict[str, Tensor]:
+        """The auxiliary losses ``[K]`` of the encoder's ``z`` on ``batch``: the next states encoded
+        by the online encoder (detached, as DeepMDP's and DBC's code), DBC's pairs a per-seed
+        random permutation of the batch (from each seed's own stream)."""
+        with torch.no_grad():
+            z_next = self.encoder(batch.get(("next", "observation")))
+        perm = None
+        if self.latent_losses.name == "dbc":
+            perm = self.noise.normal(tuple(batch.batch_size), torch.float32, z.device).argsort(-1)
+        with self.precision.autocast():
+            terms = self.latent_losses(z, z_next, batch.get("action"), batch.get(("next", "reward")), perm)
+        return {name: t.float() for name, t in terms.items()}
 
     def update(self, batch: TensorDictBase) -> TensorDictBase:
         """One step of critic, actor and entropy coefficient per seed; returns detached ``[K]``
@@ -146,13 +175,18 @@ class SACAgent:
         losses = self.losses(batch)
         for optimizer in self.optimizers.values():
             optimizer.zero_grad(set_to_none=True)
-        (losses["critic"] + losses["actor"] + losses["alpha"]).sum().backward()
+        total = losses["critic"] + losses["actor"] + losses["alpha"]
+        if "aux" in losses:
+            total = total + losses["aux"]
+        total.sum().backward()
         for name, optimizer in self.optimizers.items():
             if self.max_grad_norm is not None and name in self.CLIPPED:
                 clip_grad_norm_per_seed(self.trained_by(name), self.seed_dims[name], self.max_grad_norm)
             optimizer.step()
         self.target_updater.step()
-        return TensorDict(
+        if self.encoder is not None:
+            self.encoder.update_target()
+        metrics = TensorDict(
             loss_qvalue=losses["critic"].detach(),
             loss_actor=losses["actor"].detach(),
             loss_alpha=losses["alpha"].detach(),
@@ -160,6 +194,10 @@ class SACAgent:
             entropy=losses["entropy"].detach(),
             batch_size=[self.n_seeds],
         )
+        for name in ("aux", "transition", "reward", "bisim"):
+            if name in losses:
+                metrics.set(f"loss_{name}", losses[name].detach())
+        return metrics
 
     def trained_by(self, name: str) -> list[Tensor]:
         """The parameters ``optimizers[name]`` steps, in ``seed_dims[name]`` order."""
@@ -185,31 +223,46 @@ def make_sac(
     init_generators: list[torch.Generator],
     noise: SeedNoise,
     precision: Precision | None = None,
+    aux: DictConfig | None = None,
 ) -> SACAgent:
     """SAC of Appendix C.1 for ``env``'s observation and action specs, one agent per generator of
-    ``init_generators`` (seed ``k``'s weights come from ``init_generators[k]``)."""
+    ``init_generators`` (seed ``k``'s weights come from ``init_generators[k]``). ``aux``: the
+    ``aux`` group (``name: deepmdp|dbc``: an encoder and its auxiliary loss; ``none``/``None``: no)."""
     n_seeds = len(init_generators)
     obs_dim = env.observation_spec["observation"].shape[-1]
     action_spec = env.full_action_spec_unbatched["action"].to(device)
-    actor = make_gaussian_actor(
+    encoder = None
+    actor_in, actor_pre, critic_in, critic_pre, net_in = (
+        masks.actor_in_key,
+        masks.actor_module(),
+        masks.critic_in_key,
+        masks.critic_module(),
         obs_dim,
+    )
+    if aux is not None and aux.name != "none":  # validated: mask=none
+        encoder = LatentEncoder(
+            obs_dim, aux.hidden_sizes, aux.latent_dim, aux.encoder_tau, init_generators, device
+        )
+        actor_in, actor_pre, critic_in, critic_pre = (
+            ACTOR_LATENT_KEY,
+            encoder.actor_module(),
+            CRITIC_LATENT_KEY,
+            None,
+        )
+        net_in = aux.latent_dim
+    actor = make_gaussian_actor(
+        net_in,
         action_spec,
         algo.hidden_sizes,
         algo.activation,
-        masks.actor_in_key,
-        masks.actor_module(),
+        actor_in,
+        actor_pre,
         init_generators,
         device=device,
         layer_norm=algo.get("layer_norm", False),
     )
     q_nets = make_q_networks(
-        obs_dim,
-        action_spec.shape[-1],
-        algo,
-        masks.critic_in_key,
-        masks.critic_module(),
-        init_generators,
-        device,
+        net_in, action_spec.shape[-1], algo, critic_in, critic_pre, init_generators, device
     )
     loss = SeedBatchedSACLoss(
         actor,
@@ -244,6 +297,23 @@ def make_sac(
         "actor": [0] * len(actor_params) + [0] * len(actor_masks),
         "alpha": [0],
     }
+    latent_losses = None
+    if encoder is not None:
+        models = LatentModels(
+            aux.latent_dim, action_spec.shape[-1], aux.model_hidden, init_generators, device
+        )
+        # Registered with the loss module: checkpointed, and sliced per seed, with the loss's state.
+        loss.aux_encoder, loss.aux_models = encoder, models
+        latent_losses = LatentLosses(aux.name, models, algo.gamma, aux.get("bisim_coef", 0.0))
+        encoder_params, model_params = list(encoder.net.parameters()), list(models.parameters())
+        optimizers["aux"] = adam(
+            [
+                {"params": encoder_params, "lr": aux.encoder_lr},
+                {"params": model_params, "lr": aux.model_lr, "weight_decay": aux.model_weight_decay},
+            ]
+        )
+        seed_dims["aux"] = [0] * (len(encoder_params) + len(model_params))
+        masks.relevance["encoder"] = encoder.relevance
     low, high = action_spec.space.low, action_spec.space.high
     acting = TensorDictSequential(NoiseInput(action_spec.shape[-1], noise), actor)
     policy = WarmupPolicy(acting, low, high, noise)
@@ -258,4 +328,6 @@ def make_sac(
         algo.max_grad_norm,
         noise,
         precision or Precision(),
+        encoder,
+        latent_losses,
     )

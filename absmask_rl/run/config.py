@@ -11,6 +11,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
+from absmask_rl.algos.latent_losses import AUX
 from absmask_rl.algos.precision import PRECISIONS
 from absmask_rl.envs.distractor_family import STRUCTURE, DistractorFamily
 from absmask_rl.envs.tasks import GENERIC_GYM_HINT, TaskSpec
@@ -30,6 +31,7 @@ ADDED_KEYS = {
     "task.backend": "dmc",
     "task.time_limit": None,
     "algo.layer_norm": False,
+    "aux.name": "none",
 }
 
 
@@ -117,6 +119,7 @@ def validate(cfg: DictConfig) -> None:
     _validate_task(cfg)
     _validate_distractors(cfg)
     _validate_mask(cfg)
+    _validate_aux(cfg)
     _validate_algo(cfg)
     _validate_eval(cfg)
     _positive_int(cfg, "log_interval")
@@ -289,6 +292,36 @@ def _non_negative(group: DictConfig, key: str) -> None:
         value,
         "must be a number >= 0",
     )
+
+
+def _validate_aux(cfg: DictConfig) -> None:
+    aux = cfg.get("aux")
+    name = "none" if aux is None else aux.name
+    _require(name in AUX, "aux", name, f"must be one of {AUX}")
+    if name == "none":
+        return
+    _require(
+        cfg.algo.name == "sac",
+        "aux",
+        name,
+        f"is for SAC (its critic trains the encoder), not algo={cfg.algo.name}",
+    )
+    _require(
+        cfg.mask.mode == "none",
+        "aux",
+        name,
+        f"brings its own encoder in front of both networks: use mask=none, not mask={cfg.mask.mode}",
+    )
+    _positive_int(cfg, "aux.latent_dim")
+    _positive_int(cfg, "aux.model_hidden")
+    _hidden_sizes(cfg, "aux.hidden_sizes", allow_empty=False)
+    for key in ("aux.encoder_lr", "aux.model_lr"):
+        _positive_float(cfg, key)
+    _non_negative(aux, "aux.model_weight_decay")
+    tau = aux.encoder_tau
+    _require(isinstance(tau, (int, float)) and 0 < tau <= 1, "aux.encoder_tau", tau, "must be in (0, 1]")
+    if name == "dbc":
+        _non_negative(aux, "aux.bisim_coef")
 
 
 def _validate_algo(cfg: DictConfig) -> None:

@@ -47,19 +47,20 @@ from absmask_rl.run.seeding import Seeds, derive_seeds, seed_everything
 log = logging.getLogger(__name__)
 
 
-def _off_policy_agent(make):
+def _off_policy_agent(make, takes_aux: bool = False):
     def build(cfg: DictConfig, masks: MaskRouting, env: TransformedEnv, seeds: list[Seeds]):
         device = cfg.device
         init = [s.generator("init") for s in seeds]
         noise = SeedNoise([s.generator("exploration", device) for s in seeds])
         precision = Precision(cfg.precision, torch.device(device).type)
-        return make(cfg.algo, masks, env, device, init, noise, precision)
+        extra = {"aux": cfg.get("aux")} if takes_aux else {}
+        return make(cfg.algo, masks, env, device, init, noise, precision, **extra)
 
     return build
 
 
 AGENTS = {
-    "sac": _off_policy_agent(make_sac),
+    "sac": _off_policy_agent(make_sac, takes_aux=True),
     "td3": _off_policy_agent(make_td3),
     "ppo": lambda cfg, masks, env, seeds: make_ppo(
         cfg.algo,

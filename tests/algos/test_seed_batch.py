@@ -107,11 +107,13 @@ METHODS = {
     "mlp": (),
     "layer_norm": ("algo.layer_norm=true",),
     "group_lasso": ("mask=group_lasso", "mask.lambda=0.1"),
+    "deepmdp": ("mask=none", "aux=deepmdp"),  # SAC only
+    "dbc": ("mask=none", "aux=dbc"),
 }
+PAIRS = [(a, m) for m in METHODS for a in ("sac", "td3") if a == "sac" or not m.endswith(("mdp", "dbc"))]
 
 
-@pytest.mark.parametrize("method", list(METHODS))
-@pytest.mark.parametrize("algo", ["sac", "td3"])
+@pytest.mark.parametrize(("algo", "method"), PAIRS)
 def test_a_seed_in_a_batch_starts_and_updates_as_it_would_alone(algo, method):
     overrides = (*OVERRIDES[algo], *METHODS[method])
     layer_norm = method == "layer_norm"
@@ -129,9 +131,13 @@ def test_a_seed_in_a_batch_starts_and_updates_as_it_would_alone(algo, method):
     after_batched, after_alone = flat_state(batched, 1), flat_state(alone, 0)
     moved = [k for k in start_alone if not torch.equal(after_alone[k], start_alone[k])]
     assert any("actor_network_params" in k for k in moved) and any("qvalue" in k for k in moved)
-    assert any(".norms." in k for k in moved) == layer_norm  # the LayerNorms' affine pairs train
+    networks = [k for k in moved if "aux_" not in k]  # the actor's and critics' (not the latent models')
+    assert any(".norms." in k for k in networks) == layer_norm  # the LayerNorms' affine pairs train
+    assert any("aux_encoder.net" in k for k in moved) == (method in ("deepmdp", "dbc"))
+    # atol: Adam turns a rounding difference of a near-zero gradient into up to ~1e-5 of a weight
+    # (seen on 2 of the encoder's 65536); another seed's gradient would move weights by ~lr = 1e-3.
     for key, value in after_alone.items():
-        torch.testing.assert_close(after_batched[key], value, rtol=1e-5, atol=1e-6, msg=key)
+        torch.testing.assert_close(after_batched[key], value, rtol=1e-5, atol=1e-5, msg=key)
 
 
 def test_a_seed_in_a_batch_is_evaluated_on_its_own_evaluation_distractors():

@@ -1,0 +1,2 @@
+# No auxiliary loss: the networks read the (masked) observation.
+name: none

@@ -1,0 +1,24 @@
+# @package _global_
+# The baselines against the input mask, sized to one CPU machine: every method (-C, -D, STG-C,
+# group lasso, D+LN, DeepMDP, DBC) on cheetah-run and walker-walk, one SAC seed batch of two
+# seeds per job, 30k frames per seed (5k of them random), the jobs in parallel on this machine.
+#   python run.py -m +experiment=baselines_small hydra.launcher.n_jobs=<cores>
+# A method is one option of the `method` group (conf/method/): a sweep over methods is a sweep
+# over that group. Wall time: see the README, "Baselines".
+defaults:
+  - override /hydra/launcher: local
+
+batch_seeds: 2
+num_threads: 1
+total_frames: 30000
+algo:
+  learning_starts: 5000
+resume: true
+
+hydra:
+  sweep:
+    dir: outputs/baselines_small
+  sweeper:
+    params:
+      task: cheetah-run,walker-walk
+      +method: critic,full,stg,group_lasso,layer_norm,deepmdp,dbc
