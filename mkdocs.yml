@@ -33,6 +33,7 @@ nav:
   - Run-directory schema: run-directory.md
   - Tasks: tasks.md
   - Distractor families: distractor-families.md
+  - Baselines: baselines.md
   - How it works: how-it-works.md
   - After training: after-training.md
   - Results and sweeps: results-and-sweeps.md

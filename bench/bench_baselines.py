@@ -4,7 +4,8 @@
 
 For SAC and TD3: updates/s of ``mask=critic`` and of every baseline on the same replay batches,
 interleaved repeats, medians of the rates and of the per-repeat ratios to ``mask=critic`` (goal
-for ``mask=stg`` and ``algo.layer_norm=true``: within 1.15x, i.e. a ratio >= 0.87).
+for ``mask=stg``, ``mask=group_lasso`` and ``algo.layer_norm=true``: within 1.15x, i.e. a ratio
+>= 0.87; DeepMDP and DBC, SAC only, are stated).
 """
 
 from __future__ import annotations
@@ -14,10 +15,13 @@ import statistics
 
 from common import agent_and_batches, timed
 
-BASELINES = {
-    "critic": ("critic", ()),
-    "stg": ("critic", ("mask=stg",)),
-    "layer_norm": ("critic", ("algo.layer_norm=true",)),
+BASELINES = {  # name -> (mask, overrides, algos)
+    "critic": ("critic", (), ("sac", "td3")),
+    "stg": ("critic", ("mask=stg",), ("sac", "td3")),
+    "group_lasso": ("group_lasso", (), ("sac", "td3")),
+    "layer_norm": ("critic", ("algo.layer_norm=true",), ("sac", "td3")),
+    "deepmdp": ("none", ("aux=deepmdp",), ("sac",)),
+    "dbc": ("none", ("aux=dbc",), ("sac",)),
 }
 
 
@@ -30,7 +34,9 @@ def main() -> None:
     args = parser.parse_args()
     for algo in args.algos:
         agents, sample = {}, None
-        for name, (mode, overrides) in BASELINES.items():
+        for name, (mode, overrides, algos) in BASELINES.items():
+            if algo not in algos:
+                continue
             agents[name], batches = agent_and_batches(algo, mode, args.task, overrides=overrides)
             sample = sample or batches  # one replay for all: the same batches
         rates: dict[str, list[float]] = {name: [] for name in agents}

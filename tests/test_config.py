@@ -36,7 +36,7 @@ def test_the_twelve_tasks_of_the_paper_are_there():
             "swimmer-swimmer6",
         ]
     )
-    assert MASKS == ["actor", "critic", "madi", "none", "separate", "shared", "stg"]
+    assert MASKS == ["actor", "critic", "group_lasso", "madi", "none", "separate", "shared", "stg"]
 
 
 @pytest.mark.slow
@@ -46,8 +46,8 @@ def test_every_combination_composes_and_validates(algo):
     family's checks, so the task x family product would compose the same checks again)."""
     pairs = [(task, "paper") for task in TASKS] + [("cheetah-run", d) for d in DISTRACTORS]
     for (task, distractors), mask in itertools.product(pairs, MASKS):
-        if algo == "ppo" and mask in ("madi", "stg"):
-            continue  # rejected, see below and tests/algos/test_stochastic_gates.py
+        if algo == "ppo" and mask in ("madi", "stg", "group_lasso"):
+            continue  # rejected, see below, tests/algos/test_stochastic_gates.py and test_group_lasso.py
         cfg = compose_config([f"algo={algo}", f"task={task}", f"mask={mask}", f"distractors={distractors}"])
         validate(cfg)
         assert cfg.task.name == task and cfg.mask.mode == ("critic" if mask == "stg" else mask)

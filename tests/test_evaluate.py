@@ -38,6 +38,9 @@ RUNS = {
         "algo.epochs=2",
     ],
     "sac-mask=none": [*SAC, "mask=none"],
+    # the baselines with state beyond the paper's: an encoder and its target, group lasso's scores
+    "sac-dbc-batch_seeds=2": [*SAC, "mask=none", "aux=dbc", "batch_seeds=2"],
+    "td3-group_lasso": [*SAC, "algo=td3", "mask=group_lasso"],
 }
 
 
@@ -56,7 +59,7 @@ def results(job: Path) -> list[dict]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["sac", "sac-batch_seeds=2", "ppo"])
+@pytest.mark.parametrize("name", ["sac", "sac-batch_seeds=2", "ppo", "sac-dbc-batch_seeds=2", "td3-group_lasso"])
 def test_evaluate_reproduces_the_last_evaluation_exactly(trained, name, capsys):
     assert evaluate.main([str(trained[name])]) == 0
     out = results(trained[name])

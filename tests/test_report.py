@@ -246,3 +246,25 @@ def test_variants_that_differ_only_in_their_own_mask_keys_share_one_base_setting
     text = (runs / "report" / "report.md").read_text()
     assert "All runs share one base setting" in text
     assert not any("settings [" in title for title in report.figures)
+
+
+def test_every_baseline_has_its_label_and_shares_the_methods_base_setting(tmp_path):
+    methods = {
+        "C": ("mask=critic",),
+        "D": ("mask=none",),
+        "STG-C": ("mask=stg",),
+        "STG-AC": ("mask=stg", "mask.mode=separate"),
+        "GL": ("mask=group_lasso",),
+        "D+LN": ("mask=none", "algo.layer_norm=true"),
+        "C+LN": ("mask=critic", "algo.layer_norm=true"),
+        "DeepMDP": ("mask=none", "aux=deepmdp"),
+        "DBC": ("mask=none", "aux=dbc"),
+    }
+    for label, overrides in methods.items():
+        write_run(tmp_path, label, [1.0, 2.0], overrides=overrides)
+    groups, _, _ = load([tmp_path])
+    assert sorted(g.variant for g in groups) == sorted(methods)
+    assert {g.variant: g.runs[0].path.name for g in groups} == {m: m for m in methods}
+    assert len({g.runs[0].base_setting for g in groups}) == 1  # one figure compares them all
+    report = build([tmp_path], tmp_path / "report")
+    assert any("Figure 1" in title for title in report.figures)

@@ -1,7 +1,7 @@
 # @package _global_
 # The baselines against the input mask, sized to one CPU machine: every method (-C, -D, STG-C,
 # group lasso, D+LN, DeepMDP, DBC) on cheetah-run and walker-walk, one SAC seed batch of two
-# seeds per job, 30k frames per seed (5k of them random), the jobs in parallel on this machine.
+# seeds per job, 20k frames per seed (5k of them random), the jobs in parallel on this machine.
 #   python run.py -m +experiment=baselines_small hydra.launcher.n_jobs=<cores>
 # A method is one option of the `method` group (conf/method/): a sweep over methods is a sweep
 # over that group. Wall time: see the README, "Baselines".
@@ -10,7 +10,7 @@ defaults:
 
 batch_seeds: 2
 num_threads: 1
-total_frames: 30000
+total_frames: 20000
 algo:
   learning_starts: 5000
 resume: true
