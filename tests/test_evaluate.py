@@ -58,8 +58,11 @@ def results(job: Path) -> list[dict]:
     return [json.loads(p.read_text()) for p in sorted(job.rglob("evaluate/evaluation.json"))]
 
 
+REPRODUCED = ["sac", "sac-batch_seeds=2", "ppo", "sac-dbc-batch_seeds=2", "td3-group_lasso"]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["sac", "sac-batch_seeds=2", "ppo", "sac-dbc-batch_seeds=2", "td3-group_lasso"])
+@pytest.mark.parametrize("name", REPRODUCED)
 def test_evaluate_reproduces_the_last_evaluation_exactly(trained, name, capsys):
     assert evaluate.main([str(trained[name])]) == 0
     out = results(trained[name])
