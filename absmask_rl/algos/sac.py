@@ -232,38 +232,30 @@ def make_sac(
     obs_dim = env.observation_spec["observation"].shape[-1]
     action_spec = env.full_action_spec_unbatched["action"].to(device)
     encoder = None
-    actor_in, actor_pre, critic_in, critic_pre, net_in = (
-        masks.actor_in_key,
-        masks.actor_module(),
-        masks.critic_in_key,
-        masks.critic_module(),
-        obs_dim,
-    )
     if aux is not None and aux.name != "none":  # validated: mask=none
         encoder = LatentEncoder(
             obs_dim, aux.hidden_sizes, aux.latent_dim, aux.encoder_tau, init_generators, device
         )
-        actor_in, actor_pre, critic_in, critic_pre = (
-            ACTOR_LATENT_KEY,
-            encoder.actor_module(),
-            CRITIC_LATENT_KEY,
-            None,
-        )
-        net_in = aux.latent_dim
+    # What each network reads, and the module in front of it: the (masked) observation, or the latent.
+    if encoder is None:
+        net_in = obs_dim
+        actor_input = (masks.actor_in_key, masks.actor_module())
+        critic_input = (masks.critic_in_key, masks.critic_module())
+    else:
+        net_in = encoder.latent_dim
+        actor_input = (ACTOR_LATENT_KEY, encoder.actor_module())
+        critic_input = (CRITIC_LATENT_KEY, None)  # written into the batch by encoder.encode
     actor = make_gaussian_actor(
         net_in,
         action_spec,
         algo.hidden_sizes,
         algo.activation,
-        actor_in,
-        actor_pre,
+        *actor_input,
         init_generators,
         device=device,
         layer_norm=algo.get("layer_norm", False),
     )
-    q_nets = make_q_networks(
-        net_in, action_spec.shape[-1], algo, critic_in, critic_pre, init_generators, device
-    )
+    q_nets = make_q_networks(net_in, action_spec.shape[-1], algo, *critic_input, init_generators, device)
     loss = SeedBatchedSACLoss(
         actor,
         q_nets,
