@@ -18,6 +18,7 @@ resume: true
 hydra:
   sweep:
     dir: outputs/baselines_small
+    subdir: ${hydra.job.num}_${task.name}_${hydra:runtime.choices.method}  # the method, not mask.mode
   sweeper:
     params:
       task: cheetah-run,walker-walk
