@@ -156,7 +156,8 @@ def document(report: Report, rows: list[dict[str, object]], aggregate_md: str, r
     elif len(bases) == 1:
         lines.append(
             "All runs share one base setting; the numbered settings differ only in their variants' "
-            "own `mask.*` / `distractors.*` keys (each variant's defaults), not in how they were run:"
+            "own keys (`mask.*`, `distractors.*`, `aux.*`, `algo.layer_norm`: each variant's "
+            "defaults), not in how they were run:"
         )
         lines.append("")
         for i, diff in enumerate(_differences(report.settings), start=1):
