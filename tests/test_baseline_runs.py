@@ -11,19 +11,10 @@ from pathlib import Path
 import pytest
 
 from absmask_rl.run.train import build_experiment, run_experiment
+from tests import conftest
 from tests.conftest import compose_config
 
-TINY = [
-    "task=reacher-hard",
-    "total_frames=600",
-    "eval.interval=300",
-    "eval.episodes=2",
-    "eval.max_steps=50",
-    "logger=none",
-    "algo.hidden_sizes=[32,32]",
-    "algo.learning_starts=400",
-    "algo.batch_size=32",
-]
+TINY = [*conftest.TINY, "task=reacher-hard", "algo.hidden_sizes=[32,32]"]
 RUNS = {  # name -> (overrides, the gates or scores recorded)
     "sac-stg": (["mask=stg"], ["critic"]),
     "td3-stg-separate": (

@@ -247,23 +247,13 @@ def _validate_mask(cfg: DictConfig) -> None:
     if m.mode == "none":
         return
     if m.mode == "group_lasso":
-        _require(
-            cfg.algo.family == "off_policy",
-            "mask",
-            "group_lasso",
-            f"is for SAC and TD3 (a term of their actor and critic losses), not algo={cfg.algo.name}",
-        )
-        _non_negative(m, "mask.lambda")
+        _off_policy_only(cfg, "mask", "group_lasso", "a term of their actor and critic losses")
+        _non_negative(cfg, "mask.lambda")
         return
     if m.lr is not None:
         _positive_float(cfg, "mask.lr")
     if m.mode == "madi":
-        _require(
-            cfg.algo.family == "off_policy",
-            "mask",
-            "madi",
-            f"is for SAC and TD3 (MaDi's masker is trained by a Q critic), not algo={cfg.algo.name}",
-        )
+        _off_policy_only(cfg, "mask", "madi", "MaDi's masker is trained by a Q critic")
         _hidden_sizes(cfg, "mask.hidden_sizes", allow_empty=True)
         rule = f"must be one of {sorted(ACTIVATIONS)}"
         _require(m.activation in ACTIVATIONS, "mask.activation", m.activation, rule)
@@ -274,18 +264,19 @@ def _validate_mask(cfg: DictConfig) -> None:
     if gate == "sigmoid":
         _positive_float(cfg, "mask.temperature")
         return
-    _require(
-        cfg.algo.family == "off_policy",
-        "mask.gate",
-        gate,
-        f"is for SAC and TD3 (their updates sample the gates and add the penalty), not algo={cfg.algo.name}",
-    )
+    _off_policy_only(cfg, "mask.gate", gate, "their updates sample the gates and add the penalty")
     _positive_float(cfg, "mask.sigma")
-    _non_negative(m, "mask.lambda")
+    _non_negative(cfg, "mask.lambda")
 
 
-def _non_negative(group: DictConfig, key: str) -> None:
-    value = group.get(key.split(".")[-1])
+def _off_policy_only(cfg: DictConfig, key: str, value: object, why: str) -> None:
+    _require(
+        cfg.algo.family == "off_policy", key, value, f"is for SAC and TD3 ({why}), not algo={cfg.algo.name}"
+    )
+
+
+def _non_negative(cfg: DictConfig, key: str) -> None:
+    value = _select(cfg, key)
     _require(
         isinstance(value, (int, float)) and not isinstance(value, bool) and value >= 0,
         key,
@@ -317,11 +308,11 @@ def _validate_aux(cfg: DictConfig) -> None:
     _hidden_sizes(cfg, "aux.hidden_sizes", allow_empty=False)
     for key in ("aux.encoder_lr", "aux.model_lr"):
         _positive_float(cfg, key)
-    _non_negative(aux, "aux.model_weight_decay")
+    _non_negative(cfg, "aux.model_weight_decay")
     tau = aux.encoder_tau
     _require(isinstance(tau, (int, float)) and 0 < tau <= 1, "aux.encoder_tau", tau, "must be in (0, 1]")
     if name == "dbc":
-        _non_negative(aux, "aux.bisim_coef")
+        _non_negative(cfg, "aux.bisim_coef")
 
 
 def _validate_algo(cfg: DictConfig) -> None:
