@@ -5,18 +5,18 @@ and activations in bf16 (CPUs with AMX and recent GPUs run them several times fa
 master weights, optimizer states, losses and distributions (the seed-batched MLPs return float32).
 ``fp32`` (the default) changes nothing. Acting and evaluation always run in float32.
 
-Why :meth:`Precision.autocast` takes the loss and the parameter sets a block reads: TorchRL's
-losses call the Q ensemble under ``vmap``, where autocast sees ``baddbmm`` decomposed into a bf16
-product plus a float32 bias add, so the ensemble's activations stayed float32 between layers and
-were cast again at every layer's input (ten casts of ``[2, K, batch, 256]`` per SAC update; the
-actor, not vmapped, ran in bf16 throughout). And autocast caches a cast only for a leaf that
-requires grad, so the functional, target and detached weights were re-cast in every forward. So
-the block casts every seed-batched layer's weight and bias once, differentiably (the gradient
-reaches the float32 master weight through the cast, as through autocast's own), and lends the
-copies to the loss for its duration: every network then runs autocast's plain ``baddbmm``
-(products, bias adds, activations in bf16), vmapped or not, and one SAC ``batch_seeds=8`` update
-takes ~24 % less time on a CPU core (README "Benchmarks"). One cast per block, not per update:
-TD3 steps the critic between its two losses, so each block casts what it reads.
+Why :meth:`Precision.autocast` takes the loss and the parameter sets a block reads: autocast
+caches a cast only for a leaf that requires grad, so the functional, target and detached weights
+TorchRL's losses lend their networks were re-cast in every forward, and under TorchRL's ``vmap``
+of the Q ensemble (replaced since by one batched call, :mod:`absmask_rl.algos.q_ensemble`)
+autocast saw ``baddbmm`` split into a bf16 product and a float32 bias add, so activations were
+cast again at every layer. So the block casts every seed-batched layer's weight and bias once,
+differentiably (the gradient reaches the float32 master weight through the cast, as through
+autocast's own), and lends the copies to the loss for its duration: every network then runs
+autocast's plain ``baddbmm`` (products, bias adds, activations in bf16), and one SAC
+``batch_seeds=8`` update took ~24 % less time on a CPU core (README "Benchmarks"). One cast per
+block, not per update: TD3 steps the critic between its two losses, so each block casts what it
+reads.
 """
 
 from __future__ import annotations

@@ -45,6 +45,7 @@ from absmask_rl.algos import seed_state
 from absmask_rl.algos.latent_losses import LatentLosses, LatentModels
 from absmask_rl.algos.optimizers import adam, adam_with_masks, clip_grad_norm_per_seed, trainable
 from absmask_rl.algos.precision import Precision
+from absmask_rl.algos.q_ensemble import ensemble_call
 from absmask_rl.modules import group_lasso
 from absmask_rl.modules.encoder import ACTOR_LATENT_KEY, CRITIC_LATENT_KEY, LatentEncoder
 from absmask_rl.modules.mask import MaskRouting
@@ -57,11 +58,16 @@ class SeedBatchedSACLoss(SACLoss):
 
     ``SACLoss`` scales log-probabilities of shape ``[K, B]`` by alpha in the actor loss and of
     shape ``[K, B, 1]`` in the soft target; a ``[K, 1]`` alpha broadcasts correctly in the first,
-    so the target computation reads it as ``[K, 1, 1]``. The loss itself is TorchRL's, unchanged.
-    (No ``min_alpha``/``max_alpha`` clamping: the paper does not use it.)
+    so the target computation reads it as ``[K, 1, 1]``. The Q ensemble is evaluated by one batched
+    call (:mod:`absmask_rl.algos.q_ensemble`), not ``vmap``. The loss itself is TorchRL's,
+    unchanged. (No ``min_alpha``/``max_alpha`` clamping: the paper does not use it.)
     """
 
     _alpha_view: tuple[int, ...] = (-1, 1)
+
+    def _make_vmap(self) -> None:
+        super()._make_vmap()
+        self._vmap_qnetworkN0 = ensemble_call(self.qvalue_network, False, self._vmap_qnetworkN0)
 
     def _compute_target_v2(self, tensordict: TensorDictBase) -> Tensor:
         self._alpha_view = (-1, 1, 1)

@@ -32,11 +32,21 @@ from torchrl.objectives import SoftUpdate, TD3Loss, ValueEstimators
 from absmask_rl.algos import seed_state
 from absmask_rl.algos.optimizers import adam_with_masks, clip_grad_norm_per_seed, trainable
 from absmask_rl.algos.precision import Precision
+from absmask_rl.algos.q_ensemble import ensemble_call
 from absmask_rl.modules import group_lasso
 from absmask_rl.modules.mask import MaskRouting
 from absmask_rl.modules.networks import activation_class, make_q_networks, prepend
 from absmask_rl.modules.seed_batched import SeedBatchedMLP
 from absmask_rl.modules.seed_noise import GaussianActionNoise, SeedNoise, WarmupPolicy
+
+
+class SeedBatchedTD3Loss(TD3Loss):
+    """TorchRL's ``TD3Loss`` with its Q ensemble evaluated by one batched call
+    (:mod:`absmask_rl.algos.q_ensemble`), not ``vmap``; otherwise unchanged."""
+
+    def _make_vmap(self) -> None:
+        super()._make_vmap()
+        self._vmap_qvalue_network00 = ensemble_call(self.qvalue_network, True, self._vmap_qvalue_network00)
 
 
 @dataclass
@@ -46,7 +56,7 @@ class TD3Agent:
 
     policy: WarmupPolicy
     actor: TensorDictSequential
-    loss: TD3Loss
+    loss: SeedBatchedTD3Loss
     target_updater: SoftUpdate
     optimizers: dict[str, Adam]
     trained: dict[str, list[Tensor]]
@@ -178,7 +188,7 @@ def make_td3(
         init_generators,
         device,
     )
-    loss = TD3Loss(
+    loss = SeedBatchedTD3Loss(
         actor,
         q_nets,
         action_spec=action_spec,

@@ -9,7 +9,8 @@ gradient is shared, and Adam, being elementwise, keeps the seeds independent.
 
 Every parameter leads with the seed dimension (weights ``[K, in, out]``), and inputs are
 ``[K, ..., in]`` or, seed-major, ``[K * M, in]``. TorchRL's losses stack the Q nets in front of it
-(``[num_q, K, in, out]``) and ``vmap`` over that dimension, which this module does not notice.
+(``[num_q, K, in, out]``); lent those stacked parameters (:mod:`absmask_rl.algos.q_ensemble`), an
+MLP runs all ``num_q * K`` networks at once on the same input and returns ``[num_q, K, ..., out]``.
 Outputs come back in the input's dtype, so under ``torch.autocast`` only the matrix products and
 activations run in low precision while losses and distributions stay in float32.
 """
@@ -49,7 +50,12 @@ class SeedBatchedLinear(nn.Module):
         return self.weight.shape[0]
 
     def forward(self, x: Tensor) -> Tensor:
-        return torch.baddbmm(self.bias, x, self.weight)
+        """``x`` is ``[E * K, N, in]`` (ensemble-major) for parameters ``[E, K, ...]`` lent with an
+        ensemble dimension ``E`` in front."""
+        w, b = self.weight, self.bias
+        if w.ndim == 4:
+            w, b = w.flatten(0, 1), b.flatten(0, 1)
+        return torch.baddbmm(b, x, w)
 
     def extra_repr(self) -> str:
         return f"n_seeds={self.n_seeds}, in_features={self.in_features}, out_features={self.out_features}"
@@ -65,7 +71,10 @@ class SeedBatchedLayerNorm(nn.Module):
         self.bias = nn.Parameter(torch.zeros(n_seeds, 1, features, device=device))
 
     def forward(self, x: Tensor) -> Tensor:
-        return torch.addcmul(self.bias, torch.nn.functional.layer_norm(x, x.shape[-1:]), self.weight)
+        w, b = self.weight, self.bias
+        if w.ndim == 4:  # lent with an ensemble dimension, as SeedBatchedLinear
+            w, b = w.flatten(0, 1), b.flatten(0, 1)
+        return torch.addcmul(b, torch.nn.functional.layer_norm(x, x.shape[-1:]), w)
 
 
 class SeedBatchedMLP(nn.Module):
@@ -96,9 +105,15 @@ class SeedBatchedMLP(nn.Module):
         self.n_seeds = len(generators)
 
     def forward(self, *inputs: Tensor) -> Tensor:
+        """``[K, ..., out]`` (or seed-major ``[K * M, out]``); ``[E, K, ..., out]`` for parameters
+        lent with an ensemble dimension ``E`` in front, every member on the same input."""
         x = inputs[0] if len(inputs) == 1 else torch.cat(inputs, -1)
         lead = x.shape[:-1]
         h = x.reshape(self.n_seeds, -1, self.in_features)
+        ensemble = self.layers[0].weight.shape[:-3]
+        if ensemble:
+            h = h.expand(*ensemble, *h.shape).flatten(0, 1)
+            lead = (*ensemble, *lead)
         last = len(self.layers) - 1
         norms = self.norms
         for i, layer in enumerate(self.layers):

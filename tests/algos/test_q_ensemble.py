@@ -1,0 +1,83 @@
+"""The Q ensemble runs as one batched call (algos/q_ensemble.py), never under ``vmap``, and trains
+exactly as TorchRL's own ``vmap`` evaluation of the same ensemble (real SACLoss and TD3Loss)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from torchrl.objectives import SACLoss, TD3Loss
+
+from absmask_rl.modules.seed_batched import SeedBatchedMLP
+from tests.algos.agents import make_agent
+from tests.algos.test_seed_batch import flat_state
+
+TORCHRL_LOSS = {"sac": SACLoss, "td3": TD3Loss}
+# TD3's target-policy smoothing noise is drawn from the global generator, reseeded before each
+# update below, so both agents draw the same noise.
+CASES = [
+    ("sac", "critic", ()),
+    ("sac", "separate", ("algo.layer_norm=true",)),
+    ("sac", "group_lasso", ()),
+    ("sac", "madi", ()),
+    ("td3", "critic", ()),
+    ("td3", "shared", ("algo.layer_norm=true",)),
+    ("td3", "group_lasso", ()),
+]
+
+
+def torchrl_vmap_twin(algo: str, mode: str, overrides) -> tuple:
+    """The same agent twice: one as built (batched ensemble), one evaluating its Q ensemble through
+    TorchRL's own ``vmap`` functions (the parent loss's ``_make_vmap``)."""
+    batched, _, batch = make_agent(algo, mode, seeds=(0, 1, 2), overrides=overrides)
+    reference, _, _ = make_agent(algo, mode, seeds=(0, 1, 2), overrides=overrides)
+    TORCHRL_LOSS[algo]._make_vmap(reference.loss)
+    return batched, reference, batch
+
+
+def assert_same_training(batched, reference, batch, updates: int, rtol: float) -> None:
+    for i in range(updates):
+        torch.manual_seed(i)
+        mine = batched.update(batch.clone())
+        torch.manual_seed(i)
+        theirs = reference.update(batch.clone())
+        for key in theirs.keys():
+            torch.testing.assert_close(mine[key], theirs[key], rtol=rtol, atol=1e-6, msg=f"{key} at {i}")
+    for k in range(3):
+        expected = flat_state(reference, k)
+        for key, value in flat_state(batched, k).items():
+            torch.testing.assert_close(value, expected[key], rtol=rtol, atol=1e-6, msg=key)
+
+
+@pytest.mark.parametrize(("algo", "mode", "overrides"), CASES)
+def test_the_batched_ensemble_trains_as_torchrls_vmap_does(algo, mode, overrides):
+    batched, reference, batch = torchrl_vmap_twin(algo, mode, overrides)
+    assert_same_training(batched, reference, batch, updates=20, rtol=1e-5)
+
+
+@pytest.mark.parametrize("aux", ["deepmdp", "dbc"])
+def test_the_batched_ensemble_behind_a_latent_encoder_trains_as_torchrls_vmap_does(aux):
+    # DBC's bisimulation target amplifies float rounding over many updates (the two agents agree to
+    # an ulp after one update and drift apart after ~15); the first updates must agree.
+    batched, reference, batch = torchrl_vmap_twin("sac", "none", (f"aux={aux}",))
+    assert_same_training(batched, reference, batch, updates=5, rtol=1e-5)
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_no_q_net_runs_under_vmap(algo):
+    agent, _, batch = make_agent(algo, "critic", seeds=(0, 1))
+    seen = []
+
+    def record(module, args):
+        weight = module.layers[0].weight
+        seen.append((weight.ndim, torch._C._functorch.is_batchedtensor(weight)))
+
+    q_mlps = [m for m in agent.loss.qvalue_network.modules() if isinstance(m, SeedBatchedMLP)]
+    handle = q_mlps[0].register_forward_pre_hook(record)
+    try:
+        agent.update(batch.clone())
+        agent.update(batch.clone())  # TD3: a critic update, then a critic and an actor update
+    finally:
+        handle.remove()
+    # Target, current and actor-loss evaluations, each of all Q nets at once: [num_q, K, in, out].
+    assert len(seen) == {"sac": 6, "td3": 5}[algo]
+    assert all(ndim == 4 and not batched for ndim, batched in seen)
