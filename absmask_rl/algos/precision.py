@@ -22,6 +22,7 @@ reads.
 from __future__ import annotations
 
 import contextlib
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -34,18 +35,68 @@ from absmask_rl.modules.seed_batched import SeedBatchedLinear
 PRECISIONS = ("fp32", "bf16", "auto")
 
 
+def fast_bf16(device: str) -> bool:
+    """Whether ``device`` has fast bf16 matrix units: a CUDA GPU of compute capability 8.0 or later
+    (Ampere: bf16 tensor cores) or a CPU with AMX tiles (where bf16 products measured 4.5x fp32's,
+    README "Benchmarks"). AVX512-BF16 alone is not counted; on an AVX2-only CPU bf16 products are
+    emulated (a ``[8, 256, 256]`` product measured ~90x slower than fp32, a ``batch_seeds=8`` SAC
+    update ~12x)."""
+    if str(device).startswith("cuda"):
+        return torch.cuda.get_device_capability(torch.device(device)) >= (8, 0)
+    amx = getattr(torch.cpu, "_is_amx_tile_supported", lambda: False)  # torch's own CPU probe
+    return bool(amx())
+
+
 def resolve_precision(name: str, device: str) -> str:
-    """``auto``: ``bf16`` where the device has fast bf16 matrix units, else ``fp32``; other names
-    as they are. Fast means a CUDA GPU of compute capability 8.0 or later (Ampere: bf16 tensor
-    cores) or a CPU with AMX tiles (where bf16 products measured 4.5x fp32's, README
-    "Benchmarks"); AVX512-BF16 alone is not counted. Resolved before a run starts, so its
-    ``config.yaml`` says which precision it trained in."""
+    """``auto``: ``bf16`` where the device has fast bf16 matrix units (:func:`fast_bf16`), else
+    ``fp32``; other names as they are. Resolved before a run starts, so its ``config.yaml`` says
+    which precision it trained in."""
     if name != "auto":
         return name
+    return "bf16" if fast_bf16(device) else "fp32"
+
+
+def bf16_slowdown(size: int = 128, repeats: int = 3) -> float:
+    """How many times slower a bf16 ``[1, size, size]`` product runs than fp32's on this CPU, one
+    thread, now (the best of ``repeats``; ~0.1 s where bf16 is emulated)."""
+
+    def best(dtype: torch.dtype) -> float:
+        a = torch.randn(1, size, size).to(dtype)
+        torch.bmm(a, a)
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            torch.bmm(a, a)
+            times.append(time.perf_counter() - start)
+        return min(times)
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return best(torch.bfloat16) / best(torch.float32)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def slow_bf16_warning(name: str, device: str) -> str | None:
+    """The one warning a run prints at start when it was asked for ``precision=bf16`` on a device
+    without fast bf16 matrix units (:func:`fast_bf16`), with the measured (CPU) or known (GPU)
+    reason and the advice; ``None`` otherwise."""
+    if name != "bf16" or fast_bf16(device):
+        return None
+    advice = "precision=auto picks fp32 here (bf16 is for CPUs with AMX, GPUs of compute capability >= 8.0)"
     if str(device).startswith("cuda"):
-        return "bf16" if torch.cuda.get_device_capability(torch.device(device)) >= (8, 0) else "fp32"
-    amx = getattr(torch.cpu, "_is_amx_tile_supported", lambda: False)  # torch's own CPU probe
-    return "bf16" if amx() else "fp32"
+        major, minor = torch.cuda.get_device_capability(torch.device(device))
+        return (
+            f"precision=bf16 on {device} (compute capability {major}.{minor} < 8.0, no bf16 tensor "
+            f"cores): bf16 products are not faster than fp32 there; {advice}"
+        )
+    capability = torch.backends.cpu.get_cpu_capability()
+    return (
+        f"precision=bf16 on a CPU without AMX (torch CPU capability {capability}): a bf16 matrix "
+        f"product ran {bf16_slowdown():.0f}x slower than fp32 just now (a batch_seeds=8 SAC update "
+        f"measured ~12x slower on an AVX2 CPU); {advice}"
+    )
 
 
 @dataclass(frozen=True)

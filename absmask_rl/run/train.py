@@ -21,7 +21,7 @@ from torchrl.envs import TransformedEnv
 
 from absmask_rl.algos import ppo
 from absmask_rl.algos.ppo import make_ppo
-from absmask_rl.algos.precision import Precision, resolve_precision
+from absmask_rl.algos.precision import Precision, resolve_precision, slow_bf16_warning
 from absmask_rl.algos.sac import make_sac
 from absmask_rl.algos.td3 import make_td3
 from absmask_rl.envs.distractor_family import DistractorFamily
@@ -316,6 +316,9 @@ def train(cfg: DictConfig, job_dir: Path) -> list[dict]:
     lock is held throughout (:mod:`absmask_rl.run.job_lock`): a second trainer of the same directory
     stops with :class:`~absmask_rl.run.job_lock.JobLockedError` before reading or writing anything."""
     cfg.precision = resolve_precision(cfg.precision, cfg.device)  # before it is compared or saved
+    warning = slow_bf16_warning(cfg.precision, cfg.device)
+    if warning is not None:
+        log.warning(warning)
     with job_lock.hold(job_dir):
         run_dirs = seed_run_dirs(cfg, job_dir)
         plan = resume.plan(cfg, Path(job_dir), run_dirs, [seed_config(cfg, s) for s in batch_seeds(cfg)])

@@ -8,7 +8,7 @@ import torch
 from omegaconf import OmegaConf
 from torch.utils._python_dispatch import TorchDispatchMode
 
-from absmask_rl.algos.precision import resolve_precision
+from absmask_rl.algos.precision import fast_bf16, resolve_precision, slow_bf16_warning
 from absmask_rl.run.train import train
 from tests.algos.agents import make_agent
 from tests.conftest import TINY, compose_config
@@ -104,3 +104,25 @@ def test_auto_is_resolved_before_the_run_and_saved(tmp_path):
         compose_config([*TINY, "task=reacher-hard", "precision=auto", "total_frames=450", "resume=true"]),
         tmp_path,
     )
+
+
+def test_bf16_where_it_is_slow_gets_one_warning_with_the_factor_and_the_advice():
+    """On this CPU: a warning iff it has no AMX, naming torch's CPU capability, a measured factor
+    and ``precision=auto``; fp32 never warns."""
+    assert slow_bf16_warning("fp32", "cpu") is None
+    warning = slow_bf16_warning("bf16", "cpu")
+    if fast_bf16("cpu"):
+        assert warning is None
+        return
+    assert torch.backends.cpu.get_cpu_capability() in warning and "precision=auto" in warning
+    factor = float(warning.split(" ran ")[1].split("x slower")[0])
+    assert factor > 1.0
+
+
+@pytest.mark.slow
+def test_a_bf16_run_where_bf16_is_slow_warns_at_start(tmp_path, caplog):
+    overrides = [*TINY, "task=reacher-hard", "precision=bf16", "total_frames=450", "algo.learning_starts=440"]
+    with caplog.at_level("WARNING"):
+        train(compose_config(overrides), tmp_path)
+    warnings = [r.getMessage() for r in caplog.records if "precision=bf16 on" in r.getMessage()]
+    assert len(warnings) == (0 if fast_bf16("cpu") else 1)
