@@ -2,6 +2,7 @@
 
     OMP_NUM_THREADS=1 taskset -c 0 python bench/bench_floor.py [--algos sac td3] [--ks 1 8 16]
                                       [--precisions fp32 bf16] [--updates 30] [--task cheetah-run]
+                                      [--compile false true]
 
 For each (algorithm, ``batch_seeds`` K, precision), one thread, ``mask=critic``, 20 + 20
 distractors, the real TorchRL loss on a real replay batch:
@@ -18,6 +19,10 @@ distractors, the real TorchRL loss on a real replay batch:
   products, elementwise, casts and copies, other aten ops, and the rest (Python, TorchRL and
   tensordict bookkeeping, optimizer loops) = update time minus the ops' time.
 
+With ``--compile false true`` each row is followed by the same agent with ``compile=true``: its
+update ms after the compiling warm-up, against the eager row's floor (the same products); its
+split is not profiled (inductor's kernels are not aten ops).
+
 Why a floor of the update's own shapes and not a peak ``bmm``: an MLP of 256 units on a batch of
 256 is many small products, and what they can reach is the ceiling a rewrite of the update could
 approach. Pin the process; compare rows of one run (this machine drifts 10-20 % between minutes).
@@ -31,7 +36,7 @@ import time
 from collections import Counter
 
 import torch
-from common import agent_and_batches
+from common import agent_and_batches, cpu_model
 from torch.profiler import ProfilerActivity, profile
 from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
@@ -101,6 +106,34 @@ def split(agent, sample, updates: int) -> dict[str, float]:
     return out
 
 
+def update_seconds(agent, sample, updates: int) -> float:
+    """Median seconds per update over whole TD3 actor cycles."""
+    times = []
+    for _ in range(max(1, updates // CYCLE)):
+        batches = [sample() for _ in range(CYCLE)]
+        start = time.perf_counter()
+        for b in batches:
+            agent.update(b)
+        times.append((time.perf_counter() - start) / CYCLE)
+    return statistics.median(times)
+
+
+def measure_compiled(algo: str, k: int, precision: str, task: str, updates: int, eager: dict) -> dict:
+    """``compile=true``'s update time against ``eager``'s floor (the same products)."""
+    overrides = [f"precision={precision}", "compile=true"]
+    agent, sample = agent_and_batches(algo, "critic", task, n_seeds=k, overrides=overrides)
+    for _ in range(6):  # the compiles happen here
+        agent.update(sample())
+    update_s = update_seconds(agent, sample, updates)
+    return {
+        **eager,
+        "update_ms": update_s * 1e3,
+        "gflops": eager["gflop"] / update_s,
+        "pct_floor": 100 * eager["floor_ms"] / 1e3 / update_s,
+        **{f"split {name}": float("nan") for name in SPLIT},
+    }
+
+
 def measure(algo: str, k: int, precision: str, task: str, updates: int) -> dict[str, float]:
     agent, sample = agent_and_batches(algo, "critic", task, n_seeds=k, overrides=[f"precision={precision}"])
     for _ in range(6):
@@ -114,14 +147,7 @@ def measure(algo: str, k: int, precision: str, task: str, updates: int) -> dict[
     with recorder:
         for _ in range(CYCLE):
             agent.update(sample())
-    times = []
-    for _ in range(max(1, updates // CYCLE)):
-        batches = [sample() for _ in range(CYCLE)]
-        start = time.perf_counter()
-        for b in batches:
-            agent.update(b)
-        times.append((time.perf_counter() - start) / CYCLE)
-    update_s = statistics.median(times)
+    update_s = update_seconds(agent, sample, updates)
     calls = recorder.calls.items()
     floor_s = sum(n * time_alone(func, shapes, dtype) for (func, shapes, dtype), n in calls) / CYCLE
     return {
@@ -143,33 +169,44 @@ def main() -> None:
     parser.add_argument("--precisions", nargs="+", default=["fp32", "bf16"])
     parser.add_argument("--updates", type=int, default=30)
     parser.add_argument("--task", default="cheetah-run")
+    parser.add_argument("--compile", nargs="+", default=["false"], choices=["false", "true"])
     args = parser.parse_args()
     threads = torch.get_num_threads()
     print(f"torch {torch.__version__}, {threads} thread(s), task {args.task}, mask=critic, 20 + 20")
+    print(f"CPU: {cpu_model()}, torch CPU capability {torch.backends.cpu.get_cpu_capability()}")
     head = (
-        "| algo | K | precision | GFLOP/update | update ms | GFLOP/s | floor ms | floor GFLOP/s | % of floor "
-        "| products | matmul ms | elementwise ms | casts ms | other aten ms | rest ms |"
+        "| algo | K | precision | compile | GFLOP/update | update ms | GFLOP/s | floor ms | floor GFLOP/s "
+        "| % of floor | products | matmul ms | elementwise ms | casts ms | other aten ms | rest ms |"
     )
     print(head)
     print("|" + " --- |" * (head.count("|") - 1))
     for algo in args.algos:
         for precision in args.precisions:
             for k in args.ks:
-                r = measure(algo, k, precision, args.task, args.updates)
-                cells = [
-                    algo,
-                    k,
-                    precision,
-                    f"{r['gflop']:.2f}",
-                    f"{r['update_ms']:.1f}",
-                    f"{r['gflops']:.0f}",
-                    f"{r['floor_ms']:.1f}",
-                    f"{r['floor_gflops']:.0f}",
-                    f"{r['pct_floor']:.0f} %",
-                    r["products"],
-                    *(f"{r[f'split {n}']:.1f}" for n in SPLIT),
-                ]
-                print("| " + " | ".join(map(str, cells)) + " |", flush=True)
+                eager = measure(algo, k, precision, args.task, args.updates)
+                for compiled in args.compile:
+                    r = eager
+                    if compiled == "true":
+                        r = measure_compiled(algo, k, precision, args.task, args.updates, eager)
+                    print_row(algo, k, precision, compiled, r)
+
+
+def print_row(algo: str, k: int, precision: str, compiled: str, r: dict) -> None:
+    cells = [
+        algo,
+        k,
+        precision,
+        compiled,
+        f"{r['gflop']:.2f}",
+        f"{r['update_ms']:.1f}",
+        f"{r['gflops']:.0f}",
+        f"{r['floor_ms']:.1f}",
+        f"{r['floor_gflops']:.0f}",
+        f"{r['pct_floor']:.0f} %",
+        r["products"],
+        *(f"{r[f'split {n}']:.1f}" for n in SPLIT),
+    ]
+    print("| " + " | ".join(map(str, cells)) + " |", flush=True)
 
 
 if __name__ == "__main__":

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from common import ROOT, agent_and_batches, compose_config
+from common import ROOT, agent_and_batches, compose_config, cpu_model
 
 BENCH = Path(__file__).resolve().parent
 ENV = {**os.environ, "WANDB_SILENT": "true", "HYDRA_FULL_ERROR": "1"}
@@ -228,6 +228,7 @@ def main() -> None:
         f"precision {args.precision}, "
         f"{args.frames} training frames per seed after {args.warmup} warm-up frames"
     )
+    print(f"CPU: {cpu_model()}, torch CPU capability {torch.backends.cpu.get_cpu_capability()}")
 
     # Each measurement once per round, rounds interleaved; medians over rounds (this machine's
     # speed drifts between minutes, so a single pass can mislead by 10-20 %).

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import platform
 import statistics
 import sys
 import tempfile
@@ -19,7 +20,19 @@ sys.path.insert(0, str(ROOT))
 from absmask_rl.envs.dmc import TaskSpec, make_env  # noqa: E402
 from absmask_rl.loops.replay import add_steps, make_replay_buffer  # noqa: E402
 from absmask_rl.run.seeding import derive_seeds  # noqa: E402
-from absmask_rl.run.train import AGENTS, build_envs, build_experiment, build_masks, run_experiment  # noqa: E402
+from absmask_rl.run.train import build_agent, build_envs, build_experiment, build_masks, run_experiment  # noqa: E402
+
+
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``; ``platform.processor()`` elsewhere): every
+    benchmark table names its machine, the development machines differ from day to day."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
 
 
 def compose_config(overrides: list[str]) -> DictConfig:
@@ -72,7 +85,7 @@ def agent_and_batches(algo: str, mode: str, task: str, frames: int = 2000, n_see
     torch.manual_seed(seeds[0].torch)
     env, _ = build_envs(cfg, seeds, [s.generator("eval_distractors") for s in seeds])
     masks = build_masks(cfg, env.observation_spec["observation"].shape[-1], seeds)
-    agent = AGENTS[algo](cfg, masks, env, seeds)
+    agent = build_agent(cfg, masks, env, seeds)
     if algo != "ppo":
         agent.policy.warmup = False
     with torch.no_grad():

@@ -15,6 +15,8 @@ replay_check: true     # on resume, verify the replay buffer's files against the
 batch_seeds: 1         # seeds seed, seed+1, ..., seed+batch_seeds-1 trained together in this process
 device: cpu            # cpu | cuda | cuda:N (envs always step on the CPU)
 precision: fp32        # fp32 | bf16 (autocast of the updates' networks; SAC and TD3) | auto (bf16 where fast)
+compile: false         # true: torch.compile the seed-batched networks (slower on the CPUs measured; docs "Benchmarks")
+compile_mode: default  # torch.compile's mode: default | reduce-overhead (CUDA graphs; device=cuda) | max-autotune | max-autotune-no-cudagraphs
 total_frames: ${algo.total_frames}
 log_interval: 1000     # frames between logged training scalars
 num_threads: null      # torch intra-op threads; null: torch's default (one per core)

@@ -112,6 +112,8 @@ def test_unknown_choice_lists_the_available_ones(group, choice):
         ("precision=fp16", "precision"),
         ("eval.video=yes", "eval.video"),
         ("eval.video_every=0", "eval.video_every"),
+        ("compile=yes", "compile"),
+        ("compile_mode=fast", "compile_mode"),
     ],
 )
 def test_bad_values_name_the_key_and_value(override, key):
@@ -123,6 +125,13 @@ def test_bad_values_name_the_key_and_value(override, key):
         validate(cfg)
     value = override.split("=", 1)[1]
     assert key in str(err.value) and value in str(err.value)
+
+
+def test_cuda_graphs_need_a_cuda_device():
+    cfg = compose_config(["compile=true", "compile_mode=reduce-overhead"])
+    with pytest.raises(ConfigError, match=r"compile_mode='reduce-overhead' is invalid: uses CUDA graphs"):
+        validate(cfg)
+    validate(compose_config(["compile=true", "compile_mode=max-autotune-no-cudagraphs"]))
 
 
 def test_ppo_defaults_to_the_papers_shared_mask_and_training_returns():

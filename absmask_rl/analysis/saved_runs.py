@@ -24,7 +24,14 @@ from absmask_rl.modules.mask import MaskRouting
 from absmask_rl.run import checkpoint
 from absmask_rl.run.config import load_saved_config
 from absmask_rl.run.seeding import Seeds, derive_seeds, seed_everything
-from absmask_rl.run.train import AGENTS, batch_seeds, build_envs, build_evaluator, build_masks, seed_run_dirs
+from absmask_rl.run.train import (
+    batch_seeds,
+    build_agent,
+    build_envs,
+    build_evaluator,
+    build_masks,
+    seed_run_dirs,
+)
 
 DEFAULT_EVAL = Path(__file__).resolve().parents[1] / "conf" / "eval" / "default.yaml"
 
@@ -133,7 +140,7 @@ def load_agent(job: SavedJob, episodes: int | None = None, device: str | None = 
     train_env, eval_env = build_envs(cfg, seeds, eval_distractors)
     labels = list(train_env.input_labels)
     masks = build_masks(cfg, len(labels), seeds)
-    agent = AGENTS[cfg.algo.name](cfg, masks, train_env, seeds)
+    agent = build_agent(cfg, masks, train_env, seeds)
     try:
         agent.load_seed_state_dicts(job.seed_states)
     except IncompatibleStateError as e:

@@ -18,10 +18,46 @@ activations run in low precision while losses and distributions stay in float32.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import torch
 from torch import Tensor, nn
+
+
+def linear(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
+    """``x @ W + b`` per network: ``x`` is ``[E * K, N, in]`` (ensemble-major) for parameters
+    ``[E, K, ...]`` lent with an ensemble dimension ``E`` in front, else ``[K, N, in]``."""
+    if weight.ndim == 4:
+        weight, bias = weight.flatten(0, 1), bias.flatten(0, 1)
+    return torch.baddbmm(bias, x, weight)
+
+
+def layer_norm(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
+    """Layer norm over the last dimension with one affine pair per network (shapes as :func:`linear`)."""
+    if weight.ndim == 4:
+        weight, bias = weight.flatten(0, 1), bias.flatten(0, 1)
+    return torch.addcmul(bias, torch.nn.functional.layer_norm(x, x.shape[-1:]), weight)
+
+
+def run_layers(
+    h: Tensor,
+    weights: list[Tensor],
+    biases: list[Tensor],
+    norm_weights: list[Tensor],
+    norm_biases: list[Tensor],
+    activation: Callable[[Tensor], Tensor],
+) -> Tensor:
+    """An MLP's layers on ``h`` (``[networks, N, in]``), from its parameters alone: the function
+    ``compile=true`` hands to ``torch.compile`` (tensors in, tensors out, nothing to guard on but
+    shapes, dtypes and the activation)."""
+    last = len(weights) - 1
+    for i in range(last + 1):
+        h = linear(h, weights[i], biases[i])
+        if i < last:
+            if norm_weights:
+                h = layer_norm(h, norm_weights[i], norm_biases[i])
+            h = activation(h)
+    return h
 
 
 class SeedBatchedLinear(nn.Module):
@@ -50,12 +86,7 @@ class SeedBatchedLinear(nn.Module):
         return self.weight.shape[0]
 
     def forward(self, x: Tensor) -> Tensor:
-        """``x`` is ``[E * K, N, in]`` (ensemble-major) for parameters ``[E, K, ...]`` lent with an
-        ensemble dimension ``E`` in front."""
-        w, b = self.weight, self.bias
-        if w.ndim == 4:
-            w, b = w.flatten(0, 1), b.flatten(0, 1)
-        return torch.baddbmm(b, x, w)
+        return linear(x, self.weight, self.bias)
 
     def extra_repr(self) -> str:
         return f"n_seeds={self.n_seeds}, in_features={self.in_features}, out_features={self.out_features}"
@@ -71,10 +102,14 @@ class SeedBatchedLayerNorm(nn.Module):
         self.bias = nn.Parameter(torch.zeros(n_seeds, 1, features, device=device))
 
     def forward(self, x: Tensor) -> Tensor:
-        w, b = self.weight, self.bias
-        if w.ndim == 4:  # lent with an ensemble dimension, as SeedBatchedLinear
-            w, b = w.flatten(0, 1), b.flatten(0, 1)
-        return torch.addcmul(b, torch.nn.functional.layer_norm(x, x.shape[-1:]), w)
+        return layer_norm(x, self.weight, self.bias)
+
+
+ACTIVATION_FUNCTIONS: dict[type[nn.Module], Callable[[Tensor], Tensor]] = {
+    nn.ReLU: torch.relu,
+    nn.Tanh: torch.tanh,
+    nn.LeakyReLU: torch.nn.functional.leaky_relu,  # nn.LeakyReLU's default slope, 0.01
+}
 
 
 class SeedBatchedMLP(nn.Module):
@@ -101,8 +136,12 @@ class SeedBatchedMLP(nn.Module):
             SeedBatchedLayerNorm(h, len(generators), device) for h in (hidden_sizes if layer_norm else ())
         )
         self.activation = activation_class()
+        # A plain function, not the module: torch.compile guards on it, and one function is shared
+        # by every MLP of the agent where each module instance would be a guard of its own.
+        self.activation_fn = ACTIVATION_FUNCTIONS.get(activation_class, self.activation)
         self.in_features, self.out_features = in_features, out_features
         self.n_seeds = len(generators)
+        self.layers_fn: Callable[..., Tensor] = run_layers  # compile_networks swaps in a compiled one
 
     def forward(self, *inputs: Tensor) -> Tensor:
         """``[K, ..., out]`` (or seed-major ``[K * M, out]``); ``[E, K, ..., out]`` for parameters
@@ -114,12 +153,14 @@ class SeedBatchedMLP(nn.Module):
         if ensemble:
             h = h.expand(*ensemble, *h.shape).flatten(0, 1)
             lead = (*ensemble, *lead)
-        last = len(self.layers) - 1
-        norms = self.norms
-        for i, layer in enumerate(self.layers):
-            h = layer(h)
-            if i < last:
-                h = self.activation(norms[i](h) if norms else h)
+        h = self.layers_fn(
+            h,
+            [layer.weight for layer in self.layers],
+            [layer.bias for layer in self.layers],
+            [norm.weight for norm in self.norms],
+            [norm.bias for norm in self.norms],
+            self.activation_fn,
+        )
         return h.reshape(*lead, self.out_features).to(x.dtype)
 
 

@@ -46,7 +46,18 @@ def variant_rank(label: str) -> tuple[int, str]:
 
 
 # Keys that do not change what a run measures (or vary within a group by design).
-NOT_SETTINGS = ("seed", "batch_seeds", "task", "logger", "log_interval", "resume", "device", "num_threads")
+NOT_SETTINGS = (
+    "seed",
+    "batch_seeds",
+    "task",
+    "logger",
+    "log_interval",
+    "resume",
+    "device",
+    "num_threads",
+    "compile",
+    "compile_mode",
+)
 
 
 @dataclass

@@ -15,6 +15,7 @@ from absmask_rl.algos.latent_losses import AUX
 from absmask_rl.algos.precision import PRECISIONS
 from absmask_rl.envs.distractor_family import STRUCTURE, DistractorFamily
 from absmask_rl.envs.tasks import GENERIC_GYM_HINT, TaskSpec
+from absmask_rl.modules.compiled import MODES as COMPILE_MODES
 from absmask_rl.modules.mask import GATES, MODES
 from absmask_rl.modules.networks import ACTIVATIONS
 from absmask_rl.run.loggers import BACKENDS, WANDB_MODES
@@ -32,6 +33,8 @@ ADDED_KEYS = {
     "task.time_limit": None,
     "algo.layer_norm": False,
     "aux.name": "none",
+    "compile": False,
+    "compile_mode": "default",
 }
 
 
@@ -98,6 +101,14 @@ def _select(cfg: DictConfig, key: str) -> object:
     return node
 
 
+def _validate_compile(cfg: DictConfig, device: str) -> None:
+    enabled, mode = cfg.get("compile", False), cfg.get("compile_mode", "default")
+    _require(isinstance(enabled, bool), "compile", enabled, "must be true or false")
+    _require(mode in COMPILE_MODES, "compile_mode", mode, f"must be one of {COMPILE_MODES}")
+    if enabled and mode == "reduce-overhead":
+        _require(device.startswith("cuda"), "compile_mode", mode, "uses CUDA graphs: it needs device=cuda")
+
+
 def validate(cfg: DictConfig) -> None:
     """Raise :class:`ConfigError` on the first invalid value."""
     _require(cfg.algo.name in ALGOS, "algo.name", cfg.algo.name, f"must be one of {ALGOS}")
@@ -116,6 +127,7 @@ def validate(cfg: DictConfig) -> None:
 
         _require(torch.cuda.is_available(), "device", device, "CUDA is not available on this machine")
 
+    _validate_compile(cfg, device)
     _validate_task(cfg)
     _validate_distractors(cfg)
     _validate_mask(cfg)

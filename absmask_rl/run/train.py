@@ -33,6 +33,7 @@ from absmask_rl.evaluation.video import EpisodeRecorder
 from absmask_rl.loops.off_policy import train_off_policy
 from absmask_rl.loops.on_policy import train_on_policy
 from absmask_rl.loops.replay import make_replay_buffer
+from absmask_rl.modules.compiled import compile_counts, compile_networks
 from absmask_rl.modules.madi import make_madi_routing
 from absmask_rl.modules.mask import MaskRouting, make_mask_routing
 from absmask_rl.modules.networks import activation_class
@@ -74,6 +75,17 @@ AGENTS = {
     ),
 }
 LOOPS = {"off_policy": train_off_policy, "on_policy": train_on_policy}
+
+
+def build_agent(cfg: DictConfig, masks: MaskRouting, env: TransformedEnv, seeds: list[Seeds]):
+    """The ``algo`` group's agent for ``env`` (one network per seed), its seed-batched networks
+    compiled with ``compile=true`` (:mod:`absmask_rl.modules.compiled`)."""
+    agent = AGENTS[cfg.algo.name](cfg, masks, env, seeds)
+    if cfg.get("compile", False):
+        roots = [*vars(agent).values(), *masks.masks.values()]
+        n = compile_networks(roots, cfg.get("compile_mode", "default"))
+        log.info("compile=true: %d seed-batched networks compiled as they are first called", n)
+    return agent
 
 
 def batch_seeds(cfg: DictConfig) -> list[int]:
@@ -197,7 +209,7 @@ def build_experiment(cfg: DictConfig, job_dir: Path, resumed: dict | None = None
     train_env, eval_env = build_envs(cfg, seeds, eval_distractors)
     labels = train_env.input_labels
     masks = build_masks(cfg, len(labels), seeds)
-    agent = AGENTS[cfg.algo.name](cfg, masks, train_env, seeds)
+    agent = build_agent(cfg, masks, train_env, seeds)
     replay = None
     if cfg.algo.family == "off_policy":
         capacity = None if resumed is None else resumed["replay"]["capacity"]
@@ -294,6 +306,14 @@ def run_experiment(exp: Experiment) -> list[dict]:
             raise full from e
         raise
     finally:
+        if exp.cfg.get("compile", False):
+            counts = compile_counts()
+            log.info(
+                "torch.compile: %d graphs compiled, %d recompiles, %d graph breaks",
+                counts["graphs"],
+                counts["recompiles"],
+                counts["graph_breaks"],
+            )
         close_experiment(exp)
 
 
