@@ -2,7 +2,7 @@
 
     OMP_NUM_THREADS=1 taskset -c 0 python bench/bench_floor.py [--algos sac td3] [--ks 1 8 16]
                                       [--precisions fp32 bf16] [--updates 30] [--task cheetah-run]
-                                      [--compile false true]
+                                      [--compile false true] [--floor-repeats 50]
 
 For each (algorithm, ``batch_seeds`` K, precision), one thread, ``mask=critic``, 20 + 20
 distractors, the real TorchRL loss on a real replay batch:
@@ -65,9 +65,10 @@ class MatmulRecorder(TorchDispatchMode):
 
 
 def time_alone(func, shapes: tuple, dtype: torch.dtype, repeats: int = 50) -> float:
-    """Seconds per call of one recorded product on fresh contiguous operands (median of 5 rounds)."""
+    """Seconds per call of one recorded product on fresh contiguous operands (median of 5 rounds
+    of ``repeats`` calls, after ``min(repeats, 5)`` warm-up calls)."""
     args = [torch.randn(s, dtype=dtype) if isinstance(s, tuple) else s for s in shapes]
-    for _ in range(5):
+    for _ in range(min(repeats, 5)):
         func(*args)
     rounds = []
     for _ in range(5):
@@ -134,7 +135,9 @@ def measure_compiled(algo: str, k: int, precision: str, task: str, updates: int,
     }
 
 
-def measure(algo: str, k: int, precision: str, task: str, updates: int) -> dict[str, float]:
+def measure(
+    algo: str, k: int, precision: str, task: str, updates: int, floor_repeats: int = 50
+) -> dict[str, float]:
     agent, sample = agent_and_batches(algo, "critic", task, n_seeds=k, overrides=[f"precision={precision}"])
     for _ in range(6):
         agent.update(sample())
@@ -149,7 +152,7 @@ def measure(algo: str, k: int, precision: str, task: str, updates: int) -> dict[
             agent.update(sample())
     update_s = update_seconds(agent, sample, updates)
     calls = recorder.calls.items()
-    floor_s = sum(n * time_alone(func, shapes, dtype) for (func, shapes, dtype), n in calls) / CYCLE
+    floor_s = sum(n * time_alone(f, shapes, dtype, floor_repeats) for (f, shapes, dtype), n in calls) / CYCLE
     return {
         "gflop": flops / 1e9,
         "update_ms": update_s * 1e3,
@@ -169,6 +172,12 @@ def main() -> None:
     parser.add_argument("--precisions", nargs="+", default=["fp32", "bf16"])
     parser.add_argument("--updates", type=int, default=30)
     parser.add_argument("--task", default="cheetah-run")
+    parser.add_argument(
+        "--floor-repeats",
+        type=int,
+        default=50,
+        help="calls per timing round of each product (1: emulated bf16)",
+    )
     parser.add_argument("--compile", nargs="+", default=["false"], choices=["false", "true"])
     args = parser.parse_args()
     threads = torch.get_num_threads()
@@ -183,7 +192,7 @@ def main() -> None:
     for algo in args.algos:
         for precision in args.precisions:
             for k in args.ks:
-                eager = measure(algo, k, precision, args.task, args.updates)
+                eager = measure(algo, k, precision, args.task, args.updates, args.floor_repeats)
                 for compiled in args.compile:
                     r = eager
                     if compiled == "true":
