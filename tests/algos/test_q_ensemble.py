@@ -34,24 +34,33 @@ def torchrl_vmap_twin(algo: str, mode: str, overrides) -> tuple:
     return batched, reference, batch
 
 
-def assert_same_training(batched, reference, batch, updates: int, rtol: float) -> None:
+def assert_same_training(batched, reference, batch, updates: int, rtol: float, atol: float = 1e-6) -> None:
     for i in range(updates):
         torch.manual_seed(i)
         mine = batched.update(batch.clone())
         torch.manual_seed(i)
         theirs = reference.update(batch.clone())
         for key in theirs.keys():
-            torch.testing.assert_close(mine[key], theirs[key], rtol=rtol, atol=1e-6, msg=f"{key} at {i}")
+            torch.testing.assert_close(mine[key], theirs[key], rtol=rtol, atol=atol, msg=f"{key} at {i}")
     for k in range(3):
         expected = flat_state(reference, k)
         for key, value in flat_state(batched, k).items():
-            torch.testing.assert_close(value, expected[key], rtol=rtol, atol=1e-6, msg=key)
+            torch.testing.assert_close(value, expected[key], rtol=rtol, atol=atol, msg=key)
 
 
 @pytest.mark.parametrize(("algo", "mode", "overrides"), CASES)
 def test_the_batched_ensemble_trains_as_torchrls_vmap_does(algo, mode, overrides):
     batched, reference, batch = torchrl_vmap_twin(algo, mode, overrides)
     assert_same_training(batched, reference, batch, updates=20, rtol=1e-5)
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_the_batched_ensemble_in_bf16_trains_as_torchrls_vmap_does_within_bf16_tolerance(algo):
+    # bf16 rounds differently in one baddbmm than in vmap's product plus bias add: bf16's own
+    # tolerance (its 8-bit mantissa, ~0.4 % per op) over a few updates; a weight whose gradient
+    # is near zero may move by up to Adam's whole step (lr 3e-4) a different way at each update.
+    batched, reference, batch = torchrl_vmap_twin(algo, "critic", ("precision=bf16",))
+    assert_same_training(batched, reference, batch, updates=5, rtol=0.05, atol=2e-3)
 
 
 @pytest.mark.parametrize("aux", ["deepmdp", "dbc"])
