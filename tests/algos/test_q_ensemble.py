@@ -90,3 +90,16 @@ def test_no_q_net_runs_under_vmap(algo):
     # Target, current and actor-loss evaluations, each of all Q nets at once: [num_q, K, in, out].
     assert len(seen) == {"sac": 6, "td3": 5}[algo]
     assert all(ndim == 4 and not batched for ndim, batched in seen)
+
+
+def test_td3_inputs_that_differ_per_q_net_fall_back_to_torchrls_vmap():
+    """TD3Loss's ``00`` function takes one input per Q net; an expanded one is evaluated once, any
+    other goes through TorchRL's own ``vmap``: both give TorchRL's values."""
+    batched, reference, batch = torchrl_vmap_twin("td3", "critic", ())
+    td = batch.select("observation", "action")
+    per_q = torch.stack([td, td.apply(lambda x: x + 0.5)])  # two different inputs
+    expanded = td.expand(2, *td.batch_size)
+    for inputs in (per_q, expanded):
+        mine = batched.loss._vmap_qvalue_network00(inputs, batched.loss.qvalue_network_params)
+        theirs = reference.loss._vmap_qvalue_network00(inputs, reference.loss.qvalue_network_params)
+        torch.testing.assert_close(mine["state_action_value"], theirs["state_action_value"])
