@@ -9,9 +9,10 @@ each loss steps it.
 
 Seed batching works as for SAC (see :mod:`absmask_rl.algos.sac`): seed-batched networks, a
 ``[K, B]`` replay batch, ``TD3Loss(reduction="none")`` and one backward of the per-seed means.
-Exploration noise is drawn per seed (:class:`GaussianActionNoise`); the target-policy smoothing
-noise is drawn inside ``TD3Loss`` from the global generator, the one stream a batch does not draw
-per seed.
+Exploration noise is drawn per seed (:class:`GaussianActionNoise`), and so is the target-policy
+smoothing noise (:class:`SmoothingNoise`, the actor's last module, which the target actor applies
+inside ``TD3Loss.value_loss``; TorchRL's own draw there is scaled by ``policy_noise=0``). The
+rest of the target computation, its clamping to the bounds included, is TorchRL's.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ from absmask_rl.modules import group_lasso
 from absmask_rl.modules.mask import MaskRouting
 from absmask_rl.modules.networks import activation_class, make_q_networks, prepend
 from absmask_rl.modules.seed_batched import SeedBatchedMLP
-from absmask_rl.modules.seed_noise import GaussianActionNoise, SeedNoise, WarmupPolicy
+from absmask_rl.modules.seed_noise import GaussianActionNoise, SeedNoise, SmoothingNoise, WarmupPolicy
 
 
 class SeedBatchedTD3Loss(TD3Loss):
@@ -65,6 +66,7 @@ class TD3Agent:
     policy_delay: int
     max_grad_norm: float | None
     noise: SeedNoise
+    smoothing: SmoothingNoise
     precision: Precision = field(default_factory=Precision)
     updates: int = 0
     last_actor_loss: Tensor | None = None
@@ -91,7 +93,8 @@ class TD3Agent:
 
     def update_critic(self, batch: TensorDictBase) -> Tensor:
         params = ("target_actor_network_params", "target_qvalue_network_params", "qvalue_network_params")
-        with self.precision.autocast(self.loss, params):
+        shape = (*batch.batch_size, self.policy.low.shape[-1])
+        with self.smoothing.drawn(shape, batch.device), self.precision.autocast(self.loss, params):
             loss, _ = self.loss.value_loss(batch)
         return self._step("critic", loss)
 
@@ -145,8 +148,10 @@ def make_deterministic_actor(
     mask: TensorDictModuleBase | None,
     generators: Sequence[torch.Generator],
     device: str,
+    smoothing: SmoothingNoise | None = None,
 ) -> TensorDictSequential:
-    """``a = tanh(MLP(s))`` scaled to the action bounds."""
+    """``a = tanh(MLP(s))`` scaled to the action bounds (then ``smoothing``, the identity but
+    in the target computation)."""
     net = SeedBatchedMLP(
         obs_dim,
         action_spec.shape[-1],
@@ -160,6 +165,7 @@ def make_deterministic_actor(
         mask,
         TensorDictModule(net, in_keys=[in_key], out_keys=["param"]),
         TanhModule(in_keys=["param"], out_keys=["action"], spec=action_spec),
+        *([smoothing] if smoothing is not None else []),
     )
 
 
@@ -176,8 +182,16 @@ def make_td3(
     ``init_generators``."""
     obs_dim = env.observation_spec["observation"].shape[-1]
     action_spec = env.action_spec_unbatched.to(device)
+    smoothing = SmoothingNoise(algo.target_noise, algo.target_noise_clip, noise)
     actor = make_deterministic_actor(
-        obs_dim, action_spec, algo, masks.actor_in_key, masks.actor_module(), init_generators, device
+        obs_dim,
+        action_spec,
+        algo,
+        masks.actor_in_key,
+        masks.actor_module(),
+        init_generators,
+        device,
+        smoothing,
     )
     q_nets = make_q_networks(
         obs_dim,
@@ -193,7 +207,7 @@ def make_td3(
         q_nets,
         action_spec=action_spec,
         num_qvalue_nets=algo.num_q_nets,
-        policy_noise=algo.target_noise,
+        policy_noise=0.0,  # drawn per seed by ``smoothing`` instead
         noise_clip=algo.target_noise_clip,
         loss_function="l2",
         reduction="none",
@@ -230,5 +244,6 @@ def make_td3(
         algo.policy_delay,
         algo.max_grad_norm,
         noise,
+        smoothing,
         precision or Precision(),
     )

@@ -1,4 +1,5 @@
-"""Per-seed random streams for acting (SAC, TD3, PPO) and for SAC's reparameterised samples.
+"""Per-seed random streams for acting (SAC, TD3, PPO), SAC's reparameterised samples and TD3's
+target-policy smoothing noise.
 
 Why not the global generator: in a seed batch every seed must draw its own noise, from its own
 ``exploration`` stream, so that seed ``s`` draws the same numbers whether it runs alone or in a
@@ -11,11 +12,17 @@ SAC's Gaussian noise ``eps`` is an *input* of the policy, the ``noise`` entry of
 :class:`SeedTanhNormal` reparameterises with it (``u = loc + scale * eps``) instead of drawing: the
 agent draws it per seed before each update (:class:`NoiseInput` does when acting), so the loss
 itself draws nothing and a test can hand a batch and a lone seed the same noise.
+
+TD3's target-policy smoothing noise is drawn inside ``TD3Loss.value_loss`` by ``randn_like`` from
+the global generator; :class:`SmoothingNoise` at the end of TD3's actor adds each seed's own
+clipped noise instead, while the agent's update holds it (TorchRL's own draw is scaled by a
+``policy_noise`` of 0, so it adds nothing).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 
 import torch
 from tensordict import TensorDictBase
@@ -196,4 +203,38 @@ class WarmupPolicy(TensorDictModuleBase):
         else:
             action = self.policy(tensordict.select(*self.in_keys)).get(ACTION_KEY)
         tensordict.set(ACTION_KEY, action)
+        return tensordict
+
+
+class SmoothingNoise(TensorDictModuleBase):
+    """TD3's target-policy smoothing, ``a + clip(sigma * eps, -c, c)``, with ``eps`` drawn per
+    seed (:meth:`drawn`) for one target computation; the identity outside it (acting, evaluation,
+    the actor loss). The last module of TD3's actor, so it acts on the target actor's action
+    inside ``TD3Loss.value_loss``, which then clamps to the bounds as it would its own noise."""
+
+    def __init__(self, sigma: float, clip: float, noise: SeedNoise) -> None:
+        super().__init__()
+        self.in_keys = [ACTION_KEY]
+        self.out_keys = [ACTION_KEY]
+        self.sigma, self.clip = float(sigma), float(clip)
+        self.noise = noise
+        self.eps: Tensor | None = None
+
+    @contextmanager
+    def drawn(self, shape: Sequence[int], device: torch.device) -> Iterator[None]:
+        """Inside, the actor adds one fresh per-seed draw of ``shape`` (``[K, B, action_dim]``)."""
+        if self.sigma == 0:  # TD3 without smoothing draws nothing
+            yield
+            return
+        eps = self.noise.normal(shape, torch.float32, device)
+        self.eps = (eps * self.sigma).clamp(-self.clip, self.clip)
+        try:
+            yield
+        finally:
+            self.eps = None
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if self.eps is not None:
+            action = tensordict.get(ACTION_KEY)
+            tensordict.set(ACTION_KEY, action + self.eps.to(action.dtype))
         return tensordict

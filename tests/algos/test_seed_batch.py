@@ -13,9 +13,8 @@ from absmask_rl.run.train import build_envs
 from tests.algos.agents import make_agent, seed_slice
 from tests.conftest import compose_config
 
-# TD3 without target-policy smoothing noise: TD3Loss draws it from the global generator, the one
-# stream that is not per seed, so only then do a batch and a lone seed see the same noise.
-OVERRIDES = {"sac": (), "td3": ("algo.max_grad_norm=10", "algo.target_noise=0")}
+# TD3 with its default target-policy smoothing noise (drawn per seed) and clipping on.
+OVERRIDES = {"sac": (), "td3": ("algo.max_grad_norm=10",)}
 
 
 def flat_state(agent, k: int) -> dict[str, torch.Tensor]:

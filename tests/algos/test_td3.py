@@ -78,9 +78,10 @@ def test_each_loss_reaches_exactly_its_masks(mode):
 
     for p in phis.values():
         p.grad = None
-    torch.manual_seed(1)
-    expected_critic = reference(agent.loss.value_loss(batch.clone())[0])
-    torch.manual_seed(1)
+    streams = agent.noise.state_dict()  # the update draws the same smoothing noise again
+    with agent.smoothing.drawn((*batch.batch_size, batch["action"].shape[-1]), batch.device):
+        expected_critic = reference(agent.loss.value_loss(batch.clone())[0])
+    agent.noise.load_state_dict(streams)
     agent.update_critic(batch.clone())
     for name, phi in phis.items():
         if name in TRAINED_BY[mode]["critic"]:
@@ -107,16 +108,12 @@ def test_actor_loss_would_reach_the_critic_mask_without_routing():
     assert grad.abs().sum() > 0
 
 
-def target_next_values(agent, batch, seed: int, clip: float | None) -> torch.Tensor:
-    """min_i Q'_i(s', clamp(mu'(s') + eps)) with eps ~ N(0, sigma) clipped at ``clip`` (or not)."""
+def target_next_values(agent, batch, noise: torch.Tensor) -> torch.Tensor:
+    """min_i Q'_i(s', clamp(mu'(s') + noise, -1, 1)), as TD3's target computes it."""
     loss = agent.loss
-    torch.manual_seed(seed)
-    noise = torch.randn_like(batch["action"]) * loss.policy_noise  # drawn first, as TD3Loss does
-    if clip is not None:
-        noise = noise.clamp(-clip, clip)
     next_td = batch["next"].clone()
     with torch.no_grad(), loss.target_actor_network_params.to_module(loss.actor_network):
-        next_td = loss.actor_network(next_td)
+        next_td = loss.actor_network(next_td)  # outside ``drawn``: no smoothing of its own
         next_td["action"] = (next_td["action"] + noise).clamp(-1, 1)
         values = loss._vmap_qvalue_network00(
             next_td.expand(loss.num_qvalue_nets, *next_td.batch_size), loss.target_qvalue_network_params
@@ -124,14 +121,25 @@ def target_next_values(agent, batch, seed: int, clip: float | None) -> torch.Ten
     return values.squeeze(-1).min(0).values
 
 
-def test_target_smoothing_noise_is_clipped():
-    agent, batch = make_agent("critic", ("algo.target_noise=3.0", "algo.target_noise_clip=0.5"))
-    assert (agent.loss.policy_noise, agent.loss.noise_clip) == (3.0, 0.5)
-    torch.manual_seed(4)
-    _, metadata = agent.loss.value_loss(batch.clone())
-    used = metadata["next_state_value"]
-    torch.testing.assert_close(used, target_next_values(agent, batch, seed=4, clip=0.5))
-    assert not torch.allclose(used, target_next_values(agent, batch, seed=4, clip=None))
+def test_target_smoothing_noise_is_each_seeds_own_draw_clipped():
+    agent, _, batch = make_batched_agent(
+        "td3", "critic", seeds=(0, 1), overrides=("algo.target_noise=3.0", "algo.target_noise_clip=0.5")
+    )
+    assert agent.loss.policy_noise == 0.0  # TorchRL's own draw adds nothing
+    shape = (*batch.batch_size, batch["action"].shape[-1])
+    streams = agent.noise.state_dict()
+    used = []
+    for global_seed in (4, 5):  # the global generator plays no part
+        agent.noise.load_state_dict(streams)
+        torch.manual_seed(global_seed)
+        with agent.smoothing.drawn(shape, batch.device):
+            used.append(agent.loss.value_loss(batch.clone())[1]["next_state_value"])
+    torch.testing.assert_close(used[0], used[1], rtol=0, atol=0)
+    eps = torch.stack(
+        [torch.randn(shape[1:], generator=torch.Generator().set_state(s)) for s in streams]
+    )  # seed k's draw from its own exploration stream
+    torch.testing.assert_close(used[0], target_next_values(agent, batch, (3.0 * eps).clamp(-0.5, 0.5)))
+    assert not torch.allclose(used[0], target_next_values(agent, batch, 3.0 * eps))  # unclipped
 
 
 def test_exploration_noise_is_added_and_clipped_to_bounds_but_not_at_evaluation():
