@@ -1,4 +1,13 @@
-"""Adam for one network plus the masks its loss steps, and gradient clipping per seed."""
+"""The optimizers of an actor-critic agent and its masks (one rule for SAC and TD3), and gradient
+clipping per seed.
+
+Which optimizer steps a mask: a mask trained by one loss joins that loss's network optimizer; a
+mask trained by both (``mask=shared``) gets an optimizer of its own, ``"mask"``, which the agent
+steps once per update, on the sum of the gradients the update's losses gave it. That is the
+paper's Eq. 2, ``phi <- phi - eta_phi grad_phi L``, with ``L`` the sum of the losses that train
+the mask: one step, one learning rate ``eta_phi`` (``mask.lr``; null: the critic's), one set of
+Adam moments, whatever the algorithm's schedule of losses (TD3's delayed actor loss adds its
+gradient on the updates that compute it)."""
 
 from __future__ import annotations
 
@@ -9,6 +18,10 @@ from tensordict import TensorDictBase
 from torch import Tensor
 from torch.nn.utils import clip_grad_norm_
 from torch.optim import Adam
+
+from absmask_rl.modules.mask import MaskRouting
+
+MASK_OPTIMIZER = "mask"
 
 
 def adam(params: list[Tensor] | list[dict], lr: float | None = None) -> Adam:
@@ -52,3 +65,24 @@ def clip_grad_norm_per_seed(params: Sequence[Tensor], seed_dims: Sequence[int], 
     for g, d in grads:
         g.mul_(coef.view([-1 if i == d else 1 for i in range(g.ndim)]))
     return total
+
+
+def actor_critic_optimizers(
+    networks: dict[str, tuple[list[Tensor], int, float]], masks: MaskRouting
+) -> tuple[dict[str, Adam], dict[str, list[int]], dict[str, list[Tensor]]]:
+    """``networks``: loss name (``"critic"``, ``"actor"``) -> (its network's trainable tensors,
+    their seed dimension, learning rate). Returns the optimizers (one per network, plus
+    ``"mask"`` for a mask both losses train), each optimizer's seed dimensions in its parameter
+    order, and each loss's backward inputs (its network's tensors and every mask it trains)."""
+    trained_masks = {name: masks.trained_parameters(name) for name in networks}
+    shared = [p for p in trained_masks["critic"] if any(p is q for q in trained_masks["actor"])]
+    optimizers, seed_dims, trained = {}, {}, {}
+    for name, (params, seed_dim, lr) in networks.items():
+        own = [p for p in trained_masks[name] if all(p is not q for q in shared)]
+        optimizers[name] = adam_with_masks(params, lr, own, masks.lr)
+        seed_dims[name] = [seed_dim] * len(params) + [0] * len(own)
+        trained[name] = params + trained_masks[name]
+    if shared:
+        optimizers[MASK_OPTIMIZER] = adam(shared, masks.lr if masks.lr is not None else networks["critic"][2])
+        seed_dims[MASK_OPTIMIZER] = [0] * len(shared)
+    return optimizers, seed_dims, trained

@@ -43,7 +43,13 @@ from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
 
 from absmask_rl.algos import seed_state
 from absmask_rl.algos.latent_losses import LatentLosses, LatentModels
-from absmask_rl.algos.optimizers import adam, adam_with_masks, clip_grad_norm_per_seed, trainable
+from absmask_rl.algos.optimizers import (
+    MASK_OPTIMIZER,
+    actor_critic_optimizers,
+    adam,
+    clip_grad_norm_per_seed,
+    trainable,
+)
 from absmask_rl.algos.precision import Precision
 from absmask_rl.algos.q_ensemble import ensemble_call
 from absmask_rl.modules import group_lasso
@@ -102,7 +108,7 @@ class SACAgent:
     encoder: LatentEncoder | None = None
     latent_losses: LatentLosses | None = None
 
-    CLIPPED = ("critic", "actor")
+    CLIPPED = ("critic", "actor", MASK_OPTIMIZER)  # max_grad_norm: per optimizer
     PARAMS = ("actor_network_params", "qvalue_network_params", "target_qvalue_network_params")  # an update's
 
     @property
@@ -279,22 +285,15 @@ def make_sac(
     if masks.mode == "group_lasso":
         group_lasso.attach(masks, loss, obs_dim)
 
-    actor_params = trainable(loss.actor_network_params)
-    critic_params = trainable(loss.qvalue_network_params)
-    # One forward, one backward, then all steps (as TorchRL's SAC example): a mask trained by both
-    # losses (mask=shared) gets the sum of both gradients and is stepped once, by the critic optimizer.
-    critic_masks = masks.trained_parameters("critic")
-    actor_masks = [p for p in masks.trained_parameters("actor") if all(p is not q for q in critic_masks)]
-    optimizers = {
-        "critic": adam_with_masks(critic_params, algo.critic_lr, critic_masks, masks.lr),
-        "actor": adam_with_masks(actor_params, algo.actor_lr, actor_masks, masks.lr),
-        "alpha": adam([loss.log_alpha], lr=algo.alpha_lr),
+    # One forward, one backward, then every step (as TorchRL's SAC example); a mask both losses
+    # train (mask=shared) is stepped once, by its own optimizer, on the sum of their gradients.
+    networks = {
+        "critic": (trainable(loss.qvalue_network_params), 1, algo.critic_lr),
+        "actor": (trainable(loss.actor_network_params), 0, algo.actor_lr),
     }
-    seed_dims = {
-        "critic": [1] * len(critic_params) + [0] * len(critic_masks),
-        "actor": [0] * len(actor_params) + [0] * len(actor_masks),
-        "alpha": [0],
-    }
+    optimizers, seed_dims, _ = actor_critic_optimizers(networks, masks)
+    optimizers["alpha"] = adam([loss.log_alpha], lr=algo.alpha_lr)
+    seed_dims["alpha"] = [0]
     latent_losses = None
     if encoder is not None:
         models = LatentModels(

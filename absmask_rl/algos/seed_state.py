@@ -104,6 +104,12 @@ def join_optimizer_states(states: Sequence[dict], seed_dims: Sequence[int]) -> d
 
 def load_agent_state(agent, states: Sequence[dict]) -> None:
     """Load an off-policy agent from its seeds' states, seed ``k`` from ``states[k]``."""
+    saved, expected = sorted(states[0]["optimizers"]), sorted(agent.optimizers)
+    if saved != expected:  # e.g. mask=shared before its mask had an optimizer of its own
+        raise IncompatibleStateError(
+            f"this checkpoint holds the optimizers {saved}, this version's agent has {expected}; "
+            "it was written by an older version and cannot be resumed (train the run again)"
+        )
     agent.loss.load_state_dict(join_loss_states([s["loss"] for s in states]))
     load_mask_states(agent.masks, states)
     for name, opt in agent.optimizers.items():

@@ -4,8 +4,9 @@ independent seeds at once.
 ``TD3Agent.update`` is Fujimoto et al.'s schedule: the critics every update; the actor *and* the
 target networks every ``policy_delay``-th update, the actor loss computed with the freshly updated
 critic. Each backward is restricted to the parameters its loss trains, so a mask trained by one
-loss never receives the other's gradient; with ``mask=shared`` the mask is in both optimizers and
-each loss steps it.
+loss never receives the other's gradient; with ``mask=shared`` the mask's own optimizer steps it
+once per update, after both losses, on the sum of their gradients (the critic's every update,
+the actor's on the actor's updates; :mod:`absmask_rl.algos.optimizers`).
 
 Seed batching works as for SAC (see :mod:`absmask_rl.algos.sac`): seed-batched networks, a
 ``[K, B]`` replay batch, ``TD3Loss(reduction="none")`` and one backward of the per-seed means.
@@ -31,7 +32,12 @@ from torchrl.modules import TanhModule
 from torchrl.objectives import SoftUpdate, TD3Loss, ValueEstimators
 
 from absmask_rl.algos import seed_state
-from absmask_rl.algos.optimizers import adam_with_masks, clip_grad_norm_per_seed, trainable
+from absmask_rl.algos.optimizers import (
+    MASK_OPTIMIZER,
+    actor_critic_optimizers,
+    clip_grad_norm_per_seed,
+    trainable,
+)
 from absmask_rl.algos.precision import Precision
 from absmask_rl.algos.q_ensemble import ensemble_call
 from absmask_rl.modules import group_lasso
@@ -75,6 +81,13 @@ class TD3Agent:
     def n_seeds(self) -> int:
         return self.noise.n_seeds
 
+    def _clip_and_step(self, name: str) -> None:
+        optimizer = self.optimizers[name]
+        if self.max_grad_norm is not None:
+            params = [p for g in optimizer.param_groups for p in g["params"]]
+            clip_grad_norm_per_seed(params, self.seed_dims[name], self.max_grad_norm)
+        optimizer.step()
+
     def _step(self, name: str, loss: Tensor) -> Tensor:
         """``loss`` is ``[K, B]``: each seed's mean (plus the penalty of the stochastic gates it
         trains), summed, one backward; returns the ``[K]`` means."""
@@ -82,13 +95,9 @@ class TD3Agent:
         penalty = self.masks.penalty(name)
         if penalty is not None:
             per_seed = per_seed + penalty
-        optimizer = self.optimizers[name]
-        optimizer.zero_grad(set_to_none=True)
+        self.optimizers[name].zero_grad(set_to_none=True)
         per_seed.sum().backward(inputs=self.trained[name])
-        if self.max_grad_norm is not None:
-            params = [p for g in optimizer.param_groups for p in g["params"]]
-            clip_grad_norm_per_seed(params, self.seed_dims[name], self.max_grad_norm)
-        optimizer.step()
+        self._clip_and_step(name)
         return per_seed.detach()
 
     def update_critic(self, batch: TensorDictBase) -> Tensor:
@@ -109,12 +118,17 @@ class TD3Agent:
         """One critic step; every ``policy_delay``-th call also an actor step and a target update."""
         self.updates += 1
         actor_step = self.updates % self.policy_delay == 0
+        shared = self.optimizers.get(MASK_OPTIMIZER)
+        if shared is not None:
+            shared.zero_grad(set_to_none=True)
         with self.masks.recording("train"):  # a state-conditioned mask's gates of the batch
             with self.masks.sampled(self.noise):
                 loss_qvalue = self.update_critic(batch)
             if actor_step:
                 with self.masks.sampled(self.noise):
                     self.last_actor_loss = self.update_actor(batch)
+        if shared is not None:  # the shared mask: once, on the sum of this update's gradients
+            self._clip_and_step(MASK_OPTIMIZER)
         if actor_step:
             self.target_updater.step()
         elif self.last_actor_loss is None:
@@ -220,18 +234,11 @@ def make_td3(
     exploring = TensorDictSequential(actor, GaussianActionNoise(algo.exploration_noise, low, high, noise))
     policy = WarmupPolicy(exploring, low, high, noise)
 
-    actor_params = trainable(loss.actor_network_params)
-    critic_params = trainable(loss.qvalue_network_params)
-    critic_masks, actor_masks = masks.trained_parameters("critic"), masks.trained_parameters("actor")
-    optimizers = {
-        "critic": adam_with_masks(critic_params, algo.critic_lr, critic_masks, masks.lr),
-        "actor": adam_with_masks(actor_params, algo.actor_lr, actor_masks, masks.lr),
+    networks = {
+        "critic": (trainable(loss.qvalue_network_params), 1, algo.critic_lr),
+        "actor": (trainable(loss.actor_network_params), 0, algo.actor_lr),
     }
-    seed_dims = {
-        "critic": [1] * len(critic_params) + [0] * len(critic_masks),
-        "actor": [0] * len(actor_params) + [0] * len(actor_masks),
-    }
-    trained = {"critic": critic_params + critic_masks, "actor": actor_params + actor_masks}
+    optimizers, seed_dims, trained = actor_critic_optimizers(networks, masks)
     return TD3Agent(
         policy,
         actor,

@@ -155,7 +155,7 @@ class MaskRouting:
 
     ``masks`` maps a name (``"shared"``, ``"actor"``, ``"critic"``) to an :class:`InputMask`.
     ``trained_by`` maps a loss (``"actor"``, ``"critic"``) to the masks its gradient reaches. How
-    a mask trained by both losses is stepped is the algorithm's choice (see ``algos/``). ``lr=None``:
+    a mask trained by both losses is stepped: :mod:`absmask_rl.algos.optimizers`. ``lr=None``:
     each mask at the learning rate of the optimizer that steps it.
 
     A method without gates (``group_lasso``, an ``aux`` encoder) has no masks; the algorithm

@@ -33,10 +33,8 @@ def test_compiled_networks_train_as_the_eager_ones(algo, mode, n_mlps):
     mlps = networks(compiled.loss, compiled.policy, *masks.masks.values())
     assert len(mlps) == n_mlps and all(mlp.layers_fn is not run_layers for mlp in mlps)
     graphs = compile_counts()["graphs"]
-    for i in range(6):
-        torch.manual_seed(i)
+    for _ in range(6):  # the same seeds: the same per-seed noise
         mine = compiled.update(batch.clone())
-        torch.manual_seed(i)
         theirs = eager.update(batch.clone())
         for key in theirs.keys():
             torch.testing.assert_close(mine[key], theirs[key], rtol=1e-4, atol=1e-5)

@@ -47,9 +47,7 @@ def test_the_penalty_is_added_to_the_loss_of_the_network_it_penalises(algo):
     with_penalty, masks, batch = agent(algo)
     without, _, _ = agent(algo, lam=0.0)
     expected = {loss: masks.penalty(loss).detach() for loss in ("actor", "critic")}
-    torch.manual_seed(0)  # TD3's target smoothing noise: the global generator
-    a = with_penalty.update(batch.clone())
-    torch.manual_seed(0)
+    a = with_penalty.update(batch.clone())  # the same per-seed noise: both agents have the same seeds
     b = without.update(batch.clone())
     torch.testing.assert_close(a["loss_qvalue"] - b["loss_qvalue"], expected["critic"])
     if algo == "sac":  # TD3's first update does not step the actor

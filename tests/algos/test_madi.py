@@ -46,9 +46,10 @@ def test_sac_actor_loss_would_reach_the_masker_without_routing():
 def test_td3_masker_is_reached_by_the_critic_step_only():
     agent, masks, batch = make_agent("td3", "madi")
     params = masker_params(masks)
-    torch.manual_seed(1)
-    expected = grads_of(agent.loss.value_loss(batch.clone())[0].mean(-1).sum(), params)
-    torch.manual_seed(1)
+    streams = agent.noise.state_dict()  # the update draws the same smoothing noise again
+    with agent.smoothing.drawn((*batch.batch_size, batch["action"].shape[-1]), batch.device):
+        expected = grads_of(agent.loss.value_loss(batch.clone())[0].mean(-1).sum(), params)
+    agent.noise.load_state_dict(streams)
     agent.update_critic(batch.clone())
     for p, g in zip(params, expected, strict=True):
         assert g.abs().sum() > 0
