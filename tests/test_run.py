@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import subprocess
 from pathlib import Path
 
@@ -148,35 +147,6 @@ def test_bad_value_fails_before_any_env_is_built(tmp_path):
     assert proc.returncode != 0
     assert "mask.temperature=0" in proc.stderr and "must be a number > 0" in proc.stderr
     assert not (tmp_path / "bad" / "evaluations.csv").exists()
-
-
-def test_nan_loss_stops_the_run_and_keeps_what_was_logged(tmp_path):
-    overrides = [*TINY, "task=reacher-hard", "eval.interval=100", "algo.learning_starts=250", "logger=csv"]
-    exp = build_experiment(compose_config(overrides), tmp_path)
-    with torch.no_grad():  # a broken critic: every Q value, hence every TD loss, is NaN
-        for p in exp.agent.loss.qvalue_network_params.values(True, True):
-            p.fill_(math.nan)
-    with pytest.raises(FloatingPointError, match="non-finite training loss at frame 251"):
-        run_experiment(exp)
-    summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["status"] == "failed" and "FloatingPointError" in summary["error"]
-    assert [int(r["frame"]) for r in read_evaluations(tmp_path)] == [100, 200]
-    assert torch.load(tmp_path / "checkpoint.pt", weights_only=True)["frame"] == 200  # last evaluated agent
-    assert (tmp_path / "logs" / "scalars" / "eval" / "return_mean.csv").read_text().count("\n") >= 2
-
-
-def test_nan_in_one_seed_of_a_batch_stops_the_batch_and_names_the_seed(tmp_path):
-    overrides = [*TINY, "task=reacher-hard", "eval.interval=100", "algo.learning_starts=250", "batch_seeds=2"]
-    exp = build_experiment(compose_config([*overrides, "seed=4"]), tmp_path)
-    with torch.no_grad():  # seed 5's critic only: [num_q, seed, ...]
-        for p in exp.agent.loss.qvalue_network_params.values(True, True):
-            p[:, 1].fill_(math.nan)
-    with pytest.raises(FloatingPointError, match=r"at frame 251 \(seed \[5\]\)"):
-        run_experiment(exp)
-    for seed in (4, 5):
-        summary = json.loads((tmp_path / f"seed{seed}" / "summary.json").read_text())
-        assert summary["status"] == "failed" and "seed [5]" in summary["error"]
-        assert [int(r["frame"]) for r in read_evaluations(tmp_path / f"seed{seed}")] == [100, 200]
 
 
 @pytest.mark.slow

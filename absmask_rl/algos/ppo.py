@@ -38,6 +38,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from absmask_rl.algos import seed_state
+from absmask_rl.algos.divergence import SeedHealth, per_seed_grad_norms
 from absmask_rl.algos.minibatches import SeedMinibatches
 from absmask_rl.algos.optimizers import adam_with_masks, clip_grad_norm_per_seed, trainable
 from absmask_rl.envs.normalization import ReturnScaling, observation_normalization
@@ -85,6 +86,11 @@ class PPOAgent:
     max_grad_norm: float | None
     noise: SeedNoise
     minibatches: SeedMinibatches
+    health: SeedHealth | None = None  # built from the K seeds and the device
+
+    def __post_init__(self) -> None:
+        if self.health is None:
+            self.health = SeedHealth(self.n_seeds, self.params[0].device)
 
     @property
     def n_seeds(self) -> int:
@@ -92,21 +98,33 @@ class PPOAgent:
 
     def update(self, batch: TensorDictBase) -> TensorDictBase:
         """One minibatch step of the clipped PPO loss of every seed (``batch`` is ``[K, B]``); the
-        lr schedule advances by one step. Returns detached ``[K]`` metrics."""
+        lr schedule advances by one step. A seed whose loss or gradient is not finite is not
+        stepped (:class:`~absmask_rl.algos.divergence.SeedHealth`). Returns detached ``[K]``
+        metrics."""
         k = self.n_seeds
         out = self.loss(batch)
         losses = {name: out[name].reshape(k, -1).mean(-1) for name in LOSS_KEYS if name in out.keys()}
         self.optimizer.zero_grad(set_to_none=True)
-        sum(losses.values()).sum().backward(inputs=self.params)
+        total = sum(losses.values())
+        total.sum().backward(inputs=self.params)
         if self.max_grad_norm is not None:
-            clip_grad_norm_per_seed(self.params, self.seed_dims, self.max_grad_norm)
+            norm = clip_grad_norm_per_seed(self.params, self.seed_dims, self.max_grad_norm)
+        else:
+            norm = per_seed_grad_norms(self.params, self.seed_dims, k)
+        grads = [(p.grad, d) for p, d in zip(self.params, self.seed_dims, strict=True) if p.grad is not None]
+        self.health.guard(total.detach(), [norm], grads)  # a diverged seed's gradients: zero
         self.optimizer.step()
         self.scheduler.step()
+        self.health.hold()
         metrics = {name: v.detach() for name, v in losses.items()}
         if "loss_entropy" in losses:  # loss_entropy = -coeff * entropy, per sample
             metrics["entropy"] = -metrics["loss_entropy"] / self.loss.entropy_coeff
         metrics["clip_fraction"] = self.loss.seed_clip_fraction()
         return TensorDict(metrics, batch_size=[k])
+
+    def freeze(self, k: int, info: dict) -> None:
+        """Seed ``k`` diverged: its state stops changing (:mod:`absmask_rl.algos.divergence`)."""
+        seed_state.freeze(self, k, info, {"adam": self.optimizer}, {"adam": self.seed_dims})
 
     def state_dict(self) -> dict:
         return {
@@ -125,6 +143,7 @@ class PPOAgent:
             "optimizers": {"adam": seed_state.optimizer_state(self.optimizer, self.seed_dims, k)},
             "scheduler": self.scheduler.state_dict(),
             "minibatches": self.minibatches.seed_state(k),
+            "diverged": self.health.seed_state(k),
         }
 
     def load_seed_state_dicts(self, states: list[dict]) -> None:
@@ -139,6 +158,7 @@ class PPOAgent:
         self.optimizer.load_state_dict(seed_state.join_optimizer_states(adam, self.seed_dims))
         self.scheduler.load_state_dict(states[0]["scheduler"])
         self.minibatches.load_seed_states([s["minibatches"] for s in states])
+        seed_state.refreeze(self, states)
 
 
 def orthogonal_mlp(

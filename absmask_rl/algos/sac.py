@@ -42,6 +42,7 @@ from torchrl.envs import EnvBase
 from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
 
 from absmask_rl.algos import seed_state
+from absmask_rl.algos.divergence import SeedHealth, per_seed_grad_norms
 from absmask_rl.algos.latent_losses import LatentLosses, LatentModels
 from absmask_rl.algos.optimizers import (
     MASK_OPTIMIZER,
@@ -107,6 +108,11 @@ class SACAgent:
     precision: Precision = field(default_factory=Precision)
     encoder: LatentEncoder | None = None
     latent_losses: LatentLosses | None = None
+    health: SeedHealth | None = None  # built from the loss's K seeds and device
+
+    def __post_init__(self) -> None:
+        if self.health is None:
+            self.health = SeedHealth(self.n_seeds, self.loss.log_alpha.device)
 
     CLIPPED = ("critic", "actor", MASK_OPTIMIZER)  # max_grad_norm: per optimizer
     PARAMS = ("actor_network_params", "qvalue_network_params", "target_qvalue_network_params")  # an update's
@@ -177,7 +183,8 @@ class SACAgent:
 
     def update(self, batch: TensorDictBase) -> TensorDictBase:
         """One step of critic, actor and entropy coefficient per seed; returns detached ``[K]``
-        metrics.
+        metrics. A seed whose losses or gradients are not finite is not stepped
+        (:class:`~absmask_rl.algos.divergence.SeedHealth`).
 
         One backward of the three losses summed over seeds: each parameter is reached by exactly
         one loss (TorchRL detaches the critic in the actor loss and the log-probabilities in the
@@ -191,13 +198,21 @@ class SACAgent:
         if "aux" in losses:
             total = total + losses["aux"]
         total.sum().backward()
-        for name, optimizer in self.optimizers.items():
+        norms, grads = [], []
+        for name in self.optimizers:
+            params, dims = self.trained_by(name), self.seed_dims[name]
             if self.max_grad_norm is not None and name in self.CLIPPED:
-                clip_grad_norm_per_seed(self.trained_by(name), self.seed_dims[name], self.max_grad_norm)
+                norms.append(clip_grad_norm_per_seed(params, dims, self.max_grad_norm))
+            else:
+                norms.append(per_seed_grad_norms(params, dims, self.n_seeds))
+            grads += [(p.grad, d) for p, d in zip(params, dims, strict=True) if p.grad is not None]
+        self.health.guard(total.detach(), norms, grads)  # a diverged seed's gradients: zero
+        for optimizer in self.optimizers.values():
             optimizer.step()
         self.target_updater.step()
         if self.encoder is not None:
             self.encoder.update_target()
+        self.health.hold()
         metrics = TensorDict(
             loss_qvalue=losses["critic"].detach(),
             loss_actor=losses["actor"].detach(),
@@ -214,6 +229,10 @@ class SACAgent:
     def trained_by(self, name: str) -> list[Tensor]:
         """The parameters ``optimizers[name]`` steps, in ``seed_dims[name]`` order."""
         return [p for g in self.optimizers[name].param_groups for p in g["params"]]
+
+    def freeze(self, k: int, info: dict) -> None:
+        """Seed ``k`` diverged: its state stops changing (:mod:`absmask_rl.algos.divergence`)."""
+        seed_state.freeze(self, k, info)
 
     def state_dict(self) -> dict:
         return seed_state.agent_state(self)

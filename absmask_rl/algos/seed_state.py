@@ -16,6 +16,8 @@ import torch
 from torch import Tensor
 from torch.optim import Optimizer
 
+from absmask_rl.algos.divergence import state_views
+
 
 class IncompatibleStateError(ValueError):
     """A seed state that this version of an agent cannot load (for example one written before its
@@ -77,7 +79,23 @@ def agent_state(agent, k: int | None = None) -> dict:
         "optimizers": {
             name: optimizer_state(opt, agent.seed_dims[name], k) for name, opt in agent.optimizers.items()
         },
+        "diverged": agent.health.seed_state(k),
     }
+
+
+def state_tensors(
+    loss, masks, optimizers: Mapping[str, Optimizer], seed_dims: Mapping[str, Sequence[int]]
+) -> list[tuple[Tensor, int | None]]:
+    """Every tensor of an agent's state that an update changes, with its seed dimension (``None``:
+    shared by the seeds): the loss module's (networks, targets, SAC's entropy coefficient), the
+    masks' and the optimizers' moments. The live tensors, not copies."""
+    out = [(v, loss_seed_dim(key)) for key, v in loss.state_dict().items()]
+    out += [(v, 0) for state in masks.state_dict().values() for v in state.values()]
+    for name, opt in optimizers.items():
+        params = [p for g in opt.param_groups for p in g["params"]]
+        for p, d in zip(params, seed_dims[name], strict=True):
+            out += [(v, d) for v in opt.state.get(p, {}).values() if isinstance(v, Tensor) and v.ndim > 0]
+    return out
 
 
 def join_loss_states(states: Sequence[Mapping[str, Tensor]]) -> dict[str, Tensor]:
@@ -116,6 +134,23 @@ def load_agent_state(agent, states: Sequence[dict]) -> None:
         opt.load_state_dict(
             join_optimizer_states([s["optimizers"][name] for s in states], agent.seed_dims[name])
         )
+    refreeze(agent, states)
+
+
+def freeze(agent, k: int, info: dict, optimizers=None, seed_dims=None) -> None:
+    """Freeze diverged seed ``k`` of an agent (:class:`~absmask_rl.algos.divergence.SeedHealth`):
+    its slice of every tensor of :func:`state_tensors` stays as it is now."""
+    tensors = state_tensors(
+        agent.loss, agent.masks, optimizers or agent.optimizers, seed_dims or agent.seed_dims
+    )
+    agent.health.freeze(k, state_views(tensors, k), info)
+
+
+def refreeze(agent, states: Sequence[dict]) -> None:
+    """A resumed batch keeps its diverged seeds frozen (checkpoints from before have none)."""
+    for k, state in enumerate(states):
+        if state.get("diverged") is not None:
+            agent.freeze(k, state["diverged"])
 
 
 def load_mask_states(masks, states: Sequence[dict]) -> None:

@@ -32,6 +32,7 @@ from torchrl.modules import TanhModule
 from torchrl.objectives import SoftUpdate, TD3Loss, ValueEstimators
 
 from absmask_rl.algos import seed_state
+from absmask_rl.algos.divergence import SeedHealth, per_seed_grad_norms
 from absmask_rl.algos.optimizers import (
     MASK_OPTIMIZER,
     actor_critic_optimizers,
@@ -76,16 +77,27 @@ class TD3Agent:
     precision: Precision = field(default_factory=Precision)
     updates: int = 0
     last_actor_loss: Tensor | None = None
+    health: SeedHealth | None = None  # built from the K seeds and the device
+
+    def __post_init__(self) -> None:
+        if self.health is None:
+            self.health = SeedHealth(self.n_seeds, self.policy.low.device)
 
     @property
     def n_seeds(self) -> int:
         return self.noise.n_seeds
 
-    def _clip_and_step(self, name: str) -> None:
+    def _clip_and_step(self, name: str, losses: Tensor) -> None:
+        """Clip per seed, zero the gradients of a seed whose ``losses`` (``[K]``) or gradients
+        are not finite (:class:`~absmask_rl.algos.divergence.SeedHealth`), step."""
         optimizer = self.optimizers[name]
+        params, dims = [p for g in optimizer.param_groups for p in g["params"]], self.seed_dims[name]
         if self.max_grad_norm is not None:
-            params = [p for g in optimizer.param_groups for p in g["params"]]
-            clip_grad_norm_per_seed(params, self.seed_dims[name], self.max_grad_norm)
+            norm = clip_grad_norm_per_seed(params, dims, self.max_grad_norm)
+        else:
+            norm = per_seed_grad_norms(params, dims, self.n_seeds)
+        grads = [(p.grad, d) for p, d in zip(params, dims, strict=True) if p.grad is not None]
+        self.health.guard(losses, [norm], grads)
         optimizer.step()
 
     def _step(self, name: str, loss: Tensor) -> Tensor:
@@ -97,7 +109,7 @@ class TD3Agent:
             per_seed = per_seed + penalty
         self.optimizers[name].zero_grad(set_to_none=True)
         per_seed.sum().backward(inputs=self.trained[name])
-        self._clip_and_step(name)
+        self._clip_and_step(name, per_seed.detach())
         return per_seed.detach()
 
     def update_critic(self, batch: TensorDictBase) -> Tensor:
@@ -128,15 +140,20 @@ class TD3Agent:
                 with self.masks.sampled(self.noise):
                     self.last_actor_loss = self.update_actor(batch)
         if shared is not None:  # the shared mask: once, on the sum of this update's gradients
-            self._clip_and_step(MASK_OPTIMIZER)
+            self._clip_and_step(MASK_OPTIMIZER, loss_qvalue)
         if actor_step:
             self.target_updater.step()
         elif self.last_actor_loss is None:
             self.last_actor_loss = torch.zeros_like(loss_qvalue)  # on the loss's device
+        self.health.hold()
         # loss_actor: the most recent actor loss (the actor is not updated at every call).
         return TensorDict(
             loss_qvalue=loss_qvalue, loss_actor=self.last_actor_loss, batch_size=loss_qvalue.shape
         )
+
+    def freeze(self, k: int, info: dict) -> None:
+        """Seed ``k`` diverged: its state stops changing (:mod:`absmask_rl.algos.divergence`)."""
+        seed_state.freeze(self, k, info)
 
     def state_dict(self) -> dict:
         return {**seed_state.agent_state(self), "updates": self.updates}

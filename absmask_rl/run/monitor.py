@@ -4,9 +4,9 @@ evaluation schedule and the per-evaluation records, for every seed of a seed bat
 Each seed has its own records (run directory) and logger; one progress bar shows the batch.
 Frames are counted per seed (every seed collects the same number, in lockstep).
 
-Host syncs happen only here: one per collected batch (is the last update's loss finite? a NaN
-must stop the run before a NaN policy acts in the env), one per ``log_interval`` frames (loss
-scalars) and at evaluations; never per update.
+Host syncs happen only here: one per collected batch (has a seed diverged? Its agent is then
+frozen and the others train on: :mod:`absmask_rl.algos.divergence`; the run stops only when every
+seed has), one per ``log_interval`` frames (loss scalars) and at evaluations; never per update.
 
 Memory is flat in the length of a run: between two log rows the updates' metrics are summed in
 place into one preallocated tensor per metric (:class:`RunningMeans`), episode returns into two
@@ -19,6 +19,8 @@ around it, so the resident set grew by ~80 KB per kept tensor (gigabytes per 8-s
 
 from __future__ import annotations
 
+import logging
+import math
 import time
 from collections.abc import Callable, Sequence
 
@@ -35,6 +37,8 @@ from absmask_rl.evaluation.video import filmstrip
 from absmask_rl.modules.mask import MaskRouting
 from absmask_rl.run import interrupts
 from absmask_rl.run.records import RunRecords, alpha_group_means, gate_auroc
+
+log = logging.getLogger(__name__)
 
 
 class RunningMeans:
@@ -75,10 +79,13 @@ class TrainingMonitor:
         records: Sequence[RunRecords],
         loggers: Sequence[Logger | None],
         checkpoint: Callable[[int], None] | None = None,
+        agent=None,
     ) -> None:
         """``records`` and ``loggers``: one per seed; ``checkpoint(frames)`` commits a checkpoint of
-        the whole experiment, after every evaluation; ``policy`` is the one evaluated."""
+        the whole experiment, after every evaluation; ``policy`` is the one evaluated; ``agent``
+        (its ``health`` and ``freeze``) the one whose diverged seeds are frozen."""
         self.policy = policy
+        self.agent = agent
         self.checkpoint = checkpoint
         self.masks = masks
         self.labels = list(labels)
@@ -118,7 +125,7 @@ class TrainingMonitor:
         :class:`~absmask_rl.run.interrupts.Interrupted` (after this batch's evaluation and
         checkpoint), so a loop stops cleanly without knowing about signals."""
         if self._last_update is not None:
-            self._check_finite(self._last_update, frames)
+            self._check_divergence(self._last_update, frames)
             self._last_update = None
         done = data["next", "done"].reshape(self.n_seeds, -1)
         episode_ended = bool(done.any())
@@ -145,13 +152,29 @@ class TrainingMonitor:
             self.evaluate(frames)
         interrupts.check()
 
-    def _check_finite(self, metrics: TensorDictBase, frames: int) -> None:
-        losses = torch.stack([v.float() for k, v in metrics.items() if k.startswith("loss")])
-        finite = torch.isfinite(losses).all(0)
-        if not bool(finite.all()):
-            bad_seeds = [self.records[k].seed for k in range(self.n_seeds) if not finite[k]]
-            bad = {k: v.tolist() for k, v in metrics.items() if k.startswith("loss")}
-            raise FloatingPointError(f"non-finite training loss at frame {frames} (seed {bad_seeds}): {bad}")
+    def _check_divergence(self, metrics: TensorDictBase, frames: int) -> None:
+        """Freeze every seed whose update went non-finite since the last batch (one line in the
+        log each); when none is left training, stop the run."""
+        health = None if self.agent is None else self.agent.health
+        if health is None:
+            return
+        newly = health.newly_diverged()
+        if not newly:
+            return
+        losses = {k: v.tolist() for k, v in metrics.items() if k.startswith("loss")}
+        for k in newly:
+            seed_losses = {name: _json_number(values[k]) for name, values in losses.items()}
+            self.agent.freeze(k, {"frame": frames, "losses": seed_losses})
+            log.warning(
+                "seed %d diverged at frame %d (a non-finite loss or gradient; last losses %s): its "
+                "agent is frozen from here on, the other seeds train on",
+                self.records[k].seed,
+                frames,
+                seed_losses,
+            )
+        if health.all_diverged():
+            seeds = [r.seed for r in self.records]
+            raise FloatingPointError(f"every seed diverged (seeds {seeds}; the last at frame {frames})")
 
     def evaluate(self, frames: int) -> None:
         """One row of each seed's ``evaluations.csv``: deterministic episodes on the evaluation env
@@ -274,3 +297,8 @@ class TrainingMonitor:
         if logger is not None:
             for name, value in scalars.items():
                 logger.log_scalar(name, value, step=frames)
+
+
+def _json_number(value: float) -> float | str:
+    """``value``, or its name (``"nan"``, ``"inf"``) where JSON has no number for it."""
+    return value if math.isfinite(value) else str(value)

@@ -9,7 +9,8 @@ Files (``SCHEMA_VERSION`` 3; documented in the README, changed only with a versi
   for a state-conditioned mask (``madi``) ``gate_spread/<mask>`` (the gates' spread across states).
 - ``summary.json``: final and best evaluation return, final alpha per label, mean alpha per input
   group, the final gates' relevant-vs-distractor AUROC, wall time, frames/s and the run's status
-  (``completed``, ``failed``, ``interrupted``).
+  (``completed``, ``failed``, ``interrupted``, or ``diverged``: a seed whose agent went
+  non-finite and was frozen, with ``diverged: {frame, losses}``, added within version 3).
 - ``checkpoint.pt`` (and the job's ``job_state.pt`` and ``replay/``): see
   :mod:`absmask_rl.run.checkpoint`.
 """
@@ -181,13 +182,23 @@ class RunRecords:
         self._file.flush()
         return row
 
-    def write_summary(self, cfg: DictConfig, frames: int, status: str, error: str | None = None) -> dict:
+    def write_summary(
+        self,
+        cfg: DictConfig,
+        frames: int,
+        status: str,
+        error: str | None = None,
+        diverged: dict | None = None,
+    ) -> dict:
+        """``diverged``: the seed's divergence (``{"frame", "losses"}``), which makes its status
+        ``diverged`` whatever became of the job."""
         returns = [e["return_mean"] for e in self.evaluations]
         wall = self.wall_time
         summary = {
             "schema_version": SCHEMA_VERSION,
-            "status": status,
+            "status": "diverged" if diverged is not None else status,
             "error": error,
+            "diverged": diverged,
             "algo": cfg.algo.name,
             "task": cfg.task.name,
             "mask": cfg.mask.mode,

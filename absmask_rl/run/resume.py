@@ -2,8 +2,8 @@
 
 - no checkpoint (an empty or new directory, or a run stopped before its first evaluation): start
   fresh;
-- every seed ``completed`` and the checkpoint at ``total_frames`` or beyond: nothing to do (a
-  re-run sweep skips its completed jobs);
+- every seed ``completed`` or ``diverged`` and the checkpoint at ``total_frames`` or beyond, or
+  every seed ``diverged``: nothing to do (a re-run sweep skips its completed jobs);
 - otherwise: continue from the last committed checkpoint, after checking that the config is the
   saved one but for ``resume``, ``replay_check``, ``total_frames`` (a longer budget extends the run) and the
   logging keys (``logger.*``, ``log_interval``); any other difference is an error listing them.
@@ -83,7 +83,10 @@ def plan(cfg: DictConfig, job_dir: Path, run_dirs: Sequence[Path], seed_cfgs: Se
         path = run_dir / "summary.json"
         summaries.append(json.loads(path.read_text()) if path.exists() else None)
     job_state, seed_states = checkpoint.load(job_dir, run_dirs)
-    done = all(s is not None and s["status"] == "completed" for s in summaries)
+    statuses = [None if s is None else s.get("status") for s in summaries]
+    if all(s == "diverged" for s in statuses):  # the run stopped: nothing left that trains
+        return Plan(completed=summaries)
+    done = all(s in ("completed", "diverged") for s in statuses)
     if done and job_state["frame"] >= cfg.total_frames:
         return Plan(completed=summaries)
     after = _after(summaries, job_state)
@@ -98,6 +101,7 @@ def _after(summaries: list[dict | None], job_state: dict) -> int | None:
     frame = job_state["frame"]
     if any(s is None or not isinstance(s.get("frames"), int) or s["frames"] < frame for s in summaries):
         return None
-    if all(s["frames"] == frame and s.get("status") in ("completed", "interrupted") for s in summaries):
+    ended = ("completed", "interrupted", "diverged")
+    if all(s["frames"] == frame and s.get("status") in ended for s in summaries):
         return 0
     return max(s["frames"] for s in summaries) - frame

@@ -246,7 +246,7 @@ def build_experiment(cfg: DictConfig, job_dir: Path, resumed: dict | None = None
             make_logger(c, d, exp_name=name, batch=len(seeds), wandb_id=wandb_id, resume_frame=frame)
         )
     evaluated = agent.policy if cfg.algo.family == "on_policy" else agent.actor
-    monitor = TrainingMonitor(cfg, evaluated, masks, labels, evaluator, records, loggers)
+    monitor = TrainingMonitor(cfg, evaluated, masks, labels, evaluator, records, loggers, agent=agent)
     exp = Experiment(
         cfg,
         job_dir,
@@ -276,14 +276,14 @@ def run_experiment(exp: Experiment) -> list[dict]:
         frames = exp.monitor.frames
         experiment_state.save(exp, frames)
         return [
-            r.write_summary(c, frames, status="completed")
-            for r, c in zip(exp.records, exp.seed_cfgs, strict=True)
+            r.write_summary(c, frames, status="completed", diverged=d)
+            for r, c, d in zip(exp.records, exp.seed_cfgs, _divergences(exp), strict=True)
         ]
     except interrupts.Interrupted as e:
         frames = exp.monitor.frames
         experiment_state.save(exp, frames)
-        for records, seed_cfg in zip(exp.records, exp.seed_cfgs, strict=True):
-            records.write_summary(seed_cfg, frames, status="interrupted", error=str(e))
+        for records, seed_cfg, d in zip(exp.records, exp.seed_cfgs, _divergences(exp), strict=True):
+            records.write_summary(seed_cfg, frames, status="interrupted", error=str(e), diverged=d)
         log.warning(
             "%s at frame %d: checkpoint written; resume with resume=true (%s)", e, frames, exp.job_dir
         )
@@ -293,10 +293,10 @@ def run_experiment(exp: Experiment) -> list[dict]:
         full = atomic.as_disk_full(e, exp.job_dir)
         status = "interrupted" if isinstance(e, KeyboardInterrupt) else "failed"
         error = full or e
-        for records, seed_cfg in zip(exp.records, exp.seed_cfgs, strict=True):
+        for records, seed_cfg, d in zip(exp.records, exp.seed_cfgs, _divergences(exp), strict=True):
             try:
                 message = f"{type(error).__name__}: {error}"
-                records.write_summary(seed_cfg, frames, status=status, error=message)
+                records.write_summary(seed_cfg, frames, status=status, error=message, diverged=d)
             except OSError as w:  # a full disk: the previous summary.json (if any) stays as it was
                 log.warning("could not write %s's summary: %s", records.run_dir, w)
         log.error(
@@ -315,6 +315,11 @@ def run_experiment(exp: Experiment) -> list[dict]:
                 counts["graph_breaks"],
             )
         close_experiment(exp)
+
+
+def _divergences(exp: Experiment) -> list[dict | None]:
+    """Each seed's divergence (frame and losses), ``None`` for a seed that trains on."""
+    return [exp.agent.health.seed_state(k) for k in range(len(exp.run_dirs))]
 
 
 def close_experiment(exp: Experiment) -> None:

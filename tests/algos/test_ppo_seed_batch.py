@@ -4,9 +4,6 @@ VecNorm and dm_control physics)."""
 
 from __future__ import annotations
 
-import json
-import math
-
 import pytest
 import torch
 from torchrl.envs import VecNormV2
@@ -16,7 +13,6 @@ from absmask_rl.algos.seed_state import IncompatibleStateError
 from absmask_rl.envs.dmc import TaskSpec, make_env
 from absmask_rl.envs.normalization import ReturnScaling, copy_normalization
 from absmask_rl.run.seeding import derive_seeds
-from absmask_rl.run.train import build_experiment, run_experiment
 from tests.algos.test_ppo import TINY_PPO, make_agent
 from tests.algos.test_seed_batch import flat_state
 from tests.conftest import compose_config
@@ -130,19 +126,6 @@ def test_each_seed_normalises_by_its_own_statistics_in_training_and_evaluation()
         for m in range(3):
             torch.testing.assert_close(vn_e.loc["observation"][3 * k + m], vn_b.loc["observation"][k])
     assert vn_e.frozen
-
-
-def test_nan_in_one_ppo_seed_stops_the_batch_and_names_the_seed(tmp_path):
-    overrides = [*TINY_PPO, "batch_seeds=2", "seed=4", "logger=csv"]
-    exp = build_experiment(compose_config(overrides), tmp_path)
-    with torch.no_grad():  # seed 5's critic only
-        for p in exp.agent.loss.critic_network_params.values(True, True):
-            p[1].fill_(math.nan)
-    with pytest.raises(FloatingPointError, match=r"at frame 200 \(seed \[5\]\)"):
-        run_experiment(exp)
-    for seed in (4, 5):
-        summary = json.loads((tmp_path / f"seed{seed}" / "summary.json").read_text())
-        assert summary["status"] == "failed" and "seed [5]" in summary["error"]
 
 
 def test_a_ppo_checkpoint_from_before_seed_batches_is_a_clear_error():
