@@ -92,7 +92,8 @@ def test_a_diverging_seed_is_frozen_and_the_other_trains_as_if_nothing_happened(
 def test_when_every_seed_diverged_the_run_stops_and_keeps_what_was_logged(tmp_path):
     exp = build_experiment(compose_config(CASES["sac"]), tmp_path)
     break_critic(exp.agent, 0)
-    with pytest.raises(FloatingPointError, match=r"every seed diverged \(seeds \[0\]; the last at frame 251\)"):
+    message = r"every seed diverged \(seeds \[0\]; the last at frame 251\)"
+    with pytest.raises(FloatingPointError, match=message):
         run_experiment(exp)
     s = summary(tmp_path)
     assert s["status"] == "diverged" and s["diverged"]["frame"] == 251
