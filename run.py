@@ -4,7 +4,8 @@ one process: ``python run.py task=reacher-hard batch_seeds=10``; continue a pree
 
 ``python run.py --help`` lists the config groups and their choices; ``-m`` runs a Hydra sweep.
 
-Exit codes: 0 completed (or nothing left to resume); 1 failed; 2 bad config, unreadable or
+Exit codes: 0 completed (or nothing left to resume; a seed that diverged stops alone and the
+others complete); 1 failed (every seed diverged included); 2 bad config, unreadable or
 corrupt checkpoint or replay buffer, or a job directory that another trainer holds (one line on
 stderr; ``HYDRA_FULL_ERROR=1`` shows the traceback); 3 a full disk or quota (one line naming the
 file and the bytes needed; the last committed checkpoint is intact: free space, then
@@ -73,6 +74,11 @@ def main(cfg: DictConfig) -> float | None:
             raise
         print(f"error: {e}", file=sys.stderr)
         sys.exit(DISK_FULL_EXIT)
+    except FloatingPointError as e:  # every seed diverged; their summaries say where
+        if os.environ.get("HYDRA_FULL_ERROR") == "1" or hydra_cfg.mode == RunMode.MULTIRUN:
+            raise
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(1)
     except Interrupted as e:
         e.hand_over()  # submitit's requeue, now that the checkpoint is on disk
         sys.exit(e.exit_code)

@@ -12,7 +12,7 @@ from omegaconf import OmegaConf
 from absmask_rl.report.build import ReportError, build
 from absmask_rl.report.results import load, read_run
 from absmask_rl.report.statistics import bootstrap, common_grid, on_grid, task_averaged
-from absmask_rl.report.tables import group_rows
+from absmask_rl.report.tables import group_rows, markdown
 from absmask_rl.run.records import RunRecords, save_config
 from tests.conftest import TINY, compose_config, run_script, run_without_traceback
 
@@ -27,6 +27,7 @@ def write_run(
     overrides: tuple[str, ...] = (),
     gates: list[list[float]] | None = None,
     status: str = "completed",
+    diverged: dict | None = None,
 ) -> Path:
     """A run directory as ``run.py`` writes it, with the given evaluation returns and gates."""
     cfg = compose_config(["task=reacher-hard", "total_frames=3000", *overrides])
@@ -40,7 +41,8 @@ def write_run(
     for i, (frame, value) in enumerate(zip(frames, returns, strict=True)):
         g = torch.tensor(gates[i] if gates else [0.5] * len(LABELS))
         records.add_evaluation(frame, torch.tensor([value]), {m: g for m in names})
-    records.write_summary(cfg, frames[-1], status=status, error=None if status == "completed" else "boom")
+    error = None if status == "completed" else "boom"
+    records.write_summary(cfg, frames[-1], status=status, error=error, diverged=diverged)
     records.close()
     return d
 
@@ -109,6 +111,17 @@ def test_runs_are_grouped_by_variant_and_setting_and_bad_runs_are_listed(tmp_pat
     oracle = next(g for g in groups if g.variant == "O")
     critic = next(g for g in groups if g.variant == "C" and g is not longer)
     assert oracle.runs[0].base_setting == critic.runs[0].base_setting != longer.runs[0].base_setting
+
+
+def test_a_diverged_seed_stays_in_the_means_and_is_counted(tmp_path):
+    write_run(tmp_path, "s0", [1.0, 3.0])
+    write_run(tmp_path, "s1", [2.0, 2.0], overrides=("seed=1",), diverged={"frame": 1500, "losses": {}})
+    groups, _, excluded = load([tmp_path])
+    assert not excluded and [r.diverged for r in groups[0].runs] == [False, True]
+    (row,) = group_rows(groups)
+    assert row["seeds"] == 2 and row["diverged"] == "1/2"
+    assert row["final_return"] == pytest.approx(2.5)  # (3 + 2) / 2: the diverged seed counts
+    assert "| 2 | 1/2 |" in markdown(group_rows(groups))
 
 
 def test_tables_give_final_best_and_auroc_means_over_seeds(tmp_path):

@@ -65,7 +65,13 @@ def aggregates(
     )
     rows = []
     for v, gs in variants.items():
-        row: dict[str, object] = {"variant": v, "tasks": scores[v].shape[1], "seeds": scores[v].shape[0]}
+        runs = [r for g in gs for r in g.runs]
+        row: dict[str, object] = {
+            "variant": v,
+            "tasks": scores[v].shape[1],
+            "seeds": scores[v].shape[0],
+            "diverged": f"{sum(r.diverged for r in runs)}/{len(runs)}",  # runs, over all its tasks
+        }
         for i, name in enumerate(METRICS):
             row[name] = float(points[v][i])
             row[f"{name}_low"], row[f"{name}_high"] = (float(x) for x in intervals[v][:, i])
@@ -106,8 +112,10 @@ def improvement_over(
 
 
 def markdown(algo: str, rows: list[dict[str, object]]) -> str:
-    head = "| algo | variant | tasks | seeds | IQM | median | mean | optimality gap | P(> -D) |"
-    lines = [head, "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    head = (
+        "| algo | variant | tasks | seeds | diverged runs | IQM | median | mean | optimality gap | P(> -D) |"
+    )
+    lines = [head, "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
 
     def cell(r: dict, m: str) -> str:
         return "-" if r[m] is None else f"{r[m]:.3f} [{r[f'{m}_low']:.3f}, {r[f'{m}_high']:.3f}]"
@@ -118,7 +126,16 @@ def markdown(algo: str, rows: list[dict[str, object]]) -> str:
         ]
         lines.append(
             "| "
-            + " | ".join([algo, str(r["variant"]), str(r["tasks"]), str(r["seeds"]), *metrics_cells])
+            + " | ".join(
+                [
+                    algo,
+                    str(r["variant"]),
+                    str(r["tasks"]),
+                    str(r["seeds"]),
+                    str(r["diverged"]),
+                    *metrics_cells,
+                ]
+            )
             + " |"
         )
     return "\n".join(lines) + "\n"

@@ -145,7 +145,11 @@ def document(report: Report, rows: list[dict[str, object]], aggregate_md: str, r
         "",
         f"{n_runs} runs in {len(report.groups)} groups (algo, task, variant, setting); "
         f"{len(report.excluded)} excluded (listed at the end). Curves: mean over seeds with a 95 % "
-        "percentile-bootstrap band over seeds; Figure 1 averages each seed over the tasks first.",
+        "percentile-bootstrap band over seeds; Figure 1 averages each seed over the tasks first. "
+        f"{sum(r.diverged for g in report.groups for r in g.runs)} of the runs diverged: a seed whose "
+        "loss or gradient went non-finite was frozen from that frame on and evaluated to the end "
+        "of its job with its frozen policy; it enters every curve, table and aggregate with those "
+        "returns (never dropped), and the `diverged` columns count such seeds.",
         "",
         "## Settings",
         "",

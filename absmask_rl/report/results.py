@@ -74,6 +74,11 @@ class Run:
     probe: dict | None = None  # evaluate.py --probe's evaluate/evaluation.json, when there is one
 
     @property
+    def diverged(self) -> bool:
+        """Its agent went non-finite and was frozen (``summary.json``'s ``diverged`` frame)."""
+        return self.summary.get("status") == "diverged"
+
+    @property
     def family(self) -> str:
         """The distractor family (``conf/distractors/``); ``-`` for the oracle, which has none."""
         return "-" if self.variant == "O" else str(self.config.distractors.family)
@@ -234,12 +239,22 @@ class Group:
         return [r.seed for r in self.runs]
 
     @property
+    def diverged(self) -> bool:
+        """Its agent went non-finite and was frozen (``summary.json``'s ``diverged`` frame)."""
+        return self.summary.get("status") == "diverged"
+
+    @property
     def family(self) -> str:
         return self.runs[0].family
 
     @property
     def backend(self) -> str:
         return self.runs[0].backend
+
+
+# A diverged seed (its agent went non-finite and was frozen; :mod:`absmask_rl.algos.divergence`)
+# is reported with the returns its frozen policy was evaluated to, never dropped.
+REPORTED = ("completed", "diverged")
 
 
 @dataclass
@@ -249,10 +264,11 @@ class Excluded:
 
 
 def load(dirs: list[Path], min_evaluations: int = 2, skip: Path | None = None):
-    """``(groups, settings, excluded)``: the completed runs below ``dirs`` grouped by (algo, task,
-    variant, setting); ``settings`` lists the distinct settings (a group's ``setting`` indexes it);
-    ``excluded`` names every run left out and why (a job that never started, unreadable, not
-    completed, too few evaluations, a seed twice in one group)."""
+    """``(groups, settings, excluded)``: the completed (and diverged) runs below ``dirs`` grouped
+    by (algo, task, variant, setting); ``settings`` lists the distinct settings (a group's
+    ``setting`` indexes it); ``excluded`` names every run left out and why (a job that never
+    started, unreadable, neither completed nor diverged, too few evaluations, a seed twice in one
+    group)."""
     runs: list[Run] = []
     excluded = [
         Excluded(job, "no summary.json: still running, or stopped before writing one (see its run.log)")
@@ -265,7 +281,7 @@ def load(dirs: list[Path], min_evaluations: int = 2, skip: Path | None = None):
             excluded.append(Excluded(path, f"unreadable: {type(e).__name__}: {e}"))
             continue
         status = run.summary.get("status")
-        if status != "completed":
+        if status not in REPORTED:
             error = run.summary.get("error")
             excluded.append(Excluded(path, f"status {status}" + (f" ({error})" if error else "")))
         elif len(run.frames) < min_evaluations:

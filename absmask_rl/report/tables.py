@@ -1,6 +1,7 @@
 """The report's tables: per (algo, task, variant, setting; its distractor family named), the final
 and best evaluation return and the gate AUROC, each as the mean over seeds with its 95 % bootstrap
-interval; CSV and Markdown."""
+interval, and how many of its seeds diverged (they are in the means: the returns of their frozen
+policies); CSV and Markdown."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import numpy as np
 from absmask_rl.report.results import Group, Run
 from absmask_rl.report.statistics import bootstrap
 
-COLUMNS = ("algo", "task", "variant", "family", "setting", "seeds")
+COLUMNS = ("algo", "task", "variant", "family", "setting", "seeds", "diverged")
 METRICS = ("final_return", "best_return", "gate_auroc")
 
 
@@ -32,9 +33,9 @@ def group_rows(groups: Sequence[Group]) -> list[dict[str, object]]:
     """One row per group: mean, low and high of every metric over its seeds."""
     rows = []
     for g in groups:
-        row: dict[str, object] = dict(
-            zip(COLUMNS, (g.algo, g.task, g.variant, g.family, g.setting + 1, len(g.runs)), strict=True)
-        )
+        diverged = f"{sum(r.diverged for r in g.runs)}/{len(g.runs)}"
+        values = (g.algo, g.task, g.variant, g.family, g.setting + 1, len(g.runs), diverged)
+        row: dict[str, object] = dict(zip(COLUMNS, values, strict=True))
         per_run = [run_metrics(r) for r in g.runs]
         for metric in METRICS:
             values = [m[metric] for m in per_run if m[metric] is not None]
@@ -62,8 +63,11 @@ def _cell(row: dict[str, object], metric: str, digits: int) -> str:
 
 def markdown(rows: list[dict[str, object]]) -> str:
     """The table as Markdown: mean [95 % CI] per metric."""
-    head = "| algo | task | variant | family | setting | seeds | final return | best return | gate AUROC |"
-    lines = [head, "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    head = (
+        "| algo | task | variant | family | setting | seeds | diverged | final return | best return "
+        "| gate AUROC |"
+    )
+    lines = [head, "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         cells = [str(r[c]) for c in COLUMNS]
         cells += [_cell(r, "final_return", 1), _cell(r, "best_return", 1), _cell(r, "gate_auroc", 3)]
