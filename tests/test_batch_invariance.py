@@ -1,0 +1,72 @@
+"""A seed in a batch is the experiment it would be alone, for every algorithm and method in its
+default config: seed 5 trained as the second seed of ``seed=4 batch_seeds=2`` writes the
+``evaluations.csv`` (returns and gates) that ``seed=5`` alone writes.
+
+Nothing random is switched off (TD3's target smoothing, SAC's sampling, the stochastic gates'
+noise, DBC's pairs, PPO's minibatches all at their defaults); only the budget, the networks' width
+and the evaluation's length are small. The batch seeds the global generator from seed 4 and the
+lone run from seed 5, so a draw from it anywhere in training would show here.
+
+Tolerance: the batch's matrix products have another shape than the lone seed's (``[2, B, n]``
+against ``[1, B, n]``), which may round differently; over a few hundred updates that drifts the
+returns and gates by float rounding, far below what a draw of another seed's noise does (returns
+differ in the first digit then). rtol 1e-4, atol 1e-4 on each value."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+
+from absmask_rl.run.train import build_experiment, run_experiment
+from tests.conftest import compose_config
+
+COMMON = [
+    "task=cheetah-run",  # dense rewards: returns that differ between seeds from the first evaluation
+    "eval=default",
+    "eval.interval=250",
+    "eval.episodes=2",
+    "eval.max_steps=50",
+    "log_interval=250",
+    "logger=none",
+]
+ALGOS = {
+    "sac": ["algo=sac", "total_frames=500", "algo.learning_starts=250", "algo.batch_size=32"],
+    "td3": ["algo=td3", "total_frames=500", "algo.learning_starts=250", "algo.batch_size=32"],
+    "ppo": ["algo=ppo", "total_frames=500", "algo.frames_per_batch=250", "algo.num_minibatches=2"],
+}
+METHODS = {  # name -> overrides, and the algorithms it runs with
+    "none": (["mask=none"], ("sac", "td3", "ppo")),
+    "critic": (["mask=critic"], ("sac", "td3", "ppo")),
+    "actor": (["mask=actor"], ("sac", "td3", "ppo")),
+    "separate": (["mask=separate"], ("sac", "td3", "ppo")),
+    "shared": (["mask=shared"], ("sac", "td3", "ppo")),
+    "madi": (["mask=madi", "mask.hidden_sizes=[16]"], ("sac", "td3")),
+    "stg": (["mask=stg"], ("sac", "td3")),
+    "group_lasso": (["mask=group_lasso"], ("sac", "td3")),
+    "layer_norm": (["+method=layer_norm"], ("sac", "td3")),
+    "deepmdp": (["+method=deepmdp", "aux.hidden_sizes=[32]", "aux.model_hidden=32"], ("sac",)),
+    "dbc": (["+method=dbc", "aux.hidden_sizes=[32]", "aux.model_hidden=32"], ("sac",)),
+}
+CASES = [(algo, method) for method, (_, algos) in METHODS.items() for algo in algos]
+
+
+def evaluations(run_dir: Path) -> list[dict[str, float]]:
+    with open(run_dir / "evaluations.csv") as f:
+        return [{k: float(v) for k, v in row.items() if k != "wall_time_s"} for row in csv.DictReader(f)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("algo", "method"), CASES)
+def test_seed_5_in_a_batch_equals_seed_5_alone(tmp_path, algo, method):
+    overrides = [*COMMON, *ALGOS[algo], "algo.hidden_sizes=[32,32]", *METHODS[method][0]]
+    run_experiment(build_experiment(compose_config([*overrides, "seed=4", "batch_seeds=2"]), tmp_path / "b"))
+    run_experiment(build_experiment(compose_config([*overrides, "seed=5"]), tmp_path / "alone"))
+    batched, alone = evaluations(tmp_path / "b" / "seed5"), evaluations(tmp_path / "alone")
+    other = evaluations(tmp_path / "b" / "seed4")
+    assert len(batched) == len(alone) >= 2 and batched[0].keys() == alone[0].keys()
+    assert any(k.startswith("alpha/") for k in alone[0]) == (method not in ("none", "layer_norm"))
+    for a, b in zip(batched, alone, strict=True):
+        assert a == pytest.approx(b, rel=1e-4, abs=1e-4)
+    assert other != alone  # another seed: other numbers (the tolerance is far below the difference)
