@@ -6,13 +6,15 @@ seed went bad needs a host sync, which the hot loop must not make per update. So
 computes, on the device, ``ok = alive & finite(seed's losses) & finite(seed's gradient norm)``,
 zeroes the gradients of every seed that is not ``ok`` (the other seeds' slices are untouched: no
 parameter is shared between seeds, see :mod:`absmask_rl.algos.sac`) and folds ``ok`` into
-``alive``. The training monitor reads ``alive`` at its one sync per collected batch
+``alive``; for a lone seed it skips the optimizers' steps instead (fused Adam's ``found_inf``).
+The training monitor reads ``alive`` at its one sync per collected batch
 (:meth:`SeedHealth.newly_diverged`) and freezes a newly diverged seed: a copy of its slice of
 every parameter, target network and optimizer moment, written back after every later update
 (:meth:`SeedHealth.hold`), so its state stops changing (Adam's step count is shared by the seeds
 and keeps counting). Between the update that diverged and that sync (``frames_per_batch *
 utd_ratio`` updates, one by default) the seed's gradients are zero, so its parameters stay finite
-and Adam coasts on its moments; the frozen state is the one at the sync.
+and Adam coasts on its moments; the frozen state is the one at the sync. (A lone seed that
+diverges ends its run at that sync; its last checkpoint is the last evaluation's.)
 
 A diverged seed still acts and is evaluated in lockstep with the others (with its frozen, finite
 policy), so its records run to the end of the job. Hand-written: neither TorchRL nor PyTorch
@@ -25,17 +27,19 @@ from collections.abc import Sequence
 
 import torch
 from torch import Tensor
+from torch.optim import Optimizer
 
 
 def per_seed_grad_norms(params: Sequence[Tensor], seed_dims: Sequence[int], n_seeds: int) -> Tensor:
     """``[K]``: each seed's gradient norm over its slices of ``params`` (no gradient: 0)."""
-    squares = [
-        torch.linalg.vector_norm(p.grad, dim=[i for i in range(p.grad.ndim) if i != d]).square()
-        for p, d in zip(params, seed_dims, strict=True)
-        if p.grad is not None
-    ]
-    if not squares:
+    grads = [(p.grad, d) for p, d in zip(params, seed_dims, strict=True) if p.grad is not None]
+    if not grads:
         return torch.zeros(n_seeds)
+    if n_seeds == 1:  # one fused kernel for the whole list
+        return torch.linalg.vector_norm(torch.stack(torch._foreach_norm([g for g, _ in grads]))).view(1)
+    squares = [
+        torch.linalg.vector_norm(g, dim=[i for i in range(g.ndim) if i != d]).square() for g, d in grads
+    ]
     return torch.stack(squares).sum(0).sqrt()
 
 
@@ -54,17 +58,33 @@ class SeedHealth:
     def n_seeds(self) -> int:
         return self.alive.shape[0]
 
-    def guard(self, losses: Tensor, norms: Sequence[Tensor], grads: Sequence[tuple[Tensor, int]]) -> None:
+    def guard(
+        self, losses: Tensor, norms: Sequence[Tensor], optimizers: Sequence[tuple[Optimizer, Sequence[int]]]
+    ) -> None:
         """After the backward, before the steps: ``losses`` ``[K]`` (every loss term of each
-        seed, summed), ``norms`` ``[K]`` gradient norms (one per optimizer), ``grads`` every
-        gradient with its seed dimension. Zeroes the gradients of the seeds that are not ``ok``."""
+        seed, summed), ``norms`` ``[K]`` gradient norms (one per optimizer), ``optimizers`` the
+        optimizers about to step, each with its parameters' seed dimensions. A seed that is not
+        ``ok`` is not stepped: its gradients are zeroed; a lone seed's step is skipped whole, on
+        the device, through the fused Adam's ``found_inf`` (as ``GradScaler`` skips a step)."""
         ok = self.alive & torch.isfinite(losses)
         for n in norms:
             ok = ok & torch.isfinite(n)
-        bad = ~ok
-        for g, d in grads:
-            g.masked_fill_(bad.view([-1 if i == d else 1 for i in range(g.ndim)]), 0.0)
         self.alive.copy_(ok)
+        bad = ~ok
+        if self.n_seeds == 1:
+            found_inf = bad.to(torch.float32).reshape(())
+            for opt, _ in optimizers:
+                opt.found_inf = found_inf
+            return
+        views: dict[tuple[int, int], Tensor] = {}
+        for opt, dims in optimizers:
+            params = [p for g in opt.param_groups for p in g["params"]]
+            for p, d in zip(params, dims, strict=True):
+                if p.grad is not None:
+                    key = (p.grad.ndim, d)
+                    if key not in views:
+                        views[key] = bad.view([-1 if i == d else 1 for i in range(p.grad.ndim)])
+                    p.grad.masked_fill_(views[key], 0.0)
 
     def hold(self) -> None:
         """After every step of an update: the frozen seeds' state back as it was frozen."""

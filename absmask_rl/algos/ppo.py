@@ -111,8 +111,7 @@ class PPOAgent:
             norm = clip_grad_norm_per_seed(self.params, self.seed_dims, self.max_grad_norm)
         else:
             norm = per_seed_grad_norms(self.params, self.seed_dims, k)
-        grads = [(p.grad, d) for p, d in zip(self.params, self.seed_dims, strict=True) if p.grad is not None]
-        self.health.guard(total.detach(), [norm], grads)  # a diverged seed's gradients: zero
+        self.health.guard(total.detach(), [norm], [(self.optimizer, self.seed_dims)])  # no step if diverged
         self.optimizer.step()
         self.scheduler.step()
         self.health.hold()

@@ -198,15 +198,15 @@ class SACAgent:
         if "aux" in losses:
             total = total + losses["aux"]
         total.sum().backward()
-        norms, grads = [], []
+        norms = []
         for name in self.optimizers:
             params, dims = self.trained_by(name), self.seed_dims[name]
             if self.max_grad_norm is not None and name in self.CLIPPED:
                 norms.append(clip_grad_norm_per_seed(params, dims, self.max_grad_norm))
             else:
                 norms.append(per_seed_grad_norms(params, dims, self.n_seeds))
-            grads += [(p.grad, d) for p, d in zip(params, dims, strict=True) if p.grad is not None]
-        self.health.guard(total.detach(), norms, grads)  # a diverged seed's gradients: zero
+        steps = [(opt, self.seed_dims[name]) for name, opt in self.optimizers.items()]
+        self.health.guard(total.detach(), norms, steps)  # a diverged seed is not stepped
         for optimizer in self.optimizers.values():
             optimizer.step()
         self.target_updater.step()

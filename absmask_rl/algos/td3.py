@@ -96,8 +96,7 @@ class TD3Agent:
             norm = clip_grad_norm_per_seed(params, dims, self.max_grad_norm)
         else:
             norm = per_seed_grad_norms(params, dims, self.n_seeds)
-        grads = [(p.grad, d) for p, d in zip(params, dims, strict=True) if p.grad is not None]
-        self.health.guard(losses, [norm], grads)
+        self.health.guard(losses, [norm], [(optimizer, dims)])
         optimizer.step()
 
     def _step(self, name: str, loss: Tensor) -> Tensor:
