@@ -204,7 +204,7 @@ def build_experiment(cfg: DictConfig, job_dir: Path, resumed: dict | None = None
     if cfg.num_threads is not None:
         torch.set_num_threads(cfg.num_threads)
     seeds = [derive_seeds(s) for s in seed_values]
-    seed_everything(seeds[0])  # the global streams: TD3Loss's smoothing noise, PPO
+    seed_everything(seeds[0])  # for libraries that draw globally; no training draw does
     eval_distractors = [s.generator("eval_distractors") for s in seeds]
     train_env, eval_env = build_envs(cfg, seeds, eval_distractors)
     labels = train_env.input_labels
