@@ -24,6 +24,14 @@ A full disk (``ENOSPC``, ``EDQUOT``) while writing any of these files is a
 :class:`~absmask_rl.run.atomic.DiskFullError` naming the file and the bytes the checkpoint needs;
 the partial files are removed, so the previous checkpoint stays the committed one.
 
+Every committed file carries its own SHA-256: the serialised state, then a 40-byte trailer
+(``MAGIC`` and the digest of what precedes it), verified before ``torch.load`` sees a byte. torch's
+zip reader checks no CRC on load, so without it a flipped byte could load as other weights. A
+mismatch is a :class:`CorruptCheckpointError` naming the file; files written before the trailer
+existed load unverified. Whatever was never committed (a ``.partial`` that a commit does not need,
+an atomic writer's temporary file) is removed by :func:`load`, with one log line, and never blocks
+a resume.
+
 Durable against a power cut, not only a crash: a rename can reach the disk before the data of the
 file it names, so every file is ``fsync``-ed before the rename that commits it, and each directory
 after the renames in it (the replay buffer's files before the commit, :func:`sync_files`).
@@ -31,7 +39,9 @@ after the renames in it (the replay buffer's files before the commit, :func:`syn
 
 from __future__ import annotations
 
+import hashlib
 import io
+import logging
 import os
 import random
 from collections.abc import Sequence
@@ -43,14 +53,22 @@ import torch
 from absmask_rl.run import atomic
 from absmask_rl.run.atomic import DiskFullError
 
+log = logging.getLogger(__name__)
+
 SCHEMA_VERSION = 3
 JOB_STATE = "job_state.pt"
 CHECKPOINT = "checkpoint.pt"
 REPLAY_DIR = "replay"
+MAGIC = b"absmask-sha256\x00\x00"  # 16 bytes, then the 32-byte digest: the trailer
+TRAILER = len(MAGIC) + 32
 
 
 class CheckpointError(RuntimeError):
     """A checkpoint that cannot be read back; the message names the file."""
+
+
+class CorruptCheckpointError(CheckpointError):
+    """A committed state file whose bytes are not the ones written (its checksum differs)."""
 
 
 def global_rng_state() -> dict:
@@ -91,9 +109,24 @@ def load_generator_states(generators: Sequence[torch.Generator], states: Sequenc
 
 
 def _serialized(obj: dict) -> bytes:
+    """``torch.save`` of ``obj`` followed by its trailer (``MAGIC`` + SHA-256 of the payload)."""
     buffer = io.BytesIO()
     torch.save(obj, buffer)
-    return buffer.getvalue()
+    payload = buffer.getvalue()
+    return payload + MAGIC + hashlib.sha256(payload).digest()
+
+
+def _verified_payload(path: Path, data: bytes) -> bytes:
+    """The payload of a file's bytes, its checksum verified (files without a trailer: as they are)."""
+    if len(data) < TRAILER or data[-TRAILER:-32] != MAGIC:
+        return data  # written before checkpoints carried a checksum
+    payload, digest = data[:-TRAILER], data[-32:]
+    if hashlib.sha256(payload).digest() != digest:
+        raise CorruptCheckpointError(
+            f"{path} is corrupt: its bytes differ from the ones written (checksum mismatch); no "
+            "earlier checkpoint is kept: restore the job directory from a copy, or train the job again"
+        )
+    return payload
 
 
 def _write_synced(data: bytes, path: Path) -> None:
@@ -168,8 +201,10 @@ def save(job_dir: Path, run_dirs: Sequence[Path], job_state: dict, seed_states: 
 
 
 def _load(path: Path) -> dict:
+    data = Path(path).read_bytes()
+    payload = _verified_payload(path, data)
     try:
-        state = torch.load(path, weights_only=True)
+        state = torch.load(io.BytesIO(payload), weights_only=True)
     except Exception as e:
         raise CheckpointError(
             f"{path} is truncated or corrupt and cannot be resumed from ({type(e).__name__}: {e})"
@@ -186,20 +221,44 @@ def exists(job_dir: Path) -> bool:
     return (Path(job_dir) / JOB_STATE).exists()
 
 
+def _try_load(path: Path) -> dict | None:
+    """A file's state, ``None`` where it cannot be read (empty, cut, corrupt)."""
+    try:
+        return _load(path)
+    except (OSError, CheckpointError):
+        return None
+
+
+def remove_uncommitted(job_dir: Path, run_dirs: Sequence[Path]) -> None:
+    """Remove what no commit needs: the job state's partial (a commit is its rename) and the atomic
+    writer's temporary files (``.<name>.*.tmp``), each named in the log."""
+    stale = [Path(job_dir) / f"{JOB_STATE}.partial"]
+    for d in dict.fromkeys([Path(job_dir), *map(Path, run_dirs)]):
+        stale += sorted(d.glob(".*.tmp"))
+    for path in stale:
+        if path.exists():
+            path.unlink()
+            log.info("removed %s: written for a commit that never happened", path)
+
+
 def load(job_dir: Path, run_dirs: Sequence[Path]) -> tuple[dict, list[dict]]:
     """The committed checkpoint of a job: its job state and each seed's state (finishing a commit
-    that a crash interrupted between the rename of two seeds)."""
+    that a crash interrupted between the rename of two seeds). A seed's ``.partial`` that the
+    commit does not need (of another frame, or unreadable: a kill while it was written) is
+    removed, not read into the run."""
+    remove_uncommitted(job_dir, run_dirs)
     job_state = _load(Path(job_dir) / JOB_STATE)
     frame = job_state["frame"]
     seed_states = []
     for run_dir in run_dirs:
         partial = run_dir / f"{CHECKPOINT}.partial"
         if partial.exists():
-            pending = _load(partial)
-            if pending["frame"] == frame:
-                os.replace(partial, run_dir / CHECKPOINT)
+            pending = _try_load(partial)
+            if pending is not None and pending.get("frame") == frame:
+                os.replace(partial, run_dir / CHECKPOINT)  # the commit's last rename
             else:
-                partial.unlink()  # written for a commit that never happened
+                partial.unlink()
+                log.info("removed %s: written for a commit that never happened", partial)
         path = run_dir / CHECKPOINT
         if not path.exists():
             raise CheckpointError(f"{path} is missing: the job state at {Path(job_dir) / JOB_STATE} needs it")

@@ -15,13 +15,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers import WandbLogger
 
 from absmask_rl.algos.seed_state import IncompatibleStateError
 from absmask_rl.envs.dmc import distractor_transform
 from absmask_rl.envs.snapshot import env_state, load_env_state, resume_state
-from absmask_rl.run import atomic, checkpoint
+from absmask_rl.run import atomic, checkpoint, interrupts
 
 log = logging.getLogger(__name__)
 
@@ -30,9 +30,11 @@ if TYPE_CHECKING:
 
 
 def seed_checkpoint(exp: Experiment, k: int) -> dict:
-    """Seed ``k``'s ``checkpoint.pt``: its agent state and its training distractor parameters."""
+    """Seed ``k``'s ``checkpoint.pt``: its agent state, its training distractor parameters and its
+    ``evaluations.csv`` as it stands (what a resume checks the file against, and rebuilds it from)."""
     distractors = dict(distractor_transform(exp.train_env).parameters_[k])
-    return {**exp.agent.seed_state_dict(k), "distractors": {"train": distractors}}
+    records = {"evaluations_csv": exp.records[k].committed_bytes()}
+    return {**exp.agent.seed_state_dict(k), "distractors": {"train": distractors}, "records": records}
 
 
 def capture(exp: Experiment, frames: int) -> tuple[dict, list[dict]]:
@@ -70,6 +72,7 @@ def capture(exp: Experiment, frames: int) -> tuple[dict, list[dict]]:
         "wall_time_s": exp.records[0].wall_time,
         "wandb_ids": [lg.experiment.id if isinstance(lg, WandbLogger) else None for lg in exp.loggers],
     }
+    job["config"] = OmegaConf.to_yaml(exp.cfg, resolve=True)  # what a resume must match
     return job, [seed_checkpoint(exp, k) for k in range(len(exp.run_dirs))]
 
 
@@ -107,7 +110,13 @@ def rewritable_rows(
 def save(exp: Experiment, frames: int) -> None:
     """Commit a checkpoint of the experiment (the replay's metadata first, a few KB, and the
     buffer's pages written since the last checkpoint flushed to disk). A full disk on the way is
-    a :class:`~absmask_rl.run.atomic.DiskFullError`; the previous checkpoint stays committed."""
+    a :class:`~absmask_rl.run.atomic.DiskFullError`; the previous checkpoint stays committed. A
+    signal meanwhile waits for the commit (:func:`~absmask_rl.run.interrupts.shielded`)."""
+    with interrupts.shielded():
+        _save(exp, frames)
+
+
+def _save(exp: Experiment, frames: int) -> None:
     if exp.replay is not None:
         replay_dir = Path(exp.job_dir) / checkpoint.REPLAY_DIR
         try:

@@ -5,7 +5,11 @@ preemption or ``scontrol requeue``, and the job's ``--signal`` (SIGUSR2 under su
 SIGUSR1 in hand-written ``sbatch`` scripts) ahead of its time limit; Ctrl-C sends SIGINT. The
 handler only records the signal; the training loop calls :func:`check` after every collected batch
 and raises :class:`Interrupted`, so the checkpoint is written between steps, never in the middle of
-one. A second SIGINT raises ``KeyboardInterrupt`` at once (exit without a checkpoint).
+one. A second SIGINT raises ``KeyboardInterrupt`` at once (exit without a checkpoint), except while
+a checkpoint or the summaries are being committed (:func:`shielded`): there every signal is logged
+and ignored until the commit is on disk, since Slurm's ``scancel`` and a user's second Ctrl-C
+both send a second signal, and a kill in the middle of that write would lose the frames since
+the previous checkpoint (Slurm's SIGKILL, which no process can ignore, still ends it).
 
 A handler that was installed before the run (submitit's: on SIGUSR2 it pickles the job, calls
 ``scontrol requeue`` and exits) would otherwise run in the middle of an update and lose everything
@@ -20,6 +24,7 @@ the shell's convention for a process stopped by a signal.
 
 from __future__ import annotations
 
+import logging
 import signal
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -27,8 +32,11 @@ from types import FrameType
 
 SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGUSR1, signal.SIGUSR2)
 
+log = logging.getLogger(__name__)
+
 _received: list[int] = []
 _previous: dict[int, Callable | int | None] = {}
+_shielding: list[bool] = []
 
 
 class Interrupted(Exception):
@@ -49,6 +57,13 @@ class Interrupted(Exception):
 
 
 def _handle(signum: int, frame: FrameType | None) -> None:
+    if _shielding:
+        log.warning(
+            "%s while a checkpoint is committed: ignored until it is on disk", signal.Signals(signum).name
+        )
+        if not _received:
+            _received.append(signum)
+        return
     if signum == signal.SIGINT and _received:
         raise KeyboardInterrupt("second SIGINT: stopping at once, without a checkpoint")
     _received.append(signum)
@@ -66,6 +81,17 @@ def handling() -> Iterator[None]:
         for s, handler in _previous.items():
             signal.signal(s, handler)
         _received.clear()
+
+
+@contextmanager
+def shielded() -> Iterator[None]:
+    """Inside (a checkpoint's or the summaries' commit), a signal is logged and does nothing
+    more; outside :func:`handling` the signals are not ours to defer, and this does nothing."""
+    _shielding.append(True)
+    try:
+        yield
+    finally:
+        _shielding.pop()
 
 
 def check() -> None:

@@ -150,6 +150,16 @@ class RunRecords:
                 raise ValueError(f"{path} has other columns than this run writes; it cannot be resumed")
             return [row for row in reader if int(row["frame"]) <= frame]
 
+    def committed_bytes(self) -> torch.Tensor:
+        """``evaluations.csv`` as written so far (flushed), as bytes for a checkpoint."""
+        self._file.flush()
+        data = (self.run_dir / "evaluations.csv").read_bytes()
+        return (
+            torch.frombuffer(bytearray(data), dtype=torch.uint8)
+            if data
+            else torch.zeros(0, dtype=torch.uint8)
+        )
+
     @property
     def wall_time(self) -> float:
         return time.perf_counter() - self.start
@@ -222,3 +232,20 @@ class RunRecords:
 
     def close(self) -> None:
         self._file.close()
+
+
+def check_evaluations(run_dir: Path, saved: torch.Tensor | None) -> str | None:
+    """Before a resume touches it: ``run_dir``'s ``evaluations.csv`` must begin with the bytes its
+    checkpoint committed (``saved``; the rows a stopped run wrote after it may follow). A file that
+    is missing, cut or altered there is rebuilt from the checkpoint's copy; returns what was done
+    (``None``: nothing). Checkpoints from before they kept a copy (``saved=None``) are not checked."""
+    if saved is None:
+        return None
+    path = Path(run_dir) / "evaluations.csv"
+    committed = saved.numpy().tobytes()
+    if path.exists() and path.read_bytes()[: len(committed)] == committed:
+        return None
+    state = "missing" if not path.exists() else "damaged (it differs from the checkpoint's copy)"
+    atomic.write_bytes(path, committed)
+    rows = max(0, committed.count(b"\n") - 1)
+    return f"{path} was {state}: rebuilt from the checkpoint ({rows} evaluation rows)"

@@ -5,13 +5,16 @@
 - every seed ``completed`` or ``diverged`` and the checkpoint at ``total_frames`` or beyond, or
   every seed ``diverged``: nothing to do (a re-run sweep skips its completed jobs);
 - otherwise: continue from the last committed checkpoint, after checking that the config is the
-  saved one but for ``resume``, ``replay_check``, ``total_frames`` (a longer budget extends the run) and the
-  logging keys (``logger.*``, ``log_interval``); any other difference is an error listing them.
+  saved one (each seed's ``config.yaml``, and the config the checkpoint records it was trained
+  with, so a hand-edited ``config.yaml`` cannot change a resumed run) but for ``resume``,
+  ``replay_check``, ``total_frames`` (a longer budget extends the run) and the logging keys
+  (``logger.*``, ``log_interval``); any other difference is an error listing them.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +23,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from absmask_rl.run import checkpoint
 from absmask_rl.run.config import ConfigError, load_saved_config, with_added_keys
+
+log = logging.getLogger(__name__)
 
 MAY_DIFFER = ("resume", "replay_check", "total_frames", "algo.total_frames", "log_interval", "logger")
 
@@ -70,19 +75,32 @@ def plan(cfg: DictConfig, job_dir: Path, run_dirs: Sequence[Path], seed_cfgs: Se
         saved_path = run_dir / "config.yaml"
         if not saved_path.exists():
             raise ResumeConfigError(f"resume=true: {saved_path} is missing, so {job_dir} is not this job's")
+        try:
+            saved = load_saved_config(saved_path)
+        except Exception as e:  # cut, or not YAML
+            raise ResumeConfigError(
+                f"resume=true: {saved_path} is damaged ({type(e).__name__}); restore it from a copy "
+                "(each seed's config.yaml is its job's config with its own seed)"
+            ) from e
         # Both read with the keys added since: a key one of them lacks means its old value.
-        differ = config_differences(load_saved_config(saved_path), with_added_keys(seed_cfg.copy()))
+        differ = config_differences(saved, with_added_keys(seed_cfg.copy()))
         if differ:
             raise ResumeConfigError(
                 f"resume=true: the config differs from {saved_path} in "
                 + "; ".join(differ)
                 + " (only resume, replay_check, total_frames and the logging keys may change)"
             )
-    summaries = []
-    for run_dir in run_dirs:
-        path = run_dir / "summary.json"
-        summaries.append(json.loads(path.read_text()) if path.exists() else None)
+    summaries = [_summary(run_dir / "summary.json") for run_dir in run_dirs]
     job_state, seed_states = checkpoint.load(job_dir, run_dirs)
+    if "config" in job_state:  # the config the checkpoint was trained with (older ones: no record)
+        trained = with_added_keys(OmegaConf.create(job_state["config"]))
+        differ = config_differences(trained, with_added_keys(cfg.copy()))
+        if differ:
+            raise ResumeConfigError(
+                f"resume=true: the config differs from the one {job_dir / checkpoint.JOB_STATE} was "
+                "trained with in " + "; ".join(differ) + " (config.yaml edited by hand?"
+                " only resume, replay_check, total_frames and the logging keys may change)"
+            )
     statuses = [None if s is None else s.get("status") for s in summaries]
     if all(s == "diverged" for s in statuses):  # the run stopped: nothing left that trains
         return Plan(completed=summaries)
@@ -92,6 +110,22 @@ def plan(cfg: DictConfig, job_dir: Path, run_dirs: Sequence[Path], seed_cfgs: Se
     after = _after(summaries, job_state)
     budget = max(0, int(OmegaConf.load(run_dirs[0] / "config.yaml").total_frames) - job_state["frame"])
     return Plan(None, job_state, seed_states, frames_after_checkpoint=after, budget_after_checkpoint=budget)
+
+
+def _summary(path: Path) -> dict | None:
+    """A run's ``summary.json``, or ``None`` where there is none or it is damaged (said in the log;
+    it is written again when the resumed run ends, and the checkpoint holds what resuming needs)."""
+    if not path.exists():
+        return None
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        log.warning("%s is damaged (%s): resuming from the checkpoint without it", path, type(e).__name__)
+        return None
+    if not isinstance(summary, dict) or not isinstance(summary.get("frames", 0), int):
+        log.warning("%s is not a run summary: resuming from the checkpoint without it", path)
+        return None
+    return summary
 
 
 def _after(summaries: list[dict | None], job_state: dict) -> int | None:

@@ -42,7 +42,7 @@ from absmask_rl.run import atomic, checkpoint, experiment_state, interrupts, job
 from absmask_rl.run.experiment import Experiment
 from absmask_rl.run.loggers import close_logger, make_logger, truncate_csv_logs
 from absmask_rl.run.monitor import TrainingMonitor
-from absmask_rl.run.records import RunRecords, save_config
+from absmask_rl.run.records import RunRecords, check_evaluations, save_config
 from absmask_rl.run.seeding import Seeds, derive_seeds, seed_everything
 
 log = logging.getLogger(__name__)
@@ -269,42 +269,12 @@ def build_experiment(cfg: DictConfig, job_dir: Path, resumed: dict | None = None
 def run_experiment(exp: Experiment) -> list[dict]:
     """Train, checkpoint and summarise every seed; on a signal, checkpoint and summarise as
     interrupted; on any other error, summarise as failed; then re-raise. Returns each seed's
-    ``summary.json`` content."""
+    ``summary.json`` content. The signal handlers stay installed until the last checkpoint and
+    summaries are committed, and a signal during a commit waits for it
+    (:func:`~absmask_rl.run.interrupts.shielded`)."""
     try:
         with interrupts.handling():
-            LOOPS[exp.cfg.algo.family](exp.cfg, exp.train_env, exp.agent, exp.monitor, exp.replay)
-        frames = exp.monitor.frames
-        experiment_state.save(exp, frames)
-        return [
-            r.write_summary(c, frames, status="completed", diverged=d)
-            for r, c, d in zip(exp.records, exp.seed_cfgs, _divergences(exp), strict=True)
-        ]
-    except interrupts.Interrupted as e:
-        frames = exp.monitor.frames
-        experiment_state.save(exp, frames)
-        for records, seed_cfg, d in zip(exp.records, exp.seed_cfgs, _divergences(exp), strict=True):
-            records.write_summary(seed_cfg, frames, status="interrupted", error=str(e), diverged=d)
-        log.warning(
-            "%s at frame %d: checkpoint written; resume with resume=true (%s)", e, frames, exp.job_dir
-        )
-        raise
-    except BaseException as e:
-        frames = exp.monitor.frames
-        full = atomic.as_disk_full(e, exp.job_dir)
-        status = "interrupted" if isinstance(e, KeyboardInterrupt) else "failed"
-        error = full or e
-        for records, seed_cfg, d in zip(exp.records, exp.seed_cfgs, _divergences(exp), strict=True):
-            try:
-                message = f"{type(error).__name__}: {error}"
-                records.write_summary(seed_cfg, frames, status=status, error=message, diverged=d)
-            except OSError as w:  # a full disk: the previous summary.json (if any) stays as it was
-                log.warning("could not write %s's summary: %s", records.run_dir, w)
-        log.error(
-            "run %s at frame %d: %s (what was logged is kept in %s)", status, frames, error, exp.job_dir
-        )
-        if full is not None and full is not e:
-            raise full from e
-        raise
+            return _run_and_summarise(exp)
     finally:
         if exp.cfg.get("compile", False):
             counts = compile_counts()
@@ -315,6 +285,46 @@ def run_experiment(exp: Experiment) -> list[dict]:
                 counts["graph_breaks"],
             )
         close_experiment(exp)
+
+
+def _run_and_summarise(exp: Experiment) -> list[dict]:
+    try:
+        LOOPS[exp.cfg.algo.family](exp.cfg, exp.train_env, exp.agent, exp.monitor, exp.replay)
+        frames = exp.monitor.frames
+        experiment_state.save(exp, frames)
+        with interrupts.shielded():
+            return [
+                r.write_summary(c, frames, status="completed", diverged=d)
+                for r, c, d in zip(exp.records, exp.seed_cfgs, _divergences(exp), strict=True)
+            ]
+    except interrupts.Interrupted as e:
+        frames = exp.monitor.frames
+        experiment_state.save(exp, frames)
+        with interrupts.shielded():
+            for records, seed_cfg, d in zip(exp.records, exp.seed_cfgs, _divergences(exp), strict=True):
+                records.write_summary(seed_cfg, frames, status="interrupted", error=str(e), diverged=d)
+        log.warning(
+            "%s at frame %d: checkpoint written; resume with resume=true (%s)", e, frames, exp.job_dir
+        )
+        raise
+    except BaseException as e:
+        frames = exp.monitor.frames
+        full = atomic.as_disk_full(e, exp.job_dir)
+        status = "interrupted" if isinstance(e, KeyboardInterrupt) else "failed"
+        error = full or e
+        with interrupts.shielded():
+            for records, seed_cfg, d in zip(exp.records, exp.seed_cfgs, _divergences(exp), strict=True):
+                try:
+                    message = f"{type(error).__name__}: {error}"
+                    records.write_summary(seed_cfg, frames, status=status, error=message, diverged=d)
+                except OSError as w:  # a full disk: the previous summary.json (if any) stays as it was
+                    log.warning("could not write %s's summary: %s", records.run_dir, w)
+        log.error(
+            "run %s at frame %d: %s (what was logged is kept in %s)", status, frames, error, exp.job_dir
+        )
+        if full is not None and full is not e:
+            raise full from e
+        raise
 
 
 def _divergences(exp: Experiment) -> list[dict | None]:
@@ -350,6 +360,11 @@ def train(cfg: DictConfig, job_dir: Path) -> list[dict]:
         if plan.completed is not None:
             log.info("%s: every seed completed %d frames already; nothing to do", job_dir, cfg.total_frames)
             return plan.completed
+        if plan.job_state is not None:  # before a record is rewritten: is it the checkpoint's?
+            for run_dir, state in zip(run_dirs, plan.seed_states, strict=True):
+                rebuilt = check_evaluations(run_dir, state.get("records", {}).get("evaluations_csv"))
+                if rebuilt is not None:
+                    log.warning(rebuilt)
         exp = build_experiment(cfg, job_dir, resumed=plan.job_state)
         if plan.job_state is not None:
             after = (plan.frames_after_checkpoint, plan.budget_after_checkpoint)
