@@ -186,6 +186,11 @@ def restore(
     if exp.replay is not None:
         replay, saved = exp.replay, job["replay"]
         replay_dir = Path(exp.job_dir) / checkpoint.REPLAY_DIR
+        if saved["len"] and not (replay_dir / "storage").is_dir():
+            raise ReplayCorruptError(
+                f"{replay_dir} is missing or incomplete: the checkpoint at frame {job['frame']} needs its "
+                f"{saved['len']} transitions; restore it from a copy, or train the job again"
+            )
         for name, data in saved.get("metadata", {}).items():  # the committed version
             atomic.write_bytes(replay_dir / name, data.numpy().tobytes())
         try:
