@@ -17,6 +17,7 @@ Under a launcher each job runs as many torch threads as it has CPUs (one under j
 ``num_cpus``, Slurm's ``cpus_per_task``) unless ``num_threads`` says otherwise.
 """
 
+import logging
 import os
 import sys
 from pathlib import Path
@@ -58,6 +59,9 @@ register(CONF)  # task=<any dm_control suite task or Gymnasium MuJoCo v5 id>
 @hydra.main(config_path="conf", config_name="config", version_base=None)
 def main(cfg: DictConfig) -> float | None:
     """Returns the mean final evaluation return of the job's seeds (what Hydra sweepers optimise)."""
+    # A log handler that cannot write (a full disk) stays quiet instead of printing a traceback
+    # per record: the run's own error line says what happened (the logging docs' production setting).
+    logging.raiseExceptions = False
     hydra_cfg = HydraConfig.get()
     if cfg.num_threads is None:
         cfg.num_threads = launcher_threads(hydra_cfg.launcher)
