@@ -160,3 +160,14 @@ def test_two_signals_during_the_checkpoint_write_still_commit_it(jobs, tmp_path,
         summary = json.loads((d / "summary.json").read_text())
         assert summary["status"] == "interrupted" and summary["frames"] == frame
     assert_equals_uninterrupted(jobs, job, resume(job))
+
+
+def test_damaged_logger_rows_are_dropped_and_the_job_resumes_exactly(jobs, tmp_path):
+    job = copy_of(jobs, tmp_path)
+    path = next((job / "seed0" / "logs" / "scalars").rglob("*.csv"))
+    text = path.read_text()
+    path.write_text("garbage line\n" + text[: len(text) - 3])  # junk, and the last row cut
+    proc = resume(job)
+    assert "damaged rows dropped" in proc.stdout + proc.stderr
+    assert_equals_uninterrupted(jobs, job, proc)
+    assert all(line.count(",") == 1 for line in path.read_text().splitlines())

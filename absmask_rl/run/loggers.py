@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
@@ -17,6 +18,8 @@ from absmask_rl.run import atomic
 
 BACKENDS = ("wandb", "csv", "tensorboard", "none")
 WANDB_MODES = ("offline", "online")
+
+log = logging.getLogger(__name__)
 
 
 def make_logger(
@@ -61,12 +64,27 @@ def make_logger(
 
 
 def truncate_csv_logs(run_dir: Path, frame: int) -> None:
-    """Drop the CSV logger's rows after ``frame`` (a resumed run logs them again)."""
+    """Drop the CSV logger's rows after ``frame`` (a resumed run logs them again), and any row a
+    crash or an edit damaged (not ``<frame>,<number>``), said once per file in the log."""
     for path in (Path(run_dir) / "logs" / "scalars").rglob("*.csv"):
-        lines = path.read_text().splitlines(keepends=True)
-        kept = [line for line in lines if int(line.split(",", 1)[0]) <= frame]
+        lines = path.read_text(errors="replace").splitlines(keepends=True)
+        rows = [(_log_row_frame(line), line) for line in lines]
+        kept = [line for f, line in rows if f is not None and f <= frame]
+        damaged = sum(f is None for f, _ in rows)
+        if damaged:
+            log.warning("%s: %d damaged rows dropped (they are not <frame>,<value>)", path, damaged)
         if len(kept) != len(lines):
             atomic.write_text(path, "".join(kept))
+
+
+def _log_row_frame(line: str) -> int | None:
+    """The frame of a CSV logger row ``<frame>,<value>\n``; ``None`` for a damaged row."""
+    parts = line.rstrip("\n").split(",")
+    try:
+        float(parts[1])
+        return int(parts[0]) if len(parts) == 2 and line.endswith("\n") else None
+    except (ValueError, IndexError):
+        return None
 
 
 def close_logger(logger: Logger | None) -> None:
