@@ -19,6 +19,7 @@ Under a launcher each job runs as many torch threads as it has CPUs (one under j
 
 import logging
 import os
+import shlex
 import sys
 from pathlib import Path
 
@@ -50,6 +51,14 @@ def launcher_threads(launcher: DictConfig) -> int | None:
     if "submitit" in target and launcher.get("cpus_per_task"):
         return int(launcher.cpus_per_task)
     return None
+
+
+def resume_command(overrides: list[str], job_dir: Path) -> str:
+    """The command that continues the job in ``job_dir``: its own overrides (a sweep job's
+    included), its directory and ``resume=true``, quoted for a POSIX shell."""
+    own = {"resume", "hydra.run.dir"}
+    kept = [o for o in overrides if o.split("=", 1)[0].lstrip("+~") not in own]
+    return shlex.join(["python", "run.py", *kept, f"hydra.run.dir={job_dir}", "resume=true"])
 
 
 CONF = Path(__file__).parent / "conf"
@@ -84,6 +93,8 @@ def main(cfg: DictConfig) -> float | None:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(1)
     except Interrupted as e:
+        job_dir = Path(hydra_cfg.runtime.output_dir)
+        print(f"resume with: {resume_command(list(hydra_cfg.overrides.task), job_dir)}", file=sys.stderr)
         e.hand_over()  # submitit's requeue, now that the checkpoint is on disk
         sys.exit(e.exit_code)
     except KeyboardInterrupt:

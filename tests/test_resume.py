@@ -442,3 +442,31 @@ def test_only_resume_total_frames_and_logging_may_differ():
     )
     differ = config_differences(saved, compose_config(["task=reacher-hard", "seed=4", "algo.tau=0.5"]))
     assert differ == ["algo.tau: 0.005 -> 0.5", "seed: 0 -> 4"]
+
+
+@pytest.mark.slow
+def test_the_printed_resume_command_run_as_printed_resumes(tmp_path):
+    import shlex
+
+    args, job = [*CASES["sac"], "total_frames=2000", "algo.hidden_sizes=[16,16]"], tmp_path / "job"
+    proc = start([*args, f"hydra.run.dir={job}"], tmp_path, tmp_path / "run.log")
+    wait_for_checkpoint(job, 1000, proc)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=120) == 128 + signal.SIGTERM
+    (line,) = [x for x in (tmp_path / "run.log").read_text().splitlines() if x.startswith("resume with: ")]
+    command = shlex.split(line.removeprefix("resume with: "))
+    assert command[:2] == ["python", "run.py"] and command[-1] == "resume=true"
+    assert f"hydra.run.dir={job}" in command and "algo.hidden_sizes=[16,16]" in command
+    elsewhere = tmp_path / "elsewhere"  # the command names the job by its absolute path
+    elsewhere.mkdir()
+    resumed = subprocess.run(
+        [sys.executable, str(ROOT / "run.py"), *command[2:]],
+        cwd=elsewhere,
+        env=SCRIPT_ENV,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert "resumed" in resumed.stdout + resumed.stderr
+    assert json.loads((job / "summary.json").read_text())["status"] == "completed"

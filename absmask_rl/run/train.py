@@ -304,7 +304,10 @@ def _run_and_summarise(exp: Experiment) -> list[dict]:
             for records, seed_cfg, d in zip(exp.records, exp.seed_cfgs, _divergences(exp), strict=True):
                 records.write_summary(seed_cfg, frames, status="interrupted", error=str(e), diverged=d)
         log.warning(
-            "%s at frame %d: checkpoint written; resume with resume=true (%s)", e, frames, exp.job_dir
+            "%s at frame %d: checkpoint written in %s (run.py prints the command that resumes it)",
+            e,
+            frames,
+            exp.job_dir,
         )
         raise
     except BaseException as e:
