@@ -14,11 +14,10 @@ the rates and of the per-repeat ratios (this machine drifts 10-20 % between minu
 from __future__ import annotations
 
 import argparse
-import time
 from contextlib import contextmanager
 
 import torch
-from common import agent_and_batches, cpu_model, interleaved
+from common import agent_and_batches, cpu_model, interleaved, update_rate
 
 from absmask_rl.algos import ppo, sac, td3
 
@@ -60,15 +59,10 @@ def before(agent, algo: str):
 
 
 def rate(agent, batches, old: bool) -> float:
-    start = time.perf_counter()
     if old:
         with without_norms():
-            for b in batches:
-                agent.update(b)
-    else:
-        for b in batches:
-            agent.update(b)
-    return len(batches) / (time.perf_counter() - start)
+            return update_rate(agent, batches)
+    return update_rate(agent, batches)
 
 
 def main() -> None:

@@ -14,20 +14,13 @@ this machine's drift between minutes).
 from __future__ import annotations
 
 import argparse
-import time
 
 import torch
 from common import agent_and_batches, cpu_model, interleaved
+from common import update_rate as rate
 from torchrl.objectives import SACLoss, TD3Loss
 
 TORCHRL_LOSS = {"sac": SACLoss, "td3": TD3Loss}
-
-
-def rate(agent, batches) -> float:
-    start = time.perf_counter()
-    for b in batches:
-        agent.update(b)
-    return len(batches) / (time.perf_counter() - start)
 
 
 def main() -> None:

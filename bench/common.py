@@ -53,6 +53,14 @@ def timed(fn: Callable[[], None], n: int) -> float:
     return n / (time.perf_counter() - start)
 
 
+def update_rate(agent, batches) -> float:
+    """Updates per second of ``agent`` over ``batches``."""
+    start = time.perf_counter()
+    for b in batches:
+        agent.update(b)
+    return len(batches) / (time.perf_counter() - start)
+
+
 def interleaved(a: Callable[[], float], b: Callable[[], float], repeats: int) -> tuple[float, float, float]:
     """Median rate of ``a``, of ``b``, and the median of the per-repeat ratios a / b."""
     ra, rb = [], []

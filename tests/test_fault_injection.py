@@ -18,7 +18,7 @@ import pytest
 import torch
 
 from tests.conftest import run_without_traceback
-from tests.test_resume import CASES, rows, seed_dirs, start, wait_for_checkpoint
+from tests.test_resume import CASES, reference_and_killed, rows, seed_dirs, start, wait_for_checkpoint
 
 ARGS = [*CASES["sac"], "batch_seeds=2"]
 pytestmark = pytest.mark.slow
@@ -27,15 +27,7 @@ pytestmark = pytest.mark.slow
 @pytest.fixture(scope="module")
 def jobs(tmp_path_factory) -> tuple[Path, Path]:
     """(the uninterrupted job, a job killed right after its frame-1000 checkpoint)."""
-    root = tmp_path_factory.mktemp("faults")
-    full, cut = root / "full", root / "cut"
-    reference = start([*ARGS, f"hydra.run.dir={full}"], root, root / "full.log")
-    killed = start([*ARGS, f"hydra.run.dir={cut}"], root, root / "cut.log")
-    wait_for_checkpoint(cut, 1000, killed)
-    killed.kill()
-    killed.wait()
-    assert reference.wait(timeout=600) == 0, (root / "full.log").read_text()[-2000:]
-    return full, cut
+    return reference_and_killed(ARGS, tmp_path_factory.mktemp("faults"), 1000)
 
 
 def copy_of(jobs, tmp_path: Path) -> Path:

@@ -97,6 +97,19 @@ def wait_for_checkpoint(job: Path, frame: int, proc: subprocess.Popen, timeout: 
     raise TimeoutError(f"{path} did not reach frame {frame}")
 
 
+def reference_and_killed(args: list[str], root: Path, frame: int) -> tuple[Path, Path]:
+    """Two runs of ``args`` side by side: one to the end, one killed (SIGKILL) right after its
+    ``frame`` checkpoint; their job directories."""
+    full, cut = root / "full", root / "cut"
+    reference = start([*args, f"hydra.run.dir={full}"], root, root / "full.log")
+    killed = start([*args, f"hydra.run.dir={cut}"], root, root / "cut.log")
+    wait_for_checkpoint(cut, frame, killed)
+    killed.kill()
+    killed.wait()
+    assert reference.wait(timeout=600) == 0, (root / "full.log").read_text()[-2000:]
+    return full, cut
+
+
 def rows(run_dir: Path) -> list[dict[str, str]]:
     """``evaluations.csv`` without its wall-time column."""
     with open(run_dir / "evaluations.csv") as f:
@@ -115,13 +128,7 @@ def test_sigkill_then_resume_equals_the_uninterrupted_run(tmp_path, case, kill_a
     """``kill_after`` 1000 is a checkpoint during the uniform warm-up (``learning_starts`` 1500):
     the resumed collector must not draw from the exploration streams when it is built."""
     args = CASES[case]
-    full, cut = tmp_path / "full", tmp_path / "cut"
-    reference = start([*args, f"hydra.run.dir={full}"], tmp_path, tmp_path / "full.log")
-    killed = start([*args, f"hydra.run.dir={cut}"], tmp_path, tmp_path / "cut.log")
-    wait_for_checkpoint(cut, kill_after, killed)
-    killed.kill()  # SIGKILL, right after a checkpoint
-    killed.wait()
-    assert reference.wait(timeout=600) == 0, (tmp_path / "full.log").read_text()[-2000:]
+    full, cut = reference_and_killed(args, tmp_path, kill_after)
     proc = run_script("run.py", [*args, "resume=true", f"hydra.run.dir={cut}"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "resumed" in proc.stdout + proc.stderr
@@ -165,13 +172,7 @@ def test_a_mid_episode_checkpoint_continues_the_same_episode_exactly(tmp_path, c
     """SIGKILL right after the frame-1500 checkpoint, then ``resume=true``: the resumed run re-steps
     the interrupted episode's actions and its ``evaluations.csv`` equals the uninterrupted run's."""
     args = MID_EPISODE[case]
-    full, cut = tmp_path / "full", tmp_path / "cut"
-    reference = start([*args, f"hydra.run.dir={full}"], tmp_path, tmp_path / "full.log")
-    killed = start([*args, f"hydra.run.dir={cut}"], tmp_path, tmp_path / "cut.log")
-    wait_for_checkpoint(cut, 1500, killed)
-    killed.kill()
-    killed.wait()
-    assert reference.wait(timeout=600) == 0, (tmp_path / "full.log").read_text()[-2000:]
+    full, cut = reference_and_killed(args, tmp_path, 1500)
     assert torch.load(cut / "job_state.pt", weights_only=True)["frame"] == 1500
     proc = run_script("run.py", [*args, "resume=true", f"hydra.run.dir={cut}"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
