@@ -11,7 +11,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from absmask_rl.run.train import build_experiment, run_experiment
+from absmask_rl.run.train import build_experiment, close_experiment, run_experiment, startup_line
 from tests.conftest import TINY, compose_config, run_script
 
 
@@ -244,3 +244,28 @@ def test_madi_runs_write_every_file_with_the_maskers_gates(tmp_path, algo, batch
         finals.append(summary["final_alpha"]["madi"])
     if batch_seeds == 2:
         assert finals[0] != finals[1]
+
+
+def test_the_startup_line_says_what_the_run_is_before_anything_else():
+    cfg = compose_config(["algo=td3", "task=walker-walk", "mask=actor", "batch_seeds=3", "seed=2"])
+    line = startup_line(cfg, Path("outputs/job"))
+    for part in (
+        "outputs/job: td3 on walker-walk, mask=actor",
+        "20 controllable + 20 uncontrollable",
+        "seeds 2, 3, 4",
+        "1000000 frames, device cpu, precision fp32",
+        "wandb offline (no account needed",
+    ):
+        assert part in line, (part, line)
+    assert "logger csv" in startup_line(compose_config(["logger=csv"]), Path("j"))
+
+
+def test_the_progress_bar_says_warm_up_until_learning_starts(tmp_path):
+    overrides = [*TINY, "task=reacher-hard", "batch_seeds=2", "eval.interval=10000"]  # no evaluation
+    exp = build_experiment(compose_config(overrides), tmp_path)
+    try:
+        assert exp.monitor.bar.desc.startswith("2 seeds warm-up")
+        exp.monitor.after_batch(exp.train_env.rollout(1).unsqueeze(-1), 400)  # learning_starts: 400
+        assert exp.monitor.bar.desc.startswith("2 seeds") and "warm-up" not in exp.monitor.bar.desc
+    finally:
+        close_experiment(exp)

@@ -106,8 +106,18 @@ class TrainingMonitor:
         self._unevaluated_returns: list[list[float]] = [[] for _ in range(self.n_seeds)]
         self._clock = (time.perf_counter(), 0)
         self._fps = float("nan")
-        desc = f"{self.n_seeds} seeds" if self.n_seeds > 1 else None
-        self.bar = tqdm(total=cfg.total_frames, desc=desc, unit="frame", dynamic_ncols=True, mininterval=1.0)
+        self._desc = f"{self.n_seeds} seeds" if self.n_seeds > 1 else ""
+        self.learning_starts = int(cfg.algo.get("learning_starts", 0))
+        # The estimate is tqdm's moving average of recent speed (smoothing), so once learning
+        # starts it follows the learning phase's speed, not the random warm-up's.
+        self.bar = tqdm(
+            total=cfg.total_frames,
+            desc=self._phase_desc(0),
+            unit="frame",
+            dynamic_ncols=True,
+            mininterval=1.0,
+            smoothing=0.3,
+        )
 
     @property
     def frames(self) -> int:
@@ -137,6 +147,8 @@ class TrainingMonitor:
                     self._episode_sums[k][0] += sum(ended)
                     self._episode_sums[k][1] += len(ended)
                     self._unevaluated_returns[k].extend(ended)
+        if (self.bar.n < self.learning_starts) != (frames < self.learning_starts):
+            self.bar.set_description_str(self._phase_desc(frames), refresh=False)
         self.bar.update(frames - self.bar.n)
         if frames >= self.next_log:
             self.log(frames)
@@ -151,6 +163,11 @@ class TrainingMonitor:
                 self.next_eval += self.eval_interval
             self.evaluate(frames)
         interrupts.check()
+
+    def _phase_desc(self, frames: int) -> str:
+        """The bar's label: the seeds, and ``warm-up`` during the random frames before learning."""
+        warm = "warm-up (random actions)" if frames < self.learning_starts else ""
+        return " ".join(x for x in (self._desc, warm) if x)
 
     def _check_divergence(self, metrics: TensorDictBase, frames: int) -> None:
         """Freeze every seed whose update went non-finite since the last batch (one line in the
@@ -278,6 +295,7 @@ class TrainingMonitor:
         self.next_log, self.next_eval = state["next_log"], state["next_eval"]
         self.last_eval_frame, self.last_eval_return = state["last_eval_frame"], state["last_eval_return"]
         self.bar.n = self.bar.last_print_n = state["frames"]  # the bar starts where the run stopped
+        self.bar.set_description_str(self._phase_desc(state["frames"]), refresh=False)
         self.bar.refresh()
         self._clock = (time.perf_counter(), state["frames"])
 

@@ -348,12 +348,29 @@ def close_experiment(exp: Experiment) -> None:
         exp.eval_env.close()
 
 
+def startup_line(cfg: DictConfig, job_dir: Path) -> str:
+    """What this run is, in one line, before anything else prints (a logger's banner included)."""
+    seeds = batch_seeds(cfg)
+    d = cfg.distractors
+    logger = cfg.logger.get("backend", "none")
+    if logger == "wandb" and cfg.logger.get("mode", "offline") == "offline":
+        logger = "wandb offline (no account needed: runs in <run dir>/wandb, `wandb sync` uploads them)"
+    return (
+        f"{job_dir}: {cfg.algo.name} on {cfg.task.name}, mask={cfg.mask.mode}, "
+        f"distractors={d.get('family', 'paper')} ({d.n_controllable} controllable + "
+        f"{d.n_uncontrollable} uncontrollable), seed{'s' if len(seeds) > 1 else ''} "
+        f"{', '.join(map(str, seeds))}, {cfg.total_frames} frames, device {cfg.device}, "
+        f"precision {cfg.precision}, logger {logger}" + (", resuming" if cfg.resume else "")
+    )
+
+
 def train(cfg: DictConfig, job_dir: Path) -> list[dict]:
     """Train every seed of the job as configured (or, with ``resume=true``, continue it from its
     last checkpoint); returns each seed's ``summary.json`` content. The job directory's trainer
     lock is held throughout (:mod:`absmask_rl.run.job_lock`): a second trainer of the same directory
     stops with :class:`~absmask_rl.run.job_lock.JobLockedError` before reading or writing anything."""
     cfg.precision = resolve_precision(cfg.precision, cfg.device)  # before it is compared or saved
+    log.info(startup_line(cfg, Path(job_dir)))
     warning = slow_bf16_warning(cfg.precision, cfg.device)
     if warning is not None:
         log.warning(warning)
