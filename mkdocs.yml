@@ -41,6 +41,8 @@ nav:
   - Studies: studies.md
   - Benchmarks: benchmarks.md
   - Testing: testing.md
+  - Troubleshooting: troubleshooting.md
+  - Contributing: contributing.md
   - API: api.md
 
 validation:
@@ -60,6 +62,9 @@ markdown_extensions:
   - pymdownx.highlight
   - pymdownx.inlinehilite
   - pymdownx.superfences
+  - pymdownx.snippets:      # docs/contributing.md is CONTRIBUTING.md, included as it is
+      base_path: [.]
+      check_paths: true
 
 plugins:
   - search           # built at build time, no network
