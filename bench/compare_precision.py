@@ -7,7 +7,7 @@ prints per precision the mean over seeds (95 % bootstrap interval) of the final 
 return, of the mean of the last three evaluations, and of the gate AUROC (relevant vs distractor
 inputs), then ``P(bf16 > fp32)`` with its 95 % stratified-bootstrap interval (rliable's
 probability of improvement on the final returns, as ``report.py``'s aggregates compute it over
--D), per task and over all tasks. Made for the check that decides ``precision=auto`` (README,
+-D), per task and over all tasks. Made for the check that decides ``precision=auto`` (docs,
 "Seed batches"): walker-walk and cheetah-run, 8 seeds, 50k frames, fp32 vs bf16.
 """
 

@@ -1,4 +1,4 @@
-# absmask-rl: one training run. Every key is documented in the README ("Configuration").
+# absmask-rl: one training run. Every key is documented in the docs ("Configuration").
 defaults:
   - task: cheetah-run
   - distractors: paper

@@ -34,3 +34,33 @@ def test_the_readme_links_only_to_pages_that_exist() -> None:
     assert links, "the README links to no docs page"
     missing = sorted({link for link in links if not (ROOT / link).exists()})
     assert not missing, f"README.md links to missing pages: {missing}"
+
+
+POINTER = re.compile(r"\b(README|docs)(?:'s)?[ ,(]*\"([^\"]+)\"")
+
+
+def headings(text: str) -> set[str]:
+    return {m.strip() for m in re.findall(r"^#{1,6} (.+)$", text, re.M)}
+
+
+def test_every_section_a_comment_or_docstring_names_exists() -> None:
+    """``README, "X"`` / ``docs "X"`` in ``conf/``, the code and the docs: X is a heading of the
+    README, or of a docs page (or a page's title in the site's nav)."""
+    readme = headings((ROOT / "README.md").read_text())
+    site = set().union(*(headings(p.read_text()) for p in (ROOT / "docs").glob("*.md")))
+    site |= set(re.findall(r"^\s+- ([^:]+): \S+\.md$", (ROOT / "mkdocs.yml").read_text(), re.M))
+    files = [
+        *(ROOT / "conf").rglob("*.yaml"),
+        *(ROOT / "absmask_rl").rglob("*.py"),
+        *(ROOT / "bench").glob("*.py"),
+        *(ROOT / "docs").glob("*.md"),
+        *(ROOT / name for name in ("run.py", "evaluate.py", "report.py", "study.py", "CONTRIBUTING.md")),
+    ]
+    stale = []
+    for path in files:
+        text = re.sub(r"\n\s*(?:#\s*)?", " ", path.read_text())  # a pointer may wrap a line
+        for where, section in POINTER.findall(text):
+            known = readme if where == "README" else site
+            if section not in known:
+                stale.append(f"{path.relative_to(ROOT)}: {where} \"{section}\"")
+    assert not stale, f"pointers to sections that do not exist: {stale}"

@@ -14,7 +14,7 @@ cast again at every layer. So the block casts every seed-batched layer's weight 
 differentiably (the gradient reaches the float32 master weight through the cast, as through
 autocast's own), and lends the copies to the loss for its duration: every network then runs
 autocast's plain ``baddbmm`` (products, bias adds, activations in bf16), and one SAC
-``batch_seeds=8`` update took ~24 % less time on a CPU core (README "Benchmarks"). One cast per
+``batch_seeds=8`` update took ~24 % less time on a CPU core (docs "Benchmarks"). One cast per
 block, not per update: TD3 steps the critic between its two losses, so each block casts what it
 reads.
 """
@@ -38,7 +38,7 @@ PRECISIONS = ("fp32", "bf16", "auto")
 def fast_bf16(device: str) -> bool:
     """Whether ``device`` has fast bf16 matrix units: a CUDA GPU of compute capability 8.0 or later
     (Ampere: bf16 tensor cores) or a CPU with AMX tiles (where bf16 products measured 4.5x fp32's,
-    README "Benchmarks"). AVX512-BF16 alone is not counted; on an AVX2-only CPU bf16 products are
+    docs "Benchmarks"). AVX512-BF16 alone is not counted; on an AVX2-only CPU bf16 products are
     emulated (a ``[8, 256, 256]`` product measured ~90x slower than fp32, a ``batch_seeds=8`` SAC
     update ~12x)."""
     if str(device).startswith("cuda"):

@@ -8,7 +8,7 @@ evaluates them through one function per loss, built in ``LossModule._make_vmap``
 ``torch.vmap`` over the Q-net dimension, whose batching rule for ``baddbmm`` runs the product
 and the bias add as separate ops (one more elementwise pass per layer, forward and backward) and
 which adds its own per-op dispatch; the elementwise tail and the bookkeeping of a
-``batch_seeds=8`` SAC update took more time than its products (README "Benchmarks").
+``batch_seeds=8`` SAC update took more time than its products (docs "Benchmarks").
 
 :func:`ensemble_call` replaces those functions: the critic parameters go into the module as
 they are (``[num_q, K, in, out]``), and :class:`~absmask_rl.modules.seed_batched.SeedBatchedMLP`

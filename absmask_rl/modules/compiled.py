@@ -1,7 +1,7 @@
 """``compile=true``: ``torch.compile`` of the seed-batched networks alone, not of the losses.
 
 Why the networks and not the update: TorchRL's losses are the design card's, and compiling them
-whole was slower on a CPU core (10-25 %, README "Benchmarks"); the networks are where the
+whole was slower on a CPU core (10-25 %, docs "Benchmarks"); the networks are where the
 arithmetic is. What is compiled is :func:`~absmask_rl.modules.seed_batched.run_layers`, a pure
 function of an MLP's input and parameters: the parameters TorchRL's losses lend their networks
 (functional, target, detached, bf16 copies, ``[num_q, K, ...]`` stacks) are graph inputs, so

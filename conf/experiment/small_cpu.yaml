@@ -2,7 +2,7 @@
 # A small SAC comparison sized to one CPU machine: -D vs -C on cheetah-run and walker-walk, four
 # seeds per job, 50k frames per seed (5k of them random), the jobs in parallel on this machine.
 #   python run.py -m +experiment=small_cpu hydra.launcher.n_jobs=<cores>
-# Expected wall time (README, "The paper's grid"): about 2 h on 2 cores, 1 h on 4.
+# Expected wall time (docs, "The paper's grid"): about 2 h on 2 cores, 1 h on 4.
 defaults:
   - override /hydra/launcher: local
 

@@ -1,6 +1,6 @@
 # One GPU per job; run with device=cuda. NOT MEASURED: no GPU run of this stack exists yet, so the
-# sizes below are a starting point, not a recommendation (README, "Sweeps in parallel and on
-# clusters").
+# sizes below are a starting point, not a recommendation (docs, "Sweeps in parallel and
+# on clusters").
 defaults:
   - slurm
 

@@ -1,4 +1,4 @@
-# One seed batch per core, the fastest use of a CPU node (README, "Seed batches"): each job asks for
+# One seed batch per core, the fastest use of a CPU node (docs, "Seed batches"): each job asks for
 # one CPU and runs one torch thread, so Slurm packs as many jobs on a node as it has cores (a 64-core
 # node runs 64 of the grid's 10-seed jobs at once, memory permitting: ask mem_gb x 64 of the node).
 defaults:
