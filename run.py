@@ -33,7 +33,7 @@ from absmask_rl.run.checkpoint import CheckpointError
 from absmask_rl.run.config import ConfigError, validate
 from absmask_rl.run.interrupts import Interrupted
 from absmask_rl.run.job_lock import JobLockedError
-from absmask_rl.run.overrides import missing_values, unknown_choices
+from absmask_rl.run.overrides import missing_values, unknown_choices, unknown_keys
 from absmask_rl.run.task_presets import register
 from absmask_rl.run.train import train
 
@@ -105,6 +105,8 @@ def main(cfg: DictConfig) -> float | None:
 
 if __name__ == "__main__":
     unknown = unknown_choices(sys.argv[1:], CONF) + missing_values(sys.argv[1:])
+    if not unknown:  # the choices exist: compose with them and check every key=value's key
+        unknown = unknown_keys(sys.argv[1:], CONF)
     if unknown:
         print("\n".join(f"error: {line}" for line in unknown), file=sys.stderr)
         sys.exit(2)

@@ -10,7 +10,7 @@ from omegaconf import OmegaConf
 
 from absmask_rl.envs.tasks import TaskSpec, presets
 from absmask_rl.run.config import ConfigError, validate
-from absmask_rl.run.overrides import unknown_choices
+from absmask_rl.run.overrides import unknown_choices, unknown_keys
 from tests.conftest import CONF, compose_config, run_without_traceback
 
 TASKS = sorted(p.stem for p in (CONF / "task").glob("*.yaml"))
@@ -258,3 +258,24 @@ def test_unknown_choices_are_found_in_sweeps_and_plus_groups_with_the_closest_pr
         + ", ".join(sorted(p.stem for p in (CONF / "experiment").glob("*.yaml"))),
     ]
     assert unknown_choices(["distractors=ou", "task=cheetah-run", "hydra/launcher=basic"], CONF) == []
+
+
+def test_unknown_keys_are_one_line_each_with_the_closest_keys_and_the_choices_they_lack():
+    errors = unknown_keys(["foo=1", "algo.gama=0.5", "+bar=2", "mask.temperature=2"], CONF)
+    assert errors[0] == "foo is not a config key; python run.py --cfg job lists every key"
+    assert errors[1].startswith("algo.gama is not a config key (did you mean algo.gamma")
+    assert len(errors) == 2  # +bar adds a key on purpose; mask.temperature exists
+    (swept,) = unknown_keys(["-m", "algo=sac,td3", "algo.policy_delay=3"], CONF)
+    assert swept.startswith("algo.policy_delay is not a config key with algo=sac;")  # TD3's only
+    assert unknown_keys(["algo=td3", "algo.policy_delay=3", "+method=dbc", "aux.bisim_coef=1"], CONF) == []
+    gym = ["task=gym", "task.id=Hopper-v5", "distractors=ou", "distractors.theta_low=0"]
+    assert unknown_keys(gym, CONF) == []
+
+
+@pytest.mark.slow
+def test_an_unknown_key_is_one_line_exit_2_and_leaves_no_directory(tmp_path):
+    proc = run_without_traceback(["foo=1", f"hydra.run.dir={tmp_path / 'job'}"], tmp_path)
+    assert proc.returncode == 2 and proc.stderr.strip().splitlines() == [
+        "error: foo is not a config key; python run.py --cfg job lists every key"
+    ]
+    assert not (tmp_path / "job").exists() and not (tmp_path / "outputs").exists()

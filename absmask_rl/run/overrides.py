@@ -10,12 +10,16 @@ own format. The overrides are parsed with Hydra's own ``OverridesParser``, so sw
 from __future__ import annotations
 
 import difflib
+import itertools
 from collections.abc import Sequence
 from pathlib import Path
 
+from hydra import compose, initialize_config_dir
 from hydra.core.config_store import ConfigStore
+from hydra.core.global_hydra import GlobalHydra
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import OverrideType
+from omegaconf import OmegaConf
 
 from absmask_rl.envs.tasks import GENERIC_GYM_HINT
 
@@ -74,3 +78,61 @@ def missing_values(argv: Sequence[str]) -> list[str]:
     if "task=gym" in overrides and not any(a.startswith("task.id=") for a in overrides):
         return [f"task.id is missing: {GENERIC_GYM_HINT}"]
     return []
+
+
+MAX_COMPOSITIONS = 16  # group-choice combinations of a sweep checked for unknown keys
+
+
+def _flat_keys(node: object, prefix: str = "") -> list[str]:
+    if isinstance(node, dict):
+        return [k for key, v in node.items() for k in _flat_keys(v, f"{prefix}{key}.")] + [prefix[:-1]]
+    return [prefix[:-1]]
+
+
+def unknown_keys(argv: Sequence[str], conf_dir: Path) -> list[str]:
+    """One message per ``key=value`` of the command line whose key the composed config does not
+    have (Hydra would say so in seven lines, exit 1, and suggest ``+key``, which then adds it
+    unchecked), with the closest keys. The config is composed with the command line's group
+    choices (every combination of a sweep's, up to ``MAX_COMPOSITIONS``), so a key that only one
+    algorithm has is checked against that algorithm. ``+key=`` and ``++key=`` (adding a key on
+    purpose) and ``hydra.*`` are left to Hydra."""
+    overrides = [a for a in argv if "=" in a and not a.startswith("-")]
+    try:
+        parsed = OverridesParser.create().parse_overrides(overrides)
+    except Exception:
+        return []
+    choices, values = [], []
+    for raw, o in zip(overrides, parsed, strict=True):
+        key = o.key_or_group
+        if key.startswith("hydra") or o.type == OverrideType.DEL:
+            continue
+        if (Path(conf_dir) / key).is_dir() or o.type == OverrideType.ADD and "." not in key:
+            options = list(o.sweep_string_iterator()) if o.is_sweep_override() else [raw.split("=", 1)[1]]
+            choices.append([f"{raw.split('=', 1)[0]}={v}" for v in options])
+        elif o.type == OverrideType.CHANGE:
+            values.append((raw, key))
+    if not values:
+        return []
+    unknown: dict[str, tuple[list[str], list[str]]] = {}
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(config_dir=str(Path(conf_dir).resolve()), version_base=None):
+            for combination in itertools.islice(itertools.product(*choices), MAX_COMPOSITIONS):
+                try:
+                    cfg = compose(config_name="config", overrides=list(combination))
+                except Exception:  # Hydra reports a composition error itself
+                    return []
+                keys = _flat_keys(OmegaConf.to_container(cfg, resolve=False))
+                for raw, key in values:
+                    if key not in keys and raw not in unknown:
+                        close = difflib.get_close_matches(key, keys, n=3)
+                        unknown[raw] = (close, list(combination) if any(len(c) > 1 for c in choices) else [])
+    finally:
+        GlobalHydra.instance().clear()
+    return [
+        f"{raw.split('=', 1)[0]} is not a config key"
+        + (f" with {' '.join(combination)}" if combination else "")
+        + (f" (did you mean {' or '.join(close)}?)" if close else "")
+        + "; python run.py --cfg job lists every key"
+        for raw, (close, combination) in unknown.items()
+    ]
