@@ -31,7 +31,7 @@ from omegaconf import DictConfig, OmegaConf
 from absmask_rl.run.atomic import DISK_FULL_EXIT, DiskFullError
 from absmask_rl.run.checkpoint import CheckpointError
 from absmask_rl.run.config import ConfigError, validate
-from absmask_rl.run.interrupts import Interrupted
+from absmask_rl.run.interrupts import Interrupted, ignore_while_exiting
 from absmask_rl.run.job_lock import JobLockedError
 from absmask_rl.run.overrides import missing_values, unknown_choices, unknown_keys
 from absmask_rl.run.task_presets import register
@@ -93,6 +93,7 @@ def main(cfg: DictConfig) -> float | None:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(1)
     except Interrupted as e:
+        ignore_while_exiting()
         job_dir = Path(hydra_cfg.runtime.output_dir)
         print(f"resume with: {resume_command(list(hydra_cfg.overrides.task), job_dir)}", file=sys.stderr)
         e.hand_over()  # submitit's requeue, now that the checkpoint is on disk

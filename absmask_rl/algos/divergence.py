@@ -34,7 +34,7 @@ def per_seed_grad_norms(params: Sequence[Tensor], seed_dims: Sequence[int], n_se
     """``[K]``: each seed's gradient norm over its slices of ``params`` (no gradient: 0)."""
     grads = [(p.grad, d) for p, d in zip(params, seed_dims, strict=True) if p.grad is not None]
     if not grads:
-        return torch.zeros(n_seeds)
+        return torch.zeros(n_seeds, device=params[0].device if params else "cpu")
     if n_seeds == 1:  # one fused kernel for the whole list
         return torch.linalg.vector_norm(torch.stack(torch._foreach_norm([g for g, _ in grads]))).view(1)
     squares = [

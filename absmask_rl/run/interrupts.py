@@ -94,6 +94,14 @@ def shielded() -> Iterator[None]:
         _shielding.pop()
 
 
+def ignore_while_exiting() -> None:
+    """The run is committed and the process is exiting with ``128 + signal``: a further signal
+    (a second Ctrl-C, ``scancel``'s) changes nothing, so it is ignored rather than let the
+    default action kill the process with another exit status halfway through its exit."""
+    for s in SIGNALS:
+        signal.signal(s, signal.SIG_IGN)
+
+
 def check() -> None:
     """Raise :class:`Interrupted` if a signal arrived since the run started."""
     if _received:

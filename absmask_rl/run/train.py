@@ -272,19 +272,20 @@ def run_experiment(exp: Experiment) -> list[dict]:
     ``summary.json`` content. The signal handlers stay installed until the last checkpoint and
     summaries are committed, and a signal during a commit waits for it
     (:func:`~absmask_rl.run.interrupts.shielded`)."""
-    try:
-        with interrupts.handling():
+    with interrupts.handling():
+        try:
             return _run_and_summarise(exp)
-    finally:
-        if exp.cfg.get("compile", False):
-            counts = compile_counts()
-            log.info(
-                "torch.compile: %d graphs compiled, %d recompiles, %d graph breaks",
-                counts["graphs"],
-                counts["recompiles"],
-                counts["graph_breaks"],
-            )
-        close_experiment(exp)
+        finally:
+            with interrupts.shielded():  # files and loggers closed whatever arrives meanwhile
+                if exp.cfg.get("compile", False):
+                    counts = compile_counts()
+                    log.info(
+                        "torch.compile: %d graphs compiled, %d recompiles, %d graph breaks",
+                        counts["graphs"],
+                        counts["recompiles"],
+                        counts["graph_breaks"],
+                    )
+                close_experiment(exp)
 
 
 def _run_and_summarise(exp: Experiment) -> list[dict]:
@@ -370,11 +371,11 @@ def train(cfg: DictConfig, job_dir: Path) -> list[dict]:
     lock is held throughout (:mod:`absmask_rl.run.job_lock`): a second trainer of the same directory
     stops with :class:`~absmask_rl.run.job_lock.JobLockedError` before reading or writing anything."""
     cfg.precision = resolve_precision(cfg.precision, cfg.device)  # before it is compared or saved
-    log.info(startup_line(cfg, Path(job_dir)))
-    warning = slow_bf16_warning(cfg.precision, cfg.device)
-    if warning is not None:
-        log.warning(warning)
-    with job_lock.hold(job_dir):
+    with job_lock.hold(job_dir):  # a second trainer writes nothing, not even a log line
+        log.info(startup_line(cfg, Path(job_dir)))
+        warning = slow_bf16_warning(cfg.precision, cfg.device)
+        if warning is not None:
+            log.warning(warning)
         run_dirs = seed_run_dirs(cfg, job_dir)
         plan = resume.plan(cfg, Path(job_dir), run_dirs, [seed_config(cfg, s) for s in batch_seeds(cfg)])
         if plan.completed is not None:
