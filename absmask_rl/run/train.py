@@ -358,8 +358,13 @@ def startup_line(cfg: DictConfig, job_dir: Path) -> str:
         logger = "wandb offline (no account needed: runs in <run dir>/wandb, `wandb sync` uploads them)"
     return (
         f"{job_dir}: {cfg.algo.name} on {cfg.task.name}, mask={cfg.mask.mode}, "
-        f"distractors={d.get('family', 'paper')} ({d.n_controllable} controllable + "
-        f"{d.n_uncontrollable} uncontrollable), seed{'s' if len(seeds) > 1 else ''} "
+        + (
+            f"distractors={d.get('family', 'paper')} ({d.n_controllable} controllable + "
+            f"{d.n_uncontrollable} uncontrollable), "
+            if d.n_controllable or d.n_uncontrollable
+            else "no distractors, "
+        )
+        + f"seed{'s' if len(seeds) > 1 else ''} "
         f"{', '.join(map(str, seeds))}, {cfg.total_frames} frames, device {cfg.device}, "
         f"precision {cfg.precision}, logger {logger}" + (", resuming" if cfg.resume else "")
     )
