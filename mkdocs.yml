@@ -42,6 +42,7 @@ nav:
   - Benchmarks: benchmarks.md
   - Testing: testing.md
   - Troubleshooting: troubleshooting.md
+  - Extending: extending.md
   - Contributing: contributing.md
   - API: api.md
 

@@ -20,7 +20,7 @@ sys.path.insert(0, str(ROOT))
 from absmask_rl.envs.dmc import TaskSpec, make_env  # noqa: E402
 from absmask_rl.loops.replay import add_steps, make_replay_buffer  # noqa: E402
 from absmask_rl.run.seeding import derive_seeds  # noqa: E402
-from absmask_rl.run.train import build_agent, build_envs, build_experiment, build_masks, run_experiment  # noqa: E402
+from absmask_rl.run.train import build_agent, build_envs, build_experiment, build_method, run_experiment  # noqa: E402
 
 
 def cpu_model() -> str:
@@ -92,7 +92,7 @@ def agent_and_batches(algo: str, mode: str, task: str, frames: int = 2000, n_see
     seeds = [derive_seeds(s) for s in range(n_seeds)]
     torch.manual_seed(seeds[0].torch)
     env, _ = build_envs(cfg, seeds, [s.generator("eval_distractors") for s in seeds])
-    masks = build_masks(cfg, env.observation_spec["observation"].shape[-1], seeds)
+    masks = build_method(cfg, env.observation_spec["observation"].shape[-1], seeds)
     agent = build_agent(cfg, masks, env, seeds)
     if algo != "ppo":
         agent.policy.warmup = False

@@ -10,6 +10,7 @@ defaults:
   - _self_
 
 seed: 0
+plugins: []            # modules imported first (a method, distractor kind or task that registers itself); docs "Extending"
 resume: false          # true: continue this job directory (hydra.run.dir / hydra.sweep.dir) from its last checkpoint
 replay_check: true     # on resume, verify the replay buffer's files against the checkpoint's checksums (false: skip)
 batch_seeds: 1         # seeds seed, seed+1, ..., seed+batch_seeds-1 trained together in this process

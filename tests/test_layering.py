@@ -1,8 +1,8 @@
 """The package's import graph: layers import downwards only, and no module imports itself back.
 
-Lower layers (``envs``, ``modules``, ``algos``, ``loops``, ``evaluation``) are what an experiment is
-made of; ``run`` is the run lifecycle that builds and checkpoints them; ``analysis`` and ``report``
-read finished runs. A lower layer may name an upper one's types under ``if TYPE_CHECKING:`` (a
+Lower layers (``envs``, ``modules``, ``methods``, ``algos``, ``loops``, ``evaluation``) are what an
+experiment is made of; ``run`` is the run lifecycle that builds and checkpoints them; ``analysis``
+and ``report`` read finished runs. A lower layer may name an upper one's types under ``if TYPE_CHECKING:`` (a
 loop is handed its monitor); cycles are counted with those type-only imports too.
 """
 
@@ -18,15 +18,16 @@ PACKAGE = Path(__file__).resolve().parents[1] / "absmask_rl"
 RANK = {
     "envs": 1,
     "modules": 1,
-    "algos": 2,
-    "loops": 3,
-    "evaluation": 3,
-    "run": 4,
-    "analysis": 5,
-    "report": 5,
-    "studies": 5,
+    "methods": 2,
+    "algos": 3,
+    "loops": 4,
+    "evaluation": 4,
+    "run": 5,
+    "analysis": 6,
+    "report": 6,
+    "studies": 6,
 }
-LOWER = ("envs", "modules", "algos", "loops", "evaluation")
+LOWER = ("envs", "modules", "methods", "algos", "loops", "evaluation")
 UPPER = ("run", "analysis", "report", "studies")
 
 
@@ -123,3 +124,59 @@ def test_no_import_cycles() -> None:
     for m in sorted(g):
         if m not in state:
             visit(m)
+
+
+# What names a method: its registry key, its config group's name, or one of its classes.
+METHOD_NAMES = (
+    "separate",
+    "shared",
+    "madi",
+    "stg",
+    "group_lasso",
+    "lasso",
+    "deepmdp",
+    "dbc",
+    "aux.name",
+    "mask.mode",
+    ".mode",
+    "StochasticGates",
+    "InputMask",
+    "LatentEncoder",
+    "Masker",
+)
+METHOD_FREE = ("algos", "loops")
+
+
+def method_names_in(path: Path) -> list[str]:
+    """The method names that ``path``'s code (not its docstrings or comments) compares with or
+    reads: string constants, attribute and class names."""
+    tree = ast.parse(path.read_text())
+    docstrings = {
+        id(node.body[0].value)
+        for node in ast.walk(tree)
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
+        and node.body
+        and isinstance(node.body[0], ast.Expr)
+        and isinstance(node.body[0].value, ast.Constant)
+    }
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings:
+            found += [n for n in METHOD_NAMES if node.value == n or node.value.endswith(n) and "." in n]
+        elif isinstance(node, ast.Attribute):
+            found += [n for n in METHOD_NAMES if f".{node.attr}" == n or node.attr == n]
+        elif isinstance(node, ast.Name):
+            found += [n for n in METHOD_NAMES if node.id == n and n[0].isupper()]
+    return found
+
+
+@pytest.mark.parametrize("package", METHOD_FREE)
+def test_the_algorithms_and_loops_name_no_method(package: str) -> None:
+    """A method enters an algorithm only through :class:`absmask_rl.methods.base.Method`'s hooks:
+    adding one changes nothing under ``algos/`` or ``loops/``."""
+    named = {
+        str(p.relative_to(PACKAGE)): sorted(set(method_names_in(p)))
+        for p in sorted((PACKAGE / package).glob("*.py"))
+        if method_names_in(p)
+    }
+    assert not named, f"{package}/ names methods: {named}"

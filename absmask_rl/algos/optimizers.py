@@ -19,7 +19,7 @@ from torch import Tensor
 from torch.nn.utils import clip_grad_norm_
 from torch.optim import Adam
 
-from absmask_rl.modules.mask import MaskRouting
+from absmask_rl.methods.base import Method
 
 MASK_OPTIMIZER = "mask"
 
@@ -68,21 +68,23 @@ def clip_grad_norm_per_seed(params: Sequence[Tensor], seed_dims: Sequence[int], 
 
 
 def actor_critic_optimizers(
-    networks: dict[str, tuple[list[Tensor], int, float]], masks: MaskRouting
+    networks: dict[str, tuple[list[Tensor], int, float]], method: Method
 ) -> tuple[dict[str, Adam], dict[str, list[int]], dict[str, list[Tensor]]]:
     """``networks``: loss name (``"critic"``, ``"actor"``) -> (its network's trainable tensors,
     their seed dimension, learning rate). Returns the optimizers (one per network, plus
     ``"mask"`` for a mask both losses train), each optimizer's seed dimensions in its parameter
     order, and each loss's backward inputs (its network's tensors and every mask it trains)."""
-    trained_masks = {name: masks.trained_parameters(name) for name in networks}
+    trained_masks = {name: method.trained_parameters(name) for name in networks}
     shared = [p for p in trained_masks["critic"] if any(p is q for q in trained_masks["actor"])]
     optimizers, seed_dims, trained = {}, {}, {}
     for name, (params, seed_dim, lr) in networks.items():
         own = [p for p in trained_masks[name] if all(p is not q for q in shared)]
-        optimizers[name] = adam_with_masks(params, lr, own, masks.lr)
+        optimizers[name] = adam_with_masks(params, lr, own, method.lr)
         seed_dims[name] = [seed_dim] * len(params) + [0] * len(own)
         trained[name] = params + trained_masks[name]
     if shared:
-        optimizers[MASK_OPTIMIZER] = adam(shared, masks.lr if masks.lr is not None else networks["critic"][2])
+        optimizers[MASK_OPTIMIZER] = adam(
+            shared, method.lr if method.lr is not None else networks["critic"][2]
+        )
         seed_dims[MASK_OPTIMIZER] = [0] * len(shared)
     return optimizers, seed_dims, trained

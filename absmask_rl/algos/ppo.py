@@ -42,7 +42,7 @@ from absmask_rl.algos.divergence import SeedHealth, per_seed_grad_norms
 from absmask_rl.algos.minibatches import SeedMinibatches
 from absmask_rl.algos.optimizers import adam_with_masks, clip_grad_norm_per_seed, trainable
 from absmask_rl.envs.normalization import ReturnScaling, observation_normalization
-from absmask_rl.modules.mask import MaskRouting
+from absmask_rl.methods.base import AgentParts, Method
 from absmask_rl.modules.networks import activation_class, prepend
 from absmask_rl.modules.seed_batched import SeedBatchedLogStd, SeedBatchedMLP, orthogonal_
 from absmask_rl.modules.seed_noise import SeedNoise, SeedNormal
@@ -82,7 +82,7 @@ class PPOAgent:
     scheduler: LambdaLR
     params: list[Tensor]
     seed_dims: list[int]
-    masks: MaskRouting
+    method: Method
     max_grad_norm: float | None
     noise: SeedNoise
     minibatches: SeedMinibatches
@@ -106,6 +106,10 @@ class PPOAgent:
         losses = {name: out[name].reshape(k, -1).mean(-1) for name in LOSS_KEYS if name in out.keys()}
         self.optimizer.zero_grad(set_to_none=True)
         total = sum(losses.values())
+        for name in ("actor", "critic"):  # a method's penalties (none of the paper's masks has one)
+            penalty = self.method.penalty(name)
+            if penalty is not None:
+                total = total + penalty
         total.sum().backward(inputs=self.params)
         if self.max_grad_norm is not None:
             norm = clip_grad_norm_per_seed(self.params, self.seed_dims, self.max_grad_norm)
@@ -128,7 +132,7 @@ class PPOAgent:
     def state_dict(self) -> dict:
         return {
             "loss": self.loss.state_dict(),
-            "masks": self.masks.state_dict(),
+            "masks": self.method.state_dict(),
             "optimizers": {"adam": self.optimizer.state_dict()},
             "scheduler": self.scheduler.state_dict(),
         }
@@ -138,7 +142,7 @@ class PPOAgent:
         tensor leads with the seed dimension; the schedule's state is the same for every seed)."""
         return {
             "loss": seed_state.loss_state(self.loss.state_dict(), k),
-            "masks": self.masks.seed_state_dict(k),
+            "masks": self.method.seed_state_dict(k),
             "optimizers": {"adam": seed_state.optimizer_state(self.optimizer, self.seed_dims, k)},
             "scheduler": self.scheduler.state_dict(),
             "minibatches": self.minibatches.seed_state(k),
@@ -152,7 +156,7 @@ class PPOAgent:
                 "MLPs, not seed-batched ones) and cannot be loaded; train the run again"
             )
         self.loss.load_state_dict(seed_state.join_loss_states([s["loss"] for s in states]))
-        seed_state.load_mask_states(self.masks, states)
+        seed_state.load_mask_states(self.method, states)
         adam = [s["optimizers"]["adam"] for s in states]
         self.optimizer.load_state_dict(seed_state.join_optimizer_states(adam, self.seed_dims))
         self.scheduler.load_state_dict(states[0]["scheduler"])
@@ -178,7 +182,7 @@ def orthogonal_mlp(
 
 def make_ppo(
     algo: DictConfig,
-    masks: MaskRouting,
+    method: Method,
     env: EnvBase,
     device: str,
     total_frames: int,
@@ -193,16 +197,18 @@ def make_ppo(
     obs_dim = env.observation_spec["observation"].shape[-1]
     action_spec = env.action_spec_unbatched.to(device)
     action_dim = action_spec.shape[-1]
+    method.setup(AgentParts(obs_dim, action_dim, init, noise, None, algo.gamma, device))
+    obs_dim = method.input_dim(obs_dim)
     actor_body = TensorDictModule(
         nn.Sequential(
             orthogonal_mlp(obs_dim, action_dim, algo, 0.01, init, device),
             SeedBatchedLogStd(n_seeds, action_dim, algo.init_log_std, device),
         ),
-        in_keys=[masks.actor_in_key],
+        in_keys=[method.actor_in_key],
         out_keys=["loc", "scale"],
     )
     policy = ProbabilisticActor(
-        prepend(masks.actor_module(), actor_body),
+        prepend(method.actor_module(), actor_body),
         in_keys=["loc", "scale"],
         spec=action_spec,
         distribution_class=SeedNormal,
@@ -211,8 +217,8 @@ def make_ppo(
         default_interaction_type="random",
     )
     critic = prepend(
-        masks.critic_module(),
-        ValueOperator(orthogonal_mlp(obs_dim, 1, algo, 1.0, init, device), in_keys=[masks.critic_in_key]),
+        method.critic_module(),
+        ValueOperator(orthogonal_mlp(obs_dim, 1, algo, 1.0, init, device), in_keys=[method.critic_in_key]),
     )
     loss = SeedBatchedClipPPOLoss(
         policy,
@@ -228,9 +234,10 @@ def make_ppo(
         reduction="none",
     )
     advantage = GAE(gamma=algo.gamma, lmbda=algo.gae_lambda, value_network=critic, average_gae=False)
-    masks_params = [m.phi for m in masks.masks.values()]
+    method.attach(loss)
+    mask_params = [p for m in method.masks.values() for p in m.parameters()]
     params = trainable(loss.actor_network_params) + trainable(loss.critic_network_params)
-    optimizer = adam_with_masks(params, algo.lr, masks_params, masks.lr)
+    optimizer = adam_with_masks(params, algo.lr, mask_params, method.lr)
     total_updates = num_rollouts(total_frames, algo.frames_per_batch) * algo.epochs * algo.num_minibatches
     anneal = (lambda step: max(0.0, 1.0 - step / total_updates)) if algo.anneal_lr else (lambda step: 1.0)
     scheduler = LambdaLR(optimizer, anneal)
@@ -244,7 +251,7 @@ def make_ppo(
         scheduler,
         all_params,
         [0] * len(all_params),  # every PPO tensor leads with the seed dimension
-        masks,
+        method,
         algo.max_grad_norm,
         noise,
         SeedMinibatches(minibatch_generators, algo.num_minibatches),

@@ -5,7 +5,7 @@ batch of K independent seeds at once.
 ``SACAgent.update`` is one gradient step of each loss on one replay batch of every seed. The
 mask's gradient routing of §4 is in what each loss sees: the network whose loss does not train a
 mask sees it detached, and inside the actor loss the critic's mask is detached along with the
-critic's parameters (:meth:`MaskRouting.critic_fixed`); in ``mask=critic`` the actor loss, whose
+critic's parameters (:meth:`Method.critic_fixed`); in ``mask=critic`` the actor loss, whose
 ``Q(alpha * s, pi(s))`` term would otherwise reach the mask, leaves it untouched.
 
 Seed batching, and why this design: the networks are seed-batched (:mod:`seed_batched`, every
@@ -20,11 +20,10 @@ What a batch needs on top of TorchRL's loss: one entropy coefficient per seed
 before the loss and read by the actor's :class:`SeedTanhNormal` (the loss itself draws nothing).
 ``batch_seeds=1`` is the same code with K = 1.
 
-``aux=deepmdp|dbc`` puts a shared state encoder in front of both networks
-(:mod:`absmask_rl.modules.encoder`) and adds its auxiliary loss
-(:mod:`absmask_rl.algos.latent_losses`) to the same backward: the encoder is reached by the critic
-loss and the auxiliary loss only (the actor sees it detached, and the actor loss's critic reads the
-batch's latent detached) and stepped by the ``aux`` optimizer with the latent models.
+The method (mask, baseline) enters only through the hooks of
+:class:`~absmask_rl.methods.base.Method`: what each network reads, what it adds to each loss (a
+penalty, an auxiliary loss added to the same backward), its own optimizers, and what it does
+before each loss and after the step. No line here tests which method it is.
 """
 
 from __future__ import annotations
@@ -43,7 +42,6 @@ from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
 
 from absmask_rl.algos import seed_state
 from absmask_rl.algos.divergence import SeedHealth, per_seed_grad_norms
-from absmask_rl.algos.latent_losses import LatentLosses, LatentModels
 from absmask_rl.algos.optimizers import (
     MASK_OPTIMIZER,
     actor_critic_optimizers,
@@ -53,9 +51,7 @@ from absmask_rl.algos.optimizers import (
 )
 from absmask_rl.algos.precision import Precision
 from absmask_rl.algos.q_ensemble import ensemble_call
-from absmask_rl.modules import group_lasso
-from absmask_rl.modules.encoder import ACTOR_LATENT_KEY, CRITIC_LATENT_KEY, LatentEncoder
-from absmask_rl.modules.mask import MaskRouting
+from absmask_rl.methods.base import AUX_LOSS, AgentParts, Method
 from absmask_rl.modules.networks import deterministic_tanh_actor, make_gaussian_actor, make_q_networks
 from absmask_rl.modules.seed_noise import NOISE_KEY, NoiseInput, SeedNoise, WarmupPolicy
 
@@ -102,18 +98,17 @@ class SACAgent:
     target_updater: SoftUpdate
     optimizers: dict[str, Adam]
     seed_dims: dict[str, list[int]]
-    masks: MaskRouting
+    method: Method
     max_grad_norm: float | None
     noise: SeedNoise
     precision: Precision = field(default_factory=Precision)
-    encoder: LatentEncoder | None = None
-    latent_losses: LatentLosses | None = None
     health: SeedHealth | None = None  # built from the loss's K seeds and device
 
     def __post_init__(self) -> None:
         if self.health is None:
             self.health = SeedHealth(self.n_seeds, self.loss.log_alpha.device)
 
+    STANDARD = ("critic", "actor", "alpha", "entropy")  # the losses' own terms; others: the method's
     CLIPPED = ("critic", "actor", MASK_OPTIMIZER)  # max_grad_norm: per optimizer
     PARAMS = ("actor_network_params", "qvalue_network_params", "target_qvalue_network_params")  # an update's
 
@@ -148,38 +143,23 @@ class SACAgent:
         """Per-seed losses ``[K]`` of ``batch`` (``[K, B]``), with fresh per-seed noise, and the
         per-seed entropy. The actor loss sees the critic, mask included, as a fixed function."""
         batch = self.draw_noise(batch)
-        z = None
+        method = self.method
         with (
-            self.masks.sampled(self.noise),
-            self.masks.recording("train"),
+            method.sampled(self.noise),
+            method.recording("train"),
             self.precision.autocast(self.loss, self.PARAMS),
         ):
-            if self.encoder is not None:
-                z = self.encoder.encode(batch)
+            method.before_critic(batch)
             critic = self.critic_terms(batch)
-            if z is not None:  # the actor loss's critic: a fixed function of a fixed latent
-                batch.set(CRITIC_LATENT_KEY, z.detach())
-            with self.masks.critic_fixed():
+            method.before_actor(batch)
+            with method.critic_fixed():
                 actor = self.actor_terms(batch)
         for name, terms in (("critic", critic), ("actor", actor)):
-            penalty = self.masks.penalty(name)  # stochastic gates' open gates, group lasso's norms
+            penalty = method.penalty(name)
             if penalty is not None:
                 terms[name] = terms[name] + penalty
-        aux = {} if z is None else self.latent_terms(batch, z)
+        aux = method.auxiliary_loss(batch)
         return {**critic, **actor, **aux}
-
-    def latent_terms(self, batch: TensorDictBase, z: Tensor) -> dict[str, Tensor]:
-        """The auxiliary losses ``[K]`` of the encoder's ``z`` on ``batch``: the next states encoded
-        by the online encoder (detached, as DeepMDP's and DBC's code), DBC's pairs a per-seed
-        random permutation of the batch (from each seed's own stream)."""
-        with torch.no_grad():
-            z_next = self.encoder(batch.get(("next", "observation")))
-        perm = None
-        if self.latent_losses.name == "dbc":
-            perm = self.noise.normal(tuple(batch.batch_size), torch.float32, z.device).argsort(-1)
-        with self.precision.autocast():
-            terms = self.latent_losses(z, z_next, batch.get("action"), batch.get(("next", "reward")), perm)
-        return {name: t.float() for name, t in terms.items()}
 
     def update(self, batch: TensorDictBase) -> TensorDictBase:
         """One step of critic, actor and entropy coefficient per seed; returns detached ``[K]``
@@ -188,15 +168,15 @@ class SACAgent:
 
         One backward of the three losses summed over seeds: each parameter is reached by exactly
         one loss (TorchRL detaches the critic in the actor loss and the log-probabilities in the
-        alpha loss; :meth:`MaskRouting.critic_fixed` the critic's mask) and each seed by its own
+        alpha loss; :meth:`Method.critic_fixed` the critic's mask) and each seed by its own
         losses only, so every gradient is that of its own loss and seed.
         """
         losses = self.losses(batch)
         for optimizer in self.optimizers.values():
             optimizer.zero_grad(set_to_none=True)
         total = losses["critic"] + losses["actor"] + losses["alpha"]
-        if "aux" in losses:
-            total = total + losses["aux"]
+        if AUX_LOSS in losses:
+            total = total + losses[AUX_LOSS]
         total.sum().backward()
         norms = []
         for name in self.optimizers:
@@ -210,8 +190,7 @@ class SACAgent:
         for optimizer in self.optimizers.values():
             optimizer.step()
         self.target_updater.step()
-        if self.encoder is not None:
-            self.encoder.update_target()
+        self.method.after_step()
         self.health.hold()
         metrics = TensorDict(
             loss_qvalue=losses["critic"].detach(),
@@ -221,9 +200,9 @@ class SACAgent:
             entropy=losses["entropy"].detach(),
             batch_size=[self.n_seeds],
         )
-        for name in ("aux", "transition", "reward", "bisim"):
-            if name in losses:
-                metrics.set(f"loss_{name}", losses[name].detach())
+        aux = [name for name in losses if name not in self.STANDARD]  # the method's auxiliary terms
+        for name in sorted(aux, key=lambda n: n != AUX_LOSS):
+            metrics.set(f"loss_{name}", losses[name].detach())
         return metrics
 
     def trained_by(self, name: str) -> list[Tensor]:
@@ -248,45 +227,42 @@ class SACAgent:
 
 def make_sac(
     algo: DictConfig,
-    masks: MaskRouting,
+    method: Method,
     env: EnvBase,
     device: str,
     init_generators: list[torch.Generator],
     noise: SeedNoise,
     precision: Precision | None = None,
-    aux: DictConfig | None = None,
 ) -> SACAgent:
     """SAC of Appendix C.1 for ``env``'s observation and action specs, one agent per generator of
-    ``init_generators`` (seed ``k``'s weights come from ``init_generators[k]``). ``aux``: the
-    ``aux`` group (``name: deepmdp|dbc``: an encoder and its auxiliary loss; ``none``/``None``: no)."""
-    n_seeds = len(init_generators)
+    ``init_generators`` (seed ``k``'s weights come from ``init_generators[k]``), with the method
+    ``masks`` in front of its networks."""
     obs_dim = env.observation_spec["observation"].shape[-1]
     action_spec = env.full_action_spec_unbatched["action"].to(device)
-    encoder = None
-    if aux is not None and aux.name != "none":  # validated: mask=none
-        encoder = LatentEncoder(
-            obs_dim, aux.hidden_sizes, aux.latent_dim, aux.encoder_tau, init_generators, device
-        )
-    # What each network reads, and the module in front of it: the (masked) observation, or the latent.
-    if encoder is None:
-        net_in = obs_dim
-        actor_input = (masks.actor_in_key, masks.actor_module())
-        critic_input = (masks.critic_in_key, masks.critic_module())
-    else:
-        net_in = encoder.latent_dim
-        actor_input = (ACTOR_LATENT_KEY, encoder.actor_module())
-        critic_input = (CRITIC_LATENT_KEY, None)  # written into the batch by encoder.encode
+    precision = precision or Precision()
+    parts = AgentParts(obs_dim, action_spec.shape[-1], init_generators, noise, precision, algo.gamma, device)
+    method.setup(parts)
+    net_in = method.input_dim(obs_dim)
     actor = make_gaussian_actor(
         net_in,
         action_spec,
         algo.hidden_sizes,
         algo.activation,
-        *actor_input,
+        method.actor_in_key,
+        method.actor_module(),
         init_generators,
         device=device,
         layer_norm=algo.get("layer_norm", False),
     )
-    q_nets = make_q_networks(net_in, action_spec.shape[-1], algo, *critic_input, init_generators, device)
+    q_nets = make_q_networks(
+        net_in,
+        action_spec.shape[-1],
+        algo,
+        method.critic_in_key,
+        method.critic_module(),
+        init_generators,
+        device,
+    )
     loss = SeedBatchedSACLoss(
         actor,
         q_nets,
@@ -298,11 +274,12 @@ def make_sac(
         reduction="none",
         scalar_output_mode="exclude",
     )
-    loss.log_alpha = nn.Parameter(torch.full((n_seeds, 1), math.log(algo.alpha_init), device=device))
+    loss.log_alpha = nn.Parameter(
+        torch.full((len(init_generators), 1), math.log(algo.alpha_init), device=device)
+    )
     loss.make_value_estimator(ValueEstimators.TD0, gamma=algo.gamma)
     target_updater = SoftUpdate(loss, tau=algo.tau)
-    if masks.mode == "group_lasso":
-        group_lasso.attach(masks, loss, obs_dim)
+    method.attach(loss)
 
     # One forward, one backward, then every step (as TorchRL's SAC example); a mask both losses
     # train (mask=shared) is stepped once, by its own optimizer, on the sum of their gradients.
@@ -310,26 +287,11 @@ def make_sac(
         "critic": (trainable(loss.qvalue_network_params), 1, algo.critic_lr),
         "actor": (trainable(loss.actor_network_params), 0, algo.actor_lr),
     }
-    optimizers, seed_dims, _ = actor_critic_optimizers(networks, masks)
+    optimizers, seed_dims, _ = actor_critic_optimizers(networks, method)
     optimizers["alpha"] = adam([loss.log_alpha], lr=algo.alpha_lr)
     seed_dims["alpha"] = [0]
-    latent_losses = None
-    if encoder is not None:
-        models = LatentModels(
-            aux.latent_dim, action_spec.shape[-1], aux.model_hidden, init_generators, device
-        )
-        # Registered with the loss module: checkpointed, and sliced per seed, with the loss's state.
-        loss.aux_encoder, loss.aux_models = encoder, models
-        latent_losses = LatentLosses(aux.name, models, algo.gamma, aux.get("bisim_coef", 0.0))
-        encoder_params, model_params = list(encoder.net.parameters()), list(models.parameters())
-        optimizers["aux"] = adam(
-            [
-                {"params": encoder_params, "lr": aux.encoder_lr},
-                {"params": model_params, "lr": aux.model_lr, "weight_decay": aux.model_weight_decay},
-            ]
-        )
-        seed_dims["aux"] = [0] * (len(encoder_params) + len(model_params))
-        masks.relevance["encoder"] = encoder.relevance
+    for name, (groups, dims) in method.optimizers().items():
+        optimizers[name], seed_dims[name] = adam(groups), dims
     low, high = action_spec.space.low, action_spec.space.high
     acting = TensorDictSequential(NoiseInput(action_spec.shape[-1], noise), actor)
     policy = WarmupPolicy(acting, low, high, noise)
@@ -340,10 +302,8 @@ def make_sac(
         target_updater,
         optimizers,
         seed_dims,
-        masks,
+        method,
         algo.max_grad_norm,
         noise,
-        precision or Precision(),
-        encoder,
-        latent_losses,
+        precision,
     )

@@ -70,12 +70,12 @@ def agent_state(agent, k: int | None = None) -> dict:
     if k is None:
         return {
             "loss": agent.loss.state_dict(),
-            "masks": agent.masks.state_dict(),
+            "masks": agent.method.state_dict(),
             "optimizers": {name: opt.state_dict() for name, opt in agent.optimizers.items()},
         }
     return {
         "loss": loss_state(agent.loss.state_dict(), k),
-        "masks": agent.masks.seed_state_dict(k),
+        "masks": agent.method.seed_state_dict(k),
         "optimizers": {
             name: optimizer_state(opt, agent.seed_dims[name], k) for name, opt in agent.optimizers.items()
         },
@@ -84,13 +84,13 @@ def agent_state(agent, k: int | None = None) -> dict:
 
 
 def state_tensors(
-    loss, masks, optimizers: Mapping[str, Optimizer], seed_dims: Mapping[str, Sequence[int]]
+    loss, method, optimizers: Mapping[str, Optimizer], seed_dims: Mapping[str, Sequence[int]]
 ) -> list[tuple[Tensor, int | None]]:
     """Every tensor of an agent's state that an update changes, with its seed dimension (``None``:
     shared by the seeds): the loss module's (networks, targets, SAC's entropy coefficient), the
     masks' and the optimizers' moments. The live tensors, not copies."""
     out = [(v, loss_seed_dim(key)) for key, v in loss.state_dict().items()]
-    out += [(v, 0) for state in masks.state_dict().values() for v in state.values()]
+    out += [(v, 0) for state in method.state_dict().values() for v in state.values()]
     for name, opt in optimizers.items():
         params = [p for g in opt.param_groups for p in g["params"]]
         for p, d in zip(params, seed_dims[name], strict=True):
@@ -129,7 +129,7 @@ def load_agent_state(agent, states: Sequence[dict]) -> None:
             "it was written by an older version and cannot be resumed (train the run again)"
         )
     agent.loss.load_state_dict(join_loss_states([s["loss"] for s in states]))
-    load_mask_states(agent.masks, states)
+    load_mask_states(agent.method, states)
     for name, opt in agent.optimizers.items():
         opt.load_state_dict(
             join_optimizer_states([s["optimizers"][name] for s in states], agent.seed_dims[name])
@@ -141,7 +141,7 @@ def freeze(agent, k: int, info: dict, optimizers=None, seed_dims=None) -> None:
     """Freeze diverged seed ``k`` of an agent (:class:`~absmask_rl.algos.divergence.SeedHealth`):
     its slice of every tensor of :func:`state_tensors` stays as it is now."""
     tensors = state_tensors(
-        agent.loss, agent.masks, optimizers or agent.optimizers, seed_dims or agent.seed_dims
+        agent.loss, agent.method, optimizers or agent.optimizers, seed_dims or agent.seed_dims
     )
     agent.health.freeze(k, state_views(tensors, k), info)
 
@@ -153,9 +153,9 @@ def refreeze(agent, states: Sequence[dict]) -> None:
             agent.freeze(k, state["diverged"])
 
 
-def load_mask_states(masks, states: Sequence[dict]) -> None:
+def load_mask_states(method, states: Sequence[dict]) -> None:
     """Load a batch's masks from its seeds' states (``states[k]["masks"]``, seed dimension 0)."""
-    masks.load_state_dict(
+    method.load_state_dict(
         {
             name: {key: torch.cat([s["masks"][name][key] for s in states]) for key in keys}
             for name, keys in states[0]["masks"].items()

@@ -41,8 +41,7 @@ from absmask_rl.algos.optimizers import (
 )
 from absmask_rl.algos.precision import Precision
 from absmask_rl.algos.q_ensemble import ensemble_call
-from absmask_rl.modules import group_lasso
-from absmask_rl.modules.mask import MaskRouting
+from absmask_rl.methods.base import AgentParts, Method
 from absmask_rl.modules.networks import activation_class, make_q_networks, prepend
 from absmask_rl.modules.seed_batched import SeedBatchedMLP
 from absmask_rl.modules.seed_noise import GaussianActionNoise, SeedNoise, SmoothingNoise, WarmupPolicy
@@ -69,7 +68,7 @@ class TD3Agent:
     optimizers: dict[str, Adam]
     trained: dict[str, list[Tensor]]
     seed_dims: dict[str, list[int]]
-    masks: MaskRouting
+    method: Method
     policy_delay: int
     max_grad_norm: float | None
     noise: SeedNoise
@@ -103,7 +102,7 @@ class TD3Agent:
         """``loss`` is ``[K, B]``: each seed's mean (plus the penalty of the stochastic gates it
         trains), summed, one backward; returns the ``[K]`` means."""
         per_seed = loss.float().mean(-1)
-        penalty = self.masks.penalty(name)
+        penalty = self.method.penalty(name)
         if penalty is not None:
             per_seed = per_seed + penalty
         self.optimizers[name].zero_grad(set_to_none=True)
@@ -121,7 +120,7 @@ class TD3Agent:
     def update_actor(self, batch: TensorDictBase) -> Tensor:
         """The actor loss sees the critic, mask included, as a fixed function."""
         params = ("actor_network_params", "qvalue_network_params")
-        with self.precision.autocast(self.loss, params), self.masks.critic_fixed():
+        with self.precision.autocast(self.loss, params), self.method.critic_fixed():
             loss, _ = self.loss.actor_loss(batch)
         return self._step("actor", loss)
 
@@ -132,11 +131,11 @@ class TD3Agent:
         shared = self.optimizers.get(MASK_OPTIMIZER)
         if shared is not None:
             shared.zero_grad(set_to_none=True)
-        with self.masks.recording("train"):  # a state-conditioned mask's gates of the batch
-            with self.masks.sampled(self.noise):
+        with self.method.recording("train"):  # a state-conditioned mask's gates of the batch
+            with self.method.sampled(self.noise):
                 loss_qvalue = self.update_critic(batch)
             if actor_step:
-                with self.masks.sampled(self.noise):
+                with self.method.sampled(self.noise):
                     self.last_actor_loss = self.update_actor(batch)
         if shared is not None:  # the shared mask: once, on the sum of this update's gradients
             self._clip_and_step(MASK_OPTIMIZER, loss_qvalue)
@@ -201,7 +200,7 @@ def make_deterministic_actor(
 
 def make_td3(
     algo: DictConfig,
-    masks: MaskRouting,
+    method: Method,
     env: EnvBase,
     device: str,
     init_generators: list[torch.Generator],
@@ -209,16 +208,20 @@ def make_td3(
     precision: Precision | None = None,
 ) -> TD3Agent:
     """TD3 of Appendix C.3 for ``env``'s observation and action specs, one agent per generator of
-    ``init_generators``."""
+    ``init_generators``, with ``method`` in front of its networks."""
     obs_dim = env.observation_spec["observation"].shape[-1]
     action_spec = env.action_spec_unbatched.to(device)
+    precision = precision or Precision()
+    parts = AgentParts(obs_dim, action_spec.shape[-1], init_generators, noise, precision, algo.gamma, device)
+    method.setup(parts)
+    obs_dim = method.input_dim(obs_dim)
     smoothing = SmoothingNoise(algo.target_noise, algo.target_noise_clip, noise)
     actor = make_deterministic_actor(
         obs_dim,
         action_spec,
         algo,
-        masks.actor_in_key,
-        masks.actor_module(),
+        method.actor_in_key,
+        method.actor_module(),
         init_generators,
         device,
         smoothing,
@@ -227,8 +230,8 @@ def make_td3(
         obs_dim,
         action_spec.shape[-1],
         algo,
-        masks.critic_in_key,
-        masks.critic_module(),
+        method.critic_in_key,
+        method.critic_module(),
         init_generators,
         device,
     )
@@ -244,8 +247,7 @@ def make_td3(
     )
     loss.make_value_estimator(ValueEstimators.TD0, gamma=algo.gamma)
     target_updater = SoftUpdate(loss, tau=algo.tau)
-    if masks.mode == "group_lasso":
-        group_lasso.attach(masks, loss, obs_dim)
+    method.attach(loss)
     low, high = action_spec.space.low, action_spec.space.high
     exploring = TensorDictSequential(actor, GaussianActionNoise(algo.exploration_noise, low, high, noise))
     policy = WarmupPolicy(exploring, low, high, noise)
@@ -254,7 +256,7 @@ def make_td3(
         "critic": (trainable(loss.qvalue_network_params), 1, algo.critic_lr),
         "actor": (trainable(loss.actor_network_params), 0, algo.actor_lr),
     }
-    optimizers, seed_dims, trained = actor_critic_optimizers(networks, masks)
+    optimizers, seed_dims, trained = actor_critic_optimizers(networks, method)
     return TD3Agent(
         policy,
         actor,
@@ -263,10 +265,10 @@ def make_td3(
         optimizers,
         trained,
         seed_dims,
-        masks,
+        method,
         algo.policy_delay,
         algo.max_grad_norm,
         noise,
         smoothing,
-        precision or Precision(),
+        precision,
     )

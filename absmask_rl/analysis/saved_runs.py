@@ -20,7 +20,7 @@ from torchrl.envs import TransformedEnv
 from absmask_rl.algos.seed_state import IncompatibleStateError
 from absmask_rl.envs.snapshot import load_env_state
 from absmask_rl.evaluation.evaluator import Evaluator
-from absmask_rl.modules.mask import MaskRouting
+from absmask_rl.methods.base import Method
 from absmask_rl.run import checkpoint
 from absmask_rl.run.config import load_saved_config
 from absmask_rl.run.seeding import Seeds, derive_seeds, seed_everything
@@ -29,7 +29,7 @@ from absmask_rl.run.train import (
     build_agent,
     build_envs,
     build_evaluator,
-    build_masks,
+    build_method,
     seed_run_dirs,
 )
 
@@ -102,7 +102,7 @@ class LoadedAgent:
     cfg: DictConfig
     seeds: list[Seeds]
     policy: TensorDictModuleBase
-    masks: MaskRouting
+    method: Method
     labels: list[str]
     train_env: TransformedEnv
     eval_env: TransformedEnv
@@ -139,8 +139,8 @@ def load_agent(job: SavedJob, episodes: int | None = None, device: str | None = 
     eval_distractors = [s.generator("eval_distractors") for s in seeds]
     train_env, eval_env = build_envs(cfg, seeds, eval_distractors)
     labels = list(train_env.input_labels)
-    masks = build_masks(cfg, len(labels), seeds)
-    agent = build_agent(cfg, masks, train_env, seeds)
+    method = build_method(cfg, len(labels), seeds)
+    agent = build_agent(cfg, method, train_env, seeds)
     try:
         agent.load_seed_state_dicts(job.seed_states)
     except IncompatibleStateError as e:
@@ -150,4 +150,4 @@ def load_agent(job: SavedJob, episodes: int | None = None, device: str | None = 
         load_env_state(train_env, job.job_state["envs"]["train"])
     policy = agent.policy if cfg.algo.family == "on_policy" else agent.actor
     evaluator = build_evaluator(cfg, train_env, eval_env, eval_distractors)
-    return LoadedAgent(job, cfg, seeds, policy, masks, labels, train_env, eval_env, evaluator)
+    return LoadedAgent(job, cfg, seeds, policy, method, labels, train_env, eval_env, evaluator)

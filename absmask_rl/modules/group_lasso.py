@@ -55,20 +55,3 @@ def relevance(weight: Tensor, n_inputs: int) -> Tensor:
     if weight.ndim == 4:
         norms = linalg.vector_norm(norms, dim=0)
     return norms / norms.amax(-1, keepdim=True).clamp_min(1e-12)
-
-
-def attach(masks, loss, n_inputs: int) -> None:
-    """Register ``loss``'s (a TorchRL ``SACLoss``/``TD3Loss``) first layers with ``masks`` (a
-    ``mask=group_lasso`` :class:`~absmask_rl.modules.mask.MaskRouting`): the actor's penalty with
-    the actor loss, the critic's with the critic loss, and both relevance scores."""
-    actor = first_layer_weight(loss.actor_network_params)
-    critic = first_layer_weight(loss.qvalue_network_params)
-    lam = masks.lasso
-    masks.penalties = {
-        "actor": [lambda: penalty(actor, n_inputs, lam)],
-        "critic": [lambda: penalty(critic, n_inputs, lam)],
-    }
-    masks.relevance = {
-        "actor": lambda: relevance(actor, n_inputs),
-        "critic": lambda: relevance(critic, n_inputs),
-    }

@@ -7,7 +7,7 @@ state. As in MaDi, the masker is trained by the critic loss only; the actor acts
 MaDi's own masker is a small convolutional net on pixels (one gate per pixel); on states it is an
 MLP on the full observation with a sigmoid output, one gate per input (:class:`Masker`).
 
-It plugs into :class:`~absmask_rl.modules.mask.MaskRouting` as another mask: its parameters are
+The method (:mod:`absmask_rl.methods.madi`) treats it as another mask: its parameters are
 the ``"madi"`` mask's, stepped by the critic's Adam in a parameter group of their own when
 ``mask.lr`` differs from the critic's (Adam is elementwise, so a group of the critic's optimizer
 is the separate Adam of MaDi with the same hyperparameters), and each network sees it through a
@@ -24,7 +24,6 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor, nn
 
-from absmask_rl.modules.mask import MaskRouting
 from absmask_rl.modules.seed_batched import SeedBatchedMLP
 
 NAME = "madi"
@@ -97,7 +96,7 @@ class MaskerInput(nn.Module):
     copies, no lagging target copy).
 
     ``records``: the actor's view keeps a :class:`GateRecord` per window (``"train"``: the
-    updates, ``"eval"``: the evaluations), filled while :meth:`MaskRouting.recording` makes one
+    updates, ``"eval"``: the evaluations), filled while the method's ``recording`` makes one
     ``active``. Only the actor's view records: TorchRL calls the critics under ``vmap``, where a
     side effect cannot leave the function, and the actor gates the same states (the sampled
     observations and next observations) outside it.
@@ -122,24 +121,3 @@ class MaskerInput(nn.Module):
 
     def extra_repr(self) -> str:
         return f"detach={self.detach}"
-
-
-def make_madi_routing(
-    n_inputs: int,
-    hidden_sizes: Sequence[int],
-    activation_class: type[nn.Module],
-    generators: Sequence[torch.Generator],
-    lr: float | None = None,
-    device: torch.device | str = "cpu",
-) -> MaskRouting:
-    """The ``madi`` mask: one masker per seed (from ``generators``), trained by the critic loss;
-    the actor's view is detached. ``lr=None``: the critic's learning rate."""
-    masker = Masker(n_inputs, hidden_sizes, activation_class, generators, device)
-    return MaskRouting(
-        NAME,
-        masks={NAME: masker},
-        actor_view=MaskerInput(masker, True, {w: GateRecord(masker.n_seeds, n_inputs) for w in WINDOWS}),
-        critic_view=MaskerInput(masker, detach=False),
-        trained_by={"critic": [NAME]},
-        lr=lr,
-    )

@@ -9,14 +9,12 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
-from absmask_rl.algos.latent_losses import AUX
 from absmask_rl.algos.precision import PRECISIONS
 from absmask_rl.envs.distractor_family import STRUCTURE, DistractorFamily
 from absmask_rl.envs.tasks import GENERIC_GYM_HINT, TaskSpec
 from absmask_rl.modules.compiled import MODES as COMPILE_MODES
-from absmask_rl.modules.mask import GATES, MODES
 from absmask_rl.modules.networks import ACTIVATIONS
 from absmask_rl.run.loggers import BACKENDS, WANDB_MODES
 
@@ -35,7 +33,21 @@ ADDED_KEYS = {
     "aux.name": "none",
     "compile": False,
     "compile_mode": "default",
+    "plugins": [],
 }
+RENAMED_KEYS = {"mask.lambda": "mask.lam"}  # old -> new (a Python keyword cannot be a dataclass field)
+
+
+def with_renamed_keys(cfg: DictConfig) -> DictConfig:
+    """``cfg`` with every key of :data:`RENAMED_KEYS` it has under its old name moved to the new."""
+    for old, new in RENAMED_KEYS.items():
+        value = OmegaConf.select(cfg, old, default="<absent>")
+        if value != "<absent>":
+            parent, leaf = old.rsplit(".", 1)
+            with open_dict(cfg):
+                OmegaConf.select(cfg, parent).pop(leaf)
+                OmegaConf.update(cfg, new, value, force_add=True)
+    return cfg
 
 
 def with_added_keys(cfg: DictConfig) -> DictConfig:
@@ -48,7 +60,7 @@ def with_added_keys(cfg: DictConfig) -> DictConfig:
 
 def load_saved_config(path: Path) -> DictConfig:
     """A run directory's ``config.yaml``, with the keys added since it was written."""
-    return with_added_keys(OmegaConf.load(path))
+    return with_added_keys(with_renamed_keys(OmegaConf.load(path)))
 
 
 class ConfigError(ValueError):
@@ -130,8 +142,7 @@ def validate(cfg: DictConfig) -> None:
     _validate_compile(cfg, device)
     _validate_task(cfg)
     _validate_distractors(cfg)
-    _validate_mask(cfg)
-    _validate_aux(cfg)
+    _validate_method(cfg)
     _validate_algo(cfg)
     _validate_eval(cfg)
     _positive_int(cfg, "log_interval")
@@ -246,85 +257,15 @@ def _number(v: object) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
-def _validate_mask(cfg: DictConfig) -> None:
-    m = cfg.mask
-    _require(m.mode in MODES, "mask.mode", m.mode, f"must be one of {MODES}")
-    routed = ("critic", "actor", "separate", "shared")
-    _require(
-        m.get("gate", "sigmoid") == "sigmoid" or m.mode in routed,
-        "mask.mode",
-        m.mode,
-        f"stochastic gates (mask.gate=stg) are routed as the input mask: must be one of {routed}",
-    )
-    if m.mode == "none":
-        return
-    if m.mode == "group_lasso":
-        _off_policy_only(cfg, "mask", "group_lasso", "a term of their actor and critic losses")
-        _non_negative(cfg, "mask.lambda")
-        return
-    if m.lr is not None:
-        _positive_float(cfg, "mask.lr")
-    if m.mode == "madi":
-        _off_policy_only(cfg, "mask", "madi", "MaDi's masker is trained by a Q critic")
-        _hidden_sizes(cfg, "mask.hidden_sizes", allow_empty=True)
-        rule = f"must be one of {sorted(ACTIVATIONS)}"
-        _require(m.activation in ACTIVATIONS, "mask.activation", m.activation, rule)
-        return
-    _require(isinstance(m.init, (int, float)), "mask.init", m.init, "must be a number")
-    gate = m.get("gate", "sigmoid")
-    _require(gate in GATES, "mask.gate", gate, f"must be one of {GATES}")
-    if gate == "sigmoid":
-        _positive_float(cfg, "mask.temperature")
-        return
-    _off_policy_only(cfg, "mask.gate", gate, "their updates sample the gates and add the penalty")
-    _positive_float(cfg, "mask.sigma")
-    _non_negative(cfg, "mask.lambda")
+def _validate_method(cfg: DictConfig) -> None:
+    """The method's own checks: its config entry against its dataclass (types, unknown keys), then
+    its rules (:meth:`absmask_rl.methods.base.Method.check`, the algorithms it supports included)."""
+    from absmask_rl.methods.registry import MethodError, checked_method
 
-
-def _off_policy_only(cfg: DictConfig, key: str, value: object, why: str) -> None:
-    _require(
-        cfg.algo.family == "off_policy", key, value, f"is for SAC and TD3 ({why}), not algo={cfg.algo.name}"
-    )
-
-
-def _non_negative(cfg: DictConfig, key: str) -> None:
-    value = _select(cfg, key)
-    _require(
-        isinstance(value, (int, float)) and not isinstance(value, bool) and value >= 0,
-        key,
-        value,
-        "must be a number >= 0",
-    )
-
-
-def _validate_aux(cfg: DictConfig) -> None:
-    aux = cfg.get("aux")
-    name = "none" if aux is None else aux.name
-    _require(name in AUX, "aux", name, f"must be one of {AUX}")
-    if name == "none":
-        return
-    _require(
-        cfg.algo.name == "sac",
-        "aux",
-        name,
-        f"is for SAC (its critic trains the encoder), not algo={cfg.algo.name}",
-    )
-    _require(
-        cfg.mask.mode == "none",
-        "aux",
-        name,
-        f"brings its own encoder in front of both networks: use mask=none, not mask={cfg.mask.mode}",
-    )
-    _positive_int(cfg, "aux.latent_dim")
-    _positive_int(cfg, "aux.model_hidden")
-    _hidden_sizes(cfg, "aux.hidden_sizes", allow_empty=False)
-    for key in ("aux.encoder_lr", "aux.model_lr"):
-        _positive_float(cfg, key)
-    _non_negative(cfg, "aux.model_weight_decay")
-    tau = aux.encoder_tau
-    _require(isinstance(tau, (int, float)) and 0 < tau <= 1, "aux.encoder_tau", tau, "must be in (0, 1]")
-    if name == "dbc":
-        _non_negative(cfg, "aux.bisim_coef")
+    try:
+        checked_method(cfg)
+    except MethodError as e:
+        raise ConfigError(str(e)) from None
 
 
 def _validate_algo(cfg: DictConfig) -> None:

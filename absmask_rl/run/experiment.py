@@ -16,7 +16,7 @@ from torchrl.record.loggers import Logger
 from absmask_rl.algos.ppo import PPOAgent
 from absmask_rl.algos.sac import SACAgent
 from absmask_rl.algos.td3 import TD3Agent
-from absmask_rl.modules.mask import MaskRouting
+from absmask_rl.methods.base import Method
 from absmask_rl.run.monitor import TrainingMonitor
 from absmask_rl.run.records import RunRecords
 from absmask_rl.run.seeding import Seeds
@@ -33,7 +33,7 @@ class Experiment:
     seeds: list[Seeds]
     train_env: TransformedEnv
     eval_env: TransformedEnv | None
-    masks: MaskRouting
+    method: Method
     agent: SACAgent | TD3Agent | PPOAgent
     replay: TensorDictReplayBuffer | None
     records: list[RunRecords]

@@ -34,7 +34,7 @@ from tqdm import tqdm
 
 from absmask_rl.evaluation.evaluator import Evaluator
 from absmask_rl.evaluation.video import filmstrip
-from absmask_rl.modules.mask import MaskRouting
+from absmask_rl.methods.base import Method
 from absmask_rl.run import interrupts
 from absmask_rl.run.records import RunRecords, alpha_group_means, gate_auroc
 
@@ -73,7 +73,7 @@ class TrainingMonitor:
         self,
         cfg: DictConfig,
         policy: TensorDictModuleBase,
-        masks: MaskRouting,
+        method: Method,
         labels: Sequence[str],
         evaluator: Evaluator | None,
         records: Sequence[RunRecords],
@@ -87,7 +87,7 @@ class TrainingMonitor:
         self.policy = policy
         self.agent = agent
         self.checkpoint = checkpoint
-        self.masks = masks
+        self.method = method
         self.labels = list(labels)
         self.evaluator = evaluator
         self.records = list(records)
@@ -202,8 +202,8 @@ class TrainingMonitor:
         window = "train"
         if self.evaluator is not None:
             window = "eval"
-            self.masks.reset_records(window)
-            with self.masks.recording(window):
+            self.method.reset_records(window)
+            with self.method.recording(window):
                 returns: list[torch.Tensor | None] = list(self.evaluator(self.policy))
             if self.evaluator.recorder is not None:
                 self._write_videos(frames)
@@ -211,7 +211,7 @@ class TrainingMonitor:
             returns = [torch.tensor(r) if r else None for r in self._unevaluated_returns]
             for r in self._unevaluated_returns:
                 r.clear()
-        alphas, spreads = self.masks.alphas(window), self.masks.spreads(window)
+        alphas, spreads = self.method.alphas(window), self.method.spreads(window)
         means = []
         for k, seed_returns in enumerate(returns):
             if seed_returns is None:
@@ -262,8 +262,8 @@ class TrainingMonitor:
         fps = (frames - then[1]) / max(now - then[0], 1e-9)
         self._clock = (now, frames)
         # A state-conditioned mask: its mean gate (and spread) over the batches sampled since the last log.
-        alphas, spreads = self.masks.alphas("train"), self.masks.spreads("train")
-        self.masks.reset_records("train")
+        alphas, spreads = self.method.alphas("train"), self.method.spreads("train")
+        self.method.reset_records("train")
         spread_values = {name: s.tolist() for name, s in spreads.items()}
         for k in range(self.n_seeds):
             per_seed[k]["train/frames_per_s"] = fps

@@ -33,10 +33,8 @@ from absmask_rl.evaluation.video import EpisodeRecorder
 from absmask_rl.loops.off_policy import train_off_policy
 from absmask_rl.loops.on_policy import train_on_policy
 from absmask_rl.loops.replay import make_replay_buffer
+from absmask_rl.methods import Method, MethodContext, make_method
 from absmask_rl.modules.compiled import compile_counts, compile_networks
-from absmask_rl.modules.madi import make_madi_routing
-from absmask_rl.modules.mask import MaskRouting, make_mask_routing
-from absmask_rl.modules.networks import activation_class
 from absmask_rl.modules.seed_noise import SeedNoise
 from absmask_rl.run import atomic, checkpoint, experiment_state, interrupts, job_lock, resume
 from absmask_rl.run.experiment import Experiment
@@ -48,24 +46,23 @@ from absmask_rl.run.seeding import Seeds, derive_seeds, seed_everything
 log = logging.getLogger(__name__)
 
 
-def _off_policy_agent(make, takes_aux: bool = False):
-    def build(cfg: DictConfig, masks: MaskRouting, env: TransformedEnv, seeds: list[Seeds]):
+def _off_policy_agent(make):
+    def build(cfg: DictConfig, method: Method, env: TransformedEnv, seeds: list[Seeds]):
         device = cfg.device
         init = [s.generator("init") for s in seeds]
         noise = SeedNoise([s.generator("exploration", device) for s in seeds])
         precision = Precision(cfg.precision, torch.device(device).type)
-        extra = {"aux": cfg.get("aux")} if takes_aux else {}
-        return make(cfg.algo, masks, env, device, init, noise, precision, **extra)
+        return make(cfg.algo, method, env, device, init, noise, precision)
 
     return build
 
 
 AGENTS = {
-    "sac": _off_policy_agent(make_sac, takes_aux=True),
+    "sac": _off_policy_agent(make_sac),
     "td3": _off_policy_agent(make_td3),
-    "ppo": lambda cfg, masks, env, seeds: make_ppo(
+    "ppo": lambda cfg, method, env, seeds: make_ppo(
         cfg.algo,
-        masks,
+        method,
         env,
         cfg.device,
         cfg.total_frames,
@@ -77,12 +74,13 @@ AGENTS = {
 LOOPS = {"off_policy": train_off_policy, "on_policy": train_on_policy}
 
 
-def build_agent(cfg: DictConfig, masks: MaskRouting, env: TransformedEnv, seeds: list[Seeds]):
-    """The ``algo`` group's agent for ``env`` (one network per seed), its seed-batched networks
-    compiled with ``compile=true`` (:mod:`absmask_rl.modules.compiled`)."""
-    agent = AGENTS[cfg.algo.name](cfg, masks, env, seeds)
+def build_agent(cfg: DictConfig, method: Method, env: TransformedEnv, seeds: list[Seeds]):
+    """The ``algo`` group's agent for ``env`` (one network per seed) with ``method`` in front of
+    its networks, its seed-batched networks compiled with ``compile=true``
+    (:mod:`absmask_rl.modules.compiled`)."""
+    agent = AGENTS[cfg.algo.name](cfg, method, env, seeds)
     if cfg.get("compile", False):
-        roots = [*vars(agent).values(), *masks.masks.values()]
+        roots = [*vars(agent).values(), *method.masks.values()]
         n = compile_networks(roots, cfg.get("compile_mode", "default"))
         log.info("compile=true: %d seed-batched networks compiled as they are first called", n)
     return agent
@@ -168,26 +166,13 @@ def build_evaluator(
     return evaluator
 
 
-def build_masks(cfg: DictConfig, n_inputs: int, seeds: list[Seeds]) -> MaskRouting:
-    """The ``mask`` group's masks for ``n_inputs`` inputs, one row (or masker) per seed."""
-    m = cfg.mask
-    if m.mode == "madi":
-        generators = [s.generator("masker") for s in seeds]
-        return make_madi_routing(
-            n_inputs, m.hidden_sizes, activation_class(m.activation), generators, m.lr, cfg.device
-        )
-    return make_mask_routing(
-        m.mode,
-        n_inputs,
-        m.get("temperature", 1.0),
-        m.get("init", 0.0),
-        m.get("lr"),
-        cfg.device,
-        len(seeds),
-        m.get("gate", "sigmoid"),
-        m.get("sigma", 0.5),
-        m.get("lambda", 0.0),
+def build_method(cfg: DictConfig, n_inputs: int, seeds: list[Seeds]) -> Method:
+    """The run's method (the ``mask`` group's, or the ``aux`` group's baseline) for ``n_inputs``
+    inputs, one row of gates (or masker) per seed (:func:`absmask_rl.methods.make_method`)."""
+    context = MethodContext(
+        n_inputs, len(seeds), cfg.device, cfg.algo.name, [s.generator("masker") for s in seeds]
     )
+    return make_method(cfg, context)
 
 
 def build_experiment(cfg: DictConfig, job_dir: Path, resumed: dict | None = None) -> Experiment:
@@ -208,8 +193,8 @@ def build_experiment(cfg: DictConfig, job_dir: Path, resumed: dict | None = None
     eval_distractors = [s.generator("eval_distractors") for s in seeds]
     train_env, eval_env = build_envs(cfg, seeds, eval_distractors)
     labels = train_env.input_labels
-    masks = build_masks(cfg, len(labels), seeds)
-    agent = build_agent(cfg, masks, train_env, seeds)
+    method = build_method(cfg, len(labels), seeds)
+    agent = build_agent(cfg, method, train_env, seeds)
     replay = None
     if cfg.algo.family == "off_policy":
         capacity = None if resumed is None else resumed["replay"]["capacity"]
@@ -228,9 +213,9 @@ def build_experiment(cfg: DictConfig, job_dir: Path, resumed: dict | None = None
         RunRecords(
             d,
             labels,
-            masks.names,
+            method.names,
             seed=s,
-            spread_names=masks.state_conditioned,
+            spread_names=method.state_conditioned,
             resume_frame=frame,
             wall_time_s=wall,
         )
@@ -246,7 +231,7 @@ def build_experiment(cfg: DictConfig, job_dir: Path, resumed: dict | None = None
             make_logger(c, d, exp_name=name, batch=len(seeds), wandb_id=wandb_id, resume_frame=frame)
         )
     evaluated = agent.policy if cfg.algo.family == "on_policy" else agent.actor
-    monitor = TrainingMonitor(cfg, evaluated, masks, labels, evaluator, records, loggers, agent=agent)
+    monitor = TrainingMonitor(cfg, evaluated, method, labels, evaluator, records, loggers, agent=agent)
     exp = Experiment(
         cfg,
         job_dir,
@@ -255,7 +240,7 @@ def build_experiment(cfg: DictConfig, job_dir: Path, resumed: dict | None = None
         seeds,
         train_env,
         eval_env,
-        masks,
+        method,
         agent,
         replay,
         records,

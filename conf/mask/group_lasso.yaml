@@ -3,5 +3,5 @@
 # observation's inputs; plain subgradient through Adam (why: modules/group_lasso.py). Relevance
 # score of an input, for figures and AUROC: its column norm over the largest, per network.
 mode: group_lasso
-lambda: 1.0e-4     # weight of the column norms' sum (per network and seed), >= 0; 1e-2 made
+lam: 1.0e-4     # weight of the column norms' sum (per network and seed), >= 0; 1e-2 made
                    # the actor blind on cheetah-run (docs/baselines.md)

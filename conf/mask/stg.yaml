@@ -5,7 +5,7 @@
 mode: critic
 gate: stg
 sigma: 0.5         # the STG paper's
-lambda: 1.0e-4     # weight of the expected number of open gates (per seed, summed over inputs);
+lam: 1.0e-4     # weight of the expected number of open gates (per seed, summed over inputs);
                    # of 1e-2, 1e-3, 1e-4 on cheetah-run, it separated best; 1e-2 closed every
                    # gate (docs/baselines.md)
 init: 0.0          # initial mu (gates 0.5, as the paper's mask at phi = 0)

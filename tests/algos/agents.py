@@ -10,7 +10,7 @@ from tensordict import TensorDict
 from absmask_rl.envs.dmc import TaskSpec, make_env
 from absmask_rl.loops.replay import STORED_KEYS
 from absmask_rl.run.seeding import derive_seeds
-from absmask_rl.run.train import AGENTS, build_masks
+from absmask_rl.run.train import AGENTS, build_method
 from tests.conftest import compose_config
 
 REACHER = TaskSpec("reacher", "hard")
@@ -37,7 +37,7 @@ def make_agent(algo: str, mode: str, seeds: Sequence[int] = (0,), overrides: Seq
     derived = [derive_seeds(s) for s in seeds]
     torch.manual_seed(derived[0].torch)
     env = reacher_env(seeds)
-    masks = build_masks(cfg, len(env.input_labels), derived)
+    masks = build_method(cfg, len(env.input_labels), derived)
     agent = AGENTS[algo](cfg, masks, env, derived)
     agent.policy.warmup = False
     with torch.no_grad():

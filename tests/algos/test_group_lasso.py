@@ -16,7 +16,7 @@ LAMBDA = 0.1
 
 
 def agent(algo: str, lam: float = LAMBDA, seeds=(0, 1)):
-    return make_agent(algo, "group_lasso", seeds=seeds, overrides=[f"mask.lambda={lam}"])
+    return make_agent(algo, "group_lasso", seeds=seeds, overrides=[f"mask.lam={lam}"])
 
 
 def column_norm_sums(weight: torch.Tensor, n: int) -> torch.Tensor:
@@ -87,7 +87,7 @@ def test_the_relevance_scores_are_the_column_norms_over_the_largest(algo):
     ("overrides", "message"),
     [
         (["algo=ppo", "mask=group_lasso"], "mask='group_lasso' is invalid: is for SAC and TD3"),
-        (["mask=group_lasso", "mask.lambda=-1"], "mask.lambda=-1 is invalid: must be a number >= 0"),
+        (["mask=group_lasso", "mask.lam=-1"], "mask.lam=-1 is invalid: must be a number >= 0"),
     ],
 )
 def test_bad_group_lasso_values_are_one_clear_error(overrides, message):

@@ -10,7 +10,7 @@ import pytest
 import torch
 from torch.distributions import Normal
 
-from absmask_rl.algos.latent_losses import bisimulation, reward_mse, transition_nll
+from absmask_rl.methods.latent_losses import bisimulation, reward_mse, transition_nll
 from absmask_rl.modules.encoder import CRITIC_LATENT_KEY
 from absmask_rl.run.config import ConfigError, validate
 from tests.algos.agents import make_agent
@@ -64,16 +64,16 @@ def test_the_agents_auxiliary_loss_is_its_terms_on_the_encoded_batch(aux):
         assert "bisim" not in losses
     torch.testing.assert_close(losses["aux"], expected)
     with torch.no_grad():  # the reward model's error, recomputed from the batch
-        z = a.encoder(batch["observation"])
-        r_hat = a.latent_losses.models.reward(z, batch["action"])
+        z = a.method.encoder(batch["observation"])
+        r_hat = a.method.latent_losses.models.reward(z, batch["action"])
     torch.testing.assert_close(losses["reward"], reward_mse(r_hat, batch["next", "reward"]))
 
 
 @pytest.mark.parametrize("aux", ["deepmdp", "dbc"])
 def test_the_encoder_gets_gradients_from_the_critic_and_auxiliary_losses_only(aux):
     a, _, batch = agent(aux)
-    encoder = list(a.encoder.net.parameters())
-    models = list(a.latent_losses.models.parameters())
+    encoder = list(a.method.encoder.net.parameters())
+    models = list(a.method.latent_losses.models.parameters())
 
     def grads(term: str) -> tuple[bool, bool]:
         losses = a.losses(batch.clone())
@@ -87,31 +87,33 @@ def test_the_encoder_gets_gradients_from_the_critic_and_auxiliary_losses_only(au
     assert grads("aux") == (True, True)
     assert grads("actor") == (False, False)
     assert grads("alpha") == (False, False)
-    assert all(p.grad is None for p in a.encoder.target.parameters())
+    assert all(p.grad is None for p in a.method.encoder.target.parameters())
 
 
 def test_the_target_critic_reads_the_polyak_averaged_encoder():
     a, _, batch = agent("dbc")
-    target_before = [p.clone() for p in a.encoder.target.parameters()]
+    target_before = [p.clone() for p in a.method.encoder.target.parameters()]
     a.update(batch.clone())
-    tau = a.encoder.tau
+    tau = a.method.encoder.tau
     for before, online, target in zip(
-        target_before, a.encoder.net.parameters(), a.encoder.target.parameters(), strict=True
+        target_before, a.method.encoder.net.parameters(), a.method.encoder.target.parameters(), strict=True
     ):
         torch.testing.assert_close(target, (1 - tau) * before + tau * online.detach())
     encoded = batch.clone()
-    a.encoder.encode(encoded)
+    a.method.encoder.encode(encoded)
     with torch.no_grad():
         torch.testing.assert_close(
-            encoded["next", CRITIC_LATENT_KEY], a.encoder.target(batch["next", "observation"])
+            encoded["next", CRITIC_LATENT_KEY], a.method.encoder.target(batch["next", "observation"])
         )
-        assert not torch.allclose(encoded["next", CRITIC_LATENT_KEY], a.encoder(batch["next", "observation"]))
+        assert not torch.allclose(
+            encoded["next", CRITIC_LATENT_KEY], a.method.encoder(batch["next", "observation"])
+        )
 
 
 def test_the_relevance_score_is_the_encoders_first_layer_column_norms():
     a, masks, batch = agent("deepmdp")
     assert masks.names == ["encoder"]
-    w = a.encoder.net.layers[0].weight.detach()  # [K, in, hidden]: input j is row j
+    w = a.method.encoder.net.layers[0].weight.detach()  # [K, in, hidden]: input j is row j
     norms = w.pow(2).sum(-1).sqrt()
     torch.testing.assert_close(masks.alphas()["encoder"], norms / norms.amax(-1, keepdim=True))
 

@@ -10,7 +10,7 @@ from absmask_rl.algos import ppo
 from absmask_rl.envs.dmc import TaskSpec, distractor_transform, make_env
 from absmask_rl.envs.normalization import ReturnScaling
 from absmask_rl.run.seeding import derive_seeds
-from absmask_rl.run.train import AGENTS, build_experiment, build_masks, run_experiment
+from absmask_rl.run.train import AGENTS, build_experiment, build_method, run_experiment
 from tests.conftest import compose_config
 
 REACHER = TaskSpec("reacher", "hard")
@@ -56,7 +56,7 @@ def make_agent(mode: str, seeds=(0,), overrides=()):
         [s.generator("train_noise") for s in derived],
         **ppo.env_options(cfg.algo),
     )
-    masks = build_masks(cfg, len(env.input_labels), derived)
+    masks = build_method(cfg, len(env.input_labels), derived)
     agent = AGENTS["ppo"](cfg, masks, env, derived)
     with torch.no_grad():
         data = agent.advantage(env.rollout(64, agent.policy))
@@ -135,7 +135,7 @@ def test_one_update_moves_every_network_and_mask(mode):
     before = [p.detach().clone() for p in agent.params]
     agent.update(data[:, :32].clone())
     assert all(not torch.equal(a, b) for a, b in zip(before, agent.params, strict=True))
-    assert len(agent.params) == 2 * 6 + 1 + len(agent.masks.masks)  # 2 MLPs (3 layers) + log-std + masks
+    assert len(agent.params) == 2 * 6 + 1 + len(agent.method.masks)  # 2 MLPs (3 layers) + log-std + masks
 
 
 @pytest.mark.parametrize("mode", list(TRAINED_BY))
@@ -143,7 +143,7 @@ def test_each_ppo_loss_term_reaches_exactly_its_masks(mode):
     agent, data = make_agent(mode)
     batch = data[:, :32].clone()
     losses = agent.loss(batch.clone())
-    phis = agent.masks.masks
+    phis = agent.method.masks
     for term, trained in TRAINED_BY[mode].items():
         grads = torch.autograd.grad(
             losses[term].mean(), [m.phi for m in phis.values()], allow_unused=True, retain_graph=True

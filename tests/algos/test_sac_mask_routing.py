@@ -19,14 +19,14 @@ EXPECTED_GRADIENTS = {
 
 
 def make_agent(mode: str, seed: int = 0, gate: str = "sigmoid"):
-    overrides = [] if gate == "sigmoid" else ["mask=stg", f"mask.mode={mode}", "mask.lambda=0.1"]
+    overrides = [] if gate == "sigmoid" else ["mask=stg", f"mask.mode={mode}", "mask.lam=0.1"]
     return make_batched_agent("sac", mode, seeds=(seed,), overrides=overrides)
 
 
 def loss_gradients(agent, batch: TensorDict) -> dict[str, dict[str, torch.Tensor]]:
     """d(loss)/d(phi) of each loss taken alone, with the same action samples as the next update
     (the per-seed noise generators are rewound after the forward)."""
-    phis = {name: m.phi for name, m in agent.masks.masks.items()}
+    phis = {name: m.phi for name, m in agent.method.masks.items()}
     noise_state = agent.noise.state_dict()
     losses = agent.losses(batch.clone())
     agent.noise.load_state_dict(noise_state)

@@ -105,7 +105,7 @@ def test_per_seed_clipping_is_torchs_clipping_of_each_seed_alone():
 METHODS = {
     "mlp": (),
     "layer_norm": ("algo.layer_norm=true",),
-    "group_lasso": ("mask=group_lasso", "mask.lambda=0.1"),
+    "group_lasso": ("mask=group_lasso", "mask.lam=0.1"),
     "deepmdp": ("mask=none", "aux=deepmdp"),  # SAC only
     "dbc": ("mask=none", "aux=dbc"),
 }

@@ -78,9 +78,9 @@ def test_an_update_samples_the_gates_from_each_seeds_stream_and_evaluation_does_
     ("overrides", "message"),
     [
         (["algo=ppo", "mask=stg"], "mask.gate='stg' is invalid: is for SAC and TD3"),
-        (["mask=stg", "mask.lambda=-1"], "mask.lambda=-1 is invalid: must be a number >= 0"),
+        (["mask=stg", "mask.lam=-1"], "mask.lam=-1 is invalid: must be a number >= 0"),
         (["mask=stg", "mask.sigma=0"], "mask.sigma=0 is invalid"),
-        (["mask=stg", "mask.mode=none"], "mask.mode='none' is invalid: stochastic gates"),
+        (["mask=stg", "mask.mode=none"], "mask.gate is not a key of NoMask's config"),
     ],
 )
 def test_bad_stg_values_are_one_clear_error(overrides, message):
@@ -91,9 +91,9 @@ def test_bad_stg_values_are_one_clear_error(overrides, message):
 @pytest.mark.parametrize("algo", ["sac", "td3"])
 def test_the_penalty_is_added_to_the_loss_that_trains_the_gates(algo):
     with_penalty, masks, batch = make_agent(
-        algo, "critic", seeds=(0, 1), overrides=["mask=stg", "mask.lambda=0.1"]
+        algo, "critic", seeds=(0, 1), overrides=["mask=stg", "mask.lam=0.1"]
     )
-    without, _, _ = make_agent(algo, "critic", seeds=(0, 1), overrides=["mask=stg", "mask.lambda=0"])
+    without, _, _ = make_agent(algo, "critic", seeds=(0, 1), overrides=["mask=stg", "mask.lam=0"])
     n = masks.masks["critic"].phi.shape[-1]
     torch.manual_seed(0)  # TD3's target smoothing noise: the global generator
     a = with_penalty.update(batch.clone())

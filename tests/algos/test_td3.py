@@ -33,7 +33,7 @@ def snapshot(agent) -> dict[str, list[torch.Tensor]]:
         k: [p.detach().clone() for p in v.values(True, True) if p.dtype.is_floating_point]
         for k, v in groups.items()
     }
-    out.update({f"mask:{n}": [m.phi.detach().clone()] for n, m in agent.masks.masks.items()})
+    out.update({f"mask:{n}": [m.phi.detach().clone()] for n, m in agent.method.masks.items()})
     return out
 
 
@@ -61,14 +61,16 @@ def test_one_cycle_moves_exactly_the_parameters_it_should(mode):
     before = snapshot(agent)
     agent.update(batch.clone())
     agent.update(batch.clone())
-    expected = {"actor", "critic", "target_actor", "target_critic"} | {f"mask:{n}" for n in agent.masks.masks}
+    expected = {"actor", "critic", "target_actor", "target_critic"} | {
+        f"mask:{n}" for n in agent.method.masks
+    }
     assert moved(before, snapshot(agent)) == expected
 
 
 @pytest.mark.parametrize("mode", [m for m in TRAINED_BY if m != "none"])
 def test_each_loss_reaches_exactly_its_masks(mode):
     agent, batch = make_agent(mode)
-    phis = {n: m.phi for n, m in agent.masks.masks.items()}
+    phis = {n: m.phi for n, m in agent.method.masks.items()}
 
     def reference(loss_value):  # [K, B] per-sample losses: each seed's mean, summed over seeds
         grads = torch.autograd.grad(
@@ -103,7 +105,7 @@ def test_each_loss_reaches_exactly_its_masks(mode):
 def test_actor_loss_would_reach_the_critic_mask_without_routing():
     # Guards the test above: Q(alpha s, mu(s)) depends on the critic's mask in mode "critic".
     agent, batch = make_agent("critic")
-    phi = agent.masks.masks["critic"].phi
+    phi = agent.method.masks["critic"].phi
     (grad,) = torch.autograd.grad(agent.loss.actor_loss(batch.clone())[0].sum(), [phi])
     assert grad.abs().sum() > 0
 

@@ -30,7 +30,6 @@ from torch import Tensor, nn
 
 from absmask_rl.modules.seed_batched import SeedBatchedMLP
 
-AUX = ("none", "deepmdp", "dbc")
 MIN_SIGMA, MAX_SIGMA = 1e-4, 10.0
 
 
