@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 from absmask_rl.report.build import ReportError, build
+from absmask_rl.run.plugins import PluginError
 
 
 def main() -> None:
@@ -32,7 +33,7 @@ def main() -> None:
     out = args.out or args.dirs[0] / "report"
     try:
         report = build(args.dirs, out, args.gates, args.min_evaluations)
-    except (ReportError, FileNotFoundError) as e:
+    except (ReportError, FileNotFoundError, PluginError) as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
     n_runs = sum(len(g.runs) for g in report.groups)

@@ -34,6 +34,8 @@ from absmask_rl.run.config import ConfigError, validate
 from absmask_rl.run.interrupts import Interrupted, ignore_while_exiting
 from absmask_rl.run.job_lock import JobLockedError
 from absmask_rl.run.overrides import missing_values, unknown_choices, unknown_keys
+from absmask_rl.run.plugins import PluginError
+from absmask_rl.run.plugins import load as load_plugins
 from absmask_rl.run.task_presets import register
 from absmask_rl.run.train import train
 
@@ -75,9 +77,10 @@ def main(cfg: DictConfig) -> float | None:
     if cfg.num_threads is None:
         cfg.num_threads = launcher_threads(hydra_cfg.launcher)
     try:
+        load_plugins(cfg.get("plugins"))  # what they register is validated like the built-ins
         validate(cfg)
         summaries = train(cfg, Path(hydra_cfg.runtime.output_dir))
-    except (ConfigError, CheckpointError, JobLockedError) as e:
+    except (ConfigError, CheckpointError, JobLockedError, PluginError) as e:
         if os.environ.get("HYDRA_FULL_ERROR") == "1" or hydra_cfg.mode == RunMode.MULTIRUN:
             raise  # in a sweep: this job fails, the others go on
         print(f"error: {e}", file=sys.stderr)

@@ -2,9 +2,9 @@
 
     OMP_NUM_THREADS=1 taskset -c 0 python bench/bench_floor.py [--algos sac td3] [--ks 1 8 16]
                                       [--precisions fp32 bf16] [--updates 30] [--task cheetah-run]
-                                      [--compile false true] [--floor-repeats 50]
+                                      [--compile false true] [--floor-repeats 50] [--masks critic stg]
 
-For each (algorithm, ``batch_seeds`` K, precision), one thread, ``mask=critic``, 20 + 20
+For each (algorithm, mask preset, ``batch_seeds`` K, precision), one thread, 20 + 20
 distractors, the real TorchRL loss on a real replay batch:
 
 - **GFLOP per update**: counted by ``torch.utils.flop_counter.FlopCounterMode`` (it counts the
@@ -119,10 +119,12 @@ def update_seconds(agent, sample, updates: int) -> float:
     return statistics.median(times)
 
 
-def measure_compiled(algo: str, k: int, precision: str, task: str, updates: int, eager: dict) -> dict:
+def measure_compiled(
+    algo: str, k: int, precision: str, task: str, updates: int, eager: dict, mask: str = "critic"
+) -> dict:
     """``compile=true``'s update time against ``eager``'s floor (the same products)."""
     overrides = [f"precision={precision}", "compile=true"]
-    agent, sample = agent_and_batches(algo, "critic", task, n_seeds=k, overrides=overrides)
+    agent, sample = agent_and_batches(algo, mask, task, n_seeds=k, overrides=overrides)
     for _ in range(6):  # the compiles happen here
         agent.update(sample())
     update_s = update_seconds(agent, sample, updates)
@@ -136,9 +138,9 @@ def measure_compiled(algo: str, k: int, precision: str, task: str, updates: int,
 
 
 def measure(
-    algo: str, k: int, precision: str, task: str, updates: int, floor_repeats: int = 50
+    algo: str, k: int, precision: str, task: str, updates: int, floor_repeats: int = 50, mask: str = "critic"
 ) -> dict[str, float]:
-    agent, sample = agent_and_batches(algo, "critic", task, n_seeds=k, overrides=[f"precision={precision}"])
+    agent, sample = agent_and_batches(algo, mask, task, n_seeds=k, overrides=[f"precision={precision}"])
     for _ in range(6):
         agent.update(sample())
     # TD3 updates its actor every policy_delay (2) updates: count, record and time whole cycles.
@@ -179,30 +181,34 @@ def main() -> None:
         help="calls per timing round of each product (1: emulated bf16)",
     )
     parser.add_argument("--compile", nargs="+", default=["false"], choices=["false", "true"])
+    parser.add_argument("--masks", nargs="+", default=["critic"], help="mask presets (conf/mask/)")
     args = parser.parse_args()
     threads = torch.get_num_threads()
-    print(f"torch {torch.__version__}, {threads} thread(s), task {args.task}, mask=critic, 20 + 20")
+    print(f"torch {torch.__version__}, {threads} thread(s), task {args.task}, 20 + 20 distractors")
     print(f"CPU: {cpu_model()}, torch CPU capability {torch.backends.cpu.get_cpu_capability()}")
     head = (
-        "| algo | K | precision | compile | GFLOP/update | update ms | GFLOP/s | floor ms | floor GFLOP/s "
-        "| % of floor | products | matmul ms | elementwise ms | casts ms | other aten ms | rest ms |"
+        "| algo | mask | K | precision | compile | GFLOP/update | update ms | GFLOP/s | floor ms "
+        "| floor GFLOP/s | % of floor | products | matmul ms | elementwise ms | casts ms "
+        "| other aten ms | rest ms |"
     )
     print(head)
     print("|" + " --- |" * (head.count("|") - 1))
     for algo in args.algos:
-        for precision in args.precisions:
-            for k in args.ks:
-                eager = measure(algo, k, precision, args.task, args.updates, args.floor_repeats)
-                for compiled in args.compile:
-                    r = eager
-                    if compiled == "true":
-                        r = measure_compiled(algo, k, precision, args.task, args.updates, eager)
-                    print_row(algo, k, precision, compiled, r)
+        for mask in args.masks:
+            for precision in args.precisions:
+                for k in args.ks:
+                    eager = measure(algo, k, precision, args.task, args.updates, args.floor_repeats, mask)
+                    for compiled in args.compile:
+                        r = eager
+                        if compiled == "true":
+                            r = measure_compiled(algo, k, precision, args.task, args.updates, eager, mask)
+                        print_row(algo, mask, k, precision, compiled, r)
 
 
-def print_row(algo: str, k: int, precision: str, compiled: str, r: dict) -> None:
+def print_row(algo: str, mask: str, k: int, precision: str, compiled: str, r: dict) -> None:
     cells = [
         algo,
+        mask,
         k,
         precision,
         compiled,

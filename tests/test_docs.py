@@ -62,5 +62,5 @@ def test_every_section_a_comment_or_docstring_names_exists() -> None:
         for where, section in POINTER.findall(text):
             known = readme if where == "README" else site
             if section not in known:
-                stale.append(f"{path.relative_to(ROOT)}: {where} \"{section}\"")
+                stale.append(f'{path.relative_to(ROOT)}: {where} "{section}"')
     assert not stale, f"pointers to sections that do not exist: {stale}"

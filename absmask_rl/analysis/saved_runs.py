@@ -18,10 +18,13 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import TransformedEnv
 
 from absmask_rl.algos.seed_state import IncompatibleStateError
+from absmask_rl.envs.distractor_family import DistractorFamily
 from absmask_rl.envs.snapshot import load_env_state
+from absmask_rl.envs.tasks import TaskSpec
 from absmask_rl.evaluation.evaluator import Evaluator
 from absmask_rl.methods.base import Method
-from absmask_rl.run import checkpoint
+from absmask_rl.methods.registry import MethodError, method_entry
+from absmask_rl.run import checkpoint, plugins
 from absmask_rl.run.config import load_saved_config
 from absmask_rl.run.seeding import Seeds, derive_seeds, seed_everything
 from absmask_rl.run.train import (
@@ -83,6 +86,13 @@ def load_job(job_dir: Path, frame: int | None = None) -> SavedJob:
             raise SavedRunError(f"{job_dir} has a checkpoint but no config.yaml (not a run directory)")
         first = min(seed_dirs, key=lambda p: OmegaConf.load(p).seed)
     cfg = load_saved_config(first)
+    try:  # the run's own code (plugins, classes named by import path) before anything is built
+        plugins.load(cfg.get("plugins"))
+        method_entry(cfg)
+        DistractorFamily.from_config(OmegaConf.to_container(cfg.distractors, resolve=True))
+        TaskSpec.from_config(OmegaConf.to_container(cfg.task, resolve=True)).check()
+    except (plugins.PluginError, MethodError, ValueError) as e:
+        raise SavedRunError(str(e)) from None
     run_dirs = seed_run_dirs(cfg, job_dir)
     job_state, seed_states = checkpoint.load(job_dir, run_dirs)
     job = SavedJob(job_dir, run_dirs, cfg, job_state, seed_states)

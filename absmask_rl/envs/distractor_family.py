@@ -7,10 +7,11 @@ defined; the run's ``summary.json`` and the README label them so.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
-from absmask_rl.envs.distractor_kinds import CONTROLLABLE, UNCONTROLLABLE, Kind
+from absmask_rl.envs.distractor_kinds import Kind, kind_class
 
 PAPER_OPTIONS = {
     "weight_low": 0.0,
@@ -73,26 +74,33 @@ class DistractorFamily:
     reward_coupling: float = 0.0
 
     def __post_init__(self) -> None:
-        for block, name, allowed in (
-            ("controllable", self.controllable, CONTROLLABLE),
-            ("uncontrollable", self.uncontrollable, UNCONTROLLABLE),
-        ):
-            if name not in allowed:
-                raise ValueError(f"distractors.{block}={name!r} is not a kind; allowed: {sorted(allowed)}")
-            missing = [k for k in allowed[name].options if k not in self.options]
+        for block, name in (("controllable", self.controllable), ("uncontrollable", self.uncontrollable)):
+            kind = kind_class(block, name)
+            missing = [k for k in kind.options if k not in self.options]
             if missing:
                 raise ValueError(
                     f"distractors.{block}={name!r} needs "
                     + ", ".join(f"distractors.{k}" for k in missing)
                     + " (set with +distractors.<key>=<value>, or start from a preset that has it)"
                 )
+            for key in kind.options:  # types first: the rules that compare values come after
+                value = self.options[key]
+                if key in kind.text_options or value is None and key in kind.optional_options:
+                    continue
+                if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+                    rule = "a finite number" + (" or null" if key in kind.optional_options else "")
+                    raise ValueError(f"distractors.{key}={value!r} is invalid: must be {rule}")
 
     def kinds(
         self, n_controllable: int, n_uncontrollable: int, action_dim: int, relevant_dim: int
     ) -> list[Kind]:
         return [
-            CONTROLLABLE[self.controllable](n_controllable, self.options, action_dim, relevant_dim),
-            UNCONTROLLABLE[self.uncontrollable](n_uncontrollable, self.options, action_dim, relevant_dim),
+            kind_class("controllable", self.controllable)(
+                n_controllable, self.options, action_dim, relevant_dim
+            ),
+            kind_class("uncontrollable", self.uncontrollable)(
+                n_uncontrollable, self.options, action_dim, relevant_dim
+            ),
         ]
 
     @property

@@ -16,6 +16,7 @@ tensor operations each, batched over seeds (no per-sub-env Python).
 
 from __future__ import annotations
 
+import importlib
 import math
 from collections.abc import Mapping, Sequence
 from typing import ClassVar
@@ -75,6 +76,8 @@ class Kind:
     parameters: ClassVar[tuple[str, ...]]  # the names of what :meth:`draw` returns
     options: ClassVar[tuple[str, ...]] = ()
     scaled: ClassVar[tuple[str, ...]] = ()
+    text_options: ClassVar[tuple[str, ...]] = ()  # options that are names, not numbers
+    optional_options: ClassVar[tuple[str, ...]] = ()  # numbers that may be null
     label_prefix: ClassVar[str | None] = None  # None: "<group>:<name>"
 
     def __init__(self, n: int, options: Mapping[str, object], action_dim: int, relevant_dim: int) -> None:
@@ -136,6 +139,7 @@ class Linear(Kind):
     parameters = ("weight", "bias")
     options = ("weight_low", "weight_high", "bias_low", "bias_high")
     scaled = options
+    optional_options = ("weight_high",)  # null: 1 / |A|
 
     def _weight_high(self, scale: float) -> float:
         high = self.opts["weight_high"]
@@ -413,6 +417,7 @@ class NoisyTV(Kind):
     parameters = ("dims", "gain")
     options = ("tv_domain", "tv_task", "gain")
     scaled = ("gain",)
+    text_options = ("tv_domain", "tv_task")
 
     def __init__(self, n: int, options: Mapping[str, object], action_dim: int, relevant_dim: int) -> None:
         super().__init__(n, options, action_dim, relevant_dim)
@@ -470,3 +475,38 @@ UNCONTROLLABLE: dict[str, type[Kind]] = {
     k.name: k
     for k in (Uniform, Gaussian, RandomWalk, OrnsteinUhlenbeck, Switching, NoisyTV, Marginal, StateCorrelated)
 }
+BLOCKS = {"controllable": CONTROLLABLE, "uncontrollable": UNCONTROLLABLE}
+
+
+def register_kind(cls: type[Kind], block: str | None = None) -> type[Kind]:
+    """Make ``distractors.<block>=<cls.name>`` choose ``cls`` (``block``: ``controllable`` or
+    ``uncontrollable``; default its ``group``). A plugin calls this when imported; usable as a
+    class decorator."""
+    block = block or cls.group
+    if block not in BLOCKS:
+        raise ValueError(f"register_kind: block {block!r} must be one of {sorted(BLOCKS)}")
+    if not (isinstance(cls, type) and issubclass(cls, Kind)):
+        raise TypeError(f"register_kind needs a Kind subclass, got {cls!r}")
+    BLOCKS[block][cls.name] = cls
+    return cls
+
+
+def kind_class(block: str, name: str) -> type[Kind]:
+    """The kind ``name`` of ``block``: a registered name, or a ``Kind`` subclass's import path
+    (``my_pkg.kinds.Sinusoid``); ``ValueError`` (one line) for neither."""
+    registered = BLOCKS[block]
+    if name in registered:
+        return registered[name]
+    if "." in name:
+        module, _, attr = name.rpartition(".")
+        try:
+            cls = getattr(importlib.import_module(module), attr)
+        except (ImportError, AttributeError) as e:
+            raise ValueError(f"distractors.{block}={name!r} cannot be imported: {e}") from None
+        if not (isinstance(cls, type) and issubclass(cls, Kind)):
+            raise ValueError(f"distractors.{block}={name!r} is not a subclass of {Kind.__module__}.Kind")
+        return cls
+    raise ValueError(
+        f"distractors.{block}={name!r} is not a kind; allowed: {sorted(registered)} (or a Kind "
+        "subclass's import path, or one a plugin registers: plugins=[my_pkg])"
+    )

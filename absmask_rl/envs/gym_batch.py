@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import difflib
 import hashlib
+import importlib
 from collections.abc import Mapping, Sequence
 
 import gymnasium
@@ -42,6 +43,13 @@ MUJOCO_V5 = (
 def check_gym_id(env_id: str, max_episode_steps: int | None = None, kwargs: Mapping | None = None) -> None:
     """Raise ``ValueError`` (one line) unless ``env_id`` is a registered Gymnasium id whose env
     has a continuous ``Box`` action space and a time limit."""
+    module, _, bare = env_id.rpartition(":")
+    if module:  # Gymnasium's "module:EnvId": the module registers the id when imported
+        try:
+            importlib.import_module(module)
+        except Exception as e:
+            raise ValueError(f"task.id={env_id!r}: module {module!r} cannot be imported ({e})") from None
+        env_id = bare
     if env_id not in gymnasium.registry:
         close = difflib.get_close_matches(env_id, list(gymnasium.registry), n=3)
         hint = f" (closest: {', '.join(close)})" if close else ""

@@ -103,7 +103,8 @@ class Method:
 
     Class attributes: ``name`` (the registry key, ``mask.mode``), ``Config`` (the dataclass schema
     of its config entry), ``algorithms`` (those it supports; the others are refused before
-    anything is built, :meth:`check`, with ``requires`` saying why).
+    anything is built, :meth:`check`, with ``requires`` saying why), ``label`` (what ``report.py``
+    calls its runs; ``None``: its mode).
 
     Instance attributes an algorithm reads: ``masks`` (name -> module whose gates are recorded as
     ``alpha/<name>``; its parameters are checkpointed and sliced per seed on dim 0),
@@ -117,6 +118,7 @@ class Method:
     Config: ClassVar[type] = MethodConfig
     algorithms: ClassVar[tuple[str, ...]] = ALL_ALGORITHMS
     requires: ClassVar[str] = ""  # why the other algorithms are refused
+    label: ClassVar[str | None] = None  # report.py's label of its runs (None: its mode)
 
     def __init__(self, config: Any = None, context: MethodContext | None = None) -> None:
         self.config = config

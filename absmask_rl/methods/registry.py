@@ -11,10 +11,12 @@ checked against its ``Config`` dataclass by OmegaConf (types, unknown keys), the
 
 from __future__ import annotations
 
+import difflib
+import importlib
+import re
 from dataclasses import fields
 from typing import Any
 
-from hydra.utils import get_class
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
@@ -43,11 +45,15 @@ def register_method(name: str, cls: type[Method]) -> type[Method]:
 
 
 def _resolve_target(path: str) -> type[Method]:
+    module, _, attr = path.rpartition(".")
     try:
-        cls = get_class(path)
-    except Exception as e:  # Hydra's message names the module it could not import
-        raise MethodError(f"mask._target_={path!r} cannot be imported: {e}".splitlines()[0]) from None
-    if not issubclass(cls, Method):
+        cls = getattr(importlib.import_module(module), attr)
+    except (ImportError, AttributeError, ValueError) as e:
+        raise MethodError(
+            f"mask._target_={path!r} cannot be imported ({type(e).__name__}: {e}); it must be "
+            "importable from the current directory or the installed packages"
+        ) from None
+    if not (isinstance(cls, type) and issubclass(cls, Method)):
         raise MethodError(f"mask._target_={path!r} is not a subclass of absmask_rl.methods.Method")
     return cls
 
@@ -73,29 +79,53 @@ def method_entry(cfg: DictConfig) -> tuple[type[Method], str]:
     return METHODS[mode], "mask"
 
 
-def typed_config(cls: type[Method], node: DictConfig, group: str) -> Any:
-    """``node`` checked against ``cls.Config`` by OmegaConf and converted to that dataclass: a
-    wrong type or an unknown key is one line naming the key (``mask.temperature=abc ...``)."""
+def typed_config(schema: type, node: DictConfig, group: str) -> Any:
+    """``node`` checked against the dataclass ``schema`` by OmegaConf and converted to it: a wrong
+    type or an unknown key is one line naming the key (``mask.temperature='abc' is invalid: ...``).
+    ``_target_`` is Hydra's and left out."""
     values = {k: v for k, v in OmegaConf.to_container(node, resolve=True).items() if k != TARGET}
-    schema = OmegaConf.structured(cls.Config)
     try:
-        merged = OmegaConf.merge(schema, values)
+        merged = OmegaConf.merge(OmegaConf.structured(schema), values)
     except OmegaConfBaseException as e:
-        key = f"{group}.{e.full_key}" if getattr(e, "full_key", None) else group
-        if "Key '" in str(e) and "not in" in str(e):
-            allowed = ", ".join(f.name for f in fields(cls.Config))
-            raise MethodError(f"{key} is not a key of {cls.__name__}'s config; allowed: {allowed}") from None
-        value = values.get(str(getattr(e, "full_key", "")).split(".")[0], "?")
-        first = str(e).splitlines()[0]
-        raise MethodError(f"{key}={value!r} is invalid: {first}") from None
+        key = str(getattr(e, "full_key", "") or "")
+        base = re.split(r"[.\[]", key)[0]
+        names = [f.name for f in fields(schema)]
+        if base not in names:
+            close = difflib.get_close_matches(base, names, n=1)
+            hint = f" (did you mean {group}.{close[0]}?)" if close else ""
+            chosen = values.get("name", values.get("mode"))
+            raise MethodError(
+                f"{group}.{key} is not a key of {group}={chosen}{hint}; allowed: {', '.join(names)}"
+            ) from None
+        expected = next(f.type for f in fields(schema) if f.name == base)
+        raise MethodError(
+            f"{group}.{base}={values.get(base)!r} is invalid: must be {_type_name(expected)}"
+        ) from None
     return OmegaConf.to_object(merged)
+
+
+def _type_name(annotation: object) -> str:
+    text = str(annotation).replace("typing.", "")
+    names = {"int": "an integer", "float": "a number", "bool": "true or false", "str": "a string"}
+    for name, words in names.items():
+        if text == name:
+            return words
+        if text in (f"{name} | None", f"Optional[{name}]"):
+            return f"null or {words}"
+    if text.startswith(("list", "List")):
+        return (
+            "a list of "
+            + names.get(text[text.find("[") + 1 : -1], "values").removeprefix("an ").removeprefix("a ")
+            + "s"
+        )
+    return f"of type {text}"
 
 
 def checked_method(cfg: DictConfig) -> tuple[type[Method], Any]:
     """The chosen method's class and typed config, after its own checks (raises
     :class:`MethodError` with one line)."""
     cls, group = method_entry(cfg)
-    config = typed_config(cls, cfg[group], group)
+    config = typed_config(cls.Config, cfg[group], group)
     try:
         cls.check(config, cfg)
     except ValueError as e:
@@ -107,3 +137,14 @@ def make_method(cfg: DictConfig, context: MethodContext) -> Method:
     """The run config's method for ``context`` (its inputs, seeds and device)."""
     cls, config = checked_method(cfg)
     return cls(config, context)
+
+
+def method_label(mask: DictConfig) -> str:
+    """A ``mask`` entry's report label: its method class's ``label``, else its ``mode``."""
+    mode = str(mask.get("mode"))
+    target = mask.get(TARGET)
+    try:
+        cls = _resolve_target(str(target)) if target is not None else METHODS.get(mode)
+    except MethodError:
+        cls = None
+    return getattr(cls, "label", None) or mode

@@ -20,6 +20,8 @@ from pathlib import Path
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from absmask_rl.methods.registry import method_label
+from absmask_rl.run import plugins
 from absmask_rl.run.config import load_saved_config
 
 VARIANTS = {  # mask mode -> the paper's label (Figure 1's suffixes)
@@ -111,7 +113,10 @@ class Run:
         if mode == "none" and d.n_controllable == 0 and d.n_uncontrollable == 0:
             mode = "oracle"
         aux = OmegaConf.select(cfg, "aux.name", default="none")
-        label = AUX_VARIANTS[aux] if aux in AUX_VARIANTS else VARIANTS[mode]
+        if aux in AUX_VARIANTS:
+            label = AUX_VARIANTS[aux]
+        else:  # a plugin's method: its class's label, else its mode
+            label = VARIANTS[mode] if mode in VARIANTS else method_label(cfg.mask)
         if cfg.mask.get("gate", "sigmoid") == "stg":
             label = f"STG-{label}"
         if cfg.algo.get("layer_norm", False):
@@ -161,6 +166,7 @@ def read_run(path: Path) -> Run:
     path = Path(path)
     summary = json.loads((path / "summary.json").read_text())
     config = load_saved_config(path / "config.yaml")
+    plugins.load(config.get("plugins"))  # a plugin's method names its own label
     with open(path / "evaluations.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     frames = np.array([int(r["frame"]) for r in rows], dtype=np.int64)

@@ -16,11 +16,10 @@ from absmask_rl.envs.distractor_family import STRUCTURE, DistractorFamily
 from absmask_rl.envs.tasks import GENERIC_GYM_HINT, TaskSpec
 from absmask_rl.modules.compiled import MODES as COMPILE_MODES
 from absmask_rl.modules.networks import ACTIVATIONS
+from absmask_rl.run.algorithms import AGENTS, LOOPS, SCHEMAS
 from absmask_rl.run.loggers import BACKENDS, WANDB_MODES
 
-ALGOS = ("sac", "td3", "ppo")
 EVAL_SOURCES = ("eval_env", "training_episodes")
-FAMILIES = ("off_policy", "on_policy")
 
 
 # Keys added after runs were first written, with the value an absent key means: a run directory
@@ -123,7 +122,9 @@ def _validate_compile(cfg: DictConfig, device: str) -> None:
 
 def validate(cfg: DictConfig) -> None:
     """Raise :class:`ConfigError` on the first invalid value."""
-    _require(cfg.algo.name in ALGOS, "algo.name", cfg.algo.name, f"must be one of {ALGOS}")
+    algos = sorted(AGENTS)
+    _require(cfg.algo.name in AGENTS, "algo.name", cfg.algo.name, f"must be one of {algos}")
+    _typed(cfg, "algo", SCHEMAS.get(cfg.algo.name))  # types before any rule compares values
     _require(isinstance(cfg.seed, int) and cfg.seed >= 0, "seed", cfg.seed, "must be an integer >= 0")
     _require(isinstance(cfg.resume, bool), "resume", cfg.resume, "must be true or false")
     check = cfg.get("replay_check", True)
@@ -257,6 +258,18 @@ def _number(v: object) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
+def _typed(cfg: DictConfig, group: str, schema: type | None) -> None:
+    """``cfg[group]`` against its dataclass ``schema`` (types, unknown keys), one line if not."""
+    if schema is None:
+        return
+    from absmask_rl.methods.registry import MethodError, typed_config
+
+    try:
+        typed_config(schema, cfg[group], group)
+    except MethodError as e:
+        raise ConfigError(str(e)) from None
+
+
 def _validate_method(cfg: DictConfig) -> None:
     """The method's own checks: its config entry against its dataclass (types, unknown keys), then
     its rules (:meth:`absmask_rl.methods.base.Method.check`, the algorithms it supports included)."""
@@ -270,7 +283,7 @@ def _validate_method(cfg: DictConfig) -> None:
 
 def _validate_algo(cfg: DictConfig) -> None:
     a = cfg.algo
-    _require(a.family in FAMILIES, "algo.family", a.family, f"must be one of {FAMILIES}")
+    _require(a.family in LOOPS, "algo.family", a.family, f"must be one of {sorted(LOOPS)}")
     _positive_int(cfg, "total_frames")
     _require(0 <= a.gamma <= 1, "algo.gamma", a.gamma, "must be in [0, 1]")
     _require(

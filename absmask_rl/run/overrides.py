@@ -10,6 +10,7 @@ own format. The overrides are parsed with Hydra's own ``OverridesParser``, so sw
 from __future__ import annotations
 
 import difflib
+import importlib.resources
 import itertools
 from collections.abc import Sequence
 from pathlib import Path
@@ -26,10 +27,39 @@ from absmask_rl.envs.tasks import GENERIC_GYM_HINT
 LISTED = 20  # a group with more presets is summarised, not listed, in an error
 
 
-def available(conf_dir: Path, group: str) -> list[str]:
-    """The presets of config group ``group`` (``conf/<group>/*.yaml`` and those registered with
-    Hydra's ConfigStore, e.g. every task name), sorted."""
-    names = {p.stem for p in (Path(conf_dir) / group).glob("*.yaml")}
+SEARCHPATH = "hydra.searchpath"
+
+
+def search_dirs(argv: Sequence[str]) -> list[Path]:
+    """The config directories a ``hydra.searchpath=[file://dir, pkg://module]`` override of the
+    command line adds (Hydra's own way to bring presets of your own; ``pkg://`` read through
+    ``importlib.resources``)."""
+    raw = [a for a in argv if a.lstrip("+").startswith(f"{SEARCHPATH}=")]
+    if not raw:
+        return []
+    try:
+        (override,) = OverridesParser.create().parse_overrides([raw[-1].lstrip("+")])
+        entries = override.value()
+    except Exception:
+        return []
+    dirs = []
+    for entry in entries if isinstance(entries, list) else [entries]:
+        entry = str(entry)
+        if entry.startswith("file://"):
+            dirs.append(Path(entry.removeprefix("file://")))
+        elif entry.startswith("pkg://"):
+            package = entry.removeprefix("pkg://").replace("/", ".")
+            try:
+                dirs.append(Path(str(importlib.resources.files(package))))
+            except (ImportError, TypeError):
+                continue  # Hydra says so itself
+    return dirs
+
+
+def available(conf_dir: Path, group: str, extra_dirs: Sequence[Path] = ()) -> list[str]:
+    """The presets of config group ``group`` (``conf/<group>/*.yaml``, those of the search path's
+    ``extra_dirs`` and those registered with Hydra's ConfigStore, e.g. every task name), sorted."""
+    names = {p.stem for d in (Path(conf_dir), *extra_dirs) for p in (Path(d) / group).glob("*.yaml")}
     try:
         names |= {n.removesuffix(".yaml") for n in ConfigStore.instance().list(group)}
     except OSError:  # ConfigStore.list: no such group
@@ -45,6 +75,7 @@ def unknown_choices(argv: Sequence[str], conf_dir: Path) -> list[str]:
         parsed = OverridesParser.create().parse_overrides(overrides)
     except Exception:  # Hydra reports a malformed override itself, with its grammar's message
         return []
+    extra = search_dirs(argv)
     errors = []
     for override in parsed:
         group = override.key_or_group
@@ -57,7 +88,7 @@ def unknown_choices(argv: Sequence[str], conf_dir: Path) -> list[str]:
         values = (
             list(override.sweep_string_iterator()) if override.is_sweep_override() else [override.value()]
         )
-        choices = available(conf_dir, group)
+        choices = available(conf_dir, group, extra)
         for value in values:
             if isinstance(value, str) and "${" not in value and value not in choices:
                 close = difflib.get_close_matches(value, choices, n=3)
@@ -113,13 +144,14 @@ def unknown_keys(argv: Sequence[str], conf_dir: Path) -> list[str]:
             values.append((raw, key))
     if not values:
         return []
+    searchpath = [a.lstrip("+") for a in overrides if a.lstrip("+").startswith(f"{SEARCHPATH}=")]
     unknown: dict[str, tuple[list[str], list[str]]] = {}
     GlobalHydra.instance().clear()
     try:
         with initialize_config_dir(config_dir=str(Path(conf_dir).resolve()), version_base=None):
             for combination in itertools.islice(itertools.product(*choices), MAX_COMPOSITIONS):
                 try:
-                    cfg = compose(config_name="config", overrides=list(combination))
+                    cfg = compose(config_name="config", overrides=[*searchpath, *combination])
                 except Exception:  # Hydra reports a composition error itself
                     return []
                 keys = _flat_keys(OmegaConf.to_container(cfg, resolve=False))

@@ -20,23 +20,18 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import TransformedEnv
 
 from absmask_rl.algos import ppo
-from absmask_rl.algos.ppo import make_ppo
-from absmask_rl.algos.precision import Precision, resolve_precision, slow_bf16_warning
-from absmask_rl.algos.sac import make_sac
-from absmask_rl.algos.td3 import make_td3
+from absmask_rl.algos.precision import resolve_precision, slow_bf16_warning
 from absmask_rl.envs.distractor_family import DistractorFamily
 from absmask_rl.envs.dmc import make_env
 from absmask_rl.envs.normalization import copy_normalization
 from absmask_rl.envs.tasks import TaskSpec
 from absmask_rl.evaluation.evaluator import Evaluator
 from absmask_rl.evaluation.video import EpisodeRecorder
-from absmask_rl.loops.off_policy import train_off_policy
-from absmask_rl.loops.on_policy import train_on_policy
 from absmask_rl.loops.replay import make_replay_buffer
 from absmask_rl.methods import Method, MethodContext, make_method
 from absmask_rl.modules.compiled import compile_counts, compile_networks
-from absmask_rl.modules.seed_noise import SeedNoise
 from absmask_rl.run import atomic, checkpoint, experiment_state, interrupts, job_lock, resume
+from absmask_rl.run.algorithms import AGENTS, LOOPS
 from absmask_rl.run.experiment import Experiment
 from absmask_rl.run.loggers import close_logger, make_logger, truncate_csv_logs
 from absmask_rl.run.monitor import TrainingMonitor
@@ -44,34 +39,6 @@ from absmask_rl.run.records import RunRecords, check_evaluations, save_config
 from absmask_rl.run.seeding import Seeds, derive_seeds, seed_everything
 
 log = logging.getLogger(__name__)
-
-
-def _off_policy_agent(make):
-    def build(cfg: DictConfig, method: Method, env: TransformedEnv, seeds: list[Seeds]):
-        device = cfg.device
-        init = [s.generator("init") for s in seeds]
-        noise = SeedNoise([s.generator("exploration", device) for s in seeds])
-        precision = Precision(cfg.precision, torch.device(device).type)
-        return make(cfg.algo, method, env, device, init, noise, precision)
-
-    return build
-
-
-AGENTS = {
-    "sac": _off_policy_agent(make_sac),
-    "td3": _off_policy_agent(make_td3),
-    "ppo": lambda cfg, method, env, seeds: make_ppo(
-        cfg.algo,
-        method,
-        env,
-        cfg.device,
-        cfg.total_frames,
-        [s.generator("init") for s in seeds],
-        SeedNoise([s.generator("exploration", cfg.device) for s in seeds]),
-        [s.generator("replay") for s in seeds],  # PPO's replay: its minibatch permutations
-    ),
-}
-LOOPS = {"off_policy": train_off_policy, "on_policy": train_on_policy}
 
 
 def build_agent(cfg: DictConfig, method: Method, env: TransformedEnv, seeds: list[Seeds]):

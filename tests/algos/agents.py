@@ -9,8 +9,9 @@ from tensordict import TensorDict
 
 from absmask_rl.envs.dmc import TaskSpec, make_env
 from absmask_rl.loops.replay import STORED_KEYS
+from absmask_rl.run.algorithms import AGENTS
 from absmask_rl.run.seeding import derive_seeds
-from absmask_rl.run.train import AGENTS, build_method
+from absmask_rl.run.train import build_method
 from tests.conftest import compose_config
 
 REACHER = TaskSpec("reacher", "hard")

@@ -9,8 +9,9 @@ from torchrl.envs import VecNormV2
 from absmask_rl.algos import ppo
 from absmask_rl.envs.dmc import TaskSpec, distractor_transform, make_env
 from absmask_rl.envs.normalization import ReturnScaling
+from absmask_rl.run.algorithms import AGENTS
 from absmask_rl.run.seeding import derive_seeds
-from absmask_rl.run.train import AGENTS, build_experiment, build_method, run_experiment
+from absmask_rl.run.train import build_experiment, build_method, run_experiment
 from tests.conftest import compose_config
 
 REACHER = TaskSpec("reacher", "hard")

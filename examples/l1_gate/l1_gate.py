@@ -1,0 +1,52 @@
+"""A mask method of your own: the paper's sigmoid gate with an L1 prior, trained by the critic.
+
+``alpha = sigmoid(phi)`` per (seed, input), as the paper's mask; the critic loss trains it and
+gets ``lam * sum_j alpha_j`` added (a sparsity prior that pushes unused gates shut); the actor
+sees ``alpha.detach() * s``. Run it from this directory, with no edit of absmask-rl:
+
+    python <absmask-rl>/run.py hydra.searchpath=[file://conf] mask=l1_gate
+
+``conf/mask/l1_gate.yaml`` names this class by ``_target_``; ``evaluate.py``, ``report.py`` and
+``resume=true`` import it from the same place, as the run's ``config.yaml`` records it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from absmask_rl.methods import Method, MethodConfig
+from absmask_rl.methods.base import routed_views
+from absmask_rl.modules.mask import InputMask
+
+
+@dataclass
+class L1GateConfig(MethodConfig):
+    """The ``mask`` entry's schema: Hydra checks its types and keys (``mask.lam=abc`` is refused)."""
+
+    mode: str = "l1_gate"
+    lam: float = 1.0e-3  # weight of sum_j alpha_j in the critic loss
+    lr: float | None = None  # null: the critic's learning rate
+
+
+class L1Gate(Method):
+    name = "l1_gate"
+    Config = L1GateConfig
+    label = "L1-C"  # what report.py calls its runs
+
+    def __init__(self, config: L1GateConfig, context) -> None:
+        super().__init__(config, context)
+        self.masks = {"critic": InputMask(context.n_inputs, n_seeds=context.n_seeds).to(context.device)}
+        self.trained_by = {"critic": ["critic"]}  # the actor loss never reaches it
+        self.actor_view, self.critic_view = routed_views(self.masks, self.trained_by, "critic", "critic")
+
+    def penalty(self, loss: str):
+        """``[n_seeds]`` added to the critic loss: the prior on the gates."""
+        if loss != "critic":
+            return None
+        return self.config.lam * self.masks["critic"].alpha().sum(-1)
+
+    @classmethod
+    def check(cls, config: L1GateConfig, cfg) -> None:
+        super().check(config, cfg)  # the algorithms it supports: SAC, TD3 and PPO (the default)
+        if config.lam < 0:
+            raise ValueError(f"mask.lam={config.lam} is invalid: must be a number >= 0")
