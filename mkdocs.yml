@@ -25,6 +25,7 @@ theme:
 
 nav:
   - Home: index.md
+  - Quickstart: quickstart.md
   - Configuration: configuration.md
   - Seed batches: seed-batches.md
   - Preemption and resume: preemption-and-resume.md

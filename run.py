@@ -1,6 +1,7 @@
 """Train one agent: ``python run.py algo=sac task=reacher-hard mask=critic seed=3``; ten seeds in
 one process: ``python run.py task=reacher-hard batch_seeds=10``; continue a preempted job:
-``python run.py <same overrides> resume=true hydra.run.dir=<job dir>``.
+``python run.py <same overrides> resume=<job dir>`` (short for ``hydra.run.dir=<job dir>
+resume=true``; a ``resume`` that points at no job is refused, naming the latest interrupted one).
 
 ``python run.py --help`` lists the config groups and their choices; ``-m`` runs a Hydra sweep.
 
@@ -20,24 +21,52 @@ Under a launcher each job runs as many torch threads as it has CPUs (one under j
 import logging
 import os
 import shlex
+import shutil
+import signal
 import sys
 from pathlib import Path
+
+STARTED: list[Path] = []  # the job directory, once Hydra has made it
+
+
+def _interrupted_during_startup(signum: int, frame: object) -> None:
+    """SIGINT or SIGTERM before the run's own handlers (:mod:`absmask_rl.run.interrupts`) are
+    installed: one line and exit 128 + signal, never an import's traceback. What is left is
+    nothing (before Hydra made the directory, or a directory with nothing of the job in it yet,
+    removed here) or a job with no checkpoint yet, which ``resume=<dir>`` starts from frame 0."""
+    name = signal.Signals(signum).name
+    where = "nothing was written"
+    if STARTED:
+        job = STARTED[0]
+        if any((job / f).exists() for f in ("config.yaml", "job_state.pt")) or any(
+            job.glob("seed*/config.yaml")
+        ):
+            where = f"{job} has no checkpoint yet (python run.py resume={job} starts it from frame 0)"
+        elif job.is_dir() and {p.name for p in job.iterdir()} <= {".hydra", "run.log"}:
+            shutil.rmtree(job, ignore_errors=True)  # what Hydra made for this run, nothing else
+    print(f"interrupted by {name} during start-up: {where}", file=sys.stderr, flush=True)
+    os._exit(128 + signum)
+
+
+if __name__ == "__main__":  # not in a launcher's worker, whose scheduler has handlers of its own
+    for _signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(_signum, _interrupted_during_startup)
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
+# Light imports only up to main(): --help, a bad choice or key and a refused resume answer before
+# torch and TorchRL are imported (seconds, not the ten or more the training stack takes).
 from absmask_rl.run.atomic import DISK_FULL_EXIT, DiskFullError
-from absmask_rl.run.checkpoint import CheckpointError
-from absmask_rl.run.config import ConfigError, validate
 from absmask_rl.run.interrupts import Interrupted, ignore_while_exiting
 from absmask_rl.run.job_lock import JobLockedError
-from absmask_rl.run.overrides import missing_values, unknown_choices, unknown_keys
+from absmask_rl.run.job_search import expand_resume, is_multirun, resume_error, unwritable_error
+from absmask_rl.run.overrides import INFO_FLAGS, composed, missing_values, unknown_choices, unknown_keys
 from absmask_rl.run.plugins import PluginError
 from absmask_rl.run.plugins import load as load_plugins
 from absmask_rl.run.task_presets import register
-from absmask_rl.run.train import train
 
 
 def launcher_threads(launcher: DictConfig) -> int | None:
@@ -64,6 +93,27 @@ def resume_command(overrides: list[str], job_dir: Path) -> str:
 
 
 CONF = Path(__file__).parent / "conf"
+
+
+def config_errors(argv: list[str]) -> list[str]:
+    """The one-line error of a single run's config (its plugins imported first), checked before
+    Hydra makes the run directory, so a rejected config leaves nothing behind; ``[]`` for a
+    sweep (each job is checked as it starts and fails alone) and for ``--help``, ``--cfg``..."""
+    if is_multirun(argv) or any(a.split("=")[0] in INFO_FLAGS for a in argv):
+        return []
+    cfg = composed(argv, CONF)
+    if cfg is None:
+        return []  # Hydra reports a composition error itself
+    from absmask_rl.run.config import ConfigError, validate
+
+    try:
+        load_plugins(cfg.get("plugins"))
+        validate(cfg)
+    except (ConfigError, PluginError) as e:
+        return [str(e)]
+    return []
+
+
 register(CONF)  # task=<any dm_control suite task or Gymnasium MuJoCo v5 id>
 
 
@@ -73,7 +123,12 @@ def main(cfg: DictConfig) -> float | None:
     # A log handler that cannot write (a full disk) stays quiet instead of printing a traceback
     # per record: the run's own error line says what happened (the logging docs' production setting).
     logging.raiseExceptions = False
+    from absmask_rl.run.checkpoint import CheckpointError
+    from absmask_rl.run.config import ConfigError, validate
+    from absmask_rl.run.train import train
+
     hydra_cfg = HydraConfig.get()
+    STARTED[:] = [Path(hydra_cfg.runtime.output_dir)]
     if cfg.num_threads is None:
         cfg.num_threads = launcher_threads(hydra_cfg.launcher)
     try:
@@ -104,13 +159,23 @@ def main(cfg: DictConfig) -> float | None:
     except KeyboardInterrupt:
         sys.exit(130)
     finals = [s["final_return"] for s in summaries if s["final_return"] is not None]
+    if hydra_cfg.mode == RunMode.RUN:  # where the results are, and the one command that plots them
+        job_dir = Path(hydra_cfg.runtime.output_dir)
+        mean = f", mean final return {sum(finals) / len(finals):.1f}" if finals else ""
+        print(f"done: {len(summaries)} run(s) in {job_dir}{mean} (evaluations.csv, summary.json)")
+        print(f"plot them: python report.py {shlex.quote(str(job_dir))}")
     return sum(finals) / len(finals) if finals else None
 
 
 if __name__ == "__main__":
+    sys.argv[1:] = expand_resume(sys.argv[1:])  # resume=<job dir>: its directory, resume=true
     unknown = unknown_choices(sys.argv[1:], CONF) + missing_values(sys.argv[1:])
     if not unknown:  # the choices exist: compose with them and check every key=value's key
         unknown = unknown_keys(sys.argv[1:], CONF)
+    if not unknown:  # resume=true pointing at no job (never a silent fresh start), a read-only dir
+        unknown = [e for e in [resume_error(sys.argv[1:]) or unwritable_error(sys.argv[1:])] if e]
+    if not unknown:  # a single run's values, before Hydra makes its directory
+        unknown = config_errors(sys.argv[1:])
     if unknown:
         print("\n".join(f"error: {line}" for line in unknown), file=sys.stderr)
         sys.exit(2)

@@ -7,6 +7,7 @@ defaults:
   - logger: wandb
   - eval: default
   - algo: sac        # last: an algo may override the mask/eval defaults (ppo does)
+  - override hydra/help: absmask   # run.py --help: conf/hydra/help/absmask.yaml
   - _self_
 
 seed: 0

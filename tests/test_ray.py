@@ -52,7 +52,7 @@ def sweep(args: list[str], cwd: Path, ray_env: dict[str, str]) -> subprocess.Com
 
 def test_a_sweep_runs_as_ray_tasks_completes_and_reports(tmp_path, ray_env):
     out = tmp_path / "sweep"
-    args = ["task=reacher-hard", "mask=none,critic", "seed=0,1", *TINY, "resume=true"]
+    args = ["task=reacher-hard", "mask=none,critic", "seed=0,1", *TINY, "resume=auto"]
     proc = sweep([*args, f"hydra.sweep.dir={out}"], tmp_path, ray_env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "Ray Launcher is launching 4 jobs" in proc.stdout + proc.stderr

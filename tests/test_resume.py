@@ -293,22 +293,17 @@ def test_a_corrupt_checkpoint_is_named_in_a_clear_error(completed_run, tmp_path)
 
 
 @pytest.mark.slow
-def test_resume_in_an_empty_directory_starts_fresh(tmp_path):
+def test_resume_auto_in_an_empty_directory_starts_fresh_and_resume_true_refuses(tmp_path):
+    """``resume=auto``: one command for a scheduler's first start and its requeues; ``resume=true``
+    typed by hand into a directory with no job is a mistake, refused in one line."""
     job = tmp_path / "job"
-    proc = run_script(
-        "run.py",
-        [
-            *CASES["sac"],
-            "total_frames=1000",
-            "algo.learning_starts=500",
-            "resume=true",
-            f"hydra.run.dir={job}",
-        ],
-        tmp_path,
-    )
+    args = [*CASES["sac"], "total_frames=1000", "algo.learning_starts=500", f"hydra.run.dir={job}"]
+    refused = run_without_traceback([*args, "resume=true"], tmp_path)
+    assert refused.returncode == 2 and f"hydra.run.dir={job} does not exist" in refused.stderr
+    assert not job.exists()
+    proc = run_script("run.py", [*args, "resume=auto"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "resumed" not in proc.stdout + proc.stderr
-    assert json.loads((job / "summary.json").read_text())["status"] == "completed"
 
 
 @pytest.mark.slow

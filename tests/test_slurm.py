@@ -44,7 +44,7 @@ def sweep(args: list[str], cwd: Path, slurm_env: dict[str, str]) -> subprocess.C
 
 def test_a_sweep_completes_and_reports(tmp_path, slurm_env):
     out = tmp_path / "sweep"
-    args = ["task=reacher-hard", "mask=none,critic", "seed=0,1", *TINY, "resume=true"]
+    args = ["task=reacher-hard", "mask=none,critic", "seed=0,1", *TINY, "resume=auto"]
     args.append(f"hydra.sweep.dir={out}")
     proc = sweep(args, tmp_path, slurm_env)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -88,7 +88,7 @@ def start_sweep(
 ) -> subprocess.Popen:
     overrides = [f"hydra.launcher.{k}={v}" for k, v in launcher.items()]
     return subprocess.Popen(
-        [sys.executable, str(ROOT / "run.py"), "-m", *SLURM, *overrides, *args, "resume=true"]
+        [sys.executable, str(ROOT / "run.py"), "-m", *SLURM, *overrides, *args, "resume=auto"]
         + [f"hydra.sweep.dir={out}"],
         cwd=out.parent,
         env={**SCRIPT_ENV, **slurm_env},

@@ -23,21 +23,7 @@ from gymnasium.utils import seeding
 
 from absmask_rl.envs.gym_labels import gym_labels
 from absmask_rl.envs.lockstep import LockstepEnv, integration_hash
-
-# The Gymnasium MuJoCo v5 tasks that deep-RL papers report (task=<id> names them directly).
-MUJOCO_V5 = (
-    "HalfCheetah-v5",
-    "Hopper-v5",
-    "Walker2d-v5",
-    "Ant-v5",
-    "Humanoid-v5",
-    "HumanoidStandup-v5",
-    "Swimmer-v5",
-    "Reacher-v5",
-    "Pusher-v5",
-    "InvertedPendulum-v5",
-    "InvertedDoublePendulum-v5",
-)
+from absmask_rl.envs.task_names import MUJOCO_V5  # noqa: F401 (re-exported)
 
 
 def check_gym_id(env_id: str, max_episode_steps: int | None = None, kwargs: Mapping | None = None) -> None:

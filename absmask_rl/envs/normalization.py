@@ -21,11 +21,32 @@ from torchrl.envs import ClipTransform, Transform, TransformedEnv, VecNormV2
 OBSERVATION_KEY = "observation"
 
 
+class RunningNorm(VecNormV2):
+    """TorchRL's ``VecNormV2``, its variance kept non-negative. ``VecNormV2`` computes the
+    variance as ``E[x^2] - E[x]^2`` in float32, which rounds below zero for an input that stays
+    constant (cartpole's pole angle at the start of an episode), and its ``sqrt`` is then NaN:
+    the policy's actions become NaN and MuJoCo stops the run (``mjWARN_BADCTRL``). Here ``E[x^2]``
+    is read as at least ``E[x]^2``, so such an input's scale is ``eps``, as an exact variance of
+    zero gives; every other input is normalised exactly as by ``VecNormV2``."""
+
+    def _norm(self, data, loc, var, count):
+        return super()._norm(data, loc, var.apply(lambda v, m: torch.maximum(v, m.square()), loc), count)
+
+    def _get_loc_scale(self, loc_only: bool = False) -> tuple:
+        var = self._var
+        if var is not None and self._loc is not None:
+            self._var = var.apply(lambda v, m: torch.maximum(v, m.square()), self._loc)
+        try:
+            return super()._get_loc_scale(loc_only)
+        finally:
+            self._var = var
+
+
 def observation_normalization(clip: float) -> list[Transform]:
     """Running standardisation of ``observation`` with exact (non-decaying) statistics of each
     sub-env (``[n_envs, obs_dim]``), then clip."""
     return [
-        VecNormV2(in_keys=[OBSERVATION_KEY], decay=1.0, eps=1e-8, reduce_batch_dims=False),
+        RunningNorm(in_keys=[OBSERVATION_KEY], decay=1.0, eps=1e-8, reduce_batch_dims=False),
         ClipTransform(in_keys=[OBSERVATION_KEY], low=-clip, high=clip),
     ]
 

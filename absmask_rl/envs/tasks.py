@@ -17,19 +17,11 @@ from dataclasses import dataclass, field
 from dm_control import suite
 
 from absmask_rl.envs.dmc_batch import DMCBatch
-from absmask_rl.envs.gym_batch import MUJOCO_V5, GymBatch, check_gym_id
+from absmask_rl.envs.gym_batch import GymBatch, check_gym_id
 from absmask_rl.envs.lockstep import LockstepEnv
+from absmask_rl.envs.task_names import GENERIC_GYM, GENERIC_GYM_HINT, MUJOCO_V5, dmc_names, presets  # noqa: F401
 
 BACKENDS = ("dmc", "gym")
-GENERIC_GYM = "gym"  # task=gym task.id=<id>
-GENERIC_GYM_HINT = (
-    "task=gym needs task.id=<a Gymnasium id with a continuous Box action space>, e.g. Pendulum-v1"
-)
-
-
-def dmc_names() -> list[str]:
-    """``<domain>-<task>`` of every task in ``dm_control.suite.ALL_TASKS``."""
-    return [f"{domain}-{task}" for domain, task in suite.ALL_TASKS]
 
 
 @dataclass(frozen=True)
@@ -93,23 +85,3 @@ class TaskSpec:
         if self.backend == "gym":
             return GymBatch(self.id, seeds, self.max_episode_steps, self.kwargs)
         return DMCBatch(self.domain, self.task, seeds, self.velocity_scale, self.time_limit)
-
-
-def presets(skip: Sequence[str] = ()) -> dict[str, dict]:
-    """The ``task`` config of every name (but ``skip``: the names with a YAML preset)."""
-    out: dict[str, dict] = {}
-    for domain, task in suite.ALL_TASKS:
-        name = f"{domain}-{task}"
-        out[name] = {
-            "name": name,
-            "backend": "dmc",
-            "domain": domain,
-            "task": task,
-            "velocity_scale": 1.0,
-            "time_limit": None,
-        }
-    gym = {"backend": "gym", "velocity_scale": 1.0, "max_episode_steps": None, "kwargs": {}}
-    for env_id in MUJOCO_V5:
-        out[env_id] = {"name": env_id, "id": env_id, **gym}
-    out[GENERIC_GYM] = {"name": "${.id}", "id": "???", **gym}
-    return {k: v for k, v in out.items() if k not in set(skip)}

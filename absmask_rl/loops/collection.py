@@ -50,7 +50,8 @@ def make_collector(
 def shutdown(collector: Collector) -> None:
     """Shut ``collector`` down, keeping its last carrier for the final checkpoint and its env
     open (the run closes it once its last checkpoint is written)."""
-    point = resume_point(collector.env)
+    env = getattr(collector, "env", None)  # gone when the collector failed mid-rollout
+    point = None if env is None else resume_point(env)
     if point is not None:
         point.release()
     collector.shutdown(close_env=False)

@@ -16,6 +16,7 @@ from absmask_rl.envs.distractor_family import STRUCTURE, DistractorFamily
 from absmask_rl.envs.tasks import GENERIC_GYM_HINT, TaskSpec
 from absmask_rl.modules.compiled import MODES as COMPILE_MODES
 from absmask_rl.modules.networks import ACTIVATIONS
+from absmask_rl.run import memory_estimate
 from absmask_rl.run.algorithms import AGENTS, LOOPS, SCHEMAS
 from absmask_rl.run.loggers import BACKENDS, WANDB_MODES
 
@@ -126,7 +127,12 @@ def validate(cfg: DictConfig) -> None:
     _require(cfg.algo.name in AGENTS, "algo.name", cfg.algo.name, f"must be one of {algos}")
     _typed(cfg, "algo", SCHEMAS.get(cfg.algo.name))  # types before any rule compares values
     _require(isinstance(cfg.seed, int) and cfg.seed >= 0, "seed", cfg.seed, "must be an integer >= 0")
-    _require(isinstance(cfg.resume, bool), "resume", cfg.resume, "must be true or false")
+    _require(
+        isinstance(cfg.resume, bool) or cfg.resume == "auto",
+        "resume",
+        cfg.resume,
+        "must be true, false or auto (or a job directory: resume=<dir>)",
+    )
     check = cfg.get("replay_check", True)
     _require(isinstance(check, bool), "replay_check", check, "must be true or false")
     _positive_int(cfg, "batch_seeds")
@@ -147,6 +153,9 @@ def validate(cfg: DictConfig) -> None:
     _validate_algo(cfg)
     _validate_eval(cfg)
     _positive_int(cfg, "log_interval")
+    too_large = memory_estimate.too_large(cfg)  # after the types: it multiplies them
+    if too_large is not None:
+        raise ConfigError(too_large)
     if cfg.num_threads is not None:
         _positive_int(cfg, "num_threads")
     _require(

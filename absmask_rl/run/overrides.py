@@ -22,7 +22,7 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import OverrideType
 from omegaconf import OmegaConf
 
-from absmask_rl.envs.tasks import GENERIC_GYM_HINT
+from absmask_rl.envs.task_names import GENERIC_GYM_HINT
 
 LISTED = 20  # a group with more presets is summarised, not listed, in an error
 
@@ -168,3 +168,22 @@ def unknown_keys(argv: Sequence[str], conf_dir: Path) -> list[str]:
         + "; python run.py --cfg job lists every key"
         for raw, (close, combination) in unknown.items()
     ]
+
+
+INFO_FLAGS = ("--help", "-h", "--hydra-help", "--cfg", "-c", "--info", "-i", "--shell-completion", "-sc")
+
+
+def composed(argv: Sequence[str], conf_dir: Path):
+    """The config ``run.py`` would run with for the command line ``argv`` (a single run: no
+    ``-m``), composed by Hydra's compose API before Hydra makes any directory; ``None`` if Hydra
+    cannot compose it (Hydra then says why itself)."""
+    overrides = [a for a in argv if "=" in a and not a.startswith("-")]
+    kept = [a for a in overrides if not a.lstrip("+~").startswith("hydra.") or SEARCHPATH in a]
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(config_dir=str(Path(conf_dir).resolve()), version_base=None):
+            return compose(config_name="config", overrides=kept)
+    except Exception:
+        return None
+    finally:
+        GlobalHydra.instance().clear()

@@ -69,7 +69,10 @@ def config_differences(saved: DictConfig, new: DictConfig) -> list[str]:
 
 def plan(cfg: DictConfig, job_dir: Path, run_dirs: Sequence[Path], seed_cfgs: Sequence[DictConfig]) -> Plan:
     """What a run of ``cfg`` in ``job_dir`` does (see the module docstring)."""
-    if not cfg.resume or not checkpoint.exists(job_dir):
+    if not cfg.resume:
+        return Plan()
+    if not checkpoint.exists(job_dir):  # run.py refused a directory with no job at all
+        log.info("resume=true: %s has no checkpoint yet (it stopped before its first): from frame 0", job_dir)
         return Plan()
     for run_dir, seed_cfg in zip(run_dirs, seed_cfgs, strict=True):
         saved_path = run_dir / "config.yaml"

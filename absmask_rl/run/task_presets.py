@@ -3,7 +3,7 @@ Gymnasium MuJoCo v5 ids, registered with Hydra's ConfigStore (:func:`register`) 
 ``task=quadruped-run`` composes, and ``python run.py --help`` and shell completion list them.
 
 Why not YAML files: the names follow the installed dm_control's ``suite.ALL_TASKS``, so they are
-generated from it rather than kept in sync by hand (:func:`absmask_rl.envs.tasks.presets`).
+generated from it rather than kept in sync by hand (:func:`absmask_rl.envs.task_names.presets`).
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from pathlib import Path
 
 from hydra.core.config_store import ConfigStore
 
-from absmask_rl.envs.tasks import presets
+from absmask_rl.envs.task_names import presets
 
 
 def register(conf_dir: Path) -> None:

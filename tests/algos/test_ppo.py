@@ -11,7 +11,7 @@ from absmask_rl.envs.dmc import TaskSpec, distractor_transform, make_env
 from absmask_rl.envs.normalization import ReturnScaling
 from absmask_rl.run.algorithms import AGENTS
 from absmask_rl.run.seeding import derive_seeds
-from absmask_rl.run.train import build_experiment, build_method, run_experiment
+from absmask_rl.run.train import build_envs, build_experiment, build_method, run_experiment
 from tests.conftest import compose_config
 
 REACHER = TaskSpec("reacher", "hard")
@@ -165,3 +165,24 @@ def test_entropy_coefficient_is_zero_not_torchrls_default():
     agent, _ = make_agent("shared")
     losses = agent.loss(_[:, :8].clone())
     assert "loss_entropy" not in losses.keys() or bool((losses["loss_entropy"] == 0).all())
+
+
+def test_an_input_constant_at_reset_is_normalised_to_finite_values():
+    """cartpole-balance starts with the pole upright: an input constant for the first steps, whose
+    float32 variance ``E[x^2] - E[x]^2`` TorchRL's ``VecNormV2`` rounds below zero (NaN actions,
+    then MuJoCo's ``mjWARN_BADCTRL``); ``RunningNorm`` keeps it at zero."""
+    from torchrl.envs.utils import step_mdp
+
+    cfg = compose_config(["algo=ppo", "task=cartpole-balance", "logger=none"])
+    seeds = [derive_seeds(0)]
+    env, _ = build_envs(cfg, seeds, [s.generator("eval_distractors") for s in seeds])
+    agent = AGENTS["ppo"](
+        cfg, build_method(cfg, env.observation_spec["observation"].shape[-1], seeds), env, seeds
+    )
+    td = env.reset()
+    for _ in range(50):
+        with torch.no_grad():
+            td = agent.policy(td)
+        assert torch.isfinite(td["observation"]).all() and torch.isfinite(td["action"]).all()
+        td = step_mdp(env.step(td))
+    env.close()

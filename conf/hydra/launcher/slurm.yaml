@@ -1,5 +1,5 @@
 # The paper's grid on Slurm (pip install -e ".[cluster]"): one job per (algo, task, variant) with
-# batch_seeds=10. Always sweep with resume=true: a preempted or timed-out job is requeued by submitit
+# batch_seeds=10. Always sweep with resume=auto: a preempted or timed-out job is requeued by submitit
 # with the same overrides and continues from its last checkpoint. Set partition/account for your site.
 defaults:
   - submitit_slurm

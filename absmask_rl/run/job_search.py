@@ -1,0 +1,126 @@
+"""Finding the job a ``resume`` means, before Hydra makes a directory or torch is imported.
+
+``resume=<job dir>`` is the short form of ``hydra.run.dir=<job dir> resume=true``
+(:func:`expand_resume`). ``resume=true`` on the command line continues the job directory it is
+pointed at and nothing else: with no ``hydra.run.dir`` (``hydra.sweep.dir`` for ``-m``) the
+directory would be a new, timestamped one, and a directory that holds no job (no ``config.yaml``,
+no checkpoint) would be a silent fresh start; both are one line instead (:func:`resume_error`),
+naming where the job was looked for and the latest interrupted job under ``outputs/`` with the
+command that resumes it. ``resume=auto`` is the batch scheduler's form: one command for the
+first start and every requeue (resume the job if there is one, start it if not).
+Only the standard library here: these answers come before the heavy imports.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+JOB_FILES = ("config.yaml", "job_state.pt")  # what a job's directory (or a seed's) holds once started
+
+
+def _value(argv: Sequence[str], key: str) -> str | None:
+    found = None
+    for a in argv:
+        if a.lstrip("+").startswith(f"{key}="):
+            found = a.split("=", 1)[1]
+    return found
+
+
+def expand_resume(argv: Sequence[str]) -> list[str]:
+    """``resume=<path>`` (anything but true/false) -> ``hydra.run.dir=<path> resume=true``
+    (``hydra.sweep.dir`` with ``-m``); other arguments unchanged."""
+    value = _value(argv, "resume")
+    if value is None or value.lower() in ("true", "false", "auto"):
+        return list(argv)
+    key = "hydra.sweep.dir" if is_multirun(argv) else "hydra.run.dir"
+    kept = [a for a in argv if not a.lstrip("+").startswith(("resume=", f"{key}="))]
+    return [*kept, f"{key}={value}", "resume=true"]
+
+
+def is_multirun(argv: Sequence[str]) -> bool:
+    return any(a in ("-m", "--multirun") for a in argv)
+
+
+def holds_job(directory: Path) -> bool:
+    """Whether ``directory`` is a job that started: its (or a seed's) ``config.yaml`` or checkpoint."""
+    d = Path(directory)
+    return any((d / f).exists() for f in JOB_FILES) or any(d.glob("seed*/config.yaml"))
+
+
+def latest_interrupted(outputs: Path = Path("outputs")) -> Path | None:
+    """The most recently checkpointed job under ``outputs`` that did not complete (a seed's
+    summary missing or not ``completed``/``diverged``), or ``None``."""
+    best: tuple[float, Path] | None = None
+    if not outputs.is_dir():
+        return None
+    for root, dirs, files in os.walk(outputs):
+        dirs[:] = [d for d in dirs if d not in (".hydra", "replay", "wandb", "report", "evaluate")]
+        if "job_state.pt" not in files:
+            continue
+        job = Path(root)
+        seeds = [job] if (job / "config.yaml").exists() else [c.parent for c in job.glob("seed*/config.yaml")]
+        statuses = []
+        for seed in seeds:
+            try:
+                statuses.append(json.loads((seed / "summary.json").read_text()).get("status"))
+            except (OSError, ValueError, AttributeError):
+                statuses.append(None)  # none yet (a SIGKILL), or damaged
+        if seeds and all(s in ("completed", "diverged") for s in statuses):
+            continue
+        mtime = (job / "job_state.pt").stat().st_mtime
+        if best is None or mtime > best[0]:
+            best = (mtime, job)
+    return None if best is None else best[1]
+
+
+def resume_error(argv: Sequence[str]) -> str | None:
+    """The one line that refuses a ``resume=true`` pointing at no job, or ``None``."""
+    if (_value(argv, "resume") or "false").lower() != "true":
+        return None
+    key = "hydra.sweep.dir" if is_multirun(argv) else "hydra.run.dir"
+    directory = _value(argv, key)
+    latest = latest_interrupted()
+    hint = "; there is no interrupted job under outputs/"
+    if latest is not None:
+        hint = f"; the latest interrupted job under outputs/ is {latest} (python run.py resume={latest})"
+    if directory is None:
+        return (
+            f"resume=true needs the job's directory: resume=<job dir>, or {key}=<job dir> resume=true{hint}"
+        )
+    if is_multirun(argv):
+        if not Path(directory).is_dir():
+            return f"resume=true: {key}={directory} does not exist, so there is no sweep to resume{hint}"
+        return None  # each job of the sweep: resumed, or started if it never did
+    if not holds_job(Path(directory)):
+        what = (
+            "does not exist"
+            if not Path(directory).exists()
+            else "holds no job (no config.yaml, no checkpoint)"
+        )
+        return f"resume=true: {key}={directory} {what}{hint}"
+    return None
+
+
+def unwritable_error(argv: Sequence[str]) -> str | None:
+    """The one line that refuses a run directory this user cannot create or write (before Hydra
+    tries and fails with a traceback), or ``None``."""
+    key = "hydra.sweep.dir" if is_multirun(argv) else "hydra.run.dir"
+    given = _value(argv, key)
+    directory = Path(given if given is not None and "${" not in given else "outputs").absolute()
+    existing = directory
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    target = existing if existing.is_dir() else existing.parent
+    try:  # what Hydra will do, tried and undone: access() says yes to root on a read-only mount
+        os.rmdir(tempfile.mkdtemp(prefix=".writable-", dir=target))
+        if existing.is_dir():
+            return None
+    except OSError:
+        pass
+    where = f"{key}={given}" if given is not None else f"the default run directory under {directory}"
+    why = f"{existing} is a file" if not existing.is_dir() else f"{target} is not writable here"
+    return f"{where} cannot be written ({why}): choose another with {key}=<dir>"

@@ -1,0 +1,92 @@
+"""``resume`` finds its job or refuses in one line: ``resume=<job dir>``, ``resume=true`` with no
+directory or one that holds no job, and the latest interrupted job named in the refusal."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import pytest
+
+from absmask_rl.run.job_search import (
+    expand_resume,
+    holds_job,
+    latest_interrupted,
+    resume_error,
+    unwritable_error,
+)
+from tests.conftest import run_without_traceback
+
+
+def job(path, statuses, checkpoint=True):
+    """A job directory as a trainer leaves it: each seed's config.yaml and summary (``None``:
+    none), and the job's checkpoint."""
+    path.mkdir(parents=True)
+    seeds = [path] if len(statuses) == 1 else [path / f"seed{k}" for k in range(len(statuses))]
+    for seed, status in zip(seeds, statuses, strict=True):
+        seed.mkdir(exist_ok=True)
+        (seed / "config.yaml").write_text("seed: 0\n")
+        if status is not None:
+            (seed / "summary.json").write_text(json.dumps({"status": status}))
+    if checkpoint:
+        (path / "job_state.pt").write_bytes(b"x")
+    return path
+
+
+def test_resume_with_a_path_is_the_short_form_of_run_dir_and_resume_true():
+    assert expand_resume(["task=walker-walk", "resume=outputs/a"]) == [
+        "task=walker-walk",
+        "hydra.run.dir=outputs/a",
+        "resume=true",
+    ]
+    assert expand_resume(["-m", "resume=sweep"])[-2:] == ["hydra.sweep.dir=sweep", "resume=true"]
+    assert expand_resume(["resume=true", "hydra.run.dir=x"]) == ["resume=true", "hydra.run.dir=x"]
+
+
+def test_the_latest_interrupted_job_is_found_and_completed_ones_are_not(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert latest_interrupted() is None
+    old = job(tmp_path / "outputs" / "a", ["interrupted"])
+    done = job(tmp_path / "outputs" / "b", ["completed", "completed"])
+    killed = job(tmp_path / "outputs" / "c" / "d", ["completed", None])  # a SIGKILL: one summary missing
+    os.utime(old / "job_state.pt", (1, 1))
+    os.utime(done / "job_state.pt", (10**10, 10**10))
+    assert latest_interrupted().resolve() == killed.resolve()
+    assert holds_job(old) and not holds_job(tmp_path / "outputs")
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["resume=true"], "resume=true needs the job's directory: resume=<job dir>"),
+        (["resume=true", "hydra.run.dir=nowhere"], "hydra.run.dir=nowhere does not exist"),
+        (["resume=true", "hydra.run.dir=outputs"], "holds no job"),
+        (["-m", "resume=true", "hydra.sweep.dir=nowhere"], "there is no sweep to resume"),
+    ],
+)
+def test_resume_pointing_at_no_job_is_one_line_naming_the_latest_interrupted_job(
+    tmp_path, monkeypatch, argv, message
+):
+    monkeypatch.chdir(tmp_path)
+    interrupted = job(tmp_path / "outputs" / "run", ["interrupted"])
+    error = resume_error(argv)
+    assert message in error and "\n" not in error
+    assert f"python run.py resume={interrupted.relative_to(tmp_path)}" in error
+    assert resume_error(["resume=true", f"hydra.run.dir={interrupted}"]) is None
+    assert resume_error(["resume=false"]) is None
+
+
+@pytest.mark.slow
+def test_run_py_resume_true_in_a_fresh_directory_exits_2_and_leaves_nothing(tmp_path):
+    proc = run_without_traceback(["resume=true"], tmp_path, timeout=120)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "resume=true needs the job's directory" in proc.stderr
+    assert list(tmp_path.iterdir()) == []  # no outputs/, no run directory
+
+
+def test_a_run_directory_that_cannot_be_written_is_one_line(tmp_path):
+    (tmp_path / "file").write_text("x")
+    assert "is a file" in unwritable_error([f"hydra.run.dir={tmp_path / 'file' / 'run'}"])
+    assert "/proc is not writable" in unwritable_error(["hydra.run.dir=/proc/absmask/run"])
+    assert unwritable_error([f"hydra.run.dir={tmp_path / 'new' / 'run'}"]) is None
+    assert not (tmp_path / "new").exists() and sorted(p.name for p in tmp_path.iterdir()) == ["file"]

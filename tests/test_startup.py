@@ -1,0 +1,121 @@
+"""The front door: ``run.py``'s answers before training. ``--help`` and a bad choice or key come
+before torch is imported (their time is measured by ``bench/bench_startup.py``, not asserted
+here); a rejected config leaves no directory; SIGTERM or SIGINT during start-up is one line and
+leaves nothing, or a job that ``resume`` accepts; a finished run names its results."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from tests.conftest import ROOT, SCRIPT_ENV, run_without_traceback
+
+PROBE = """
+import runpy, sys
+sys.argv = ["run.py", *{args!r}]
+try:
+    runpy.run_path({script!r}, run_name="__main__")
+except SystemExit as e:
+    print("exit", e.code, "torch imported:", "torch" in sys.modules)
+"""
+
+
+def probe(args: list[str], cwd) -> str:
+    code = PROBE.format(args=args, script=str(ROOT / "run.py"))
+    env = {k: v for k, v in SCRIPT_ENV.items() if k != "HYDRA_FULL_ERROR"}
+    proc = subprocess.run([sys.executable, "-c", code], cwd=cwd, env=env, capture_output=True, text=True)
+    return proc.stdout + proc.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--help"], "python run.py +experiment=quickstart"),
+        (["foo=1"], "error: foo is not a config key"),
+        (["mask=criticc"], "error: mask=criticc is not a preset (did you mean critic?)"),
+        (["resume=true"], "error: resume=true needs the job's directory"),
+    ],
+)
+def test_help_and_command_line_errors_answer_before_torch_is_imported(tmp_path, args, says):
+    out = probe(args, tmp_path)
+    assert says in out and "torch imported: False" in out, out
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_bad_value_is_one_line_exit_2_and_leaves_no_directory(tmp_path):
+    proc = run_without_traceback(["algo.gamma=abc"], tmp_path, timeout=120)
+    assert proc.returncode == 2 and proc.stderr == "error: algo.gamma='abc' is invalid: must be a number\n"
+    assert list(tmp_path.iterdir()) == []
+
+
+def start(args: list[str], cwd) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, str(ROOT / "run.py"), *args],
+        cwd=cwd,
+        env=SCRIPT_ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+
+
+TINY = ["task=cartpole-balance", "total_frames=600", "algo.learning_starts=300", "algo.batch_size=32"]
+TINY += ["eval.interval=300", "eval.episodes=1", "eval.max_steps=20", "logger=none"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_during_the_imports_is_one_line_and_leaves_nothing(tmp_path, signum):
+    proc = start([*TINY, f"hydra.run.dir={tmp_path / 'job'}"], tmp_path)
+    time.sleep(0.5)  # in run.py's imports
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signum
+    assert err.strip().splitlines() == [
+        f"interrupted by {signal.Signals(signum).name} during start-up: nothing was written"
+    ]
+    assert not (tmp_path / "job").exists()
+
+
+@pytest.mark.slow
+def test_sigterm_while_building_leaves_a_job_that_resume_starts(tmp_path):
+    job = tmp_path / "job"
+    proc = start([*TINY, f"hydra.run.dir={job}"], tmp_path)
+    deadline = time.monotonic() + 120
+    while not (job / "config.yaml").exists() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGTERM)  # the job has its config, no checkpoint yet
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143 and "Traceback" not in err
+    line = err.strip().splitlines()[-1]
+    assert "during start-up" in line or "resume with:" in line, err
+    resumed = run_without_traceback([*TINY, f"resume={job}"], tmp_path)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert (
+        f"done: 1 run(s) in {job}" in resumed.stdout
+        and f"plot them: python report.py {job}" in resumed.stdout
+    )
+
+
+# Random actions on cartpole-balance: 361 (256-489 over 10 episodes); the quickstart's final
+# evaluation over 4 seeds: see docs/quickstart.md. The bound leaves a wide margin under both.
+QUICKSTART_BOUND = 700
+
+
+@pytest.mark.slow
+def test_the_quickstart_learns_and_names_its_results(tmp_path):
+    job = tmp_path / "quickstart"
+    proc = run_without_traceback(["+experiment=quickstart", f"hydra.run.dir={job}"], tmp_path, timeout=1200)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    lines = proc.stdout.strip().splitlines()
+    assert (
+        lines[-2].startswith(f"done: 1 run(s) in {job}") and lines[-1] == f"plot them: python report.py {job}"
+    )
+    summary = json.loads((job / "summary.json").read_text())
+    assert summary["status"] == "completed" and summary["final_return"] > QUICKSTART_BOUND, summary
