@@ -63,7 +63,14 @@ from absmask_rl.run.atomic import DISK_FULL_EXIT, DiskFullError
 from absmask_rl.run.interrupts import Interrupted, ignore_while_exiting
 from absmask_rl.run.job_lock import JobLockedError
 from absmask_rl.run.job_search import expand_resume, is_multirun, resume_error, unwritable_error
-from absmask_rl.run.overrides import INFO_FLAGS, composed, missing_values, unknown_choices, unknown_keys
+from absmask_rl.run.overrides import (
+    INFO_FLAGS,
+    composed,
+    missing_values,
+    sweep_jobs,
+    unknown_choices,
+    unknown_keys,
+)
 from absmask_rl.run.plugins import PluginError
 from absmask_rl.run.plugins import load as load_plugins
 from absmask_rl.run.task_presets import register
@@ -93,28 +100,39 @@ def resume_command(overrides: list[str], job_dir: Path) -> str:
 
 
 CONF = Path(__file__).parent / "conf"
+register(CONF)  # task=<any dm_control suite task or Gymnasium MuJoCo v5 id>
 
 
 def config_errors(argv: list[str]) -> list[str]:
-    """The one-line error of a single run's config (its plugins imported first), checked before
-    Hydra makes the run directory, so a rejected config leaves nothing behind; ``[]`` for a
-    sweep (each job is checked as it starts and fails alone) and for ``--help``, ``--cfg``..."""
-    if is_multirun(argv) or any(a.split("=")[0] in INFO_FLAGS for a in argv):
+    """The one-line errors of the command line's config (its plugins imported first), checked
+    before Hydra makes a directory, so a rejected config leaves nothing behind. A single run: its
+    config's first error. A sweep (``-m``): an empty sweep, or the errors when every job checked
+    (up to 16) is refused; a sweep where only some jobs are refused runs, those jobs failing
+    alone. Nothing for ``--help``, ``--cfg``..."""
+    if any(a.split("=")[0] in INFO_FLAGS for a in argv):
         return []
-    cfg = composed(argv, CONF)
-    if cfg is None:
-        return []  # Hydra reports a composition error itself
     from absmask_rl.run.config import ConfigError, validate
 
-    try:
-        load_plugins(cfg.get("plugins"))
-        validate(cfg)
-    except (ConfigError, PluginError) as e:
-        return [str(e)]
+    def error(job: list[str]) -> str | None:
+        cfg = composed(job, CONF)
+        if cfg is None:
+            return None  # Hydra reports a composition error itself
+        try:
+            load_plugins(cfg.get("plugins"))
+            validate(cfg)
+        except (ConfigError, PluginError) as e:
+            return str(e)
+        return None
+
+    if not is_multirun(argv):
+        return [e for e in [error(list(argv))] if e]
+    jobs, empty = sweep_jobs(argv)
+    if empty:
+        return [f"the sweep has no job: {' '.join(empty)} expands to no value"]
+    errors = [error(job) for job in jobs]
+    if jobs and all(errors):
+        return sorted(set(errors))
     return []
-
-
-register(CONF)  # task=<any dm_control suite task or Gymnasium MuJoCo v5 id>
 
 
 @hydra.main(config_path="conf", config_name="config", version_base=None)

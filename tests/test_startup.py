@@ -119,3 +119,22 @@ def test_the_quickstart_learns_and_names_its_results(tmp_path):
     )
     summary = json.loads((job / "summary.json").read_text())
     assert summary["status"] == "completed" and summary["final_return"] > QUICKSTART_BOUND, summary
+
+
+@pytest.mark.parametrize(
+    ("args", "line"),
+    [
+        (["-m", "seed=[]"], "error: seed=[] is invalid: must be an integer >= 0"),
+        (["-m", "seed=range(0)"], "error: the sweep has no job: seed=range(0) expands to no value"),
+    ],
+)
+def test_a_sweep_of_no_valid_job_is_one_line_and_leaves_nothing(tmp_path, args, line):
+    proc = run_without_traceback(args, tmp_path, timeout=120)
+    assert proc.returncode == 2 and proc.stderr.strip() == line, proc.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_help_lists_every_task_by_name(tmp_path):
+    """The task names beyond conf/task/*.yaml (ConfigStore) are registered before Hydra runs."""
+    out = probe(["--help"], tmp_path)
+    assert "cartpole-balance" in out and "Hopper-v5" in out and "torch imported: False" in out, out

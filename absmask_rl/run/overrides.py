@@ -187,3 +187,22 @@ def composed(argv: Sequence[str], conf_dir: Path):
         return None
     finally:
         GlobalHydra.instance().clear()
+
+
+def sweep_jobs(argv: Sequence[str]) -> tuple[list[list[str]], list[str]]:
+    """The jobs of a ``-m`` command line as Hydra's basic sweeper expands them (every combination
+    of the sweep overrides, the others in each, up to ``MAX_COMPOSITIONS``), and the sweep
+    overrides that expand to no value at all (``seed=range(0)``: a sweep of no job)."""
+    overrides = [a for a in argv if "=" in a and not a.startswith("-")]
+    try:
+        parsed = OverridesParser.create().parse_overrides(overrides)
+    except Exception:
+        return [], []
+    axes, empty = [], []
+    for raw, o in zip(overrides, parsed, strict=True):
+        key = raw.split("=", 1)[0]
+        values = list(o.sweep_string_iterator()) if o.is_sweep_override() else [raw.split("=", 1)[1]]
+        if not values:
+            empty.append(raw)
+        axes.append([f"{key}={v}" for v in values])
+    return [list(c) for c in itertools.islice(itertools.product(*axes), MAX_COMPOSITIONS)], empty
