@@ -10,7 +10,10 @@ lone run from seed 5, so a draw from it anywhere in training would show here.
 Tolerance: the batch's matrix products have another shape than the lone seed's (``[2, B, n]``
 against ``[1, B, n]``), which may round differently; over a few hundred updates that drifts the
 returns and gates by float rounding, far below what a draw of another seed's noise does (returns
-differ in the first digit then). rtol 1e-4, atol 1e-4 on each value."""
+differ in the first digit then). rtol 1e-4, atol 1e-4 on each value.
+
+The lone run is also compared with the references written before the method protocol
+(:mod:`tests.method_results`): a refactor of the methods changes no result."""
 
 from __future__ import annotations
 
@@ -21,6 +24,7 @@ import pytest
 
 from absmask_rl.run.train import build_experiment, run_experiment
 from tests.conftest import compose_config
+from tests.method_results import reference
 
 COMMON = [
     "task=cheetah-run",  # dense rewards: returns that differ between seeds from the first evaluation
@@ -70,3 +74,7 @@ def test_seed_5_in_a_batch_equals_seed_5_alone(tmp_path, algo, method):
     for a, b in zip(batched, alone, strict=True):
         assert a == pytest.approx(b, rel=1e-4, abs=1e-4)
     assert other != alone  # another seed: other numbers (the tolerance is far below the difference)
+    # ... and the lone run is the one the code gave before the method protocol (tests/method_results.py)
+    assert len(alone) == len(reference(algo, method))
+    for a, b in zip(alone, reference(algo, method), strict=True):
+        assert a == pytest.approx(b, rel=1e-4, abs=1e-4)

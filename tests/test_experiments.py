@@ -24,15 +24,22 @@ PRESETS = {
     "grid_ppo": (60, 600, "ppo", 40),
     "grid_ppo_oracle": (12, 120, "ppo", 0),
     "small_cpu": (4, 16, "sac", 40),
-    "quickstart": (1, 1, "sac", 40),  # one run, no sweep
     "baselines_small": (14, 28, "sac", 40),  # 7 methods x 2 tasks, 2 seeds a job
     "distractor_families": (44, 132, "sac", 40),
     "distractor_scaling": (16, 80, "sac", (24, 72, 240, 720)),  # 1:1 .. 30:1 of 24 relevant inputs
 }
 
 
+SINGLE_RUNS = ("quickstart",)  # one run, no sweep: tests/test_startup.py runs it
+
+
 def test_every_preset_is_tested():
-    assert sorted(p.stem for p in (CONF / "experiment").glob("*.yaml")) == sorted(PRESETS)
+    assert sorted(p.stem for p in (CONF / "experiment").glob("*.yaml")) == sorted([*PRESETS, *SINGLE_RUNS])
+
+
+@pytest.mark.parametrize("preset", SINGLE_RUNS)
+def test_a_single_run_preset_is_a_valid_config(preset):
+    validate(compose_config([f"+experiment={preset}"]))
 
 
 def sweep_jobs(preset: str) -> list[list[str]]:

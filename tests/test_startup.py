@@ -104,8 +104,9 @@ def test_sigterm_while_building_leaves_a_job_that_resume_starts(tmp_path):
 
 
 # Random actions on cartpole-balance: 361 (256-489 over 10 episodes); the quickstart's final
-# evaluation over 4 seeds: see docs/quickstart.md. The bound leaves a wide margin under both.
-QUICKSTART_BOUND = 700
+# evaluation, seeds 0-3: 713, 917, 913, 741 (docs/quickstart.md). The bound is above every random
+# episode and well under the lowest seed.
+QUICKSTART_BOUND = 550
 
 
 @pytest.mark.slow

@@ -4,7 +4,7 @@ header: |
   absmask-rl: train SAC, TD3 or PPO with a learnable input mask against task-irrelevant inputs.
   A run is one line of group choices (group=option) and key overrides (key=value):
 
-    python run.py +experiment=quickstart                      # the first run: ~3 minutes on 2 cores
+    python run.py +experiment=quickstart                      # the first run: ~5 minutes on 2 cores
     python run.py algo=td3 task=fish-swim mask=critic         # one run (the paper's 1M frames)
     python run.py task=walker-walk batch_seeds=10             # seeds 0..9 in one process
     python run.py -m mask=none,critic seed=0,1,2              # a sweep (Hydra multirun)

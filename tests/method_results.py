@@ -1,0 +1,52 @@
+"""The references of "a refactor changes no result": every built-in method's ``evaluations.csv``
+on a fixed seed (seed 5 alone, every case of :mod:`tests.test_batch_invariance`: each algorithm
+with each method it supports, default configs, small budgets), in
+``tests/fixtures/method_results.json``, written by the code before the method protocol. The
+batch-invariance test compares its lone seed-5 run with them (rtol 1e-4, atol 1e-4).
+
+They are this project's arithmetic on one CPU (rounding differs between CPU kernels): on another
+machine, write them from a commit before the change under test with
+``python -m tests.method_results --write``, then run the batch-invariance test after it."""
+
+from __future__ import annotations
+
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+from absmask_rl.run.train import build_experiment, run_experiment
+from tests.conftest import compose_config
+
+REFERENCES = Path(__file__).parent / "fixtures" / "method_results.json"
+
+
+def overrides(algo: str, method: str) -> list[str]:
+    from tests.test_batch_invariance import ALGOS, COMMON, METHODS
+
+    return [*COMMON, *ALGOS[algo], "algo.hidden_sizes=[32,32]", *METHODS[method][0], "seed=5"]
+
+
+def run_case(algo: str, method: str, out: Path) -> list[dict[str, float]]:
+    from tests.test_batch_invariance import evaluations
+
+    run_experiment(build_experiment(compose_config(overrides(algo, method)), out))
+    return evaluations(out)
+
+
+def reference(algo: str, method: str) -> list[dict[str, float]]:
+    return json.loads(REFERENCES.read_text())[f"{algo}/{method}"]
+
+
+if __name__ == "__main__" and sys.argv[1:] == ["--write"]:
+    import torch
+
+    torch.set_num_threads(1)
+    results = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        from tests.test_batch_invariance import CASES
+
+        for algo, method in CASES:
+            results[f"{algo}/{method}"] = run_case(algo, method, Path(tmp) / f"{algo}-{method}")
+            print(algo, method, results[f"{algo}/{method}"][-1].get("return_mean"), flush=True)
+    REFERENCES.write_text(json.dumps(results, indent=1) + "\n")
