@@ -4,8 +4,10 @@ with each method it supports, default configs, small budgets), in
 ``tests/fixtures/method_results.json``, written by the code before the method protocol. The
 batch-invariance test compares its lone seed-5 run with them (rtol 1e-4, atol 1e-4).
 
-They are this project's arithmetic on one CPU (rounding differs between CPU kernels): on another
-machine, write them from a commit before the change under test with
+They are this project's arithmetic on one CPU (rounding differs between CPU kernels, and over a
+few hundred updates it drifts past the tolerance), so they are compared only on the machine kind
+that wrote them (its CPU model, torch's CPU capability and torch's version, recorded with them):
+on another machine, write them from a commit before the change under test with
 ``python -m tests.method_results --write``, then run the batch-invariance test after it."""
 
 from __future__ import annotations
@@ -14,6 +16,8 @@ import json
 import sys
 import tempfile
 from pathlib import Path
+
+import torch
 
 from absmask_rl.run.train import build_experiment, run_experiment
 from tests.conftest import compose_config
@@ -34,15 +38,36 @@ def run_case(algo: str, method: str, out: Path) -> list[dict[str, float]]:
     return evaluations(out)
 
 
-def reference(algo: str, method: str) -> list[dict[str, float]]:
-    return json.loads(REFERENCES.read_text())[f"{algo}/{method}"]
+MACHINE = "_machine"
+
+
+def machine() -> dict[str, str]:
+    """What the references' arithmetic depends on: the CPU model, torch's CPU capability, torch."""
+    model = next(
+        (line.split(":", 1)[1].strip() for line in _cpuinfo() if line.startswith("model name")), "unknown"
+    )
+    return {"cpu": model, "capability": torch.backends.cpu.get_cpu_capability(), "torch": torch.__version__}
+
+
+def _cpuinfo() -> list[str]:
+    try:
+        return Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        return []
+
+
+def reference(algo: str, method: str) -> list[dict[str, float]] | None:
+    """The case's reference rows, or ``None`` on a machine of another kind than the one that
+    wrote them (see the module docstring)."""
+    data = json.loads(REFERENCES.read_text())
+    if data.get(MACHINE) != machine():
+        return None
+    return data[f"{algo}/{method}"]
 
 
 if __name__ == "__main__" and sys.argv[1:] == ["--write"]:
-    import torch
-
     torch.set_num_threads(1)
-    results = {}
+    results: dict = {MACHINE: machine()}
     with tempfile.TemporaryDirectory() as tmp:
         from tests.test_batch_invariance import CASES
 

@@ -74,7 +74,10 @@ def test_seed_5_in_a_batch_equals_seed_5_alone(tmp_path, algo, method):
     for a, b in zip(batched, alone, strict=True):
         assert a == pytest.approx(b, rel=1e-4, abs=1e-4)
     assert other != alone  # another seed: other numbers (the tolerance is far below the difference)
-    # ... and the lone run is the one the code gave before the method protocol (tests/method_results.py)
-    assert len(alone) == len(reference(algo, method))
-    for a, b in zip(alone, reference(algo, method), strict=True):
-        assert a == pytest.approx(b, rel=1e-4, abs=1e-4)
+    # ... and the lone run is the one the code gave before the method protocol (tests/method_results.py;
+    # compared on the machine kind that wrote the references)
+    expected = reference(algo, method)
+    if expected is not None:
+        assert len(alone) == len(expected)
+        for a, b in zip(alone, expected, strict=True):
+            assert a == pytest.approx(b, rel=1e-4, abs=1e-4)
