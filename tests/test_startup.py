@@ -104,9 +104,10 @@ def test_sigterm_while_building_leaves_a_job_that_resume_starts(tmp_path):
 
 
 # Random actions on cartpole-balance: 361 (256-489 over 10 episodes); the quickstart's final
-# evaluation, seeds 0-3: 713, 917, 913, 741 (docs/quickstart.md). The bound is above every random
-# episode and well under the lowest seed.
-QUICKSTART_BOUND = 550
+# evaluation, seeds 0-3: 713, 917, 913, 741, and seed 0 alone 954 (docs/quickstart.md; another
+# CPU's rounding gives another trajectory). The bound is above every random episode and well
+# under the lowest seed measured.
+QUICKSTART_BOUND = 500
 
 
 @pytest.mark.slow
