@@ -101,6 +101,12 @@ def test_a_plugin_that_cannot_be_imported_is_one_line(tmp_path, monkeypatch):
         load(["no_such_plugin"])
 
 
+@pytest.mark.parametrize("value", ["my_pkg", [1], [""]])
+def test_plugins_that_are_not_a_list_of_module_names_are_one_line(value):
+    with pytest.raises(PluginError, match="is invalid: must be a list of module names"):
+        load(value)
+
+
 @pytest.mark.slow
 def test_run_py_refuses_an_unimportable_plugin_in_one_line_exit_2(tmp_path):
     proc = run_without_traceback(["plugins=[no_such_plugin]", f"hydra.run.dir={tmp_path / 'r'}"], tmp_path)

@@ -35,7 +35,11 @@ def importable_from_cwd() -> None:
 def load(plugins: Iterable[str] | None) -> list[str]:
     """Import every module of ``plugins`` (``None``: none); returns their names."""
     importable_from_cwd()
-    names = [str(p) for p in (plugins or [])]
+    if isinstance(plugins, str) or not all(isinstance(p, str) and p for p in plugins or []):
+        raise PluginError(
+            f"plugins={plugins!r} is invalid: must be a list of module names, e.g. plugins=[my_pkg]"
+        )
+    names = list(plugins or [])
     for name in names:
         try:
             importlib.import_module(name)
