@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import pickletools
 import shutil
 import zipfile
@@ -79,15 +80,30 @@ def old_job(tmp_path: Path) -> Path:
     return job
 
 
+def same_rows(got: list[dict[str, str]], expected: list[dict[str, str]]) -> bool:
+    """Equal keys and values, a float to within float32 rounding of the CPU's kernels: the old code
+    itself, resumed on an Intel AVX-512 CPU, differs from these rows (written on an AMD AVX2 one) by
+    6e-8 on one value, and the current code equals the old code bit for bit on each. A resume that
+    lost anything (the replay, a random stream's position, Adam's moments) differs by far more."""
+    if [r.keys() for r in got] != [r.keys() for r in expected]:
+        return False
+    return all(
+        a == b or math.isclose(float(a), float(b), rel_tol=1e-6, abs_tol=1e-7)
+        for g, e in zip(got, expected, strict=True)
+        for a, b in zip(g.values(), e.values(), strict=True)
+    )
+
+
 def test_old_job_resumes_exactly(old_job: Path) -> None:
-    """Resumed to 600 frames, the old job's evaluations equal the old code's resumed ones, bit for bit."""
+    """Resumed to 600 frames, the old job's evaluations equal the old code's resumed ones (bit for
+    bit on the CPU kind that wrote them; within float32 rounding on another)."""
     cfg = compose_config([*OVERRIDES, "total_frames=600", "resume=true"])
     summaries = train(cfg, old_job)
     assert [s["frames"] for s in summaries] == [600, 600]
     for s in (0, 1):
         got = rows_without_wall_time(old_job / f"seed{s}" / "evaluations.csv")
         assert [r["frame"] for r in got] == ["200", "400", "600"]
-        assert got == rows_without_wall_time(FIXTURES / f"sac_batch_v3_resumed600_seed{s}.csv")
+        assert same_rows(got, rows_without_wall_time(FIXTURES / f"sac_batch_v3_resumed600_seed{s}.csv"))
     for path in [old_job / "job_state.pt", *old_job.glob("seed*/checkpoint.pt")]:
         project = {g for g in pickled_globals(path) if g.startswith("absmask_rl")}
         assert not project, f"{path.name} pickles project paths a later move would break: {project}"

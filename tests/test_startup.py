@@ -1,7 +1,8 @@
-"""The front door: ``run.py``'s answers before training. ``--help`` and a bad choice or key come
-before torch is imported (their time is measured by ``bench/bench_startup.py``, not asserted
-here); a rejected config leaves no directory; SIGTERM or SIGINT during start-up is one line and
-leaves nothing, or a job that ``resume`` accepts; a finished run names its results."""
+"""The front door: ``run.py``'s answers before training. ``--help`` and every config error (a bad
+choice, key, type, value or combination) come before torch is imported (their time is measured by
+``bench/bench_startup.py``, not asserted here); a rejected config leaves no directory; SIGTERM or
+SIGINT during start-up is one line and leaves nothing, or a job that ``resume`` accepts; a
+finished run names its results."""
 
 from __future__ import annotations
 
@@ -39,9 +40,20 @@ def probe(args: list[str], cwd) -> str:
         (["foo=1"], "error: foo is not a config key"),
         (["mask=criticc"], "error: mask=criticc is not a preset (did you mean critic?)"),
         (["resume=true"], "error: resume=true needs the job's directory"),
+        (["algo.gamma=abc"], "error: algo.gamma='abc' is invalid: must be a number"),
+        (["algo=td3", "algo.target_noise=abc"], "error: algo.target_noise='abc' is invalid"),
+        (["distractors.bias_low=abc"], "error: distractors.bias_low='abc' is invalid"),
+        (["mask.temperature=-1"], "error: mask.temperature=-1 is invalid: must be a number > 0"),
+        (["algo=ppo", "mask=madi"], "error: mask='madi' is invalid: is for SAC and TD3"),
+        (["aux=dbc"], "error: aux='dbc' is invalid: brings its own encoder"),
+        (["distractors=ou", "distractors.theta_low=2"], "error: distractors.theta_low=2 is invalid"),
+        (["task=walker-wakl"], "error: task=walker-wakl is not a preset"),
+        (["task=gym", "task.id=Foo-v0"], "error: task.id='Foo-v0' is not a registered Gymnasium id"),
+        (["batch_seeds=100000"], "error: batch_seeds=100000 needs about"),
+        (["precision=fp64"], "error: precision='fp64' is invalid"),
     ],
 )
-def test_help_and_command_line_errors_answer_before_torch_is_imported(tmp_path, args, says):
+def test_help_and_config_errors_answer_before_torch_is_imported(tmp_path, args, says):
     out = probe(args, tmp_path)
     assert says in out and "torch imported: False" in out, out
     assert list(tmp_path.iterdir()) == []

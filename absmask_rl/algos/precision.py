@@ -30,9 +30,8 @@ import torch
 from tensordict import TensorDict
 from torch import nn
 
+from absmask_rl.modules.options import PRECISIONS
 from absmask_rl.modules.seed_batched import SeedBatchedLinear
-
-PRECISIONS = ("fp32", "bf16", "auto")
 
 
 def fast_bf16(device: str) -> bool:

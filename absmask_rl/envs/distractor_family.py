@@ -10,8 +10,12 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
-from absmask_rl.envs.distractor_kinds import Kind, kind_class
+from absmask_rl.envs.kind_specs import kind_spec
+
+if TYPE_CHECKING:
+    from absmask_rl.envs.distractor_kinds import Kind
 
 PAPER_OPTIONS = {
     "weight_low": 0.0,
@@ -75,7 +79,7 @@ class DistractorFamily:
 
     def __post_init__(self) -> None:
         for block, name in (("controllable", self.controllable), ("uncontrollable", self.uncontrollable)):
-            kind = kind_class(block, name)
+            kind = kind_spec(block, name)  # its declaration: no torch yet
             missing = [k for k in kind.options if k not in self.options]
             if missing:
                 raise ValueError(
@@ -95,10 +99,10 @@ class DistractorFamily:
         self, n_controllable: int, n_uncontrollable: int, action_dim: int, relevant_dim: int
     ) -> list[Kind]:
         return [
-            kind_class("controllable", self.controllable)(
+            kind_spec("controllable", self.controllable).load()(
                 n_controllable, self.options, action_dim, relevant_dim
             ),
-            kind_class("uncontrollable", self.uncontrollable)(
+            kind_spec("uncontrollable", self.uncontrollable).load()(
                 n_uncontrollable, self.options, action_dim, relevant_dim
             ),
         ]

@@ -16,7 +16,6 @@ tensor operations each, batched over seeds (no per-sub-env Python).
 
 from __future__ import annotations
 
-import importlib
 import math
 from collections.abc import Mapping, Sequence
 from typing import ClassVar
@@ -24,6 +23,8 @@ from typing import ClassVar
 import torch
 from tensordict import TensorDict
 from torch import Tensor
+
+from absmask_rl.envs.kind_specs import REGISTERED, kind_spec
 
 Parameters = dict[str, Tensor]
 
@@ -475,7 +476,7 @@ UNCONTROLLABLE: dict[str, type[Kind]] = {
     k.name: k
     for k in (Uniform, Gaussian, RandomWalk, OrnsteinUhlenbeck, Switching, NoisyTV, Marginal, StateCorrelated)
 }
-BLOCKS = {"controllable": CONTROLLABLE, "uncontrollable": UNCONTROLLABLE}
+BLOCKS = {"controllable": CONTROLLABLE, "uncontrollable": UNCONTROLLABLE}  # the built-ins
 
 
 def register_kind(cls: type[Kind], block: str | None = None) -> type[Kind]:
@@ -483,30 +484,15 @@ def register_kind(cls: type[Kind], block: str | None = None) -> type[Kind]:
     ``uncontrollable``; default its ``group``). A plugin calls this when imported; usable as a
     class decorator."""
     block = block or cls.group
-    if block not in BLOCKS:
-        raise ValueError(f"register_kind: block {block!r} must be one of {sorted(BLOCKS)}")
+    if block not in REGISTERED:
+        raise ValueError(f"register_kind: block {block!r} must be one of {sorted(REGISTERED)}")
     if not (isinstance(cls, type) and issubclass(cls, Kind)):
         raise TypeError(f"register_kind needs a Kind subclass, got {cls!r}")
-    BLOCKS[block][cls.name] = cls
+    REGISTERED[block][cls.name] = cls
     return cls
 
 
 def kind_class(block: str, name: str) -> type[Kind]:
     """The kind ``name`` of ``block``: a registered name, or a ``Kind`` subclass's import path
     (``my_pkg.kinds.Sinusoid``); ``ValueError`` (one line) for neither."""
-    registered = BLOCKS[block]
-    if name in registered:
-        return registered[name]
-    if "." in name:
-        module, _, attr = name.rpartition(".")
-        try:
-            cls = getattr(importlib.import_module(module), attr)
-        except (ImportError, AttributeError) as e:
-            raise ValueError(f"distractors.{block}={name!r} cannot be imported: {e}") from None
-        if not (isinstance(cls, type) and issubclass(cls, Kind)):
-            raise ValueError(f"distractors.{block}={name!r} is not a subclass of {Kind.__module__}.Kind")
-        return cls
-    raise ValueError(
-        f"distractors.{block}={name!r} is not a kind; allowed: {sorted(registered)} (or a Kind "
-        "subclass's import path, or one a plugin registers: plugins=[my_pkg])"
-    )
+    return kind_spec(block, name).load()

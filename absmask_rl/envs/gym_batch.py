@@ -10,53 +10,18 @@ reset after that draws from it: its state before a reset is then all a resume ne
 
 from __future__ import annotations
 
-import difflib
 import hashlib
-import importlib
 from collections.abc import Mapping, Sequence
 
-import gymnasium
 import mujoco
 import numpy as np
 from gymnasium.spaces import Box
 from gymnasium.utils import seeding
 
+from absmask_rl.envs.gym_ids import check_gym_id, make_gym  # noqa: F401 (check_gym_id re-exported)
 from absmask_rl.envs.gym_labels import gym_labels
 from absmask_rl.envs.lockstep import LockstepEnv, integration_hash
 from absmask_rl.envs.task_names import MUJOCO_V5  # noqa: F401 (re-exported)
-
-
-def check_gym_id(env_id: str, max_episode_steps: int | None = None, kwargs: Mapping | None = None) -> None:
-    """Raise ``ValueError`` (one line) unless ``env_id`` is a registered Gymnasium id whose env
-    has a continuous ``Box`` action space and a time limit."""
-    module, _, bare = env_id.rpartition(":")
-    if module:  # Gymnasium's "module:EnvId": the module registers the id when imported
-        try:
-            importlib.import_module(module)
-        except Exception as e:
-            raise ValueError(f"task.id={env_id!r}: module {module!r} cannot be imported ({e})") from None
-        env_id = bare
-    if env_id not in gymnasium.registry:
-        close = difflib.get_close_matches(env_id, list(gymnasium.registry), n=3)
-        hint = f" (closest: {', '.join(close)})" if close else ""
-        raise ValueError(f"task.id={env_id!r} is not a registered Gymnasium id{hint}")
-    env = _make(env_id, max_episode_steps, kwargs)
-    try:
-        space = env.action_space
-        if not isinstance(space, Box) or len(space.shape) != 1:
-            raise ValueError(
-                f"task.id={env_id!r} has the action space {space}: SAC, TD3 and PPO here need a "
-                "continuous, one-dimensional Box action space"
-            )
-        if env.spec is None or env.spec.max_episode_steps is None:
-            raise ValueError(f"task.id={env_id!r} has no time limit: set task.max_episode_steps")
-    finally:
-        env.close()
-
-
-def _make(env_id: str, max_episode_steps: int | None, kwargs: Mapping | None) -> gymnasium.Env:
-    extra = {} if max_episode_steps is None else {"max_episode_steps": int(max_episode_steps)}
-    return gymnasium.make(env_id, disable_env_checker=True, **extra, **dict(kwargs or {}))
 
 
 class GymSubEnv:
@@ -65,7 +30,7 @@ class GymSubEnv:
     def __init__(
         self, env_id: str, seed: int, max_episode_steps: int | None = None, kwargs: Mapping | None = None
     ) -> None:
-        self.env = _make(env_id, max_episode_steps, kwargs)
+        self.env = make_gym(env_id, max_episode_steps, kwargs)
         self.unwrapped = self.env.unwrapped
         space = self.env.action_space
         if not isinstance(space, Box) or len(space.shape) != 1:

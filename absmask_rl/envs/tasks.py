@@ -13,12 +13,14 @@ from __future__ import annotations
 import difflib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from dm_control import suite
 
-from absmask_rl.envs.dmc_batch import DMCBatch
-from absmask_rl.envs.gym_batch import GymBatch, check_gym_id
-from absmask_rl.envs.lockstep import LockstepEnv
+from absmask_rl.envs.gym_ids import check_gym_id
+
+if TYPE_CHECKING:
+    from absmask_rl.envs.lockstep import LockstepEnv
 from absmask_rl.envs.task_names import GENERIC_GYM, GENERIC_GYM_HINT, MUJOCO_V5, dmc_names, presets  # noqa: F401
 
 BACKENDS = ("dmc", "gym")
@@ -82,6 +84,10 @@ class TaskSpec:
 
     def make_batch(self, seeds: Sequence[int]) -> LockstepEnv:
         """One sub-env per seed, in lockstep."""
+        # Imported here: the lockstep envs import TorchRL, and a task is checked (run.py) before it.
+        from absmask_rl.envs.dmc_batch import DMCBatch
+        from absmask_rl.envs.gym_batch import GymBatch
+
         if self.backend == "gym":
             return GymBatch(self.id, seeds, self.max_episode_steps, self.kwargs)
         return DMCBatch(self.domain, self.task, seeds, self.velocity_scale, self.time_limit)

@@ -1,17 +1,31 @@
 """Mask methods and baselines behind one protocol, :class:`~absmask_rl.methods.base.Method`:
 the paper's input mask in its routings, MaDi, stochastic gates, group lasso, DeepMDP and DBC, and
 any method a user registers (:func:`~absmask_rl.methods.registry.register_method`) or names by
-``mask._target_``."""
+``mask._target_``.
 
-from absmask_rl.methods.base import AgentParts, Method, MethodConfig, MethodContext
-from absmask_rl.methods.registry import METHODS, make_method, register_method
+The names below are imported when first used (PEP 562): importing a light submodule
+(:mod:`~absmask_rl.methods.specs`, :mod:`~absmask_rl.methods.registry`) imports no torch.
+"""
 
-__all__ = [
-    "AgentParts",
-    "METHODS",
-    "Method",
-    "MethodConfig",
-    "MethodContext",
-    "make_method",
-    "register_method",
-]
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_WHERE = {
+    "AgentParts": "absmask_rl.methods.base",
+    "Method": "absmask_rl.methods.base",
+    "MethodContext": "absmask_rl.methods.base",
+    "MethodConfig": "absmask_rl.methods.specs",
+    "MethodSpec": "absmask_rl.methods.specs",
+    "METHODS": "absmask_rl.methods.registry",
+    "make_method": "absmask_rl.methods.registry",
+    "register_method": "absmask_rl.methods.registry",
+}
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _WHERE:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(_WHERE[name]), name)

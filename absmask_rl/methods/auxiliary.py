@@ -14,44 +14,20 @@ The maths: :mod:`absmask_rl.methods.latent_losses` and :mod:`absmask_rl.modules.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import torch
 from tensordict import TensorDictBase
 from torch import Tensor, nn
 
-from absmask_rl.methods.base import AgentParts, Method, MethodContext, shown
+from absmask_rl.methods.base import AgentParts, Method, MethodContext
 from absmask_rl.methods.latent_losses import LatentLosses, LatentModels
+from absmask_rl.methods.specs import DBCSpec, DeepMDPConfig, DeepMDPSpec
 from absmask_rl.modules.encoder import ACTOR_LATENT_KEY, CRITIC_LATENT_KEY, LatentEncoder
 
 
-@dataclass
-class DeepMDPConfig:
-    """The ``aux`` group's schema (``name`` chooses the method, as ``mask.mode`` does)."""
-
-    name: str = "deepmdp"
-    latent_dim: int = 50
-    hidden_sizes: list[int] = field(default_factory=lambda: [256, 256])
-    model_hidden: int = 512
-    encoder_lr: float = 1.0e-3
-    model_lr: float = 1.0e-3
-    model_weight_decay: float = 1.0e-7
-    encoder_tau: float = 0.05
-
-
-@dataclass
-class DBCConfig(DeepMDPConfig):
-    name: str = "dbc"
-    bisim_coef: float = 0.5
-
-
-class LatentMethod(Method):
+class LatentMethod(DeepMDPSpec, Method):
     """DeepMDP (``name="deepmdp"``); DBC subclasses it with the bisimulation term."""
 
-    name = "deepmdp"
-    Config = DeepMDPConfig
     group = "aux"
-    algorithms = ("sac",)  # its critic trains the encoder
     pairs = False  # DBC: its loss compares pairs of the batch
 
     def __init__(self, config: DeepMDPConfig, context: MethodContext) -> None:
@@ -126,42 +102,6 @@ class LatentMethod(Method):
     def after_step(self) -> None:
         self.encoder.update_target()
 
-    @classmethod
-    def check(cls, config: DeepMDPConfig, cfg) -> None:
-        if cfg.algo.name not in cls.algorithms:
-            raise ValueError(
-                f"aux={cls.name!r} is invalid: is for SAC (its critic trains the encoder), "
-                f"not algo={cfg.algo.name}"
-            )
-        if cfg.mask.mode != "none":
-            raise ValueError(
-                f"aux={cls.name!r} is invalid: brings its own encoder in front of both networks: "
-                f"use mask=none, not mask={cfg.mask.mode}"
-            )
-        for key in ("latent_dim", "model_hidden"):
-            if getattr(config, key) < 1:
-                raise ValueError(
-                    f"aux.{key}={shown(getattr(config, key))} is invalid: must be an integer >= 1"
-                )
-        if not config.hidden_sizes or any(h <= 0 for h in config.hidden_sizes):
-            raise ValueError(
-                f"aux.hidden_sizes={shown(config.hidden_sizes)} is invalid: must be a list of positive "
-                "integers, not empty"
-            )
-        for key in ("encoder_lr", "model_lr"):
-            if getattr(config, key) <= 0:
-                raise ValueError(f"aux.{key}={shown(getattr(config, key))} is invalid: must be a number > 0")
-        if config.model_weight_decay < 0:
-            raise ValueError(
-                f"aux.model_weight_decay={shown(config.model_weight_decay)} is invalid: must be a number >= 0"
-            )
-        if not 0 < config.encoder_tau <= 1:
-            raise ValueError(f"aux.encoder_tau={shown(config.encoder_tau)} is invalid: must be in (0, 1]")
-        if getattr(config, "bisim_coef", 0.0) < 0:
-            raise ValueError(f"aux.bisim_coef={shown(config.bisim_coef)} is invalid: must be a number >= 0")
 
-
-class DBC(LatentMethod):
-    name = "dbc"
-    Config = DBCConfig
+class DBC(DBCSpec, LatentMethod):
     pairs = True

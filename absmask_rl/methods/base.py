@@ -29,12 +29,13 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any
 
 import torch
 from tensordict import TensorDictBase
 from torch import Tensor, nn
 
+from absmask_rl.methods.specs import ALL_ALGORITHMS, MethodConfig, MethodSpec, shown  # noqa: F401 (re-exported)
 from absmask_rl.modules.mask import (
     ACTOR_INPUT_KEY,
     CRITIC_INPUT_KEY,
@@ -45,27 +46,7 @@ from absmask_rl.modules.mask import (
     StochasticGates,
 )
 
-ALL_ALGORITHMS = ("sac", "td3", "ppo")
-
-
-def shown(value: object) -> str:
-    """A config value as an error message shows it: as typed (a float field's ``-1`` read back as
-    ``-1.0`` is shown ``-1``)."""
-    if isinstance(value, float) and value.is_integer():
-        return repr(int(value))
-    return repr(list(value) if isinstance(value, (list, tuple)) else value)
-
-
 AUX_LOSS = "aux"  # the key of :meth:`Method.auxiliary_loss` that is added to the backward
-
-
-@dataclass
-class MethodConfig:
-    """The schema every method's config entry (the ``mask`` group) extends: ``mode`` names the
-    method in run directories, records and reports. A subclass adds its own typed fields; Hydra's
-    OmegaConf checks types and unknown keys against it (:func:`absmask_rl.methods.typed_config`)."""
-
-    mode: str = "none"
 
 
 @dataclass(frozen=True)
@@ -97,14 +78,16 @@ class AgentParts:
     device: torch.device | str = "cpu"
 
 
-class Method:
+class Method(MethodSpec):
     """A mask method or baseline. The defaults are the full agent's (``mask=none``): no view, no
     parameter, nothing added; a subclass sets what it changes.
 
-    Class attributes: ``name`` (the registry key, ``mask.mode``), ``Config`` (the dataclass schema
-    of its config entry), ``algorithms`` (those it supports; the others are refused before
-    anything is built, :meth:`check`, with ``requires`` saying why), ``label`` (what ``report.py``
-    calls its runs; ``None``: its mode).
+    Class attributes (its declaration, :class:`~absmask_rl.methods.specs.MethodSpec`): ``name``
+    (the registry key, ``mask.mode``), ``Config`` (the dataclass schema of its config entry),
+    ``algorithms`` (those it supports; the others are refused before anything is built,
+    :meth:`check`, with ``requires`` saying why), ``label`` (what ``report.py`` calls its runs;
+    ``None``: its mode). A plugin's subclass declares them on itself and overrides ``check`` for
+    its own rules; the built-ins inherit theirs from :mod:`~absmask_rl.methods.specs`.
 
     Instance attributes an algorithm reads: ``masks`` (name -> module whose gates are recorded as
     ``alpha/<name>``; its parameters are checkpointed and sliced per seed on dim 0),
@@ -114,11 +97,9 @@ class Method:
     score callables, recorded and scored as gates are).
     """
 
-    name: ClassVar[str] = "none"
-    Config: ClassVar[type] = MethodConfig
-    algorithms: ClassVar[tuple[str, ...]] = ALL_ALGORITHMS
-    requires: ClassVar[str] = ""  # why the other algorithms are refused
-    label: ClassVar[str | None] = None  # report.py's label of its runs (None: its mode)
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls.entry_point = None  # an implementation is its own (a spec's entry_point names one)
 
     def __init__(self, config: Any = None, context: MethodContext | None = None) -> None:
         self.config = config
@@ -130,18 +111,6 @@ class Method:
         self.trained_by: dict[str, list[str]] = {}
         self.lr: float | None = getattr(config, "lr", None) if config is not None else None
         self.relevance: dict[str, Callable[[], Tensor]] = {}
-
-    # -- configuration ------------------------------------------------------------------------
-    @classmethod
-    def check(cls, config: Any, cfg: Any) -> None:
-        """Raise ``ValueError`` (one line naming the key, the value and the rule) for a combination
-        this method refuses; ``config`` is its typed entry, ``cfg`` the whole run config. The
-        default refuses the algorithms not in :attr:`algorithms`, saying why (:attr:`requires`)."""
-        algo = cfg.algo.name
-        if algo not in cls.algorithms:
-            names = " and ".join(a.upper() for a in cls.algorithms)
-            why = f" ({cls.requires})" if cls.requires else ""
-            raise ValueError(f"mask={config.mode!r} is invalid: is for {names}{why}, not algo={algo}")
 
     # -- what the networks read ---------------------------------------------------------------
     def input_dim(self, obs_dim: int) -> int:

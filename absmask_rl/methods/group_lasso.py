@@ -10,26 +10,14 @@ norms over the largest, per network.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 from torch import nn
 
-from absmask_rl.methods.base import Method, MethodConfig, shown
+from absmask_rl.methods.base import Method
+from absmask_rl.methods.specs import GroupLassoConfig, GroupLassoSpec
 from absmask_rl.modules import group_lasso
 
 
-@dataclass
-class GroupLassoConfig(MethodConfig):
-    mode: str = "group_lasso"
-    lam: float = 1.0e-4  # weight of the column norms' sum (per network and seed), >= 0
-
-
-class GroupLasso(Method):
-    name = "group_lasso"
-    Config = GroupLassoConfig
-    algorithms = ("sac", "td3")
-    requires = "a term of their actor and critic losses"
-
+class GroupLasso(GroupLassoSpec, Method):
     def __init__(self, config: GroupLassoConfig, context) -> None:
         super().__init__(config, context)
         self._penalties = {}
@@ -49,9 +37,3 @@ class GroupLasso(Method):
 
     def penalty(self, loss: str):
         return self._penalties[loss]() if loss in self._penalties else None
-
-    @classmethod
-    def check(cls, config: GroupLassoConfig, cfg) -> None:
-        super().check(config, cfg)
-        if config.lam < 0:
-            raise ValueError(f"mask.lam={shown(config.lam)} is invalid: must be a number >= 0")

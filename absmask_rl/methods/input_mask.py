@@ -14,42 +14,17 @@ loss that trains them (:class:`StochasticGates`, SAC and TD3: their updates samp
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
-from absmask_rl.methods.base import Method, MethodConfig, MethodContext, routed_views, shown
+from absmask_rl.methods.base import Method, MethodContext, routed_views
+from absmask_rl.methods.specs import ROUTINGS, InputMaskConfig, InputMaskSpec, NoMaskSpec
 from absmask_rl.modules.mask import InputMask, StochasticGates
 
-GATES = ("sigmoid", "stg")
-ROUTINGS = {  # mode -> loss -> the masks its gradient reaches
-    "critic": {"critic": ["critic"]},
-    "actor": {"actor": ["actor"]},
-    "shared": {"critic": ["shared"], "actor": ["shared"]},
-    "separate": {"actor": ["actor"], "critic": ["critic"]},
-}
 
-
-class NoMask(Method):
+class NoMask(NoMaskSpec, Method):
     """``mask=none``: every input reaches both networks (the protocol's defaults)."""
 
-    name = "none"
 
-
-@dataclass
-class InputMaskConfig(MethodConfig):
-    mode: str = "critic"
-    temperature: float = 1.0  # alpha = sigmoid(temperature * phi), > 0
-    init: float = 0.0  # initial phi (alpha = 0.5); stochastic gates: initial mu
-    lr: float | None = None  # null: the lr of the optimizer that steps the mask
-    gate: str = "sigmoid"  # sigmoid | stg
-    sigma: float = 0.5  # stochastic gates' noise scale
-    lam: float = 0.0  # stochastic gates' penalty weight
-
-
-class InputMaskMethod(Method):
+class InputMaskMethod(InputMaskSpec, Method):
     """One learnable gate per (seed, input), routed as ``mode`` says (:data:`ROUTINGS`)."""
-
-    name = "critic"
-    Config = InputMaskConfig
 
     def __init__(self, config: InputMaskConfig, context: MethodContext) -> None:
         super().__init__(config, context)
@@ -65,26 +40,3 @@ class InputMaskMethod(Method):
         if c.gate == "stg":
             return StochasticGates(ctx.n_inputs, c.sigma, c.lam, c.init, ctx.n_seeds).to(ctx.device)
         return InputMask(ctx.n_inputs, c.temperature, c.init, ctx.n_seeds).to(ctx.device)
-
-    @classmethod
-    def check(cls, config: InputMaskConfig, cfg) -> None:
-        super().check(config, cfg)
-        if config.gate not in GATES:
-            raise ValueError(f"mask.gate={shown(config.gate)} is invalid: must be one of {GATES}")
-        if config.gate == "sigmoid":
-            if config.temperature <= 0:
-                raise ValueError(
-                    f"mask.temperature={shown(config.temperature)} is invalid: must be a number > 0"
-                )
-        else:
-            if cfg.algo.family != "off_policy":
-                raise ValueError(
-                    f"mask.gate={shown(config.gate)} is invalid: is for SAC and TD3 (their updates sample "
-                    f"the gates and add the penalty), not algo={cfg.algo.name}"
-                )
-            if config.sigma <= 0:
-                raise ValueError(f"mask.sigma={shown(config.sigma)} is invalid: must be a number > 0")
-            if config.lam < 0:
-                raise ValueError(f"mask.lam={shown(config.lam)} is invalid: must be a number >= 0")
-        if config.lr is not None and config.lr <= 0:
-            raise ValueError(f"mask.lr={shown(config.lr)} is invalid: must be null or a number > 0")

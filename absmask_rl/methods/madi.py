@@ -10,27 +10,13 @@ Its recorded ``alpha`` is the mean gate over the states it gated, with their spr
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
-from absmask_rl.methods.base import Method, MethodConfig, MethodContext, shown
+from absmask_rl.methods.base import Method, MethodContext
+from absmask_rl.methods.specs import MaDiConfig, MaDiSpec
 from absmask_rl.modules.madi import NAME, WINDOWS, GateRecord, Masker, MaskerInput
-from absmask_rl.modules.networks import ACTIVATIONS, activation_class
+from absmask_rl.modules.networks import activation_class
 
 
-@dataclass
-class MaDiConfig(MethodConfig):
-    mode: str = NAME
-    hidden_sizes: list[int] = field(default_factory=lambda: [64, 64])
-    activation: str = "relu"
-    lr: float | None = None  # null: the critic's lr (MaDi's masker uses the critic's)
-
-
-class MaDi(Method):
-    name = NAME
-    Config = MaDiConfig
-    algorithms = ("sac", "td3")
-    requires = "MaDi's masker is trained by a Q critic"
-
+class MaDi(MaDiSpec, Method):
     def __init__(self, config: MaDiConfig, context: MethodContext) -> None:
         super().__init__(config, context)
         n = context.n_inputs
@@ -41,18 +27,3 @@ class MaDi(Method):
         self.actor_view = MaskerInput(masker, True, records)
         self.critic_view = MaskerInput(masker, detach=False)
         self.trained_by = {"critic": [NAME]}
-
-    @classmethod
-    def check(cls, config: MaDiConfig, cfg) -> None:
-        super().check(config, cfg)
-        if any(h <= 0 for h in config.hidden_sizes):
-            raise ValueError(
-                f"mask.hidden_sizes={shown(config.hidden_sizes)} is invalid: "
-                "must be a list of positive integers"
-            )
-        if config.activation not in ACTIVATIONS:
-            raise ValueError(
-                f"mask.activation={shown(config.activation)} is invalid: must be one of {sorted(ACTIVATIONS)}"
-            )
-        if config.lr is not None and config.lr <= 0:
-            raise ValueError(f"mask.lr={shown(config.lr)} is invalid: must be null or a number > 0")

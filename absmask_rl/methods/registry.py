@@ -15,20 +15,20 @@ import difflib
 import importlib
 import re
 from dataclasses import fields
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from absmask_rl.methods.auxiliary import DBC, LatentMethod
-from absmask_rl.methods.base import Method, MethodContext
-from absmask_rl.methods.group_lasso import GroupLasso
-from absmask_rl.methods.input_mask import ROUTINGS, InputMaskMethod, NoMask
-from absmask_rl.methods.madi import MaDi
+from absmask_rl.methods.specs import AUX_SPECS, SPECS, MethodSpec
 
-METHODS: dict[str, type[Method]] = {"none": NoMask, **{mode: InputMaskMethod for mode in ROUTINGS}}
-METHODS.update({"madi": MaDi, "group_lasso": GroupLasso})
-AUX_METHODS: dict[str, type[Method]] = {"deepmdp": LatentMethod, "dbc": DBC}
+if TYPE_CHECKING:
+    from absmask_rl.methods.base import Method, MethodContext
+
+# mode -> its declaration: a built-in's spec (its code imported only when a run builds it, so a
+# config is checked before torch is imported) or a plugin's Method subclass, its own spec.
+METHODS: dict[str, type[MethodSpec]] = dict(SPECS)
+AUX_METHODS: dict[str, type[MethodSpec]] = dict(AUX_SPECS)
 TARGET = "_target_"
 
 
@@ -38,6 +38,8 @@ class MethodError(ValueError):
 
 def register_method(name: str, cls: type[Method]) -> type[Method]:
     """Make ``mask.mode=<name>`` choose ``cls`` (a plugin calls this when imported)."""
+    from absmask_rl.methods.base import Method  # a plugin's method imports torch anyway
+
     if not (isinstance(cls, type) and issubclass(cls, Method)):
         raise TypeError(f"register_method({name!r}, ...) needs a Method subclass, got {cls!r}")
     METHODS[name] = cls
@@ -45,6 +47,8 @@ def register_method(name: str, cls: type[Method]) -> type[Method]:
 
 
 def _resolve_target(path: str) -> type[Method]:
+    from absmask_rl.methods.base import Method
+
     module, _, attr = path.rpartition(".")
     try:
         cls = getattr(importlib.import_module(module), attr)
@@ -58,8 +62,9 @@ def _resolve_target(path: str) -> type[Method]:
     return cls
 
 
-def method_entry(cfg: DictConfig) -> tuple[type[Method], str]:
-    """The method a run config chooses and the group its entry is in (``mask`` or ``aux``)."""
+def method_entry(cfg: DictConfig) -> tuple[type[MethodSpec], str]:
+    """The declaration of the method a run config chooses (:class:`~absmask_rl.methods.specs.MethodSpec`)
+    and the group its entry is in (``mask`` or ``aux``)."""
     aux = OmegaConf.select(cfg, "aux.name", default="none")
     if aux not in (None, "none"):
         if aux not in AUX_METHODS:
@@ -121,9 +126,9 @@ def _type_name(annotation: object) -> str:
     return f"of type {text}"
 
 
-def checked_method(cfg: DictConfig) -> tuple[type[Method], Any]:
-    """The chosen method's class and typed config, after its own checks (raises
-    :class:`MethodError` with one line)."""
+def checked_method(cfg: DictConfig) -> tuple[type[MethodSpec], Any]:
+    """The chosen method's declaration and typed config, after its own checks (raises
+    :class:`MethodError` with one line); nothing of the method's code is imported for a built-in."""
     cls, group = method_entry(cfg)
     config = typed_config(cls.Config, cfg[group], group)
     try:
@@ -135,8 +140,17 @@ def checked_method(cfg: DictConfig) -> tuple[type[Method], Any]:
 
 def make_method(cfg: DictConfig, context: MethodContext) -> Method:
     """The run config's method for ``context`` (its inputs, seeds and device)."""
-    cls, config = checked_method(cfg)
-    return cls(config, context)
+    spec, config = checked_method(cfg)
+    return implementation(spec)(config, context)
+
+
+def implementation(spec: type[MethodSpec]) -> type[Method]:
+    """The :class:`~absmask_rl.methods.base.Method` subclass a declaration names (its
+    ``entry_point``, imported now), or ``spec`` itself when it is one."""
+    if spec.entry_point is None:
+        return spec  # type: ignore[return-value]
+    module, _, attr = spec.entry_point.partition(":")
+    return getattr(importlib.import_module(module), attr)
 
 
 def method_label(mask: DictConfig) -> str:

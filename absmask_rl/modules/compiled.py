@@ -22,9 +22,9 @@ from collections.abc import Iterable
 import torch
 from torch import nn
 
+from absmask_rl.modules.options import COMPILE_MODES as MODES
 from absmask_rl.modules.seed_batched import SeedBatchedMLP, run_layers
 
-MODES = ("default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs")
 RECOMPILE_LIMIT = 64
 
 

@@ -19,10 +19,11 @@ from torch import nn
 from torchrl.data import TensorSpec
 from torchrl.modules import ProbabilisticActor, TanhModule
 
+from absmask_rl.modules.options import ACTIVATIONS as ACTIVATION_NAMES
 from absmask_rl.modules.seed_batched import SeedBatchedMLP
 from absmask_rl.modules.seed_noise import NOISE_KEY, SeedTanhNormal
 
-ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "tanh": nn.Tanh}
+ACTIVATIONS: dict[str, type[nn.Module]] = dict(zip(ACTIVATION_NAMES, (nn.ReLU, nn.Tanh), strict=True))
 
 
 def activation_class(name: str) -> type[nn.Module]:

@@ -10,52 +10,40 @@ it builds is driven by the loop of its family, and is handed the run's method
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable
-
-import torch
-from omegaconf import DictConfig
-from torchrl.envs import TransformedEnv
+from typing import Any
 
 from absmask_rl.algos.configs import PPOConfig, SACConfig, TD3Config
-from absmask_rl.algos.ppo import make_ppo
-from absmask_rl.algos.precision import Precision
-from absmask_rl.algos.sac import make_sac
-from absmask_rl.algos.td3 import make_td3
-from absmask_rl.loops.off_policy import train_off_policy
-from absmask_rl.loops.on_policy import train_on_policy
-from absmask_rl.methods.base import Method
-from absmask_rl.modules.seed_noise import SeedNoise
-from absmask_rl.run.seeding import Seeds
 
 
-def _off_policy_agent(make):
-    def build(cfg: DictConfig, method: Method, env: TransformedEnv, seeds: list[Seeds]):
-        device = cfg.device
-        init = [s.generator("init") for s in seeds]
-        noise = SeedNoise([s.generator("exploration", device) for s in seeds])
-        precision = Precision(cfg.precision, torch.device(device).type)
-        return make(cfg.algo, method, env, device, init, noise, precision)
+class EntryPoint:
+    """A callable named by its import path (``"module:function"``), imported on its first call,
+    as Gymnasium's ``entry_point`` strings are: the tables below name every built-in algorithm
+    and loop without importing torch, so ``run.py`` checks ``algo.name`` and ``algo.family`` in
+    a second."""
 
-    return build
+    def __init__(self, path: str) -> None:
+        self.path = path
+
+    def load(self) -> Callable:
+        module, _, attr = self.path.partition(":")
+        return getattr(importlib.import_module(module), attr)
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        return self.load()(*args, **kwargs)
+
+    def __repr__(self) -> str:
+        return f"EntryPoint({self.path!r})"
 
 
 AGENTS: dict[str, Callable] = {
-    "sac": _off_policy_agent(make_sac),
-    "td3": _off_policy_agent(make_td3),
-    "ppo": lambda cfg, method, env, seeds: make_ppo(
-        cfg.algo,
-        method,
-        env,
-        cfg.device,
-        cfg.total_frames,
-        [s.generator("init") for s in seeds],
-        SeedNoise([s.generator("exploration", cfg.device) for s in seeds]),
-        [s.generator("replay") for s in seeds],  # PPO's replay: its minibatch permutations
-    ),
+    name: EntryPoint(f"absmask_rl.run.agent_builders:{name}") for name in ("sac", "td3", "ppo")
 }
-LOOPS: dict[str, Callable] = {"off_policy": train_off_policy, "on_policy": train_on_policy}
-
-
+LOOPS: dict[str, Callable] = {
+    "off_policy": EntryPoint("absmask_rl.loops.off_policy:train_off_policy"),
+    "on_policy": EntryPoint("absmask_rl.loops.on_policy:train_on_policy"),
+}
 SCHEMAS: dict[str, type | None] = {"sac": SACConfig, "td3": TD3Config, "ppo": PPOConfig}
 
 

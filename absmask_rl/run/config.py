@@ -1,7 +1,11 @@
 """Checks on the composed config, run before any env is built: one clear error per bad value.
 
 Unknown group choices (``task=``, ``mask=``, ``algo=``...) are rejected by Hydra itself with the
-list of available options; this module checks the values inside the groups.
+list of available options; this module checks the values inside the groups. It imports no torch
+(the declarations it reads are torch-free: :mod:`~absmask_rl.methods.specs`,
+:mod:`~absmask_rl.algos.configs`, :mod:`~absmask_rl.modules.options`,
+:mod:`~absmask_rl.envs.tasks`, :mod:`~absmask_rl.envs.kind_specs`), so ``run.py`` answers a
+bad config in a second, before torch's own seconds of import.
 """
 
 from __future__ import annotations
@@ -11,16 +15,15 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from absmask_rl.algos.precision import PRECISIONS
 from absmask_rl.envs.distractor_family import STRUCTURE, DistractorFamily
 from absmask_rl.envs.tasks import GENERIC_GYM_HINT, TaskSpec
-from absmask_rl.modules.compiled import MODES as COMPILE_MODES
-from absmask_rl.modules.networks import ACTIVATIONS
+from absmask_rl.modules.options import ACTIVATIONS, COMPILE_MODES, PRECISIONS
 from absmask_rl.run import memory_estimate
 from absmask_rl.run.algorithms import AGENTS, LOOPS, SCHEMAS
-from absmask_rl.run.loggers import BACKENDS, WANDB_MODES
 
 EVAL_SOURCES = ("eval_env", "training_episodes")
+BACKENDS = ("wandb", "csv", "tensorboard", "none")  # logger.backend (run.loggers makes each)
+WANDB_MODES = ("offline", "online")
 
 
 # Keys added after runs were first written, with the value an absent key means: a run directory
@@ -296,7 +299,7 @@ def _validate_algo(cfg: DictConfig) -> None:
     _positive_int(cfg, "total_frames")
     _require(0 <= a.gamma <= 1, "algo.gamma", a.gamma, "must be in [0, 1]")
     _require(
-        a.activation in ACTIVATIONS, "algo.activation", a.activation, f"must be one of {sorted(ACTIVATIONS)}"
+        a.activation in ACTIVATIONS, "algo.activation", a.activation, f"must be one of {list(ACTIVATIONS)}"
     )
     _hidden_sizes(cfg, "algo.hidden_sizes", allow_empty=False)
     layer_norm = a.get("layer_norm", False)

@@ -16,9 +16,6 @@ from torchrl.record.loggers import CSVLogger, Logger, TensorboardLogger, WandbLo
 
 from absmask_rl.run import atomic
 
-BACKENDS = ("wandb", "csv", "tensorboard", "none")
-WANDB_MODES = ("offline", "online")
-
 log = logging.getLogger(__name__)
 
 

@@ -134,9 +134,10 @@ def test_a_seed_in_a_batch_starts_and_updates_as_it_would_alone(algo, method):
     assert any(".norms." in k for k in networks) == layer_norm  # the LayerNorms' affine pairs train
     assert any("aux_encoder.net" in k for k in moved) == (method in ("deepmdp", "dbc"))
     # atol: Adam turns a rounding difference of a near-zero gradient into up to ~1e-5 of a weight
-    # (seen on 2 of the encoder's 65536); another seed's gradient would move weights by ~lr = 1e-3.
+    # (seen on 1 or 2 of the encoder's 65536: 1.6e-5 on an Intel AVX-512 CPU, under 1e-5 on an AMD
+    # AVX2 one); another seed's gradient would move every weight by ~lr = 1e-3, ten times atol.
     for key, value in after_alone.items():
-        torch.testing.assert_close(after_batched[key], value, rtol=1e-5, atol=1e-5, msg=key)
+        torch.testing.assert_close(after_batched[key], value, rtol=1e-5, atol=1e-4, msg=key)
 
 
 def test_a_seed_in_a_batch_is_evaluated_on_its_own_evaluation_distractors():
