@@ -1,7 +1,7 @@
 """How long ``run.py`` takes to answer before any training: ``--help``, an unknown key, a bad
-group choice, a refused ``resume`` (all before torch is imported) and a bad value (checked by the
-full config checks, which import the training stack), each the median of ``--repeats`` fresh
-processes, in an empty directory.
+group choice, a refused ``resume``, a bad value, a bad combination and a bad distractor option
+(all before torch is imported: ``tests/test_startup.py`` checks that), each the median of
+``--repeats`` fresh processes, in an empty directory.
 
     python bench/bench_startup.py [--repeats 5]
 """
@@ -25,6 +25,8 @@ CASES = {
     "bad choice (mask=criticc)": ["mask=criticc"],
     "resume=true, no job": ["resume=true"],
     "bad value (algo.gamma=abc)": ["algo.gamma=abc"],
+    "bad combination (algo=ppo mask=madi)": ["algo=ppo", "mask=madi"],
+    "bad option (distractors.bias_low=abc)": ["distractors.bias_low=abc"],
 }
 
 

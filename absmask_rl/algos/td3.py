@@ -133,9 +133,11 @@ class TD3Agent:
             shared.zero_grad(set_to_none=True)
         with self.method.recording("train"):  # a state-conditioned mask's gates of the batch
             with self.method.sampled(self.noise):
+                self.method.before_critic(batch)
                 loss_qvalue = self.update_critic(batch)
             if actor_step:
                 with self.method.sampled(self.noise):
+                    self.method.before_actor(batch)
                     self.last_actor_loss = self.update_actor(batch)
         if shared is not None:  # the shared mask: once, on the sum of this update's gradients
             self._clip_and_step(MASK_OPTIMIZER, loss_qvalue)

@@ -18,6 +18,7 @@ from absmask_rl.modules.options import ACTIVATIONS
 
 ALL_ALGORITHMS = ("sac", "td3", "ppo")
 GATES = ("sigmoid", "stg")
+GROUP_LASSO_SCALES = ("std", "none")  # mask.scale: why, modules.group_lasso
 ROUTINGS = {  # mask.mode -> loss -> the masks its gradient reaches (the paper's §4 variants)
     "critic": {"critic": ["critic"]},
     "actor": {"actor": ["actor"]},
@@ -160,6 +161,7 @@ class MaDiSpec(MethodSpec):
 class GroupLassoConfig(MethodConfig):
     mode: str = "group_lasso"
     lam: float = 1.0e-4  # weight of the column norms' sum (per network and seed), >= 0
+    scale: str = "std"  # std: each column weighted by its input's standard deviation | none
 
 
 class GroupLassoSpec(MethodSpec):
@@ -176,6 +178,10 @@ class GroupLassoSpec(MethodSpec):
         super().check(config, cfg)
         if config.lam < 0:
             raise ValueError(f"mask.lam={shown(config.lam)} is invalid: must be a number >= 0")
+        if config.scale not in GROUP_LASSO_SCALES:
+            raise ValueError(
+                f"mask.scale={shown(config.scale)} is invalid: must be one of {GROUP_LASSO_SCALES}"
+            )
 
 
 @dataclass

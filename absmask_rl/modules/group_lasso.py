@@ -16,6 +16,17 @@ The cost: columns shrink towards zero but do not reach it exactly (torch's norm 
 0, a valid subgradient, so a zero column is not pushed away). The relevance score of an input is
 its column norm, scaled to [0, 1] by the largest one of that network and seed; the AUROC depends
 only on its order.
+
+Scale (``mask.scale=std``, the default): each column's norm is weighted by its input's standard
+deviation, ``lambda * sum_j sd_j ||W[:, j]||_2``, and so is its relevance score. This is the group
+lasso on standardised inputs (``x_j / sd_j``, whose weights are ``sd_j W[:, j]``), the convention
+of the group-lasso literature, which standardises each group before penalising it (Yuan & Lin
+2006 orthonormalise each group; Simon & Tibshirani 2012 on why the penalty must see the scale).
+Unweighted (``mask.scale=none``), the penalty's subgradient has the same size on every column
+while the loss's gradient grows with the input's magnitude, so a large input keeps its column and
+a small one loses it: the scores rank the inputs by scale, not relevance (the cheetah's task
+inputs are small, the distractors are not). Weighted, multiplying input ``j`` by ``c_j`` and its
+column by ``1 / c_j`` (the same network) changes neither the penalty nor the scores.
 """
 
 from __future__ import annotations
@@ -41,17 +52,28 @@ def column_norms(weight: Tensor, n_inputs: int) -> Tensor:
     return linalg.vector_norm(weight[..., :n_inputs, :], dim=-1)
 
 
-def penalty(weight: Tensor, n_inputs: int, lam: float) -> Tensor:
-    """``[K]``: ``lambda * sum_j ||W[:, j]||_2``, summed over the Q nets of a stacked critic."""
+def input_scale(observation: Tensor) -> Tensor:
+    """``[K, n]``: each input's standard deviation over a ``[K, B, n]`` batch, per seed (a
+    constant input's is 0: it carries nothing, and its column goes unpenalised)."""
+    return observation.detach().float().std(dim=-2, correction=0)
+
+
+def penalty(weight: Tensor, n_inputs: int, lam: float, scale: Tensor | None = None) -> Tensor:
+    """``[K]``: ``lambda * sum_j sd_j ||W[:, j]||_2`` (``scale``: ``[K, n]`` standard deviations;
+    ``None``: 1), summed over the Q nets of a stacked critic."""
     norms = column_norms(weight, n_inputs)
+    if scale is not None:
+        norms = norms * scale.to(norms.dtype)
     per_seed = norms.sum(-1)
     return lam * (per_seed if weight.ndim == 3 else per_seed.sum(0))
 
 
-def relevance(weight: Tensor, n_inputs: int) -> Tensor:
-    """``[K, n_inputs]`` in [0, 1]: each input's column norm (over every Q net of a stacked critic)
-    over the seed's largest."""
+def relevance(weight: Tensor, n_inputs: int, scale: Tensor | None = None) -> Tensor:
+    """``[K, n_inputs]`` in [0, 1]: each input's column norm (over every Q net of a stacked critic),
+    times its standard deviation (``scale``, ``[K, n]``; ``None``: 1), over the seed's largest."""
     norms = column_norms(weight, n_inputs).detach()
     if weight.ndim == 4:
         norms = linalg.vector_norm(norms, dim=0)
+    if scale is not None:
+        norms = norms * scale.to(norms.dtype)
     return norms / norms.amax(-1, keepdim=True).clamp_min(1e-12)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import pytest
 import torch
 
+from absmask_rl.modules import group_lasso
 from absmask_rl.modules.group_lasso import first_layer_weight
 from absmask_rl.run.config import ConfigError, validate
 from tests.algos.agents import make_agent
@@ -46,6 +47,7 @@ def test_the_penalty_is_lambda_times_the_sum_of_the_observation_column_norms(alg
 def test_the_penalty_is_added_to_the_loss_of_the_network_it_penalises(algo):
     with_penalty, masks, batch = agent(algo)
     without, _, _ = agent(algo, lam=0.0)
+    masks.before_critic(batch)  # the batch's deviations, as the update measures them
     expected = {loss: masks.penalty(loss).detach() for loss in ("actor", "critic")}
     a = with_penalty.update(batch.clone())  # the same per-seed noise: both agents have the same seeds
     b = without.update(batch.clone())
@@ -88,8 +90,55 @@ def test_the_relevance_scores_are_the_column_norms_over_the_largest(algo):
     [
         (["algo=ppo", "mask=group_lasso"], "mask='group_lasso' is invalid: is for SAC and TD3"),
         (["mask=group_lasso", "mask.lam=-1"], "mask.lam=-1 is invalid: must be a number >= 0"),
+        (["mask=group_lasso", "mask.scale=max"], "mask.scale='max' is invalid: must be one of"),
     ],
 )
 def test_bad_group_lasso_values_are_one_clear_error(overrides, message):
     with pytest.raises(ConfigError, match=message):
         validate(compose_config(overrides))
+
+
+def test_the_weighted_penalty_and_scores_ignore_each_input_s_scale_and_the_unweighted_do_not():
+    """Input ``j`` times ``c_j`` with its column over ``c_j`` is the same network: the penalty and
+    the relevance scores weighted by the inputs' standard deviations do not change; unweighted
+    (``mask.scale=none``) they do."""
+    g = torch.Generator().manual_seed(0)
+    k, b, n, out = 2, 64, 6, 8
+    weight = torch.randn(k, n + 2, out, generator=g)  # + 2 action columns, never penalised
+    obs = torch.randn(k, b, n, generator=g) * torch.tensor([0.05, 0.1, 1.0, 2.0, 5.0, 10.0])
+    c = torch.rand(n, generator=g) * 20 + 0.05
+    scaled_obs, scaled_weight = obs * c, weight.clone()
+    scaled_weight[:, :n] /= c[:, None]
+    sd, scaled_sd = group_lasso.input_scale(obs), group_lasso.input_scale(scaled_obs)
+    torch.testing.assert_close(
+        group_lasso.penalty(scaled_weight, n, LAMBDA, scaled_sd), group_lasso.penalty(weight, n, LAMBDA, sd)
+    )
+    torch.testing.assert_close(
+        group_lasso.relevance(scaled_weight, n, scaled_sd), group_lasso.relevance(weight, n, sd)
+    )
+    stacked = torch.stack([weight, weight.flip(-1)])  # two Q nets
+    scaled_stacked = torch.stack([scaled_weight, scaled_weight.flip(-1)])
+    torch.testing.assert_close(
+        group_lasso.relevance(scaled_stacked, n, scaled_sd), group_lasso.relevance(stacked, n, sd)
+    )
+    unweighted = group_lasso.penalty(scaled_weight, n, LAMBDA), group_lasso.penalty(weight, n, LAMBDA)
+    assert not torch.allclose(*unweighted)
+    assert not torch.allclose(group_lasso.relevance(scaled_weight, n), group_lasso.relevance(weight, n))
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_an_update_weights_each_column_by_its_input_s_batch_deviation_per_seed(algo):
+    a, method, batch = agent(algo)
+    assert method.config.scale == "std"
+    a.update(batch.clone())
+    sd = batch["observation"].std(dim=1, correction=0)
+    torch.testing.assert_close(method.scale, sd)
+    n = sd.shape[-1]
+    weight = first_layer_weight(a.loss.actor_network_params).detach()
+    norms = torch.linalg.vector_norm(weight[:, :n], dim=-1) * sd
+    torch.testing.assert_close(method.alphas()["actor"], norms / norms.amax(-1, keepdim=True))
+    torch.testing.assert_close(method.penalty("actor").detach(), LAMBDA * norms.sum(-1))
+    assert method.seed_state_dict(1)["input_scale"]["sd"].shape == (1, n)
+    unscaled, plain, _ = make_agent(algo, "group_lasso", seeds=(0, 1), overrides=["mask.scale=none"])
+    unscaled.update(batch.clone())
+    assert plain.scale is None and plain.state_dict() == {}
