@@ -1,8 +1,10 @@
 """The references of "a refactor changes no result": every built-in method's ``evaluations.csv``
 on a fixed seed (seed 5 alone, every case of :mod:`tests.test_batch_invariance`: each algorithm
 with each method it supports, default configs, small budgets), in
-``tests/fixtures/method_results.json``, written by the code before the method protocol. The
-batch-invariance test compares its lone seed-5 run with them (rtol 1e-4, atol 1e-4).
+``tests/fixtures/method_results.json``, first written by the code before the method protocol
+(which reproduced them), rewritten when a change is meant to move a method's results (the
+scale-aware group lasso) or adds a case (``critic_ln``). The batch-invariance test compares its
+lone seed-5 run with them (rtol 1e-4, atol 1e-4).
 
 They are this project's arithmetic on one CPU (rounding differs between CPU kernels, and over a
 few hundred updates it drifts past the tolerance), so they are compared only on the machine kind

@@ -50,6 +50,7 @@ METHODS = {  # name -> overrides, and the algorithms it runs with
     "stg": (["mask=stg"], ("sac", "td3")),
     "group_lasso": (["mask=group_lasso"], ("sac", "td3")),
     "layer_norm": (["+method=layer_norm"], ("sac", "td3")),
+    "critic_ln": (["+method=critic_ln"], ("sac", "td3")),
     "deepmdp": (["+method=deepmdp", "aux.hidden_sizes=[32]", "aux.model_hidden=32"], ("sac",)),
     "dbc": (["+method=dbc", "aux.hidden_sizes=[32]", "aux.model_hidden=32"], ("sac",)),
 }

@@ -130,7 +130,7 @@ def test_help_lists_config_groups_and_choices(tmp_path):
     for line in (
         "mask: actor, critic, group_lasso, madi, none, separate, shared, stg",
         "aux: dbc, deepmdp, none",
-        "method: critic, dbc, deepmdp, full, group_lasso, layer_norm, stg",
+        "method: critic, critic_ln, dbc, deepmdp, full, group_lasso, layer_norm, stg",
         "distractors: gaussian, integrated, marginal, noisy_tv, none, ou, paper, projection, random_walk, "
         "reward_coupled, state_correlated, switching",
         "eval: default, paper",

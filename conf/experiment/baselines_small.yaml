@@ -1,6 +1,6 @@
 # @package _global_
-# The baselines against the input mask, sized to one CPU machine: every method (-C, -D, STG-C,
-# group lasso, D+LN, DeepMDP, DBC) on cheetah-run and walker-walk, one SAC seed batch of two
+# The baselines against the input mask, sized to one CPU machine: every method (-C, C+LN, -D,
+# STG-C, group lasso, D+LN, DeepMDP, DBC) on cheetah-run and walker-walk, one SAC seed batch of two
 # seeds per job, 20k frames per seed (5k of them random), the jobs in parallel on this machine.
 #   python run.py -m +experiment=baselines_small hydra.launcher.n_jobs=<cores>
 # A method is one option of the `method` group (conf/method/): a sweep over methods is a sweep
@@ -22,4 +22,4 @@ hydra:
   sweeper:
     params:
       task: cheetah-run,walker-walk
-      +method: critic,full,stg,group_lasso,layer_norm,deepmdp,dbc
+      +method: critic,critic_ln,full,stg,group_lasso,layer_norm,deepmdp,dbc
