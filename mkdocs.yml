@@ -44,6 +44,7 @@ nav:
   - Testing: testing.md
   - Troubleshooting: troubleshooting.md
   - Extending: extending.md
+  - Using the parts elsewhere: using-elsewhere.md
   - Contributing: contributing.md
   - API: api.md
 

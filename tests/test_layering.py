@@ -26,9 +26,10 @@ RANK = {
     "analysis": 6,
     "report": 6,
     "studies": 6,
+    "interop": 6,
 }
 LOWER = ("envs", "modules", "methods", "algos", "loops", "evaluation")
-UPPER = ("run", "analysis", "report", "studies")
+UPPER = ("run", "analysis", "report", "studies", "interop")
 
 
 def module_name(path: Path) -> str:

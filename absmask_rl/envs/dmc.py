@@ -55,7 +55,7 @@ def record_relevant(task: TaskSpec, seeds: Sequence[int], frames: int) -> torch.
     return torch.stack(rows, 1)
 
 
-def _bind_kinds(
+def bind_kinds(
     kinds: Sequence[Kind],
     task: TaskSpec,
     parameter_generators: Sequence[torch.Generator],
@@ -121,7 +121,7 @@ def make_env(
     action_dim = base.action_spec.shape[-1]
     relevant_dim = len(base.relevant_labels)
     kinds = family.kinds(n_controllable, n_uncontrollable, action_dim, relevant_dim)
-    _bind_kinds(kinds, task, parameter_generators, world_generators, envs_per_seed)
+    bind_kinds(kinds, task, parameter_generators, world_generators, envs_per_seed)
     parameters = [draw_parameters(kinds, g) for g in parameter_generators]
     distractors = Distractors(kinds, parameters, noise_generators)
     transforms = [
