@@ -3,6 +3,8 @@
 The agent sees what the project's single-env pipeline produces (``DMControlEnv -> ObservationNorm``
 on the velocity keys ``-> DoubleToFloat -> CatTensors``): one float32 ``observation`` vector that
 concatenates DMC's observation dict in its own order, velocities divided by ``velocity_scale``.
+An entry of more than one dimension (manipulator's ``arm_pos``, 8 x 2) is flattened row-major, as
+dm_control's own ``flatten_observation`` does, and its elements are labelled by their flat index.
 """
 
 from __future__ import annotations
@@ -31,7 +33,12 @@ def load_suite_task(domain: str, task: str, seed: int, time_limit: float | None 
 class DMCSubEnv:
     """One dm_control env. Its episode length is the task's time limit over its control
     timestep; a step at the limit is ``truncated``, a terminal state (discount 0) ``terminated``
-    (TorchRL's ``DMControlEnv`` reads the discount the same way)."""
+    (TorchRL's ``DMControlEnv`` reads the discount the same way).
+
+    ``labels`` name the flat observation element by element, ``relevant:<key>[i]`` with ``i`` the
+    index into ``<key>`` flattened row-major (the layout of dm_control's ``flatten_observation``
+    and of :func:`~absmask_rl.envs.distractors.relevant_labels`); ``velocity`` flags the elements
+    of keys whose name contains ``velocity``."""
 
     def __init__(self, domain: str, task: str, seed: int, time_limit: float | None = None) -> None:
         self.env = load_suite_task(domain, task, seed, time_limit)
@@ -61,7 +68,7 @@ class DMCSubEnv:
 
     def _write(self, observation: dict, row: np.ndarray) -> None:
         for key, sl in self._slices:
-            row[sl] = observation[key]
+            row[sl] = np.ravel(observation[key])  # C order; a 2-D entry would not broadcast
 
     def reset(self, row: np.ndarray) -> None:
         self._write(self.env.reset().observation, row)

@@ -22,16 +22,28 @@ from absmask_rl.envs.kind_specs import kind_spec
 from absmask_rl.envs.task_names import GENERIC_GYM, MUJOCO_V5, presets
 from absmask_rl.envs.tasks import TaskSpec
 
-CONF = Path(__file__).resolve().parents[2] / "conf"
 COUNTS = ("n_controllable", "n_uncontrollable")
+
+
+def conf_root() -> Path:
+    """Where the presets are: the wheel's copy of ``conf/`` (``absmask_rl/_conf``, mapped there by
+    pyproject.toml's package-dir) in an installed wheel, else the repository's own ``conf/`` (a
+    checkout, or an editable install of one). The copy is looked for first because a wheel's
+    ``site-packages/conf`` would be whatever other distribution put a ``conf`` there."""
+    package = Path(__file__).resolve().parents[1]
+    packaged = package / "_conf"
+    return packaged if packaged.is_dir() else package.parent / "conf"
+
+
+CONF = conf_root()
 
 
 def _group_dir(group: str) -> Path:
     folder = CONF / group
     if not folder.is_dir():
         raise FileNotFoundError(
-            f"{folder} is missing: the presets are read from the repository's conf/ (install the "
-            "project from its checkout, pip install -e .)"
+            f"{folder} is missing: the presets are read from the repository's conf/ in a checkout "
+            "and from absmask_rl/_conf in an installed wheel (reinstall the package)"
         )
     return folder
 

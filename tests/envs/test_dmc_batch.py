@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
+from dm_control import suite
 from torchrl.envs import (
     CatTensors,
     Compose,
@@ -205,3 +207,44 @@ def test_set_seed_seeds_sub_env_i_with_seed_plus_i():
 def test_rejects_an_empty_batch():
     with pytest.raises(ValueError):
         DMCBatch("reacher", "hard", [])
+
+
+def dm_control_env(domain: str, task: str, seed: int, flat: bool):
+    """dm_control's own env, its task RNG seeded as DMCBatch's sub-env; ``flat``: one
+    ``observations`` vector by dm_control's ``flatten_observation``."""
+    random = np.random.RandomState(seed)
+    return suite.load(domain, task, {"random": random}, environment_kwargs={"flat_observation": flat})
+
+
+def flat_observation(ts) -> torch.Tensor:
+    return torch.from_numpy(ts.observation["observations"]).float()
+
+
+def test_a_2d_observation_entry_is_flattened_row_major_and_labelled_by_flat_index():
+    seed = 3
+    env = DMCBatch("manipulator", "bring_ball", [seed], velocity_scale=10.0)
+    as_dict, flat = (dm_control_env("manipulator", "bring_ball", seed, f) for f in (False, True))
+    for e in (as_dict, flat):
+        e.reset()  # DMCBatch resets each sub-env once at construction, as DMControlEnv.set_seed does
+    td = env.reset()
+    entries = as_dict.reset().observation
+    assert entries["arm_pos"].shape == (8, 2)
+
+    # Each label names its element: relevant:<key>[i] is entries[key].ravel()[i].
+    named = []
+    for label in env.relevant_labels:
+        key, index = label.removeprefix("relevant:").removesuffix("]").split("[")
+        named.append(np.ravel(entries[key])[int(index)])
+    torch.testing.assert_close(td["observation"][0], torch.tensor(named, dtype=torch.float32))
+    assert env.relevant_labels[:3] == ["relevant:arm_pos[0]", "relevant:arm_pos[1]", "relevant:arm_pos[2]"]
+    torchrl_spec = DMControlEnv("manipulator", "bring_ball").observation_spec
+    assert env.relevant_labels == relevant_labels(torchrl_spec, list(entries))
+
+    # dm_control's flat observation, step for step; no manipulator key is named "velocity", so
+    # velocity_scale leaves every element as it is.
+    torch.testing.assert_close(td["observation"][0], flat_observation(flat.reset()))
+    acts = actions(env, 3)
+    for action, out in zip(acts, run(env, td, acts)[0], strict=True):
+        ts = flat.step(action[0].numpy())
+        torch.testing.assert_close(out["observation"][0], flat_observation(ts))
+        torch.testing.assert_close(out["reward"][0], torch.tensor([ts.reward], dtype=torch.float32))

@@ -132,15 +132,9 @@ def test_every_family_preset_makes_an_env_with_the_presets_values(family):
     env.close()
 
 
-# dm_control tasks whose observation has a 2-D entry (manipulator's arm_pos is 8 x 2): the
-# stack's DMCSubEnv cannot write them into its observation row, so run.py fails on them too.
-NOT_FLAT = ("manipulator-", "stacker-")
-
-
+# manipulator and stacker among them: their observations have 2-D entries (arm_pos is 8 x 2).
 def every_task() -> list:
-    names = [n for n in presets() if n != GENERIC_GYM]
-    broken = pytest.mark.xfail(strict=True, reason="the stack's DMCSubEnv fails on a 2-D observation")
-    return [pytest.param(n, marks=broken) if n.startswith(NOT_FLAT) else n for n in names]
+    return [n for n in presets() if n != GENERIC_GYM]
 
 
 @pytest.mark.slow
