@@ -14,6 +14,8 @@ import sys
 from pathlib import Path
 
 from absmask_rl.report.build import ReportError, build
+from absmask_rl.report.tuning import TuningError, shown_value
+from absmask_rl.report.tuning import write as write_tuning
 from absmask_rl.run.plugins import PluginError
 
 
@@ -29,17 +31,26 @@ def main() -> None:
         help="a Figure-2 gate plot of this group (repeatable; default: the first -C group)",
     )
     parser.add_argument("--min-evaluations", type=int, default=2, help="runs with fewer are excluded")
+    parser.add_argument(
+        "--tuning",
+        action="store_true",
+        help="also write tuning.md / tuning.csv: each tuned baseline's values and the chosen one",
+    )
     args = parser.parse_args()
     out = args.out or args.dirs[0] / "report"
     try:
         report = build(args.dirs, out, args.gates, args.min_evaluations)
-    except (ReportError, FileNotFoundError, PluginError) as e:
+        tuning = write_tuning(args.dirs, out, args.min_evaluations) if args.tuning else None
+    except (ReportError, TuningError, FileNotFoundError, PluginError) as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
     n_runs = sum(len(g.runs) for g in report.groups)
     print(
         f"{n_runs} runs, {len(report.groups)} groups, {len(report.excluded)} excluded -> {out / 'report.md'}"
     )
+    if tuning is not None:
+        chosen = ", ".join(f"{c.method} {c.key}={shown_value(c.value)}" for c in tuning.choices)
+        print(f"chosen: {chosen} -> {out / 'tuning.md'}")
 
 
 if __name__ == "__main__":

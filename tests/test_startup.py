@@ -152,3 +152,12 @@ def test_help_lists_every_task_by_name(tmp_path):
     """The task names beyond conf/task/*.yaml (ConfigStore) are registered before Hydra runs."""
     out = probe(["--help"], tmp_path)
     assert "cartpole-balance" in out and "Hopper-v5" in out and "torch imported: False" in out, out
+
+
+def test_a_sweep_an_optimiser_samples_is_not_expanded_up_front():
+    """``interval(...)`` cannot be listed (Hydra refuses): its jobs are checked as they start."""
+    from absmask_rl.run.overrides import sweep_jobs
+
+    assert sweep_jobs(["mask.lam=tag(log, interval(1e-5, 1e-2))", "seed=0,1"]) == ([], [])
+    jobs, empty = sweep_jobs(["seed=0,1", "task=cartpole-balance"])
+    assert jobs == [["seed=0", "task=cartpole-balance"], ["seed=1", "task=cartpole-balance"]] and not empty

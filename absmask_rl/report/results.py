@@ -245,11 +245,6 @@ class Group:
         return [r.seed for r in self.runs]
 
     @property
-    def diverged(self) -> bool:
-        """Its agent went non-finite and was frozen (``summary.json``'s ``diverged`` frame)."""
-        return self.summary.get("status") == "diverged"
-
-    @property
     def family(self) -> str:
         return self.runs[0].family
 

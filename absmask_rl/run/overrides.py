@@ -192,7 +192,9 @@ def composed(argv: Sequence[str], conf_dir: Path):
 def sweep_jobs(argv: Sequence[str]) -> tuple[list[list[str]], list[str]]:
     """The jobs of a ``-m`` command line as Hydra's basic sweeper expands them (every combination
     of the sweep overrides, the others in each, up to ``MAX_COMPOSITIONS``), and the sweep
-    overrides that expand to no value at all (``seed=range(0)``: a sweep of no job)."""
+    overrides that expand to no value at all (``seed=range(0)``: a sweep of no job). A sweep that
+    cannot be listed (``interval(...)``: a range an optimising sweeper samples, Optuna's) gives no
+    jobs: they are known only once the sweeper runs, and each is checked then."""
     overrides = [a for a in argv if "=" in a and not a.startswith("-")]
     try:
         parsed = OverridesParser.create().parse_overrides(overrides)
@@ -201,6 +203,8 @@ def sweep_jobs(argv: Sequence[str]) -> tuple[list[list[str]], list[str]]:
     axes, empty = [], []
     for raw, o in zip(overrides, parsed, strict=True):
         key = raw.split("=", 1)[0]
+        if o.is_sweep_override() and not (o.is_choice_sweep() or o.is_range_sweep()):
+            return [], []
         values = list(o.sweep_string_iterator()) if o.is_sweep_override() else [raw.split("=", 1)[1]]
         if not values:
             empty.append(raw)

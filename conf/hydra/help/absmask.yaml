@@ -12,7 +12,8 @@ header: |
 
   Groups: task (any dm_control or Gymnasium MuJoCo task), distractors (the family), mask (the
   method), aux (auxiliary-loss baselines), algo, eval, logger, experiment (presets), method
-  (baseline names for sweeps). Your own method, distractor kind or task: docs "Extending".
+  (baseline names for sweeps), tune (the baselines' tuning trials). Your own method, distractor
+  kind or task: docs "Extending".
 footer: |
   Every key, its default and meaning: python run.py --cfg job, and the docs' Configuration page
   (docs/configuration.md; the site: mkdocs serve). Hydra's own flags: python run.py --hydra-help

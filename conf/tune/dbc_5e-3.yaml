@@ -1,0 +1,6 @@
+# @package _global_
+# One trial of +experiment=tune_baselines: DBC with aux.bisim_coef=5.0e-3.
+defaults:
+  - /method: dbc
+aux:
+  bisim_coef: 5.0e-3

@@ -1,0 +1,6 @@
+# @package _global_
+# One trial of +experiment=tune_baselines: STG-C with mask.lam=1.0e-2.
+defaults:
+  - /method: stg
+mask:
+  lam: 1.0e-2
