@@ -181,7 +181,7 @@ class Method(MethodSpec):
         if view is None or view.detach or name in self.trained_by.get("actor", []):
             yield
             return
-        view.detach = True
+        view.detach = True  # any view with a detach flag (a plugin's, MaDi's masker view)
         try:
             yield
         finally:

@@ -18,6 +18,9 @@ critic's parameters are (:meth:`absmask_rl.methods.base.Method.critic_fixed`).
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
@@ -118,6 +121,16 @@ class MaskedInput(nn.Module):
         return gate(x, alpha)
 
     forward = apply
+
+    @contextmanager
+    def detached(self) -> Iterator[None]:
+        """Inside, the view reads its mask detached (the critic of an actor loss, a fixed function);
+        after, as it was."""
+        before, self.detach = self.detach, True
+        try:
+            yield
+        finally:
+            self.detach = before
 
     def extra_repr(self) -> str:
         return f"detach={self.detach}"

@@ -71,15 +71,11 @@ class Routed:
         zero the critic optimizer's gradients before each critic ``backward`` (CleanRL, SB3)
         discard that gradient anyway; an agent that sums the losses before one ``backward`` does
         not."""
-        view = self.critic
-        if view.detach or self.mode == "shared":
+        if self.mode == "shared":
             yield
             return
-        view.detach = True
-        try:
+        with self.critic.detached():
             yield
-        finally:
-            view.detach = False
 
 
 def routed(mask: InputMask | tuple[InputMask, InputMask], trained_by: str = "critic") -> Routed:
