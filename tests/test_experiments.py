@@ -24,7 +24,7 @@ PRESETS = {
     "grid_ppo": (60, 600, "ppo", 40),
     "grid_ppo_oracle": (12, 120, "ppo", 0),
     "small_cpu": (4, 16, "sac", 40),
-    "baselines_small": (16, 32, "sac", 40),  # 8 methods x 2 tasks, 2 seeds a job
+    "baselines_small": (16, 48, "sac", 40),  # 8 methods x 2 tasks, 3 seeds a job
     "distractor_families": (44, 132, "sac", 40),
     "distractor_scaling": (16, 80, "sac", (24, 72, 240, 720)),  # 1:1 .. 30:1 of 24 relevant inputs
     "tune_baselines": (24, 120, "sac", 40),  # 12 trials x 2 tuning tasks, 5 seeds a job

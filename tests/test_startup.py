@@ -116,13 +116,10 @@ def test_sigterm_while_building_leaves_a_job_that_resume_starts(tmp_path):
     )
 
 
-# Random actions on cartpole-balance: 361 (256-489 over 10 episodes); the quickstart's final
-# evaluation on an AMD EPYC (AVX2), seeds 0-3: 713, 917, 913, 741, and seed 0 alone 954
-# (docs/quickstart.md). On an Intel Xeon (AVX-512) seed 0 takes another trajectory whose
-# evaluations swing (368, 270, 802, 307, 775, ... and 377 at the end): at 20k frames SAC's policy
-# on this task is not yet stable, so the test asks that the run learned at some evaluation (its
-# best is above every random episode), not that its last evaluation is.
-QUICKSTART_BOUND = 500
+# Random actions on cartpole-balance: 361 (256-489 over 10 episodes). The quickstart's final
+# evaluation on an Intel Xeon (AVX-512), seeds 0-7 in two batches: 940, 968, 866, 875, 931, 880,
+# 811, 964 (docs/quickstart.md). The bound is above every random episode and 211 below the lowest.
+QUICKSTART_BOUND = 600
 
 
 @pytest.mark.slow
@@ -138,7 +135,7 @@ def test_the_quickstart_learns_and_names_its_results(tmp_path):
     assert summary["status"] == "completed", summary
     with open(job / "evaluations.csv", newline="") as f:
         returns = [float(row["return_mean"]) for row in csv.DictReader(f)]
-    assert len(returns) == 10 and max(returns) > QUICKSTART_BOUND, returns
+    assert len(returns) == 10 and returns[-1] > QUICKSTART_BOUND, returns
 
 
 @pytest.mark.parametrize(

@@ -1,6 +1,6 @@
 # @package _global_
 # The first run: SAC with the critic-trained mask learns cartpole-balance among 20 + 20 distractors
-# in about 4-5 minutes on 2 CPU cores (docs "Quickstart"):   python run.py +experiment=quickstart
+# in about 5 minutes on one CPU core (docs "Quickstart"):   python run.py +experiment=quickstart
 # Its last lines name the run directory and the command that plots it (python report.py <dir>).
 defaults:
   - override /task: cartpole-balance
@@ -8,9 +8,11 @@ defaults:
   - override /logger: csv
 
 total_frames: 20000
+num_threads: 1               # nets this small gain nothing from a second thread, and lose much when a core is busy
 algo:
   hidden_sizes: [128, 128]   # the paper's 256 x 256 learns too, 2-3x slower on a laptop CPU
-  batch_size: 128
+  critic_lr: 3.0e-4          # Haarnoja et al.'s SAC value (the paper's 1e-3 left some seeds near random at 20k frames)
+  alpha_init: 0.1            # as pytorch_sac on DMC: less random acting while only 5 of 45 inputs matter
   learning_starts: 1000      # uniform random actions first
 eval:
   interval: 2000             # frames between evaluations (each: 5 episodes of 1000 steps)
