@@ -117,9 +117,10 @@ def test_sigterm_while_building_leaves_a_job_that_resume_starts(tmp_path):
 
 
 # Random actions on cartpole-balance: 361 (256-489 over 10 episodes). The quickstart's final
-# evaluation on an Intel Xeon (AVX-512), seeds 0-7 in two batches: 940, 968, 866, 875, 931, 880,
-# 811, 964 (docs/quickstart.md). The bound is above every random episode and 211 below the lowest.
-QUICKSTART_BOUND = 600
+# evaluation on an Intel Xeon (AVX-512): seed 0 alone 670; seeds 0-7 in two batches 940, 968, 866,
+# 875, 931, 880, 811, 964 (docs/quickstart.md). The bound is above every random episode and 120
+# below the lowest run.
+QUICKSTART_BOUND = 550
 
 
 @pytest.mark.slow
