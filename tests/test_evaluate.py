@@ -5,6 +5,8 @@ that ignores the distractors as insensitive to them (and one that does not as se
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -127,3 +129,33 @@ def test_the_probe_finds_a_policy_blind_to_the_distractors_insensitive(trained, 
     assert "0.000 [0.000, 0.000] |" in table  # C's sensitivity
     assert (tmp_path / "report" / "robustness_sac.png").exists()
     assert "Robustness to distractor shifts" in (tmp_path / "report" / "report.md").read_text()
+
+
+GL_SCORES = Path(__file__).resolve().parents[1] / "scripts" / "group_lasso_scores.py"
+
+
+def gl_scores(path: Path) -> subprocess.CompletedProcess:
+    command = [sys.executable, str(GL_SCORES), str(path)]
+    return subprocess.run(command, capture_output=True, text=True, timeout=300)
+
+
+@pytest.mark.slow
+def test_the_group_lasso_decomposition_multiplies_back_to_the_recorded_score(trained):
+    """scripts/group_lasso_scores.py: its "score" AUROCs are the ones summary.json recorded."""
+    job = trained["td3-group_lasso"]
+    proc = gl_scores(job)
+    assert proc.returncode == 0, proc.stderr
+    (row,) = [line for line in proc.stdout.splitlines() if line.startswith(str(job))]
+    sd, actor, critic = row.split("  ", 2)[2].split(" | ")
+    recorded = json.loads(next(job.rglob("summary.json")).read_text())["gate_auroc"]
+    assert float(actor.split(", ")[1]) == pytest.approx(recorded["actor"], abs=1e-3)
+    assert float(critic.split(", ")[1]) == pytest.approx(recorded["critic"], abs=1e-3)
+    assert 0.0 <= float(sd) <= 1.0
+
+
+@pytest.mark.slow
+def test_the_group_lasso_decomposition_refuses_what_it_cannot_read_in_one_line(trained, tmp_path):
+    for path, says in ((tmp_path, "error: no checkpoint"), (trained["sac"], "error: no group-lasso job")):
+        proc = gl_scores(path)
+        one_line = proc.stderr.count("\n") == 1
+        assert proc.returncode == 2 and proc.stderr.startswith(says) and one_line, proc.stderr
