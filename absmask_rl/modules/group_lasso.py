@@ -26,7 +26,9 @@ Unweighted (``mask.scale=none``), the penalty's subgradient has the same size on
 while the loss's gradient grows with the input's magnitude, so a large input keeps its column and
 a small one loses it: the scores rank the inputs by scale, not relevance (the cheetah's task
 inputs are small, the distractors are not). Weighted, multiplying input ``j`` by ``c_j`` and its
-column by ``1 / c_j`` (the same network) changes neither the penalty nor the scores.
+column by ``1 / c_j`` (the same network) changes neither the penalty nor the scores. The start is
+not invariant: every column starts at the same norm, so the weighted score starts as ``sd_j``
+(docs "Baselines", "Group lasso").
 """
 
 from __future__ import annotations
