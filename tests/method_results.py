@@ -10,7 +10,8 @@ They are this project's arithmetic on one CPU (rounding differs between CPU kern
 few hundred updates it drifts past the tolerance), so they are compared only on the machine kind
 that wrote them (its CPU model, torch's CPU capability and torch's version, recorded with them):
 on another machine, write them from a commit before the change under test with
-``python -m tests.method_results --write``, then run the batch-invariance test after it."""
+``python -m tests.method_results --write``, then run the batch-invariance test after it. A new
+case is added to the file by ``--add`` (on the machine kind that wrote it)."""
 
 from __future__ import annotations
 
@@ -67,13 +68,23 @@ def reference(algo: str, method: str) -> list[dict[str, float]] | None:
     return data[f"{algo}/{method}"]
 
 
-if __name__ == "__main__" and sys.argv[1:] == ["--write"]:
+if __name__ == "__main__" and sys.argv[1:] in (["--write"], ["--add"]):
+    # --add: only the cases the file lacks (a new method or option), on the machine kind that
+    # wrote the others; --write: every case, from scratch.
     torch.set_num_threads(1)
     results: dict = {MACHINE: machine()}
+    if sys.argv[1] == "--add":
+        results = json.loads(REFERENCES.read_text())
+        if results.get(MACHINE) != machine():
+            sys.exit(
+                f"the references were written on {results.get(MACHINE)}, this is {machine()}: use --write"
+            )
     with tempfile.TemporaryDirectory() as tmp:
         from tests.test_batch_invariance import CASES
 
         for algo, method in CASES:
+            if f"{algo}/{method}" in results:
+                continue
             results[f"{algo}/{method}"] = run_case(algo, method, Path(tmp) / f"{algo}-{method}")
             print(algo, method, results[f"{algo}/{method}"][-1].get("return_mean"), flush=True)
     REFERENCES.write_text(json.dumps(results, indent=1) + "\n")

@@ -8,6 +8,10 @@ weights among the TorchRL loss's functional parameters (the tensors the optimize
 measures ``sd_j`` on the update's batch (per seed: a seed's penalty never sees another's inputs);
 the relevance scores are the weighted column norms over the largest, per network. The last
 batch's ``sd`` is checkpointed, so a resumed run records the scores it would have.
+
+Under ``mask.scale=standardised`` the actor and the critics read standardised inputs instead (one
+:class:`~absmask_rl.modules.group_lasso.StandardisedInput` view, measured on the first update's
+batch and then fixed, checkpointed with its flag) and the penalty and scores are unweighted.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from absmask_rl.methods.specs import GroupLassoConfig, GroupLassoSpec
 from absmask_rl.modules import group_lasso
 
 SCALE = "input_scale"  # its entry in the method's state
+STANDARDISED = "standardised_input"
 
 
 class GroupLasso(GroupLassoSpec, Method):
@@ -32,6 +37,11 @@ class GroupLasso(GroupLassoSpec, Method):
         scaled = config.scale == "std"  # ones until the first batch: the unweighted scores
         shape = (context.n_seeds, context.n_inputs)
         self.scale = torch.ones(shape, device=context.device) if scaled else None
+        self.inputs = None
+        self.measured = False  # a Python flag: no host sync on the update's hot path
+        if config.scale == "standardised":
+            self.inputs = group_lasso.StandardisedInput(*shape, device=context.device)
+            self.actor_view = self.critic_view = self.inputs
 
     def attach(self, loss: nn.Module) -> None:
         n, lam = self.context.n_inputs, self.config.lam
@@ -49,16 +59,33 @@ class GroupLasso(GroupLassoSpec, Method):
     def before_critic(self, batch: TensorDictBase) -> None:
         if self.scale is not None:
             self.scale.copy_(group_lasso.input_scale(batch.get("observation")))  # in place: live state
+        elif self.inputs is not None and not self.measured:
+            self.inputs.measure(batch.get("observation"))
+            self.measured = True
 
     def penalty(self, loss: str):
         return self._penalties[loss]() if loss in self._penalties else None
 
+    def _moments(self) -> dict[str, Tensor]:
+        measured = torch.full((self.inputs.mean.shape[0],), self.measured, device=self.inputs.mean.device)
+        return {"mean": self.inputs.mean, "sd": self.inputs.sd, "measured": measured}
+
     def state_dict(self) -> dict[str, dict[str, Tensor]]:
+        if self.inputs is not None:
+            return {STANDARDISED: self._moments()}
         return {} if self.scale is None else {SCALE: {"sd": self.scale}}
 
     def seed_state_dict(self, k: int) -> dict[str, dict[str, Tensor]]:
-        return {} if self.scale is None else {SCALE: {"sd": self.scale[k : k + 1].clone()}}
+        state = self.state_dict()
+        return {
+            name: {key: t[k : k + 1].clone() for key, t in entry.items()} for name, entry in state.items()
+        }
 
     def load_state_dict(self, state: Mapping[str, Mapping[str, Tensor]]) -> None:
         if self.scale is not None and SCALE in state:  # a checkpoint from before: ones
             self.scale.copy_(state[SCALE]["sd"])
+        if self.inputs is not None and STANDARDISED in state:
+            entry = state[STANDARDISED]
+            self.inputs.mean.copy_(entry["mean"])
+            self.inputs.sd.copy_(entry["sd"])
+            self.measured = bool(entry["measured"].all())  # once, at load: not on the hot path

@@ -18,7 +18,7 @@ from absmask_rl.modules.options import ACTIVATIONS
 
 ALL_ALGORITHMS = ("sac", "td3", "ppo")
 GATES = ("sigmoid", "stg")
-GROUP_LASSO_SCALES = ("std", "none")  # mask.scale: why, modules.group_lasso
+GROUP_LASSO_SCALES = ("std", "standardised", "none")  # mask.scale: why, modules.group_lasso
 ROUTINGS = {  # mask.mode -> loss -> the masks its gradient reaches (the paper's §4 variants)
     "critic": {"critic": ["critic"]},
     "actor": {"actor": ["actor"]},
@@ -161,7 +161,8 @@ class MaDiSpec(MethodSpec):
 class GroupLassoConfig(MethodConfig):
     mode: str = "group_lasso"
     lam: float = 1.0e-4  # weight of the column norms' sum (per network and seed), >= 0
-    scale: str = "std"  # std: each column weighted by its input's standard deviation | none
+    scale: str = "std"  # std: each column weighted by its input's sd | standardised: the nets read
+    # standardised inputs, measured on the first update's batch | none: unweighted
 
 
 class GroupLassoSpec(MethodSpec):

@@ -29,12 +29,22 @@ inputs are small, the distractors are not). Weighted, multiplying input ``j`` by
 column by ``1 / c_j`` (the same network) changes neither the penalty nor the scores. The start is
 not invariant: every column starts at the same norm, so the weighted score starts as ``sd_j``
 (docs "Baselines", "Group lasso").
+
+Standardised inputs (``mask.scale=standardised``): the networks read ``(x_j - m_j) / sd_j``
+(:class:`StandardisedInput`), the penalty and the scores are the plain column norms of that
+network. This is the literature's convention taken literally (glmnet and grpreg standardise the
+predictors, then penalise), and the one form invariant from the first update: scaling (or
+shifting) an input changes nothing the networks see, so every column starts equal in the
+standardised units. ``m`` and ``sd`` are measured once, on the first update's batch (the random
+warm-up's frames), and then fixed, as TorchRL's ``ObservationNorm.init_stats`` fixes its
+statistics: a network whose input changed its units at every update would chase them.
 """
 
 from __future__ import annotations
 
+import torch
 from tensordict import TensorDictBase
-from torch import Tensor, linalg
+from torch import Tensor, linalg, nn
 
 FIRST_WEIGHT = ("layers", "0", "weight")  # the first SeedBatchedLinear of a loss's network
 
@@ -58,6 +68,52 @@ def input_scale(observation: Tensor) -> Tensor:
     """``[K, n]``: each input's standard deviation over a ``[K, B, n]`` batch, per seed (a
     constant input's is 0: it carries nothing, and its column goes unpenalised)."""
     return observation.detach().float().std(dim=-2, correction=0)
+
+
+def input_moments(observation: Tensor) -> tuple[Tensor, Tensor]:
+    """``[K, n]`` mean and standard deviation of each input over a ``[K, B, n]`` batch, per seed;
+    a constant input's deviation is taken as 1 (it carries nothing to rescale)."""
+    x = observation.detach().float()
+    sd = x.std(dim=-2, correction=0)
+    return x.mean(dim=-2), torch.where(sd > 0, sd, torch.ones_like(sd))
+
+
+class StandardisedInput(nn.Module):
+    """The view prepended to the actor and every critic under ``mask.scale=standardised``:
+    ``(x - mean[k]) / sd[k]`` for seed ``k``'s rows, ``x`` being ``[K, ..., n]`` or seed-major
+    ``[K * M, n]`` as for a gate (:func:`absmask_rl.modules.mask.gate`).
+
+    Its ``mean`` and ``sd`` (``[K, n]``) are held outside ``nn.Module`` registration, as an input
+    mask's view holds its mask: TorchRL's losses would otherwise copy them into each Q net's
+    functional parameters and its Polyak target, which would never see the measured values. Nothing
+    in it is trained (``detach``: nothing for an actor loss to detach).
+    """
+
+    detach = True
+
+    def __init__(self, n_seeds: int, n_inputs: int, device: torch.device | str = "cpu") -> None:
+        super().__init__()
+        object.__setattr__(self, "mean", torch.zeros(n_seeds, n_inputs, device=device))
+        object.__setattr__(self, "sd", torch.ones(n_seeds, n_inputs, device=device))
+
+    def measure(self, observation: Tensor) -> None:
+        """Set the moments from a ``[K, B, n]`` batch, in place (the views read them live)."""
+        mean, sd = input_moments(observation)
+        self.mean.copy_(mean)
+        self.sd.copy_(sd)
+
+    def apply(self, x: Tensor) -> Tensor:
+        k, n = self.mean.shape
+        mean, sd = self.mean.to(x.dtype), self.sd.to(x.dtype)
+        if x.ndim == 2 and x.shape[0] == k:
+            return (x - mean) / sd
+        return ((x.reshape(k, -1, n) - mean.unsqueeze(1)) / sd.unsqueeze(1)).reshape(x.shape)
+
+    forward = apply
+
+    def extra_repr(self) -> str:
+        n_seeds, n_inputs = self.mean.shape
+        return f"n_seeds={n_seeds}, n_inputs={n_inputs}"
 
 
 def penalty(weight: Tensor, n_inputs: int, lam: float, scale: Tensor | None = None) -> Tensor:

@@ -142,3 +142,70 @@ def test_an_update_weights_each_column_by_its_input_s_batch_deviation_per_seed(a
     unscaled, plain, _ = make_agent(algo, "group_lasso", seeds=(0, 1), overrides=["mask.scale=none"])
     unscaled.update(batch.clone())
     assert plain.scale is None and plain.state_dict() == {}
+
+
+def standardised(algo: str, seeds=(0, 1)):
+    return make_agent(
+        algo, "group_lasso", seeds=seeds, overrides=[f"mask.lam={LAMBDA}", "mask.scale=standardised"]
+    )
+
+
+def affine(batch, c: torch.Tensor, d: torch.Tensor):
+    """``batch`` with every observation (and next observation) input ``j`` mapped to ``c_j x + d_j``."""
+    out = batch.clone()
+    for key in ("observation", ("next", "observation")):
+        out.set(key, out.get(key) * c + d)
+    return out
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_standardised_inputs_are_measured_on_the_first_batch_then_fixed_and_checkpointed(algo):
+    a, method, batch = standardised(algo)
+    assert method.scale is None and a.loss.actor_network_params is not None
+    a.update(batch.clone())
+    obs = batch["observation"]
+    torch.testing.assert_close(method.inputs.mean, obs.mean(1))
+    torch.testing.assert_close(method.inputs.sd, obs.std(1, correction=0))
+    z = method.inputs.apply(obs)
+    torch.testing.assert_close(z.mean(1), torch.zeros_like(z.mean(1)), atol=1e-5, rtol=0)
+    first = method.inputs.mean.clone()
+    a.update(affine(batch, 3.0, 1.0))  # another batch: the units stay the first one's
+    torch.testing.assert_close(method.inputs.mean, first)
+    n = obs.shape[-1]
+    weight = first_layer_weight(a.loss.actor_network_params).detach()
+    norms = torch.linalg.vector_norm(weight[:, :n], dim=-1)  # unweighted: the network reads z
+    torch.testing.assert_close(method.alphas()["actor"], norms / norms.amax(-1, keepdim=True))
+    torch.testing.assert_close(method.penalty("actor").detach(), LAMBDA * norms.sum(-1))
+    state = method.seed_state_dict(1)["standardised_input"]
+    assert state["mean"].shape == (1, n) and bool(state["measured"])
+    _, fresh, _ = standardised(algo)
+    fresh.load_state_dict(method.state_dict())
+    assert fresh.measured and torch.equal(fresh.inputs.sd, method.inputs.sd)
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_standardised_training_ignores_each_input_s_scale_and_offset_and_the_weighted_form_does_not(algo):
+    """Input ``j`` as ``c_j x_j + d_j`` from the first update on: standardised, the networks see
+    the same inputs, so the updates, the weights and the scores are those of the unscaled run;
+    the weighted form (``mask.scale=std``) starts from the same weights on other inputs, so its
+    scores differ."""
+    g = torch.Generator().manual_seed(1)
+    scores, weights = {}, {}
+    for form in ("standardised", "std"):
+        for name in ("plain", "scaled"):
+            a, method, batch = make_agent(
+                algo, "group_lasso", seeds=(0, 1), overrides=[f"mask.lam={LAMBDA}", f"mask.scale={form}"]
+            )
+            n = batch["observation"].shape[-1]
+            if name == "scaled":
+                c = torch.rand(n, generator=g) * 20 + 0.05
+                d = torch.randn(n, generator=g) * 5
+                batch = affine(batch, c, d)
+            for _ in range(3):
+                a.update(batch.clone())
+            scores[form, name] = method.alphas()["critic"]
+            weights[form, name] = first_layer_weight(a.loss.actor_network_params).detach().clone()
+    same = {"atol": 1e-4, "rtol": 1e-3}
+    torch.testing.assert_close(scores["standardised", "scaled"], scores["standardised", "plain"], **same)
+    torch.testing.assert_close(weights["standardised", "scaled"], weights["standardised", "plain"], **same)
+    assert not torch.allclose(scores["std", "scaled"], scores["std", "plain"], atol=1e-2)
