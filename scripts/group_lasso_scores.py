@@ -6,8 +6,10 @@ scales do when they don't: the networks start with the same column norms whateve
 scale, so early in training the score is the scale. For each seed of each group-lasso job at or
 below ``DIR``, this prints the AUROC (task inputs above distractors) of three scores: the inputs'
 standard deviations alone, the first layers' column norms alone, and their product (the score
-recorded in ``summary.json``), per network. It reads the latest checkpoint and rebuilds the agent
-with ``evaluate.py``'s loader; it steps no env.
+recorded in ``summary.json``), per network. Under ``mask.scale=standardised`` the networks read
+standardised inputs, so the score is the column norm itself and the sd is the one measured on the
+first update's batch. It reads the latest checkpoint and rebuilds the agent with ``evaluate.py``'s
+loader; it steps no env.
 """
 
 from __future__ import annotations
@@ -40,15 +42,17 @@ def main(argv: list[str] | None = None) -> int:
         loaded = load_agent(job, episodes=1)
         try:
             method = loaded.method
-            if method.scale is None:
+            standardised = method.inputs is not None
+            if method.scale is None and not standardised:
                 print(f"{job.job_dir}: mask.scale=none, its scores are the column norms")
                 continue
             scores = {net: method.relevance[net]() for net in ("actor", "critic")}
             for k in range(len(loaded.seeds)):
-                sd = method.scale[k]
+                sd = method.inputs.sd[k] if standardised else method.scale[k]
                 cells = [f"{gate_auroc(sd, loaded.labels):.3f}"]
                 for score in scores.values():
-                    norm = score[k] / sd.clamp_min(1e-12)  # the unweighted column norm, up to a factor
+                    # the unweighted column norm (up to a factor); standardised: the score itself
+                    norm = score[k] if standardised else score[k] / sd.clamp_min(1e-12)
                     both = (gate_auroc(norm, loaded.labels), gate_auroc(score[k], loaded.labels))
                     cells.append(f"{both[0]:.3f}, {both[1]:.3f}")
                 print(f"{job.job_dir}  {job.cfg.seed + k}  " + " | ".join(cells))

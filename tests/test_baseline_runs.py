@@ -23,7 +23,7 @@ RUNS = {  # name -> (overrides, the gates or scores recorded)
     ),
     "sac-group_lasso": (["mask=group_lasso"], ["actor", "critic"]),
     "td3-group_lasso": (["algo=td3", "mask=group_lasso", "batch_seeds=2"], ["actor", "critic"]),
-    "sac-group_lasso-standardised": (["mask=group_lasso", "mask.scale=standardised"], ["actor", "critic"]),
+    "sac-group_lasso-weighted": (["mask=group_lasso", "mask.scale=std"], ["actor", "critic"]),
     "sac-layer_norm-none": (["mask=none", "algo.layer_norm=true"], []),
     "sac-critic_ln": (["+method=critic_ln"], ["critic"]),
     "sac-deepmdp": (["mask=none", "aux=deepmdp"], ["encoder"]),

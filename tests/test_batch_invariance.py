@@ -49,7 +49,7 @@ METHODS = {  # name -> overrides, and the algorithms it runs with
     "madi": (["mask=madi", "mask.hidden_sizes=[16]"], ("sac", "td3")),
     "stg": (["mask=stg"], ("sac", "td3")),
     "group_lasso": (["mask=group_lasso"], ("sac", "td3")),
-    "group_lasso_standardised": (["mask=group_lasso", "mask.scale=standardised"], ("sac", "td3")),
+    "group_lasso_weighted": (["mask=group_lasso", "mask.scale=std"], ("sac", "td3")),
     "layer_norm": (["+method=layer_norm"], ("sac", "td3")),
     "critic_ln": (["+method=critic_ln"], ("sac", "td3")),
     "deepmdp": (["+method=deepmdp", "aux.hidden_sizes=[32]", "aux.model_hidden=32"], ("sac",)),

@@ -61,13 +61,7 @@ CASES = {
     "ppo-batch_seeds=2": [*PPO, "batch_seeds=2"],
     "sac-madi-batch_seeds=2": ["algo=sac", *OFF_POLICY, "mask=madi", "batch_seeds=2"],  # + gate columns
     "td3-critic_ln-batch_seeds=2": ["algo=td3", *OFF_POLICY, "+method=critic_ln", "batch_seeds=2"],
-    "sac-group_lasso-standardised-batch_seeds=2": [
-        "algo=sac",
-        *OFF_POLICY,
-        "mask=group_lasso",
-        "mask.scale=standardised",
-        "batch_seeds=2",
-    ],
+    "sac-group_lasso-batch_seeds=2": ["algo=sac", *OFF_POLICY, "mask=group_lasso", "batch_seeds=2"],
 }
 
 

@@ -161,8 +161,8 @@ class MaDiSpec(MethodSpec):
 class GroupLassoConfig(MethodConfig):
     mode: str = "group_lasso"
     lam: float = 1.0e-4  # weight of the column norms' sum (per network and seed), >= 0
-    scale: str = "std"  # std: each column weighted by its input's sd | standardised: the nets read
-    # standardised inputs, measured on the first update's batch | none: unweighted
+    scale: str = "standardised"  # the nets read standardised inputs (measured on the first
+    # update's batch) | std: raw inputs, each column weighted by its input's sd | none: unweighted
 
 
 class GroupLassoSpec(MethodSpec):

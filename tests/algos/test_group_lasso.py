@@ -1,6 +1,7 @@
-"""Group lasso (``mask=group_lasso``): the penalty is the weighted sum of the first layers'
-input-column norms, it is a term of exactly the loss of the network it penalises, its subgradient
-leaves a zero column at zero, and the relevance scores are the scaled column norms."""
+"""Group lasso (``mask=group_lasso``): the penalty is the sum of the first layers' input-column
+norms (of networks reading standardised inputs by default; weighted by the inputs' deviations under
+``mask.scale=std``), it is a term of exactly the loss of the network it penalises, its subgradient
+leaves a zero column at zero, and the relevance scores are the column norms over the largest."""
 
 from __future__ import annotations
 
@@ -128,8 +129,9 @@ def test_the_weighted_penalty_and_scores_ignore_each_input_s_scale_and_the_unwei
 
 @pytest.mark.parametrize("algo", ["sac", "td3"])
 def test_an_update_weights_each_column_by_its_input_s_batch_deviation_per_seed(algo):
-    a, method, batch = agent(algo)
-    assert method.config.scale == "std"
+    a, method, batch = make_agent(
+        algo, "group_lasso", seeds=(0, 1), overrides=[f"mask.lam={LAMBDA}", "mask.scale=std"]
+    )
     a.update(batch.clone())
     sd = batch["observation"].std(dim=1, correction=0)
     torch.testing.assert_close(method.scale, sd)
@@ -145,9 +147,9 @@ def test_an_update_weights_each_column_by_its_input_s_batch_deviation_per_seed(a
 
 
 def standardised(algo: str, seeds=(0, 1)):
-    return make_agent(
-        algo, "group_lasso", seeds=seeds, overrides=[f"mask.lam={LAMBDA}", "mask.scale=standardised"]
-    )
+    a, method, batch = agent(algo, seeds=seeds)
+    assert method.config.scale == "standardised"  # the default
+    return a, method, batch
 
 
 def affine(batch, c: torch.Tensor, d: torch.Tensor):

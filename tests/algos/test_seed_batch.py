@@ -106,7 +106,7 @@ METHODS = {
     "mlp": (),
     "layer_norm": ("algo.layer_norm=true",),
     "group_lasso": ("mask=group_lasso", "mask.lam=0.1"),
-    "group_lasso_standardised": ("mask=group_lasso", "mask.lam=0.1", "mask.scale=standardised"),
+    "group_lasso_weighted": ("mask=group_lasso", "mask.lam=0.1", "mask.scale=std"),
     "deepmdp": ("mask=none", "aux=deepmdp"),  # SAC only
     "dbc": ("mask=none", "aux=dbc"),
 }
