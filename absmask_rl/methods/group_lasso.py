@@ -1,17 +1,18 @@
 """Group lasso on the first layers' input columns (``mask=group_lasso``, GL): no gate, a sparsity
-prior on the weights instead (the penalty's maths, why a subgradient through Adam and why each
-column is weighted by its input's scale: :mod:`absmask_rl.modules.group_lasso`).
+prior on the weights instead (the penalty's maths, why a subgradient through Adam and why the
+inputs are standardised: :mod:`absmask_rl.modules.group_lasso`).
 
 Through the protocol: :meth:`GroupLasso.attach` finds the actor's and the Q nets' first-layer
 weights among the TorchRL loss's functional parameters (the tensors the optimizers step) and adds
-``lam * sum_j sd_j ||W[:, j]||_2`` to the loss that trains each; :meth:`GroupLasso.before_critic`
-measures ``sd_j`` on the update's batch (per seed: a seed's penalty never sees another's inputs);
-the relevance scores are the weighted column norms over the largest, per network. The last
-batch's ``sd`` is checkpointed, so a resumed run records the scores it would have.
-
-Under ``mask.scale=standardised`` the actor and the critics read standardised inputs instead (one
-:class:`~absmask_rl.modules.group_lasso.StandardisedInput` view, measured on the first update's
-batch and then fixed, checkpointed with its flag) and the penalty and scores are unweighted.
+``lam * sum_j ||W[:, j]||_2`` to the loss that trains each; the relevance scores are the column
+norms over the largest, per network. By default (``mask.scale=standardised``) the actor and the
+critics read standardised inputs: one
+:class:`~absmask_rl.modules.group_lasso.StandardisedInput` view, measured by
+:meth:`GroupLasso.before_critic` on the first update's batch (per seed: a seed's units never see
+another's inputs), then fixed and checkpointed with its flag. Under ``mask.scale=std`` the
+networks read raw inputs, ``before_critic`` measures ``sd_j`` on every update's batch, and the
+penalty and scores weight column ``j`` by it; the last batch's ``sd`` is checkpointed, so a
+resumed run records the scores it would have.
 """
 
 from __future__ import annotations

@@ -17,27 +17,27 @@ The cost: columns shrink towards zero but do not reach it exactly (torch's norm 
 its column norm, scaled to [0, 1] by the largest one of that network and seed; the AUROC depends
 only on its order.
 
-Scale (``mask.scale=std``, the default): each column's norm is weighted by its input's standard
-deviation, ``lambda * sum_j sd_j ||W[:, j]||_2``, and so is its relevance score. This is the group
-lasso on standardised inputs (``x_j / sd_j``, whose weights are ``sd_j W[:, j]``), the convention
-of the group-lasso literature, which standardises each group before penalising it (Yuan & Lin
-2006 orthonormalise each group; Simon & Tibshirani 2012 on why the penalty must see the scale).
-Unweighted (``mask.scale=none``), the penalty's subgradient has the same size on every column
-while the loss's gradient grows with the input's magnitude, so a large input keeps its column and
-a small one loses it: the scores rank the inputs by scale, not relevance (the cheetah's task
-inputs are small, the distractors are not). Weighted, multiplying input ``j`` by ``c_j`` and its
-column by ``1 / c_j`` (the same network) changes neither the penalty nor the scores. The start is
-not invariant: every column starts at the same norm, so the weighted score starts as ``sd_j``
-(docs "Baselines", "Group lasso").
+Standardised inputs (``mask.scale=standardised``, the default): the networks read
+``(x_j - m_j) / sd_j`` (:class:`StandardisedInput`), and the penalty and the scores are the plain
+column norms of those networks. This is the group-lasso literature's convention, which
+standardises each group before penalising it (Yuan & Lin 2006 orthonormalise each group; Simon &
+Tibshirani 2012 on why the penalty must see the scale; glmnet and grpreg standardise the
+predictors), and the one form invariant from the first update: scaling (or shifting) an input
+changes nothing the networks see, so every column starts equal in standardised units. ``m`` and
+``sd`` are measured once, on the first update's batch (the random warm-up's frames), and then
+fixed, as TorchRL's ``ObservationNorm.init_stats`` fixes its statistics: a network whose input
+changed its units at every update would chase them.
 
-Standardised inputs (``mask.scale=standardised``): the networks read ``(x_j - m_j) / sd_j``
-(:class:`StandardisedInput`), the penalty and the scores are the plain column norms of that
-network. This is the literature's convention taken literally (glmnet and grpreg standardise the
-predictors, then penalise), and the one form invariant from the first update: scaling (or
-shifting) an input changes nothing the networks see, so every column starts equal in the
-standardised units. ``m`` and ``sd`` are measured once, on the first update's batch (the random
-warm-up's frames), and then fixed, as TorchRL's ``ObservationNorm.init_stats`` fixes its
-statistics: a network whose input changed its units at every update would chase them.
+Weighted (``mask.scale=std``): the networks read the raw inputs and each column's norm is weighted
+by its input's batch standard deviation, ``lambda * sum_j sd_j ||W[:, j]||_2``, and so is its
+relevance score: the same penalty written on the raw weights (the standardised network's weights
+are ``sd_j W[:, j]``). Multiplying input ``j`` by ``c_j`` and its column by ``1 / c_j`` (the same
+network) changes neither the penalty nor the scores, but the start is not invariant: every raw
+column starts at the same norm, so the weighted score starts as ``sd_j`` (docs "Baselines",
+"Group lasso"). Unweighted (``mask.scale=none``), the penalty's subgradient has the same size on
+every column while the loss's gradient grows with the input's magnitude, so a large input keeps
+its column and a small one loses it: the scores rank the inputs by scale, not relevance (the
+cheetah's task inputs are small, the distractors are not).
 """
 
 from __future__ import annotations
