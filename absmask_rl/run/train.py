@@ -44,7 +44,14 @@ log = logging.getLogger(__name__)
 def build_agent(cfg: DictConfig, method: Method, env: TransformedEnv, seeds: list[Seeds]):
     """The ``algo`` group's agent for ``env`` (one network per seed) with ``method`` in front of
     its networks, its seed-batched networks compiled with ``compile=true``
-    (:mod:`absmask_rl.modules.compiled`)."""
+    (:mod:`absmask_rl.modules.compiled`).
+
+    It also turns on torch's flush of subnormal floats to zero, for the whole process. A group-lasso
+    column shrunk towards zero, or the Adam moments of a unit whose gradient stopped, pass through
+    subnormal values, and on x86 a kernel that meets them falls back to microcode: a [256, 256]
+    matmul with 45% subnormal weights ran over 200x slower here, a group-lasso job 4x slower. The
+    values flushed are below 1.2e-38, so no result moves beyond that."""
+    torch.set_flush_denormal(True)
     agent = AGENTS[cfg.algo.name](cfg, method, env, seeds)
     if cfg.get("compile", False):
         roots = [*vars(agent).values(), *method.masks.values()]

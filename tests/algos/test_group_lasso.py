@@ -211,3 +211,23 @@ def test_standardised_training_ignores_each_input_s_scale_and_offset_and_the_wei
     torch.testing.assert_close(scores["standardised", "scaled"], scores["standardised", "plain"], **same)
     torch.testing.assert_close(weights["standardised", "scaled"], weights["standardised", "plain"], **same)
     assert not torch.allclose(scores["std", "scaled"], scores["std", "plain"], atol=1e-2)
+
+
+def test_building_an_agent_flushes_subnormal_floats():
+    """Shrunk columns pass through subnormal values, on which x86 kernels run 200x slower:
+    ``build_agent`` (what ``run.py`` and ``evaluate.py`` build with) flushes them to zero."""
+    from absmask_rl.run.seeding import derive_seeds
+    from absmask_rl.run.train import build_agent, build_method
+    from tests.algos.agents import reacher_env
+
+    torch.set_flush_denormal(False)
+    tiny = torch.tensor([1e-39]) * 0.5
+    assert tiny.item() != 0.0  # a subnormal survives by default
+    cfg = compose_config(["mask=group_lasso", "algo.hidden_sizes=[16,16]"])
+    seeds = [derive_seeds(0)]
+    env = reacher_env([0])
+    try:
+        build_agent(cfg, build_method(cfg, len(env.input_labels), seeds), env, seeds)
+        assert (torch.tensor([1e-39]) * 0.5).item() == 0.0
+    finally:
+        env.close()
