@@ -172,7 +172,8 @@ def main(cfg: DictConfig) -> float | None:
         ignore_while_exiting()
         job_dir = Path(hydra_cfg.runtime.output_dir)
         print(f"resume with: {resume_command(list(hydra_cfg.overrides.task), job_dir)}", file=sys.stderr)
-        e.hand_over()  # submitit's requeue, now that the checkpoint is on disk
+        if e.previous_handler is not _interrupted_during_startup:  # that one would say "no checkpoint"
+            e.hand_over()  # submitit's requeue, now that the checkpoint is on disk
         sys.exit(e.exit_code)
     except KeyboardInterrupt:
         sys.exit(130)

@@ -210,6 +210,9 @@ def test_a_signal_checkpoints_marks_interrupted_and_the_run_resumes(tmp_path, si
     wait_for_rows(job / "evaluations.csv", 1, proc)
     proc.send_signal(signum)
     assert proc.wait(timeout=120) == 128 + signum
+    said = (tmp_path / "run.log").read_text()  # the last line is the command that resumes it
+    assert said.rstrip().splitlines()[-1].startswith("resume with: python run.py "), said[-2000:]
+    assert "no checkpoint yet" not in said and "during start-up" not in said, said[-2000:]
     summary = json.loads((job / "summary.json").read_text())
     assert summary["status"] == "interrupted" and signal.Signals(signum).name in summary["error"]
     state = torch.load(job / "job_state.pt", weights_only=True)
