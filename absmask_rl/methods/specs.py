@@ -160,7 +160,7 @@ class MaDiSpec(MethodSpec):
 @dataclass
 class GroupLassoConfig(MethodConfig):
     mode: str = "group_lasso"
-    lam: float = 1.0e-4  # weight of the column norms' sum (per network and seed), >= 0
+    lam: float = 1.0e-3  # weight of the column norms' sum (per network and seed), >= 0
     scale: str = "standardised"  # the nets read standardised inputs (measured on the first
     # update's batch) | std: raw inputs, each column weighted by its input's sd | none: unweighted
 

@@ -5,7 +5,7 @@
 # plain subgradient through Adam (why: modules/group_lasso.py).
 # Relevance score of an input, for figures and AUROC: its column norm over the largest.
 mode: group_lasso
-lam: 1.0e-4     # weight of the column norms' sum (per network and seed), >= 0; 1e-2 made
-                   # the actor blind on cheetah-run (docs/baselines.md)
+lam: 1.0e-3     # weight of the column norms' sum (per network and seed), >= 0: the tuning
+                   # grid's choice on cartpole-swingup and reacher-easy (docs/baselines.md)
 scale: standardised  # standardised: the nets read standardised inputs (invariant from the start)
                      # | std: raw inputs, each column weighted by its input's batch sd | none

@@ -5,8 +5,8 @@
 mode: critic
 gate: stg
 sigma: 0.5         # the STG paper's
-lam: 1.0e-4     # weight of the expected number of open gates (per seed, summed over inputs);
-                   # of 1e-2, 1e-3, 1e-4 on cheetah-run, it separated best; 1e-2 closed every
-                   # gate (docs/baselines.md)
+lam: 1.0e-4     # weight of the expected number of open gates (per seed, summed over inputs):
+                   # the tuning grid's choice on cartpole-swingup and reacher-easy; 1e-2 closes
+                   # every gate (docs/baselines.md)
 init: 0.0          # initial mu (gates 0.5, as the paper's mask at phi = 0)
 lr: null           # null: the lr of the optimizer that steps the gates
