@@ -8,6 +8,7 @@ import os
 
 import pytest
 
+from absmask_rl.run.job_lock import hold, is_held
 from absmask_rl.run.job_search import (
     expand_resume,
     holds_job,
@@ -53,6 +54,9 @@ def test_the_latest_interrupted_job_is_found_and_completed_ones_are_not(tmp_path
     os.utime(done / "job_state.pt", (10**10, 10**10))
     assert latest_interrupted().resolve() == killed.resolve()
     assert holds_job(old) and not holds_job(tmp_path / "outputs")
+    with hold(killed):  # a trainer runs it now: not a job to resume, the one before is named
+        assert is_held(killed) and latest_interrupted().resolve() == old.resolve()
+    assert not is_held(killed) and latest_interrupted().resolve() == killed.resolve()
 
 
 @pytest.mark.parametrize(

@@ -48,6 +48,26 @@ def holder(path: Path) -> str:
     return text or "an unknown process"
 
 
+def is_held(job_dir: Path) -> bool:
+    """Whether a live process holds ``job_dir``'s trainer lock (a running job, not an interrupted
+    one): a shared lock is tried and released at once; a directory without the file, or a file
+    system without ``flock``, is not held."""
+    path = Path(job_dir) / LOCK_FILE
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    except OSError:
+        return False
+    finally:
+        os.close(fd)  # releases the shared lock, if taken
+    return False
+
+
 @contextmanager
 def hold(job_dir: Path) -> Iterator[None]:
     """Hold ``job_dir``'s trainer lock inside the block; :class:`JobLockedError` at once if

@@ -19,6 +19,8 @@ import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
+from absmask_rl.run.job_lock import is_held
+
 JOB_FILES = ("config.yaml", "job_state.pt")  # what a job's directory (or a seed's) holds once started
 
 
@@ -53,7 +55,8 @@ def holds_job(directory: Path) -> bool:
 
 def latest_interrupted(outputs: Path = Path("outputs")) -> Path | None:
     """The most recently checkpointed job under ``outputs`` that did not complete (a seed's
-    summary missing or not ``completed``/``diverged``), or ``None``."""
+    summary missing or not ``completed``/``diverged``) and that no trainer holds (a running job is
+    not one to resume), or ``None``."""
     best: tuple[float, Path] | None = None
     if not outputs.is_dir():
         return None
@@ -69,7 +72,7 @@ def latest_interrupted(outputs: Path = Path("outputs")) -> Path | None:
                 statuses.append(json.loads((seed / "summary.json").read_text()).get("status"))
             except (OSError, ValueError, AttributeError):
                 statuses.append(None)  # none yet (a SIGKILL), or damaged
-        if seeds and all(s in ("completed", "diverged") for s in statuses):
+        if seeds and all(s in ("completed", "diverged") for s in statuses) or is_held(job):
             continue
         mtime = (job / "job_state.pt").stat().st_mtime
         if best is None or mtime > best[0]:
