@@ -202,7 +202,7 @@ class DeepMDPConfig:
 @dataclass
 class DBCConfig(DeepMDPConfig):
     name: str = "dbc"
-    bisim_coef: float = 0.5
+    bisim_coef: float = 5.0
 
 
 class DeepMDPSpec(MethodSpec):

@@ -10,4 +10,5 @@ encoder_lr: 1.0e-3           # the encoder's Adam (critic and auxiliary gradient
 model_lr: 1.0e-3             # decoder_lr: the transition and reward models
 model_weight_decay: 1.0e-7   # decoder_weight_lambda
 encoder_tau: 0.05            # Polyak rate of the target critic's encoder
-bisim_coef: 0.5              # DBC's weight of the bisimulation loss
+bisim_coef: 5.0              # weight of the bisimulation loss: the tuning grid's choice on
+                             # cartpole-swingup and reacher-easy (DBC's own: 0.5; docs/baselines.md)
