@@ -59,7 +59,8 @@ def test_the_agents_auxiliary_loss_is_its_terms_on_the_encoded_batch(aux):
     losses = a.losses(batch.clone())
     expected = losses["transition"] + losses["reward"]
     if aux == "dbc":
-        expected = expected + 0.5 * losses["bisim"]
+        assert a.method.config.bisim_coef == 5.0  # the default (the tuning grid's choice)
+        expected = expected + 5.0 * losses["bisim"]
     else:
         assert "bisim" not in losses
     torch.testing.assert_close(losses["aux"], expected)
