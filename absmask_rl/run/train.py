@@ -48,9 +48,9 @@ def build_agent(cfg: DictConfig, method: Method, env: TransformedEnv, seeds: lis
 
     It also turns on torch's flush of subnormal floats to zero, for the whole process. A group-lasso
     column shrunk towards zero, or the Adam moments of a unit whose gradient stopped, pass through
-    subnormal values, and on x86 a kernel that meets them falls back to microcode: a [256, 256]
-    matmul with 45% subnormal weights ran over 200x slower here, a group-lasso job 4x slower. The
-    values flushed are below 1.2e-38, so no result moves beyond that."""
+    subnormal values, and on x86 a kernel that meets them falls back to microcode: on an Intel Xeon
+    (AVX-512) a [256, 256] matmul with 45% subnormal weights ran over 200x slower, a group-lasso job
+    4x slower. Only values below 1.2e-38 become 0; the batch-invariance references still match."""
     torch.set_flush_denormal(True)
     agent = AGENTS[cfg.algo.name](cfg, method, env, seeds)
     if cfg.get("compile", False):
