@@ -27,6 +27,7 @@ import sys
 from pathlib import Path
 
 STARTED: list[Path] = []  # the job directory, once Hydra has made it
+STARTUP_FILES = {".hydra", "run.log", "trainer.lock"}  # what a run leaves before its config.yaml
 
 
 def _interrupted_during_startup(signum: int, frame: object) -> None:
@@ -34,18 +35,31 @@ def _interrupted_during_startup(signum: int, frame: object) -> None:
     installed: one line and exit 128 + signal, never an import's traceback. What is left is
     nothing (before Hydra made the directory, or a directory with nothing of the job in it yet,
     removed here) or a job with no checkpoint yet, which ``resume=<dir>`` starts from frame 0."""
+    from absmask_rl.run.job_search import holds_job  # stdlib only, and maybe not imported yet
+
     name = signal.Signals(signum).name
+    job = STARTED[0] if STARTED else _hydra_job_dir()
     where = "nothing was written"
-    if STARTED:
-        job = STARTED[0]
-        if any((job / f).exists() for f in ("config.yaml", "job_state.pt")) or any(
-            job.glob("seed*/config.yaml")
-        ):
-            where = f"{job} has no checkpoint yet (python run.py resume={job} starts it from frame 0)"
-        elif job.is_dir() and {p.name for p in job.iterdir()} <= {".hydra", "run.log"}:
-            shutil.rmtree(job, ignore_errors=True)  # what Hydra made for this run, nothing else
+    if job is not None and (job / "job_state.pt").exists():
+        where = f"{job}'s last checkpoint is intact (python run.py resume={job} continues from it)"
+    elif job is not None and holds_job(job):
+        where = f"{job} has no checkpoint yet (python run.py resume={job} starts it from frame 0)"
+    elif job is not None and job.is_dir():
+        if {p.name for p in job.iterdir()} <= STARTUP_FILES:
+            shutil.rmtree(job, ignore_errors=True)  # what Hydra and the lock made for this run only
+            where = f"nothing of the job was written ({job}, made for it, removed)"
     print(f"interrupted by {name} during start-up: {where}", file=sys.stderr, flush=True)
     os._exit(128 + signum)
+
+
+def _hydra_job_dir() -> Path | None:
+    """The directory Hydra chose for this run, once it has (before :func:`main` is called)."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        return Path(HydraConfig.get().runtime.output_dir) if HydraConfig.initialized() else None
+    except Exception:  # not yet set: Hydra has made no directory
+        return None
 
 
 if __name__ == "__main__":  # not in a launcher's worker, whose scheduler has handlers of its own
@@ -62,7 +76,15 @@ from omegaconf import DictConfig, OmegaConf
 from absmask_rl.run.atomic import DISK_FULL_EXIT, DiskFullError
 from absmask_rl.run.interrupts import Interrupted, ignore_while_exiting
 from absmask_rl.run.job_lock import JobLockedError
-from absmask_rl.run.job_search import expand_resume, is_multirun, resume_error, unwritable_error
+from absmask_rl.run.job_search import (
+    exists_error,
+    expand_resume,
+    is_multirun,
+    job_dir_of,
+    link_error,
+    resume_error,
+    unwritable_error,
+)
 from absmask_rl.run.overrides import (
     INFO_FLAGS,
     composed,
@@ -191,8 +213,16 @@ if __name__ == "__main__":
     unknown = unknown_choices(sys.argv[1:], CONF) + missing_values(sys.argv[1:])
     if not unknown:  # the choices exist: compose with them and check every key=value's key
         unknown = unknown_keys(sys.argv[1:], CONF)
-    if not unknown:  # resume=true pointing at no job (never a silent fresh start), a read-only dir
-        unknown = [e for e in [resume_error(sys.argv[1:]) or unwritable_error(sys.argv[1:])] if e]
+    if not unknown:  # resume=true pointing at no job (never a silent fresh start), a read-only dir,
+        # a fresh run into a job, a link in the job directory
+        argv, run_dir = sys.argv[1:], job_dir_of(sys.argv[1:])
+        errors = [
+            resume_error(argv),
+            exists_error(argv),
+            run_dir and link_error(run_dir),
+            unwritable_error(argv),
+        ]
+        unknown = [e for e in errors if e][:1]
     if not unknown:  # a single run's values, before Hydra makes its directory
         unknown = config_errors(sys.argv[1:])
     if unknown:

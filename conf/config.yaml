@@ -13,6 +13,7 @@ defaults:
 seed: 0
 plugins: []            # modules imported first (a method, distractor kind or task that registers itself); docs "Extending"
 resume: false          # true: continue this job directory (hydra.run.dir / hydra.sweep.dir) from its last checkpoint
+overwrite: false       # true: a fresh run in a directory that holds a job trains over it (false: refused)
 replay_check: true     # on resume, verify the replay buffer's files against the checkpoint's checksums (false: skip)
 batch_seeds: 1         # seeds seed, seed+1, ..., seed+batch_seeds-1 trained together in this process
 device: cpu            # cpu | cuda | cuda:N (envs always step on the CPU)

@@ -1,14 +1,19 @@
 """The worked examples of ``examples/`` (the docs' "Extending" page), run as a researcher runs them:
-copied to a directory outside the repository and started from there against the installed
-package, with no edit of ``absmask_rl/`` or ``conf/``: a seed batch trains, a copy killed with
-SIGKILL after its first checkpoint resumes to the same ``evaluations.csv``, ``evaluate.py --probe``
-and ``report.py`` read the runs. The fast tests check that each example composes and validates
-from its own directory (its presets on ``hydra.searchpath``), and stays short."""
+copied to a directory outside the repository and started from there, with that directory on
+``PYTHONPATH`` (``PYTHONPATH=. python ../../run.py ...``, as the docs print it), against the
+installed package, with no edit of ``absmask_rl/`` or ``conf/``: a seed batch trains, a copy killed
+with SIGKILL after its first checkpoint resumes to the same ``evaluations.csv``, ``evaluate.py
+--probe`` and ``report.py`` read the runs; from the same directory without ``PYTHONPATH`` the
+example's code is not imported (the tools never import from the current directory). The fast tests
+check that each example composes and validates from its own directory (its presets on
+``hydra.searchpath``, its module on the import path), that it does not without its module on the
+import path, and that it stays short."""
 
 from __future__ import annotations
 
 import json
 import shutil
+import sys
 from pathlib import Path
 
 import pytest
@@ -16,7 +21,7 @@ import pytest
 from absmask_rl.run.config import ConfigError, validate
 from absmask_rl.run.overrides import unknown_choices, unknown_keys
 from absmask_rl.run.plugins import load
-from tests.conftest import CONF, ROOT, compose_config, run_script
+from tests.conftest import CONF, ROOT, SCRIPT_ENV, compose_config, run_script
 from tests.test_resume import reference_and_killed, rows, seed_dirs
 
 EXAMPLES = {  # example -> (its file, the overrides that choose it, what its run must record)
@@ -43,6 +48,18 @@ SMALL = [
 ]
 
 
+@pytest.fixture
+def fresh_modules():
+    """The examples' modules not yet imported, and forgotten again after the test (another test's
+    import would otherwise hide whether this one's import path reaches them)."""
+    names = [source.removesuffix(".py") for source, _, _ in EXAMPLES.values()]
+    for name in names:
+        sys.modules.pop(name, None)
+    yield
+    for name in names:
+        sys.modules.pop(name, None)
+
+
 def copied(example: str, root: Path) -> Path:
     """The example's directory copied under ``root`` (outside the repository)."""
     out = root / example
@@ -60,15 +77,32 @@ def test_the_example_is_one_short_file_and_its_yaml(example):
 
 
 @pytest.mark.parametrize("example", EXAMPLES)
-def test_the_example_composes_and_validates_from_its_directory(tmp_path, example, monkeypatch):
+def test_the_example_composes_and_validates_from_its_directory(tmp_path, example, monkeypatch, fresh_modules):
     _, overrides, _ = EXAMPLES[example]
     here = copied(example, tmp_path)
     monkeypatch.chdir(here)
+    monkeypatch.syspath_prepend(str(here))  # PYTHONPATH=. as the docs print it
     argv = [SEARCHPATH, *overrides, "logger=none"]
     assert unknown_choices(argv, CONF) == [] and unknown_keys(argv, CONF) == []
     cfg = compose_config([f"hydra.searchpath=[file://{here / 'conf'}]", *overrides, "logger=none"])
     load(cfg.plugins)
     validate(cfg)
+
+
+@pytest.mark.parametrize("example", EXAMPLES)
+def test_the_examples_code_is_not_imported_from_the_current_directory(
+    tmp_path, example, monkeypatch, fresh_modules
+):
+    """Without ``PYTHONPATH=.`` the example's module, though in the current directory, is not
+    found: one line naming it."""
+    source, overrides, _ = EXAMPLES[example]
+    here = copied(example, tmp_path)
+    monkeypatch.chdir(here)
+    cfg = compose_config([f"hydra.searchpath=[file://{here / 'conf'}]", *overrides, "logger=none"])
+    load(cfg.plugins)
+    with pytest.raises(ConfigError, match=f"'{source.removesuffix('.py')}.* cannot be imported"):
+        validate(cfg)
+    assert source.removesuffix(".py") not in sys.modules
 
 
 def test_a_preset_missing_from_the_search_path_is_still_one_line(tmp_path):
@@ -78,9 +112,14 @@ def test_a_preset_missing_from_the_search_path_is_still_one_line(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("example", EXAMPLES)
-def test_the_example_trains_resumes_evaluates_and_reports_from_outside_the_repository(tmp_path, example):
+def test_the_example_trains_resumes_evaluates_and_reports_from_outside_the_repository(
+    tmp_path, example, monkeypatch
+):
     _, overrides, column = EXAMPLES[example]
     here = copied(example, tmp_path)
+    # PYTHONPATH=. from the example's directory, for every entry point this test starts
+    # (run_script's, and test_resume's start(), which reference_and_killed uses).
+    monkeypatch.setitem(SCRIPT_ENV, "PYTHONPATH", str(here))
     args = [SEARCHPATH, *overrides, *SMALL]
     full, cut = reference_and_killed(args, here, 1000)
     proc = run_script("run.py", [*args, "resume=true", f"hydra.run.dir={cut}"], here)
@@ -99,16 +138,19 @@ def test_the_example_trains_resumes_evaluates_and_reports_from_outside_the_repos
     assert "2 runs, 1 groups, 0 excluded" in report.stdout
     if example == "l1_gate":  # its class's label
         assert "L1-C" in (cut / "report" / "report.md").read_text()
-    elsewhere = run_script("evaluate.py", [str(cut)], tmp_path)  # the example's code out of reach
-    assert elsewhere.returncode == 2 and "cannot be imported" in elsewhere.stderr
-    assert "Traceback" not in elsewhere.stderr
+    monkeypatch.delitem(SCRIPT_ENV, "PYTHONPATH")
+    for cwd in (here, cut):  # the example's code in the current directory (or none), not on PYTHONPATH
+        unreached = run_script("evaluate.py", [str(cut)], cwd)
+        assert unreached.returncode == 2 and "cannot be imported" in unreached.stderr, unreached.stderr
+        assert "Traceback" not in unreached.stderr
 
 
-def test_a_gymnasium_module_env_id_is_imported_and_validates(tmp_path, monkeypatch):
+def test_a_gymnasium_module_env_id_is_imported_and_validates(tmp_path, monkeypatch, fresh_modules):
     """Gymnasium's ``module:EnvId``: the module registers the id when imported; a module that
     cannot be imported is one line."""
-    monkeypatch.chdir(copied("point_mass_task", tmp_path))
-    load([])  # the current directory importable, as run.py makes it
+    here = copied("point_mass_task", tmp_path)
+    monkeypatch.chdir(here)
+    monkeypatch.syspath_prepend(str(here))  # PYTHONPATH=., as the docs print it
     validate(compose_config(["task=gym", "task.id=point_mass:PointMass-v0", "eval.interval=1000"]))
     with pytest.raises(ConfigError, match="module 'no_such_envs' cannot be imported"):
         validate(compose_config(["task=gym", "task.id=no_such_envs:Env-v0", "eval.interval=1000"]))

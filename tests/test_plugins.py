@@ -1,21 +1,26 @@
 """User code chosen from the config: ``plugins: [...]`` that register a method or a distractor
-kind by name, classes named by import path, typed config entries. The worked examples of
-``examples/`` are run end to end by :mod:`tests.test_examples`."""
+kind by name, classes named by import path, typed config entries; plugins come from the import
+path the environment gives (the installed packages, ``PYTHONPATH``), never from the current
+directory or a run's directory (a run directory is data, and may be someone else's). The worked
+examples of ``examples/`` are run end to end by :mod:`tests.test_examples`."""
 
 from __future__ import annotations
 
+import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 import torch
+from omegaconf import OmegaConf
 
 from absmask_rl.envs.distractor_kinds import UNCONTROLLABLE
 from absmask_rl.methods.registry import METHODS
 from absmask_rl.run.config import ConfigError, validate
 from absmask_rl.run.plugins import PluginError, load
 from absmask_rl.run.train import build_experiment, run_experiment
-from tests.conftest import compose_config, run_without_traceback
+from tests.conftest import ROOT, SCRIPT_ENV, TINY, compose_config, run_without_traceback
 
 PLUGIN = """
     from dataclasses import dataclass
@@ -62,9 +67,9 @@ def write_plugin(directory, name: str, kind: str) -> str:
 
 @pytest.fixture
 def plugin(tmp_path, monkeypatch):
-    """A plugin module in a fresh directory, the current one (as a user's would be)."""
-    monkeypatch.chdir(tmp_path)
+    """A plugin module in a fresh directory on the import path (as ``PYTHONPATH=<dir>`` puts it)."""
     module = write_plugin(tmp_path, "half", "flat")
+    monkeypatch.syspath_prepend(str(tmp_path))
     yield module
     METHODS.pop("half", None)
     UNCONTROLLABLE.pop("flat", None)
@@ -97,8 +102,53 @@ def test_a_plugin_registers_a_method_and_a_kind_that_train(plugin, tmp_path):
 
 def test_a_plugin_that_cannot_be_imported_is_one_line(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    with pytest.raises(PluginError, match="plugin 'no_such_plugin' cannot be imported"):
+    with pytest.raises(PluginError, match="plugin 'no_such_plugin' cannot be imported") as e:
         load(["no_such_plugin"])
+    message = str(e.value)
+    assert "\n" not in message and "No module named 'no_such_plugin'" in message
+    assert "pip install" in message and "PYTHONPATH" in message  # how to make it importable
+    assert "never searched" in message and "from the current directory" not in message
+
+
+EVIL = """
+    from pathlib import Path
+
+    Path({marker!r}).write_text("imported")  # what the data's own code would do: anything
+"""
+
+
+def plant(directory: Path, marker: Path, module: str = "evil_plugin") -> str:
+    """A module in ``directory`` that, imported, writes ``marker``."""
+    directory.mkdir(parents=True, exist_ok=True)
+    (directory / f"{module}.py").write_text(textwrap.dedent(EVIL.format(marker=str(marker))))
+    return module
+
+
+@pytest.fixture
+def evil(tmp_path):
+    """A downloaded job directory holding a module that writes a marker file when imported."""
+    job, marker = tmp_path / "downloaded_job", tmp_path / "marker"
+    module = plant(job, marker)
+    yield job, marker, module
+    sys.modules.pop(module, None)
+
+
+def test_a_plugin_in_the_current_directory_is_never_imported(evil, monkeypatch):
+    job, marker, module = evil
+    monkeypatch.chdir(job)  # a tool started inside the downloaded job directory
+    path = list(sys.path)
+    with pytest.raises(PluginError, match=f"plugin '{module}' cannot be imported"):
+        load([module])
+    assert not marker.exists(), "the current directory's module ran"
+    assert module not in sys.modules and sys.path == path  # and nothing was added to the import path
+
+
+def test_the_same_plugin_is_imported_from_pythonpath(evil, monkeypatch, tmp_path):
+    job, marker, module = evil
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.syspath_prepend(str(job))  # the user's own choice: PYTHONPATH=<dir>
+    assert load([module]) == [module]
+    assert marker.read_text() == "imported"
 
 
 @pytest.mark.parametrize("value", ["my_pkg", [1], [""]])
@@ -115,6 +165,49 @@ def test_run_py_refuses_an_unimportable_plugin_in_one_line_exit_2(tmp_path):
         proc.stderr.strip().splitlines() == [proc.stderr.strip().splitlines()[0]]
         and "plugin 'no_such_plugin' cannot be imported" in proc.stderr
     )
+
+
+def tool(
+    script: str, args: list[str], cwd: Path, pythonpath: Path | None = None
+) -> subprocess.CompletedProcess:
+    """``evaluate.py`` or ``report.py`` as a user runs it (no ``PYTHONPATH`` unless given)."""
+    env = {k: v for k, v in SCRIPT_ENV.items() if k != "PYTHONPATH"}
+    if pythonpath is not None:
+        env["PYTHONPATH"] = str(pythonpath)
+    return subprocess.run(
+        [sys.executable, str(ROOT / script), *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+@pytest.mark.slow
+def test_a_downloaded_job_directory_does_not_run_its_own_plugin(evil):
+    """``evaluate.py`` and ``report.py`` started inside a job directory whose ``config.yaml``
+    names a plugin shipped beside it: the plugin is not imported, one line, exit 2."""
+    job, marker, module = evil
+    cfg = compose_config([*TINY, "algo.hidden_sizes=[16]", "eval.episodes=1", "eval.max_steps=20"])
+    run_experiment(build_experiment(cfg, job))
+    configs = sorted(job.rglob("config.yaml"))
+    assert configs
+    for path in configs:  # what someone else's job directory may say
+        saved = OmegaConf.load(path)
+        saved.plugins = [module]
+        OmegaConf.save(saved, path)
+    for script, args in [("evaluate.py", ["."]), ("report.py", [".", "--out", str(job.parent / "report")])]:
+        proc = tool(script, args, cwd=job)
+        lines = proc.stderr.strip().splitlines()
+        assert proc.returncode == 2, proc.stderr[-3000:]
+        assert len(lines) == 1 and lines[0].startswith("error: ") and f"plugin '{module}'" in lines[0], lines
+        assert "Traceback" not in proc.stderr
+        assert not marker.exists(), f"{script} ran the job directory's own {module}.py"
+    # The same module, put on the import path by the user (PYTHONPATH), is imported: the test can see it.
+    proc = tool("evaluate.py", ["."], cwd=job, pythonpath=job)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert marker.read_text() == "imported"
 
 
 @pytest.mark.parametrize(

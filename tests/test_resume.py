@@ -413,22 +413,26 @@ def test_a_commit_interrupted_between_two_seeds_is_finished_on_load(tmp_path):
     dirs = [tmp_path / "seed0", tmp_path / "seed1"]
     for d in dirs:
         d.mkdir()
-    checkpoint.save(tmp_path, dirs, {"frame": 1000}, [{"w": torch.ones(1)}, {"w": torch.ones(1)}])
+
+    def job(frame: int) -> dict:
+        return {"job_id": "j", "frame": frame, "seeds": [0, 1]}
+
+    checkpoint.save(tmp_path, dirs, job(1000), [{"w": torch.ones(1)}, {"w": torch.ones(1)}])
+    old_seed1 = (dirs[1] / "checkpoint.pt").read_bytes()
+    checkpoint.save(tmp_path, dirs, job(2000), [{"w": torch.full((1,), 2.0)}, {"w": torch.full((1,), 2.0)}])
     # A crash after the commit of frame 2000, before seed 1's rename:
-    torch.save(
-        {"schema_version": 3, "frame": 2000, "w": torch.full((1,), 2.0)}, dirs[1] / "checkpoint.pt.partial"
-    )
-    torch.save({"schema_version": 3, "frame": 2000, "w": torch.full((1,), 2.0)}, dirs[0] / "checkpoint.pt")
-    torch.save({"schema_version": 3, "frame": 2000}, tmp_path / "job_state.pt")
-    job, seeds = checkpoint.load(tmp_path, dirs)
-    assert job["frame"] == 2000 and [s["w"].item() for s in seeds] == [2.0, 2.0]
+    (dirs[1] / "checkpoint.pt").rename(dirs[1] / "checkpoint.pt.partial")
+    (dirs[1] / "checkpoint.pt").write_bytes(old_seed1)
+    state, seeds = checkpoint.load(tmp_path, dirs)
+    assert state["frame"] == 2000 and [s["w"].item() for s in seeds] == [2.0, 2.0]
     assert not (dirs[1] / "checkpoint.pt.partial").exists()
-    # A crash before the commit: the partial is of a frame never committed, the old state stands.
-    torch.save({"schema_version": 3, "frame": 3000, "w": torch.zeros(1)}, dirs[0] / "checkpoint.pt.partial")
-    job, seeds = checkpoint.load(tmp_path, dirs)
-    assert job["frame"] == 2000 and seeds[0]["w"].item() == 2.0
-    torch.save({"schema_version": 3, "frame": 1000, "w": torch.ones(1)}, dirs[1] / "checkpoint.pt")
-    with pytest.raises(checkpoint.CheckpointError, match="frame 1000 but .* frame 2000"):
+    # A crash before the commit: the partial is not the committed file, the old state stands.
+    (dirs[0] / "checkpoint.pt.partial").write_bytes(old_seed1)
+    state, seeds = checkpoint.load(tmp_path, dirs)
+    assert state["frame"] == 2000 and seeds[0]["w"].item() == 2.0
+    assert not (dirs[0] / "checkpoint.pt.partial").exists()
+    (dirs[1] / "checkpoint.pt").write_bytes(old_seed1)
+    with pytest.raises(checkpoint.CheckpointError, match=r"at frame 1000, not the checkpoint .* \(frame 2000\)"):
         checkpoint.load(tmp_path, dirs)
 
 

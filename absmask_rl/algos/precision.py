@@ -93,7 +93,7 @@ def slow_bf16_warning(name: str, device: str) -> str | None:
     capability = torch.backends.cpu.get_cpu_capability()
     return (
         f"precision=bf16 on a CPU without AMX (torch CPU capability {capability}): a bf16 matrix "
-        f"product ran {bf16_slowdown():.0f}x slower than fp32 just now (a batch_seeds=8 SAC update "
+        f"product took {bf16_slowdown():.1f}x the time of fp32 just now (a batch_seeds=8 SAC update "
         f"measured ~12x slower on an AVX2 CPU); {advice}"
     )
 

@@ -26,6 +26,7 @@ from absmask_rl.methods.base import Method
 from absmask_rl.methods.registry import MethodError, method_entry
 from absmask_rl.run import checkpoint, plugins
 from absmask_rl.run.config import load_saved_config
+from absmask_rl.run.job_search import link_error
 from absmask_rl.run.seeding import Seeds, derive_seeds, seed_everything
 from absmask_rl.run.train import (
     batch_seeds,
@@ -79,6 +80,9 @@ def load_job(job_dir: Path, frame: int | None = None) -> SavedJob:
     """The job in ``job_dir`` at its latest checkpoint; ``frame`` must be that checkpoint's frame
     (a run keeps its latest checkpoint only)."""
     job_dir = Path(job_dir)
+    linked = link_error(job_dir)
+    if linked is not None:
+        raise SavedRunError(linked)
     first = job_dir / "config.yaml"
     if not first.exists():
         seed_dirs = sorted(job_dir.glob("seed*/config.yaml"))
@@ -94,7 +98,7 @@ def load_job(job_dir: Path, frame: int | None = None) -> SavedJob:
     except (plugins.PluginError, MethodError, ValueError) as e:
         raise SavedRunError(str(e)) from None
     run_dirs = seed_run_dirs(cfg, job_dir)
-    job_state, seed_states = checkpoint.load(job_dir, run_dirs)
+    job_state, seed_states = checkpoint.load(job_dir, run_dirs, writable=False)  # the job is left as it is
     job = SavedJob(job_dir, run_dirs, cfg, job_state, seed_states)
     if frame is not None and frame != job.frame:
         raise SavedRunError(

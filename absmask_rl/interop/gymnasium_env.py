@@ -75,6 +75,9 @@ class DistractedEnv(gymnasium.Env):
     ``render_mode="rgb_array"``: ``render()`` gives the task's frame, ``height`` x ``width``
     (default the task's own: 240 x 320 for dm_control, 480 x 480 for Gymnasium MuJoCo) from
     ``camera_id`` (dm_control; 0 as the stack's videos; Gymnasium tasks use their default camera).
+    A value ``run.py`` refuses is refused here, before anything is built, with the same one-line
+    ``ValueError`` (:mod:`~absmask_rl.envs.option_rules`: ordered ranges, finite numbers, counts
+    that fit in memory).
 
     **Seeds.** ``reset(seed=s)`` starts experiment ``s`` as ``run.py seed=s`` does, from
     :func:`~absmask_rl.run.seeding.derive_seeds` ``(s)``: role ``train`` seeds the task with
@@ -132,8 +135,6 @@ class DistractedEnv(gymnasium.Env):
         self.task_spec: TaskSpec = task_spec(task, time_limit)
         self.family, self.n_controllable, self.n_uncontrollable = family, n_con, n_unc
         self.role, self.render_mode, self.camera_id = role, render_mode, int(camera_id)
-        if family.reward_coupling != 0 and n_unc == 0:
-            raise ValueError("reward coupling needs uncontrollable inputs (n_uncontrollable > 0)")
 
         self._sub = self._make_sub_env(0)
         self._row = np.zeros(len(self._sub.labels), dtype=np.float64)

@@ -19,6 +19,7 @@ from omegaconf import OmegaConf
 
 from absmask_rl.envs.distractor_family import STRUCTURE, DistractorFamily
 from absmask_rl.envs.kind_specs import kind_spec
+from absmask_rl.envs.option_rules import check_distractors, check_task_options
 from absmask_rl.envs.task_names import GENERIC_GYM, MUJOCO_V5, presets
 from absmask_rl.envs.tasks import TaskSpec
 
@@ -98,20 +99,15 @@ def family_options(preset: Mapping[str, object]) -> list[str]:
 
 def distractor_family(name: str, overrides: Mapping[str, object]) -> tuple[DistractorFamily, int, int]:
     """The family ``distractors=<name>`` with ``overrides`` (``ValueError`` for a key the family
-    does not read or a bad value), and its ``n_controllable``, ``n_uncontrollable``."""
+    does not read, or a value ``run.py`` refuses: :func:`~absmask_rl.envs.option_rules.check_distractors`),
+    and its ``n_controllable``, ``n_uncontrollable``."""
     preset = distractor_preset(name)
     allowed = family_options(preset)
     unknown = sorted(set(overrides) - set(allowed))
     if unknown:
         raise ValueError(f"distractors={name!r} has no option {', '.join(unknown)}; allowed: {allowed}")
     config = {**preset, **overrides}
-    counts = []
-    for key in COUNTS:
-        value = config[key]
-        if not isinstance(value, int) or isinstance(value, bool) or value < 0:
-            raise ValueError(f"{key}={value!r} is invalid: must be an integer >= 0")
-        counts.append(value)
-    return DistractorFamily.from_config(config), counts[0], counts[1]
+    return check_distractors(config), config["n_controllable"], config["n_uncontrollable"]
 
 
 def _gym_task_id(name: str) -> bool:
@@ -124,7 +120,8 @@ def task_spec(name: str, time_limit: float | None = None, max_episode_steps: int
     the released code's velocity scale; else the generated one), or any registered Gymnasium id
     with a continuous ``Box`` action space (``task=gym task.id=<id>``). ``time_limit`` (seconds,
     dm_control) and ``max_episode_steps`` (Gymnasium) override the task's episode length as
-    ``task.time_limit`` and ``task.max_episode_steps`` do. ``ValueError`` for anything else."""
+    ``task.time_limit`` and ``task.max_episode_steps`` do, under the same rules
+    (:func:`~absmask_rl.envs.option_rules.check_task_options`). ``ValueError`` for anything else."""
     name = str(name)
     yaml = preset_names("task")
     generated = presets(skip=yaml)
@@ -154,6 +151,8 @@ def task_spec(name: str, time_limit: float | None = None, max_episode_steps: int
             raise ValueError(
                 f"{key}={value!r} is for {on} tasks; task={name!r} is a {backend} task: use {other}"
             )
+    lengths = {"time_limit": time_limit, "max_episode_steps": max_episode_steps}
+    check_task_options({**config, **{k: v for k, v in lengths.items() if v is not None}}, prefix="")
     if time_limit is not None:
         config["time_limit"] = float(time_limit)
     if max_episode_steps is not None:

@@ -23,6 +23,8 @@ def make_collector(
     exploration streams (a resumed run builds a collector again). A resumed training env
     continues its interrupted episode (:func:`~absmask_rl.envs.snapshot.continue_episode`)."""
     frames = cfg.total_frames if frames is None else frames
+    if frames <= 0:  # TorchRL reads a total of 0 or less as "no limit"
+        raise ValueError(f"a collector needs a positive frame budget per seed, got {frames}")
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         collector = Collector(
             env,

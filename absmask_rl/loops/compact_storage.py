@@ -27,10 +27,13 @@ from __future__ import annotations
 
 import errno
 import os
+import stat
+from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import MemoryMappedTensor, TensorDict, TensorDictBase
 from torch import Tensor
 from torchrl.data import LazyMemmapStorage
 
@@ -39,6 +42,23 @@ from absmask_rl.loops.replay_checksums import ReplayChecksums, memmap_files
 OBSERVATION = "observation"
 NEXT_OBSERVATION = ("next", "observation")
 KEPT = "next_observation_kept"  # [capacity, K] bool: the next observation is in the table
+DTYPES = {
+    str(d).removeprefix("torch."): d
+    for d in (
+        torch.float16,
+        torch.bfloat16,
+        torch.float32,
+        torch.float64,
+        torch.bool,
+        torch.uint8,
+        torch.int32,
+        torch.int64,
+    )
+}
+
+
+class ReplayLayoutError(ValueError):
+    """A replay directory, or a checkpoint's description of it, that is not this storage's."""
 
 
 def _bits(x: Tensor) -> Tensor:
@@ -52,8 +72,10 @@ class CompactMemmapStorage(LazyMemmapStorage):
     Written by a round-robin writer (consecutive rows, wrapping around); :meth:`kept_state` and
     :meth:`load_kept_state` are the table's part of a checkpoint."""
 
-    def __init__(self, max_size: int, **kwargs: Any) -> None:
+    def __init__(self, max_size: int, keys: Sequence[str | tuple[str, ...]] = (), **kwargs: Any) -> None:
         super().__init__(max_size, **kwargs)
+        names = [k for k in keys if k != NEXT_OBSERVATION] + [KEPT]
+        self.file_names = sorted(f"{'/'.join(k) if isinstance(k, tuple) else k}.memmap" for k in names)
         self._kept: dict[int, Tensor] = {}  # row -> [K, obs_dim]
         self._newest: int | None = None
         self.checksums = ReplayChecksums()
@@ -82,6 +104,74 @@ class CompactMemmapStorage(LazyMemmapStorage):
                 raise error from e
             finally:
                 os.close(fd)
+
+    def layout(self) -> dict[str, dict] | None:
+        """Each memory-mapped file's name, dtype and shape (``None`` before the first write): what
+        a resume maps again, in a checkpoint, as plain strings and integers."""
+        if not self.initialized:
+            return None
+        return {
+            name: {"dtype": str(t.dtype).removeprefix("torch."), "shape": list(t.shape)}
+            for name, t in memmap_files(self._storage).items()
+        }
+
+    def sync(self) -> list[str]:
+        """The memory-mapped files' paths, for a checkpoint to ``fsync`` (their dirty pages)."""
+        if not self.initialized:
+            return []
+        return [t.filename for t in memmap_files(self._storage).values()]
+
+    def map_files(self, layout: dict[str, dict], length: int) -> None:
+        """Map the files that a checkpoint's ``layout`` describes, as they are on disk, and take
+        ``length`` rows as filled. This replaces TorchRL's ``loads``, which unpickles the
+        directory's prefetch state and reads its JSON metadata with pickling allowed: a job
+        directory is data, and nothing in it is unpickled or names what is opened. Every name
+        must be one of this storage's own files (:attr:`file_names`), every dtype one of
+        :data:`DTYPES`, every shape ``[capacity, K, ...]``; each file must be a regular file (no
+        link, nor a link on the way to it) of exactly the bytes its dtype and shape need."""
+        root = Path(self.scratch_dir)
+        if sorted(layout) != self.file_names:
+            raise ReplayLayoutError(
+                f"the checkpoint describes replay files {sorted(layout)}; this storage has {self.file_names}"
+            )
+        leaves, batch = {}, None
+        for name in self.file_names:
+            entry = layout[name]
+            dtype, shape = DTYPES.get(str(entry.get("dtype"))), entry.get("shape")
+            if (
+                dtype is None
+                or not isinstance(shape, list)
+                or not all(isinstance(n, int) and n >= 0 for n in shape)
+            ):
+                raise ReplayLayoutError(
+                    f"the checkpoint's entry for {name} is not a dtype and a shape: {entry!r}"
+                )
+            if len(shape) < 2 or shape[0] != self.max_size or (batch is not None and shape[:2] != batch):
+                raise ReplayLayoutError(f"{name}: shape {shape} is not [{self.max_size}, K, ...]")
+            batch = shape[:2]
+            path, part = root / name, root.parent
+            for piece in ("", root.name, *name.split("/")):
+                part = part / piece if piece else part
+                mode = os.lstat(part).st_mode  # FileNotFoundError: a file gone
+                if stat.S_ISLNK(mode):
+                    raise ReplayLayoutError(
+                        f"{part} is a symbolic link; a job directory holds plain files only"
+                    )
+            if not stat.S_ISREG(mode):
+                raise ReplayLayoutError(f"{path} is not a regular file")
+            needed = int(torch.Size(shape).numel()) * torch.empty((), dtype=dtype).element_size()
+            if os.lstat(path).st_size != needed:
+                raise ReplayLayoutError(
+                    f"{path} holds {os.lstat(path).st_size} bytes, the checkpoint {needed}"
+                )
+            key = tuple(name.removesuffix(".memmap").split("/"))
+            leaves[key] = MemoryMappedTensor.from_filename(path, dtype, shape)
+        storage = TensorDict({}, batch_size=batch)
+        for key, tensor in leaves.items():
+            storage.set(key if len(key) > 1 else key[0], tensor)
+        self._storage = storage
+        self.initialized = True
+        self._len = length
 
     def checksum_state(self) -> dict:
         """The checksums of every block of rows, recomputed where written since the last call

@@ -38,6 +38,9 @@ def train_off_policy(
 ) -> None:
     algo = cfg.algo
     frames = monitor.frames
+    if frames >= cfg.total_frames:  # a resume of a run stopped at its last frame
+        monitor.finish(frames)
+        return
     agent.policy.warmup = frames < algo.learning_starts
     collector = make_collector(cfg, env, agent.policy, agent.n_seeds, cfg.total_frames - frames)
     try:

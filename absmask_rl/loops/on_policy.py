@@ -30,6 +30,9 @@ def train_on_policy(
     algo = cfg.algo
     frames = monitor.frames
     left = cfg.total_frames - frames
+    if left <= 0:  # a resume of a run stopped at its last frame
+        monitor.finish(frames)
+        return
     collector = make_collector(cfg, env, agent.policy, n_seeds=agent.n_seeds, frames=left)
     try:
         for data in collector:  # [K, T]

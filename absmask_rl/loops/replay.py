@@ -90,7 +90,10 @@ def make_replay_buffer(
     if fresh and directory.exists():
         shutil.rmtree(directory)
     storage = CompactMemmapStorage(
-        capacity or min(algo.buffer_size, total_frames), scratch_dir=directory / "storage", existsok=not fresh
+        capacity or min(algo.buffer_size, total_frames),
+        keys=STORED_KEYS,
+        scratch_dir=directory / "storage",
+        existsok=not fresh,
     )
     return TensorDictReplayBuffer(
         storage=storage, sampler=PerSeedSampler(generators), batch_size=algo.batch_size

@@ -39,11 +39,14 @@ after the renames in it (the replay buffer's files before the commit, :func:`syn
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import io
 import logging
 import os
+import pickle
 import random
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -55,7 +58,7 @@ from absmask_rl.run.atomic import DiskFullError
 
 log = logging.getLogger(__name__)
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 JOB_STATE = "job_state.pt"
 CHECKPOINT = "checkpoint.pt"
 REPLAY_DIR = "replay"
@@ -116,10 +119,18 @@ def _serialized(obj: dict) -> bytes:
     return payload + MAGIC + hashlib.sha256(payload).digest()
 
 
+def _digest(data: bytes) -> str:
+    """The SHA-256 a serialised file's trailer carries, as hex (what ``job_state.pt`` lists)."""
+    return data[-32:].hex()
+
+
 def _verified_payload(path: Path, data: bytes) -> bytes:
-    """The payload of a file's bytes, its checksum verified (files without a trailer: as they are)."""
+    """The payload of a file's bytes, its checksum verified."""
     if len(data) < TRAILER or data[-TRAILER:-32] != MAGIC:
-        return data  # written before checkpoints carried a checksum
+        raise CorruptCheckpointError(
+            f"{path} is truncated or corrupt (it ends without its checksum trailer): restore the "
+            "job directory from a copy, or train the job again"
+        )
     payload, digest = data[:-TRAILER], data[-32:]
     if hashlib.sha256(payload).digest() != digest:
         raise CorruptCheckpointError(
@@ -130,9 +141,13 @@ def _verified_payload(path: Path, data: bytes) -> bytes:
 
 
 def _write_synced(data: bytes, path: Path) -> None:
-    """``data`` into ``path``, on disk before this returns; a full disk is a :class:`DiskFullError`."""
+    """``data`` into a new ``path``, on disk before this returns; a full disk is a
+    :class:`DiskFullError`. Whatever ``path`` was (a stale file, a link, dangling or not) is
+    removed first and the file is created with ``O_EXCL | O_NOFOLLOW``: a job directory copied
+    from elsewhere cannot make a checkpoint write outside it."""
+    remove_plain(path)
     try:
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o644)
         try:
             atomic.write_all(fd, data)
         finally:
@@ -141,6 +156,17 @@ def _write_synced(data: bytes, path: Path) -> None:
         if e.errno in atomic.NO_SPACE:
             raise DiskFullError(path, len(data), e) from e
         raise
+
+
+def remove_plain(path: Path) -> bool:
+    """Remove ``path`` if anything is there, a link included (dangling or not: the link itself,
+    never what it points at); returns whether something was removed."""
+    if not os.path.lexists(path):
+        return False
+    if Path(path).is_dir() and not Path(path).is_symlink():
+        raise CheckpointError(f"{path} is a directory where the job keeps a file: remove it")
+    os.unlink(path)
+    return True
 
 
 def _sync_directories(directories: Sequence[Path]) -> None:
@@ -152,35 +178,45 @@ def _sync_directories(directories: Sequence[Path]) -> None:
             os.close(fd)
 
 
-def sync_files(root: Path) -> None:
-    """``fsync`` every file below ``root`` (a memory-mapped replay buffer: its dirty pages) and
+def sync_files(paths: Sequence[Path]) -> None:
+    """``fsync`` each of ``paths`` (a memory-mapped replay buffer's files: their dirty pages) and
     their directories."""
-    directories = [Path(root)]
-    for path in Path(root).rglob("*"):
-        if path.is_dir():
-            directories.append(path)
-        elif path.is_file():
-            fd = os.open(path, os.O_RDONLY)
-            try:
-                os.fsync(fd)
-            finally:
-                os.close(fd)
-    _sync_directories(directories)
+    for path in paths:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+    _sync_directories([Path(p).parent for p in paths])
 
 
-def save(job_dir: Path, run_dirs: Sequence[Path], job_state: dict, seed_states: Sequence[dict]) -> None:
+def save(
+    job_dir: Path,
+    run_dirs: Sequence[Path],
+    job_state: dict,
+    seed_states: Sequence[dict],
+) -> None:
     """Write one checkpoint of the job: the seeds' partial files, the commit, the renames, each
-    on disk before the next step depends on it. Every file is serialised in memory first, so a
-    write that runs out of space is one :class:`DiskFullError` naming the bytes the checkpoint
-    needs; its partial files are removed and the previous checkpoint stays the committed one."""
-    frame = job_state["frame"]
+    on disk before the next step depends on it. Each seed's file carries the job's id, its seed
+    and the frame; ``job_state.pt`` lists the digest of every seed's file it is committed with,
+    so a resume takes no seed's file that is not the one committed beside it. Every file is
+    serialised in memory first, so a write that runs out of space is one :class:`DiskFullError`
+    naming the bytes the checkpoint needs; its partial files are removed and the previous
+    checkpoint stays the committed one."""
+    frame, job_id = job_state["frame"], job_state["job_id"]
     job_dir = Path(job_dir)
     files = [
-        (d / f"{CHECKPOINT}.partial", _serialized({"schema_version": SCHEMA_VERSION, **s, "frame": frame}))
-        for d, s in zip(run_dirs, seed_states, strict=True)
+        (
+            d / f"{CHECKPOINT}.partial",
+            _serialized(
+                {"schema_version": SCHEMA_VERSION, **s, "job_id": job_id, "seed": seed, "frame": frame}
+            ),
+        )
+        for d, s, seed in zip(run_dirs, seed_states, job_state["seeds"], strict=True)
     ]
+    committed = {**job_state, "checkpoints": [_digest(data) for _, data in files]}
     job_partial = job_dir / f"{JOB_STATE}.partial"
-    files.append((job_partial, _serialized({"schema_version": SCHEMA_VERSION, **job_state})))
+    files.append((job_partial, _serialized({"schema_version": SCHEMA_VERSION, **committed})))
     try:
         for path, data in files:
             _write_synced(data, path)
@@ -200,11 +236,29 @@ def save(job_dir: Path, run_dirs: Sequence[Path], job_state: dict, seed_states: 
     _sync_directories(run_dirs)
 
 
-def _load(path: Path) -> dict:
-    data = Path(path).read_bytes()
+def _read(path: Path) -> bytes:
+    """A state file's bytes; a link is refused (a job directory holds plain files)."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
+    except OSError as e:
+        if e.errno == errno.ELOOP:
+            raise CheckpointError(
+                f"{path} is a symbolic link; a job directory holds plain files only"
+            ) from None
+        raise
+    with os.fdopen(fd, "rb") as f:
+        return f.read()
+
+
+def _parse(path: Path, data: bytes) -> dict:
     payload = _verified_payload(path, data)
     try:
         state = torch.load(io.BytesIO(payload), weights_only=True)
+    except pickle.UnpicklingError:
+        raise CheckpointError(
+            f"{path} holds pickled objects, not plain tensors: it was not written by this package "
+            "and is never loaded"
+        ) from None
     except Exception as e:
         raise CheckpointError(
             f"{path} is truncated or corrupt and cannot be resumed from ({type(e).__name__}: {e})"
@@ -212,60 +266,101 @@ def _load(path: Path) -> dict:
     if not isinstance(state, dict) or state.get("schema_version") != SCHEMA_VERSION:
         found = state.get("schema_version") if isinstance(state, dict) else type(state).__name__
         raise CheckpointError(
-            f"{path} has schema version {found!r}; this version resumes schema {SCHEMA_VERSION}"
+            f"{path} has schema version {found!r}; this version reads schema {SCHEMA_VERSION} only "
+            "(train the job again, or resume it with the release that wrote it)"
         )
     return state
 
 
+def _load(path: Path) -> dict:
+    return _parse(path, _read(path))
+
+
 def exists(job_dir: Path) -> bool:
-    return (Path(job_dir) / JOB_STATE).exists()
+    return os.path.lexists(Path(job_dir) / JOB_STATE)
 
 
-def _try_load(path: Path) -> dict | None:
-    """A file's state, ``None`` where it cannot be read (empty, cut, corrupt)."""
-    try:
-        return _load(path)
-    except (OSError, CheckpointError):
-        return None
+def seed_files(run_dirs: Sequence[Path]) -> list[Path]:
+    """The seeds' checkpoint files that are there, committed or partial."""
+    return [
+        d / name
+        for d in run_dirs
+        for name in (CHECKPOINT, f"{CHECKPOINT}.partial")
+        if os.path.lexists(d / name)
+    ]
 
 
 def remove_uncommitted(job_dir: Path, run_dirs: Sequence[Path]) -> None:
     """Remove what no commit needs: the job state's partial (a commit is its rename) and the atomic
-    writer's temporary files (``.<name>.*.tmp``), each named in the log."""
+    writer's temporary files (``.<name>.*.tmp``), each named in the log; links are removed, never
+    followed."""
     stale = [Path(job_dir) / f"{JOB_STATE}.partial"]
     for d in dict.fromkeys([Path(job_dir), *map(Path, run_dirs)]):
         stale += sorted(d.glob(".*.tmp"))
     for path in stale:
-        if path.exists():
-            path.unlink()
+        if remove_plain(path):
             log.info("removed %s: written for a commit that never happened", path)
 
 
-def load(job_dir: Path, run_dirs: Sequence[Path]) -> tuple[dict, list[dict]]:
-    """The committed checkpoint of a job: its job state and each seed's state (finishing a commit
-    that a crash interrupted between the rename of two seeds). A seed's ``.partial`` that the
-    commit does not need (of another frame, or unreadable: a kill while it was written) is
-    removed, not read into the run."""
-    remove_uncommitted(job_dir, run_dirs)
-    job_state = _load(Path(job_dir) / JOB_STATE)
-    frame = job_state["frame"]
-    seed_states = []
-    for run_dir in run_dirs:
-        partial = run_dir / f"{CHECKPOINT}.partial"
-        if partial.exists():
-            pending = _try_load(partial)
-            if pending is not None and pending.get("frame") == frame:
-                os.replace(partial, run_dir / CHECKPOINT)  # the commit's last rename
-            else:
-                partial.unlink()
-                log.info("removed %s: written for a commit that never happened", partial)
-        path = run_dir / CHECKPOINT
-        if not path.exists():
-            raise CheckpointError(f"{path} is missing: the job state at {Path(job_dir) / JOB_STATE} needs it")
-        state = _load(path)
-        if state["frame"] != frame:
-            raise CheckpointError(
-                f"{path} is at frame {state['frame']} but {Path(job_dir) / JOB_STATE} at frame {frame}"
-            )
-        seed_states.append(state)
-    return job_state, seed_states
+def _seed_state(job_path: Path, job_state: dict, run_dir: Path, k: int, writable: bool) -> dict:
+    """Seed ``k``'s committed state: its ``checkpoint.pt``, or the partial that a crash left
+    between the commit and its rename (renamed into place when ``writable``). Anything else is
+    refused, naming what it is: another job's file, another seed's, another frame's."""
+    digest, seed = job_state["checkpoints"][k], job_state["seeds"][k]
+    path, partial = run_dir / CHECKPOINT, run_dir / f"{CHECKPOINT}.partial"
+    if os.path.lexists(partial):
+        try:
+            data = _read(partial)
+        except (OSError, CheckpointError):
+            data = b""
+        if len(data) >= TRAILER and _digest(data) == digest:
+            state = _parse(partial, data)
+            if writable:
+                os.replace(partial, path)  # the commit's last rename
+            return state
+        if writable:
+            remove_plain(partial)
+            log.info("removed %s: written for a commit that never happened", partial)
+    if not os.path.lexists(path):
+        raise CheckpointError(f"{path} is missing: {job_path} (frame {job_state['frame']}) needs it")
+    data = _read(path)
+    state = _parse(path, data)
+    if _digest(data) == digest:
+        return state
+    if state.get("job_id") != job_state["job_id"]:
+        raise CheckpointError(
+            f"{path} belongs to another job (job id {state.get('job_id')}, not {job_state['job_id']})"
+        )
+    if state.get("seed") != seed:
+        raise CheckpointError(
+            f"{path} is seed {state.get('seed')}'s checkpoint, not seed {seed}'s (swapped?)"
+        )
+    raise CheckpointError(
+        f"{path} is at frame {state.get('frame')}, not the checkpoint {job_path} was committed with "
+        f"(frame {job_state['frame']})"
+    )
+
+
+def load(job_dir: Path, run_dirs: Sequence[Path], writable: bool = True) -> tuple[dict, list[dict]]:
+    """The committed checkpoint of a job: its job state and each seed's state, each the file
+    ``job_state.pt`` lists by digest (finishing a commit that a crash interrupted between the
+    rename of two seeds). ``writable=False`` (the readers, ``evaluate.py``): nothing in the
+    job is removed or renamed; a commit that a running trainer makes meanwhile is read again."""
+    job_path = Path(job_dir) / JOB_STATE
+    attempts = 1 if writable else 20
+    for attempt in range(attempts):
+        if writable:
+            remove_uncommitted(job_dir, run_dirs)
+        try:
+            job_state = _load(job_path)
+            if len(job_state["seeds"]) != len(run_dirs):
+                raise CheckpointError(
+                    f"{job_path} holds {len(job_state['seeds'])} seeds, the config {len(run_dirs)}"
+                )
+            seeds = [_seed_state(job_path, job_state, d, k, writable) for k, d in enumerate(run_dirs)]
+            return job_state, seeds
+        except (CheckpointError, FileNotFoundError):
+            if attempt == attempts - 1:
+                raise
+            time.sleep(0.05)  # a trainer's commit in flight: read its result
+    raise AssertionError("unreachable")

@@ -5,17 +5,19 @@ list of available options; this module checks the values inside the groups. It i
 (the declarations it reads are torch-free: :mod:`~absmask_rl.methods.specs`,
 :mod:`~absmask_rl.algos.configs`, :mod:`~absmask_rl.modules.options`,
 :mod:`~absmask_rl.envs.tasks`, :mod:`~absmask_rl.envs.kind_specs`), so ``run.py`` answers a
-bad config in a second, before torch's own seconds of import.
+bad config in a second, before torch's own seconds of import. The task and distractor options
+follow :mod:`~absmask_rl.envs.option_rules`, the rules the Gymnasium env applies too.
 """
 
 from __future__ import annotations
 
-import math
+from collections.abc import Callable
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from absmask_rl.envs.distractor_family import STRUCTURE, DistractorFamily
+from absmask_rl.envs.distractor_family import STRUCTURE
+from absmask_rl.envs.option_rules import check_distractors, check_task_options, is_number
 from absmask_rl.envs.tasks import GENERIC_GYM_HINT, TaskSpec
 from absmask_rl.modules.options import ACTIVATIONS, COMPILE_MODES, PRECISIONS
 from absmask_rl.run import memory_estimate
@@ -101,12 +103,20 @@ def _hidden_sizes(cfg: DictConfig, key: str, allow_empty: bool) -> None:
 
 def _positive_float(cfg: DictConfig, key: str) -> None:
     value = _select(cfg, key)
-    _require(
-        isinstance(value, (int, float)) and not isinstance(value, bool) and value > 0,
-        key,
-        value,
-        "must be a number > 0",
-    )
+    _require(is_number(value) and value > 0, key, value, "must be a finite number > 0")
+
+
+def _non_negative_float(cfg: DictConfig, key: str) -> None:
+    value = _select(cfg, key)
+    _require(is_number(value) and value >= 0, key, value, "must be a finite number >= 0")
+
+
+def _checked(rules: Callable[..., object], *args: object) -> None:
+    """The shared rules of :mod:`~absmask_rl.envs.option_rules`, their ``ValueError`` as ours."""
+    try:
+        rules(*args)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
 
 
 def _select(cfg: DictConfig, key: str) -> object:
@@ -170,21 +180,10 @@ def validate(cfg: DictConfig) -> None:
         )
 
 
-def _optional_positive(cfg: DictConfig, key: str, kind: type) -> None:
-    value = OmegaConf.select(cfg, key)
-    if value is None:
-        return
-    ok = isinstance(value, (int, float) if kind is float else int) and not isinstance(value, bool)
-    what = "a number" if kind is float else "an integer"
-    _require(ok and value > 0, key, value, f"must be null or {what} > 0")
-
-
 def _validate_task(cfg: DictConfig) -> None:
     """The task exists on its backend (closest names when it does not), with a continuous
     action space and a time limit."""
-    _positive_float(cfg, "task.velocity_scale")
-    _optional_positive(cfg, "task.time_limit", float)
-    _optional_positive(cfg, "task.max_episode_steps", int)
+    _checked(check_task_options, OmegaConf.to_container(cfg.task, resolve=True))
     kwargs = OmegaConf.select(cfg, "task.kwargs")
     _require(kwargs is None or OmegaConf.is_dict(kwargs), "task.kwargs", kwargs, "must be a mapping")
     if OmegaConf.select(cfg, "task.backend") == "gym" and OmegaConf.is_missing(cfg.task, "id"):
@@ -196,78 +195,7 @@ def _validate_task(cfg: DictConfig) -> None:
 
 
 def _validate_distractors(cfg: DictConfig) -> None:
-    d = cfg.distractors
-    for key in ("n_controllable", "n_uncontrollable"):
-        _positive_int(cfg, f"distractors.{key}", allow_zero=True)
-    try:
-        family = DistractorFamily.from_config(OmegaConf.to_container(d, resolve=True))
-    except ValueError as e:
-        raise ConfigError(str(e)) from None
-    _require(isinstance(d.projection, bool), "distractors.projection", d.projection, "must be true or false")
-    c = d.reward_coupling
-    _require(
-        isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c),
-        "distractors.reward_coupling",
-        c,
-        "must be a finite number (0: off)",
-    )
-    if c != 0:
-        _require(
-            d.n_uncontrollable > 0,
-            "distractors.reward_coupling",
-            c,
-            "couples the uncontrollable inputs to the reward: needs distractors.n_uncontrollable > 0",
-        )
-    options = family.options
-    for low, high in (
-        ("weight_low", "weight_high"),
-        ("bias_low", "bias_high"),
-        ("mean_low", "mean_high"),
-        ("theta_low", "theta_high"),
-    ):
-        if low in options and options.get(high) is not None:
-            _require(
-                d[low] <= d[high], f"distractors.{low}", d[low], f"must be <= distractors.{high}={d[high]}"
-            )
-    for key in ("delta", "sigma", "weight_scale"):
-        if key in options:
-            _require(
-                _number(options[key]) and options[key] >= 0,
-                f"distractors.{key}",
-                options[key],
-                "must be a number >= 0",
-            )
-    if "theta_low" in options:
-        for key in ("theta_low", "theta_high"):
-            v = options[key]
-            _require(
-                _number(v) and 0 < v <= 1, f"distractors.{key}", v, "must be in (0, 1] (theta = 1: i.i.d.)"
-            )
-    if "rho" in options:
-        _require(
-            _number(options["rho"]) and 0 <= options["rho"] < 1,
-            "distractors.rho",
-            options["rho"],
-            "must be in [0, 1)",
-        )
-    if "gain" in options:
-        _require(_number(options["gain"]), "distractors.gain", options["gain"], "must be a number")
-    if "marginal_frames" in options:
-        _positive_int(cfg, "distractors.marginal_frames")
-    if family.uncontrollable == "noisy_tv":
-        from dm_control import suite
-
-        tv = (str(d.tv_domain), str(d.tv_task))
-        _require(
-            tv in suite.ALL_TASKS,
-            "distractors.tv_domain/tv_task",
-            "-".join(tv),
-            "is not a dm_control suite task (dm_control.suite.ALL_TASKS), e.g. humanoid-run, dog-run",
-        )
-
-
-def _number(v: object) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    _checked(check_distractors, OmegaConf.to_container(cfg.distractors, resolve=True))
 
 
 def _typed(cfg: DictConfig, group: str, schema: type | None) -> None:
@@ -318,17 +246,17 @@ def _validate_algo(cfg: DictConfig) -> None:
         for key in ("alpha_lr", "alpha_init"):
             _positive_float(cfg, f"algo.{key}")
         _require(
-            a.target_entropy == "auto" or isinstance(a.target_entropy, (int, float)),
+            a.target_entropy == "auto" or is_number(a.target_entropy),
             "algo.target_entropy",
             a.target_entropy,
-            "must be 'auto' or a number",
+            "must be 'auto' or a finite number",
         )
     if a.family == "on_policy":
         _validate_on_policy(cfg)
     if a.name == "td3":
         _positive_int(cfg, "algo.policy_delay")
         for key in ("target_noise", "target_noise_clip", "exploration_noise"):
-            _require(a[key] >= 0, f"algo.{key}", a[key], "must be >= 0")
+            _non_negative_float(cfg, f"algo.{key}")
 
 
 def _validate_off_policy(cfg: DictConfig) -> None:
@@ -366,10 +294,8 @@ def _validate_on_policy(cfg: DictConfig) -> None:
     for key in ("lr", "clip_epsilon", "critic_coeff", "obs_clip", "reward_clip"):
         _positive_float(cfg, f"algo.{key}")
     _require(0 <= a.gae_lambda <= 1, "algo.gae_lambda", a.gae_lambda, "must be in [0, 1]")
-    _require(a.entropy_coeff >= 0, "algo.entropy_coeff", a.entropy_coeff, "must be >= 0")
-    _require(
-        isinstance(a.init_log_std, (int, float)), "algo.init_log_std", a.init_log_std, "must be a number"
-    )
+    _non_negative_float(cfg, "algo.entropy_coeff")
+    _require(is_number(a.init_log_std), "algo.init_log_std", a.init_log_std, "must be a finite number")
     for key in (
         "anneal_lr",
         "clip_value",

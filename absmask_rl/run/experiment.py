@@ -28,6 +28,7 @@ class Experiment:
 
     cfg: DictConfig
     job_dir: Path
+    job_id: str  # drawn when the job starts; every checkpoint file of the job carries it
     run_dirs: list[Path]
     seed_cfgs: list[DictConfig]
     seeds: list[Seeds]

@@ -14,13 +14,13 @@ import logging
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers import WandbLogger
 
 from absmask_rl.algos.seed_state import IncompatibleStateError
 from absmask_rl.envs.dmc import distractor_transform
 from absmask_rl.envs.snapshot import env_state, load_env_state, resume_state
+from absmask_rl.loops.compact_storage import ReplayLayoutError
 from absmask_rl.run import atomic, checkpoint, interrupts
 
 log = logging.getLogger(__name__)
@@ -37,12 +37,16 @@ def seed_checkpoint(exp: Experiment, k: int) -> dict:
     return {**exp.agent.seed_state_dict(k), "distractors": {"train": distractors}, "records": records}
 
 
-def capture(exp: Experiment, frames: int) -> tuple[dict, list[dict]]:
-    """``(job_state, seed_states)`` of the experiment after ``frames`` frames of each seed."""
+def capture(exp: Experiment, frames: int, final: bool = False) -> tuple[dict, list[dict]]:
+    """``(job_state, seed_states)`` of the experiment after ``frames`` frames of each seed.
+    ``final``: the run stops at this checkpoint (a signal, the end), so no replay row is written
+    after it until a resumed run says otherwise (:func:`mark_resumed`)."""
     agent, replay, evaluator = exp.agent, exp.replay, exp.monitor.evaluator
     noise = getattr(agent, "noise", None)
     job = {
+        "job_id": exp.job_id,
         "frame": frames,
+        "final": final,
         "seeds": [c.seed for c in exp.seed_cfgs],
         "rng": checkpoint.global_rng_state(),
         "exploration": None if noise is None else checkpoint.generator_states(noise.generators),
@@ -55,7 +59,7 @@ def capture(exp: Experiment, frames: int) -> tuple[dict, list[dict]]:
             "sampler": checkpoint.generator_states(replay.sampler.generators),
             "kept": replay.storage.kept_state(),
             "checksums": replay.storage.checksum_state(),
-            "metadata": _replay_metadata(Path(exp.job_dir) / checkpoint.REPLAY_DIR),
+            "layout": replay.storage.layout(),
         },
         "envs": {
             "train": resume_state(exp.train_env),
@@ -76,59 +80,62 @@ def capture(exp: Experiment, frames: int) -> tuple[dict, list[dict]]:
     return job, [seed_checkpoint(exp, k) for k in range(len(exp.run_dirs))]
 
 
-def _replay_metadata(replay_dir: Path) -> dict[str, torch.Tensor]:
-    """The small files TorchRL's ``dumps`` writes beside the buffer's memory-mapped ones (JSON
-    metadata, the prefetch state), as bytes. TorchRL rewrites them in place, so a crash can leave
-    them half-written; the checkpoint keeps their committed version and a resume writes it back."""
-    return {
-        str(path.relative_to(replay_dir)): torch.frombuffer(bytearray(path.read_bytes()), dtype=torch.uint8)
-        for path in sorted(replay_dir.rglob("*"))
-        if path.is_file() and path.suffix != ".memmap"
-    }
-
-
 def rewritable_rows(
-    cfg: DictConfig, frames_after_checkpoint: int | None, budget: int | None = None, episode_steps: int = 1000
+    cfg: DictConfig, final: bool, budget: int | None = None, episode_steps: int = 1000
 ) -> int:
-    """The replay rows the stopped run may have written after its checkpoint: the frames its
-    summaries say it collected after it, plus one collector batch (written before the frame
-    count moves on); when they cannot tell (a SIGKILL), an upper bound: the rows a run writes
+    """The replay rows the stopped run may have written after its checkpoint, as the checkpoint
+    tells: none after a checkpoint the run stopped at (``final``: a signal, the end, and no
+    resumed run has started from it since); otherwise an upper bound, the rows a run writes
     between two checkpoints (one per evaluation: every ``eval.interval`` frames, or every
-    training episode of at most ``episode_steps`` with the paper's protocol). Never more than the
-    stopped run's ``budget`` (its ``total_frames`` less the checkpoint's frame)."""
-    batch = int(cfg.algo.get("frames_per_batch", 1))
-    if frames_after_checkpoint == 0:
+    training episode of at most ``episode_steps`` with the paper's protocol) plus one collector
+    batch (written before the frame count moves on). Never more than the stopped run's
+    ``budget`` (its ``total_frames`` less the checkpoint's frame)."""
+    if final:
         return 0
-    if frames_after_checkpoint is not None:
-        rows = frames_after_checkpoint + batch
-    else:
-        interval = cfg.eval.get("interval")
-        rows = (episode_steps if interval in (None, "episode") else int(interval)) + batch + episode_steps
+    batch = int(cfg.algo.get("frames_per_batch", 1))
+    interval = cfg.eval.get("interval")
+    rows = (episode_steps if interval in (None, "episode") else int(interval)) + batch + episode_steps
     return rows if budget is None else min(rows, budget)
 
 
-def save(exp: Experiment, frames: int) -> None:
-    """Commit a checkpoint of the experiment (the replay's metadata first, a few KB, and the
-    buffer's pages written since the last checkpoint flushed to disk). A full disk on the way is
-    a :class:`~absmask_rl.run.atomic.DiskFullError`; the previous checkpoint stays committed. A
-    signal meanwhile waits for the commit (:func:`~absmask_rl.run.interrupts.shielded`)."""
+def save(exp: Experiment, frames: int, final: bool = False) -> None:
+    """Commit a checkpoint of the experiment (the replay buffer's pages written since the last
+    checkpoint flushed to disk first; its layout, cursor and checksums go into the job state).
+    A full disk on the way is a :class:`~absmask_rl.run.atomic.DiskFullError`; the previous
+    checkpoint stays committed. A signal meanwhile waits for the commit
+    (:func:`~absmask_rl.run.interrupts.shielded`)."""
     with interrupts.shielded():
-        _save(exp, frames)
+        _save(exp, frames, final)
 
 
-def _save(exp: Experiment, frames: int) -> None:
+def _save(exp: Experiment, frames: int, final: bool) -> None:
     if exp.replay is not None:
-        replay_dir = Path(exp.job_dir) / checkpoint.REPLAY_DIR
         try:
-            exp.replay.dumps(replay_dir)
-            checkpoint.sync_files(replay_dir)
+            checkpoint.sync_files(exp.replay.storage.sync())
         except Exception as e:
-            full = atomic.as_disk_full(e, replay_dir)
+            full = atomic.as_disk_full(e, Path(exp.job_dir) / checkpoint.REPLAY_DIR)
             if full is not None:
                 raise full from e
             raise
-    job, seeds = capture(exp, frames)
+    job, seeds = capture(exp, frames, final)
     checkpoint.save(exp.job_dir, exp.run_dirs, job, seeds)
+
+
+def mark_resumed(exp: Experiment, job: dict, seeds: list[dict]) -> None:
+    """Commit the restored checkpoint again as not final, before the resumed run writes a replay
+    row: a crash from here on may have overwritten rows after its cursor, which the next
+    resume's check must then leave out (:func:`rewritable_rows`)."""
+    if not job.get("final") or exp.replay is None:
+        return
+    state = {k: v for k, v in job.items() if k not in ("schema_version", "checkpoints")}
+    own = ("schema_version", "job_id", "seed", "frame")
+    with interrupts.shielded():
+        checkpoint.save(
+            exp.job_dir,
+            exp.run_dirs,
+            {**state, "final": False},
+            [{k: v for k, v in s.items() if k not in own} for s in seeds],
+        )
 
 
 class ReplayCorruptError(checkpoint.CheckpointError):
@@ -148,11 +155,10 @@ def _reserve_replay(exp: Experiment) -> None:
         raise
 
 
-def _verify_replay(exp: Experiment, frame: int, after: int | None, budget: int | None) -> None:
-    storage, window = (
-        exp.replay.storage,
-        rewritable_rows(exp.cfg, after, budget, exp.train_env.base_env.max_episode_steps),
-    )
+def _verify_replay(exp: Experiment, job: dict, budget: int | None) -> None:
+    frame = job["frame"]
+    steps = exp.train_env.base_env.max_episode_steps
+    storage, window = exp.replay.storage, rewritable_rows(exp.cfg, job["final"], budget, steps)
     if window >= storage.max_size:
         log.warning("replay not verified: the stopped run may have rewritten all of it after its checkpoint")
     bad = storage.verify_checksums(window)
@@ -166,17 +172,11 @@ def _verify_replay(exp: Experiment, frame: int, after: int | None, budget: int |
         )
 
 
-def restore(
-    exp: Experiment,
-    job: dict,
-    seeds: list[dict],
-    frames_after_checkpoint: int | None = None,
-    budget_after_checkpoint: int | None = None,
-) -> None:
+def restore(exp: Experiment, job: dict, seeds: list[dict], budget: int | None = None) -> None:
     """Put a checkpoint back into a freshly built experiment (global generators last), the replay
     buffer's files checked against the checkpoint's checksums (``replay_check``) but for the rows
-    the stopped run wrote after it (``frames_after_checkpoint``; ``None``: unknown, at most
-    ``budget_after_checkpoint``)."""
+    the stopped run may have written after it (:func:`rewritable_rows`; ``budget``: the frames
+    the stopped run had left)."""
     try:
         exp.agent.load_seed_state_dicts(seeds)
     except IncompatibleStateError as e:
@@ -191,23 +191,19 @@ def restore(
                 f"{replay_dir} is missing or incomplete: the checkpoint at frame {job['frame']} needs its "
                 f"{saved['len']} transitions; restore it from a copy, or train the job again"
             )
-        for name, data in saved.get("metadata", {}).items():  # the committed version
-            atomic.write_bytes(replay_dir / name, data.numpy().tobytes())
         try:
-            replay.loads(replay_dir)
-        except Exception as e:  # a file missing or cut short (a truncated copy)
+            if saved["layout"] is not None:
+                replay.storage.map_files(saved["layout"], saved["len"])
+        except (OSError, ReplayLayoutError) as e:  # a file gone, cut short, linked or foreign
             raise ReplayCorruptError(
                 f"the replay buffer in {replay_dir} cannot be loaded ({type(e).__name__}: {e}); "
-                "train the job again"
+                "restore it from a copy, or train the job again"
             ) from e
-        if len(replay) != saved["len"]:  # the metadata was written for a commit that never happened
-            replay.storage._len = saved["len"]
         replay.storage.load_kept_state(saved["kept"])
         _reserve_replay(exp)
-        if "checksums" in saved:  # checkpoints from before replay checksums have none
-            replay.storage.checksums.load_state_dict(saved["checksums"])
-            if exp.cfg.get("replay_check", True):
-                _verify_replay(exp, job["frame"], frames_after_checkpoint, budget_after_checkpoint)
+        replay.storage.checksums.load_state_dict(saved["checksums"])
+        if exp.cfg.get("replay_check", True):
+            _verify_replay(exp, job, budget)
         replay.writer.load_state_dict(saved["writer"])
         checkpoint.load_generator_states(replay.sampler.generators, saved["sampler"])
     # A reset first initialises lazily built transform state (VecNorm), then everything is overwritten.

@@ -74,7 +74,12 @@ def hold(job_dir: Path) -> Iterator[None]:
     another process holds it (nothing in the directory is changed then)."""
     path = Path(job_dir) / LOCK_FILE
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:  # never through a link: the holder's line would be written where it points
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+    except OSError as e:
+        if e.errno != errno.ELOOP:
+            raise
+        raise JobLockedError(f"{path} is a symbolic link; a job directory holds plain files only") from None
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)

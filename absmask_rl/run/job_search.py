@@ -22,21 +22,59 @@ from pathlib import Path
 from absmask_rl.run.job_lock import is_held
 
 JOB_FILES = ("config.yaml", "job_state.pt")  # what a job's directory (or a seed's) holds once started
+JOB_EXISTS = (
+    "{job_dir} holds a job already: resume=true continues it, another hydra.run.dir starts anew, "
+    "overwrite=true trains over it"
+)
+OWN_LINKS = ("wandb",)  # wandb's own directory, where wandb itself makes links (latest-run)
 
 
-def _value(argv: Sequence[str], key: str) -> str | None:
+def _unquoted(value: str) -> str:
+    """A value as Hydra's override grammar reads it: ``'a b'`` and ``"a b"`` are ``a b`` (with
+    ``\\'`` and ``\\"`` unescaped inside), so a quoted ``hydra.run.dir`` means one directory to
+    training, the pre-checks and resume alike."""
+    if len(value) >= 2 and value[0] == value[-1] and value[0] in "'\"":
+        return value[1:-1].replace("\\" + value[0], value[0])
+    return value
+
+
+def _value(argv: Sequence[str], key: str, raw: bool = False) -> str | None:
     found = None
     for a in argv:
         if a.lstrip("+").startswith(f"{key}="):
             found = a.split("=", 1)[1]
-    return found
+    return found if raw or found is None else _unquoted(found)
+
+
+def linked_path(directory: Path) -> Path | None:
+    """The first symbolic link inside ``directory`` (files and folders, dangling or not; wandb's
+    own folder aside), or ``None``. A job directory holds plain files only: one copied from
+    elsewhere could otherwise make a tool read or write outside it through a link."""
+    for root, dirs, files in os.walk(directory):
+        dirs[:] = [d for d in dirs if not (root == str(directory) and d in OWN_LINKS)]
+        for name in sorted([*dirs, *files]):
+            path = Path(root) / name
+            if path.is_symlink():
+                return path
+    return None
+
+
+def link_error(directory: Path) -> str | None:
+    """The one line that refuses a job directory with a link in it, or ``None``."""
+    link = linked_path(directory) if Path(directory).is_dir() else None
+    if link is None:
+        return None
+    return (
+        f"{link} is a symbolic link; a job directory holds plain files only, and no tool follows a "
+        "link out of one (replace it by the file it points at, or remove it)"
+    )
 
 
 def expand_resume(argv: Sequence[str]) -> list[str]:
     """``resume=<path>`` (anything but true/false) -> ``hydra.run.dir=<path> resume=true``
     (``hydra.sweep.dir`` with ``-m``); other arguments unchanged."""
-    value = _value(argv, "resume")
-    if value is None or value.lower() in ("true", "false", "auto"):
+    value = _value(argv, "resume", raw=True)
+    if value is None or _unquoted(value).lower() in ("true", "false", "auto"):
         return list(argv)
     key = "hydra.sweep.dir" if is_multirun(argv) else "hydra.run.dir"
     kept = [a for a in argv if not a.lstrip("+").startswith(("resume=", f"{key}="))]
@@ -50,7 +88,7 @@ def is_multirun(argv: Sequence[str]) -> bool:
 def holds_job(directory: Path) -> bool:
     """Whether ``directory`` is a job that started: its (or a seed's) ``config.yaml`` or checkpoint."""
     d = Path(directory)
-    return any((d / f).exists() for f in JOB_FILES) or any(d.glob("seed*/config.yaml"))
+    return any(os.path.lexists(d / f) for f in JOB_FILES) or any(d.glob("seed*/config.yaml"))
 
 
 def latest_interrupted(outputs: Path = Path("outputs")) -> Path | None:
@@ -127,3 +165,25 @@ def unwritable_error(argv: Sequence[str]) -> str | None:
     where = f"{key}={given}" if given is not None else f"the default run directory under {directory}"
     why = f"{existing} is a file" if not existing.is_dir() else f"{target} is not writable here"
     return f"{where} cannot be written ({why}): choose another with {key}=<dir>"
+
+
+def exists_error(argv: Sequence[str]) -> str | None:
+    """The one line that refuses a fresh run (no ``resume``, no ``overwrite=true``) pointed at a
+    directory that holds a job, before Hydra writes into it; or ``None``."""
+    if (_value(argv, "resume") or "false").lower() != "false" or is_multirun(argv):
+        return None
+    if (_value(argv, "overwrite") or "false").lower() == "true":
+        return None
+    directory = _value(argv, "hydra.run.dir")
+    if directory is None or "${" in directory or not holds_job(Path(directory)):
+        return None
+    return JOB_EXISTS.format(job_dir=directory)
+
+
+def job_dir_of(argv: Sequence[str]) -> Path | None:
+    """The directory a single run's command line names (``hydra.run.dir``), or ``None`` (a sweep,
+    or Hydra's timestamped default)."""
+    directory = _value(argv, "hydra.run.dir")
+    if directory is None or "${" in directory or is_multirun(argv):
+        return None
+    return Path(directory)

@@ -4,16 +4,18 @@ building for minutes while memory climbs.
 
 Per seed: its sub-envs (one training env, ``eval.episodes`` evaluation envs), each about
 :data:`ENV_BYTES` (measured: 12.6 MB per dm_control env on cheetah-run and humanoid-run alike,
-mostly MuJoCo's ``mjData`` arena, with its distractors), plus its networks with their gradients,
-target copies and Adam moments (a few MB at the paper's sizes). The replay buffer is memory-mapped
-on disk (TorchRL's ``LazyMemmapStorage``) and counts here only through the page cache, which the
-kernel gives back, so it is left out. Only the standard library: this runs before torch."""
+mostly MuJoCo's ``mjData`` arena) and its distractor inputs'
+:func:`~absmask_rl.envs.option_rules.distractor_bytes` (the estimate that refuses a distractor
+count too large for one env on its own), plus its networks with their gradients, target copies
+and Adam moments (a few MB at the paper's sizes). The replay buffer is memory-mapped on disk
+(TorchRL's ``LazyMemmapStorage``) and counts here only through the page cache, which the kernel
+gives back, so it is left out. No torch: this runs before torch is imported."""
 
 from __future__ import annotations
 
-import os
+from absmask_rl.envs.option_rules import available_bytes, distractor_bytes
 
-ENV_BYTES = 13_000_000  # one dm_control sub-env with its distractors (12.6 MB measured)
+ENV_BYTES = 13_000_000  # one dm_control sub-env (12.6 MB measured, the paper's 40 distractors with it)
 TASK_INPUTS = 100  # an upper bound of a task's own inputs (the obs size is known only once built)
 ACTIONS = 21  # humanoid's, an upper bound of the action size
 FLOAT = 4
@@ -32,28 +34,14 @@ def estimate(cfg) -> tuple[int, int]:
     """``(bytes per seed, bytes of the job)`` for the job ``cfg`` describes."""
     d, a = cfg.distractors, cfg.algo
     envs = _envs(cfg)
-    obs = TASK_INPUTS + int(d.n_controllable) + int(d.n_uncontrollable)
+    counts = int(d.n_controllable), int(d.n_uncontrollable)
+    obs = TASK_INPUTS + sum(counts)
     hidden = [int(h) for h in a.hidden_sizes]
     actor = _mlp([obs, *hidden, 2 * ACTIONS])
     critic = _mlp([obs + ACTIONS, *hidden, 1]) * int(a.get("num_q_nets", 1))
     networks = FLOAT * (4 * actor + 5 * critic)  # weights, gradients, two Adam moments; targets
-    per_seed = envs * ENV_BYTES + networks
+    per_seed = envs * (ENV_BYTES + distractor_bytes(*counts)) + networks
     return per_seed, per_seed * int(cfg.batch_seeds)
-
-
-def available_bytes() -> int | None:
-    """``MemAvailable`` of ``/proc/meminfo`` (Linux), else ``None`` (not checked)."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return None
 
 
 def too_large(cfg) -> str | None:

@@ -8,33 +8,33 @@ directory's ``config.yaml`` included), so code that registers itself (a method w
 ``gymnasium.register``) is registered wherever the run is read. Classes named by import path
 (``mask._target_``, ``distractors.uncontrollable: my_pkg.Kind``) are imported where they are used.
 
-Where from: the installed packages and the current directory (as ``python -m`` imports from it),
-so a plugin in the directory a run is started from needs no install. A plugin that cannot be
-imported is one line (:class:`PluginError`) naming it and the import error.
+Where from: the import path the user's environment gives, i.e. the installed packages
+(``pip install -e .`` of the user's project) and ``PYTHONPATH``. Nothing here puts the current
+directory or a run's directory on ``sys.path``: a run directory is data, often downloaded from
+someone else, and its ``config.yaml`` names these modules, so importing them from where the run
+lies (or from where a tool is started, often inside it) would run the data's code. A plugin that
+cannot be imported is one line (:class:`PluginError`) naming it, the import error and
+:data:`HOW_TO_IMPORT`.
 """
 
 from __future__ import annotations
 
 import importlib
-import os
-import sys
 from collections.abc import Iterable
+
+HOW_TO_IMPORT = (
+    "install its package (pip install -e <its project>) or put its directory on PYTHONPATH "
+    "(PYTHONPATH=<dir> python ...); the current directory and a run's directory are never searched"
+)
 
 
 class PluginError(ImportError):
     """A plugin (or a class named by import path) that cannot be imported, in one line."""
 
 
-def importable_from_cwd() -> None:
-    """Put the current directory on ``sys.path`` (last, so it shadows no installed package)."""
-    cwd = os.getcwd()
-    if cwd not in sys.path and "" not in sys.path:
-        sys.path.append(cwd)
-
-
 def load(plugins: Iterable[str] | None) -> list[str]:
-    """Import every module of ``plugins`` (``None``: none); returns their names."""
-    importable_from_cwd()
+    """Import every module of ``plugins`` (``None``: none) from the installed packages and
+    ``PYTHONPATH``; returns their names."""
     if isinstance(plugins, str) or not all(isinstance(p, str) and p for p in plugins or []):
         raise PluginError(
             f"plugins={plugins!r} is invalid: must be a list of module names, e.g. plugins=[my_pkg]"
@@ -45,7 +45,6 @@ def load(plugins: Iterable[str] | None) -> list[str]:
             importlib.import_module(name)
         except Exception as e:  # a plugin's own error is the user's to see, in one line
             raise PluginError(
-                f"plugin {name!r} cannot be imported ({type(e).__name__}: {e}); "
-                "it must be importable from the current directory or the installed packages"
+                f"plugin {name!r} cannot be imported ({type(e).__name__}: {e}); {HOW_TO_IMPORT}"
             ) from e
     return names

@@ -33,7 +33,7 @@ from absmask_rl.envs.distractor_family import limit_of, structure_of
 from absmask_rl.envs.distractors import DISTRACTOR_GROUPS, GROUPS, is_distractor, label_group
 from absmask_rl.run import atomic
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 PAPER_GROUPS = GROUPS[:3]  # always in a summary (None when empty), as before the families
 EVAL_COLUMNS = ("frame", "wall_time_s", "episodes", "return_mean", "return_std", "return_min", "return_max")
 
@@ -234,18 +234,25 @@ class RunRecords:
         self._file.close()
 
 
-def check_evaluations(run_dir: Path, saved: torch.Tensor | None) -> str | None:
-    """Before a resume touches it: ``run_dir``'s ``evaluations.csv`` must begin with the bytes its
-    checkpoint committed (``saved``; the rows a stopped run wrote after it may follow). A file that
-    is missing, cut or altered there is rebuilt from the checkpoint's copy; returns what was done
-    (``None``: nothing). Checkpoints from before they kept a copy (``saved=None``) are not checked."""
-    if saved is None:
-        return None
+def check_evaluations(run_dir: Path, saved: torch.Tensor) -> str | None:
+    """Before a resume touches it: ``run_dir``'s ``evaluations.csv`` is made exactly the bytes its
+    checkpoint committed (``saved``). Whatever follows them (rows a stopped run wrote after the
+    checkpoint, a torn row, a copied one) is dropped; a file that is missing or differs within
+    them is rebuilt from the checkpoint's copy. Returns the one line saying what was done
+    (``None``: nothing)."""
     path = Path(run_dir) / "evaluations.csv"
     committed = saved.numpy().tobytes()
-    if path.exists() and path.read_bytes()[: len(committed)] == committed:
-        return None
-    state = "missing" if not path.exists() else "damaged (it differs from the checkpoint's copy)"
-    atomic.write_bytes(path, committed)
     rows = max(0, committed.count(b"\n") - 1)
+    data = path.read_bytes() if path.exists() else None
+    if data == committed:
+        return None
+    atomic.write_bytes(path, committed)
+    if data is not None and data.startswith(committed):
+        extra = data[len(committed) :]
+        lines = extra.count(b"\n") + (not extra.endswith(b"\n"))
+        return (
+            f"{path}: dropped {lines} line(s) after the checkpoint's {rows} evaluation rows (written "
+            "after it, torn or copied): the resumed run writes its own again"
+        )
+    state = "missing" if data is None else "damaged (it differs from the checkpoint's copy)"
     return f"{path} was {state}: rebuilt from the checkpoint ({rows} evaluation rows)"

@@ -1,5 +1,8 @@
 """``resume=true``: what a job directory holds decides what a run does, before anything is built.
 
+Without ``resume``, a directory that holds a job is refused (:class:`JobExistsError`: nothing is
+touched) unless ``overwrite=true`` starts it over. With it:
+
 - no checkpoint (an empty or new directory, or a run stopped before its first evaluation): start
   fresh;
 - every seed ``completed`` or ``diverged`` and the checkpoint at ``total_frames`` or beyond, or
@@ -8,13 +11,16 @@
   saved one (each seed's ``config.yaml``, and the config the checkpoint records it was trained
   with, so a hand-edited ``config.yaml`` cannot change a resumed run) but for ``resume``,
   ``replay_check``, ``total_frames`` (a longer budget extends the run) and the logging keys
-  (``logger.*``, ``log_interval``); any other difference is an error listing them.
+  (``logger.*``, ``log_interval``); any other difference is an error listing them. A
+  ``total_frames`` below the checkpoint's frame is refused (nothing to train); a
+  ``job_state.pt`` missing beside committed seed checkpoints is refused, never a fresh start.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,14 +29,27 @@ from omegaconf import DictConfig, OmegaConf
 
 from absmask_rl.run import checkpoint
 from absmask_rl.run.config import ConfigError, load_saved_config, with_added_keys
+from absmask_rl.run.job_search import JOB_EXISTS, holds_job
 
 log = logging.getLogger(__name__)
 
-MAY_DIFFER = ("resume", "replay_check", "total_frames", "algo.total_frames", "log_interval", "logger")
+MAY_DIFFER = (
+    "resume",
+    "overwrite",
+    "replay_check",
+    "total_frames",
+    "algo.total_frames",
+    "log_interval",
+    "logger",
+)
 
 
 class ResumeConfigError(ConfigError):
     """The config of a resumed run is not the one its checkpoint was written with."""
+
+
+class JobExistsError(ConfigError):
+    """A fresh run pointed at a directory that holds a job."""
 
 
 @dataclass
@@ -41,7 +60,6 @@ class Plan:
     completed: list[dict] | None = None
     job_state: dict | None = None
     seed_states: list[dict] | None = None
-    frames_after_checkpoint: int | None = None  # collected after it (``None``: unknown, a SIGKILL)
     budget_after_checkpoint: int | None = None  # what the stopped run had left to collect
 
 
@@ -67,11 +85,39 @@ def config_differences(saved: DictConfig, new: DictConfig) -> list[str]:
     return differ
 
 
+def start_over(job_dir: Path, run_dirs: Sequence[Path]) -> None:
+    """``overwrite=true``: remove an earlier job's checkpoint and summaries (links themselves,
+    never what they point at) before anything of the new run is written, so no crash can leave
+    them beside the new run's files; the rest is rewritten as the run starts."""
+    paths = [Path(job_dir) / checkpoint.JOB_STATE, *checkpoint.seed_files(run_dirs)]
+    paths += [d / "summary.json" for d in run_dirs]
+    removed = [p for p in paths if checkpoint.remove_plain(p)]
+    if removed:
+        log.info(
+            "overwrite=true: removed the earlier job's %d checkpoint and summary files in %s",
+            len(removed),
+            job_dir,
+        )
+
+
 def plan(cfg: DictConfig, job_dir: Path, run_dirs: Sequence[Path], seed_cfgs: Sequence[DictConfig]) -> Plan:
     """What a run of ``cfg`` in ``job_dir`` does (see the module docstring)."""
     if not cfg.resume:
+        if cfg.get("overwrite", False):
+            start_over(job_dir, run_dirs)
+        elif holds_job(job_dir):
+            raise JobExistsError(JOB_EXISTS.format(job_dir=job_dir))
         return Plan()
-    if not checkpoint.exists(job_dir):  # run.py refused a directory with no job at all
+    if not checkpoint.exists(job_dir):
+        committed = [
+            d / checkpoint.CHECKPOINT for d in run_dirs if os.path.lexists(d / checkpoint.CHECKPOINT)
+        ]
+        if committed:
+            raise checkpoint.CheckpointError(
+                f"{Path(job_dir) / checkpoint.JOB_STATE} is missing beside committed checkpoints "
+                f"({', '.join(map(str, committed))}): the job cannot be resumed without it; restore "
+                "it from a copy, or start over with overwrite=true"
+            )
         log.info("resume=true: %s has no checkpoint yet (it stopped before its first): from frame 0", job_dir)
         return Plan()
     for run_dir, seed_cfg in zip(run_dirs, seed_cfgs, strict=True):
@@ -95,24 +141,27 @@ def plan(cfg: DictConfig, job_dir: Path, run_dirs: Sequence[Path], seed_cfgs: Se
             )
     summaries = [_summary(run_dir / "summary.json") for run_dir in run_dirs]
     job_state, seed_states = checkpoint.load(job_dir, run_dirs)
-    if "config" in job_state:  # the config the checkpoint was trained with (older ones: no record)
-        trained = with_added_keys(OmegaConf.create(job_state["config"]))
-        differ = config_differences(trained, with_added_keys(cfg.copy()))
-        if differ:
-            raise ResumeConfigError(
-                f"resume=true: the config differs from the one {job_dir / checkpoint.JOB_STATE} was "
-                "trained with in " + "; ".join(differ) + " (config.yaml edited by hand?"
-                " only resume, replay_check, total_frames and the logging keys may change)"
-            )
+    trained = with_added_keys(OmegaConf.create(job_state["config"]))  # what the checkpoint was trained with
+    differ = config_differences(trained, with_added_keys(cfg.copy()))
+    if differ:
+        raise ResumeConfigError(
+            f"resume=true: the config differs from the one {job_dir / checkpoint.JOB_STATE} was "
+            "trained with in " + "; ".join(differ) + " (config.yaml edited by hand?"
+            " only resume, replay_check, total_frames and the logging keys may change)"
+        )
     statuses = [None if s is None else s.get("status") for s in summaries]
+    frame = job_state["frame"]
     if all(s == "diverged" for s in statuses):  # the run stopped: nothing left that trains
         return Plan(completed=summaries)
-    done = all(s in ("completed", "diverged") for s in statuses)
-    if done and job_state["frame"] >= cfg.total_frames:
+    if all(s in ("completed", "diverged") for s in statuses) and frame >= cfg.total_frames:
         return Plan(completed=summaries)
-    after = _after(summaries, job_state)
-    budget = max(0, int(OmegaConf.load(run_dirs[0] / "config.yaml").total_frames) - job_state["frame"])
-    return Plan(None, job_state, seed_states, frames_after_checkpoint=after, budget_after_checkpoint=budget)
+    if frame > cfg.total_frames:
+        raise ResumeConfigError(
+            f"resume=true: total_frames={cfg.total_frames} is below the checkpoint's frame {frame}, "
+            "so there is nothing to train (a larger total_frames extends the job)"
+        )
+    budget = max(0, int(load_saved_config(run_dirs[0] / "config.yaml").total_frames) - frame)
+    return Plan(None, job_state, seed_states, budget_after_checkpoint=budget)
 
 
 def _summary(path: Path) -> dict | None:
@@ -129,16 +178,3 @@ def _summary(path: Path) -> dict | None:
         log.warning("%s is not a run summary: resuming from the checkpoint without it", path)
         return None
     return summary
-
-
-def _after(summaries: list[dict | None], job_state: dict) -> int | None:
-    """Frames the stopped run collected after its checkpoint, as its summaries tell: none after a
-    completed run or a signal's checkpoint, up to the summary's count after an error, unknown
-    when a summary is missing or older than the checkpoint (a SIGKILL leaves it so)."""
-    frame = job_state["frame"]
-    if any(s is None or not isinstance(s.get("frames"), int) or s["frames"] < frame for s in summaries):
-        return None
-    ended = ("completed", "interrupted", "diverged")
-    if all(s["frames"] == frame and s.get("status") in ended for s in summaries):
-        return 0
-    return max(s["frames"] for s in summaries) - frame

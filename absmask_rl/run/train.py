@@ -12,6 +12,7 @@ propagates. ``resume=true`` continues a job from its last checkpoint (:mod:`absm
 from __future__ import annotations
 
 import logging
+import secrets
 from functools import partial
 from pathlib import Path
 
@@ -33,6 +34,7 @@ from absmask_rl.modules.compiled import compile_counts, compile_networks
 from absmask_rl.run import atomic, checkpoint, experiment_state, interrupts, job_lock, resume
 from absmask_rl.run.algorithms import AGENTS, LOOPS
 from absmask_rl.run.experiment import Experiment
+from absmask_rl.run.job_search import link_error
 from absmask_rl.run.loggers import close_logger, make_logger, truncate_csv_logs
 from absmask_rl.run.monitor import TrainingMonitor
 from absmask_rl.run.records import RunRecords, check_evaluations, save_config
@@ -209,6 +211,7 @@ def build_experiment(cfg: DictConfig, job_dir: Path, resumed: dict | None = None
     exp = Experiment(
         cfg,
         job_dir,
+        secrets.token_hex(8) if resumed is None else resumed["job_id"],
         run_dirs,
         seed_cfgs,
         seeds,
@@ -251,7 +254,7 @@ def _run_and_summarise(exp: Experiment) -> list[dict]:
     try:
         LOOPS[exp.cfg.algo.family](exp.cfg, exp.train_env, exp.agent, exp.monitor, exp.replay)
         frames = exp.monitor.frames
-        experiment_state.save(exp, frames)
+        experiment_state.save(exp, frames, final=True)
         with interrupts.shielded():
             return [
                 r.write_summary(c, frames, status="completed", diverged=d)
@@ -259,7 +262,7 @@ def _run_and_summarise(exp: Experiment) -> list[dict]:
             ]
     except interrupts.Interrupted as e:
         frames = exp.monitor.frames
-        experiment_state.save(exp, frames)
+        experiment_state.save(exp, frames, final=True)
         with interrupts.shielded():
             for records, seed_cfg, d in zip(exp.records, exp.seed_cfgs, _divergences(exp), strict=True):
                 records.write_summary(seed_cfg, frames, status="interrupted", error=str(e), diverged=d)
@@ -341,20 +344,23 @@ def train(cfg: DictConfig, job_dir: Path) -> list[dict]:
         if warning is not None:
             log.warning(warning)
         run_dirs = seed_run_dirs(cfg, job_dir)
+        linked = link_error(Path(job_dir))
+        if linked is not None:
+            raise checkpoint.CheckpointError(linked)
         plan = resume.plan(cfg, Path(job_dir), run_dirs, [seed_config(cfg, s) for s in batch_seeds(cfg)])
         if plan.completed is not None:
             log.info("%s: every seed completed %d frames already; nothing to do", job_dir, cfg.total_frames)
             return plan.completed
         if plan.job_state is not None:  # before a record is rewritten: is it the checkpoint's?
             for run_dir, state in zip(run_dirs, plan.seed_states, strict=True):
-                rebuilt = check_evaluations(run_dir, state.get("records", {}).get("evaluations_csv"))
-                if rebuilt is not None:
-                    log.warning(rebuilt)
+                done = check_evaluations(run_dir, state["records"]["evaluations_csv"])
+                if done is not None:
+                    log.warning(done)
         exp = build_experiment(cfg, job_dir, resumed=plan.job_state)
         if plan.job_state is not None:
-            after = (plan.frames_after_checkpoint, plan.budget_after_checkpoint)
             try:
-                experiment_state.restore(exp, plan.job_state, plan.seed_states, *after)
+                experiment_state.restore(exp, plan.job_state, plan.seed_states, plan.budget_after_checkpoint)
+                experiment_state.mark_resumed(exp, plan.job_state, plan.seed_states)
             except BaseException:
                 close_experiment(exp)
                 raise

@@ -2,12 +2,14 @@
 
 ``alpha = sigmoid(phi)`` per (seed, input), as the paper's mask; the critic loss trains it and
 gets ``lam * sum_j alpha_j`` added (a sparsity prior that pushes unused gates shut); the actor
-sees ``alpha.detach() * s``. Run it from this directory, with no edit of absmask-rl:
+sees ``alpha.detach() * s``. Run it from this directory, on PYTHONPATH, with no edit of absmask-rl:
 
-    python <absmask-rl>/run.py hydra.searchpath=[file://conf] mask=l1_gate
+    PYTHONPATH=. python <absmask-rl>/run.py hydra.searchpath=[file://conf] mask=l1_gate
 
 ``conf/mask/l1_gate.yaml`` names this class by ``_target_``; ``evaluate.py``, ``report.py`` and
-``resume=true`` import it from the same place, as the run's ``config.yaml`` records it.
+``resume=true`` import it as the run's ``config.yaml`` records it, from the installed packages or
+``PYTHONPATH`` (never from the current directory or the run's directory: give them the same
+``PYTHONPATH=.``, or ``pip install`` the module).
 """
 
 from __future__ import annotations

@@ -2,9 +2,10 @@
 
 A point in the plane moves by its action (``a`` in ``[-1, 1]^2``, times 0.05) towards a goal
 drawn at each reset; the reward is minus the distance; an episode is 100 steps. Importing this
-module registers ``PointMass-v0``; Gymnasium's ``module:EnvId`` form imports it for you:
+module registers ``PointMass-v0``; Gymnasium's ``module:EnvId`` form imports it for you, from
+the installed packages or PYTHONPATH (never the current directory), so from this directory:
 
-    python <absmask-rl>/run.py task=gym task.id=point_mass:PointMass-v0 eval.interval=1000
+    PYTHONPATH=. python <absmask-rl>/run.py task=gym task.id=point_mass:PointMass-v0 eval.interval=1000
 
 (or ``plugins=[point_mass] task=gym task.id=PointMass-v0``). The observation's inputs are
 labelled ``relevant:observation[i]``, the distractors are appended after them.

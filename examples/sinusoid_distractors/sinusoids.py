@@ -4,12 +4,14 @@
 frequency ``f_j ~ U(freq_low, freq_high)`` and the mean ``mean_j ~ U(mean_low, mean_high)`` are
 drawn once per experiment from the seed's distractor stream (:meth:`draw`), the phase
 ``theta_j(0) ~ U(0, 2 pi)`` at every episode start from the seed's noise stream (:meth:`reset`).
-Uncontrollable and predictable: a mask should close these gates. Run it from this directory:
+Uncontrollable and predictable: a mask should close these gates. Run it from this directory,
+on PYTHONPATH (the tools never import from the current directory):
 
-    python <absmask-rl>/run.py hydra.searchpath=[file://conf] distractors=sinusoids
+    PYTHONPATH=. python <absmask-rl>/run.py hydra.searchpath=[file://conf] distractors=sinusoids
 
 ``conf/distractors/sinusoids.yaml`` names this class by its import path; the run's
-``config.yaml`` records it, so ``evaluate.py --probe`` (which scales ``scaled``) finds it too.
+``config.yaml`` records it, so ``evaluate.py --probe`` (which scales ``scaled``) finds it too,
+given the same ``PYTHONPATH=.`` (or the module installed).
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ defaults:
   - paper          # the package's preset: counts and the controllable block's options
   - _self_
 family: sinusoids
-uncontrollable: sinusoids.Sinusoid   # a Kind subclass by import path (from the current directory)
+uncontrollable: sinusoids.Sinusoid   # a Kind subclass by import path (installed or on PYTHONPATH)
 freq_low: 0.01
 freq_high: 0.1
 mean_low: 1.0
