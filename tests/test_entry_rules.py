@@ -91,6 +91,13 @@ SHARED = [
 # run.py's own keys (the env has no learner).
 RUN_ONLY = [
     (["algo.critic_lr=inf"], "algo.critic_lr=inf is invalid: must be a finite number > 0"),
+    (["mask.temperature=inf"], "mask.temperature=inf is invalid: must be a finite number > 0"),
+    (["mask=stg", "mask.lam=nan"], "mask.lam=nan is invalid: must be a finite number >= 0"),
+    (["mask=group_lasso", "mask.lam=inf"], "mask.lam=inf is invalid: must be a finite number >= 0"),
+    (
+        ["aux=dbc", "mask=none", "aux.bisim_coef=nan"],
+        "aux.bisim_coef=nan is invalid: must be a finite number >= 0",
+    ),
     (["algo.critic_lr=nan"], "algo.critic_lr=nan is invalid: must be a finite number > 0"),
     (["algo=ppo", "algo.lr=inf"], "algo.lr=inf is invalid: must be a finite number > 0"),
     (

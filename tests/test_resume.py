@@ -432,7 +432,9 @@ def test_a_commit_interrupted_between_two_seeds_is_finished_on_load(tmp_path):
     assert state["frame"] == 2000 and seeds[0]["w"].item() == 2.0
     assert not (dirs[0] / "checkpoint.pt.partial").exists()
     (dirs[1] / "checkpoint.pt").write_bytes(old_seed1)
-    with pytest.raises(checkpoint.CheckpointError, match=r"at frame 1000, not the checkpoint .* \(frame 2000\)"):
+    with pytest.raises(
+        checkpoint.CheckpointError, match=r"at frame 1000, not the checkpoint .* \(frame 2000\)"
+    ):
         checkpoint.load(tmp_path, dirs)
 
 

@@ -145,7 +145,7 @@ def test_help_lists_config_groups_and_choices(tmp_path):
 def test_bad_value_fails_before_any_env_is_built(tmp_path):
     proc = run_cli(["mask.temperature=0", f"hydra.run.dir={tmp_path / 'bad'}"], tmp_path)
     assert proc.returncode != 0
-    assert "mask.temperature=0" in proc.stderr and "must be a number > 0" in proc.stderr
+    assert "mask.temperature=0" in proc.stderr and "must be a finite number > 0" in proc.stderr
     assert not (tmp_path / "bad" / "evaluations.csv").exists()
 
 

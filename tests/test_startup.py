@@ -44,7 +44,7 @@ def probe(args: list[str], cwd) -> str:
         (["algo.gamma=abc"], "error: algo.gamma='abc' is invalid: must be a number"),
         (["algo=td3", "algo.target_noise=abc"], "error: algo.target_noise='abc' is invalid"),
         (["distractors.bias_low=abc"], "error: distractors.bias_low='abc' is invalid"),
-        (["mask.temperature=-1"], "error: mask.temperature=-1 is invalid: must be a number > 0"),
+        (["mask.temperature=-1"], "error: mask.temperature=-1 is invalid: must be a finite number > 0"),
         (["algo=ppo", "mask=madi"], "error: mask='madi' is invalid: is for SAC and TD3"),
         (["aux=dbc"], "error: aux='dbc' is invalid: brings its own encoder"),
         (["distractors=ou", "distractors.theta_low=2"], "error: distractors.theta_low=2 is invalid"),

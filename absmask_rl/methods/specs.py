@@ -11,6 +11,7 @@ declares the same class attributes on its own ``Method`` subclass and is its own
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -73,9 +74,15 @@ class MethodSpec:
             raise ValueError(f"mask={config.mode!r} is invalid: is for {names}{why}, not algo={algo}")
 
 
+def _below(value: float, low: float, strict: bool = True) -> bool:
+    """Whether ``value`` breaks "a finite number > low" (``>= low`` when not ``strict``): NaN and
+    inf are refused here as they are by ``run.py``'s own checks, where a bare comparison lets NaN pass."""
+    return not math.isfinite(value) or (value <= low if strict else value < low)
+
+
 def _optional_lr(group: str, lr: float | None) -> None:
-    if lr is not None and lr <= 0:
-        raise ValueError(f"{group}.lr={shown(lr)} is invalid: must be null or a number > 0")
+    if lr is not None and _below(lr, 0):
+        raise ValueError(f"{group}.lr={shown(lr)} is invalid: must be null or a finite number > 0")
 
 
 class NoMaskSpec(MethodSpec):
@@ -108,9 +115,9 @@ class InputMaskSpec(MethodSpec):
         if config.gate not in GATES:
             raise ValueError(f"mask.gate={shown(config.gate)} is invalid: must be one of {GATES}")
         if config.gate == "sigmoid":
-            if config.temperature <= 0:
+            if _below(config.temperature, 0):
                 raise ValueError(
-                    f"mask.temperature={shown(config.temperature)} is invalid: must be a number > 0"
+                    f"mask.temperature={shown(config.temperature)} is invalid: must be a finite number > 0"
                 )
         else:
             if cfg.algo.family != "off_policy":
@@ -118,10 +125,10 @@ class InputMaskSpec(MethodSpec):
                     f"mask.gate={shown(config.gate)} is invalid: is for SAC and TD3 (their updates sample "
                     f"the gates and add the penalty), not algo={cfg.algo.name}"
                 )
-            if config.sigma <= 0:
-                raise ValueError(f"mask.sigma={shown(config.sigma)} is invalid: must be a number > 0")
-            if config.lam < 0:
-                raise ValueError(f"mask.lam={shown(config.lam)} is invalid: must be a number >= 0")
+            if _below(config.sigma, 0):
+                raise ValueError(f"mask.sigma={shown(config.sigma)} is invalid: must be a finite number > 0")
+            if _below(config.lam, 0, strict=False):
+                raise ValueError(f"mask.lam={shown(config.lam)} is invalid: must be a finite number >= 0")
         _optional_lr("mask", config.lr)
 
 
@@ -177,8 +184,8 @@ class GroupLassoSpec(MethodSpec):
     @classmethod
     def check(cls, config: GroupLassoConfig, cfg: Any) -> None:
         super().check(config, cfg)
-        if config.lam < 0:
-            raise ValueError(f"mask.lam={shown(config.lam)} is invalid: must be a number >= 0")
+        if _below(config.lam, 0, strict=False):
+            raise ValueError(f"mask.lam={shown(config.lam)} is invalid: must be a finite number >= 0")
         if config.scale not in GROUP_LASSO_SCALES:
             raise ValueError(
                 f"mask.scale={shown(config.scale)} is invalid: must be one of {GROUP_LASSO_SCALES}"
@@ -236,16 +243,21 @@ class DeepMDPSpec(MethodSpec):
                 "integers, not empty"
             )
         for key in ("encoder_lr", "model_lr"):
-            if getattr(config, key) <= 0:
-                raise ValueError(f"aux.{key}={shown(getattr(config, key))} is invalid: must be a number > 0")
-        if config.model_weight_decay < 0:
+            if _below(getattr(config, key), 0):
+                raise ValueError(
+                    f"aux.{key}={shown(getattr(config, key))} is invalid: must be a finite number > 0"
+                )
+        if _below(config.model_weight_decay, 0, strict=False):
             raise ValueError(
-                f"aux.model_weight_decay={shown(config.model_weight_decay)} is invalid: must be a number >= 0"
+                f"aux.model_weight_decay={shown(config.model_weight_decay)} is invalid: "
+                "must be a finite number >= 0"
             )
         if not 0 < config.encoder_tau <= 1:
             raise ValueError(f"aux.encoder_tau={shown(config.encoder_tau)} is invalid: must be in (0, 1]")
-        if getattr(config, "bisim_coef", 0.0) < 0:
-            raise ValueError(f"aux.bisim_coef={shown(config.bisim_coef)} is invalid: must be a number >= 0")
+        if _below(getattr(config, "bisim_coef", 0.0), 0, strict=False):
+            raise ValueError(
+                f"aux.bisim_coef={shown(config.bisim_coef)} is invalid: must be a finite number >= 0"
+            )
 
 
 class DBCSpec(DeepMDPSpec):

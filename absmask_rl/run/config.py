@@ -146,8 +146,15 @@ def validate(cfg: DictConfig) -> None:
         cfg.resume,
         "must be true, false or auto (or a job directory: resume=<dir>)",
     )
-    check = cfg.get("replay_check", True)
-    _require(isinstance(check, bool), "replay_check", check, "must be true or false")
+    for key in ("replay_check", "overwrite"):
+        value = cfg.get(key, key == "replay_check")
+        _require(isinstance(value, bool), key, value, "must be true or false")
+    _require(
+        not (cfg.get("overwrite", False) and cfg.resume),
+        "overwrite",
+        True,
+        "starts a job over, resume continues it: give one of them",
+    )
     _positive_int(cfg, "batch_seeds")
     _require(cfg.precision in PRECISIONS, "precision", cfg.precision, f"must be one of {PRECISIONS}")
     device = str(cfg.device)

@@ -90,7 +90,7 @@ def test_the_relevance_scores_are_the_column_norms_over_the_largest(algo):
     ("overrides", "message"),
     [
         (["algo=ppo", "mask=group_lasso"], "mask='group_lasso' is invalid: is for SAC and TD3"),
-        (["mask=group_lasso", "mask.lam=-1"], "mask.lam=-1 is invalid: must be a number >= 0"),
+        (["mask=group_lasso", "mask.lam=-1"], "mask.lam=-1 is invalid: must be a finite number >= 0"),
         (["mask=group_lasso", "mask.scale=max"], "mask.scale='max' is invalid: must be one of"),
     ],
 )

@@ -142,7 +142,7 @@ def test_a_checkpointed_agent_continues_exactly():
         (["mask=none", "aux=dbc", "aux.latent_dim=0"], "aux.latent_dim=0 is invalid"),
         (
             ["mask=none", "aux=dbc", "aux.bisim_coef=-1"],
-            "aux.bisim_coef=-1 is invalid: must be a number >= 0",
+            "aux.bisim_coef=-1 is invalid: must be a finite number >= 0",
         ),
         (["mask=none", "aux=dbc", "aux.encoder_tau=2"], "aux.encoder_tau=2 is invalid: must be in"),
     ],

@@ -78,7 +78,7 @@ def test_an_update_samples_the_gates_from_each_seeds_stream_and_evaluation_does_
     ("overrides", "message"),
     [
         (["algo=ppo", "mask=stg"], "mask.gate='stg' is invalid: is for SAC and TD3"),
-        (["mask=stg", "mask.lam=-1"], "mask.lam=-1 is invalid: must be a number >= 0"),
+        (["mask=stg", "mask.lam=-1"], "mask.lam=-1 is invalid: must be a finite number >= 0"),
         (["mask=stg", "mask.sigma=0"], "mask.sigma=0 is invalid"),
         (["mask=stg", "mask.mode=none"], "mask.gate is not a key of mask=none"),
     ],
