@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import json
 import os
 import shutil
 import signal
@@ -256,6 +257,10 @@ def test_torn_and_duplicated_rows_are_dropped_and_the_resume_is_exact(job, jobs)
 
 
 def test_a_budget_below_the_checkpoint_is_one_line(job):
+    """An interrupted job at frame 600 resumed with total_frames=300 (a completed one: nothing to do)."""
+    for s in (0, 1):
+        path = job / f"seed{s}" / "summary.json"
+        path.write_text(json.dumps({**json.loads(path.read_text()), "status": "interrupted"}))
     result = run_without_traceback(
         [*OVERRIDES, "total_frames=300", f"hydra.run.dir={job}", "resume=true"], job.parent
     )

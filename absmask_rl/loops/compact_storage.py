@@ -74,8 +74,7 @@ class CompactMemmapStorage(LazyMemmapStorage):
 
     def __init__(self, max_size: int, keys: Sequence[str | tuple[str, ...]] = (), **kwargs: Any) -> None:
         super().__init__(max_size, **kwargs)
-        names = [k for k in keys if k != NEXT_OBSERVATION] + [KEPT]
-        self.file_names = sorted(f"{'/'.join(k) if isinstance(k, tuple) else k}.memmap" for k in names)
+        self.file_names = file_names(keys)
         self._kept: dict[int, Tensor] = {}  # row -> [K, obs_dim]
         self._newest: int | None = None
         self.checksums = ReplayChecksums()
@@ -125,49 +124,13 @@ class CompactMemmapStorage(LazyMemmapStorage):
         """Map the files that a checkpoint's ``layout`` describes, as they are on disk, and take
         ``length`` rows as filled. This replaces TorchRL's ``loads``, which unpickles the
         directory's prefetch state and reads its JSON metadata with pickling allowed: a job
-        directory is data, and nothing in it is unpickled or names what is opened. Every name
-        must be one of this storage's own files (:attr:`file_names`), every dtype one of
-        :data:`DTYPES`, every shape ``[capacity, K, ...]``; each file must be a regular file (no
-        link, nor a link on the way to it) of exactly the bytes its dtype and shape need."""
-        root = Path(self.scratch_dir)
-        if sorted(layout) != self.file_names:
-            raise ReplayLayoutError(
-                f"the checkpoint describes replay files {sorted(layout)}; this storage has {self.file_names}"
-            )
-        leaves, batch = {}, None
-        for name in self.file_names:
-            entry = layout[name]
-            dtype, shape = DTYPES.get(str(entry.get("dtype"))), entry.get("shape")
-            if (
-                dtype is None
-                or not isinstance(shape, list)
-                or not all(isinstance(n, int) and n >= 0 for n in shape)
-            ):
-                raise ReplayLayoutError(
-                    f"the checkpoint's entry for {name} is not a dtype and a shape: {entry!r}"
-                )
-            if len(shape) < 2 or shape[0] != self.max_size or (batch is not None and shape[:2] != batch):
-                raise ReplayLayoutError(f"{name}: shape {shape} is not [{self.max_size}, K, ...]")
-            batch = shape[:2]
-            path, part = root / name, root.parent
-            for piece in ("", root.name, *name.split("/")):
-                part = part / piece if piece else part
-                mode = os.lstat(part).st_mode  # FileNotFoundError: a file gone
-                if stat.S_ISLNK(mode):
-                    raise ReplayLayoutError(
-                        f"{part} is a symbolic link; a job directory holds plain files only"
-                    )
-            if not stat.S_ISREG(mode):
-                raise ReplayLayoutError(f"{path} is not a regular file")
-            needed = int(torch.Size(shape).numel()) * torch.empty((), dtype=dtype).element_size()
-            if os.lstat(path).st_size != needed:
-                raise ReplayLayoutError(
-                    f"{path} holds {os.lstat(path).st_size} bytes, the checkpoint {needed}"
-                )
+        directory is data, and nothing in it is unpickled or names what is opened
+        (:func:`checked_layout` says what a layout may be)."""
+        entries = checked_layout(layout, self.scratch_dir, self.max_size, self.file_names)
+        storage = TensorDict({}, batch_size=next(iter(entries.values()))[1][:2])
+        for name, (dtype, shape) in entries.items():
             key = tuple(name.removesuffix(".memmap").split("/"))
-            leaves[key] = MemoryMappedTensor.from_filename(path, dtype, shape)
-        storage = TensorDict({}, batch_size=batch)
-        for key, tensor in leaves.items():
+            tensor = MemoryMappedTensor.from_filename(Path(self.scratch_dir) / name, dtype, shape)
             storage.set(key if len(key) > 1 else key[0], tensor)
         self._storage = storage
         self.initialized = True
@@ -249,3 +212,53 @@ class CompactMemmapStorage(LazyMemmapStorage):
         after that checkpoint are rewritten by the resumed run's first write, before it samples."""
         self._kept = {int(r): o.clone() for r, o in zip(state["rows"], state["observations"], strict=True)}
         self._newest = state["newest"]
+
+
+def file_names(keys: Sequence[str | tuple[str, ...]]) -> list[str]:
+    """The storage's own files for the stored ``keys``: every key but the next observation, and
+    the kept flags."""
+    names = [k for k in keys if k != NEXT_OBSERVATION] + [KEPT]
+    return sorted(f"{'/'.join(k) if isinstance(k, tuple) else k}.memmap" for k in names)
+
+
+def checked_layout(
+    layout: dict[str, dict], directory: str | Path, capacity: int, names: Sequence[str]
+) -> dict[str, tuple[torch.dtype, list[int]]]:
+    """``name -> (dtype, shape)`` of a checkpoint's replay layout, once every rule holds: each name
+    one of the storage's own ``names``, each dtype one of :data:`DTYPES`, each shape
+    ``[capacity, K, ...]``, each file under ``directory`` a regular file (no link, nor a link on
+    the way to it) of exactly the bytes its dtype and shape need; else a
+    :class:`ReplayLayoutError` naming what breaks one."""
+    root = Path(directory)
+    if sorted(layout) != list(names):
+        raise ReplayLayoutError(
+            f"the checkpoint describes replay files {sorted(layout)}; this storage has {list(names)}"
+        )
+    out, batch = {}, None
+    for name in names:
+        entry = layout[name]
+        dtype, shape = DTYPES.get(str(entry.get("dtype"))), entry.get("shape")
+        if (
+            dtype is None
+            or not isinstance(shape, list)
+            or not all(isinstance(n, int) and n >= 0 for n in shape)
+        ):
+            raise ReplayLayoutError(
+                f"the checkpoint's entry for {name} is not a dtype and a shape: {entry!r}"
+            )
+        if len(shape) < 2 or shape[0] != capacity or (batch is not None and shape[:2] != batch):
+            raise ReplayLayoutError(f"{name}: shape {shape} is not [{capacity}, K, ...]")
+        batch = shape[:2]
+        path, part = root / name, root.parent
+        for piece in ("", root.name, *name.split("/")):
+            part = part / piece if piece else part
+            mode = os.lstat(part).st_mode  # FileNotFoundError: a file gone
+            if stat.S_ISLNK(mode):
+                raise ReplayLayoutError(f"{part} is a symbolic link; a job directory holds plain files only")
+        if not stat.S_ISREG(mode):
+            raise ReplayLayoutError(f"{path} is not a regular file")
+        needed = int(torch.Size(shape).numel()) * torch.empty((), dtype=dtype).element_size()
+        if os.lstat(path).st_size != needed:
+            raise ReplayLayoutError(f"{path} holds {os.lstat(path).st_size} bytes, the checkpoint {needed}")
+        out[name] = (dtype, shape)
+    return out

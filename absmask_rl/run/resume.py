@@ -27,6 +27,8 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
+from absmask_rl.loops.compact_storage import ReplayLayoutError, checked_layout, file_names
+from absmask_rl.loops.replay import STORED_KEYS
 from absmask_rl.run import checkpoint
 from absmask_rl.run.config import ConfigError, load_saved_config, with_added_keys
 from absmask_rl.run.job_search import JOB_EXISTS, holds_job
@@ -149,6 +151,20 @@ def plan(cfg: DictConfig, job_dir: Path, run_dirs: Sequence[Path], seed_cfgs: Se
             "trained with in " + "; ".join(differ) + " (config.yaml edited by hand?"
             " only resume, replay_check, total_frames and the logging keys may change)"
         )
+    replay = job_state["replay"]
+    if replay is not None and replay["layout"] is not None:  # before anything is built or rewritten
+        try:
+            checked_layout(
+                replay["layout"],
+                Path(job_dir) / checkpoint.REPLAY_DIR / "storage",
+                replay["capacity"],
+                file_names(STORED_KEYS),
+            )
+        except (OSError, ReplayLayoutError) as e:
+            raise checkpoint.CheckpointError(
+                f"the replay buffer in {Path(job_dir) / checkpoint.REPLAY_DIR} cannot be loaded "
+                f"({type(e).__name__}: {e}); restore it from a copy, or train the job again"
+            ) from e
     statuses = [None if s is None else s.get("status") for s in summaries]
     frame = job_state["frame"]
     if all(s == "diverged" for s in statuses):  # the run stopped: nothing left that trains
