@@ -55,7 +55,8 @@ def _resolve_target(path: str) -> type[Method]:
     except (ImportError, AttributeError, ValueError) as e:
         raise MethodError(
             f"mask._target_={path!r} cannot be imported ({type(e).__name__}: {e}); install its package "
-            "or put its directory on PYTHONPATH (the current directory and a run's directory are never searched)"
+            "or put its directory on PYTHONPATH (the current directory and a run's directory are never "
+            "searched)"
         ) from None
     if not (isinstance(cls, type) and issubclass(cls, Method)):
         raise MethodError(f"mask._target_={path!r} is not a subclass of absmask_rl.methods.Method")
