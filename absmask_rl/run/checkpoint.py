@@ -1,6 +1,6 @@
 """Checkpoint = the whole experiment state, so a preempted job resumes where it stopped.
 
-Files (run-directory schema 3, documented in the README):
+Files (run-directory schema 4, documented in ``docs/run-directory.md``):
 
 - ``<run dir>/checkpoint.pt``, one per seed: that seed's agent (networks, targets, masks,
   optimizers, SAC's entropy coefficient, TD3's update counter), as the seed run alone holds it.
@@ -12,25 +12,33 @@ Files (run-directory schema 3, documented in the README):
   PPO's running normalisers, the replay buffer's length and write cursor, the evaluation
   schedule and counters, the wall time and the wandb run ids.
 - ``<job dir>/replay/``: the replay buffer, TorchRL's memory-mapped storage, written as it fills,
-  so a checkpoint writes its metadata only (a few KB), never the buffer.
+  so a checkpoint ``fsync``-s its files and records their layout, never the buffer.
 
 A checkpoint is committed in two phases: every seed's ``checkpoint.pt.partial``, then
 ``job_state.pt`` atomically (``os.replace``: the commit), then each partial is renamed over its
 ``checkpoint.pt``. A crash at any point leaves either the previous checkpoint or the new one, never
 a mix (loading finishes an interrupted rename). Everything is plain tensors and containers, loaded
-with ``torch.load(weights_only=True)``.
+with ``torch.load(weights_only=True)``; a file holding anything else is refused in one line.
+
+**Whose a file is.** A job directory is data that travels (a colleague's copy, a tarball), so each
+seed's file carries its job's random ``job_id``, its ``seed`` and the ``frame``, and
+``job_state.pt`` lists the SHA-256 of each seed's file it was committed with. A resume takes only
+those files: a swapped, foreign, stale or missing one is a :class:`CheckpointError` naming it.
+Every write opens its file with ``O_EXCL | O_NOFOLLOW`` after removing what was there (a link
+itself, never what it points at), so nothing written lands outside the job directory.
 
 A full disk (``ENOSPC``, ``EDQUOT``) while writing any of these files is a
 :class:`~absmask_rl.run.atomic.DiskFullError` naming the file and the bytes the checkpoint needs;
 the partial files are removed, so the previous checkpoint stays the committed one.
 
-Every committed file carries its own SHA-256: the serialised state, then a 40-byte trailer
+Every committed file carries its own SHA-256: the serialised state, then a 48-byte trailer
 (``MAGIC`` and the digest of what precedes it), verified before ``torch.load`` sees a byte. torch's
 zip reader checks no CRC on load, so without it a flipped byte could load as other weights. A
-mismatch is a :class:`CorruptCheckpointError` naming the file; files written before the trailer
-existed load unverified. Whatever was never committed (a ``.partial`` that a commit does not need,
-an atomic writer's temporary file) is removed by :func:`load`, with one log line, and never blocks
-a resume.
+mismatch, or a file without the trailer, is a :class:`CorruptCheckpointError` naming the file (a
+file of an older schema: one line naming its version). Whatever was never committed (a
+``.partial`` that a commit does not need, an atomic writer's temporary file) is removed by the
+trainer's :func:`load`, with one log line, and never blocks a resume; a reader's load
+(``writable=False``) changes nothing.
 
 Durable against a power cut, not only a crash: a rename can reach the disk before the data of the
 file it names, so every file is ``fsync``-ed before the rename that commits it, and each directory
@@ -127,6 +135,7 @@ def _digest(data: bytes) -> str:
 def _verified_payload(path: Path, data: bytes) -> bytes:
     """The payload of a file's bytes, its checksum verified."""
     if len(data) < TRAILER or data[-TRAILER:-32] != MAGIC:
+        _refuse_older(path, data)
         raise CorruptCheckpointError(
             f"{path} is truncated or corrupt (it ends without its checksum trailer): restore the "
             "job directory from a copy, or train the job again"
@@ -138,6 +147,24 @@ def _verified_payload(path: Path, data: bytes) -> bytes:
             "earlier checkpoint is kept: restore the job directory from a copy, or train the job again"
         )
     return payload
+
+
+def _refuse_older(path: Path, data: bytes) -> None:
+    """A file of an older schema (before every file carried a trailer) is refused naming its
+    version; anything else without a trailer is damage, said by the caller."""
+    try:
+        state = torch.load(io.BytesIO(data), weights_only=True)
+    except Exception:
+        return
+    if isinstance(state, dict) and state.get("schema_version") != SCHEMA_VERSION:
+        _wrong_version(path, state.get("schema_version"))
+
+
+def _wrong_version(path: Path, found: object) -> None:
+    raise CheckpointError(
+        f"{path} has schema version {found!r}; this version reads schema {SCHEMA_VERSION} only "
+        "(train the job again, or resume it with the release that wrote it)"
+    )
 
 
 def _write_synced(data: bytes, path: Path) -> None:
@@ -264,11 +291,7 @@ def _parse(path: Path, data: bytes) -> dict:
             f"{path} is truncated or corrupt and cannot be resumed from ({type(e).__name__}: {e})"
         ) from e
     if not isinstance(state, dict) or state.get("schema_version") != SCHEMA_VERSION:
-        found = state.get("schema_version") if isinstance(state, dict) else type(state).__name__
-        raise CheckpointError(
-            f"{path} has schema version {found!r}; this version reads schema {SCHEMA_VERSION} only "
-            "(train the job again, or resume it with the release that wrote it)"
-        )
+        _wrong_version(path, state.get("schema_version") if isinstance(state, dict) else type(state).__name__)
     return state
 
 

@@ -1,6 +1,6 @@
 """The run-directory contract: the files every run writes, read later by sweep aggregation.
 
-Files (``SCHEMA_VERSION`` 3; documented in the README, changed only with a version bump):
+Files (``SCHEMA_VERSION`` 4; documented in ``docs/run-directory.md``, changed only with a version bump):
 
 - ``config.yaml``: the resolved Hydra config.
 - ``evaluations.csv``: one row per evaluation, written as soon as it happens (a crash keeps it):
@@ -10,7 +10,7 @@ Files (``SCHEMA_VERSION`` 3; documented in the README, changed only with a versi
 - ``summary.json``: final and best evaluation return, final alpha per label, mean alpha per input
   group, the final gates' relevant-vs-distractor AUROC, wall time, frames/s and the run's status
   (``completed``, ``failed``, ``interrupted``, or ``diverged``: a seed whose agent went
-  non-finite and was frozen, with ``diverged: {frame, losses}``, added within version 3).
+  non-finite and was frozen, with ``diverged: {frame, losses}``).
 - ``checkpoint.pt`` (and the job's ``job_state.pt`` and ``replay/``): see
   :mod:`absmask_rl.run.checkpoint`.
 """
