@@ -118,6 +118,13 @@ def rewrite(path: Path, change) -> None:
     path.write_bytes(checkpoint._serialized(state))
 
 
+def job_files(files: dict[str, str]) -> dict[str, str]:
+    """The job's own files: not what Hydra and the lock make for the command itself."""
+    return {
+        k: v for k, v in files.items() if k not in ("trainer.lock", "run.log") and not k.startswith(".hydra")
+    }
+
+
 def nothing_outside(tmp_path: Path, marker: Path | None = None) -> None:
     assert list((tmp_path / "outside").iterdir()) == []
     assert marker is None or not marker.exists()
@@ -183,9 +190,7 @@ def test_a_replay_layout_naming_other_files_is_one_line(job, tmp_path, name):
     one_error_line(resume(job), "replay", "cannot be loaded", "describes replay files")
     nothing_outside(tmp_path)
     assert not Path("/tmp/absmask-outside.memmap").exists()
-    assert {k: v for k, v in tree(job).items() if k != "trainer.lock" and not k.startswith(".hydra")} == {
-        k: v for k, v in before.items() if k != "trainer.lock" and not k.startswith(".hydra")
-    }
+    assert job_files(tree(job)) == job_files(before)
 
 
 def test_a_dangling_partial_link_is_refused_and_never_written_through(job, tmp_path):
@@ -252,7 +257,7 @@ def test_torn_and_duplicated_rows_are_dropped_and_the_resume_is_exact(job, jobs)
         f.write(lines[1])
     result = resume(job)
     assert result.returncode == 0, result.stderr[-3000:]
-    assert "dropped 1 line(s) after the checkpoint's" in result.stderr
+    assert (result.stdout + result.stderr).count("dropped 1 line(s) after the checkpoint's") == 2
     assert_exact(job, jobs)
 
 
