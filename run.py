@@ -6,13 +6,14 @@ resume=true``; a ``resume`` that points at no job is refused, naming the latest 
 ``python run.py --help`` lists the config groups and their choices; ``-m`` runs a Hydra sweep.
 
 Exit codes: 0 completed (or nothing left to resume; a seed that diverged stops alone and the
-others complete); 1 failed (every seed diverged included); 2 bad config, unreadable or
-corrupt checkpoint or replay buffer, or a job directory that another trainer holds (one line on
-stderr; ``HYDRA_FULL_ERROR=1`` shows the traceback); 3 a full disk or quota (one line naming the
-file and the bytes needed; the last committed checkpoint is intact: free space, then
-``resume=true``); 130 / 143 / 138 / 140 interrupted by SIGINT /
-SIGTERM / SIGUSR1 / SIGUSR2, with a checkpoint to resume from (under submitit, its requeue
-handler runs after the checkpoint). In a sweep (``-m``) a job that fails or has a bad config is recorded
+others complete); 1 failed (every seed diverged included); 2 bad config, unreadable, corrupt or
+foreign checkpoint or replay buffer, a job directory that another trainer holds, that holds a job
+(a fresh run without ``overwrite=true``) or a link, or a file of it that cannot be written (one
+line on stderr; ``HYDRA_FULL_ERROR=1`` shows the traceback); 3 a full disk or quota (one line
+naming the file and the bytes needed; the last committed checkpoint is intact: free space, then
+``resume=true``); 130 / 143 / 138 / 140 interrupted by SIGINT / SIGTERM / SIGUSR1 / SIGUSR2, with
+a checkpoint to resume from (under submitit, its requeue handler runs after the checkpoint).
+In a sweep (``-m``) a job that fails or has a bad config is recorded
 as failed and the other jobs go on; the sweep then exits 1. A signal stops the whole sweep.
 Under a launcher each job runs as many torch threads as it has CPUs (one under joblib, Ray's
 ``num_cpus``, Slurm's ``cpus_per_task``) unless ``num_threads`` says otherwise.
@@ -185,6 +186,14 @@ def main(cfg: DictConfig) -> float | None:
             raise
         print(f"error: {e}", file=sys.stderr)
         sys.exit(DISK_FULL_EXIT)
+    except PermissionError as e:  # a job file that cannot be written (another owner, chattr +i)
+        if os.environ.get("HYDRA_FULL_ERROR") == "1" or hydra_cfg.mode == RunMode.MULTIRUN:
+            raise
+        path = e.filename2 or e.filename
+        print(
+            f"error: {path} cannot be written ({e.strerror}): make it writable, then rerun", file=sys.stderr
+        )
+        sys.exit(2)
     except FloatingPointError as e:  # every seed diverged; their summaries say where
         if os.environ.get("HYDRA_FULL_ERROR") == "1" or hydra_cfg.mode == RunMode.MULTIRUN:
             raise
