@@ -190,9 +190,8 @@ def main(cfg: DictConfig) -> float | None:
         if os.environ.get("HYDRA_FULL_ERROR") == "1" or hydra_cfg.mode == RunMode.MULTIRUN:
             raise
         path = e.filename2 or e.filename
-        print(
-            f"error: {path} cannot be written ({e.strerror}): make it writable, then rerun", file=sys.stderr
-        )
+        line = f"{path} cannot be written ({e.strerror})" if path else str(e)
+        print(f"error: {line}: make it writable, then rerun", file=sys.stderr)
         sys.exit(2)
     except FloatingPointError as e:  # every seed diverged; their summaries say where
         if os.environ.get("HYDRA_FULL_ERROR") == "1" or hydra_cfg.mode == RunMode.MULTIRUN:

@@ -335,3 +335,24 @@ def test_evaluate_during_a_trainers_commits_changes_nothing_and_the_trainer_fini
     assert trainer.returncode == 0, err[-3000:]
     assert_exact(job, jobs)
     assert evaluations and all(e.returncode == 0 for e in evaluations), [e.stderr[-500:] for e in evaluations]
+
+
+@pytest.mark.parametrize("name", ["seed0/evaluations.csv", "replay/storage/action.memmap"])
+def test_an_unwritable_job_file_is_one_line(job, name):
+    path = job / name
+    if subprocess.run(["chattr", "+i", str(path)], capture_output=True).returncode != 0:
+        pytest.skip("chattr +i is not supported on this file system")
+    try:
+        one_error_line(resume(job), name, "cannot be written")
+    finally:
+        subprocess.run(["chattr", "-i", str(path)], check=True)
+
+
+def test_a_quoted_run_dir_means_one_directory_to_the_checks_and_the_resume(jobs, tmp_path):
+    job = tmp_path / "a b" / "job"
+    shutil.copytree(jobs["half"], job)
+    result = run_without_traceback(
+        [*OVERRIDES, "total_frames=900", f'hydra.run.dir="{job}"', "resume=true"], tmp_path
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert_exact(job, jobs)

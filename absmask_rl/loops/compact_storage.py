@@ -130,7 +130,11 @@ class CompactMemmapStorage(LazyMemmapStorage):
         storage = TensorDict({}, batch_size=next(iter(entries.values()))[1][:2])
         for name, (dtype, shape) in entries.items():
             key = tuple(name.removesuffix(".memmap").split("/"))
-            tensor = MemoryMappedTensor.from_filename(Path(self.scratch_dir) / name, dtype, shape)
+            path = Path(self.scratch_dir) / name
+            try:  # shared, never copy-on-write: the rows a resumed run writes must reach the file
+                tensor = MemoryMappedTensor.from_filename(path, dtype, shape, mode="r+")
+            except PermissionError as e:
+                raise PermissionError(errno.EACCES, "Permission denied", str(path)) from e
             storage.set(key if len(key) > 1 else key[0], tensor)
         self._storage = storage
         self.initialized = True

@@ -194,6 +194,8 @@ def restore(exp: Experiment, job: dict, seeds: list[dict], budget: int | None = 
         try:
             if saved["layout"] is not None:
                 replay.storage.map_files(saved["layout"], saved["len"])
+        except PermissionError:  # an unwritable file: said by run.py in one line
+            raise
         except (OSError, ReplayLayoutError) as e:  # a file gone, cut short, linked or foreign
             raise ReplayCorruptError(
                 f"the replay buffer in {replay_dir} cannot be loaded ({type(e).__name__}: {e}); "
