@@ -111,11 +111,13 @@ def test_evaluate_skips_a_job_it_cannot_read_and_evaluates_the_others(tmp_path: 
     import shutil
 
     import evaluate
-    from tests.test_checkpoint_compat import JOB
+    from absmask_rl.run.train import train
+    from tests.conftest import compose_config
+    from tests.test_checkpoint_compat import OVERRIDES
 
     good, bad = tmp_path / "sweep" / "good", tmp_path / "sweep" / "bad"
-    shutil.copytree(JOB, good)
-    shutil.copytree(JOB, bad)
+    train(compose_config([*OVERRIDES, "total_frames=400"]), good)
+    shutil.copytree(good, bad)
     (bad / "seed0" / "summary.json").write_text("")  # not read: cannot stop the evaluation
     state = (bad / "job_state.pt").read_bytes()
     (bad / "job_state.pt").write_bytes(state[: len(state) // 2])
