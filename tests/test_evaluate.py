@@ -10,10 +10,10 @@ import sys
 from pathlib import Path
 
 import pytest
-import torch
 
 import evaluate
 from absmask_rl.report.build import build
+from absmask_rl.run import checkpoint
 from absmask_rl.run.train import build_experiment, run_experiment
 from tests.conftest import compose_config
 
@@ -91,8 +91,8 @@ def test_what_cannot_be_evaluated_is_one_line_and_exit_2(trained, tmp_path, caps
     assert "frame 300 is not kept" in capsys.readouterr().err
     old = tmp_path / "old"
     old.mkdir()
-    state = torch.load(trained["sac"] / "job_state.pt", weights_only=True)
-    torch.save({**state, "schema_version": 2}, old / "job_state.pt")
+    state = checkpoint._load(trained["sac"] / "job_state.pt")
+    (old / "job_state.pt").write_bytes(checkpoint._serialized({**state, "schema_version": 2}))
     (old / "config.yaml").write_text((trained["sac"] / "config.yaml").read_text())
     assert evaluate.main([str(old)]) == 2
     assert "schema version 2" in capsys.readouterr().err
@@ -107,11 +107,16 @@ def test_the_probe_finds_a_policy_blind_to_the_distractors_insensitive(trained, 
     blind.mkdir()
     for f in ("config.yaml", "evaluations.csv", "job_state.pt", "summary.json"):
         (blind / f).write_bytes((trained["sac"] / f).read_bytes())
-    state = torch.load(trained["sac"] / "checkpoint.pt", weights_only=True)
+    state = checkpoint._load(trained["sac"] / "checkpoint.pt")
     phi = state["masks"]["critic"]["phi"]
     phi[:, -40:] = -1e4  # the 20 + 20 distractors follow the task's inputs: alpha = sigmoid(-1e4) = 0
     state["masks"]["critic"]["phi"] = phi
-    torch.save(state, blind / "checkpoint.pt")
+    data = checkpoint._serialized(state)
+    (blind / "checkpoint.pt").write_bytes(data)
+    job = checkpoint._load(blind / "job_state.pt")  # committed with the edited file, as a forger would
+    (blind / "job_state.pt").write_bytes(
+        checkpoint._serialized({**job, "checkpoints": [checkpoint._digest(data)]})
+    )
     assert evaluate.main([str(blind), "--probe"]) == 0
     (r,) = results(blind)
     assert r["sensitivity"]["distractor"] == 0.0 and r["sensitivity"]["relative"] == 0.0
