@@ -12,6 +12,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -114,6 +115,46 @@ def test_sigterm_while_building_leaves_a_job_that_resume_starts(tmp_path):
         f"done: 1 run(s) in {job}" in resumed.stdout
         and f"plot them: python report.py {job}" in resumed.stdout
     )
+
+
+def _signal_after_line(args: list[str], cwd: Path, needle: str) -> tuple[int, str]:
+    """Start ``run.py``, send SIGTERM as soon as its log says ``needle`` (synchronised on the
+    line, not on time), and return its exit code and last stderr line."""
+    proc = start(args, cwd)
+    for line in proc.stdout:
+        if needle in line:
+            proc.send_signal(signal.SIGTERM)
+            break
+    out, err = proc.communicate(timeout=120)
+    return proc.returncode, (err.strip().splitlines() or [""])[-1]
+
+
+@pytest.mark.slow
+def test_sigterm_right_after_the_start_up_line_says_what_is_on_disk(tmp_path):
+    """Whichever step the signal lands in, the line is true of the directory it leaves: made for
+    the run and removed, a job without a checkpoint, or a checkpoint to resume from."""
+    job = tmp_path / "job"
+    code, line = _signal_after_line([*TINY, f"hydra.run.dir={job}"], tmp_path, "cartpole-balance, mask=")
+    assert code == 143, line
+    if "nothing of the job was written" in line:
+        assert not job.exists()
+    elif "has no checkpoint yet" in line:
+        assert (job / "config.yaml").exists() and not (job / "job_state.pt").exists()
+    else:
+        assert "resume with:" in line and (job / "job_state.pt").exists(), line
+
+
+@pytest.mark.slow
+def test_sigterm_during_a_resumes_restore_never_says_there_is_no_checkpoint(tmp_path):
+    job = tmp_path / "job"
+    first = run_without_traceback([*TINY, f"hydra.run.dir={job}"], tmp_path)
+    assert first.returncode == 0, first.stderr[-2000:]
+    longer = [a for a in TINY if not a.startswith("total_frames=")] + ["total_frames=900"]
+    code, line = _signal_after_line([*longer, f"resume={job}"], tmp_path, "resuming")
+    assert code == 143 and "no checkpoint" not in line, line
+    assert "last checkpoint is intact" in line or "resume with:" in line, line
+    resumed = run_without_traceback([*longer, f"resume={job}"], tmp_path)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
 
 
 # Random actions on cartpole-balance: 361 (256-489 over 10 episodes). The quickstart's final
