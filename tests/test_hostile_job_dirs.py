@@ -208,6 +208,13 @@ def test_a_linked_record_is_refused_before_anything_is_written(job, tmp_path):
     before = outside.read_bytes()
     one_error_line(resume(job), "seed0/evaluations.csv is a symbolic link")
     assert outside.read_bytes() == before
+    subprocess.run(
+        [sys.executable, str(ROOT / "report.py"), str(job), "--out", str(tmp_path / "report")],
+        capture_output=True,
+        env=SCRIPT_ENV,
+    )
+    report = (tmp_path / "report" / "report.md").read_text()
+    assert "seed0/evaluations.csv is a symbolic link" in report  # seed 0 left out, not read through it
 
 
 def test_swapped_seed_checkpoints_are_one_line(job, tmp_path):

@@ -23,6 +23,7 @@ from omegaconf import DictConfig, OmegaConf
 from absmask_rl.methods.registry import method_label
 from absmask_rl.run import plugins
 from absmask_rl.run.config import load_saved_config
+from absmask_rl.run.job_search import link_error
 
 VARIANTS = {  # mask mode -> the paper's label (Figure 1's suffixes)
     "oracle": "O",
@@ -164,6 +165,9 @@ def read_run(path: Path) -> Run:
     """The run in ``path`` (a directory with ``summary.json``, ``config.yaml`` and
     ``evaluations.csv``)."""
     path = Path(path)
+    linked = link_error(path)
+    if linked is not None:  # a link could point the report at any file: the run is left out
+        raise ValueError(linked)
     summary = json.loads((path / "summary.json").read_text())
     config = load_saved_config(path / "config.yaml")
     plugins.load(config.get("plugins"))  # a plugin's method names its own label
