@@ -9,11 +9,16 @@ lone run from seed 5, so a draw from it anywhere in training would show here.
 
 Tolerance: the batch's matrix products have another shape than the lone seed's (``[2, B, n]``
 against ``[1, B, n]``), which may round differently; over a few hundred updates that drifts the
-returns and gates by float rounding, far below what a draw of another seed's noise does (returns
-differ in the first digit then). rtol 1e-4, atol 1e-4 on each value.
+returns and gates by float rounding, far below what a draw of another seed's noise does. Gates
+(and the other learned columns) agree to rtol 1e-4, atol 1e-4. A return is a policy's episode
+outcome, which a rounding-level change of the weights can move further where returns are near
+zero (cheetah-run at 50 steps: an AMD EPYC (AVX-512) moved ``sac/critic_ln``'s last mean return
+by 7e-4 of 0.033, while its gates agreed to 4e-6): each return agrees to 1e-4, or differs by less
+than a tenth of how far the batch's other seed is from the lone one at that evaluation (another
+seed's noise moves it 2e-2 to 6e-2 there; a seed that leaked into another moves it as much).
 
-The lone run is also compared with the references written before the method protocol
-(:mod:`tests.method_results`): a refactor of the methods changes no result."""
+The lone run is also compared with the references of this CPU kind written before the change
+under test (:mod:`tests.method_results`): a refactor of the methods changes no result."""
 
 from __future__ import annotations
 
@@ -24,7 +29,7 @@ import pytest
 
 from absmask_rl.run.train import build_experiment, run_experiment
 from tests.conftest import compose_config
-from tests.method_results import reference
+from tests.method_results import machine, reference
 
 COMMON = [
     "task=cheetah-run",  # dense rewards: returns that differ between seeds from the first evaluation
@@ -63,23 +68,45 @@ def evaluations(run_dir: Path) -> list[dict[str, float]]:
         return [{k: float(v) for k, v in row.items() if k != "wall_time_s"} for row in csv.DictReader(f)]
 
 
+RETURNS = ("return_mean", "return_std", "return_min", "return_max")
+
+
+def run(overrides: list[str], out: Path) -> Path:
+    run_experiment(build_experiment(compose_config(overrides), out))
+    return out
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize(("algo", "method"), CASES)
 def test_seed_5_in_a_batch_equals_seed_5_alone(tmp_path, algo, method):
     overrides = [*COMMON, *ALGOS[algo], "algo.hidden_sizes=[32,32]", *METHODS[method][0]]
-    run_experiment(build_experiment(compose_config([*overrides, "seed=4", "batch_seeds=2"]), tmp_path / "b"))
-    run_experiment(build_experiment(compose_config([*overrides, "seed=5"]), tmp_path / "alone"))
+    run([*overrides, "seed=4", "batch_seeds=2"], tmp_path / "b")
+    run([*overrides, "seed=5"], tmp_path / "alone")
     batched, alone = evaluations(tmp_path / "b" / "seed5"), evaluations(tmp_path / "alone")
     other = evaluations(tmp_path / "b" / "seed4")
     assert len(batched) == len(alone) >= 2 and batched[0].keys() == alone[0].keys()
     assert any(k.startswith("alpha/") for k in alone[0]) == (method not in ("none", "layer_norm"))
-    for a, b in zip(batched, alone, strict=True):
-        assert a == pytest.approx(b, rel=1e-4, abs=1e-4)
+    for a, b, o in zip(batched, alone, other, strict=True):
+        learned = {k: v for k, v in a.items() if k not in RETURNS}
+        assert learned == pytest.approx({k: b[k] for k in learned}, rel=1e-4, abs=1e-4)
+        seeds_apart = max(abs(o[k] - b[k]) for k in RETURNS)
+        for k in RETURNS:
+            drift = abs(a[k] - b[k])
+            assert drift <= 1e-4 + 1e-4 * abs(b[k]) or drift < 0.1 * seeds_apart, (k, a[k], b[k], o[k])
     assert other != alone  # another seed: other numbers (the tolerance is far below the difference)
-    # ... and the lone run is the one the code gave before the method protocol (tests/method_results.py;
-    # compared on the machine kind that wrote the references)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("algo", "method"), CASES)
+def test_seed_5_alone_gives_the_references(tmp_path, algo, method):
+    """The lone run is the one the code gave before the change under test, on this CPU kind."""
     expected = reference(algo, method)
-    if expected is not None:
-        assert len(alone) == len(expected)
-        for a, b in zip(alone, expected, strict=True):
-            assert a == pytest.approx(b, rel=1e-4, abs=1e-4)
+    if expected is None:
+        pytest.skip(
+            f"no method references for this CPU kind ({machine()}): python -m tests.method_results --write"
+        )
+    overrides = [*COMMON, *ALGOS[algo], "algo.hidden_sizes=[32,32]", *METHODS[method][0], "seed=5"]
+    alone = evaluations(run(overrides, tmp_path / "alone"))
+    assert len(alone) == len(expected)
+    for a, b in zip(alone, expected, strict=True):
+        assert a == pytest.approx(b, rel=1e-4, abs=1e-4)

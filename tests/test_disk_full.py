@@ -157,9 +157,8 @@ def test_an_intact_replay_passes_and_the_checksums_cover_every_file(checkpointed
 def test_a_truncated_or_missing_replay_file_is_one_line_and_exit_2(
     checkpointed: Path, tmp_path: Path, damage: str
 ) -> None:
-    """A copy cut short (what a full disk at the destination of ``cp`` leaves; the reservation
-    refills it with zeros, which the checksums see) or a file lost on the way (which TorchRL's
-    loading silently leaves out of the storage)."""
+    """A copy cut short (what a full disk at the destination of ``cp`` leaves) or a file lost on
+    the way: the checkpoint's layout gives every file's size, checked before anything is built."""
     job = tmp_path / "job"
     shutil.copytree(checkpointed, job)
     observations = job / "replay" / "storage" / "observation.memmap"
@@ -171,4 +170,6 @@ def test_a_truncated_or_missing_replay_file_is_one_line_and_exit_2(
     result = run_without_traceback(args, tmp_path)
     assert result.returncode == 2 and "Traceback" not in result.stderr, result.stderr[-3000:]
     (error,) = [line for line in result.stderr.splitlines() if line.startswith("error:")]
-    assert "replay buffer differs" in error and "replay/storage/observation.memmap rows 0-199" in error, error
+    why = "holds 8000 bytes, the checkpoint 16000" if damage == "truncated" else "No such file or directory"
+    assert "replay" in error and "cannot be loaded" in error and why in error, error
+    assert "replay/storage/observation.memmap" in error, error

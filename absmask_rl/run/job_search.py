@@ -177,6 +177,8 @@ def exists_error(argv: Sequence[str]) -> str | None:
     directory = _value(argv, "hydra.run.dir")
     if directory is None or "${" in directory or not holds_job(Path(directory)):
         return None
+    if is_held(Path(directory)):  # a running trainer's: the lock's own line names it
+        return None
     return JOB_EXISTS.format(job_dir=directory)
 
 
