@@ -162,6 +162,8 @@ def test_pickles_planted_in_every_replay_file_never_run_and_the_job_resumes_exac
     (job / "replay" / "storage" / "meta.json").write_bytes(payload)
     for s in (0, 1):
         (job / f"seed{s}" / "prefetch.pkl").write_bytes(payload)
+    (job / "seed0" / "summary.json").write_bytes(payload)  # set aside as damaged
+    (job / "seed1" / "evaluations.csv").write_bytes(payload)  # rebuilt from the checkpoint's copy
     result = resume(job)
     assert result.returncode == 0, result.stderr[-3000:]
     assert_exact(job, jobs)
@@ -363,3 +365,16 @@ def test_a_quoted_run_dir_means_one_directory_to_the_checks_and_the_resume(jobs,
     )
     assert result.returncode == 0, result.stderr[-3000:]
     assert_exact(job, jobs)
+
+
+def test_a_pickle_as_a_config_is_one_line_and_never_runs(job, tmp_path):
+    import pickle
+
+    marker = tmp_path / "outside" / "ran"
+    (job / "seed1" / "config.yaml").write_bytes(pickle.dumps(Planted(marker)))
+    one_error_line(resume(job), "seed1/config.yaml is damaged")
+    evaluated = subprocess.run(
+        [sys.executable, str(ROOT / "evaluate.py"), str(job)], capture_output=True, text=True, env=SCRIPT_ENV
+    )
+    assert evaluated.returncode == 0, evaluated.stderr[-2000:]  # it reads the first seed's config
+    nothing_outside(tmp_path, marker)

@@ -88,7 +88,7 @@ def load_job(job_dir: Path, frame: int | None = None) -> SavedJob:
         seed_dirs = sorted(job_dir.glob("seed*/config.yaml"))
         if not seed_dirs:
             raise SavedRunError(f"{job_dir} has a checkpoint but no config.yaml (not a run directory)")
-        first = min(seed_dirs, key=lambda p: OmegaConf.load(p).seed)
+        first = min(seed_dirs, key=lambda p: _seed_of(p.parent.name))  # by name: no file is parsed
     cfg = load_saved_config(first)
     try:  # the run's own code (plugins, classes named by import path) before anything is built
         plugins.load(cfg.get("plugins"))
@@ -106,6 +106,12 @@ def load_job(job_dir: Path, frame: int | None = None) -> SavedJob:
             f"at frame {job.frame}"
         )
     return job
+
+
+def _seed_of(name: str) -> float:
+    """The seed a ``seed<s>`` folder's name gives (folders not so named sort last)."""
+    digits = name.removeprefix("seed")
+    return int(digits) if digits.isdigit() else float("inf")
 
 
 @dataclass
