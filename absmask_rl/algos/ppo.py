@@ -150,11 +150,6 @@ class PPOAgent:
         }
 
     def load_seed_state_dicts(self, states: list[dict]) -> None:
-        if any("minibatches" not in s for s in states):
-            raise seed_state.IncompatibleStateError(
-                "this PPO checkpoint was written before PPO seed batches (its networks are TorchRL "
-                "MLPs, not seed-batched ones) and cannot be loaded; train the run again"
-            )
         self.loss.load_state_dict(seed_state.join_loss_states([s["loss"] for s in states]))
         seed_state.load_mask_states(self.method, states)
         adam = [s["optimizers"]["adam"] for s in states]

@@ -147,9 +147,9 @@ def freeze(agent, k: int, info: dict, optimizers=None, seed_dims=None) -> None:
 
 
 def refreeze(agent, states: Sequence[dict]) -> None:
-    """A resumed batch keeps its diverged seeds frozen (checkpoints from before have none)."""
+    """A resumed batch keeps its diverged seeds frozen."""
     for k, state in enumerate(states):
-        if state.get("diverged") is not None:
+        if state["diverged"] is not None:
             agent.freeze(k, state["diverged"])
 
 

@@ -465,10 +465,7 @@ class NoisyTV(Kind):
         return {"tv_replay": self.tv.replay_state()}
 
     def load_stream_state(self, state: dict) -> None:
-        if "tv_replay" in state:
-            self.tv.load_replay_state(state["tv_replay"])
-        elif "tv" in state:  # written before replay records: the TV is re-stepped with its env
-            self.tv.load_rng_states(state["tv"])
+        self.tv.load_replay_state(state["tv_replay"])
 
 
 CONTROLLABLE: dict[str, type[Kind]] = {k.name: k for k in (Linear, Integrated)}

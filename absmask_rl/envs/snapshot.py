@@ -76,8 +76,6 @@ def load_env_state(env: TransformedEnv, state: dict) -> None:
         return
     env.base_env.load_rng_states(state["dmc"])
     _load_transform_states(env, state["transforms"])
-    if point is not None and "actions" in state:  # a checkpoint from before per-sub-env replay
-        point.pending = {"whole_episode_actions": state["actions"]}
 
 
 class ResumePoint(Transform):
@@ -137,13 +135,6 @@ def continue_episode(env: TransformedEnv, carrier: TensorDictBase) -> TensorDict
     state, point.pending = point.pending, None
     if state is None:
         return carrier
-    if "whole_episode_actions" in state:  # every sub-env was reset together: re-step the whole env
-        current = carrier.copy()
-        actions = state["whole_episode_actions"]
-        for action in () if actions is None else actions:
-            current.set("action", action.clone())
-            _, current = env.step_and_maybe_reset(current)
-        return current
     if state["carrier"] is None:
         return carrier
     env.base_env.load_replay_state(state["base"])

@@ -83,9 +83,9 @@ class GroupLasso(GroupLassoSpec, Method):
         }
 
     def load_state_dict(self, state: Mapping[str, Mapping[str, Tensor]]) -> None:
-        if self.scale is not None and SCALE in state:  # a checkpoint from before: ones
+        if self.scale is not None:
             self.scale.copy_(state[SCALE]["sd"])
-        if self.inputs is not None and STANDARDISED in state:
+        if self.inputs is not None:
             entry = state[STANDARDISED]
             self.inputs.mean.copy_(entry["mean"])
             self.inputs.sd.copy_(entry["sd"])
