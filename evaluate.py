@@ -14,6 +14,10 @@ crash or a full disk can leave) does not stop its evaluation.
 
 from __future__ import annotations
 
+from absmask_rl.envs.headless import configure
+
+configure()  # before dm_control is imported: a headless renderer, MuJoCo's known warnings quiet
+
 import argparse
 import csv
 import json

@@ -9,6 +9,10 @@ training (Figure 2 for ``--gates algo/task/variant``, a per-task grid per varian
 Exit codes: 0 written, 2 nothing to report or a bad argument (one line on stderr).
 """
 
+import matplotlib
+
+matplotlib.use("Agg")  # files only, never a window
+
 import argparse
 import sys
 from pathlib import Path

@@ -67,6 +67,10 @@ if __name__ == "__main__":  # not in a launcher's worker, whose scheduler has ha
     for _signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(_signum, _interrupted_during_startup)
 
+from absmask_rl.envs.headless import configure
+
+configure()  # before dm_control is imported: a headless renderer, MuJoCo's known warnings quiet
+
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode

@@ -11,6 +11,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import matplotlib
+
+matplotlib.use("Agg")  # files only, never a window
+
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig

@@ -7,6 +7,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import matplotlib
+
+from absmask_rl.envs.headless import configure
+
+configure()  # as the entry points do, before dm_control is imported
+matplotlib.use("Agg")
+
 import pytest
 import torch
 from hydra import compose, initialize_config_dir

@@ -9,8 +9,10 @@ log filter drops only the ``settotalmass`` message, and with ``MUJOCO_GL`` unset
 MuJoCo renders headless with EGL when its library is present (what a cluster node has), else the
 ``DISPLAY`` warning alone is filtered. A ``MUJOCO_GL`` the user set is always kept.
 
-:func:`configure` runs when :mod:`absmask_rl.envs` is imported, before dm_control is: dm_control
-picks its renderer at import.
+:func:`configure` is called by the entry points (``run.py``, ``evaluate.py``, the test suite's
+``conftest.py``) before dm_control is imported, since dm_control picks its renderer at import.
+Importing this package calls nothing: a library imported by other code leaves their
+environment, logging and warnings as they were.
 """
 
 from __future__ import annotations

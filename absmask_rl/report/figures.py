@@ -8,15 +8,12 @@ import math
 from collections.abc import Sequence
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from absmask_rl.envs.distractors import label_group  # noqa: E402
-from absmask_rl.report.results import Group, variant_rank  # noqa: E402
-from absmask_rl.report.statistics import Band, bootstrap, common_grid, on_grid, task_averaged  # noqa: E402
+from absmask_rl.envs.distractors import label_group
+from absmask_rl.report.results import Group, variant_rank
+from absmask_rl.report.statistics import Band, bootstrap, common_grid, on_grid, task_averaged
 
 GATE_COLOURS = {
     "relevant": "tab:blue",

@@ -8,14 +8,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from absmask_rl.report.results import Group  # noqa: E402
-from absmask_rl.report.statistics import bootstrap  # noqa: E402
+from absmask_rl.report.results import Group
+from absmask_rl.report.statistics import bootstrap
 
 COLUMNS = ("algo", "task", "variant", "family", "setting", "seeds")
 

@@ -5,13 +5,10 @@ from __future__ import annotations
 from collections.abc import Mapping
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from absmask_rl.studies.statistics import MeanCI  # noqa: E402
+from absmask_rl.studies.statistics import MeanCI
 
 COLORS = {"oracle": "tab:blue", "full": "tab:green", "gated": "tab:red", "mask": "tab:red"}
 LABELS = {"oracle": "oracle", "full": "full (no mask)", "gated": "gated (mask)", "mask": "mask"}
