@@ -95,3 +95,11 @@ def run_without_traceback(args: list[str], cwd: Path, timeout: int = 600) -> sub
         text=True,
         timeout=timeout,
     )
+
+
+def auroc_of_final_gates(summary: dict, mask: str) -> float | None:
+    """The gate AUROC a summary's own final gates give (what its ``gate_auroc`` must equal)."""
+    from absmask_rl.run.records import gate_auroc
+
+    alpha = summary["final_alpha"][mask]
+    return gate_auroc(torch.tensor(list(alpha.values())), list(alpha))

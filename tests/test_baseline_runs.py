@@ -12,7 +12,7 @@ import pytest
 
 from absmask_rl.run.train import build_experiment, run_experiment
 from tests import conftest
-from tests.conftest import compose_config
+from tests.conftest import auroc_of_final_gates, compose_config
 
 TINY = [*conftest.TINY, "task=reacher-hard", "algo.hidden_sizes=[32,32]"]
 RUNS = {  # name -> (overrides, the gates or scores recorded)
@@ -42,6 +42,6 @@ def test_a_baseline_trains_and_writes_its_gates(tmp_path, name):
         with open(path.parent / "evaluations.csv", newline="") as f:
             columns = list(next(csv.DictReader(f)))
         assert sorted(summary["gate_auroc"]) == masks
-        assert all(0 <= summary["gate_auroc"][m] <= 1 for m in masks)
+        assert all(summary["gate_auroc"][m] == pytest.approx(auroc_of_final_gates(summary, m)) for m in masks)
         assert all(f"alpha/{m}/relevant:position[0]" in columns for m in masks)
         assert len([c for c in columns if c.startswith("alpha/")]) == len(masks) * 46  # reacher 6 + 20 + 20

@@ -14,7 +14,7 @@ import pytest
 import evaluate
 from absmask_rl.report.build import build
 from absmask_rl.run.train import build_experiment, run_experiment
-from tests.conftest import CONF, compose_config
+from tests.conftest import CONF, auroc_of_final_gates, compose_config
 
 TINY = [
     "task=cheetah-run",
@@ -64,7 +64,7 @@ def test_every_family_trains_and_labels_its_run(trained, family):
         assert s["distractors"]["family"] == family
         assert (s["distractors"]["limit"] is not None) == (family in LIMITS)
         auroc = s["gate_auroc"]["critic"]
-        assert auroc is None if family == "projection" else 0 <= auroc <= 1
+        assert auroc == (None if family == "projection" else pytest.approx(auroc_of_final_gates(s, "critic")))
     with open(next(trained[f"sac-{family}"].rglob("evaluations.csv")), newline="") as f:
         header = next(csv.reader(f))
     gates = [c.removeprefix("alpha/critic/") for c in header if c.startswith("alpha/critic/")]

@@ -12,7 +12,7 @@ import torch
 from omegaconf import OmegaConf
 
 from absmask_rl.run.train import build_experiment, close_experiment, run_experiment, startup_line
-from tests.conftest import TINY, compose_config, run_script
+from tests.conftest import TINY, auroc_of_final_gates, compose_config, run_script
 
 
 def run_cli(args: list[str], tmp_path: Path) -> subprocess.CompletedProcess:
@@ -84,7 +84,7 @@ def test_run_writes_config_logs_checkpoint_table_and_summary(tmp_path, algo):
         "distractor",
     }
     assert summary["frames_per_s"] > 0 and summary["wall_time_s"] > 0
-    assert 0 <= summary["gate_auroc"]["critic"] <= 1
+    assert summary["gate_auroc"]["critic"] == pytest.approx(auroc_of_final_gates(summary, "critic"))
     # The mask trained: its final gates are no longer all at their initial 0.5.
     assert max(abs(a - 0.5) for a in summary["final_alpha"]["critic"].values()) > 1e-4
 
