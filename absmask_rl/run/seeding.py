@@ -6,9 +6,11 @@ New streams are only ever appended: child ``i`` of a ``SeedSequence`` does not d
 children are spawned, so an added stream leaves every existing one unchanged.
 
 In a seed batch (``batch_seeds=K``) every seed draws from its own children: weights (``init``),
-replay sampling (``replay``), action noise (``exploration``), envs and distractors. Only what
-TorchRL's losses draw internally from the global generator (TD3's target-policy smoothing noise)
-comes from the global stream, seeded by the batch's first seed.
+replay sampling (``replay``), action and target-policy smoothing noise (``exploration``; TD3's
+smoothing is drawn per seed by :class:`~absmask_rl.algos.td3.SmoothingNoise`, TorchRL's own draw
+there scaled to zero), envs and distractors. No training draw comes from the global generators:
+they are seeded from the batch's first seed only for libraries that draw globally, and a
+batch-invariance test (seed 5 in a batch against seed 5 alone) would show one that did.
 """
 
 from __future__ import annotations
@@ -61,7 +63,7 @@ def derive_seeds(seed: int) -> Seeds:
 
 
 def seed_everything(seeds: Seeds) -> None:
-    """Seed the global RNGs (network init, exploration, replay sampling)."""
+    """Seed the global RNGs, for libraries that draw from them (no training stream does)."""
     torch.manual_seed(seeds.torch)
     np.random.seed(seeds.torch % 2**32)
     random.seed(seeds.torch)
