@@ -27,24 +27,14 @@ import pytest
 from absmask_rl.run import checkpoint
 from absmask_rl.run.train import train
 from tests.conftest import ROOT, SCRIPT_ENV, compose_config, run_without_traceback
+from tests.test_checkpoint_compat import OVERRIDES as COMPAT_OVERRIDES
 
 pytestmark = pytest.mark.slow
 
-OVERRIDES = [
-    "algo=sac",
-    "task=reacher-hard",
-    "batch_seeds=2",
-    "algo.hidden_sizes=[16,16]",
-    "algo.learning_starts=200",
-    "algo.batch_size=16",
+OVERRIDES = [  # the schema-3 fixture's config, with a ring buffer that wraps and three evaluations
+    *(o for o in COMPAT_OVERRIDES if not o.startswith("eval.interval=")),
     "algo.buffer_size=500",
     "eval.interval=300",
-    "eval.episodes=2",
-    "eval.max_steps=50",
-    "log_interval=100",
-    "logger=none",
-    "distractors.n_controllable=2",
-    "distractors.n_uncontrollable=2",
 ]
 
 
@@ -281,6 +271,20 @@ def test_a_budget_below_the_checkpoint_is_one_line(job):
     one_error_line(result, "total_frames=300 is below the checkpoint's frame 600")
 
 
+def start_resume(job: Path) -> subprocess.Popen:
+    """``run.py`` resuming ``job`` to 900 frames in the background, its log (both streams) piped."""
+    args = [*OVERRIDES, "total_frames=900", f"hydra.run.dir={job}", "resume=true"]
+    env = {k: v for k, v in SCRIPT_ENV.items() if k != "HYDRA_FULL_ERROR"}
+    return subprocess.Popen(
+        [sys.executable, str(ROOT / "run.py"), *args],
+        cwd=job.parent,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+
+
 def _rows_written_after(job: Path, committed: float) -> bool:
     return (job / "replay" / "storage" / "observation.memmap").stat().st_mtime > committed
 
@@ -291,16 +295,7 @@ def test_a_wrapped_buffer_killed_after_a_resume_resumes_again(job):
     checkpoint. The next resume must not compare those rows (no false "replay buffer differs"):
     the checkpoint itself says a resumed run started from it."""
     mtime = (job / "replay" / "storage" / "observation.memmap").stat().st_mtime
-    args = [*OVERRIDES, "total_frames=900", f"hydra.run.dir={job}", "resume=true"]
-    env = {k: v for k, v in SCRIPT_ENV.items() if k != "HYDRA_FULL_ERROR"}
-    proc = subprocess.Popen(
-        [sys.executable, str(ROOT / "run.py"), *args],
-        cwd=job.parent,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
+    proc = start_resume(job)
     try:
         for line in proc.stdout:  # synchronised on the run's own log line, then on the replay file
             if "resumed" in line and "at frame 600" in line:
@@ -321,15 +316,7 @@ def test_a_wrapped_buffer_killed_after_a_resume_resumes_again(job):
 
 
 def test_evaluate_during_a_trainers_commits_changes_nothing_and_the_trainer_finishes_exactly(job, jobs):
-    args = [*OVERRIDES, "total_frames=900", f"hydra.run.dir={job}", "resume=true"]
-    env = {k: v for k, v in SCRIPT_ENV.items() if k != "HYDRA_FULL_ERROR"}
-    trainer = subprocess.Popen(
-        [sys.executable, str(ROOT / "run.py"), *args],
-        cwd=job.parent,
-        env=env,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    trainer = start_resume(job)
     evaluations = []
     while trainer.poll() is None:
         evaluations.append(
@@ -340,8 +327,8 @@ def test_evaluate_during_a_trainers_commits_changes_nothing_and_the_trainer_fini
                 env=SCRIPT_ENV,
             )
         )
-    _, err = trainer.communicate()
-    assert trainer.returncode == 0, err[-3000:]
+    log, _ = trainer.communicate()
+    assert trainer.returncode == 0, log[-3000:]
     assert_exact(job, jobs)
     assert evaluations and all(e.returncode == 0 for e in evaluations), [e.stderr[-500:] for e in evaluations]
 

@@ -230,7 +230,7 @@ def test_madi_runs_write_every_file_with_the_maskers_gates(tmp_path, algo, batch
         assert [int(r["frame"]) for r in rows] == [300, 600]
         gates = [c for c in rows[0] if c.startswith("alpha/")]
         assert len(gates) == 46 and gates[0] == "alpha/madi/relevant:position[0]"
-        assert all(0 <= float(r[c]) <= 1 for r in rows for c in gates)
+        assert any(rows[0][c] != rows[1][c] for c in gates)  # the masker trained between the two
         assert all(float(r["gate_spread/madi"]) > 0 for r in rows)  # the gate varies with the state
         summary = json.loads((d / "summary.json").read_text())
         assert summary["status"] == "completed" and summary["mask"] == "madi"
