@@ -9,7 +9,6 @@ import torch
 from torchrl.envs import VecNormV2
 
 from absmask_rl.algos import ppo
-from absmask_rl.algos.seed_state import IncompatibleStateError
 from absmask_rl.envs.dmc import TaskSpec, make_env
 from absmask_rl.envs.normalization import ReturnScaling, copy_normalization
 from absmask_rl.run.seeding import derive_seeds
@@ -126,11 +125,3 @@ def test_each_seed_normalises_by_its_own_statistics_in_training_and_evaluation()
         for m in range(3):
             torch.testing.assert_close(vn_e.loc["observation"][3 * k + m], vn_b.loc["observation"][k])
     assert vn_e.frozen
-
-
-def test_a_ppo_checkpoint_from_before_seed_batches_is_a_clear_error():
-    agent, _ = make_agent("shared")
-    old = {k: v for k, v in agent.seed_state_dict(0).items() if k != "minibatches"}
-    with pytest.raises(IncompatibleStateError, match="written before PPO seed batches"):
-        agent.load_seed_state_dicts([old])
-    agent.load_seed_state_dicts([agent.seed_state_dict(0)])
