@@ -22,6 +22,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from absmask_rl.run import checkpoint
@@ -285,34 +286,44 @@ def start_resume(job: Path) -> subprocess.Popen:
     )
 
 
-def _rows_written_after(job: Path, committed: float) -> bool:
-    return (job / "replay" / "storage" / "observation.memmap").stat().st_mtime > committed
+def _rows_rewritten(job: Path, committed: bytes) -> int:
+    """How many rows of the (full, 500-row) ring differ from the checkpoint's (the file's mtime
+    is no sign: a resume reserves the files' blocks again)."""
+    now = (job / "replay" / "storage" / "observation.memmap").read_bytes()
+    if len(now) != len(committed):
+        return 0
+    a, b = (np.frombuffer(x, dtype=np.uint8).reshape(500, -1) for x in (now, committed))
+    return int((a != b).any(axis=1).sum())
 
 
-def test_a_wrapped_buffer_killed_after_a_resume_resumes_again(job):
+def test_a_wrapped_buffer_killed_after_a_resume_resumes_exactly(job, jobs):
     """The checkpoint at 600 was the run's last (its summaries say completed at 600); a resume
     from it writes replay rows over the wrapped ring, then dies by SIGKILL before its next
-    checkpoint. The next resume must not compare those rows (no false "replay buffer differs"):
-    the checkpoint itself says a resumed run started from it."""
-    mtime = (job / "replay" / "storage" / "observation.memmap").stat().st_mtime
+    checkpoint. The next resume neither calls those rows corrupt (the checkpoint itself says a
+    resumed run started from it) nor samples them: the checkpoint kept the rows ahead of its
+    cursor, and puts them back."""
+    committed = (job / "replay" / "storage" / "observation.memmap").read_bytes()
     proc = start_resume(job)
     try:
         for line in proc.stdout:  # synchronised on the run's own log line, then on the replay file
             if "resumed" in line and "at frame 600" in line:
                 break
         deadline = time.monotonic() + 120
-        while not _rows_written_after(job, mtime) and time.monotonic() < deadline and proc.poll() is None:
+        # well into the 300 rows before its next checkpoint: a resume that sampled the killed
+        # run's rows (not the checkpoint's) would then show in its evaluations
+        while _rows_rewritten(job, committed) < 150 and time.monotonic() < deadline and proc.poll() is None:
             time.sleep(0.01)
         assert checkpoint._load(job / "job_state.pt")["frame"] == 600, "killed too late: after a checkpoint"
         proc.send_signal(signal.SIGKILL)
     finally:
         proc.wait()
         proc.stdout.close()
+    assert _rows_rewritten(job, committed) >= 150, "killed before it wrote its rows"
     assert not checkpoint._load(job / "job_state.pt")["final"]
     result = resume(job)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "replay buffer differs" not in result.stderr
-    assert all(r["frame"] == "900" for r in [rows(job / "seed0")[-1], rows(job / "seed1")[-1]])
+    assert_exact(job, jobs)
 
 
 def test_evaluate_during_a_trainers_commits_changes_nothing_and_the_trainer_finishes_exactly(job, jobs):

@@ -189,3 +189,22 @@ def test_links_in_a_job_directory_are_found_and_quoted_dirs_mean_one_directory(t
         assert "holds a job already" in exists_error([f"hydra.run.dir={given}"])
     assert exists_error([f"hydra.run.dir={job}", "resume=true"]) is None
     assert exists_error([f"hydra.run.dir={job}", "overwrite=true"]) is None
+
+
+def test_the_rows_ahead_of_a_wrapped_ring_survive_a_checkpoint_and_are_put_back(tmp_path):
+    storage = written_storage(tmp_path)  # 3 of 8 rows written, the cursor at row 3
+    assert storage.rows_ahead(4) is None  # rows 3-6 hold nothing yet: nothing to keep
+    assert storage.rows_ahead(7)["rows"].tolist() == [0, 1]  # rows 3-7, then 0-1: the window wraps
+    storage._len = storage.max_size  # as a wrapped ring
+    ahead = storage.rows_ahead(4)
+    assert ahead["rows"].tolist() == [3, 4, 5, 6]
+    loaded = checkpoint._parse(tmp_path / "x", checkpoint._serialized({"schema_version": 4, "ahead": ahead}))[
+        "ahead"
+    ]
+    before = storage._storage["observation"].clone()
+    storage._storage["observation"][3:7] = 7.0  # what a crashed run after the checkpoint wrote
+    storage.put_back(loaded)
+    assert torch.equal(storage._storage["observation"], before)
+    loaded["rows"] = torch.tensor([9])
+    with pytest.raises(ReplayLayoutError, match="rows outside"):
+        storage.put_back(loaded)

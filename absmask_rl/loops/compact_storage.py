@@ -147,6 +147,38 @@ class CompactMemmapStorage(LazyMemmapStorage):
             return self.checksums.state_dict()
         return self.checksums.update(memmap_files(self._storage), len(self), self._newest, f"{KEPT}.memmap")
 
+    def rows_ahead(self, window: int) -> dict | None:
+        """Of the ``window`` rows after the write cursor, those that hold transitions (the ring
+        has wrapped, or will within the window), of every file; ``None`` where there are none.
+        A run after this checkpoint overwrites them first; the checkpoint keeps them, so that a
+        resume after a crash puts them back (:meth:`put_back`) and samples what the stopped run
+        sampled. Rows past the length are never sampled before they are written again."""
+        if not self.initialized or window <= 0:
+            return None
+        cursor = 0 if self._newest is None else (self._newest + 1) % self.max_size
+        rows = (cursor + torch.arange(min(window, self.max_size))) % self.max_size
+        rows = rows[rows < len(self)]
+        if rows.numel() == 0:
+            return None
+        return {"rows": rows, "files": {n: t[rows].clone() for n, t in memmap_files(self._storage).items()}}
+
+    def put_back(self, saved: dict) -> None:
+        """Write a checkpoint's :meth:`rows_ahead` back into the files (what a crashed run after
+        it overwrote); its rows and shapes must be this storage's, else a
+        :class:`ReplayLayoutError`."""
+        files, rows = memmap_files(self._storage), saved["rows"]
+        if sorted(saved["files"]) != sorted(files):
+            raise ReplayLayoutError(
+                f"the checkpoint keeps rows of {sorted(saved['files'])}, not {sorted(files)}"
+            )
+        if rows.dtype != torch.int64 or rows.ndim != 1 or bool(((rows < 0) | (rows >= self.max_size)).any()):
+            raise ReplayLayoutError(f"the checkpoint keeps rows outside [0, {self.max_size})")
+        for name, tensor in files.items():
+            values = saved["files"][name]
+            if values.shape != (len(rows), *tensor.shape[1:]) or values.dtype != tensor.dtype:
+                raise ReplayLayoutError(f"the checkpoint keeps rows of {name} as {list(values.shape)}")
+            tensor[rows] = values
+
     def verify_checksums(self, window: int) -> list[tuple[str, int, int]]:
         """``(file path, first row, last row + 1)`` of the blocks whose bytes differ from the loaded
         checksums (the ``window`` rows after the write cursor are not compared)."""

@@ -60,6 +60,7 @@ def capture(exp: Experiment, frames: int, final: bool = False) -> tuple[dict, li
             "kept": replay.storage.kept_state(),
             "checksums": replay.storage.checksum_state(),
             "layout": replay.storage.layout(),
+            "ahead": replay.storage.rows_ahead(_rows_until_next(exp)),
         },
         "envs": {
             "train": resume_state(exp.train_env),
@@ -96,6 +97,12 @@ def rewritable_rows(
     interval = cfg.eval.get("interval")
     rows = (episode_steps if interval in (None, "episode") else int(interval)) + batch + episode_steps
     return rows if budget is None else min(rows, budget)
+
+
+def _rows_until_next(exp: Experiment) -> int:
+    """The most rows a run from this checkpoint writes before its next one (not capped by this
+    run's budget: a resume may extend it)."""
+    return rewritable_rows(exp.cfg, False, None, exp.train_env.base_env.max_episode_steps)
 
 
 def save(exp: Experiment, frames: int, final: bool = False) -> None:
@@ -156,9 +163,9 @@ def _reserve_replay(exp: Experiment) -> None:
 
 
 def _verify_replay(exp: Experiment, job: dict, budget: int | None) -> None:
-    frame = job["frame"]
+    frame, kept_ahead = job["frame"], job["replay"]["ahead"] is not None
     steps = exp.train_env.base_env.max_episode_steps
-    storage, window = exp.replay.storage, rewritable_rows(exp.cfg, job["final"], budget, steps)
+    storage, window = exp.replay.storage, rewritable_rows(exp.cfg, job["final"] or kept_ahead, budget, steps)
     if window >= storage.max_size:
         log.warning("replay not verified: the stopped run may have rewritten all of it after its checkpoint")
     bad = storage.verify_checksums(window)
@@ -203,6 +210,11 @@ def restore(exp: Experiment, job: dict, seeds: list[dict], budget: int | None = 
             ) from e
         replay.storage.load_kept_state(saved["kept"])
         _reserve_replay(exp)
+        if saved["ahead"] is not None and not job["final"]:  # a crashed run may have overwritten them
+            try:
+                replay.storage.put_back(saved["ahead"])
+            except ReplayLayoutError as e:
+                raise ReplayCorruptError(f"{Path(exp.job_dir) / checkpoint.JOB_STATE}: {e}") from e
         replay.storage.checksums.load_state_dict(saved["checksums"])
         if exp.cfg.get("replay_check", True):
             _verify_replay(exp, job, budget)
