@@ -130,9 +130,9 @@ def _save(exp: Experiment, frames: int, final: bool) -> None:
 
 def mark_resumed(exp: Experiment, job: dict, seeds: list[dict]) -> None:
     """Commit the restored checkpoint again as not final, before the resumed run writes a replay
-    row: a crash from here on may have overwritten rows after its cursor, which the next
-    resume's check must then leave out (:func:`rewritable_rows`)."""
-    if not job.get("final") or exp.replay is None:
+    row: a crash from here on may have overwritten rows after its cursor, which the next resume
+    puts back (the checkpoint's ``ahead`` rows) or leaves out of its check (:func:`rewritable_rows`)."""
+    if not job["final"] or exp.replay is None:
         return
     state = {k: v for k, v in job.items() if k not in ("schema_version", "checkpoints")}
     own = ("schema_version", "job_id", "seed", "frame")
