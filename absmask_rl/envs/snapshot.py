@@ -52,7 +52,7 @@ def _load_transform_states(env: TransformedEnv, states: dict) -> None:
 def env_state(env: TransformedEnv) -> dict:
     """The random streams of ``env``'s sub-envs (what their next resets draw) and its transforms'
     state: all a run needs to start the same episodes again."""
-    return {"dmc": env.base_env.rng_states(), "transforms": _transform_states(env)}
+    return {"sub_env_rngs": env.base_env.rng_states(), "transforms": _transform_states(env)}
 
 
 def _clone(x: object) -> object:
@@ -74,7 +74,7 @@ def load_env_state(env: TransformedEnv, state: dict) -> None:
         else:
             env.base_env.load_replay_state(state["base"])
         return
-    env.base_env.load_rng_states(state["dmc"])
+    env.base_env.load_rng_states(state["sub_env_rngs"])
     _load_transform_states(env, state["transforms"])
 
 
