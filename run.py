@@ -33,9 +33,10 @@ STARTUP_FILES = {".hydra", "run.log", "trainer.lock"}  # what a run leaves befor
 
 def _interrupted_during_startup(signum: int, frame: object) -> None:
     """SIGINT or SIGTERM before the run's own handlers (:mod:`absmask_rl.run.interrupts`) are
-    installed: one line and exit 128 + signal, never an import's traceback. What is left is
-    nothing (before Hydra made the directory, or a directory with nothing of the job in it yet,
-    removed here) or a job with no checkpoint yet, which ``resume=<dir>`` starts from frame 0."""
+    installed: one line and exit 128 + signal, never an import's traceback, saying what is on
+    disk: a job whose last checkpoint is intact (a resume's restore), a job with no checkpoint yet
+    (``resume=<dir>`` starts it from frame 0), or nothing of the job (before Hydra made the
+    directory, or one holding only what start-up made, removed here)."""
     from absmask_rl.run.job_search import holds_job  # stdlib only, and maybe not imported yet
 
     name = signal.Signals(signum).name

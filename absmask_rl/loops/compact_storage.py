@@ -160,7 +160,7 @@ class CompactMemmapStorage(LazyMemmapStorage):
         rows = rows[rows < len(self)]
         if rows.numel() == 0:
             return None
-        return {"rows": rows, "files": {n: t[rows].clone() for n, t in memmap_files(self._storage).items()}}
+        return {"rows": rows, "files": {n: t[rows] for n, t in memmap_files(self._storage).items()}}  # copies
 
     def put_back(self, saved: dict) -> None:
         """Write a checkpoint's :meth:`rows_ahead` back into the files (what a crashed run after

@@ -61,7 +61,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from absmask_rl.run import atomic
+from absmask_rl.run import atomic, job_lock
 from absmask_rl.run.atomic import DiskFullError
 
 log = logging.getLogger(__name__)
@@ -368,10 +368,10 @@ def load(job_dir: Path, run_dirs: Sequence[Path], writable: bool = True) -> tupl
     """The committed checkpoint of a job: its job state and each seed's state, each the file
     ``job_state.pt`` lists by digest (finishing a commit that a crash interrupted between the
     rename of two seeds). ``writable=False`` (the readers, ``evaluate.py``): nothing in the
-    job is removed or renamed; a commit that a running trainer makes meanwhile is read again."""
+    job is removed or renamed; while a trainer holds the job, a commit it makes meanwhile is read
+    again (a job no trainer holds is read once: its errors are its files')."""
     job_path = Path(job_dir) / JOB_STATE
-    attempts = 1 if writable else 20
-    for attempt in range(attempts):
+    for attempt in range(1 if writable else 20):
         if writable:
             remove_uncommitted(job_dir, run_dirs)
         try:
@@ -383,7 +383,7 @@ def load(job_dir: Path, run_dirs: Sequence[Path], writable: bool = True) -> tupl
             seeds = [_seed_state(job_path, job_state, d, k, writable) for k, d in enumerate(run_dirs)]
             return job_state, seeds
         except (CheckpointError, FileNotFoundError):
-            if attempt == attempts - 1:
+            if writable or attempt == 19 or not job_lock.is_held(Path(job_dir)):
                 raise
             time.sleep(0.05)  # a trainer's commit in flight: read its result
     raise AssertionError("unreachable")
