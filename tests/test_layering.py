@@ -16,6 +16,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "absmask_rl"
 # Each package's layer: a module imports from its own layer or those below, never above.
 RANK = {
+    "compat": 0,  # the one module that touches the libraries' private names, below everything
     "envs": 1,
     "modules": 1,
     "methods": 2,
@@ -99,7 +100,7 @@ def test_every_import_goes_down_or_sideways_in_the_layers() -> None:
 
 
 def test_the_package_root_holds_no_loose_modules() -> None:
-    loose = sorted(p.name for p in PACKAGE.glob("*.py") if p.name != "__init__.py")
+    loose = sorted(p.name for p in PACKAGE.glob("*.py") if p.name not in ("__init__.py", "compat.py"))
     assert not loose, f"modules directly under absmask_rl/: {loose} (put each in the package of its job)"
 
 
