@@ -32,7 +32,7 @@ from scipy import stats
 from absmask_rl.analysis.probe import run_probe
 from absmask_rl.analysis.saved_runs import LoadedAgent, SavedRunError, find_jobs, load_agent, load_job
 from absmask_rl.evaluation.video import EpisodeRecorder
-from absmask_rl.run import atomic
+from absmask_rl.run import jobs
 from absmask_rl.run.checkpoint import CheckpointError
 
 SCHEMA_VERSION = 1
@@ -141,7 +141,7 @@ def evaluate_job(loaded: LoadedAgent, args: argparse.Namespace, command: str) ->
             episode = returns[recorded][k, 0].item()
             name = f"episode_{recorded}_frame{job.frame}_return{episode:.1f}.mp4"
             result["video"] = str(recorder.write(k, out / name))
-        atomic.write_text(out / "evaluation.json", json.dumps(result, indent=2) + "\n")
+        jobs.write_text(out / "evaluation.json", json.dumps(result, indent=2) + "\n")
         results.append(result)
     return results
 

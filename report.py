@@ -20,7 +20,7 @@ from pathlib import Path
 from absmask_rl.report.build import ReportError, build
 from absmask_rl.report.tuning import TuningError, shown_value
 from absmask_rl.report.tuning import write as write_tuning
-from absmask_rl.run.plugins import PluginError
+from absmask_rl.run.jobs import PluginError
 
 
 def main() -> None:

@@ -32,12 +32,12 @@ STARTUP_FILES = {".hydra", "run.log", "trainer.lock"}  # what a run leaves befor
 
 
 def _interrupted_during_startup(signum: int, frame: object) -> None:
-    """SIGINT or SIGTERM before the run's own handlers (:mod:`absmask_rl.run.interrupts`) are
+    """SIGINT or SIGTERM before the run's own handlers (:mod:`absmask_rl.run.jobs`) are
     installed: one line and exit 128 + signal, never an import's traceback, saying what is on
     disk: a job whose last checkpoint is intact (a resume's restore), a job with no checkpoint yet
     (``resume=<dir>`` starts it from frame 0), or nothing of the job (before Hydra made the
     directory, or one holding only what start-up made, removed here)."""
-    from absmask_rl.run.job_search import holds_job  # stdlib only, and maybe not imported yet
+    from absmask_rl.run.jobs import holds_job  # stdlib only, and maybe not imported yet
 
     name = signal.Signals(signum).name
     job = STARTED[0] if STARTED else _hydra_job_dir()
@@ -79,15 +79,19 @@ from omegaconf import DictConfig, OmegaConf
 
 # Light imports only up to main(): --help, a bad choice or key and a refused resume answer before
 # torch and TorchRL are imported (seconds, not the ten or more the training stack takes).
-from absmask_rl.run.atomic import DISK_FULL_EXIT, DiskFullError
-from absmask_rl.run.interrupts import Interrupted, ignore_while_exiting
-from absmask_rl.run.job_lock import JobLockedError
-from absmask_rl.run.job_search import (
+from absmask_rl.run.jobs import (
+    DISK_FULL_EXIT,
+    DiskFullError,
+    Interrupted,
+    JobLockedError,
+    PluginError,
     exists_error,
     expand_resume,
+    ignore_while_exiting,
     is_multirun,
     job_dir_of,
     link_error,
+    load_plugins,
     resume_error,
     unwritable_error,
 )
@@ -99,8 +103,6 @@ from absmask_rl.run.overrides import (
     unknown_choices,
     unknown_keys,
 )
-from absmask_rl.run.plugins import PluginError
-from absmask_rl.run.plugins import load as load_plugins
 from absmask_rl.run.task_presets import register
 
 

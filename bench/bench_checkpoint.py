@@ -39,10 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from absmask_rl.loops.collection import make_collector  # noqa: E402
 from absmask_rl.loops.replay import STORED_KEYS, add_steps, make_replay_buffer  # noqa: E402
-from absmask_rl.run import (
-    checkpoint,  # noqa: E402
-    experiment_state,  # noqa: E402
-)
+from absmask_rl.run import checkpoint  # noqa: E402
 from absmask_rl.run.train import build_experiment  # noqa: E402
 from bench.common import ROOT, compose_config  # noqa: E402
 
@@ -112,7 +109,7 @@ def main() -> None:
             start = time.perf_counter()
             exp.replay.storage.checksum_state()  # what save() does first; timed apart
             sums.append(time.perf_counter() - start)
-            experiment_state.save(exp, len(exp.replay))
+            checkpoint.save(exp, len(exp.replay))
             times.append(time.perf_counter() - start)
         median = statistics.median(times)
         ms = f"median {median * 1e3:.1f} ms, max {max(times) * 1e3:.1f} ms"

@@ -15,7 +15,7 @@ import pytest
 import torch
 
 from absmask_rl.report.results import load
-from absmask_rl.run import atomic
+from absmask_rl.run import jobs
 from absmask_rl.run.records import RunRecords
 from tests.conftest import ROOT, compose_config
 from tests.test_report import write_run
@@ -69,8 +69,8 @@ def test_a_summary_write_that_fails_half_way_leaves_the_previous_one(tmp_path: P
 
 def test_write_bytes_replaces_the_file_whole_and_keeps_it_readable(tmp_path: Path) -> None:
     path = tmp_path / "meta.json"
-    atomic.write_text(path, "one")
-    atomic.write_bytes(path, b"two")
+    jobs.write_text(path, "one")
+    jobs.write_bytes(path, b"two")
     assert path.read_text() == "two" and oct(path.stat().st_mode & 0o777) == "0o644"
     assert [p.name for p in tmp_path.iterdir()] == ["meta.json"]
 
@@ -84,8 +84,8 @@ def test_a_full_disk_is_recognised_through_torchs_wrapping() -> None:
         except OSError as inner:
             raise RuntimeError("[enforce fail at inline_container.cc:672] unexpected pos") from inner
     except RuntimeError as outer:
-        assert atomic.is_disk_full(outer)
-    assert not atomic.is_disk_full(OSError(errno.EACCES, "Permission denied"))
+        assert jobs.as_disk_full(outer, Path("x")) is not None
+    assert jobs.as_disk_full(OSError(errno.EACCES, "Permission denied"), Path("x")) is None
 
 
 def test_the_report_lists_runs_with_an_empty_or_missing_summary_and_reports_the_others(

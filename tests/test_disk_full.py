@@ -16,8 +16,8 @@ import pytest
 import torch
 
 from absmask_rl.run import checkpoint
-from absmask_rl.run.atomic import DISK_FULL_EXIT
-from absmask_rl.run.experiment_state import ReplayCorruptError
+from absmask_rl.run.checkpoint import ReplayCorruptError
+from absmask_rl.run.jobs import DISK_FULL_EXIT
 from absmask_rl.run.train import train
 from tests.conftest import compose_config, run_without_traceback
 from tests.test_checkpoint_compat import OVERRIDES

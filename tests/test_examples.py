@@ -19,8 +19,8 @@ from pathlib import Path
 import pytest
 
 from absmask_rl.run.config import ConfigError, validate
+from absmask_rl.run.jobs import load_plugins
 from absmask_rl.run.overrides import unknown_choices, unknown_keys
-from absmask_rl.run.plugins import load
 from tests.conftest import CONF, ROOT, SCRIPT_ENV, compose_config, run_script
 from tests.test_resume import reference_and_killed, rows, seed_dirs
 
@@ -85,7 +85,7 @@ def test_the_example_composes_and_validates_from_its_directory(tmp_path, example
     argv = [SEARCHPATH, *overrides, "logger=none"]
     assert unknown_choices(argv, CONF) == [] and unknown_keys(argv, CONF) == []
     cfg = compose_config([f"hydra.searchpath=[file://{here / 'conf'}]", *overrides, "logger=none"])
-    load(cfg.plugins)
+    load_plugins(cfg.plugins)
     validate(cfg)
 
 
@@ -99,7 +99,7 @@ def test_the_examples_code_is_not_imported_from_the_current_directory(
     here = copied(example, tmp_path)
     monkeypatch.chdir(here)
     cfg = compose_config([f"hydra.searchpath=[file://{here / 'conf'}]", *overrides, "logger=none"])
-    load(cfg.plugins)
+    load_plugins(cfg.plugins)
     with pytest.raises(ConfigError, match=f"'{source.removesuffix('.py')}.* cannot be imported"):
         validate(cfg)
     assert source.removesuffix(".py") not in sys.modules

@@ -8,7 +8,7 @@ import signal
 
 import pytest
 
-from absmask_rl.run import interrupts
+from absmask_rl.run import jobs
 
 
 @pytest.mark.parametrize("signum", [signal.SIGUSR1, signal.SIGUSR2, signal.SIGTERM])
@@ -16,13 +16,13 @@ def test_a_displaced_handler_runs_only_after_the_checkpoint(signum):
     calls: list[int] = []
     previous = signal.signal(signum, lambda s, frame: calls.append(s))
     try:
-        with pytest.raises(interrupts.Interrupted) as info, interrupts.handling():
-            interrupts.check()
+        with pytest.raises(jobs.Interrupted) as info, jobs.handling_signals():
+            jobs.check_signals()
             os.kill(os.getpid(), signum)
             assert calls == []  # recorded only: the step goes on
-            interrupts.check()
+            jobs.check_signals()
         assert info.value.exit_code == 128 + signum and calls == []
-        assert signal.getsignal(signum) is not interrupts._handle  # the displaced handler is back
+        assert signal.getsignal(signum) is not jobs._on_signal  # the displaced handler is back
         info.value.hand_over()
         assert calls == [signum]
     finally:
@@ -30,8 +30,8 @@ def test_a_displaced_handler_runs_only_after_the_checkpoint(signum):
 
 
 def test_without_a_displaced_handler_hand_over_does_nothing():
-    with pytest.raises(interrupts.Interrupted) as info, interrupts.handling():
+    with pytest.raises(jobs.Interrupted) as info, jobs.handling_signals():
         os.kill(os.getpid(), signal.SIGUSR2)
-        interrupts.check()
+        jobs.check_signals()
     assert info.value.previous_handler is None and info.value.exit_code == 140
     info.value.hand_over()

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from absmask_rl.run.job_lock import LOCK_FILE
+from absmask_rl.run.jobs import LOCK_FILE
 from tests.conftest import run_script, run_without_traceback
 from tests.test_resume import CASES, start, wait_for_checkpoint
 

@@ -8,10 +8,11 @@ import os
 
 import pytest
 
-from absmask_rl.run.job_lock import hold, is_held
-from absmask_rl.run.job_search import (
+from absmask_rl.run.jobs import (
     expand_resume,
+    hold,
     holds_job,
+    is_held,
     latest_interrupted,
     resume_error,
     unwritable_error,

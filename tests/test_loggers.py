@@ -10,7 +10,7 @@ import pytest
 from omegaconf import OmegaConf
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from absmask_rl.run.loggers import close_logger, make_logger
+from absmask_rl.run.records import close_logger, make_logger
 from absmask_rl.run.train import build_experiment, run_experiment
 from tests.conftest import TINY, compose_config
 

@@ -18,7 +18,7 @@ from omegaconf import OmegaConf
 from absmask_rl.envs.distractor_kinds import UNCONTROLLABLE
 from absmask_rl.methods.registry import METHODS
 from absmask_rl.run.config import ConfigError, validate
-from absmask_rl.run.plugins import PluginError, load
+from absmask_rl.run.jobs import PluginError, load_plugins
 from absmask_rl.run.train import build_experiment, run_experiment
 from tests.conftest import ROOT, SCRIPT_ENV, TINY, compose_config, run_without_traceback
 
@@ -90,7 +90,7 @@ def test_a_plugin_registers_a_method_and_a_kind_that_train(plugin, tmp_path):
     )
     with pytest.raises(ConfigError, match="distractors.uncontrollable='flat' is not a kind"):
         validate(cfg)  # not registered until the plugin is imported
-    assert load(cfg.plugins) == [plugin]
+    assert load_plugins(cfg.plugins) == [plugin]
     validate(cfg)
     summary = run_experiment(build_experiment(cfg, tmp_path / "run"))[0]
     assert summary["status"] == "completed"
@@ -103,7 +103,7 @@ def test_a_plugin_registers_a_method_and_a_kind_that_train(plugin, tmp_path):
 def test_a_plugin_that_cannot_be_imported_is_one_line(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(PluginError, match="plugin 'no_such_plugin' cannot be imported") as e:
-        load(["no_such_plugin"])
+        load_plugins(["no_such_plugin"])
     message = str(e.value)
     assert "\n" not in message and "No module named 'no_such_plugin'" in message
     assert "pip install" in message and "PYTHONPATH" in message  # how to make it importable
@@ -138,7 +138,7 @@ def test_a_plugin_in_the_current_directory_is_never_imported(evil, monkeypatch):
     monkeypatch.chdir(job)  # a tool started inside the downloaded job directory
     path = list(sys.path)
     with pytest.raises(PluginError, match=f"plugin '{module}' cannot be imported"):
-        load([module])
+        load_plugins([module])
     assert not marker.exists(), "the current directory's module ran"
     assert module not in sys.modules and sys.path == path  # and nothing was added to the import path
 
@@ -147,14 +147,14 @@ def test_the_same_plugin_is_imported_from_pythonpath(evil, monkeypatch, tmp_path
     job, marker, module = evil
     monkeypatch.chdir(tmp_path)
     monkeypatch.syspath_prepend(str(job))  # the user's own choice: PYTHONPATH=<dir>
-    assert load([module]) == [module]
+    assert load_plugins([module]) == [module]
     assert marker.read_text() == "imported"
 
 
 @pytest.mark.parametrize("value", ["my_pkg", [1], [""]])
 def test_plugins_that_are_not_a_list_of_module_names_are_one_line(value):
     with pytest.raises(PluginError, match="is invalid: must be a list of module names"):
-        load(value)
+        load_plugins(value)
 
 
 @pytest.mark.slow

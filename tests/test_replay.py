@@ -113,7 +113,7 @@ def test_the_kept_table_of_a_checkpoint_continues_exactly_mid_episode(tmp_path, 
     add_steps(lost, steps[:, 1500:1600])
     resumed = make_replay_buffer(algo, 3000, generators, tmp_path / "job", fresh=False, capacity=3000)
     resumed.loads(tmp_path / "job")
-    resumed.storage._len = length  # as experiment_state.restore does
+    resumed.storage._len = length  # as checkpoint.restore does
     resumed.storage.load_kept_state(kept)
     resumed.writer.load_state_dict(writer)
     after = steps[:, 1000:1400]  # from a reset observation on

@@ -25,7 +25,7 @@ from absmask_rl.envs.lockstep import PhysicsMismatchError
 from absmask_rl.envs.snapshot import continue_episode, load_env_state, resume_state
 from absmask_rl.envs.tasks import TaskSpec
 from absmask_rl.run import checkpoint
-from absmask_rl.run.resume import config_differences
+from absmask_rl.run.checkpoint import config_differences
 from tests.algos.agents import reacher_env
 from tests.conftest import ROOT, SCRIPT_ENV, compose_config, run_script, run_without_traceback
 
@@ -417,9 +417,9 @@ def test_a_commit_interrupted_between_two_seeds_is_finished_on_load(tmp_path):
     def job(frame: int) -> dict:
         return {"job_id": "j", "frame": frame, "seeds": [0, 1]}
 
-    checkpoint.save(tmp_path, dirs, job(1000), [{"w": torch.ones(1)}, {"w": torch.ones(1)}])
+    checkpoint.write(tmp_path, dirs, job(1000), [{"w": torch.ones(1)}, {"w": torch.ones(1)}])
     old_seed1 = (dirs[1] / "checkpoint.pt").read_bytes()
-    checkpoint.save(tmp_path, dirs, job(2000), [{"w": torch.full((1,), 2.0)}, {"w": torch.full((1,), 2.0)}])
+    checkpoint.write(tmp_path, dirs, job(2000), [{"w": torch.full((1,), 2.0)}, {"w": torch.full((1,), 2.0)}])
     # A crash after the commit of frame 2000, before seed 1's rename:
     (dirs[1] / "checkpoint.pt").rename(dirs[1] / "checkpoint.pt.partial")
     (dirs[1] / "checkpoint.pt").write_bytes(old_seed1)

@@ -69,9 +69,9 @@ def test_run_writes_config_logs_checkpoint_table_and_summary(tmp_path, algo):
     assert all(int(r["episodes"]) == (1 if algo == "ppo" else 2) for r in rows)
 
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["status"] == "completed" and summary["schema_version"] == 4
+    assert summary["status"] == "completed" and summary["schema_version"] == 5
     job_state = torch.load(out / "job_state.pt", weights_only=True)  # plain tensors and containers
-    assert job_state["frame"] == frames[-1] and job_state["schema_version"] == 4
+    assert job_state["frame"] == frames[-1] and job_state["schema_version"] == 5
     assert (out / "replay" / "storage").is_dir() == (algo != "ppo")  # the memory-mapped replay
     assert summary["frames"] == frames[-1] and summary["evaluations"] == 2 and summary["algo"] == algo
     assert summary["final_return"] == pytest.approx(float(rows[-1]["return_mean"]))

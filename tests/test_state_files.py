@@ -10,8 +10,8 @@ from tensordict import TensorDict
 
 from absmask_rl.loops.compact_storage import CompactMemmapStorage, ReplayLayoutError
 from absmask_rl.loops.replay import STORED_KEYS
-from absmask_rl.run import checkpoint, job_lock
-from absmask_rl.run.job_search import _unquoted, exists_error, job_dir_of, link_error, linked_path
+from absmask_rl.run import checkpoint, jobs
+from absmask_rl.run.jobs import _unquoted, exists_error, job_dir_of, link_error, linked_path
 
 
 def seeds_dirs(tmp_path):
@@ -23,7 +23,7 @@ def seeds_dirs(tmp_path):
 
 def save(tmp_path, dirs, frame, value, job_id="j"):
     state = {"job_id": job_id, "frame": frame, "seeds": [0, 1]}
-    checkpoint.save(tmp_path, dirs, state, [{"w": torch.full((1,), value)} for _ in dirs])
+    checkpoint.write(tmp_path, dirs, state, [{"w": torch.full((1,), value)} for _ in dirs])
 
 
 def test_a_checkpoint_removes_a_dangling_partial_link_and_never_writes_through_it(tmp_path):
@@ -91,7 +91,9 @@ def test_a_pickle_in_a_state_file_is_one_line(tmp_path):
         def __reduce__(self):
             return (print, ("ran",))
 
-    (tmp_path / "job_state.pt").write_bytes(checkpoint._serialized({"schema_version": 4, "x": Planted()}))
+    (tmp_path / "job_state.pt").write_bytes(
+        checkpoint._serialized({"schema_version": checkpoint.SCHEMA_VERSION, "x": Planted()})
+    )
     with pytest.raises(checkpoint.CheckpointError) as e:
         checkpoint.load(tmp_path, [tmp_path])
     assert "holds pickled objects" in str(e.value) and "\n" not in str(e.value)
@@ -169,8 +171,8 @@ def test_the_lock_is_never_taken_through_a_link(tmp_path):
     job = tmp_path / "job"
     job.mkdir()
     (job / "trainer.lock").symlink_to(target)
-    with pytest.raises(job_lock.JobLockedError, match="is a symbolic link"):
-        with job_lock.hold(job):
+    with pytest.raises(jobs.JobLockedError, match="is a symbolic link"):
+        with jobs.hold(job):
             pass
     assert target.read_text() == "keep me"
 
@@ -198,9 +200,9 @@ def test_the_rows_ahead_of_a_wrapped_ring_survive_a_checkpoint_and_are_put_back(
     storage._len = storage.max_size  # as a wrapped ring
     ahead = storage.rows_ahead(4)
     assert ahead["rows"].tolist() == [3, 4, 5, 6]
-    loaded = checkpoint._parse(tmp_path / "x", checkpoint._serialized({"schema_version": 4, "ahead": ahead}))[
-        "ahead"
-    ]
+    loaded = checkpoint._parse(
+        tmp_path / "x", checkpoint._serialized({"schema_version": checkpoint.SCHEMA_VERSION, "ahead": ahead})
+    )["ahead"]
     before = storage._storage["observation"].clone()
     storage._storage["observation"][3:7] = 7.0  # what a crashed run after the checkpoint wrote
     storage.put_back(loaded)

@@ -24,9 +24,9 @@ from absmask_rl.envs.tasks import TaskSpec
 from absmask_rl.evaluation.evaluator import Evaluator
 from absmask_rl.methods.base import Method
 from absmask_rl.methods.registry import MethodError, method_entry
-from absmask_rl.run import checkpoint, plugins
+from absmask_rl.run import checkpoint, jobs
 from absmask_rl.run.config import load_saved_config
-from absmask_rl.run.job_search import link_error
+from absmask_rl.run.jobs import link_error
 from absmask_rl.run.seeding import Seeds, derive_seeds, seed_everything
 from absmask_rl.run.train import (
     batch_seeds,
@@ -91,11 +91,11 @@ def load_job(job_dir: Path, frame: int | None = None) -> SavedJob:
         first = min(seed_dirs, key=lambda p: _seed_of(p.parent.name))  # by name: no file is parsed
     cfg = load_saved_config(first)
     try:  # the run's own code (plugins, classes named by import path) before anything is built
-        plugins.load(cfg.get("plugins"))
+        jobs.load_plugins(cfg.get("plugins"))
         method_entry(cfg)
         DistractorFamily.from_config(OmegaConf.to_container(cfg.distractors, resolve=True))
         TaskSpec.from_config(OmegaConf.to_container(cfg.task, resolve=True)).check()
-    except (plugins.PluginError, MethodError, ValueError) as e:
+    except (jobs.PluginError, MethodError, ValueError) as e:
         raise SavedRunError(str(e)) from None
     run_dirs = seed_run_dirs(cfg, job_dir)
     job_state, seed_states = checkpoint.load(job_dir, run_dirs, writable=False)  # the job is left as it is

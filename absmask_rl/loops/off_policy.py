@@ -9,7 +9,7 @@ at most ``frames_per_batch - 1`` updates stale (1 reproduces the paper's step-by
 
 A resumed run starts at the monitor's frame count, with the replay buffer as it was then; after
 every collected batch the monitor may stop the loop (a SIGTERM or SIGINT:
-:mod:`absmask_rl.run.interrupts`).
+:mod:`absmask_rl.run.jobs`).
 """
 
 from __future__ import annotations

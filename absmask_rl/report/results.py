@@ -21,9 +21,9 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from absmask_rl.methods.registry import method_label
-from absmask_rl.run import plugins
+from absmask_rl.run import jobs
 from absmask_rl.run.config import load_saved_config
-from absmask_rl.run.job_search import link_error
+from absmask_rl.run.jobs import link_error
 
 VARIANTS = {  # mask mode -> the paper's label (Figure 1's suffixes)
     "oracle": "O",
@@ -170,7 +170,7 @@ def read_run(path: Path) -> Run:
         raise ValueError(linked)
     summary = json.loads((path / "summary.json").read_text())
     config = load_saved_config(path / "config.yaml")
-    plugins.load(config.get("plugins"))  # a plugin's method names its own label
+    jobs.load_plugins(config.get("plugins"))  # a plugin's method names its own label
     with open(path / "evaluations.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     frames = np.array([int(r["frame"]) for r in rows], dtype=np.int64)

@@ -24,7 +24,7 @@ from absmask_rl.run import memory_estimate
 from absmask_rl.run.algorithms import AGENTS, LOOPS, SCHEMAS
 
 EVAL_SOURCES = ("eval_env", "training_episodes")
-BACKENDS = ("wandb", "csv", "tensorboard", "none")  # logger.backend (run.loggers makes each)
+BACKENDS = ("wandb", "csv", "tensorboard", "none")  # logger.backend (run.records makes each)
 WANDB_MODES = ("offline", "online")
 
 

@@ -1,6 +1,6 @@
 """The :class:`Experiment`: everything one job is made of, built by
 :func:`absmask_rl.run.train.build_experiment` and read by the checkpoint
-(:mod:`absmask_rl.run.experiment_state`). A module of its own so that what builds an experiment and
+(:mod:`absmask_rl.run.checkpoint`). A module of its own so that what builds an experiment and
 what saves or restores one both import it, not each other."""
 
 from __future__ import annotations

@@ -35,7 +35,7 @@ from tqdm import tqdm
 from absmask_rl.evaluation.evaluator import Evaluator
 from absmask_rl.evaluation.video import filmstrip
 from absmask_rl.methods.base import Method
-from absmask_rl.run import interrupts
+from absmask_rl.run import jobs
 from absmask_rl.run.records import RunRecords, alpha_group_means, gate_auroc
 
 log = logging.getLogger(__name__)
@@ -132,7 +132,7 @@ class TrainingMonitor:
     def after_batch(self, data: TensorDictBase, frames: int) -> None:
         """``data``: the batch just collected (on CPU), ``[K, T]``: seeds, then time;
         ``frames``: collected so far by each seed. Last, a pending SIGTERM or SIGINT raises
-        :class:`~absmask_rl.run.interrupts.Interrupted` (after this batch's evaluation and
+        :class:`~absmask_rl.run.jobs.Interrupted` (after this batch's evaluation and
         checkpoint), so a loop stops cleanly without knowing about signals."""
         if self._last_update is not None:
             self._check_divergence(self._last_update, frames)
@@ -162,7 +162,7 @@ class TrainingMonitor:
             while self.next_eval <= frames:  # first: the checkpoint the evaluation commits holds it
                 self.next_eval += self.eval_interval
             self.evaluate(frames)
-        interrupts.check()
+        jobs.check_signals()
 
     def _phase_desc(self, frames: int) -> str:
         """The bar's label: the seeds, and ``warm-up`` during the random frames before learning."""

@@ -1,6 +1,8 @@
-"""The run-directory contract: the files every run writes, read later by sweep aggregation.
+"""The run-directory contract: the files every run writes, read later by sweep aggregation, and
+the experiment loggers beside them.
 
-Files (``SCHEMA_VERSION`` 4; documented in ``docs/run-directory.md``, changed only with a version bump):
+Files (``SCHEMA_VERSION`` 5; documented in ``docs/run-directory.md``, changed only with a version
+bump; a release reads its own version only):
 
 - ``config.yaml``: the resolved Hydra config.
 - ``evaluations.csv``: one row per evaluation, written as soon as it happens (a crash keeps it):
@@ -13,6 +15,11 @@ Files (``SCHEMA_VERSION`` 4; documented in ``docs/run-directory.md``, changed on
   non-finite and was frozen, with ``diverged: {frame, losses}``).
 - ``checkpoint.pt`` (and the job's ``job_state.pt`` and ``replay/``): see
   :mod:`absmask_rl.run.checkpoint`.
+
+Experiment loggers go through TorchRL's ``torchrl.record.loggers`` (``logger=`` config group).
+``wandb`` runs offline by default (no account, no network; ``wandb sync`` uploads later) and
+``logger.mode=online`` switches it on. Files go into the run directory: ``wandb/``,
+``logs/scalars/<name>.csv`` or ``tensorboard/<run name>/events.out.tfevents.*``.
 """
 
 from __future__ import annotations
@@ -20,6 +27,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import logging
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -28,18 +36,22 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from scipy.stats import mannwhitneyu
 from torch import Tensor
+from torch.utils.tensorboard import SummaryWriter
+from torchrl.record.loggers import CSVLogger, Logger, TensorboardLogger, WandbLogger
 
 from absmask_rl.envs.distractor_family import limit_of, structure_of
 from absmask_rl.envs.distractors import DISTRACTOR_GROUPS, GROUPS, is_distractor, label_group
-from absmask_rl.run import atomic
+from absmask_rl.run.jobs import write_bytes, write_text
 
-SCHEMA_VERSION = 4
-PAPER_GROUPS = GROUPS[:3]  # always in a summary (None when empty), as before the families
+log = logging.getLogger(__name__)
+
+SCHEMA_VERSION = 5  # of the whole run directory: these files, the checkpoint's and the replay's
+PAPER_GROUPS = GROUPS[:3]  # relevant, controllable, uncontrollable: in every summary (None when empty)
 EVAL_COLUMNS = ("frame", "wall_time_s", "episodes", "return_mean", "return_std", "return_min", "return_max")
 
 
 def save_config(cfg: DictConfig, run_dir: Path) -> None:
-    atomic.write_text(run_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
+    write_text(run_dir / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
 
 
 def distractor_summary(d: DictConfig) -> dict:
@@ -128,7 +140,7 @@ class RunRecords:
         head.writerow(columns)
         for row in kept:
             head.writerow([row[c] for c in columns])
-        atomic.write_text(self.run_dir / "evaluations.csv", text.getvalue())
+        write_text(self.run_dir / "evaluations.csv", text.getvalue())
         self._file = open(self.run_dir / "evaluations.csv", "a", newline="")
         self._writer = csv.writer(self._file)
         for row in kept:
@@ -227,7 +239,7 @@ class RunRecords:
             "wall_time_s": round(wall, 3),
             "frames_per_s": frames / wall if wall > 0 else None,
         }
-        atomic.write_text(self.run_dir / "summary.json", json.dumps(summary, indent=2))
+        write_text(self.run_dir / "summary.json", json.dumps(summary, indent=2))
         return summary
 
     def close(self) -> None:
@@ -246,7 +258,7 @@ def check_evaluations(run_dir: Path, saved: torch.Tensor) -> str | None:
     data = path.read_bytes() if path.exists() else None
     if data == committed:
         return None
-    atomic.write_bytes(path, committed)
+    write_bytes(path, committed)
     if data is not None and data.startswith(committed):
         extra = data[len(committed) :]
         lines = extra.count(b"\n") + (not extra.endswith(b"\n"))
@@ -256,3 +268,77 @@ def check_evaluations(run_dir: Path, saved: torch.Tensor) -> str | None:
         )
     state = "missing" if data is None else "damaged (it differs from the checkpoint's copy)"
     return f"{path} was {state}: rebuilt from the checkpoint ({rows} evaluation rows)"
+
+
+def make_logger(
+    cfg: DictConfig,
+    run_dir: Path,
+    exp_name: str,
+    batch: int = 1,
+    wandb_id: str | None = None,
+    resume_frame: int | None = None,
+) -> Logger | None:
+    """One seed's logger, writing into its run directory. In a seed batch (``batch > 1``) every
+    seed is its own wandb run, all runs of a job in one wandb group (``logger.group``, or the
+    job's name without the seed). ``wandb_id``: a resumed run continues that wandb run (offline,
+    wandb writes a second ``offline-run-*`` directory with the same id; ``wandb sync`` both).
+    ``resume_frame``: TensorBoard hides the events a lost process logged after that checkpoint
+    (``SummaryWriter(purge_step=...)``), since the resumed run logs those frames again."""
+    logger = cfg.logger
+    if logger.backend == "none":
+        return None
+    if logger.backend == "csv":
+        return CSVLogger("logs", log_dir=str(run_dir))
+    if logger.backend == "tensorboard":
+        tb = TensorboardLogger(exp_name, log_dir=str(Path(run_dir) / "tensorboard"))
+        if resume_frame is not None:  # TorchRL's logger has no purge_step: reopen its writer with one
+            log_dir = tb.experiment.log_dir
+            tb.experiment.close()
+            tb.experiment = SummaryWriter(log_dir, purge_step=resume_frame + 1)
+        return tb
+    batched = {} if wandb_id is None else {"id": wandb_id, "resume": "allow"}
+    if batch > 1:
+        job = f"{cfg.algo.name}-{cfg.task.name}-{cfg.mask.mode}"
+        batched |= {"reinit": "create_new", "group": logger.group or job}
+    return WandbLogger(
+        exp_name,
+        offline=logger.mode == "offline",
+        save_dir=str(run_dir),
+        project=logger.project,
+        **({"group": logger.group} | batched),
+        config=OmegaConf.to_container(cfg, resolve=True),
+        log_env_packages=False,
+    )
+
+
+def truncate_csv_logs(run_dir: Path, frame: int) -> None:
+    """Drop the CSV logger's rows after ``frame`` (a resumed run logs them again), and any row a
+    crash or an edit damaged (not ``<frame>,<number>``), said once per file in the log."""
+    for path in (Path(run_dir) / "logs" / "scalars").rglob("*.csv"):
+        lines = path.read_text(errors="replace").splitlines(keepends=True)
+        rows = [(_log_row_frame(line), line) for line in lines]
+        kept = [line for f, line in rows if f is not None and f <= frame]
+        damaged = sum(f is None for f, _ in rows)
+        if damaged:
+            log.warning("%s: %d damaged rows dropped (they are not <frame>,<value>)", path, damaged)
+        if len(kept) != len(lines):
+            write_text(path, "".join(kept))
+
+
+def _log_row_frame(line: str) -> int | None:
+    """The frame of a CSV logger row ``<frame>,<value>\n``; ``None`` for a damaged row."""
+    parts = line.rstrip("\n").split(",")
+    try:
+        float(parts[1])
+        return int(parts[0]) if len(parts) == 2 and line.endswith("\n") else None
+    except (ValueError, IndexError):
+        return None
+
+
+def close_logger(logger: Logger | None) -> None:
+    """Flush and close the backend (wandb needs ``finish`` to write its offline run; TensorBoard's
+    writer buffers events until it is closed)."""
+    if isinstance(logger, WandbLogger):
+        logger.experiment.finish()
+    elif isinstance(logger, TensorboardLogger):
+        logger.experiment.close()

@@ -6,7 +6,7 @@ independent experiment with its own run directory: the job directory itself for 
 ``evaluations.csv`` is written row by row, every evaluation commits a checkpoint of the whole
 experiment (:mod:`absmask_rl.run.checkpoint`), and on an error (a NaN loss included) or a signal every
 seed's ``summary.json`` records ``status: failed`` or ``interrupted`` before the exception
-propagates. ``resume=true`` continues a job from its last checkpoint (:mod:`absmask_rl.run.resume`).
+propagates. ``resume=true`` continues a job from its last checkpoint (:func:`absmask_rl.run.checkpoint.plan`).
 """
 
 from __future__ import annotations
@@ -31,13 +31,18 @@ from absmask_rl.evaluation.video import EpisodeRecorder
 from absmask_rl.loops.replay import make_replay_buffer
 from absmask_rl.methods import Method, MethodContext, make_method
 from absmask_rl.modules.compiled import compile_counts, compile_networks
-from absmask_rl.run import atomic, checkpoint, experiment_state, interrupts, job_lock, resume
+from absmask_rl.run import checkpoint, jobs
 from absmask_rl.run.algorithms import AGENTS, LOOPS
 from absmask_rl.run.experiment import Experiment
-from absmask_rl.run.job_search import link_error
-from absmask_rl.run.loggers import close_logger, make_logger, truncate_csv_logs
 from absmask_rl.run.monitor import TrainingMonitor
-from absmask_rl.run.records import RunRecords, check_evaluations, save_config
+from absmask_rl.run.records import (
+    RunRecords,
+    check_evaluations,
+    close_logger,
+    make_logger,
+    save_config,
+    truncate_csv_logs,
+)
 from absmask_rl.run.seeding import Seeds, derive_seeds, seed_everything
 
 log = logging.getLogger(__name__)
@@ -224,7 +229,7 @@ def build_experiment(cfg: DictConfig, job_dir: Path, resumed: dict | None = None
         loggers,
         monitor,
     )
-    monitor.checkpoint = partial(experiment_state.save, exp)
+    monitor.checkpoint = partial(checkpoint.save, exp)
     return exp
 
 
@@ -233,12 +238,12 @@ def run_experiment(exp: Experiment) -> list[dict]:
     interrupted; on any other error, summarise as failed; then re-raise. Returns each seed's
     ``summary.json`` content. The signal handlers stay installed until the last checkpoint and
     summaries are committed, and a signal during a commit waits for it
-    (:func:`~absmask_rl.run.interrupts.shielded`)."""
-    with interrupts.handling():
+    (:func:`~absmask_rl.run.jobs.shielded`)."""
+    with jobs.handling_signals():
         try:
             return _run_and_summarise(exp)
         finally:
-            with interrupts.shielded():  # files and loggers closed whatever arrives meanwhile
+            with jobs.shielded():  # files and loggers closed whatever arrives meanwhile
                 if exp.cfg.get("compile", False):
                     counts = compile_counts()
                     log.info(
@@ -253,44 +258,49 @@ def run_experiment(exp: Experiment) -> list[dict]:
 def _run_and_summarise(exp: Experiment) -> list[dict]:
     try:
         LOOPS[exp.cfg.algo.family](exp.cfg, exp.train_env, exp.agent, exp.monitor, exp.replay)
-        frames = exp.monitor.frames
-        experiment_state.save(exp, frames, final=True)
-        with interrupts.shielded():
-            return [
-                r.write_summary(c, frames, status="completed", diverged=d)
-                for r, c, d in zip(exp.records, exp.seed_cfgs, _divergences(exp), strict=True)
-            ]
-    except interrupts.Interrupted as e:
-        frames = exp.monitor.frames
-        experiment_state.save(exp, frames, final=True)
-        with interrupts.shielded():
-            for records, seed_cfg, d in zip(exp.records, exp.seed_cfgs, _divergences(exp), strict=True):
-                records.write_summary(seed_cfg, frames, status="interrupted", error=str(e), diverged=d)
+        checkpoint.save(exp, exp.monitor.frames, final=True)
+        return _summarise(exp, "completed")
+    except jobs.Interrupted as e:
+        checkpoint.save(exp, exp.monitor.frames, final=True)
+        _summarise(exp, "interrupted", str(e))
         log.warning(
             "%s at frame %d: checkpoint written in %s (run.py prints the command that resumes it)",
             e,
-            frames,
+            exp.monitor.frames,
             exp.job_dir,
         )
         raise
     except BaseException as e:
-        frames = exp.monitor.frames
-        full = atomic.as_disk_full(e, exp.job_dir)
-        status = "interrupted" if isinstance(e, KeyboardInterrupt) else "failed"
-        error = full or e
-        with interrupts.shielded():
-            for records, seed_cfg, d in zip(exp.records, exp.seed_cfgs, _divergences(exp), strict=True):
-                try:
-                    message = f"{type(error).__name__}: {error}"
-                    records.write_summary(seed_cfg, frames, status=status, error=message, diverged=d)
-                except OSError as w:  # a full disk: the previous summary.json (if any) stays as it was
-                    log.warning("could not write %s's summary: %s", records.run_dir, w)
+        full = jobs.as_disk_full(e, exp.job_dir)
+        status, error = "interrupted" if isinstance(e, KeyboardInterrupt) else "failed", full or e
+        # a full disk: the previous summary.json (if any) stays as it was, said in the log
+        _summarise(exp, status, f"{type(error).__name__}: {error}", failing=True)
         log.error(
-            "run %s at frame %d: %s (what was logged is kept in %s)", status, frames, error, exp.job_dir
+            "run %s at frame %d: %s (what was logged is kept in %s)",
+            status,
+            exp.monitor.frames,
+            error,
+            exp.job_dir,
         )
         if full is not None and full is not e:
             raise full from e
         raise
+
+
+def _summarise(exp: Experiment, status: str, error: str | None = None, failing: bool = False) -> list[dict]:
+    """Every seed's ``summary.json`` (a seed that diverged says so whatever became of the job),
+    committed whatever signal arrives meanwhile; ``failing``: a summary that cannot be written
+    is a warning, not a second error."""
+    summaries = []
+    with jobs.shielded():
+        for records, seed_cfg, d in zip(exp.records, exp.seed_cfgs, _divergences(exp), strict=True):
+            try:
+                summaries.append(records.write_summary(seed_cfg, exp.monitor.frames, status, error, d))
+            except OSError as w:
+                if not failing:
+                    raise
+                log.warning("could not write %s's summary: %s", records.run_dir, w)
+    return summaries
 
 
 def _divergences(exp: Experiment) -> list[dict | None]:
@@ -335,19 +345,19 @@ def startup_line(cfg: DictConfig, job_dir: Path) -> str:
 def train(cfg: DictConfig, job_dir: Path) -> list[dict]:
     """Train every seed of the job as configured (or, with ``resume=true``, continue it from its
     last checkpoint); returns each seed's ``summary.json`` content. The job directory's trainer
-    lock is held throughout (:mod:`absmask_rl.run.job_lock`): a second trainer of the same directory
-    stops with :class:`~absmask_rl.run.job_lock.JobLockedError` before reading or writing anything."""
+    lock is held throughout (:func:`absmask_rl.run.jobs.hold`): a second trainer of the same directory
+    stops with :class:`~absmask_rl.run.jobs.JobLockedError` before reading or writing anything."""
     cfg.precision = resolve_precision(cfg.precision, cfg.device)  # before it is compared or saved
-    with job_lock.hold(job_dir):  # a second trainer writes nothing, not even a log line
+    with jobs.hold(job_dir):  # a second trainer writes nothing, not even a log line
         log.info(startup_line(cfg, Path(job_dir)))
         warning = slow_bf16_warning(cfg.precision, cfg.device)
         if warning is not None:
             log.warning(warning)
         run_dirs = seed_run_dirs(cfg, job_dir)
-        linked = link_error(Path(job_dir))
+        linked = jobs.link_error(Path(job_dir))
         if linked is not None:
             raise checkpoint.CheckpointError(linked)
-        plan = resume.plan(cfg, Path(job_dir), run_dirs, [seed_config(cfg, s) for s in batch_seeds(cfg)])
+        plan = checkpoint.plan(cfg, Path(job_dir), run_dirs, [seed_config(cfg, s) for s in batch_seeds(cfg)])
         if plan.completed is not None:
             log.info("%s: every seed completed %d frames already; nothing to do", job_dir, cfg.total_frames)
             return plan.completed
@@ -359,8 +369,8 @@ def train(cfg: DictConfig, job_dir: Path) -> list[dict]:
         exp = build_experiment(cfg, job_dir, resumed=plan.job_state)
         if plan.job_state is not None:
             try:
-                experiment_state.restore(exp, plan.job_state, plan.seed_states, plan.budget_after_checkpoint)
-                experiment_state.mark_resumed(exp, plan.job_state, plan.seed_states)
+                checkpoint.restore(exp, plan.job_state, plan.seed_states, plan.budget_after_checkpoint)
+                checkpoint.mark_resumed(exp, plan.job_state, plan.seed_states)
             except BaseException:
                 close_experiment(exp)
                 raise
