@@ -11,14 +11,22 @@ from __future__ import annotations
 import json
 import shutil
 import signal
-import time
 from pathlib import Path
 
 import pytest
 import torch
 
 from tests.conftest import run_without_traceback
-from tests.test_resume import CASES, reference_and_killed, rows, seed_dirs, start, wait_for_checkpoint
+from tests.test_resume import (
+    CASES,
+    reference_and_killed,
+    rows,
+    seed_dirs,
+    start,
+    wait_for_checkpoint,
+    wait_for_line,
+    wait_for_logged_frame,
+)
 
 ARGS = [*CASES["sac"], "batch_seeds=2"]
 pytestmark = pytest.mark.slow
@@ -134,15 +142,16 @@ def test_a_hand_edited_config_yaml_cannot_change_the_resumed_run(jobs, tmp_path)
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
 def test_two_signals_during_the_checkpoint_write_still_commit_it(jobs, tmp_path, signum):
-    """A signal, then a second 30 ms later, while the first one's checkpoint is being written (a
+    """A signal, then a second once the run says it is committing the first one's checkpoint (a
     user's second Ctrl-C, Slurm's scancel): the second waits for the commit (a second SIGINT
-    would otherwise stop the run in the middle of it); the job resumes exactly."""
+    would otherwise stop the run in the middle of it); the job resumes exactly. Synchronised on
+    the run's own log lines and files, not on time."""
     job = tmp_path / "job"
     proc = start([*ARGS, f"hydra.run.dir={job}"], tmp_path, tmp_path / "run.log")
     wait_for_checkpoint(job, 1000, proc)
-    time.sleep(0.5)
+    wait_for_logged_frame(job / "seed0", 1500, proc)  # some way after it: the signal's checkpoint is new
     proc.send_signal(signum)
-    time.sleep(0.03)
+    wait_for_line(job / "run.log", "committing the checkpoint", proc)
     proc.send_signal(signum)
     assert proc.wait(timeout=120) == 128 + signum, (tmp_path / "run.log").read_text()[-2000:]
     name = signal.Signals(signum).name

@@ -99,6 +99,30 @@ def wait_for_checkpoint(job: Path, frame: int, proc: subprocess.Popen, timeout: 
     raise TimeoutError(f"{path} did not reach frame {frame}")
 
 
+def wait_for_logged_frame(run_dir: Path, frame: int, proc: subprocess.Popen, timeout: float = 300) -> None:
+    """Until the CSV logger (``logger=csv``) has logged a row at ``frame`` or later: the run is
+    that far, wherever its checkpoints are (synchronised on the file, not on time)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for path in (run_dir / "logs" / "scalars").rglob("*.csv"):
+            if any(int(line.split(",")[0]) >= frame for line in path.read_text().split("\n")[:-1]):
+                return
+        assert proc.poll() is None, f"the run ended (exit {proc.returncode}) before frame {frame}"
+        time.sleep(0.01)
+    raise TimeoutError(f"{run_dir} logged no row at frame {frame}")
+
+
+def wait_for_line(path: Path, needle: str, proc: subprocess.Popen, timeout: float = 300) -> None:
+    """Until the log file ``path`` has a line holding ``needle``."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if path.exists() and needle in path.read_text():
+            return
+        assert proc.poll() is None, f"the run ended (exit {proc.returncode}) before it logged {needle!r}"
+        time.sleep(0.001)
+    raise TimeoutError(f"{path} did not log {needle!r}")
+
+
 def reference_and_killed(args: list[str], root: Path, frame: int) -> tuple[Path, Path]:
     """Two runs of ``args`` side by side: one to the end, one killed (SIGKILL) right after its
     ``frame`` checkpoint; their job directories."""
@@ -191,7 +215,7 @@ def test_a_sigterm_at_any_frame_resumes_the_same_episode_exactly(tmp_path):
     reference = start([*args, f"hydra.run.dir={full}"], tmp_path, tmp_path / "full.log")
     stopped = start([*args, f"hydra.run.dir={cut}"], tmp_path, tmp_path / "cut.log")
     wait_for_checkpoint(cut, 1000, stopped)
-    time.sleep(2.0)  # some way into the second episode
+    wait_for_logged_frame(cut, 1500, stopped)  # some way into the second episode
     stopped.send_signal(signal.SIGTERM)
     assert stopped.wait(timeout=120) == 128 + signal.SIGTERM
     frame = torch.load(cut / "job_state.pt", weights_only=True)["frame"]

@@ -79,6 +79,21 @@ def start(args: list[str], cwd) -> subprocess.Popen:
     )
 
 
+def wait_for_handlers(proc: subprocess.Popen, timeout: float = 60) -> None:
+    """Until ``run.py`` has installed its start-up handlers for SIGINT and SIGTERM (the process's
+    caught-signal mask in ``/proc``: synchronised on the handler, not on time); its imports follow."""
+    bits = (1 << (signal.SIGINT - 1)) | (1 << (signal.SIGTERM - 1))
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        status = Path(f"/proc/{proc.pid}/status").read_text()
+        caught = int(next(line for line in status.splitlines() if line.startswith("SigCgt:")).split()[1], 16)
+        if caught & bits == bits:
+            return
+        assert proc.poll() is None, f"run.py ended (exit {proc.returncode}) before it handled signals"
+        time.sleep(0.001)
+    raise TimeoutError("run.py installed no start-up handler")
+
+
 TINY = ["task=cartpole-balance", "total_frames=600", "algo.learning_starts=300", "algo.batch_size=32"]
 TINY += ["eval.interval=300", "eval.episodes=1", "eval.max_steps=20", "logger=none"]
 
@@ -87,7 +102,7 @@ TINY += ["eval.interval=300", "eval.episodes=1", "eval.max_steps=20", "logger=no
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
 def test_a_signal_during_the_imports_is_one_line_and_leaves_nothing(tmp_path, signum):
     proc = start([*TINY, f"hydra.run.dir={tmp_path / 'job'}"], tmp_path)
-    time.sleep(0.5)  # in run.py's imports
+    wait_for_handlers(proc)  # then in run.py's imports
     proc.send_signal(signum)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 128 + signum

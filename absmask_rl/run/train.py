@@ -261,8 +261,10 @@ def _run_and_summarise(exp: Experiment) -> list[dict]:
         checkpoint.save(exp, exp.monitor.frames, final=True)
         return _summarise(exp, "completed")
     except jobs.Interrupted as e:
-        checkpoint.save(exp, exp.monitor.frames, final=True)
-        _summarise(exp, "interrupted", str(e))
+        with jobs.shielded():  # from the line on: a further signal waits for the checkpoint and summaries
+            log.info("%s at frame %d: committing the checkpoint", e, exp.monitor.frames)
+            checkpoint.save(exp, exp.monitor.frames, final=True)
+            _summarise(exp, "interrupted", str(e))
         log.warning(
             "%s at frame %d: checkpoint written in %s (run.py prints the command that resumes it)",
             e,
