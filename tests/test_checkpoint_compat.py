@@ -4,9 +4,10 @@ release reads, by a resume and by ``evaluate.py`` alike, and is left as it was.
 ``fixtures/sac_batch_v3`` is a 2-seed SAC job (reacher-hard, 2 + 2 distractors, 400 frames) of
 schema 3: its checkpoints carry no job id, its seeds' files are not listed by digest in its job
 state, and its replay buffer was written with TorchRL's ``dumps`` (a pickled prefetch state
-beside it). Schema 4 ties every state file to its job and never reads TorchRL's replay metadata,
-so such a job cannot be resumed exactly by this release: one line says so rather than a partial
-resume.
+beside it). Schema 4 tied every state file to its job and stopped reading TorchRL's replay
+metadata, so such a job cannot be resumed exactly by this release: one line says so rather than a
+partial resume. A job of the previous schema (4: every file with its checksum trailer) is refused
+the same way: a release reads its own version only.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from pathlib import Path
 import pytest
 
 import evaluate
+from absmask_rl.run import checkpoint
 from absmask_rl.run.checkpoint import SCHEMA_VERSION, CheckpointError
 from absmask_rl.run.train import train
 from tests.conftest import compose_config
@@ -73,3 +75,18 @@ def test_an_older_job_is_refused_by_evaluate_naming_the_version(old_job: Path, c
     err = capsys.readouterr().err
     assert "schema version 3" in err and f"schema {SCHEMA_VERSION} only" in err
     assert digests(old_job) == before
+
+
+def test_a_job_of_the_previous_schema_is_refused_naming_both_versions(old_job: Path) -> None:
+    (old_job / "job_state.pt").write_bytes(
+        checkpoint._serialized({"schema_version": SCHEMA_VERSION - 1, "frame": 400, "config": ""})
+    )
+    before = digests(old_job)
+    cfg = compose_config([*OVERRIDES, "total_frames=600", "resume=true"])
+    with pytest.raises(CheckpointError) as e:
+        train(cfg, old_job)
+    message = str(e.value)
+    assert f"job_state.pt has schema version {SCHEMA_VERSION - 1}; " in message
+    assert f"this version reads schema {SCHEMA_VERSION} only" in message and "\n" not in message
+    assert digests(old_job) == before
+    assert evaluate.main([str(old_job)]) == 2
