@@ -124,7 +124,6 @@ class RunRecords:
         self.mask_names = list(mask_names)
         self.spread_names = list(spread_names)
         self.start = time.perf_counter() - wall_time_s
-        self.evaluations: list[dict[str, float]] = []
         self.final_alphas: dict[str, Tensor] = {}
         self.final_spreads: dict[str, float] = {}
         columns = (
@@ -136,21 +135,18 @@ class RunRecords:
         # The header and the rows kept from before a resume are written atomically (a crash here
         # must not lose the rows up to the checkpoint), then every evaluation appends its row.
         text = io.StringIO()
-        head = csv.writer(text)
-        head.writerow(columns)
-        for row in kept:
-            head.writerow([row[c] for c in columns])
+        csv.writer(text).writerows([columns, *([row[c] for c in columns] for row in kept)])
         write_text(self.run_dir / "evaluations.csv", text.getvalue())
         self._file = open(self.run_dir / "evaluations.csv", "a", newline="")
         self._writer = csv.writer(self._file)
-        for row in kept:
-            self.evaluations.append({c: float(row[c]) for c in EVAL_COLUMNS})
+        self.evaluations: list[dict[str, float]] = [{c: float(row[c]) for c in EVAL_COLUMNS} for row in kept]
+        if kept:
+            last = kept[-1]
             self.final_alphas = {
-                m: torch.tensor([float(row[f"alpha/{m}/{label}"]) for label in self.labels])
+                m: torch.tensor([float(last[f"alpha/{m}/{label}"]) for label in self.labels])
                 for m in self.mask_names
             }
-            self.final_spreads = {m: float(row[f"gate_spread/{m}"]) for m in self.spread_names}
-        self._file.flush()
+            self.final_spreads = {m: float(last[f"gate_spread/{m}"]) for m in self.spread_names}
 
     def _rows_until(self, frame: int, columns: list[str]) -> list[dict[str, str]]:
         path = self.run_dir / "evaluations.csv"

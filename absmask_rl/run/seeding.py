@@ -7,8 +7,8 @@ children are spawned, so an added stream leaves every existing one unchanged.
 
 In a seed batch (``batch_seeds=K``) every seed draws from its own children: weights (``init``),
 replay sampling (``replay``), action and target-policy smoothing noise (``exploration``; TD3's
-smoothing is drawn per seed by :class:`~absmask_rl.algos.td3.SmoothingNoise`, TorchRL's own draw
-there scaled to zero), envs and distractors. No training draw comes from the global generators:
+smoothing is drawn per seed by :class:`~absmask_rl.modules.seed_noise.SmoothingNoise`, TorchRL's
+own draw there scaled to zero), envs and distractors. No training draw comes from the global generators:
 they are seeded from the batch's first seed only for libraries that draw globally, and a
 batch-invariance test (seed 5 in a batch against seed 5 alone) would show one that did.
 """
