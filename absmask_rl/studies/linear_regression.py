@@ -1,4 +1,5 @@
-"""Gradient dynamics of linear models with a distractor input (§6.1, Appendix B, Fig. 3).
+"""Study A (§6.1, Appendix B, Fig. 3): gradient dynamics of linear models with a distractor input;
+:func:`run` runs the three models and writes the curves, the figure and the summary.
 
 Data ``Y = m X + c`` with ``X ~ N(0, 1)`` and an unrelated distractor ``D ~ U(0, 1)``. Three models:
 
@@ -18,15 +19,34 @@ error against the true function on a fixed evaluation set per seed.
 from __future__ import annotations
 
 import functools
+import logging
 import math
-from collections.abc import Sequence
+import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
+import matplotlib.pyplot as plt
+import numpy as np
 import torch
+from omegaconf import DictConfig
 from torch import Tensor
 
 from absmask_rl.modules.mask import InputMask
-from absmask_rl.studies.seeds import generators
+from absmask_rl.studies import common
+from absmask_rl.studies.common import (
+    MeanCI,
+    first_step_at_or_below,
+    generators,
+    mean_ci,
+    plot_band,
+    save_figure,
+    write_csv,
+    write_summary,
+)
+
+log = logging.getLogger(__name__)
 
 MODELS = ("oracle", "full", "gated")
 UPDATE_MODES = ("expected", "sampled")
@@ -218,3 +238,114 @@ def simulate(
     ones = torch.ones_like(gates)
     loss = {m: squared_error(weights[m], gates if m == "gated" else ones, moments, problem) for m in MODELS}
     return Dynamics(loss, gates, {m: w[-1].clone() for m, w in weights.items()})
+
+
+RULES = {
+    "update": common.choice(UPDATE_MODES),
+    **dict.fromkeys(("steps", "n_seeds", "batch_size", "eval_points"), common.POSITIVE_INT),
+    **dict.fromkeys(("step_size", "temperature"), common.POSITIVE),
+    **dict.fromkeys(("slope", "intercept"), common.NUMBER),
+}
+
+
+def validate(cfg: DictConfig) -> None:
+    common.check_all(cfg.study, "study", RULES)
+    common.check_list("study.thresholds", cfg.study.thresholds, common.POSITIVE)
+
+
+def _summary(cfg: DictConfig, dyn: Dynamics, curves: dict[str, MeanCI], seconds: float) -> dict[str, Any]:
+    s = cfg.study
+    reached: dict[str, dict[str, Any]] = {}
+    for m in MODELS:
+        per_seed = dyn.loss[m].numpy()
+        reached[m] = {}
+        for threshold in s.thresholds:
+            firsts = [first_step_at_or_below(per_seed[:, k], threshold) for k in range(per_seed.shape[1])]
+            hit = [f for f in firsts if f is not None]
+            reached[m][str(threshold)] = {
+                "mean_curve": first_step_at_or_below(curves[m].mean, threshold),
+                "median_over_seeds": float(np.median(hit)) if len(hit) == len(firsts) else None,
+                "seeds_reached": len(hit),
+            }
+    final_gates = dyn.gates[-1].numpy()
+    return {
+        "study": "linear_regression",
+        "seeds": [cfg.seed + k for k in range(s.n_seeds)],
+        "update": s["update"],
+        "n_seeds": s.n_seeds,
+        "steps": s.steps,
+        "step_size": s.step_size,
+        "temperature": s.temperature,
+        "slope": s.slope,
+        "intercept": s.intercept,
+        "steps_to_threshold": reached,
+        "final_loss": {
+            m: {"mean": curves[m].mean[-1], "ci95": [curves[m].low[-1], curves[m].high[-1]]} for m in MODELS
+        },
+        "final_weights": {
+            m: {
+                "mean": dyn.final_w[m].mean(0).tolist(),
+                "std": dyn.final_w[m].std(0).tolist(),
+                "names": ["w0", "w1", "w2"],
+            }
+            for m in MODELS
+        },
+        "final_gates": {
+            "mean": final_gates.mean(0).tolist(),
+            "std": final_gates.std(0).tolist(),
+            "names": ["x", "d"],
+            "seeds_with_d_gate_below_half": int((final_gates[:, 1] < 0.5).sum()),
+        },
+        "runtime_seconds": seconds,
+    }
+
+
+def run(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
+    s = cfg.study
+    seeds = [cfg.seed + k for k in range(s.n_seeds)]
+    log.info("Study A: %s updates, %d seeds x %d steps", s["update"], s.n_seeds, s.steps)
+    start = time.perf_counter()
+    dyn = simulate(
+        seeds,
+        s["update"],
+        s.steps,
+        s.step_size,
+        s.temperature,
+        s.eval_points,
+        s.batch_size,
+        Problem(float(s.slope), float(s.intercept)),
+    )
+    seconds = time.perf_counter() - start
+    curves = {m: mean_ci(dyn.loss[m].numpy(), axis=1) for m in MODELS}
+    gate_mean = dyn.gates.numpy().mean(1)
+    steps = np.arange(s.steps + 1)
+    header = ["step"] + [f"{m}_{k}" for m in MODELS for k in ("mean", "ci_low", "ci_high")]
+    header += ["gated_gate_x_mean", "gated_gate_d_mean"]
+    columns = [steps] + [getattr(curves[m], k) for m in MODELS for k in ("mean", "low", "high")]
+    columns += [gate_mean[:, 0], gate_mean[:, 1]]
+    rows = zip(*(c.tolist() for c in columns), strict=True)
+    write_csv(run_dir / "curves.csv", header, list(rows))
+    plot_loss_curves(steps, curves, run_dir / "loss.png", f"{s['update']} updates, {s.n_seeds} seeds")
+    summary = _summary(cfg, dyn, curves, seconds)
+    write_summary(run_dir, summary)
+    log.info("Study A done in %.1f s: %s", seconds, summary["steps_to_threshold"])
+    return summary
+
+
+def plot_loss_curves(steps: np.ndarray, curves: Mapping[str, MeanCI], path: Path, title: str) -> Path:
+    """Fig. 3: mean loss over seeds with its 95 % band, linear and log scale side by side."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for ax, scale in zip(axes, ("linear", "log"), strict=True):
+        for name, band in curves.items():
+            if scale == "log":
+                # A log axis cannot show a band that reaches 0 or below; clip it at the curve's floor.
+                floor = np.finfo(np.float64).tiny
+                band = MeanCI(np.maximum(band.mean, floor), np.maximum(band.low, floor), band.high)
+            plot_band(ax, steps, band, name)
+        ax.set_yscale(scale)
+        ax.set_xlabel("gradient step")
+        ax.set_ylabel("MSE to the true function")
+        ax.set_title(f"{title} ({scale} scale)")
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    return save_figure(fig, path)

@@ -6,12 +6,17 @@ import pytest
 import torch
 
 from absmask_rl.modules.mask import InputMask
-from absmask_rl.studies.batched_qnet import SeedBatchedQNet
-from absmask_rl.studies.dqn import DQNSettings, evaluation_q, make_loss, train_dqn
-from absmask_rl.studies.replay import SeedReplay
-from absmask_rl.studies.seeds import generators
-from absmask_rl.studies.toy_distractors import SeedDistractors
-from absmask_rl.studies.toy_mdp import RandMDP
+from absmask_rl.studies.common import generators
+from absmask_rl.studies.toy_mdp import (
+    DQNSettings,
+    RandMDP,
+    SeedBatchedQNet,
+    SeedDistractors,
+    SeedReplay,
+    evaluation_q,
+    make_loss,
+    train_dqn,
+)
 
 TINY = DQNSettings(episodes=12, batch_size=16, buffer_size=64, target_update_episodes=3)
 
@@ -139,7 +144,7 @@ def test_time_limit_is_stored_as_truncation_unless_asked_otherwise(time_limit_te
 
 
 def test_evaluation_inputs_use_training_constants_by_default() -> None:
-    from absmask_rl.studies.toy_mdp_study import evaluation_distractors
+    from absmask_rl.studies.toy_mdp import evaluation_distractors
 
     seeds = [0, 1]
     training = SeedDistractors.sample(seeds, 3, 2)

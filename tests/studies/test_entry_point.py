@@ -11,7 +11,7 @@ import pytest
 from omegaconf import DictConfig
 
 from absmask_rl.studies import run_study, validate
-from absmask_rl.studies.config_checks import StudyConfigError
+from absmask_rl.studies.common import StudyConfigError
 from tests.conftest import compose_from, run_script
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import stats
 
-from absmask_rl.studies.statistics import first_step_at_or_below, mean_ci, paired_test
+from absmask_rl.studies.common import first_step_at_or_below, mean_ci, paired_test
 
 
 def test_mean_ci_is_the_student_t_interval() -> None:
