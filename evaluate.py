@@ -5,7 +5,7 @@ together in one lockstep env, as in training) is rebuilt from its ``config.yaml`
 checkpoint. By default each run's latest evaluation is run again under its own protocol and draw,
 which reproduces that ``evaluations.csv`` row exactly (the table says whether it does).
 ``--probe`` adds the distractor-shift conditions and the policy's sensitivity to the distractors
-(:mod:`absmask_rl.analysis.probe`). Results: a table on stdout and ``<run dir>/evaluate/evaluation.json``
+(:mod:`absmask_rl.report.probe`). Results: a table on stdout and ``<run dir>/evaluate/evaluation.json``
 per seed. Exit codes: 0 done; 2 a directory without a readable checkpoint, from an older schema,
 or a frame not kept (one line naming it; among several jobs the others are still evaluated and
 the skipped ones listed). A run's ``summary.json`` is not read, so a missing or empty one (what a
@@ -29,9 +29,9 @@ from pathlib import Path
 import torch
 from scipy import stats
 
-from absmask_rl.analysis.probe import run_probe
-from absmask_rl.analysis.saved_runs import LoadedAgent, SavedRunError, find_jobs, load_agent, load_job
 from absmask_rl.evaluation.video import EpisodeRecorder
+from absmask_rl.report.probe import run_probe
+from absmask_rl.report.saved_runs import LoadedAgent, SavedRunError, find_jobs, load_agent, load_job
 from absmask_rl.run import atomic
 from absmask_rl.run.checkpoint import CheckpointError
 

@@ -23,10 +23,8 @@ from omegaconf import OmegaConf
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from absmask_rl.report.aggregates import improvement_over  # noqa: E402
 from absmask_rl.report.results import Group, load  # noqa: E402
-from absmask_rl.report.statistics import bootstrap  # noqa: E402
-from absmask_rl.report.tables import run_metrics  # noqa: E402
+from absmask_rl.report.statistics import bootstrap, improvement_over, run_metrics  # noqa: E402
 
 
 def band(values: list[float], digits: int = 1) -> str:

@@ -18,7 +18,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from absmask_rl.analysis.saved_runs import SavedRunError, find_jobs, load_agent, load_job
+from absmask_rl.report.saved_runs import SavedRunError, find_jobs, load_agent, load_job
 from absmask_rl.run.checkpoint import CheckpointError
 from absmask_rl.run.records import gate_auroc
 

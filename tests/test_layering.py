@@ -1,8 +1,8 @@
 """The package's import graph: layers import downwards only, and no module imports itself back.
 
 Lower layers (``envs``, ``modules``, ``methods``, ``algos``, ``loops``, ``evaluation``) are what an
-experiment is made of; ``run`` is the run lifecycle that builds and checkpoints them; ``analysis``
-and ``report`` read finished runs. A lower layer may name an upper one's types under ``if TYPE_CHECKING:`` (a
+experiment is made of; ``run`` is the run lifecycle that builds and checkpoints them; ``report``
+reads finished runs. A lower layer may name an upper one's types under ``if TYPE_CHECKING:`` (a
 loop is handed its monitor); cycles are counted with those type-only imports too.
 """
 
@@ -24,13 +24,12 @@ RANK = {
     "loops": 4,
     "evaluation": 4,
     "run": 5,
-    "analysis": 6,
     "report": 6,
     "studies": 6,
     "interop": 6,
 }
 LOWER = ("envs", "modules", "methods", "algos", "loops", "evaluation")
-UPPER = ("run", "analysis", "report", "studies", "interop")
+UPPER = ("run", "report", "studies", "interop")
 
 
 def module_name(path: Path) -> str:

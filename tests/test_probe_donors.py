@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from absmask_rl.analysis.probe import _donors
+from absmask_rl.report.probe import _donors
 
 
 def test_donors_come_from_the_same_seeds_live_states_of_every_episode():

@@ -11,8 +11,7 @@ from omegaconf import OmegaConf
 
 from absmask_rl.report.build import ReportError, build
 from absmask_rl.report.results import load, read_run
-from absmask_rl.report.statistics import bootstrap, common_grid, on_grid, task_averaged
-from absmask_rl.report.tables import group_rows, markdown
+from absmask_rl.report.statistics import bootstrap, common_grid, group_rows, markdown, on_grid, task_averaged
 from absmask_rl.run.records import RunRecords, save_config
 from tests.conftest import TINY, compose_config, run_script, run_without_traceback
 
@@ -172,7 +171,7 @@ def test_report_cli_errors_in_one_line_when_there_is_nothing_to_report(tmp_path)
 
 
 def test_rliable_aggregates_and_probability_of_improvement_by_hand(tmp_path):
-    from absmask_rl.report.aggregates import aggregates
+    from absmask_rl.report.statistics import aggregates
 
     finals = {  # variant -> task -> final return of seeds 0, 1
         "critic": {"reacher-hard": [500.0, 600.0], "cheetah-run": [200.0, 200.0]},

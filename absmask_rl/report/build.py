@@ -14,8 +14,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from absmask_rl.report import aggregates, figures, robustness, tables
-from absmask_rl.report.results import Excluded, Group, load
+from absmask_rl.report import figures, statistics
+from absmask_rl.report.results import Excluded, Group, differences, load
 
 
 class ReportError(ValueError):
@@ -29,14 +29,6 @@ class Report:
     settings: list[str]
     excluded: list[Excluded]
     figures: dict[str, list[Path]] = field(default_factory=dict)  # title -> files
-
-
-def _differences(settings: Sequence[str]) -> list[dict[str, str]]:
-    """Per setting, the ``key: value`` pairs in which the settings differ."""
-    parsed = [dict(line.split("=", 1) for line in s.splitlines()) for s in settings]
-    keys = sorted(set().union(*parsed))
-    differ = [k for k in keys if len({p.get(k) for p in parsed}) > 1]
-    return [{k: p.get(k, "(absent)") for k in differ} for p in parsed]
 
 
 def _stem(*parts: str) -> str:
@@ -55,29 +47,24 @@ def build(dirs: Sequence[Path], out: Path, gates: Sequence[str] = (), min_evalua
     out.mkdir(parents=True, exist_ok=True)
     report = Report(out, groups, settings, excluded)
 
-    bases: list[str] = []
+    bases = list(dict.fromkeys(g.runs[0].base_setting for g in groups))
+
+    def figure_key(g: Group) -> tuple[str, int]:
+        return g.algo, bases.index(g.runs[0].base_setting)
+
+    families: dict[tuple[str, int], set[str]] = {}
+    for g in groups:
+        families.setdefault(figure_key(g), set()).update({g.family} - {"-"})
     panels: dict[tuple[str, int, str], list[Group]] = {}
-    for g in groups:
-        base = g.runs[0].base_setting
-        if base not in bases:
-            bases.append(base)
-    families = {(g.algo, bases.index(g.runs[0].base_setting)): set() for g in groups}
-    for g in groups:
-        if g.family != "-":
-            families[(g.algo, bases.index(g.runs[0].base_setting))].add(g.family)
     for g in groups:  # one panel per distractor family; the oracle is the reference of each
-        key = (g.algo, bases.index(g.runs[0].base_setting))
-        for family in sorted(families[key]) if g.family == "-" else [g.family]:
-            panels.setdefault((*key, family), []).append(g)
-        if g.family == "-" and not families[key]:
-            panels.setdefault((*key, "-"), []).append(g)
+        for family in [g.family] if g.family != "-" else sorted(families[figure_key(g)]) or ["-"]:
+            panels.setdefault((*figure_key(g), family), []).append(g)
     several_families = len({f for (_, _, f) in panels} - {"-"}) > 1
     for (algo, base, family), gs in panels.items():
         suffix = _stem(f"base{base + 1}" if len(bases) > 1 else "", family if several_families else "")
         numbers = ", ".join(f"[{s + 1}]" for s in sorted({g.setting for g in gs}))
-        several = len({(g.variant, g.setting) for g in gs}) > len({g.variant for g in gs})
         title = f"{algo.upper()}" + (f", {family} distractors" if several_families else "")
-        title += f" (settings {numbers})" if several else ""
+        title += f" (settings {numbers})" if figures.several_settings(gs) else ""
         report.figures[f"Figure 1: {title}, mean over tasks"] = figures.figure1(
             algo, gs, out, _stem("figure1", algo, suffix)
         )
@@ -102,9 +89,9 @@ def build(dirs: Sequence[Path], out: Path, gates: Sequence[str] = (), min_evalua
                 figures.gates(g, out, _stem("figure2", algo, task, variant, f"s{g.setting + 1}"))
             )
 
-    rows = tables.group_rows(groups)
-    tables.write_csv(rows, out / "returns.csv")
-    (out / "returns.md").write_text(tables.markdown(rows))
+    rows = statistics.group_rows(groups)
+    statistics.write_csv(rows, out / "returns.csv")
+    (out / "returns.md").write_text(statistics.markdown(rows))
     aggregate_rows, aggregate_md = [], ""
     for (algo, _, family), all_gs in panels.items():
         # Returns / 1000 compare only DMC tasks: Gymnasium returns have no common maximum.
@@ -120,21 +107,22 @@ def build(dirs: Sequence[Path], out: Path, gates: Sequence[str] = (), min_evalua
         if not gs:
             continue
         by_label = figures.by_variant(algo, gs)
-        baselines = [label for label, vgs in by_label.items() if vgs[0].variant == aggregates.BASELINE]
-        rows_algo = aggregates.aggregates(by_label, baselines[0] if len(baselines) == 1 else None)
+        baselines = [label for label, vgs in by_label.items() if vgs[0].variant == statistics.BASELINE]
+        rows_algo = statistics.aggregates(by_label, baselines[0] if len(baselines) == 1 else None)
         aggregate_rows += [{"algo": algo, "family": family, **r} for r in rows_algo]
-        aggregate_md += aggregates.markdown(algo, rows_algo)
-    tables.write_csv(aggregate_rows, out / "aggregates.csv")
+        aggregate_md += statistics.aggregates_markdown(algo, rows_algo)
+    statistics.write_csv(aggregate_rows, out / "aggregates.csv")
     (out / "aggregates.md").write_text(aggregate_md)
-    robust = robustness.rows(groups)
+    robust = statistics.robustness_rows(groups)
+    robust_md = statistics.robustness_markdown(robust)
     if robust:
-        tables.write_csv(robust, out / "robustness.csv")
-        (out / "robustness.md").write_text(robustness.markdown(robust))
+        statistics.write_csv(robust, out / "robustness.csv")
+        (out / "robustness.md").write_text(robust_md)
         for algo in dict.fromkeys(r["algo"] for r in robust):
-            report.figures[f"Robustness: {algo.upper()} under distractor shifts"] = robustness.figure(
+            report.figures[f"Robustness: {algo.upper()} under distractor shifts"] = figures.robustness(
                 algo, groups, out, _stem("robustness", algo)
             )
-    (out / "report.md").write_text(document(report, rows, aggregate_md, robustness.markdown(robust)))
+    (out / "report.md").write_text(document(report, rows, aggregate_md, robust_md))
     return report
 
 
@@ -164,10 +152,10 @@ def document(report: Report, rows: list[dict[str, object]], aggregate_md: str, r
             "defaults), not in how they were run:"
         )
         lines.append("")
-        for i, diff in enumerate(_differences(report.settings), start=1):
+        for i, diff in enumerate(differences(report.settings), start=1):
             lines.append(f"- [{i}] " + ", ".join(f"`{k}={v}`" for k, v in diff.items()))
     else:
-        for i, diff in enumerate(_differences(report.settings), start=1):
+        for i, diff in enumerate(differences(report.settings), start=1):
             lines.append(f"- [{i}] " + ", ".join(f"`{k}={v}`" for k, v in diff.items()))
     lines += ["", "## Figures", ""]
     for title, paths in report.figures.items():
@@ -180,7 +168,7 @@ def document(report: Report, rows: list[dict[str, object]], aggregate_md: str, r
         "probability that a relevant input's final gate exceeds a distractor's. Also as "
         "`returns.csv`.",
         "",
-        tables.markdown(rows),
+        statistics.markdown(rows),
         "## Aggregates over tasks (rliable)",
         "",
         "Final returns / 1000; point estimate [95 % stratified-bootstrap CI]; a variant's runs are "

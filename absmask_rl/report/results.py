@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -40,6 +41,19 @@ ORDER = [*VARIANTS.values(), *AUX_VARIANTS.values()]
 # The keys that choose a method rather than a setting: they are in its label, so its runs share
 # figures with the variants they are compared with.
 METHOD_KEYS = ("algo.layer_norm",)
+
+
+def variant_label(cfg: DictConfig) -> str:
+    """The paper's label of a run's method (O, D, A, C, AC, shared, M) or a baseline's: ``GL``
+    (group lasso), ``DeepMDP``, ``DBC``, ``STG-<routing>`` for stochastic gates (``STG-C``), and
+    ``+LN`` for the LayerNorm networks (``D+LN``); a plugin's method: its class's label."""
+    d = cfg.distractors
+    oracle = cfg.mask.mode == "none" and d.n_controllable == 0 and d.n_uncontrollable == 0
+    aux = OmegaConf.select(cfg, "aux.name", default="none")
+    mode = "oracle" if oracle else cfg.mask.mode
+    label = AUX_VARIANTS.get(aux) or VARIANTS.get(mode) or method_label(cfg.mask)
+    prefix = "STG-" if cfg.mask.get("gate", "sigmoid") == "stg" else ""
+    return prefix + label + ("+LN" if cfg.algo.get("layer_norm", False) else "")
 
 
 def variant_rank(label: str) -> tuple[int, str]:
@@ -105,24 +119,8 @@ class Run:
 
     @property
     def variant(self) -> str:
-        """The paper's label (O, D, A, C, AC, shared, M) or a baseline's: ``GL`` (group lasso),
-        ``DeepMDP``, ``DBC``, ``STG-<routing>`` for stochastic gates (``STG-C``), and ``+LN`` for
-        the LayerNorm networks (``D+LN``)."""
-        cfg = self.config
-        mode = cfg.mask.mode
-        d = cfg.distractors
-        if mode == "none" and d.n_controllable == 0 and d.n_uncontrollable == 0:
-            mode = "oracle"
-        aux = OmegaConf.select(cfg, "aux.name", default="none")
-        if aux in AUX_VARIANTS:
-            label = AUX_VARIANTS[aux]
-        else:  # a plugin's method: its class's label, else its mode
-            label = VARIANTS[mode] if mode in VARIANTS else method_label(cfg.mask)
-        if cfg.mask.get("gate", "sigmoid") == "stg":
-            label = f"STG-{label}"
-        if cfg.algo.get("layer_norm", False):
-            label = f"{label}+LN"
-        return label
+        """The run's label (:func:`variant_label`)."""
+        return variant_label(self.config)
 
     def _settings(self) -> dict[str, object]:
         cfg = OmegaConf.to_container(self.config, resolve=True)
@@ -151,6 +149,15 @@ class Run:
         return "\n".join(f"{k}={v}" for k, v in sorted(kept.items()))
 
 
+def differences(settings: Sequence[str]) -> list[dict[str, str]]:
+    """Per setting (:attr:`Run.setting` text), the ``key: value`` pairs in which the settings
+    differ (``(absent)`` where a setting lacks the key)."""
+    parsed = [dict(line.split("=", 1) for line in s.splitlines()) for s in settings]
+    keys = sorted(set().union(*parsed))
+    differ = [k for k in keys if len({p.get(k) for p in parsed}) > 1]
+    return [{k: p.get(k, "(absent)") for k in differ} for p in parsed]
+
+
 def _flatten(d: dict, prefix: str = "") -> dict[str, object]:
     out: dict[str, object] = {}
     for k, v in d.items():
@@ -172,20 +179,18 @@ def read_run(path: Path) -> Run:
     config = load_saved_config(path / "config.yaml")
     plugins.load(config.get("plugins"))  # a plugin's method names its own label
     with open(path / "evaluations.csv", newline="") as f:
-        rows = list(csv.DictReader(f))
-    frames = np.array([int(r["frame"]) for r in rows], dtype=np.int64)
-    returns = np.array([float(r["return_mean"]) for r in rows])
-    columns = list(rows[0]) if rows else _header(path / "evaluations.csv")
-    gates: dict[str, list[str]] = {}
-    for c in columns:
+        header, *rows = list(csv.reader(f)) or [[]]
+    columns = {c: [r[i] for r in rows] for i, c in enumerate(header)}
+    frames = np.array([int(x) for x in columns.get("frame", [])], dtype=np.int64)
+    returns = np.array([float(x) for x in columns.get("return_mean", [])])
+    gates: dict[str, list[str]] = {}  # mask -> its inputs' labels, from the alpha/<mask>/<label> columns
+    for c in header:
         if c.startswith("alpha/"):
             mask, label = c.removeprefix("alpha/").split("/", 1)
             gates.setdefault(mask, []).append(label)
     labels = next(iter(gates.values()), [])
-    gate_values = {
-        mask: np.array([[float(r[f"alpha/{mask}/{label}"]) for label in names] for r in rows]).reshape(
-            len(rows), len(names)
-        )
+    gate_values = {  # [n_evaluations, n_inputs]
+        mask: np.array([[float(x) for x in columns[f"alpha/{mask}/{label}"]] for label in names]).T.copy()
         for mask, names in gates.items()
     }
     probe_path = path / "evaluate" / "evaluation.json"
@@ -193,11 +198,6 @@ def read_run(path: Path) -> Run:
     if probe is not None and probe.get("sensitivity") is None:
         probe = None  # an evaluation without --probe
     return Run(path, config, summary, frames, returns, gate_values, list(labels), probe)
-
-
-def _header(path: Path) -> list[str]:
-    with open(path, newline="") as f:
-        return next(csv.reader(f), [])
 
 
 def find_runs(dirs: list[Path], skip: Path | None = None) -> list[Path]:
@@ -247,6 +247,10 @@ class Group:
     @property
     def seeds(self) -> list[int]:
         return [r.seed for r in self.runs]
+
+    def run(self, seed: int) -> Run:
+        """The run of ``seed``."""
+        return next(r for r in self.runs if r.seed == seed)
 
     @property
     def family(self) -> str:

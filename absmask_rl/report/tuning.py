@@ -16,7 +16,6 @@ Runs are read by :func:`absmask_rl.report.results.load`, as the report reads the
 
 from __future__ import annotations
 
-import csv
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -25,8 +24,8 @@ from pathlib import Path
 import numpy as np
 from omegaconf import OmegaConf
 
-from absmask_rl.report.results import Excluded, Group, load
-from absmask_rl.report.tables import run_metrics
+from absmask_rl.report.results import Excluded, Group, differences, load
+from absmask_rl.report.statistics import run_metrics, write_csv
 
 # report label -> the one hyperparameter the protocol tunes (STG in any routing: "STG-<routing>")
 TUNED = {"STG": "mask.lam", "GL": "mask.lam", "DBC": "aux.bisim_coef"}
@@ -253,9 +252,7 @@ def _check_one_setting(groups: Sequence[Group]) -> None:
 
 
 def _differing(settings: set[str]) -> list[str]:
-    parsed = [dict(line.split("=", 1) for line in s.splitlines()) for s in settings]
-    keys = sorted(set().union(*parsed))
-    return [k for k in keys if len({p.get(k) for p in parsed}) > 1]
+    return list(differences(list(settings))[0])
 
 
 def _budget(groups: Sequence[Group]) -> str:
@@ -315,14 +312,6 @@ def rows(tuning: Tuning) -> list[dict[str, object]]:
     return out
 
 
-def write_csv(tuning: Tuning, path: Path) -> None:
-    table = rows(tuning)
-    with open(path, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(table[0]))
-        writer.writeheader()
-        writer.writerows(table)
-
-
 def _cell(t: Trial | None) -> str:
     if t is None:
         return "not run"
@@ -378,6 +367,6 @@ def write(dirs: Sequence[Path], out: Path, min_evaluations: int = 2) -> Tuning:
     out = Path(out)
     tuning = tune(dirs, min_evaluations, skip=out)
     out.mkdir(parents=True, exist_ok=True)
-    write_csv(tuning, out / "tuning.csv")
+    write_csv(rows(tuning), out / "tuning.csv")
     (out / "tuning.md").write_text(markdown(tuning))
     return tuning

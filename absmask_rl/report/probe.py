@@ -33,11 +33,11 @@ from tensordict import TensorDict, TensorDictBase
 from torch import Tensor
 from torchrl.envs import ExplorationType, set_exploration_type
 
-from absmask_rl.analysis.saved_runs import LoadedAgent
 from absmask_rl.envs.distractor_kinds import Parameters
 from absmask_rl.envs.distractors import is_distractor
 from absmask_rl.envs.dmc import distractor_transform, projection_transform
 from absmask_rl.envs.snapshot import env_state, load_env_state
+from absmask_rl.report.saved_runs import LoadedAgent
 
 
 class StateSample:
