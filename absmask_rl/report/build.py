@@ -190,9 +190,6 @@ def document(report: Report, rows: list[dict[str, object]], aggregate_md: str, r
             "",
             robust_md,
         ]
-    lines += [
-        "## Excluded runs",
-        "",
-    ]
+    lines += ["## Excluded runs", ""]
     lines += [f"- `{e.path}`: {e.reason}" for e in report.excluded] or ["None."]
     return "\n".join(lines) + "\n"

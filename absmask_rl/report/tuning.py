@@ -170,15 +170,7 @@ def choose(trials: Sequence[Trial]) -> Choice:
             f"{best.mean:.1f} +- {best.se:.1f}); highest AUROC of the tied values ({_auroc(chosen)} "
             f"against {_aurocs(others)})"
         )
-    return Choice(
-        best.method,
-        best.key,
-        chosen.value,
-        tasks,
-        scores,
-        tuple(s.value for s in tied),
-        reason,
-    )
+    return Choice(best.method, best.key, chosen.value, tasks, scores, tuple(s.value for s in tied), reason)
 
 
 def _auroc(s: Score) -> str:

@@ -41,7 +41,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -554,19 +554,13 @@ def run(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     grid = discretise(mdp, s.n_states)
     q_true, vi_iterations = value_iteration(grid, s.gamma, s.vi_tolerance)
     reference = bool(s.reference_protocol)
-    settings = DQNSettings(
-        episodes=s.episodes,
-        episode_length=s.episode_length,
-        gamma=s.reference_gamma if reference else s.gamma,
-        hidden=tuple(s.hidden),
-        lr=s.lr,
-        batch_size=s.batch_size,
-        buffer_size=s.buffer_size,
-        eps_start=s.eps_start,
-        eps_decay=s.eps_decay,
-        eps_end=s.eps_end,
-        target_update_episodes=s.target_update_episodes,
-        time_limit_terminal=reference,
+    settings = DQNSettings(  # the config's keys of that name; gamma, hidden and the time limit set here
+        **{
+            **{f.name: s[f.name] for f in fields(DQNSettings) if f.name in s},
+            "hidden": tuple(s.hidden),
+            "gamma": s.reference_gamma if reference else s.gamma,
+            "time_limit_terminal": reference,
+        }
     )
     n_con, n_unc = s.n_controllable, s.n_uncontrollable
     distractors = SeedDistractors.sample(seeds, n_con, n_unc)
@@ -655,12 +649,12 @@ def _gate_summary(gates: np.ndarray, n_con: int, n_unc: int) -> dict[str, Any]:
 
 def _write_tables(
     run_dir: Path,
-    grid: Any,
+    grid: DiscreteMDP,
     q_true: np.ndarray,
     seeds: list[int],
     q_values: dict[str, np.ndarray],
     errors: dict[str, np.ndarray],
-    bands: dict[str, Any],
+    bands: dict[str, MeanCI],
     test: PairedTest | None,
     training: dict[str, dict[str, np.ndarray]],
     gates: np.ndarray | None,
@@ -668,90 +662,56 @@ def _write_tables(
     n_unc: int,
 ) -> None:
     variants = list(errors)
-    n_states = grid.states.size
+    cells = [(i, float(grid.states[i]), a) for i in range(grid.states.size) for a in range(N_ACTIONS)]
     write_csv(
         run_dir / "ground_truth.csv",
         ["state_index", "state", "action", "next_state_index", "q_true"],
-        [
-            [i, float(grid.states[i]), a, int(grid.next_index[i, a]), float(q_true[i, a])]
-            for i in range(n_states)
-            for a in range(N_ACTIONS)
-        ],
+        [[i, s, a, int(grid.next_index[i, a]), float(q_true[i, a])] for i, s, a in cells],
     )
     header = ["state_index", "state", "action", "q_true"]
     header += [f"{v}_{k}" for v in variants for k in ("mse_mean", "mse_ci_low", "mse_ci_high")]
     header += ["mask_minus_full", "t_statistic", "p_value", "significant", "direction"]
     rows = []
-    for i in range(n_states):
-        for a in range(N_ACTIONS):
-            row: list[Any] = [i, float(grid.states[i]), a, float(q_true[i, a])]
-            for v in variants:
-                row += [float(bands[v].mean[i, a]), float(bands[v].low[i, a]), float(bands[v].high[i, a])]
-            if test is None:
-                row += ["", "", "", "", ""]
-            else:
-                direction = "better" if test.a_lower[i, a] else "worse" if test.a_higher[i, a] else ""
-                row += [
-                    float(test.mean_difference[i, a]),
-                    float(test.statistic[i, a]),
-                    float(test.p_value[i, a]),
-                    bool(test.significant[i, a]),
-                    direction,
-                ]
-            rows.append(row)
+    for i, s, a in cells:
+        row: list[Any] = [i, s, a, float(q_true[i, a])]
+        row += [float(x[i, a]) for v in variants for x in (bands[v].mean, bands[v].low, bands[v].high)]
+        if test is None:
+            row += [""] * 5
+        else:
+            direction = "better" if test.a_lower[i, a] else "worse" if test.a_higher[i, a] else ""
+            row += [float(x[i, a]) for x in (test.mean_difference, test.statistic, test.p_value)]
+            row += [bool(test.significant[i, a]), direction]
+        rows.append(row)
     write_csv(run_dir / "q_errors.csv", header, rows)
     write_csv(
         run_dir / "q_errors_per_seed.csv",
         ["variant", "seed", "state_index", "state", "action", "q", "q_true", "squared_error"],
         [
-            [
-                v,
-                seed,
-                i,
-                float(grid.states[i]),
-                a,
-                float(q_values[v][k, i, a]),
-                float(q_true[i, a]),
-                float(errors[v][k, i, a]),
-            ]
+            [v, seed, i, s, a, float(q_values[v][k, i, a]), float(q_true[i, a]), float(errors[v][k, i, a])]
             for v in variants
             for k, seed in enumerate(seeds)
-            for i in range(n_states)
-            for a in range(N_ACTIONS)
+            for i, s, a in cells
         ],
     )
     train_rows = []
     for v in variants:
         ret, loss = training[v]["return"], training[v]["td_loss"]
         for e in range(ret.shape[0]):
-            train_rows.append(
-                [
-                    v,
-                    e,
-                    float(ret[e].mean()),
-                    float(np.nanmean(loss[e])) if np.isfinite(loss[e]).any() else float("nan"),
-                ]
-            )
+            td_loss = float(np.nanmean(loss[e])) if np.isfinite(loss[e]).any() else float("nan")
+            train_rows.append([v, e, float(ret[e].mean()), td_loss])
     write_csv(run_dir / "training.csv", ["variant", "episode", "return_mean", "td_loss_mean"], train_rows)
     if gates is not None:
         labels = _input_labels(n_con, n_unc)
-        write_csv(
-            run_dir / "gates.csv",
-            ["seed", "input", "gate"],
-            [
-                [seed, labels[j], float(gates[k, j])]
-                for k, seed in enumerate(seeds)
-                for j in range(len(labels))
-            ],
-        )
+        rows = [
+            [seed, label, float(gates[k, j])]
+            for k, seed in enumerate(seeds)
+            for j, label in enumerate(labels)
+        ]
+        write_csv(run_dir / "gates.csv", ["seed", "input", "gate"], rows)
 
 
 def plot_q_errors(
-    states: np.ndarray,
-    errors: Mapping[str, MeanCI],
-    significant: np.ndarray | None,
-    path: Path,
-    title: str,
+    states: np.ndarray, errors: Mapping[str, MeanCI], significant: np.ndarray | None, path: Path, title: str
 ) -> Path:
     """Fig. 4: per-state squared Q error, one panel per action; stars where mask vs full differ.
 
