@@ -31,6 +31,12 @@ class Report:
     figures: dict[str, list[Path]] = field(default_factory=dict)  # title -> files
 
 
+def _write_table(out: Path, name: str, rows: list[dict[str, object]], md: str) -> None:
+    """``<name>.csv`` and ``<name>.md`` in ``out``."""
+    statistics.write_csv(rows, out / f"{name}.csv")
+    (out / f"{name}.md").write_text(md)
+
+
 def _stem(*parts: str) -> str:
     return "_".join(p.replace("/", "-") for p in parts if p)
 
@@ -90,8 +96,7 @@ def build(dirs: Sequence[Path], out: Path, gates: Sequence[str] = (), min_evalua
             )
 
     rows = statistics.group_rows(groups)
-    statistics.write_csv(rows, out / "returns.csv")
-    (out / "returns.md").write_text(statistics.markdown(rows))
+    _write_table(out, "returns", rows, statistics.markdown(rows))
     aggregate_rows, aggregate_md = [], ""
     for (algo, _, family), all_gs in panels.items():
         # Returns / 1000 compare only DMC tasks: Gymnasium returns have no common maximum.
@@ -111,13 +116,11 @@ def build(dirs: Sequence[Path], out: Path, gates: Sequence[str] = (), min_evalua
         rows_algo = statistics.aggregates(by_label, baselines[0] if len(baselines) == 1 else None)
         aggregate_rows += [{"algo": algo, "family": family, **r} for r in rows_algo]
         aggregate_md += statistics.aggregates_markdown(algo, rows_algo)
-    statistics.write_csv(aggregate_rows, out / "aggregates.csv")
-    (out / "aggregates.md").write_text(aggregate_md)
+    _write_table(out, "aggregates", aggregate_rows, aggregate_md)
     robust = statistics.robustness_rows(groups)
     robust_md = statistics.robustness_markdown(robust)
     if robust:
-        statistics.write_csv(robust, out / "robustness.csv")
-        (out / "robustness.md").write_text(robust_md)
+        _write_table(out, "robustness", robust, robust_md)
         for algo in dict.fromkeys(r["algo"] for r in robust):
             report.figures[f"Robustness: {algo.upper()} under distractor shifts"] = figures.robustness(
                 algo, groups, out, _stem("robustness", algo)
