@@ -106,8 +106,8 @@ class Run:
 
     @property
     def backend(self) -> str:
-        """``dmc`` or ``gym`` (the task's backend; runs from before Gymnasium tasks are DMC's)."""
-        return str(self.config.task.get("backend", "dmc"))
+        """``dmc`` or ``gym``: the task's backend."""
+        return str(self.config.task.backend)
 
     @property
     def task(self) -> str:
