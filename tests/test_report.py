@@ -202,6 +202,13 @@ def test_rliable_aggregates_and_probability_of_improvement_by_hand(tmp_path):
     # P(C > D): reacher 3 of 4 pairs; cheetah (0.2 vs 0.2: a half, 0.2 vs 0.3: 0) twice -> 1/4; mean 0.5.
     assert c["p_improvement_over_D"] == pytest.approx(0.5)
     assert rows["SAC-D"]["p_improvement_over_D"] is None
+    # rliable resamples with numpy's global generator: the intervals are seeded all the same (the
+    # same again, whatever that generator's state), and the caller's state is given back.
+    np.random.seed(1)
+    before = np.random.get_state()[1].copy()
+    again = {r["variant"]: r for r in aggregates(variants, baseline="SAC-D", reps=200)}
+    assert np.array_equal(np.random.get_state()[1], before)
+    assert again == rows
 
 
 @pytest.mark.slow

@@ -168,11 +168,22 @@ def group_rows(groups: Sequence[Group]) -> list[dict[str, object]]:
 
 
 def _interval_estimates(scores: dict, func, reps: int, seed: int):
-    """rliable's stratified bootstrap, seeded (its ``random_state`` is what rliable 1.2 passes on
-    to ``arch``, which warns that the name will change; the warning is not for our users)."""
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message="random_state is deprecated", category=FutureWarning)
-        return rly.get_interval_estimates(scores, func, reps=reps, random_state=np.random.RandomState(seed))
+    """rliable's stratified bootstrap, seeded. rliable 1.2 draws its resamples from numpy's global
+    generator (``np.random.choice`` in ``StratifiedBootstrap.update_indices``) whatever its
+    ``random_state`` says, so the global generator is seeded for the call and given back its state
+    after it: a report is reproducible and leaves the caller's random numbers as they were.
+    ``random_state`` is still passed (rliable hands it to ``arch``, which warns that the name will
+    change; the warning is not for our users)."""
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="random_state is deprecated", category=FutureWarning)
+            return rly.get_interval_estimates(
+                scores, func, reps=reps, random_state=np.random.RandomState(seed)
+            )
+    finally:
+        np.random.set_state(state)
 
 
 def score_matrix(groups: Sequence[Group], tasks: Sequence[str] | None = None) -> np.ndarray:
