@@ -14,7 +14,7 @@ crash or a full disk can leave) does not stop its evaluation.
 
 from __future__ import annotations
 
-from absmask_rl.envs.headless import configure
+from absmask_rl.envs import configure
 
 configure()  # before dm_control is imported: a headless renderer, MuJoCo's known warnings quiet
 

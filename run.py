@@ -68,7 +68,7 @@ if __name__ == "__main__":  # not in a launcher's worker, whose scheduler has ha
     for _signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(_signum, _interrupted_during_startup)
 
-from absmask_rl.envs.headless import configure
+from absmask_rl.envs import configure
 
 configure()  # before dm_control is imported: a headless renderer, MuJoCo's known warnings quiet
 
@@ -76,6 +76,8 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
+
+from absmask_rl.envs.tasks import register
 
 # Light imports only up to main(): --help, a bad choice or key and a refused resume answer before
 # torch and TorchRL are imported (seconds, not the ten or more the training stack takes).
@@ -101,7 +103,6 @@ from absmask_rl.run.overrides import (
 )
 from absmask_rl.run.plugins import PluginError
 from absmask_rl.run.plugins import load as load_plugins
-from absmask_rl.run.task_presets import register
 
 
 def launcher_threads(launcher: DictConfig) -> int | None:

@@ -24,8 +24,9 @@ from torchrl.envs.utils import step_mdp
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from absmask_rl.envs.distractor_family import DistractorFamily  # noqa: E402
-from absmask_rl.envs.dmc import TaskSpec, make_env  # noqa: E402
+from absmask_rl.envs.distractors.family import DistractorFamily  # noqa: E402
+from absmask_rl.envs.env import make_env  # noqa: E402
+from absmask_rl.envs.tasks import TaskSpec  # noqa: E402
 from absmask_rl.run.seeding import derive_seeds  # noqa: E402
 
 CONF = Path(__file__).resolve().parents[1] / "conf"

@@ -33,8 +33,9 @@ from torchrl.envs.utils import step_mdp
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import absmask_rl  # noqa: E402
-from absmask_rl.envs.dmc import make_env  # noqa: E402
-from absmask_rl.interop.presets import distractor_family, task_spec  # noqa: E402
+from absmask_rl.envs.distractors.family import distractor_family  # noqa: E402
+from absmask_rl.envs.env import make_env  # noqa: E402
+from absmask_rl.envs.tasks import task_spec  # noqa: E402
 from absmask_rl.run.seeding import derive_seeds  # noqa: E402
 
 Stepper = Callable[[np.ndarray], float]

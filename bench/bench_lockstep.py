@@ -29,8 +29,10 @@ from torchrl.envs.utils import step_mdp
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from absmask_rl.envs.dmc_batch import DMCBatch  # noqa: E402
-from absmask_rl.envs.gym_batch import GymBatch  # noqa: E402
+from absmask_rl.envs.lockstep import (
+    DMCBatch,  # noqa: E402
+    GymBatch,  # noqa: E402
+)
 
 
 class Raw:

@@ -133,7 +133,7 @@ def evaluation_vs_physics(task: str, repeats: int) -> tuple[float, float]:
     replaying the actions the evaluation took (physics cost depends on the actions)."""
     from dm_control import suite
 
-    from absmask_rl.envs.dmc import sub_env_seeds
+    from absmask_rl.envs.env import sub_env_seeds
     from absmask_rl.run.train import build_experiment
 
     cfg = compose_config([f"task={task}", "eval=paper", "logger=none", "total_frames=20000"])

@@ -17,7 +17,8 @@ from omegaconf import DictConfig
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from absmask_rl.envs.dmc import TaskSpec, make_env  # noqa: E402
+from absmask_rl.envs.env import make_env  # noqa: E402
+from absmask_rl.envs.tasks import TaskSpec  # noqa: E402
 from absmask_rl.loops.replay import add_steps, make_replay_buffer  # noqa: E402
 from absmask_rl.run.seeding import derive_seeds  # noqa: E402
 from absmask_rl.run.train import build_agent, build_envs, build_experiment, build_method, run_experiment  # noqa: E402

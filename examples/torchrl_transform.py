@@ -27,8 +27,8 @@ from torchrl.envs import CatTensors, Compose, DMControlEnv, DoubleToFloat, GymEn
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import SACLoss, SoftUpdate
 
-from absmask_rl.envs.distractor_family import DistractorFamily
-from absmask_rl.envs.distractors import (
+from absmask_rl.envs.distractors.family import DistractorFamily
+from absmask_rl.envs.distractors.transform import (
     Distractors,
     draw_parameters,
     input_labels,

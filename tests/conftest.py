@@ -9,7 +9,7 @@ from pathlib import Path
 
 import matplotlib
 
-from absmask_rl.envs.headless import configure
+from absmask_rl.envs import configure
 
 configure()  # as the entry points do, before dm_control is imported
 matplotlib.use("Agg")
@@ -20,7 +20,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig
 
-from absmask_rl.run.task_presets import register
+from absmask_rl.envs.tasks import register
 
 torch.set_num_threads(1)
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import gymnasium
 import pytest
 
-from absmask_rl.envs import option_rules
+from absmask_rl.envs.distractors import family
 from absmask_rl.interop.gymnasium_env import DistractedEnv
 from absmask_rl.run.config import ConfigError, validate
 from tests.conftest import compose_config
@@ -112,7 +112,7 @@ RUN_ONLY = [
 def eight_gb_and_no_build(monkeypatch):
     """The same available memory for both entries (the message names it), and an env that fails
     the test if a check comes only after the task is built."""
-    monkeypatch.setattr(option_rules, "available_bytes", lambda: 8_000_000_000)
+    monkeypatch.setattr(family, "available_bytes", lambda: 8_000_000_000)
 
     def built(self, seed):
         raise AssertionError("the env was built before its options were checked")

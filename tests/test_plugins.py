@@ -15,7 +15,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from absmask_rl.envs.distractor_kinds import UNCONTROLLABLE
+from absmask_rl.envs.distractors.family import REGISTERED
 from absmask_rl.methods.registry import METHODS
 from absmask_rl.run.config import ConfigError, validate
 from absmask_rl.run.plugins import PluginError, load
@@ -25,7 +25,8 @@ from tests.conftest import ROOT, SCRIPT_ENV, TINY, compose_config, run_without_t
 PLUGIN = """
     from dataclasses import dataclass
 
-    from absmask_rl.envs.distractor_kinds import Uniform, register_kind
+    from absmask_rl.envs.distractors.family import register_kind
+    from absmask_rl.envs.distractors.kinds import Uniform
     from absmask_rl.methods import Method, MethodConfig, register_method
     from absmask_rl.methods.base import routed_views
     from absmask_rl.modules.mask import InputMask
@@ -72,7 +73,7 @@ def plugin(tmp_path, monkeypatch):
     monkeypatch.syspath_prepend(str(tmp_path))
     yield module
     METHODS.pop("half", None)
-    UNCONTROLLABLE.pop("flat", None)
+    REGISTERED["uncontrollable"].pop("flat", None)
     sys.modules.pop(module, None)
 
 

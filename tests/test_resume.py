@@ -21,8 +21,8 @@ import torch
 from torchrl.envs.utils import check_env_specs
 
 from absmask_rl.algos import ppo
+from absmask_rl.envs.env import continue_episode, load_env_state, resume_state
 from absmask_rl.envs.lockstep import PhysicsMismatchError
-from absmask_rl.envs.snapshot import continue_episode, load_env_state, resume_state
 from absmask_rl.envs.tasks import TaskSpec
 from absmask_rl.run import checkpoint
 from absmask_rl.run.resume import config_differences

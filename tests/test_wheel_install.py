@@ -25,9 +25,9 @@ tomllib = pytest.importorskip("tomllib")
 SOURCES = ("pyproject.toml", "README.md", "absmask_rl", "conf")
 PRESET_GROUPS = ("task", "distractors")
 MAKE = (
-    "import json, gymnasium, absmask_rl; from absmask_rl.interop import presets; "
+    "import json, gymnasium, absmask_rl; from absmask_rl.envs import tasks; "
     "e = gymnasium.make('absmask_rl:absmask_rl/Distracted-v0', task='cartpole-balance', distractors='ou'); "
-    "print(json.dumps({'module': absmask_rl.__file__, 'conf': str(presets.CONF), "
+    "print(json.dumps({'module': absmask_rl.__file__, 'conf': str(tasks.CONF), "
     "'obs': e.reset(seed=0)[0].tolist()}))"
 )
 

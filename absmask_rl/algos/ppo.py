@@ -15,7 +15,7 @@ TorchRL would share across the batch is kept per seed: advantage standardisation
 (``normalize_advantage_exclude_dims=(0,)``), the policy's sampling noise (:class:`SeedNormal`,
 each seed's exploration stream), minibatch permutations (:class:`SeedMinibatches`), gradient
 clipping (:func:`clip_grad_norm_per_seed`), and in the env the observation and return
-statistics (:mod:`absmask_rl.envs.normalization`). The lr schedule is the same function of the
+statistics (:mod:`absmask_rl.envs.env`). The lr schedule is the same function of the
 update count for every seed, and Adam is elementwise, so one optimizer serves the batch.
 ``batch_seeds=1`` is the same code with K = 1.
 """
@@ -41,7 +41,7 @@ from absmask_rl.algos import seed_state
 from absmask_rl.algos.divergence import SeedHealth, per_seed_grad_norms
 from absmask_rl.algos.minibatches import SeedMinibatches
 from absmask_rl.algos.optimizers import adam_with_masks, clip_grad_norm_per_seed, trainable
-from absmask_rl.envs.normalization import ReturnScaling, observation_normalization
+from absmask_rl.envs.env import ReturnScaling, observation_normalization
 from absmask_rl.methods.base import AgentParts, Method
 from absmask_rl.modules.networks import activation_class, prepend
 from absmask_rl.modules.seed_batched import SeedBatchedLogStd, SeedBatchedMLP, orthogonal_

@@ -13,7 +13,7 @@ uncontrollable ``x ~ U(mu - delta, mu + delta)``):
 - ``fresh``: new in-distribution draws (as evaluation draws);
 - ``shift_x<f>``: draws with every kind's scale options times ``f`` (its ``scaled`` options: the
   paper's ranges of ``W``, ``b``, ``mu`` and ``delta``; a walk's range and step; a noisy TV's or
-  marginal's gain; see :mod:`~absmask_rl.envs.distractor_kinds`);
+  marginal's gain; see :mod:`~absmask_rl.envs.distractors.kinds`);
 - ``constant``: the ``fresh`` draws with every input held at its kind's centre (the paper's: ``x =
   b``, ``x = mu``; zero-centred kinds: 0).
 
@@ -34,10 +34,9 @@ from torch import Tensor
 from torchrl.envs import ExplorationType, set_exploration_type
 
 from absmask_rl.analysis.saved_runs import LoadedAgent
-from absmask_rl.envs.distractor_kinds import Parameters
-from absmask_rl.envs.distractors import is_distractor
-from absmask_rl.envs.dmc import distractor_transform, projection_transform
-from absmask_rl.envs.snapshot import env_state, load_env_state
+from absmask_rl.envs.distractors.kinds import Parameters
+from absmask_rl.envs.distractors.transform import is_distractor
+from absmask_rl.envs.env import distractor_transform, env_state, load_env_state, projection_transform
 
 
 class StateSample:

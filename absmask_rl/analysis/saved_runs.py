@@ -18,8 +18,8 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import TransformedEnv
 
 from absmask_rl.algos.seed_state import IncompatibleStateError
-from absmask_rl.envs.distractor_family import DistractorFamily
-from absmask_rl.envs.snapshot import load_env_state
+from absmask_rl.envs.distractors.family import DistractorFamily
+from absmask_rl.envs.env import load_env_state
 from absmask_rl.envs.tasks import TaskSpec
 from absmask_rl.evaluation.evaluator import Evaluator
 from absmask_rl.methods.base import Method

@@ -1,29 +1,225 @@
-"""Tasks by name, on either backend: every dm_control suite task and any Gymnasium id.
+"""Tasks by name, on either backend, without building anything: every dm_control suite task and
+any Gymnasium id, and the ``conf/`` presets read without Hydra.
 
 ``task=<domain>-<task>`` names a task of ``dm_control.suite.ALL_TASKS`` (``quadruped-run``,
 ``ball_in_cup-catch``), ``task=<id>`` one of the Gymnasium MuJoCo v5 tasks (``Hopper-v5``), and
 ``task=gym task.id=<id>`` any other registered Gymnasium id with a continuous ``Box`` action
-space. :func:`presets` gives the config of each name (the run layer registers them with Hydra's
-ConfigStore); the twelve tasks of the paper keep their YAML presets in ``conf/task/`` with the
-released code's velocity scales. :class:`TaskSpec` is a task config as the env builders read it.
+space. :func:`presets` gives the config of each name and :func:`register` stores them in Hydra's
+ConfigStore, so ``task=quadruped-run`` composes and ``run.py --help`` and shell completion list
+them (generated from the installed dm_control's ``suite.ALL_TASKS`` rather than kept in sync by
+hand in YAML); the twelve tasks of the paper keep their YAML presets in ``conf/task/`` with the
+released code's velocity scales. :class:`TaskSpec` is a task config as the env builders read it;
+:func:`task_spec` is what ``task=<name>`` means, for code that builds the envs outside a run.
+
+Why a module that imports no torch: ``run.py --help``, shell completion and the up-front check of
+the command line need the names and the checks, and nothing of the envs.
+
+Why the presets are read here without Hydra's ``compose`` (:func:`compose_preset`): it needs a
+global initialisation (``initialize_config_dir``) that a user's own Hydra app may hold, and it is
+slow to start. A ``task`` or ``distractors`` preset only lists other presets of its group in
+``defaults`` (``[paper, _self_]``), so merging them in that order with OmegaConf, the library Hydra
+composes with, gives the same values (the tests compare them with Hydra's composition).
 """
 
 from __future__ import annotations
 
 import difflib
+import importlib
+import inspect
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING
 
+import gymnasium
 from dm_control import suite
-
-from absmask_rl.envs.gym_ids import check_gym_id
+from gymnasium.spaces import Box
+from omegaconf import OmegaConf
 
 if TYPE_CHECKING:
     from absmask_rl.envs.lockstep import LockstepEnv
-from absmask_rl.envs.task_names import GENERIC_GYM, GENERIC_GYM_HINT, MUJOCO_V5, dmc_names, presets  # noqa: F401
 
 BACKENDS = ("dmc", "gym")
+# The Gymnasium MuJoCo v5 tasks that deep-RL papers report (task=<id> names them directly).
+MUJOCO_V5 = (
+    "HalfCheetah-v5",
+    "Hopper-v5",
+    "Walker2d-v5",
+    "Ant-v5",
+    "Humanoid-v5",
+    "HumanoidStandup-v5",
+    "Swimmer-v5",
+    "Reacher-v5",
+    "Pusher-v5",
+    "InvertedPendulum-v5",
+    "InvertedDoublePendulum-v5",
+)
+GENERIC_GYM = "gym"  # task=gym task.id=<id>
+GENERIC_GYM_HINT = (
+    "task=gym needs task.id=<a Gymnasium id with a continuous Box action space>, e.g. Pendulum-v1"
+)
+
+
+def require(ok: bool, key: str, value: object, rule: str) -> None:
+    """``ValueError`` ``"<key>=<value!r> is invalid: <rule>"`` unless ``ok``."""
+    if not ok:
+        raise ValueError(f"{key}={value!r} is invalid: {rule}")
+
+
+def is_integer(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def is_number(value: object) -> bool:
+    """A finite real number (not a bool): NaN and infinities make a run diverge or never end."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def dmc_names() -> list[str]:
+    """``<domain>-<task>`` of every task in ``dm_control.suite.ALL_TASKS``."""
+    return [f"{domain}-{task}" for domain, task in suite.ALL_TASKS]
+
+
+def dmc_time_limit(domain: str, task: str) -> float:
+    """A suite task's own episode length in seconds: the default ``time_limit`` of its factory in
+    its domain's ``SUITE`` (reading it loads no env; ``inf``: episodes end only on success)."""
+    return float(inspect.signature(getattr(suite, domain).SUITE[task]).parameters["time_limit"].default)
+
+
+def presets(skip: Sequence[str] = ()) -> dict[str, dict]:
+    """The ``task`` config of every name (but ``skip``: the names with a YAML preset)."""
+    out: dict[str, dict] = {}
+    for domain, task in suite.ALL_TASKS:
+        name = f"{domain}-{task}"
+        out[name] = {
+            "name": name,
+            "backend": "dmc",
+            "domain": domain,
+            "task": task,
+            "velocity_scale": 1.0,
+            "time_limit": None,
+        }
+    gym = {"backend": "gym", "velocity_scale": 1.0, "max_episode_steps": None, "kwargs": {}}
+    for env_id in MUJOCO_V5:
+        out[env_id] = {"name": env_id, "id": env_id, **gym}
+    out[GENERIC_GYM] = {"name": "${.id}", "id": "???", **gym}
+    return {k: v for k, v in out.items() if k not in set(skip)}
+
+
+def conf_root() -> Path:
+    """Where the presets are: the wheel's copy of ``conf/`` (``absmask_rl/_conf``, mapped there by
+    pyproject.toml's package-dir) in an installed wheel, else the repository's own ``conf/`` (a
+    checkout, or an editable install of one). The copy is looked for first because a wheel's
+    ``site-packages/conf`` would be whatever other distribution put a ``conf`` there."""
+    package = Path(__file__).resolve().parents[1]
+    packaged = package / "_conf"
+    return packaged if packaged.is_dir() else package.parent / "conf"
+
+
+CONF = conf_root()
+
+
+def register(conf_dir: Path) -> None:
+    """Register every task name without a YAML preset in ``conf_dir/task`` (those keep theirs)
+    with Hydra's ConfigStore."""
+    from hydra.core.config_store import ConfigStore
+
+    yaml = {p.stem for p in (Path(conf_dir) / "task").glob("*.yaml")}
+    store = ConfigStore.instance()
+    for name, node in presets(skip=sorted(yaml)).items():
+        store.store(group="task", name=name, node=node)
+
+
+def _group_dir(group: str) -> Path:
+    folder = CONF / group
+    if not folder.is_dir():
+        raise FileNotFoundError(
+            f"{folder} is missing: the presets are read from the repository's conf/ in a checkout "
+            "and from absmask_rl/_conf in an installed wheel (reinstall the package)"
+        )
+    return folder
+
+
+def preset_names(group: str) -> list[str]:
+    """The YAML presets of ``conf/<group>/``."""
+    return sorted(p.stem for p in _group_dir(group).glob("*.yaml"))
+
+
+def compose_preset(group: str, name: str, seen: tuple[str, ...] = ()) -> dict:
+    """``conf/<group>/<name>.yaml`` merged over its ``defaults`` (presets of the same group; an
+    absent ``_self_`` comes last, as in Hydra 1.1+)."""
+    if name in seen:
+        raise ValueError(f"conf/{group}/{name}.yaml: its defaults include itself ({' -> '.join(seen)})")
+    node = OmegaConf.load(_group_dir(group) / f"{name}.yaml")
+    defaults = list(node.pop("defaults", []) or [])
+    if "_self_" not in defaults:
+        defaults.append("_self_")
+    merged = OmegaConf.create({})
+    for entry in defaults:
+        if entry == "_self_":
+            merged = OmegaConf.merge(merged, node)
+        elif isinstance(entry, str) and "/" not in entry and "@" not in entry:
+            merged = OmegaConf.merge(merged, compose_preset(group, entry, (*seen, name)))
+        else:
+            raise ValueError(f"conf/{group}/{name}.yaml: default {entry!r} is not a preset of {group}/")
+    return OmegaConf.to_container(merged, resolve=True)
+
+
+def make_gym(
+    env_id: str, max_episode_steps: int | None = None, kwargs: Mapping | None = None
+) -> gymnasium.Env:
+    """``gymnasium.make(env_id)`` without the passive env checker (it checks the first steps only,
+    and costs on every one), with the task's ``max_episode_steps`` and ``kwargs``."""
+    extra = {} if max_episode_steps is None else {"max_episode_steps": int(max_episode_steps)}
+    return gymnasium.make(env_id, disable_env_checker=True, **extra, **dict(kwargs or {}))
+
+
+def check_gym_id(env_id: str, max_episode_steps: int | None = None, kwargs: Mapping | None = None) -> None:
+    """Raise ``ValueError`` (one line) unless ``env_id`` is a registered Gymnasium id whose env
+    has a continuous ``Box`` action space and a time limit."""
+    module, _, bare = env_id.rpartition(":")
+    if module:  # Gymnasium's "module:EnvId": the module registers the id when imported
+        try:
+            importlib.import_module(module)
+        except Exception as e:
+            raise ValueError(f"task.id={env_id!r}: module {module!r} cannot be imported ({e})") from None
+        env_id = bare
+    if env_id not in gymnasium.registry:
+        close = difflib.get_close_matches(env_id, list(gymnasium.registry), n=3)
+        hint = f" (closest: {', '.join(close)})" if close else ""
+        raise ValueError(f"task.id={env_id!r} is not a registered Gymnasium id{hint}")
+    env = make_gym(env_id, max_episode_steps, kwargs)
+    try:
+        space = env.action_space
+        if not isinstance(space, Box) or len(space.shape) != 1:
+            raise ValueError(
+                f"task.id={env_id!r} has the action space {space}: SAC, TD3 and PPO here need a "
+                "continuous, one-dimensional Box action space"
+            )
+        if env.spec is None or env.spec.max_episode_steps is None:
+            raise ValueError(f"task.id={env_id!r} has no time limit: set task.max_episode_steps")
+    finally:
+        env.close()
+
+
+def check_task_options(task: Mapping[str, object], prefix: str = "task.") -> None:
+    """The episode length and velocity scale of a task config, where it has them (``prefix``: how
+    the keys are named in the message, ``task.`` for ``run.py``, none for the env's keywords)."""
+    if "velocity_scale" in task:
+        v = task["velocity_scale"]
+        require(is_number(v) and v > 0, f"{prefix}velocity_scale", v, "must be a finite number > 0")
+    v = task.get("time_limit")
+    require(
+        v is None or is_number(v) and v > 0, f"{prefix}time_limit", v, "must be null or a finite number > 0"
+    )
+    v = task.get("max_episode_steps")
+    require(
+        v is None or is_integer(v) and v > 0,
+        f"{prefix}max_episode_steps",
+        v,
+        "must be null or an integer > 0",
+    )
 
 
 @dataclass(frozen=True)
@@ -74,9 +270,7 @@ class TaskSpec:
             close = difflib.get_close_matches(self.name, dmc_names(), n=3)
             hint = f" (closest: {', '.join(close)})" if close else ""
             raise ValueError(f"{self.name!r} is not a dm_control suite task{hint}")
-        # The suite's domain modules name their default episode length; reading it loads no env.
-        default = getattr(suite._DOMAINS[self.domain], "_DEFAULT_TIME_LIMIT", None)
-        if self.time_limit is None and default == float("inf"):
+        if self.time_limit is None and math.isinf(dmc_time_limit(self.domain, self.task)):
             raise ValueError(
                 f"{self.name} has no time limit (its episodes end only on success): set "
                 "task.time_limit to an episode length in seconds"
@@ -85,9 +279,66 @@ class TaskSpec:
     def make_batch(self, seeds: Sequence[int]) -> LockstepEnv:
         """One sub-env per seed, in lockstep."""
         # Imported here: the lockstep envs import TorchRL, and a task is checked (run.py) before it.
-        from absmask_rl.envs.dmc_batch import DMCBatch
-        from absmask_rl.envs.gym_batch import GymBatch
+        from absmask_rl.envs.lockstep import DMCBatch, GymBatch
 
         if self.backend == "gym":
             return GymBatch(self.id, seeds, self.max_episode_steps, self.kwargs)
         return DMCBatch(self.domain, self.task, seeds, self.velocity_scale, self.time_limit)
+
+
+def _gym_task_id(name: str) -> bool:
+    bare = name.rpartition(":")[2]
+    return ":" in name or bare in gymnasium.registry
+
+
+def task_spec(name: str, time_limit: float | None = None, max_episode_steps: int | None = None) -> TaskSpec:
+    """The task ``task=<name>`` of ``run.py`` (its YAML preset where ``conf/task/`` has one, with
+    the released code's velocity scale; else the generated one), or any registered Gymnasium id
+    with a continuous ``Box`` action space (``task=gym task.id=<id>``). ``time_limit`` (seconds,
+    dm_control) and ``max_episode_steps`` (Gymnasium) override the task's episode length as
+    ``task.time_limit`` and ``task.max_episode_steps`` do, under the same rules
+    (:func:`check_task_options`). ``ValueError`` for anything else."""
+    name = str(name)
+    yaml = preset_names("task")
+    generated = presets(skip=yaml)
+    if name in yaml:
+        config = compose_preset("task", name)
+    elif name in generated and name != GENERIC_GYM:
+        config = generated[name]
+    elif name != GENERIC_GYM and _gym_task_id(name):
+        config = {"name": name, "id": name, "backend": "gym", "max_episode_steps": None, "kwargs": {}}
+    else:
+        close = difflib.get_close_matches(name, [*yaml, *(n for n in generated if n != GENERIC_GYM)], n=3)
+        hint = f" (closest: {', '.join(close)})" if close else ""
+        raise ValueError(
+            f"task={name!r} is not a task{hint}; allowed: a dm_control suite task <domain>-<task> "
+            f"(cheetah-run), a Gymnasium MuJoCo v5 id ({', '.join(MUJOCO_V5[:3])}, ...) or any "
+            "registered Gymnasium id with a continuous Box action space"
+        )
+    if str(config.get("id", "")).split(":")[-1].startswith("absmask_rl/"):
+        raise ValueError(f"task={name!r} is this env itself; name the task it should distract")
+    backend = config.get("backend", "dmc")
+    for key, value, on in (
+        ("time_limit", time_limit, "dmc"),
+        ("max_episode_steps", max_episode_steps, "gym"),
+    ):
+        if value is not None and backend != on:
+            other = "max_episode_steps" if key == "time_limit" else "time_limit"
+            raise ValueError(
+                f"{key}={value!r} is for {on} tasks; task={name!r} is a {backend} task: use {other}"
+            )
+    lengths = {"time_limit": time_limit, "max_episode_steps": max_episode_steps}
+    check_task_options({**config, **{k: v for k, v in lengths.items() if v is not None}}, prefix="")
+    if time_limit is not None:
+        config["time_limit"] = float(time_limit)
+    if max_episode_steps is not None:
+        config["max_episode_steps"] = int(max_episode_steps)
+    spec = TaskSpec.from_config(config)
+    try:
+        spec.check()
+    except ValueError as e:  # the stack's words name run.py's keys
+        words = str(e).replace("set task.time_limit", "pass time_limit")
+        raise ValueError(
+            words.replace("set task.max_episode_steps", "register it with max_episode_steps")
+        ) from None
+    return spec

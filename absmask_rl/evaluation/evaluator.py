@@ -29,8 +29,7 @@ from torch import Tensor
 from torchrl.envs import ExplorationType, TransformedEnv, set_exploration_type
 from torchrl.envs.utils import step_mdp
 
-from absmask_rl.envs.dmc import distractor_transform
-from absmask_rl.envs.snapshot import env_state, load_env_state
+from absmask_rl.envs.env import distractor_transform, env_state, load_env_state
 from absmask_rl.evaluation.video import EpisodeRecorder
 
 

@@ -10,16 +10,16 @@ written outside this stack (CleanRL scripts, Stable-Baselines3, JAX agents)::
 ``env.unwrapped.relevant_mask`` marks the task's own, so the gate AUROC of any method can be
 computed against them.
 
-**Why not a wrapper of the stack's env.** :func:`absmask_rl.envs.dmc.make_env` is a TorchRL
+**Why not a wrapper of the stack's env.** :func:`absmask_rl.envs.env.make_env` is a TorchRL
 ``TransformedEnv``: every step builds TensorDicts and runs each transform's ``_step`` through
 TorchRL's ``EnvBase.step`` bookkeeping, about ten times the physics' own cost for a single
 cheetah (``bench/bench_gymnasium_env.py``). This env drives the same pieces directly for one
 sub-env: the task's :class:`~absmask_rl.envs.lockstep.SubEnv` (``DMCSubEnv`` / ``GymSubEnv``, as
-the lockstep batch steps it), the family's :class:`~absmask_rl.envs.distractor_kinds.Kind`
-objects held by a :class:`~absmask_rl.envs.distractors.Distractors` transform (its kinds'
-``reset``, ``step`` and ``observe``, without the TensorDict plumbing around them), the
-:class:`~absmask_rl.envs.projection.Projection` and the
-:class:`~absmask_rl.envs.reward_coupling.RewardCoupling`. The tests compare it with ``make_env``
+the lockstep batch steps it), the family's :class:`~absmask_rl.envs.distractors.kinds.Kind`
+objects held by a :class:`~absmask_rl.envs.distractors.transform.Distractors` transform (its
+kinds' ``reset``, ``step`` and ``observe``, without the TensorDict plumbing around them), the
+:class:`~absmask_rl.envs.distractors.transform.Projection` and the
+:class:`~absmask_rl.envs.distractors.transform.RewardCoupling`. The tests compare it with ``make_env``
 step by step.
 
 Importing it imports TorchRL, which sets ``multiprocessing``'s start method to ``spawn``: an
@@ -35,17 +35,21 @@ import gymnasium
 import numpy as np
 import torch
 from gymnasium import spaces
-from tensordict import TensorDict
 
-from absmask_rl.envs.distractor_kinds import GroupNoise
-from absmask_rl.envs.distractors import Distractors, draw_parameters, input_labels, label_group
-from absmask_rl.envs.dmc import bind_kinds, sub_env_seeds
-from absmask_rl.envs.dmc_batch import DMCSubEnv
-from absmask_rl.envs.gym_batch import GymSubEnv
-from absmask_rl.envs.projection import Projection, random_orthogonal
-from absmask_rl.envs.reward_coupling import RewardCoupling
-from absmask_rl.envs.tasks import TaskSpec
-from absmask_rl.interop.presets import distractor_family, task_spec
+from absmask_rl.envs.distractors.family import distractor_family
+from absmask_rl.envs.distractors.kinds import GroupNoise
+from absmask_rl.envs.distractors.transform import (
+    Distractors,
+    Projection,
+    RewardCoupling,
+    draw_parameters,
+    input_labels,
+    label_group,
+    random_orthogonal,
+)
+from absmask_rl.envs.env import bind_kinds, sub_env_seeds
+from absmask_rl.envs.lockstep import DMCSubEnv, GymSubEnv
+from absmask_rl.envs.tasks import TaskSpec, task_spec
 from absmask_rl.run.seeding import derive_seeds
 
 ROLES = ("train", "eval")
@@ -76,8 +80,8 @@ class DistractedEnv(gymnasium.Env):
     (default the task's own: 240 x 320 for dm_control, 480 x 480 for Gymnasium MuJoCo) from
     ``camera_id`` (dm_control; 0 as the stack's videos; Gymnasium tasks use their default camera).
     A value ``run.py`` refuses is refused here, before anything is built, with the same one-line
-    ``ValueError`` (:mod:`~absmask_rl.envs.option_rules`: ordered ranges, finite numbers, counts
-    that fit in memory).
+    ``ValueError`` (:func:`~absmask_rl.envs.distractors.family.check_distractors`: ordered ranges,
+    finite numbers, counts that fit in memory).
 
     **Seeds.** ``reset(seed=s)`` starts experiment ``s`` as ``run.py seed=s`` does, from
     :func:`~absmask_rl.run.seeding.derive_seeds` ``(s)``: role ``train`` seeds the task with
@@ -264,8 +268,7 @@ class DistractedEnv(gymnasium.Env):
         reward = float(np.float32(reward))  # the stack's float32 reward
         if self._coupling is None:
             return obs, reward, terminated, truncated, {}
-        td = TensorDict({"reward": torch.tensor([[reward]], dtype=torch.float32)}, [1])
-        coupled = float(self._coupling._step(td, td)["reward"])
+        coupled = float(self._coupling.coupled(torch.tensor([[reward]], dtype=torch.float32)))
         return obs, coupled, terminated, truncated, {"task_reward": reward}
 
     def render(self) -> np.ndarray | None:

@@ -7,7 +7,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 
-from absmask_rl.envs.snapshot import continue_episode, resume_point
+from absmask_rl.envs.env import continue_episode, resume_point
 
 
 def make_collector(
@@ -21,7 +21,7 @@ def make_collector(
     next batch is collected). The collector is built under ``ExplorationType.DETERMINISTIC``: it
     calls the policy once to learn its outputs, and that call must not draw from the seeds'
     exploration streams (a resumed run builds a collector again). A resumed training env
-    continues its interrupted episode (:func:`~absmask_rl.envs.snapshot.continue_episode`)."""
+    continues its interrupted episode (:func:`~absmask_rl.envs.env.continue_episode`)."""
     frames = cfg.total_frames if frames is None else frames
     if frames <= 0:  # TorchRL reads a total of 0 or less as "no limit"
         raise ValueError(f"a collector needs a positive frame budget per seed, got {frames}")

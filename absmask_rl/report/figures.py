@@ -11,7 +11,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from absmask_rl.envs.distractors import label_group
+from absmask_rl.envs.distractors.transform import label_group
 from absmask_rl.report.results import Group, variant_rank
 from absmask_rl.report.statistics import Band, bootstrap, common_grid, on_grid, task_averaged
 

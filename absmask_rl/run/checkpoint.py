@@ -8,7 +8,7 @@ Files (run-directory schema 4, documented in ``docs/run-directory.md``):
   random stream (torch, numpy and Python's global generators; each seed's exploration, replay,
   evaluation-distractor generators; every sub-env's task random state and the distractors' noise
   generators, taken before the current episode's reset, and the training env's actions since,
-  see :mod:`absmask_rl.envs.snapshot`),
+  see :mod:`absmask_rl.envs.env`),
   PPO's running normalisers, the replay buffer's length and write cursor, the evaluation
   schedule and counters, the wall time and the wandb run ids.
 - ``<job dir>/replay/``: the replay buffer, TorchRL's memory-mapped storage, written as it fills,

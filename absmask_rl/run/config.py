@@ -4,9 +4,9 @@ Unknown group choices (``task=``, ``mask=``, ``algo=``...) are rejected by Hydra
 list of available options; this module checks the values inside the groups. It imports no torch
 (the declarations it reads are torch-free: :mod:`~absmask_rl.methods.specs`,
 :mod:`~absmask_rl.algos.configs`, :mod:`~absmask_rl.modules.options`,
-:mod:`~absmask_rl.envs.tasks`, :mod:`~absmask_rl.envs.kind_specs`), so ``run.py`` answers a
+:mod:`~absmask_rl.envs.tasks`, :mod:`~absmask_rl.envs.distractors.family`), so ``run.py`` answers a
 bad config in a second, before torch's own seconds of import. The task and distractor options
-follow :mod:`~absmask_rl.envs.option_rules`, the rules the Gymnasium env applies too.
+follow :mod:`~absmask_rl.envs.distractors.family`, the rules the Gymnasium env applies too.
 """
 
 from __future__ import annotations
@@ -16,9 +16,8 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from absmask_rl.envs.distractor_family import STRUCTURE
-from absmask_rl.envs.option_rules import check_distractors, check_task_options, is_number
-from absmask_rl.envs.tasks import GENERIC_GYM_HINT, TaskSpec
+from absmask_rl.envs.distractors.family import STRUCTURE, check_distractors
+from absmask_rl.envs.tasks import GENERIC_GYM_HINT, TaskSpec, check_task_options, is_number
 from absmask_rl.modules.options import ACTIVATIONS, COMPILE_MODES, PRECISIONS
 from absmask_rl.run import memory_estimate
 from absmask_rl.run.algorithms import AGENTS, LOOPS, SCHEMAS
@@ -112,7 +111,7 @@ def _non_negative_float(cfg: DictConfig, key: str) -> None:
 
 
 def _checked(rules: Callable[..., object], *args: object) -> None:
-    """The shared rules of :mod:`~absmask_rl.envs.option_rules`, their ``ValueError`` as ours."""
+    """The shared rules of :mod:`~absmask_rl.envs.distractors.family`, their ``ValueError`` as ours."""
     try:
         rules(*args)
     except ValueError as e:

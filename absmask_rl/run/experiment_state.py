@@ -5,7 +5,7 @@ files).
 Restoring order matters: the agent, envs, replay, evaluator and monitor first, the global random
 generators last, since building and loading may draw from them. A resumed run then builds its
 collector, whose first reset replays the reset of the interrupted episode, and which re-steps that
-episode's actions up to the checkpoint (see :mod:`absmask_rl.envs.snapshot`).
+episode's actions up to the checkpoint (see :mod:`absmask_rl.envs.env`).
 """
 
 from __future__ import annotations
@@ -18,8 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers import WandbLogger
 
 from absmask_rl.algos.seed_state import IncompatibleStateError
-from absmask_rl.envs.dmc import distractor_transform
-from absmask_rl.envs.snapshot import env_state, load_env_state, resume_state
+from absmask_rl.envs.env import distractor_transform, env_state, load_env_state, resume_state
 from absmask_rl.loops.compact_storage import ReplayLayoutError
 from absmask_rl.run import atomic, checkpoint, interrupts
 

@@ -5,7 +5,7 @@ building for minutes while memory climbs.
 Per seed: its sub-envs (one training env, ``eval.episodes`` evaluation envs), each about
 :data:`ENV_BYTES` (measured: 12.6 MB per dm_control env on cheetah-run and humanoid-run alike,
 mostly MuJoCo's ``mjData`` arena) and its distractor inputs'
-:func:`~absmask_rl.envs.option_rules.distractor_bytes` (the estimate that refuses a distractor
+:func:`~absmask_rl.envs.distractors.family.distractor_bytes` (the estimate that refuses a distractor
 count too large for one env on its own), plus its networks with their gradients, target copies
 and Adam moments (a few MB at the paper's sizes). The replay buffer is memory-mapped on disk
 (TorchRL's ``LazyMemmapStorage``) and counts here only through the page cache, which the kernel
@@ -13,7 +13,7 @@ gives back, so it is left out. No torch: this runs before torch is imported."""
 
 from __future__ import annotations
 
-from absmask_rl.envs.option_rules import available_bytes, distractor_bytes
+from absmask_rl.envs.distractors.family import available_bytes, distractor_bytes
 
 ENV_BYTES = 13_000_000  # one dm_control sub-env (12.6 MB measured, the paper's 40 distractors with it)
 TASK_INPUTS = 100  # an upper bound of a task's own inputs (the obs size is known only once built)

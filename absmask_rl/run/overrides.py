@@ -22,7 +22,7 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import OverrideType
 from omegaconf import OmegaConf
 
-from absmask_rl.envs.task_names import GENERIC_GYM_HINT
+from absmask_rl.envs.tasks import GENERIC_GYM_HINT
 
 LISTED = 20  # a group with more presets is summarised, not listed, in an error
 

@@ -4,7 +4,7 @@
 ``evaluate.py`` and ``report.py`` alike (each reads the list from the config it works on, a run
 directory's ``config.yaml`` included), so code that registers itself (a method with
 :func:`absmask_rl.methods.register_method`, a distractor kind with
-:func:`absmask_rl.envs.distractor_kinds.register_kind`, a Gymnasium id with
+:func:`absmask_rl.envs.distractors.kinds.register_kind`, a Gymnasium id with
 ``gymnasium.register``) is registered wherever the run is read. Classes named by import path
 (``mask._target_``, ``distractors.uncontrollable: my_pkg.Kind``) are imported where they are used.
 

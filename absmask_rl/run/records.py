@@ -29,8 +29,8 @@ from omegaconf import DictConfig, OmegaConf
 from scipy.stats import mannwhitneyu
 from torch import Tensor
 
-from absmask_rl.envs.distractor_family import limit_of, structure_of
-from absmask_rl.envs.distractors import DISTRACTOR_GROUPS, GROUPS, is_distractor, label_group
+from absmask_rl.envs.distractors.family import limit_of, structure_of
+from absmask_rl.envs.distractors.transform import DISTRACTOR_GROUPS, GROUPS, is_distractor, label_group
 from absmask_rl.run import atomic
 
 SCHEMA_VERSION = 4

@@ -22,9 +22,8 @@ from torchrl.envs import TransformedEnv
 
 from absmask_rl.algos import ppo
 from absmask_rl.algos.precision import resolve_precision, slow_bf16_warning
-from absmask_rl.envs.distractor_family import DistractorFamily
-from absmask_rl.envs.dmc import make_env
-from absmask_rl.envs.normalization import copy_normalization
+from absmask_rl.envs.distractors.family import DistractorFamily
+from absmask_rl.envs.env import copy_normalization, make_env
 from absmask_rl.envs.tasks import TaskSpec
 from absmask_rl.evaluation.evaluator import Evaluator
 from absmask_rl.evaluation.video import EpisodeRecorder

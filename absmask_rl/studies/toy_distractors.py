@@ -1,7 +1,8 @@
 """The toy MDP's distractors, one independent set of constants per seed (§6.2, Eq. 3-4).
 
-The constants come from the paper family's kinds (:func:`~absmask_rl.envs.distractors.draw_parameters`)
-with ``weight_high=0.5`` (``W ~ U(0, 1/2)`` for the scalar action, ``b, mu ~ U(1, 2)``,
+The constants come from the paper family's kinds
+(:func:`~absmask_rl.envs.distractors.transform.draw_parameters`) with ``weight_high=0.5``
+(``W ~ U(0, 1/2)`` for the scalar action, ``b, mu ~ U(1, 2)``,
 ``delta = 1``), and the values follow the foundation's ``Distractors`` transform: ``x_con = W a + b``
 after a step, ``x_con ~ U(b - 1, b + 1)`` at reset, ``x_unc ~ U(mu - delta, mu + delta)`` always.
 
@@ -18,8 +19,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from absmask_rl.envs.distractor_family import PAPER_OPTIONS, DistractorFamily
-from absmask_rl.envs.distractors import draw_parameters
+from absmask_rl.envs.distractors.family import PAPER_OPTIONS, DistractorFamily
+from absmask_rl.envs.distractors.transform import draw_parameters
 from absmask_rl.studies.seeds import generators
 
 TOY_FAMILY = DistractorFamily(options={**PAPER_OPTIONS, "weight_high": 0.5})

@@ -20,7 +20,7 @@ import math
 
 import torch
 
-from absmask_rl.envs.distractor_kinds import Kind
+from absmask_rl.envs.distractors.kinds import Kind
 
 
 class Sinusoid(Kind):

@@ -7,7 +7,8 @@ from collections.abc import Sequence
 import torch
 from tensordict import TensorDict
 
-from absmask_rl.envs.dmc import TaskSpec, make_env
+from absmask_rl.envs.env import make_env
+from absmask_rl.envs.tasks import TaskSpec
 from absmask_rl.loops.replay import STORED_KEYS
 from absmask_rl.run.algorithms import AGENTS
 from absmask_rl.run.seeding import derive_seeds

@@ -7,8 +7,8 @@ import torch
 from torchrl.envs import VecNormV2
 
 from absmask_rl.algos import ppo
-from absmask_rl.envs.dmc import TaskSpec, distractor_transform, make_env
-from absmask_rl.envs.normalization import ReturnScaling
+from absmask_rl.envs.env import ReturnScaling, distractor_transform, make_env
+from absmask_rl.envs.tasks import TaskSpec
 from absmask_rl.run.algorithms import AGENTS
 from absmask_rl.run.seeding import derive_seeds
 from absmask_rl.run.train import build_envs, build_experiment, build_method, run_experiment

@@ -9,8 +9,8 @@ import torch
 from torchrl.envs import VecNormV2
 
 from absmask_rl.algos import ppo
-from absmask_rl.envs.dmc import TaskSpec, make_env
-from absmask_rl.envs.normalization import ReturnScaling, copy_normalization
+from absmask_rl.envs.env import ReturnScaling, copy_normalization, make_env
+from absmask_rl.envs.tasks import TaskSpec
 from absmask_rl.run.seeding import derive_seeds
 from tests.algos.test_ppo import TINY_PPO, make_agent
 from tests.algos.test_seed_batch import flat_state

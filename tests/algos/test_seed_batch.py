@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from absmask_rl.algos.optimizers import clip_grad_norm_per_seed
-from absmask_rl.envs.dmc import distractor_transform
+from absmask_rl.envs.env import distractor_transform
 from absmask_rl.run.seeding import derive_seeds
 from absmask_rl.run.train import build_envs
 from tests.algos.agents import make_agent, seed_slice

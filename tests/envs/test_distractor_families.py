@@ -11,8 +11,8 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs, step_mdp
 
-from absmask_rl.envs.distractor_family import DistractorFamily
-from absmask_rl.envs.dmc import (
+from absmask_rl.envs.distractors.family import DistractorFamily
+from absmask_rl.envs.env import (
     TaskSpec,
     distractor_transform,
     make_env,

@@ -7,9 +7,10 @@ import torch
 from torchrl.envs import DMControlEnv
 from torchrl.envs.utils import check_env_specs, step_mdp
 
-from absmask_rl.envs.distractor_family import DistractorFamily
-from absmask_rl.envs.distractors import draw_parameters
-from absmask_rl.envs.dmc import TaskSpec, distractor_transform, make_env
+from absmask_rl.envs.distractors.family import DistractorFamily
+from absmask_rl.envs.distractors.transform import draw_parameters
+from absmask_rl.envs.env import distractor_transform, make_env
+from absmask_rl.envs.tasks import TaskSpec
 from absmask_rl.run.seeding import derive_seeds
 
 REACHER = TaskSpec("reacher", "hard")

@@ -17,9 +17,9 @@ from torchrl.envs import (
 )
 from torchrl.envs.utils import check_env_specs, step_mdp
 
-from absmask_rl.envs.distractor_family import DistractorFamily
-from absmask_rl.envs.distractors import Distractors, draw_parameters, relevant_labels
-from absmask_rl.envs.dmc_batch import DMCBatch
+from absmask_rl.envs.distractors.family import DistractorFamily
+from absmask_rl.envs.distractors.transform import Distractors, draw_parameters, relevant_labels
+from absmask_rl.envs.lockstep import DMCBatch
 
 
 def actions(env: DMCBatch, steps: int, seed: int = 0) -> torch.Tensor:

@@ -10,8 +10,8 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs, step_mdp
 
-from absmask_rl.envs.gym_batch import MUJOCO_V5, GymBatch, check_gym_id
-from absmask_rl.envs.lockstep import PhysicsMismatchError
+from absmask_rl.envs.lockstep import GymBatch, PhysicsMismatchError
+from absmask_rl.envs.tasks import MUJOCO_V5, check_gym_id
 
 
 @pytest.mark.parametrize("env_id", MUJOCO_V5)

@@ -19,10 +19,9 @@ from omegaconf import OmegaConf
 from torchrl.envs.utils import step_mdp
 
 import absmask_rl
-from absmask_rl.envs.distractor_family import DistractorFamily
-from absmask_rl.envs.task_names import GENERIC_GYM, presets
+from absmask_rl.envs.distractors.family import DistractorFamily, distractor_family
+from absmask_rl.envs.tasks import GENERIC_GYM, preset_names, presets
 from absmask_rl.interop.gymnasium_env import DistractedEnv
-from absmask_rl.interop.presets import distractor_family, preset_names
 from absmask_rl.run.seeding import derive_seeds
 from absmask_rl.run.train import build_envs
 from tests.conftest import ROOT, SCRIPT_ENV, compose_config

@@ -1,6 +1,6 @@
 """Quiet logs: a real run prints neither MuJoCo's ``settotalmass`` deprecation nor dm_control's
 missing-``DISPLAY`` warning, and every other warning still gets through (after
-:func:`absmask_rl.envs.headless.configure`, which the entry points call)."""
+:func:`absmask_rl.envs.configure`, which the entry points call)."""
 
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ def test_a_cheetah_run_without_display_prints_neither_warning(tmp_path):
 
 def test_other_absl_and_python_warnings_still_get_through():
     code = (
-        "import warnings; from absmask_rl.envs.headless import configure; configure(); "
+        "import warnings; from absmask_rl.envs import configure; configure(); "
         "from absl import logging; "
         "logging.warning('another MuJoCo warning'); "
         "logging.warning(\"compiler attribute 'settotalmass' is deprecated and will be removed\"); "

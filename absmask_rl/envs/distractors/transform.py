@@ -10,11 +10,32 @@ The networks see one flat vector ``s = (x_rel, x_con, x_unc)``. The paper's fami
 ``W, b, mu`` are drawn once per experiment from a generator seeded by the experiment seed (not the
 global RNG and not ``env.set_seed``, which never reaches a transform). The default ranges are those
 of the paper's released code: ``W ~ U(0, 1/|A|)``, ``b ~ U(1, 2)``, ``mu ~ U(1, 2)``, ``delta = 1``.
-The other families swap either block for another kind (:mod:`~absmask_rl.envs.distractor_kinds`).
+The other families swap either block for another kind (:mod:`~absmask_rl.envs.distractors.kinds`).
+
+The two transforms that change a family's whole observation or its reward are here too:
+
+- ``distractors.projection=true`` (:class:`Projection`): the networks see ``y = A [s; n]``, a random
+  orthogonal mixing of the task's inputs and the distractors, one matrix per seed (the "random
+  projection" setup that stays hard for state abstraction in the metric-learning study, RLC 2025).
+  A negative control for an input mask: every input is a mixture, so no per-input gate can keep
+  the task and drop the distractors (the inputs are labelled ``mixed[i]`` and the gates' AUROC is
+  not defined). ``A`` is orthogonal (the Q factor of a Gaussian matrix, signs fixed), so it is full
+  rank with condition number 1 and keeps the inputs' scale. It is part of the observation
+  function, not a distractor parameter: the training and evaluation envs of a seed share it (drawn
+  from the seed's ``world`` stream), and :meth:`Projection.unmix` gives the probe the unmixed
+  inputs.
+- ``distractors.reward_coupling=c`` (:class:`RewardCoupling`): uncontrollable distractors that add
+  to the reward, ``r' = r + c * g(x)`` with ``g(x)`` the mean over the uncontrollable inputs of
+  ``x_k - mu_k``. With temporally correlated inputs (``reward_coupled`` uses Ornstein-Uhlenbeck
+  noise) the term is predictable from the current inputs, so the distractors become relevant for
+  value prediction while no action changes them: irrelevant for control. A limit case for
+  "task-irrelevant". The transform comes after TorchRL's ``RewardSum``, so ``episode_reward`` (the
+  evaluation return) stays the task's own return; the agent trains on ``r'``.
 """
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Sequence
 
 import torch
@@ -23,7 +44,7 @@ from torch import Tensor
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import Transform
 
-from absmask_rl.envs.distractor_kinds import GroupNoise, Kind, Parameters
+from absmask_rl.envs.distractors.kinds import GroupNoise, Kind, Parameters
 
 OBSERVATION_KEY = "observation"
 GROUPS = ("relevant", "controllable", "uncontrollable", "redundant", "mixed")
@@ -229,3 +250,56 @@ class Distractors(Transform):
         n = spec.shape[-1] + self.n_distractors
         observation_spec[key] = Unbounded(shape=(*spec.shape[:-1], n), dtype=spec.dtype, device=spec.device)
         return observation_spec
+
+
+def random_orthogonal(dim: int, generator: torch.Generator) -> Tensor:
+    """A ``[dim, dim]`` orthogonal matrix, Haar-distributed (QR of a Gaussian, R's signs fixed)."""
+    q, r = torch.linalg.qr(torch.randn((dim, dim), generator=generator, dtype=torch.float64))
+    return (q * torch.sign(torch.diagonal(r))).float()
+
+
+class Projection(Transform):
+    """``observation <- A_g observation`` for the sub-envs of seed group ``g``."""
+
+    def __init__(self, matrices: Sequence[Tensor], in_key: str = OBSERVATION_KEY) -> None:
+        super().__init__(in_keys=[in_key], out_keys=[in_key])
+        self.register_buffer("matrices", torch.stack(list(matrices)))  # [G, D, D]
+        self.register_buffer("_transposed", self.matrices.transpose(1, 2).contiguous(), persistent=False)
+
+    def mix(self, x: Tensor) -> Tensor:
+        g = self.matrices.shape[0]
+        shape = x.shape
+        return torch.bmm(x.reshape(g, -1, shape[-1]), self._transposed).reshape(shape)
+
+    def unmix(self, y: Tensor) -> Tensor:
+        """The inverse of :meth:`mix` (``A`` is orthogonal: ``A^-1 = A^T``)."""
+        g = self.matrices.shape[0]
+        shape = y.shape
+        return torch.bmm(y.reshape(g, -1, shape[-1]), self.matrices).reshape(shape)
+
+    def _apply_transform(self, obs: Tensor) -> Tensor:
+        return self.mix(obs)
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+
+class RewardCoupling(Transform):
+    """Adds ``coupling * distractors.deviation()`` to ``reward`` at every step."""
+
+    def __init__(self, distractors: Distractors, coupling: float) -> None:
+        super().__init__(in_keys=["reward"], out_keys=["reward"])
+        self.coupling = float(coupling)
+        self.distractors = weakref.ref(distractors)  # not a submodule: the env owns it
+
+    def coupled(self, reward: Tensor) -> Tensor:
+        """``reward + coupling * deviation`` (the Gymnasium env calls it on its float32 reward)."""
+        term = self.distractors().deviation().view(reward.shape)
+        return torch.add(reward, term, alpha=self.coupling)
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        next_tensordict.set("reward", self.coupled(next_tensordict.get("reward")))
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return tensordict_reset

@@ -10,6 +10,10 @@ each group's own generator (:class:`GroupNoise`), so a seed's inputs never depen
 a batch. Kinds with memory (``x_{t+1}`` depends on ``x_t``) get their previous state from the
 transform, which keeps them per sub-env.
 
+A built-in kind's name and ``distractors.*`` options are declared once, in
+:data:`~absmask_rl.envs.distractors.family.BUILT_IN` (torch-free, so ``run.py`` checks them before
+torch is imported); :func:`declared` gives them to its class here.
+
 Why hand-written: TorchRL has no transform for exogenous observation processes; these are a few
 tensor operations each, batched over seeds (no per-sub-env Python).
 """
@@ -24,7 +28,7 @@ import torch
 from tensordict import TensorDict
 from torch import Tensor
 
-from absmask_rl.envs.kind_specs import REGISTERED, kind_spec
+from absmask_rl.envs.distractors.family import BUILT_IN
 
 Parameters = dict[str, Tensor]
 
@@ -65,11 +69,25 @@ def _uniform(generator: torch.Generator, shape: tuple[int, ...], low: float, hig
     return torch.rand(shape, generator=generator) * (high - low) + low
 
 
+def declared(cls: type[Kind]) -> type[Kind]:
+    """A built-in kind's class decorator: its ``name``, ``options``, ``text_options`` and
+    ``optional_options`` are those of the :data:`~absmask_rl.envs.distractors.family.BUILT_IN`
+    entry that names this class (a plugin's kind sets them itself)."""
+    path = f"{cls.__module__}:{cls.__qualname__}"
+    name, spec = next(
+        (n, s) for kinds in BUILT_IN.values() for n, s in kinds.items() if s.entry_point == path
+    )
+    cls.name, cls.options = name, spec.options
+    cls.text_options, cls.optional_options = spec.text_options, spec.optional_options
+    return cls
+
+
 class Kind:
     """One kind of distractor input. Subclasses set ``name``, ``group`` (the label group),
-    ``parameters`` (what :meth:`draw` returns), ``options`` (the ``distractors.*`` keys it reads)
-    and ``scaled`` (the options the probe's ``shift_x<f>`` multiplies by ``f``). ``action_dim``
-    and ``relevant_dim`` are the task's; the kinds that need more (``noisy_tv``'s second env,
+    ``parameters`` (what :meth:`draw` returns), ``options`` (the ``distractors.*`` keys it reads;
+    a built-in kind's ``name`` and options come from its declaration, :func:`declared`) and
+    ``scaled`` (the options the probe's ``shift_x<f>`` multiplies by ``f``). ``action_dim`` and
+    ``relevant_dim`` are the task's; the kinds that need more (``noisy_tv``'s second env,
     ``marginal``'s recording) get it from ``make_env`` before their parameters are drawn."""
 
     name: ClassVar[str]
@@ -131,16 +149,15 @@ class Kind:
         pass
 
 
+@declared
 class Linear(Kind):
     """The paper's controllable distractors (Eq. 3): ``x = W a_t + b`` after a step, ``x ~ U(b - 1,
     b + 1)`` at reset; ``W ~ U(weight_low, weight_high)`` (``null``: ``1/|A|``), ``b ~ U(bias_low,
     bias_high)`` (the released code's ranges)."""
 
-    name, group, label_prefix = "linear", "controllable", "controllable"
+    group, label_prefix = "controllable", "controllable"
     parameters = ("weight", "bias")
-    options = ("weight_low", "weight_high", "bias_low", "bias_high")
-    scaled = options
-    optional_options = ("weight_high",)  # null: 1 / |A|
+    scaled = ("weight_low", "weight_high", "bias_low", "bias_high")  # weight_high null: 1 / |A|
 
     def _weight_high(self, scale: float) -> float:
         high = self.opts["weight_high"]
@@ -166,15 +183,15 @@ class Linear(Kind):
         return p["bias"]
 
 
+@declared
 class Integrated(Linear):
     """Controllable with memory, an object the agent pushes that does not matter for reward:
     ``x_{t+1} = rho x_t + W a_t + b``; at reset ``x ~ U(c - 1, c + 1)`` around the action-free fixed
     point ``c = b / (1 - rho)``."""
 
-    name, label_prefix = "integrated", None
+    label_prefix = None
     parameters = ("weight", "bias", "rho")
-    options = (*Linear.options, "rho")
-    scaled = Linear.options
+    scaled = Linear.scaled
 
     def draw(self, generator: torch.Generator, scale: float = 1.0) -> Parameters:
         p = super().draw(generator, scale)
@@ -205,14 +222,14 @@ class _AroundMean(Kind):
         return p["mean"]
 
 
+@declared
 class Uniform(_AroundMean):
     """The paper's uncontrollable distractors (Eq. 4): ``x ~ U(mu - delta, mu + delta)`` at every
     step and reset, ``mu ~ U(mean_low, mean_high)``."""
 
-    name, label_prefix = "uniform", "uncontrollable"
+    label_prefix = "uncontrollable"
     parameters = ("mean", "delta")
-    options = ("mean_low", "mean_high", "delta")
-    scaled = options
+    scaled = ("mean_low", "mean_high", "delta")
 
     def draw(self, generator: torch.Generator, scale: float = 1.0) -> Parameters:
         return {"mean": self._mean(generator, scale), "delta": self._full("delta", scale)}
@@ -228,15 +245,14 @@ class Uniform(_AroundMean):
         return self.reset(p, noise, relevant)
 
 
+@declared
 class Gaussian(_AroundMean):
     """I.i.d. Gaussian noise dimensions, ``x ~ N(mu, sigma^2)`` at every step, ``mu ~ U(mean_low,
     mean_high)`` (the common "noise dimensions" setup of state-based DMC, e.g. the metric-learning
     studies)."""
 
-    name = "gaussian"
     parameters = ("mean", "sigma")
-    options = ("mean_low", "mean_high", "sigma")
-    scaled = options
+    scaled = ("mean_low", "mean_high", "sigma")
 
     def draw(self, generator: torch.Generator, scale: float = 1.0) -> Parameters:
         return {"mean": self._mean(generator, scale), "sigma": self._full("sigma", scale)}
@@ -248,15 +264,15 @@ class Gaussian(_AroundMean):
         return self.reset(p, noise, relevant)
 
 
+@declared
 class RandomWalk(Uniform):
     """A bounded random walk, temporally correlated and uncontrollable: ``x_{t+1} = clip(x_t +
     sigma * eps, mu - delta, mu + delta)``, ``eps ~ N(0, 1)``; at reset ``x ~ U(mu - delta, mu +
     delta)``, the walk's stationary law (a clipped walk is uniform on its interval in the limit)."""
 
-    name, label_prefix = "random_walk", None
+    label_prefix = None
     parameters = ("mean", "delta", "sigma")
-    options = ("mean_low", "mean_high", "delta", "sigma")
-    scaled = options
+    scaled = ("mean_low", "mean_high", "delta", "sigma")
 
     def draw(self, generator: torch.Generator, scale: float = 1.0) -> Parameters:
         return {**super().draw(generator, scale), "sigma": self._full("sigma", scale)}
@@ -265,15 +281,14 @@ class RandomWalk(Uniform):
         return torch.clamp(torch.addcmul(state, noise.normal(self.n), p["sigma"]), p["low"], p["high"])
 
 
+@declared
 class OrnsteinUhlenbeck(_AroundMean):
     """Discretised Ornstein-Uhlenbeck noise: ``x_{t+1} = x_t + theta (mu - x_t) + sigma * eps``, a
     mean-reverting AR(1) with lag-1 autocorrelation ``1 - theta``; ``theta ~ U(theta_low,
     theta_high)`` per dimension, ``mu ~ U(mean_low, mean_high)``; at reset ``x`` is drawn from the
     stationary law ``N(mu, sigma^2 / (1 - (1 - theta)^2))``."""
 
-    name = "ou"
     parameters = ("mean", "theta", "sigma")
-    options = ("mean_low", "mean_high", "theta_low", "theta_high", "sigma")
     scaled = ("mean_low", "mean_high", "sigma")
 
     def draw(self, generator: torch.Generator, scale: float = 1.0) -> Parameters:
@@ -289,15 +304,15 @@ class OrnsteinUhlenbeck(_AroundMean):
         return torch.addcmul(torch.lerp(state, p["mean"], p["theta"]), p["sigma"], noise.normal(self.n))
 
 
+@declared
 class Switching(Kind):
     """VaGraM's distractor dimensions (Voelcker et al., ICLR 2022, ``mbrl/env/distractor_dimensions.py``,
     linear=False, switching=True): ``y = A d_t``, ``d_{t+1} = y + 0.1 sin(B y)``, each dimension
     reset to a fixed random vector ``r`` when ``|d| > 20``; ``A ~ N(0, 1)``, ``B ~ N(0, 10)^2``,
     ``r ~ N(0, 1)``, ``d_0 ~ N(0, 0.1^2)``. Chaotic and uncontrollable; the input is ``gain * d``."""
 
-    name, group = "switching", "uncontrollable"
+    group = "uncontrollable"
     parameters = ("dynamics", "frequencies", "restart", "gain")
-    options = ("gain",)
     scaled = ("gain",)
     threshold = 20.0
 
@@ -333,15 +348,15 @@ class Switching(Kind):
         return torch.zeros_like(p["gain"])
 
 
+@declared
 class StateCorrelated(Kind):
     """Redundant inputs, noisy linear functions of the task's own (relevant) inputs: ``x = C s +
     sigma * eps``, ``C ~ N(0, weight_scale^2 / R)`` over the ``R`` relevant inputs. Not needed
     (the state is there) but informative, so "irrelevant" is not well defined: a limit case."""
 
-    name, group = "state_correlated", "redundant"
+    group = "redundant"
     parameters = ("coupling", "sigma")
-    options = ("weight_scale", "sigma")
-    scaled = options
+    scaled = ("weight_scale", "sigma")
 
     def draw(self, generator: torch.Generator, scale: float = 1.0) -> Parameters:
         std = self.option("weight_scale", scale) / math.sqrt(max(1, self.relevant_dim))
@@ -353,30 +368,30 @@ class StateCorrelated(Kind):
     def prepare(self, p: Parameters) -> Parameters:
         return {**super().prepare(p), "coupling_t": p["coupling"].transpose(1, 2)}
 
-    def _values(self, p: Parameters, relevant: Tensor, noise: GroupNoise) -> Tensor:
+    def draw_values(self, p: Parameters, relevant: Tensor, noise: GroupNoise) -> Tensor:
         x = torch.bmm(relevant.to(p["coupling_t"].dtype), p["coupling_t"])
         return torch.addcmul(x, noise.normal(self.n), p["sigma"])
 
     def reset(self, p, noise, relevant):
-        return self._values(p, relevant, noise)
+        return self.draw_values(p, relevant, noise)
 
     def step(self, p, state, action, relevant, noise):
-        return self._values(p, relevant, noise)
+        return self.draw_values(p, relevant, noise)
 
     def center(self, p: Parameters) -> Tensor:
         return torch.zeros_like(p["sigma"])
 
 
+@declared
 class Marginal(Kind):
     """Marginal-matched noise: input ``j`` is an i.i.d. draw from the empirical marginal of one of
     the task's own relevant inputs, ``source[j]``, recorded once per experiment from
-    ``marginal_frames`` random-action steps of the task (``envs.dmc.record_relevant``), so no
+    ``marginal_frames`` random-action steps of the task (``envs.env.record_relevant``), so no
     scale or range tells it apart from a relevant input (the idea of Grooten et al.'s noise features);
     ``source ~ U{0, ..., R - 1}`` per experiment; the input is ``gain * value``."""
 
-    name, group = "marginal", "uncontrollable"
+    group = "uncontrollable"
     parameters = ("source", "gain")
-    options = ("marginal_frames", "gain")
     scaled = ("gain",)
 
     def bind_table(self, tables: Tensor) -> None:
@@ -389,7 +404,7 @@ class Marginal(Kind):
             "gain": torch.full((self.n,), self.option("gain", scale)),
         }
 
-    def _values(self, p: Parameters, noise: GroupNoise) -> Tensor:
+    def draw_values(self, p: Parameters, noise: GroupNoise) -> Tensor:
         g, t, r = self.tables.shape
         rows = noise.integers(t, self.n)  # [G, M, n]
         flat = rows * r + p["source"]
@@ -397,16 +412,17 @@ class Marginal(Kind):
         return p["gain"] * values
 
     def reset(self, p, noise, relevant):
-        return self._values(p, noise)
+        return self.draw_values(p, noise)
 
     def step(self, p, state, action, relevant, noise):
-        return self._values(p, noise)
+        return self.draw_values(p, noise)
 
     def center(self, p: Parameters) -> Tensor:
         means = self.tables.mean(1)  # [G, R]
         return p["gain"] * torch.gather(means, 1, p["source"][:, 0]).unsqueeze(1)
 
 
+@declared
 class NoisyTV(Kind):
     """A "noisy TV": the full state of a second dm_control env (``tv_domain``-``tv_task``, default
     humanoid-run) driven by uniform random actions, the control of Voelcker et al. (RLC 2024):
@@ -414,18 +430,16 @@ class NoisyTV(Kind):
     ``dims[j]`` (drawn per experiment) of ``ceil(n / D)`` TV copies per sub-env, times ``gain``;
     a TV episode restarts with its task episode. Costs a second physics step per env step."""
 
-    name, group = "noisy_tv", "uncontrollable"
+    group = "uncontrollable"
     parameters = ("dims", "gain")
-    options = ("tv_domain", "tv_task", "gain")
     scaled = ("gain",)
-    text_options = ("tv_domain", "tv_task")
 
     def __init__(self, n: int, options: Mapping[str, object], action_dim: int, relevant_dim: int) -> None:
         super().__init__(n, options, action_dim, relevant_dim)
         self.tv = None
 
     def bind_tv(self, tv, copies: int, tv_dim: int) -> None:
-        """``tv``: a :class:`~absmask_rl.envs.dmc_batch.DMCBatch` of ``G * M * copies`` sub-envs."""
+        """``tv``: a :class:`~absmask_rl.envs.lockstep.DMCBatch` of ``G * M * copies`` sub-envs."""
         self.tv, self.copies, self.tv_dim = tv, copies, tv_dim
         space = tv.action_spec.space
         self._low, self._width = space.low[0], space.high[0] - space.low[0]
@@ -466,30 +480,3 @@ class NoisyTV(Kind):
 
     def load_stream_state(self, state: dict) -> None:
         self.tv.load_replay_state(state["tv_replay"])
-
-
-CONTROLLABLE: dict[str, type[Kind]] = {k.name: k for k in (Linear, Integrated)}
-UNCONTROLLABLE: dict[str, type[Kind]] = {
-    k.name: k
-    for k in (Uniform, Gaussian, RandomWalk, OrnsteinUhlenbeck, Switching, NoisyTV, Marginal, StateCorrelated)
-}
-BLOCKS = {"controllable": CONTROLLABLE, "uncontrollable": UNCONTROLLABLE}  # the built-ins
-
-
-def register_kind(cls: type[Kind], block: str | None = None) -> type[Kind]:
-    """Make ``distractors.<block>=<cls.name>`` choose ``cls`` (``block``: ``controllable`` or
-    ``uncontrollable``; default its ``group``). A plugin calls this when imported; usable as a
-    class decorator."""
-    block = block or cls.group
-    if block not in REGISTERED:
-        raise ValueError(f"register_kind: block {block!r} must be one of {sorted(REGISTERED)}")
-    if not (isinstance(cls, type) and issubclass(cls, Kind)):
-        raise TypeError(f"register_kind needs a Kind subclass, got {cls!r}")
-    REGISTERED[block][cls.name] = cls
-    return cls
-
-
-def kind_class(block: str, name: str) -> type[Kind]:
-    """The kind ``name`` of ``block``: a registered name, or a ``Kind`` subclass's import path
-    (``my_pkg.kinds.Sinusoid``); ``ValueError`` (one line) for neither."""
-    return kind_spec(block, name).load()
