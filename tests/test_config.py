@@ -8,6 +8,7 @@ import pytest
 from hydra.errors import ConfigCompositionException, MissingConfigException
 from omegaconf import OmegaConf
 
+from absmask_rl.envs.lockstep import make_batch
 from absmask_rl.envs.tasks import TaskSpec, presets
 from absmask_rl.run.config import ConfigError, validate
 from absmask_rl.run.overrides import unknown_choices, unknown_keys
@@ -245,7 +246,7 @@ def test_every_task_name_composes_and_validates(name):
 
 def test_an_lqr_task_runs_with_the_time_limit_it_is_given():
     cfg = compose_config(["task=lqr-lqr_2_1", "task.time_limit=0.3"])
-    env = TaskSpec.from_config(OmegaConf.to_container(cfg.task, resolve=True)).make_batch([0])
+    env = make_batch(TaskSpec.from_config(OmegaConf.to_container(cfg.task, resolve=True)), [0])
     assert env.max_episode_steps == 10  # 0.3 s at lqr's 0.03 s control timestep
 
 

@@ -60,7 +60,7 @@ from absmask_rl.envs.distractors.transform import (
     input_labels,
     random_orthogonal,
 )
-from absmask_rl.envs.lockstep import DMCBatch
+from absmask_rl.envs.lockstep import DMCBatch, make_batch
 from absmask_rl.envs.tasks import TaskSpec
 
 
@@ -76,7 +76,7 @@ def _draw_seed(generator: torch.Generator) -> int:
 def record_relevant(task: TaskSpec, seeds: Sequence[int], frames: int) -> torch.Tensor:
     """``[K, frames, R]``: the task's relevant inputs over ``frames`` uniform-random-action steps,
     one rollout per seed (``seeds[k]`` seeds its task and its actions), for the ``marginal`` kind."""
-    env = task.make_batch(seeds)
+    env = make_batch(task, seeds)
     space = env.action_spec.space
     low, high = space.low[0].numpy(), space.high[0].numpy()
     rngs = [np.random.default_rng(s) for s in seeds]
@@ -151,7 +151,7 @@ def make_env(
     """
     if not len(env_seeds) == len(parameter_generators) == len(noise_generators):
         raise ValueError("one env seed, parameter generator and noise generator per seed of the batch")
-    base = task.make_batch(sub_env_seeds(env_seeds, envs_per_seed))
+    base = make_batch(task, sub_env_seeds(env_seeds, envs_per_seed))
     action_dim = base.action_spec.shape[-1]
     relevant_dim = len(base.relevant_labels)
     kinds = family.kinds(n_controllable, n_uncontrollable, action_dim, relevant_dim)

@@ -64,7 +64,7 @@ from torchrl.envs import EnvBase
 
 from absmask_rl.compat import tensordict_unchecked
 from absmask_rl.envs.distractors.transform import OBSERVATION_KEY
-from absmask_rl.envs.tasks import dmc_time_limit, make_gym
+from absmask_rl.envs.tasks import TaskSpec, dmc_time_limit, make_gym
 
 _LAST = StepType.LAST
 
@@ -141,10 +141,7 @@ class LockstepEnv(EnvBase):
         self._all = tuple(range(n))
         self._action_dim = int(env0.action_low.shape[0])
         self._reset_rng: list[dict | None] = [None] * n
-        self._log = np.zeros((64, n, self._action_dim), dtype=np.float64)
-        self._log_stepped = np.zeros((64, n), dtype=bool)
-        self._t = 0  # rows of the log in use
-        self._start = np.zeros(n, dtype=np.int64)  # each sub-env's first log row since its reset
+        self._actions: list[list[np.ndarray]] = [[] for _ in self._all]  # each one's since its reset
 
         low = torch.from_numpy(env0.action_low.astype(np.float32))
         high = torch.from_numpy(env0.action_high.astype(np.float32))
@@ -197,35 +194,19 @@ class LockstepEnv(EnvBase):
             env = self._envs[i]
             self._reset_rng[i] = env.rng_state()
             env.reset(self._obs[i])
-            self._start[i] = self._t
+            self._actions[i] = []
 
     def _observation(self) -> torch.Tensor:
         obs = self._obs if self._scale is None else self._obs * self._scale
         return torch.from_numpy(obs.astype(np.float32))  # a copy: the buffer is rewritten in place
 
-    def _record(self, action: np.ndarray, stepped: np.ndarray | None) -> None:
-        """Append one step to the replay log, dropping the rows no sub-env's episode needs."""
-        if self._t == self._log.shape[0]:
-            first = int(self._start.min())
-            kept = self._t - first
-            if kept > self._log.shape[0] // 2:  # grow: some episode is longer than half the log
-                self._log = np.concatenate([self._log, np.zeros_like(self._log)])
-                self._log_stepped = np.concatenate([self._log_stepped, np.zeros_like(self._log_stepped)])
-            self._log[:kept] = self._log[first : self._t]
-            self._log_stepped[:kept] = self._log_stepped[first : self._t]
-            self._t, self._start = kept, self._start - first
-        self._log[self._t] = action
-        self._log_stepped[self._t] = True if stepped is None else stepped
-        self._t += 1
-
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get("action").detach().numpy().astype(np.float64, copy=False)
+        action = tensordict.get("action").detach().numpy().astype(np.float64)  # a copy: the replay keeps it
         partial = tensordict.get("_step", None)
         obs, reward, terminated, truncated = self._obs, self._reward, self._terminated, self._truncated
         envs = self._envs
         terminated.fill(False)
         truncated.fill(False)
-        stepped = None
         if partial is None:
             indices = self._all
         else:
@@ -236,8 +217,8 @@ class LockstepEnv(EnvBase):
                 previous = tensordict.get(key, None)
                 if previous is not None:
                     flags[~stepped] = previous.reshape(flags.shape).numpy()[~stepped]
-        self._record(action, stepped)
         for i in indices:
+            self._actions[i].append(action[i])
             reward[i, 0], terminated[i, 0], truncated[i, 0] = envs[i].step(action[i], obs[i])
         return tensordict_unchecked(
             {
@@ -288,14 +269,9 @@ class LockstepEnv(EnvBase):
         """Each sub-env's random state before its latest reset, the actions it took since
         (``[steps, action_dim]``) and :meth:`physics_hashes`: what :meth:`load_replay_state`
         needs to put the batch back where it is now."""
-        actions = []
-        for i in self._all:
-            rows = slice(int(self._start[i]), self._t)
-            taken = self._log[rows, i][self._log_stepped[rows, i]]
-            actions.append(torch.from_numpy(taken.copy()))
         return {
             "rng": [dict(s) for s in self._reset_rng],
-            "actions": actions,
+            "actions": [torch.from_numpy(np.array(a).reshape(-1, self._action_dim)) for a in self._actions],
             "physics": self.physics_hashes(),
             "mujoco": mujoco.__version__,
         }
@@ -306,20 +282,12 @@ class LockstepEnv(EnvBase):
         actions = state["actions"]
         if len(actions) != self.num_envs:
             raise ValueError(f"a replay record of {len(actions)} sub-envs for {self.num_envs}")
-        length = max((len(a) for a in actions), default=0)
-        capacity = max(64, 2 * length)
-        self._log = np.zeros((capacity, self.num_envs, self._action_dim), dtype=np.float64)
-        self._log_stepped = np.zeros((capacity, self.num_envs), dtype=bool)
-        self._t = length
         for i, (env, rng, taken) in enumerate(zip(self._envs, state["rng"], actions, strict=True)):
             env.load_rng_state(rng)
             self._reset_rng[i] = env.rng_state()
             env.reset(self._obs[i])
-            self._start[i] = length - len(taken)
-            steps = taken.numpy().astype(np.float64)
-            self._log[length - len(taken) : length, i] = steps
-            self._log_stepped[length - len(taken) : length, i] = True
-            for a in steps:
+            self._actions[i] = list(taken.numpy().astype(np.float64))
+            for a in self._actions[i]:
                 env.step(a, self._obs[i])
         for i, (now, saved) in enumerate(zip(self.physics_hashes(), state["physics"], strict=True)):
             if now != saved:
@@ -687,3 +655,10 @@ class GymBatch(LockstepEnv):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(env_id={self.env_id!r}, num_envs={self.num_envs})"
+
+
+def make_batch(task: TaskSpec, seeds: Sequence[int]) -> LockstepEnv:
+    """``task``'s envs, one sub-env per seed, in lockstep."""
+    if task.backend == "gym":
+        return GymBatch(task.id, seeds, task.max_episode_steps, task.kwargs)
+    return DMCBatch(task.domain, task.task, seeds, task.velocity_scale, task.time_limit)

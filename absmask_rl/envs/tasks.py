@@ -8,7 +8,8 @@ space. :func:`presets` gives the config of each name and :func:`register` stores
 ConfigStore, so ``task=quadruped-run`` composes and ``run.py --help`` and shell completion list
 them (generated from the installed dm_control's ``suite.ALL_TASKS`` rather than kept in sync by
 hand in YAML); the twelve tasks of the paper keep their YAML presets in ``conf/task/`` with the
-released code's velocity scales. :class:`TaskSpec` is a task config as the env builders read it;
+released code's velocity scales. :class:`TaskSpec` is a task config as the env builders read it
+(:func:`absmask_rl.envs.lockstep.make_batch` makes its envs);
 :func:`task_spec` is what ``task=<name>`` means, for code that builds the envs outside a run.
 
 Why a module that imports no torch: ``run.py --help``, shell completion and the up-front check of
@@ -30,15 +31,11 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import gymnasium
 from dm_control import suite
 from gymnasium.spaces import Box
 from omegaconf import OmegaConf
-
-if TYPE_CHECKING:
-    from absmask_rl.envs.lockstep import LockstepEnv
 
 BACKENDS = ("dmc", "gym")
 # The Gymnasium MuJoCo v5 tasks that deep-RL papers report (task=<id> names them directly).
@@ -275,15 +272,6 @@ class TaskSpec:
                 f"{self.name} has no time limit (its episodes end only on success): set "
                 "task.time_limit to an episode length in seconds"
             )
-
-    def make_batch(self, seeds: Sequence[int]) -> LockstepEnv:
-        """One sub-env per seed, in lockstep."""
-        # Imported here: the lockstep envs import TorchRL, and a task is checked (run.py) before it.
-        from absmask_rl.envs.lockstep import DMCBatch, GymBatch
-
-        if self.backend == "gym":
-            return GymBatch(self.id, seeds, self.max_episode_steps, self.kwargs)
-        return DMCBatch(self.domain, self.task, seeds, self.velocity_scale, self.time_limit)
 
 
 def _gym_task_id(name: str) -> bool:

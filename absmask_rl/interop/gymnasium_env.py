@@ -37,7 +37,6 @@ import torch
 from gymnasium import spaces
 
 from absmask_rl.envs.distractors.family import distractor_family
-from absmask_rl.envs.distractors.kinds import GroupNoise
 from absmask_rl.envs.distractors.transform import (
     Distractors,
     Projection,
@@ -148,7 +147,7 @@ class DistractedEnv(gymnasium.Env):
         self._action_dim = int(self._action_shape[0])
         kinds = family.kinds(n_con, n_unc, self._action_dim, len(self._row))
         self.source_labels: list[str] = input_labels(self._sub.labels, kinds)
-        self._dim = dim = len(self.source_labels)
+        dim = len(self.source_labels)
         self.labels = [f"mixed[{i}]" for i in range(dim)] if family.projection else list(self.source_labels)
         self.relevant_mask = np.array([label_group(label) == "relevant" for label in self.labels], dtype=bool)
         self.max_episode_steps = int(self._sub.max_episode_steps)
@@ -170,7 +169,6 @@ class DistractedEnv(gymnasium.Env):
         self._distractors: Distractors | None = None
         self._projection: Projection | None = None
         self._coupling: RewardCoupling | None = None
-        self._blocks: list = []  # (kind, its prepared parameters, its slice of the observation)
 
     def _make_sub_env(self, seed: int):
         t = self.task_spec
@@ -193,12 +191,7 @@ class DistractedEnv(gymnasium.Env):
         family = self.family
         kinds = family.kinds(self.n_controllable, self.n_uncontrollable, self._action_dim, len(self._row))
         bind_kinds(kinds, self.task_spec, [parameters], [world], 1)
-        self._distractors = d = Distractors(kinds, draw_parameters(kinds, parameters), [noise])
-        ends = np.cumsum([len(self._row), *(kind.n for kind in d.kinds)])
-        self._blocks = [
-            (kind, p, slice(int(a), int(b)))
-            for kind, p, a, b in zip(d.kinds, d._stacked, ends, ends[1:], strict=False)
-        ]
+        self._distractors = Distractors(kinds, draw_parameters(kinds, parameters), [noise])
         if family.projection:
             self._projection = Projection([random_orthogonal(len(self.source_labels), world)])
         if family.reward_coupling != 0:
@@ -218,15 +211,12 @@ class DistractedEnv(gymnasium.Env):
         return row.astype(np.float32)
 
     def _observe(self, relevant: np.ndarray) -> np.ndarray:
-        """``(x_rel, each kind's inputs)``, as ``Distractors`` concatenates them, then mixed by the
+        """``(x_rel, each kind's inputs)`` (the transform's own observation), then mixed by the
         projection; a new array each call (Gymnasium's ``check_env`` asks so)."""
-        obs = np.empty(self._dim, dtype=np.float32)
-        obs[: relevant.shape[0]] = relevant
-        for (kind, p, where), s in zip(self._blocks, self._distractors._states, strict=True):
-            obs[where] = kind.observe(p, s).numpy().reshape(-1)  # a cast rounds as .to(float32)
+        obs = self._distractors.observation(torch.from_numpy(relevant).reshape(1, -1))
         if self._projection is not None:
-            return self._projection.mix(torch.from_numpy(obs).reshape(1, -1)).numpy().reshape(-1)
-        return obs
+            obs = self._projection.mix(obs)
+        return obs.numpy().reshape(-1)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
         """``seed``: start experiment ``seed`` (``run.py seed=<seed>``'s parameters and streams);
@@ -237,18 +227,12 @@ class DistractedEnv(gymnasium.Env):
             self._start_experiment(seed if seed is not None else int(self.np_random.integers(2**31 - 1)))
         self._sub.reset(self._row)
         relevant = self._relevant()
-        tensor = torch.from_numpy(relevant.reshape(1, 1, -1))
-        noise = GroupNoise(self._distractors.noise_generators, 1)
-        states = []
-        for kind, p, _ in self._blocks:
-            kind.prepare_reset(None)
-            states.append(kind.reset(p, noise, tensor))
-        self._distractors._states = states
+        self._distractors.reset_states(torch.from_numpy(relevant).reshape(1, -1))
         return self._observe(relevant), {}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
-        """One task step, then each kind's step on the same (float32) action, as
-        ``Distractors._step`` does in the stack's env."""
+        """One task step, then each kind's step on the same (float32) action, as the stack's
+        env's ``Distractors`` transform does."""
         d = self._distractors
         if d is None:
             raise gymnasium.error.ResetNeeded("call reset() before step()")
@@ -257,13 +241,7 @@ class DistractedEnv(gymnasium.Env):
             raise ValueError(f"action of shape {action.shape} is invalid: the task's is {self._action_shape}")
         reward, terminated, truncated = self._sub.step(action.astype(np.float64), self._row)
         relevant = self._relevant()
-        if self._blocks:
-            tensor = torch.from_numpy(relevant.reshape(1, 1, -1))
-            grouped = torch.from_numpy(action.reshape(1, 1, -1))
-            noise = GroupNoise(d.noise_generators, 1)
-            states = d._states  # updated in place: setting an nn.Module's attribute costs microseconds
-            for i, (kind, p, _) in enumerate(self._blocks):
-                states[i] = kind.step(p, states[i], grouped, tensor, noise)
+        d.step_states(torch.from_numpy(action).reshape(1, -1), torch.from_numpy(relevant).reshape(1, -1))
         obs = self._observe(relevant)
         reward = float(np.float32(reward))  # the stack's float32 reward
         if self._coupling is None:

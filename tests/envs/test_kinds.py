@@ -19,8 +19,11 @@ CASES = [(block, name) for block, kinds in BUILT_IN.items() for name in kinds]
 def test_a_declaration_names_a_class_that_takes_it(block, name):
     declared = BUILT_IN[block][name]
     cls = declared.load()
-    assert issubclass(cls, Kind) and cls.name == name and KindSpec.of(cls) == KindSpec(
-        declared.options, declared.text_options, declared.optional_options, cls
+    assert (
+        issubclass(cls, Kind)
+        and cls.name == name
+        and KindSpec.of(cls)
+        == KindSpec(declared.options, declared.text_options, declared.optional_options, cls)
     )
     assert set(cls.scaled) <= set(declared.options)
 

@@ -25,12 +25,8 @@ import importlib
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 from absmask_rl.envs.tasks import compose_preset, is_integer, is_number, preset_names, require
-
-if TYPE_CHECKING:
-    from absmask_rl.envs.distractors.kinds import Kind
 
 PAPER_OPTIONS = {
     "weight_low": 0.0,
@@ -68,6 +64,19 @@ LIMITS = {
 # of W for up to 21 actions (humanoid's).
 INPUT_BYTES = 300
 RANGES = (("weight_low", "weight_high"), ("bias_low", "bias_high"), ("mean_low", "mean_high"))
+_AT_LEAST_0 = (lambda v: is_number(v) and v >= 0, "must be a number >= 0")
+_THETA = (lambda v: is_number(v) and 0 < v <= 1, "must be in (0, 1] (theta = 1: i.i.d.)")
+# The rules on one option's value, in the order they are checked (after the ranges).
+OPTION_RULES = {
+    "delta": _AT_LEAST_0,
+    "sigma": _AT_LEAST_0,
+    "weight_scale": _AT_LEAST_0,
+    "theta_low": _THETA,
+    "theta_high": _THETA,
+    "rho": (lambda v: is_number(v) and 0 <= v < 1, "must be in [0, 1)"),
+    "gain": (is_number, "must be a number"),
+    "marginal_frames": (lambda v: is_integer(v) and v >= 1, "must be an integer >= 1"),
+}
 _KINDS = "absmask_rl.envs.distractors.kinds"
 
 
@@ -151,12 +160,12 @@ def kind_spec(block: str, name: str) -> KindSpec:
     )
 
 
-def kind_class(block: str, name: str) -> type[Kind]:
+def kind_class(block: str, name: str) -> type:
     """The class of :func:`kind_spec` (a built-in's module imported now)."""
     return kind_spec(block, name).load()
 
 
-def register_kind(cls: type[Kind], block: str | None = None) -> type[Kind]:
+def register_kind(cls: type, block: str | None = None) -> type:
     """Make ``distractors.<block>=<cls.name>`` choose ``cls`` (``block``: ``controllable`` or
     ``uncontrollable``; default its ``group``). A plugin calls this when imported; usable as a
     class decorator."""
@@ -217,9 +226,7 @@ class DistractorFamily:
                     rule = "a finite number" + (" or null" if key in kind.optional_options else "")
                     raise ValueError(f"distractors.{key}={value!r} is invalid: must be {rule}")
 
-    def kinds(
-        self, n_controllable: int, n_uncontrollable: int, action_dim: int, relevant_dim: int
-    ) -> list[Kind]:
+    def kinds(self, n_controllable: int, n_uncontrollable: int, action_dim: int, relevant_dim: int) -> list:
         return [
             kind_class(block, name)(n, self.options, action_dim, relevant_dim)
             for block, name, n in (
@@ -337,24 +344,9 @@ def _check_kind_options(options: Mapping[str, object]) -> None:
                 )
             lo, hi = options[low], options[high]
             require(lo <= hi, f"distractors.{low}", lo, f"must be <= distractors.{high}={hi}")
-    for key in ("delta", "sigma", "weight_scale"):
+    for key, (ok, rule) in OPTION_RULES.items():
         if key in options:
-            v = options[key]
-            require(is_number(v) and v >= 0, f"distractors.{key}", v, "must be a number >= 0")
-    for key in ("theta_low", "theta_high"):
-        if key in options:
-            v = options[key]
-            require(
-                is_number(v) and 0 < v <= 1, f"distractors.{key}", v, "must be in (0, 1] (theta = 1: i.i.d.)"
-            )
-    if "rho" in options:
-        v = options["rho"]
-        require(is_number(v) and 0 <= v < 1, "distractors.rho", v, "must be in [0, 1)")
-    if "gain" in options:
-        require(is_number(options["gain"]), "distractors.gain", options["gain"], "must be a number")
-    if "marginal_frames" in options:
-        v = options["marginal_frames"]
-        require(is_integer(v) and v >= 1, "distractors.marginal_frames", v, "must be an integer >= 1")
+            require(ok(options[key]), f"distractors.{key}", options[key], rule)
 
 
 def distractor_preset(name: str) -> dict:

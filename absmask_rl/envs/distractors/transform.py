@@ -179,46 +179,40 @@ class Distractors(Transform):
     def n_distractors(self) -> int:
         return sum(k.n for k in self.kinds)
 
-    def _per_group(self, batch: torch.Size) -> int:
-        n = batch.numel()
+    def _grouped(self, x: Tensor) -> Tensor:
+        """``x`` (``[*batch, d]``) as ``[G, M, d]``, one row of ``M`` sub-envs per seed group."""
+        n = x.shape[:-1].numel()
         if n % self.n_groups:
             raise ValueError(f"{n} sub-envs cannot be split into {self.n_groups} equal seed groups")
-        return n // self.n_groups
+        return x.reshape(self.n_groups, -1, x.shape[-1])
 
-    def _emit(self, x_rel: Tensor, batch: torch.Size) -> Tensor:
+    def observation(self, x_rel: Tensor) -> Tensor:
+        """``(x_rel, each kind's inputs)`` in the current states (``hold``: the kinds' centres)."""
         values = [
             (kind.center(p).expand_as(kind.observe(p, s)) if self.hold else kind.observe(p, s))
             for kind, p, s in zip(self.kinds, self._stacked, self._states, strict=True)
         ]
+        batch = x_rel.shape[:-1]
         return torch.cat([x_rel, *(v.reshape(*batch, -1).to(x_rel.dtype) for v in values)], -1)
 
-    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        x_rel = next_tensordict.get(self.in_keys[0])
-        if not self.kinds:
-            return next_tensordict
-        batch = x_rel.shape[:-1]
-        noise = GroupNoise(self.noise_generators, self._per_group(batch))
-        action = tensordict.get("action")
-        grouped_action = action.reshape(self.n_groups, -1, action.shape[-1]).to(torch.float32)
-        relevant = x_rel.reshape(self.n_groups, -1, x_rel.shape[-1])
-        self._states = [
-            kind.step(p, s, grouped_action, relevant, noise)
-            for kind, p, s in zip(self.kinds, self._stacked, self._states, strict=True)
-        ]
-        next_tensordict.set(self.out_keys[0], self._emit(x_rel, batch))
-        return next_tensordict
+    def step_states(self, action: Tensor, x_rel: Tensor) -> None:
+        """Each kind's state after a step with ``action`` (``[*batch, |A|]``) that led to the
+        task's inputs ``x_rel`` (``[*batch, R]``)."""
+        relevant = self._grouped(x_rel)
+        noise = GroupNoise(self.noise_generators, relevant.shape[1])
+        action = self._grouped(action).to(torch.float32)
+        states = self._states  # updated in place: setting an nn.Module's attribute costs microseconds
+        for i, (kind, p) in enumerate(zip(self.kinds, self._stacked, strict=True)):
+            states[i] = kind.step(p, states[i], action, relevant, noise)
 
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        # On a partial reset TorchRL keeps the previous observation of the sub-envs that were not
-        # reset (EnvBase.reset merges on ``_reset``); the kinds' states are merged the same way.
-        x_rel = tensordict_reset.get(self.in_keys[0])
-        if not self.kinds:
-            return tensordict_reset
-        batch = x_rel.shape[:-1]
-        mask = None if tensordict is None else tensordict.get("_reset", None)
+    def reset_states(self, x_rel: Tensor, mask: Tensor | None = None) -> None:
+        """Each kind's state after a reset of the sub-envs ``mask`` (``None``: all) with the
+        task's inputs ``x_rel``. On a partial reset TorchRL keeps the previous observation of the
+        sub-envs that were not reset (EnvBase.reset merges on ``_reset``); the kinds' states are
+        merged the same way."""
+        relevant = self._grouped(x_rel)
         active = None if mask is None else mask.reshape(self.n_groups, -1).any(1).tolist()
-        noise = GroupNoise(self.noise_generators, self._per_group(batch), active)
-        relevant = x_rel.reshape(self.n_groups, -1, x_rel.shape[-1])
+        noise = GroupNoise(self.noise_generators, relevant.shape[1], active)
         fresh = []
         for kind, p in zip(self.kinds, self._stacked, strict=True):
             kind.prepare_reset(mask)
@@ -228,7 +222,19 @@ class Distractors(Transform):
         else:
             m = mask.reshape(self.n_groups, -1, 1)
             self._states = [torch.where(m, f, s) for f, s in zip(fresh, self._states, strict=True)]
-        tensordict_reset.set(self.out_keys[0], self._emit(x_rel, batch))
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        if self.kinds:
+            x_rel = next_tensordict.get(self.in_keys[0])
+            self.step_states(tensordict.get("action"), x_rel)
+            next_tensordict.set(self.out_keys[0], self.observation(x_rel))
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        if self.kinds:
+            x_rel = tensordict_reset.get(self.in_keys[0])
+            self.reset_states(x_rel, None if tensordict is None else tensordict.get("_reset", None))
+            tensordict_reset.set(self.out_keys[0], self.observation(x_rel))
         return tensordict_reset
 
     def deviation(self) -> Tensor:
