@@ -19,7 +19,7 @@ from torchrl.envs.utils import check_env_specs, step_mdp
 
 from absmask_rl.envs.distractors.family import DistractorFamily
 from absmask_rl.envs.distractors.transform import Distractors, draw_parameters, relevant_labels
-from absmask_rl.envs.lockstep import DMCBatch
+from absmask_rl.envs.lockstep import DMCBatch, DMCSubEnv, load_suite_task
 
 
 def actions(env: DMCBatch, steps: int, seed: int = 0) -> torch.Tensor:
@@ -248,3 +248,26 @@ def test_a_2d_observation_entry_is_flattened_row_major_and_labelled_by_flat_inde
         ts = flat.step(action[0].numpy())
         torch.testing.assert_close(out["observation"][0], flat_observation(ts))
         torch.testing.assert_close(out["reward"][0], torch.tensor([ts.reward], dtype=torch.float32))
+
+
+@pytest.mark.parametrize(
+    ("domain", "task", "time_limit"), [("cartpole", "balance", None), ("finger", "spin", 0.5)]
+)
+def test_the_episode_length_is_dm_control_s_own(domain, task, time_limit):
+    """``max_episode_steps`` (from the task factory's public default, or ``time_limit``) is the step
+    at which dm_control itself ends the episode."""
+    sub = DMCSubEnv(domain, task, 0, time_limit)
+    env = load_suite_task(domain, task, 0, time_limit)
+    env.reset()
+    steps, zero = 0, np.zeros(env.action_spec().shape)
+    while not env.step(zero).last():
+        steps += 1
+    assert sub.max_episode_steps == steps + 1
+
+
+def test_reseeding_a_sub_env_in_place_equals_a_fresh_one():
+    sub, row, fresh = DMCSubEnv("cartpole", "swingup", 1), np.zeros(5), np.zeros(5)
+    sub.seed(7)
+    sub.reset(row)
+    DMCSubEnv("cartpole", "swingup", 7).reset(fresh)
+    assert np.array_equal(row, fresh)
