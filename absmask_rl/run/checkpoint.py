@@ -9,7 +9,7 @@ Files (run-directory schema 5, documented in ``docs/run-directory.md``):
   random stream (torch, numpy and Python's global generators; each seed's exploration, replay,
   evaluation-distractor generators; every sub-env's task random state and the distractors' noise
   generators, taken before the current episode's reset, and the training env's actions since,
-  see :mod:`absmask_rl.envs.snapshot`),
+  see :mod:`absmask_rl.envs.env`),
   PPO's running normalisers, the replay buffer's length and write cursor, the evaluation
   schedule and counters, the wall time and the wandb run ids.
 - ``<job dir>/replay/``: the replay buffer, TorchRL's memory-mapped storage, written as it fills,
@@ -89,8 +89,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers import WandbLogger
 
 from absmask_rl.algos.seed_state import IncompatibleStateError
-from absmask_rl.envs.dmc import distractor_transform
-from absmask_rl.envs.snapshot import env_state, load_env_state, resume_state
+from absmask_rl.envs.env import distractor_transform, env_state, load_env_state, resume_state
 from absmask_rl.loops.compact_storage import ReplayLayoutError, checked_layout, file_names
 from absmask_rl.loops.replay import STORED_KEYS
 from absmask_rl.run import jobs

@@ -34,7 +34,7 @@ file system refuses ``flock`` the run warns and continues unlocked.
 before a config is validated, by ``run.py``, ``evaluate.py`` and ``report.py`` alike (each reads
 the list from the config it works on, a run directory's ``config.yaml`` included), so code that
 registers itself (a method with :func:`absmask_rl.methods.register_method`, a distractor kind with
-:func:`absmask_rl.envs.distractor_kinds.register_kind`, a Gymnasium id with ``gymnasium.register``)
+:func:`absmask_rl.envs.distractors.family.register_kind`, a Gymnasium id with ``gymnasium.register``)
 is registered wherever the run is read. Classes named by import path (``mask._target_``,
 ``distractors.uncontrollable: my_pkg.Kind``) are imported where they are used. Where from: the
 import path the user's environment gives (the installed packages, ``PYTHONPATH``). Nothing here

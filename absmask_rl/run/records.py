@@ -39,8 +39,8 @@ from torch import Tensor
 from torch.utils.tensorboard import SummaryWriter
 from torchrl.record.loggers import CSVLogger, Logger, TensorboardLogger, WandbLogger
 
-from absmask_rl.envs.distractor_family import limit_of, structure_of
-from absmask_rl.envs.distractors import DISTRACTOR_GROUPS, GROUPS, is_distractor, label_group
+from absmask_rl.envs.distractors.family import limit_of, structure_of
+from absmask_rl.envs.distractors.transform import DISTRACTOR_GROUPS, GROUPS, is_distractor, label_group
 from absmask_rl.run.jobs import write_bytes, write_text
 
 log = logging.getLogger(__name__)

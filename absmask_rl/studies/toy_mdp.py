@@ -55,8 +55,8 @@ from torchrl.data import Categorical
 from torchrl.modules import QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate
 
-from absmask_rl.envs.distractor_family import PAPER_OPTIONS, DistractorFamily
-from absmask_rl.envs.distractors import draw_parameters
+from absmask_rl.envs.distractors.family import PAPER_OPTIONS, DistractorFamily
+from absmask_rl.envs.distractors.transform import draw_parameters
 from absmask_rl.modules.mask import InputMask
 from absmask_rl.modules.seed_batched import SeedBatchedMLP
 from absmask_rl.studies import common
@@ -168,7 +168,8 @@ class SeedDistractors:
     """``W`` (S, n_con), ``b`` (S, n_con), ``mu`` (S, n_unc), ``delta`` (S, n_unc) for S seeds:
     the toy MDP's distractors, one independent set of constants per seed (§6.2, Eq. 3-4).
 
-    The constants come from the paper family's kinds (:func:`~absmask_rl.envs.distractors.draw_parameters`)
+    The constants come from the paper family's kinds
+    (:func:`~absmask_rl.envs.distractors.transform.draw_parameters`)
     with ``weight_high=0.5`` (``W ~ U(0, 1/2)`` for the scalar action, ``b, mu ~ U(1, 2)``,
     ``delta = 1``), and the values follow the foundation's ``Distractors`` transform: ``x_con = W a + b``
     after a step, ``x_con ~ U(b - 1, b + 1)`` at reset, ``x_unc ~ U(mu - delta, mu + delta)`` always.

@@ -10,11 +10,32 @@ The networks see one flat vector ``s = (x_rel, x_con, x_unc)``. The paper's fami
 ``W, b, mu`` are drawn once per experiment from a generator seeded by the experiment seed (not the
 global RNG and not ``env.set_seed``, which never reaches a transform). The default ranges are those
 of the paper's released code: ``W ~ U(0, 1/|A|)``, ``b ~ U(1, 2)``, ``mu ~ U(1, 2)``, ``delta = 1``.
-The other families swap either block for another kind (:mod:`~absmask_rl.envs.distractor_kinds`).
+The other families swap either block for another kind (:mod:`~absmask_rl.envs.distractors.kinds`).
+
+The two transforms that change a family's whole observation or its reward are here too:
+
+- ``distractors.projection=true`` (:class:`Projection`): the networks see ``y = A [s; n]``, a random
+  orthogonal mixing of the task's inputs and the distractors, one matrix per seed (the "random
+  projection" setup that stays hard for state abstraction in the metric-learning study, RLC 2025).
+  A negative control for an input mask: every input is a mixture, so no per-input gate can keep
+  the task and drop the distractors (the inputs are labelled ``mixed[i]`` and the gates' AUROC is
+  not defined). ``A`` is orthogonal (the Q factor of a Gaussian matrix, signs fixed), so it is full
+  rank with condition number 1 and keeps the inputs' scale. It is part of the observation
+  function, not a distractor parameter: the training and evaluation envs of a seed share it (drawn
+  from the seed's ``world`` stream), and :meth:`Projection.unmix` gives the probe the unmixed
+  inputs.
+- ``distractors.reward_coupling=c`` (:class:`RewardCoupling`): uncontrollable distractors that add
+  to the reward, ``r' = r + c * g(x)`` with ``g(x)`` the mean over the uncontrollable inputs of
+  ``x_k - mu_k``. With temporally correlated inputs (``reward_coupled`` uses Ornstein-Uhlenbeck
+  noise) the term is predictable from the current inputs, so the distractors become relevant for
+  value prediction while no action changes them: irrelevant for control. A limit case for
+  "task-irrelevant". The transform comes after TorchRL's ``RewardSum``, so ``episode_reward`` (the
+  evaluation return) stays the task's own return; the agent trains on ``r'``.
 """
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Sequence
 
 import torch
@@ -23,7 +44,7 @@ from torch import Tensor
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import Transform
 
-from absmask_rl.envs.distractor_kinds import GroupNoise, Kind, Parameters
+from absmask_rl.envs.distractors.kinds import GroupNoise, Kind, Parameters
 
 OBSERVATION_KEY = "observation"
 GROUPS = ("relevant", "controllable", "uncontrollable", "redundant", "mixed")
@@ -158,46 +179,40 @@ class Distractors(Transform):
     def n_distractors(self) -> int:
         return sum(k.n for k in self.kinds)
 
-    def _per_group(self, batch: torch.Size) -> int:
-        n = batch.numel()
+    def _grouped(self, x: Tensor) -> Tensor:
+        """``x`` (``[*batch, d]``) as ``[G, M, d]``, one row of ``M`` sub-envs per seed group."""
+        n = x.shape[:-1].numel()
         if n % self.n_groups:
             raise ValueError(f"{n} sub-envs cannot be split into {self.n_groups} equal seed groups")
-        return n // self.n_groups
+        return x.reshape(self.n_groups, -1, x.shape[-1])
 
-    def _emit(self, x_rel: Tensor, batch: torch.Size) -> Tensor:
+    def observation(self, x_rel: Tensor) -> Tensor:
+        """``(x_rel, each kind's inputs)`` in the current states (``hold``: the kinds' centres)."""
         values = [
             (kind.center(p).expand_as(kind.observe(p, s)) if self.hold else kind.observe(p, s))
             for kind, p, s in zip(self.kinds, self._stacked, self._states, strict=True)
         ]
+        batch = x_rel.shape[:-1]
         return torch.cat([x_rel, *(v.reshape(*batch, -1).to(x_rel.dtype) for v in values)], -1)
 
-    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        x_rel = next_tensordict.get(self.in_keys[0])
-        if not self.kinds:
-            return next_tensordict
-        batch = x_rel.shape[:-1]
-        noise = GroupNoise(self.noise_generators, self._per_group(batch))
-        action = tensordict.get("action")
-        grouped_action = action.reshape(self.n_groups, -1, action.shape[-1]).to(torch.float32)
-        relevant = x_rel.reshape(self.n_groups, -1, x_rel.shape[-1])
-        self._states = [
-            kind.step(p, s, grouped_action, relevant, noise)
-            for kind, p, s in zip(self.kinds, self._stacked, self._states, strict=True)
-        ]
-        next_tensordict.set(self.out_keys[0], self._emit(x_rel, batch))
-        return next_tensordict
+    def step_states(self, action: Tensor, x_rel: Tensor) -> None:
+        """Each kind's state after a step with ``action`` (``[*batch, |A|]``) that led to the
+        task's inputs ``x_rel`` (``[*batch, R]``)."""
+        relevant = self._grouped(x_rel)
+        noise = GroupNoise(self.noise_generators, relevant.shape[1])
+        action = self._grouped(action).to(torch.float32)
+        states = self._states  # updated in place: setting an nn.Module's attribute costs microseconds
+        for i, (kind, p) in enumerate(zip(self.kinds, self._stacked, strict=True)):
+            states[i] = kind.step(p, states[i], action, relevant, noise)
 
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        # On a partial reset TorchRL keeps the previous observation of the sub-envs that were not
-        # reset (EnvBase.reset merges on ``_reset``); the kinds' states are merged the same way.
-        x_rel = tensordict_reset.get(self.in_keys[0])
-        if not self.kinds:
-            return tensordict_reset
-        batch = x_rel.shape[:-1]
-        mask = None if tensordict is None else tensordict.get("_reset", None)
+    def reset_states(self, x_rel: Tensor, mask: Tensor | None = None) -> None:
+        """Each kind's state after a reset of the sub-envs ``mask`` (``None``: all) with the
+        task's inputs ``x_rel``. On a partial reset TorchRL keeps the previous observation of the
+        sub-envs that were not reset (EnvBase.reset merges on ``_reset``); the kinds' states are
+        merged the same way."""
+        relevant = self._grouped(x_rel)
         active = None if mask is None else mask.reshape(self.n_groups, -1).any(1).tolist()
-        noise = GroupNoise(self.noise_generators, self._per_group(batch), active)
-        relevant = x_rel.reshape(self.n_groups, -1, x_rel.shape[-1])
+        noise = GroupNoise(self.noise_generators, relevant.shape[1], active)
         fresh = []
         for kind, p in zip(self.kinds, self._stacked, strict=True):
             kind.prepare_reset(mask)
@@ -207,7 +222,19 @@ class Distractors(Transform):
         else:
             m = mask.reshape(self.n_groups, -1, 1)
             self._states = [torch.where(m, f, s) for f, s in zip(fresh, self._states, strict=True)]
-        tensordict_reset.set(self.out_keys[0], self._emit(x_rel, batch))
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        if self.kinds:
+            x_rel = next_tensordict.get(self.in_keys[0])
+            self.step_states(tensordict.get("action"), x_rel)
+            next_tensordict.set(self.out_keys[0], self.observation(x_rel))
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        if self.kinds:
+            x_rel = tensordict_reset.get(self.in_keys[0])
+            self.reset_states(x_rel, None if tensordict is None else tensordict.get("_reset", None))
+            tensordict_reset.set(self.out_keys[0], self.observation(x_rel))
         return tensordict_reset
 
     def deviation(self) -> Tensor:
@@ -229,3 +256,56 @@ class Distractors(Transform):
         n = spec.shape[-1] + self.n_distractors
         observation_spec[key] = Unbounded(shape=(*spec.shape[:-1], n), dtype=spec.dtype, device=spec.device)
         return observation_spec
+
+
+def random_orthogonal(dim: int, generator: torch.Generator) -> Tensor:
+    """A ``[dim, dim]`` orthogonal matrix, Haar-distributed (QR of a Gaussian, R's signs fixed)."""
+    q, r = torch.linalg.qr(torch.randn((dim, dim), generator=generator, dtype=torch.float64))
+    return (q * torch.sign(torch.diagonal(r))).float()
+
+
+class Projection(Transform):
+    """``observation <- A_g observation`` for the sub-envs of seed group ``g``."""
+
+    def __init__(self, matrices: Sequence[Tensor], in_key: str = OBSERVATION_KEY) -> None:
+        super().__init__(in_keys=[in_key], out_keys=[in_key])
+        self.register_buffer("matrices", torch.stack(list(matrices)))  # [G, D, D]
+        self.register_buffer("_transposed", self.matrices.transpose(1, 2).contiguous(), persistent=False)
+
+    def mix(self, x: Tensor) -> Tensor:
+        g = self.matrices.shape[0]
+        shape = x.shape
+        return torch.bmm(x.reshape(g, -1, shape[-1]), self._transposed).reshape(shape)
+
+    def unmix(self, y: Tensor) -> Tensor:
+        """The inverse of :meth:`mix` (``A`` is orthogonal: ``A^-1 = A^T``)."""
+        g = self.matrices.shape[0]
+        shape = y.shape
+        return torch.bmm(y.reshape(g, -1, shape[-1]), self.matrices).reshape(shape)
+
+    def _apply_transform(self, obs: Tensor) -> Tensor:
+        return self.mix(obs)
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._call(tensordict_reset)
+
+
+class RewardCoupling(Transform):
+    """Adds ``coupling * distractors.deviation()`` to ``reward`` at every step."""
+
+    def __init__(self, distractors: Distractors, coupling: float) -> None:
+        super().__init__(in_keys=["reward"], out_keys=["reward"])
+        self.coupling = float(coupling)
+        self.distractors = weakref.ref(distractors)  # not a submodule: the env owns it
+
+    def coupled(self, reward: Tensor) -> Tensor:
+        """``reward + coupling * deviation`` (the Gymnasium env calls it on its float32 reward)."""
+        term = self.distractors().deviation().view(reward.shape)
+        return torch.add(reward, term, alpha=self.coupling)
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        next_tensordict.set("reward", self.coupled(next_tensordict.get("reward")))
+        return next_tensordict
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return tensordict_reset
