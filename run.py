@@ -80,24 +80,17 @@ from omegaconf import DictConfig, OmegaConf
 # Light imports only up to main(): --help, a bad choice or key and a refused resume answer before
 # torch and TorchRL are imported (seconds, not the ten or more the training stack takes).
 from absmask_rl.run.atomic import DISK_FULL_EXIT, DiskFullError
+from absmask_rl.run.cli import config_errors, missing_values, unknown_choices
+from absmask_rl.run.config import register_schemas
 from absmask_rl.run.interrupts import Interrupted, ignore_while_exiting
 from absmask_rl.run.job_lock import JobLockedError
 from absmask_rl.run.job_search import (
     exists_error,
     expand_resume,
-    is_multirun,
     job_dir_of,
     link_error,
     resume_error,
     unwritable_error,
-)
-from absmask_rl.run.overrides import (
-    INFO_FLAGS,
-    composed,
-    missing_values,
-    sweep_jobs,
-    unknown_choices,
-    unknown_keys,
 )
 from absmask_rl.run.plugins import PluginError
 from absmask_rl.run.plugins import load as load_plugins
@@ -129,38 +122,8 @@ def resume_command(overrides: list[str], job_dir: Path) -> str:
 
 CONF = Path(__file__).parent / "conf"
 register(CONF)  # task=<any dm_control suite task or Gymnasium MuJoCo v5 id>
-
-
-def config_errors(argv: list[str]) -> list[str]:
-    """The one-line errors of the command line's config (its plugins imported first), checked
-    before Hydra makes a directory, so a rejected config leaves nothing behind. A single run: its
-    config's first error. A sweep (``-m``): an empty sweep, or the errors when every job checked
-    (up to 16) is refused; a sweep where only some jobs are refused runs, those jobs failing
-    alone. Nothing for ``--help``, ``--cfg``..."""
-    if any(a.split("=")[0] in INFO_FLAGS for a in argv):
-        return []
-    from absmask_rl.run.config import ConfigError, validate
-
-    def error(job: list[str]) -> str | None:
-        cfg = composed(job, CONF)
-        if cfg is None:
-            return None  # Hydra reports a composition error itself
-        try:
-            load_plugins(cfg.get("plugins"))
-            validate(cfg)
-        except (ConfigError, PluginError) as e:
-            return str(e)
-        return None
-
-    if not is_multirun(argv):
-        return [e for e in [error(list(argv))] if e]
-    jobs, empty = sweep_jobs(argv)
-    if empty:
-        return [f"the sweep has no job: {' '.join(empty)} expands to no value"]
-    errors = [error(job) for job in jobs]
-    if jobs and all(errors):
-        return sorted(set(errors))
-    return []
+register_schemas()  # the schemas the presets start from (absmask_rl/run/config.py)
+CHECKED: list[bool] = []  # the command line's config was composed and validated before Hydra ran
 
 
 @hydra.main(config_path="conf", config_name="config", version_base=None)
@@ -178,8 +141,9 @@ def main(cfg: DictConfig) -> float | None:
     if cfg.num_threads is None:
         cfg.num_threads = launcher_threads(hydra_cfg.launcher)
     try:
-        load_plugins(cfg.get("plugins"))  # what they register is validated like the built-ins
-        validate(cfg)
+        if not (CHECKED and hydra_cfg.mode == RunMode.RUN):  # a sweep's job: checked as it starts
+            load_plugins(cfg.plugins)  # what they register is validated like the built-ins
+            validate(cfg)
         summaries = train(cfg, Path(hydra_cfg.runtime.output_dir))
     except (ConfigError, CheckpointError, JobLockedError, PluginError) as e:
         if os.environ.get("HYDRA_FULL_ERROR") == "1" or hydra_cfg.mode == RunMode.MULTIRUN:
@@ -224,8 +188,6 @@ def main(cfg: DictConfig) -> float | None:
 if __name__ == "__main__":
     sys.argv[1:] = expand_resume(sys.argv[1:])  # resume=<job dir>: its directory, resume=true
     unknown = unknown_choices(sys.argv[1:], CONF) + missing_values(sys.argv[1:])
-    if not unknown:  # the choices exist: compose with them and check every key=value's key
-        unknown = unknown_keys(sys.argv[1:], CONF)
     if not unknown:  # resume=true pointing at no job (never a silent fresh start), a read-only dir,
         # a fresh run into a job, a link in the job directory
         argv, run_dir = sys.argv[1:], job_dir_of(sys.argv[1:])
@@ -236,8 +198,9 @@ if __name__ == "__main__":
             unwritable_error(argv),
         ]
         unknown = [e for e in errors if e][:1]
-    if not unknown:  # a single run's values, before Hydra makes its directory
-        unknown = config_errors(sys.argv[1:])
+    if not unknown:  # composed once and validated once, before Hydra makes its directory
+        unknown = config_errors(sys.argv[1:], CONF)
+        CHECKED.append(not unknown)
     if unknown:
         print("\n".join(f"error: {line}" for line in unknown), file=sys.stderr)
         sys.exit(2)

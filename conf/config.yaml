@@ -1,5 +1,6 @@
 # absmask-rl: one training run. Every key is documented in the docs ("Configuration").
 defaults:
+  - schema          # the types and defaults of every key: absmask_rl/run/config.py (RunConfig)
   - task: cheetah-run
   - distractors: paper
   - mask: critic
@@ -10,19 +11,8 @@ defaults:
   - override hydra/help: absmask   # run.py --help: conf/hydra/help/absmask.yaml
   - _self_
 
-seed: 0
-plugins: []            # modules imported first (a method, distractor kind or task that registers itself); docs "Extending"
-resume: false          # true: continue this job directory (hydra.run.dir / hydra.sweep.dir) from its last checkpoint
-overwrite: false       # true: a fresh run in a directory that holds a job trains over it (false: refused)
-replay_check: true     # on resume, verify the replay buffer's files against the checkpoint's checksums (false: skip)
-batch_seeds: 1         # seeds seed, seed+1, ..., seed+batch_seeds-1 trained together in this process
-device: cpu            # cpu | cuda | cuda:N (envs always step on the CPU)
-precision: fp32        # fp32 | bf16 (autocast of the updates' networks; SAC and TD3) | auto (bf16 where fast)
-compile: false         # true: torch.compile the seed-batched networks (slower on the CPUs measured; docs "Benchmarks")
-compile_mode: default  # torch.compile's mode: default | reduce-overhead (CUDA graphs; device=cuda) | max-autotune | max-autotune-no-cudagraphs
-total_frames: ${algo.total_frames}
-log_interval: 1000     # frames between logged training scalars
-num_threads: null      # torch intra-op threads; null: torch's default (one per core)
+# Every root key's default is the schema's (seed 0, one seed per process, cpu, fp32, no compile,
+# the algorithm's total_frames, a training log every 1000 frames); set one here to change it.
 
 hydra:
   run:

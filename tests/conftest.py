@@ -20,6 +20,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig
 
+from absmask_rl.run.config import register_schemas
 from absmask_rl.run.task_presets import register
 
 torch.set_num_threads(1)
@@ -27,6 +28,7 @@ torch.set_num_threads(1)
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
 register(CONF)  # as run.py does: every dm_control and Gymnasium MuJoCo task by name
+register_schemas()  # as run.py does: the schemas the presets start from
 
 # A few thousand frames at most: real physics and real losses, small budgets.
 TINY = [

@@ -9,8 +9,8 @@ from hydra.errors import ConfigCompositionException, MissingConfigException
 from omegaconf import OmegaConf
 
 from absmask_rl.envs.tasks import TaskSpec, presets
-from absmask_rl.run.config import ConfigError, validate
-from absmask_rl.run.overrides import unknown_choices, unknown_keys
+from absmask_rl.run.cli import config_errors, unknown_choices
+from absmask_rl.run.config import ConfigError, compose, validate
 from tests.conftest import CONF, compose_config, run_without_traceback
 
 TASKS = sorted(p.stem for p in (CONF / "task").glob("*.yaml"))
@@ -110,9 +110,9 @@ def test_unknown_choice_lists_the_available_ones(group, choice):
         ("batch_seeds=2.5", "batch_seeds"),
         ("batch_seeds=many", "batch_seeds"),
         ("precision=fp16", "precision"),
-        ("eval.video=yes", "eval.video"),
+        ("eval.video=maybe", "eval.video"),  # yes/no are YAML 1.1 booleans
         ("eval.video_every=0", "eval.video_every"),
-        ("compile=yes", "compile"),
+        ("compile=maybe", "compile"),
         ("compile_mode=fast", "compile_mode"),
     ],
 )
@@ -120,9 +120,8 @@ def test_bad_values_name_the_key_and_value(override, key):
     algo = {"algo.policy_delay": "td3", "algo.num_minibatches": "ppo", "algo.gae_lambda": "ppo"}.get(
         key, "sac"
     )
-    cfg = compose_config([f"algo={algo}", override])
-    with pytest.raises(ConfigError) as err:
-        validate(cfg)
+    with pytest.raises(ConfigError) as err:  # a wrong type while composing, a bad value after
+        validate(compose(CONF, [f"algo={algo}", override]))
     value = override.split("=", 1)[1]
     assert key in str(err.value) and value in str(err.value)
 
@@ -209,7 +208,7 @@ def test_madi_defaults():
 
 def test_video_needs_an_evaluation_env():
     with pytest.raises(ConfigError, match=r"eval.video=True is invalid: needs eval.source=eval_env"):
-        validate(compose_config(["algo=ppo", "eval=training", "+eval.video=true"]))
+        validate(compose_config(["algo=ppo", "eval=training", "eval.video=true"]))
 
 
 @pytest.mark.parametrize(
@@ -260,16 +259,21 @@ def test_unknown_choices_are_found_in_sweeps_and_plus_groups_with_the_closest_pr
     assert unknown_choices(["distractors=ou", "task=cheetah-run", "hydra/launcher=basic"], CONF) == []
 
 
-def test_unknown_keys_are_one_line_each_with_the_closest_keys_and_the_choices_they_lack():
-    errors = unknown_keys(["foo=1", "algo.gama=0.5", "+bar=2", "mask.temperature=2"], CONF)
-    assert errors[0] == "foo is not a config key; python run.py --cfg job lists every key"
-    assert errors[1].startswith("algo.gama is not a config key (did you mean algo.gamma")
-    assert len(errors) == 2  # +bar adds a key on purpose; mask.temperature exists
-    (swept,) = unknown_keys(["-m", "algo=sac,td3", "algo.policy_delay=3"], CONF)
+def test_unknown_keys_are_one_line_with_the_closest_keys_and_the_choices_they_lack():
+    assert config_errors(["foo=1"], CONF) == [
+        "foo is not a config key; python run.py --cfg job lists every key"
+    ]
+    (gama,) = config_errors(["algo.gama=0.5", "mask.temperature=2"], CONF)
+    assert gama.startswith("algo.gama is not a config key (did you mean algo.gamma")
+    assert config_errors(["+bar=2", "mask.temperature=2"], CONF) == []  # +bar adds a key on purpose
+    (swept,) = config_errors(["-m", "algo=sac,td3", "algo.policy_delay=3"], CONF)
     assert swept.startswith("algo.policy_delay is not a config key with algo=sac;")  # TD3's only
-    assert unknown_keys(["algo=td3", "algo.policy_delay=3", "+method=dbc", "aux.bisim_coef=1"], CONF) == []
-    gym = ["task=gym", "task.id=Hopper-v5", "distractors=ou", "distractors.theta_low=0"]
-    assert unknown_keys(gym, CONF) == []
+    assert config_errors(["+method=dbc", "aux.bisim_coef=1"], CONF) == []
+    gym = ["task=gym", "task.id=Hopper-v5", "distractors=ou", "distractors.theta_low=0.1"]
+    assert config_errors(gym, CONF) == []
+    (typo,) = config_errors(["distractors=ou", "distractors.theta_lo=0.1"], CONF)  # an open group: the kinds'
+    assert typo.startswith("distractors.theta_lo is not a config key of distractors.controllable=linear or")
+    assert "(did you mean distractors.theta_low" in typo
 
 
 @pytest.mark.slow

@@ -8,8 +8,8 @@ import pytest
 
 from absmask_rl.envs import option_rules
 from absmask_rl.interop.gymnasium_env import DistractedEnv
-from absmask_rl.run.config import ConfigError, validate
-from tests.conftest import compose_config
+from absmask_rl.run.config import ConfigError, compose, validate
+from tests.conftest import CONF, compose_config
 
 ID = "absmask_rl:absmask_rl/Distracted-v0"
 TASK = "cartpole-balance"
@@ -122,7 +122,7 @@ def eight_gb_and_no_build(monkeypatch):
 
 def run_error(overrides: list[str]) -> str:
     with pytest.raises(ConfigError) as e:
-        validate(compose_config([f"task={TASK}", *overrides]))
+        validate(compose(CONF, [f"task={TASK}", *overrides]))  # a wrong type while composing
     return str(e.value)
 
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from absmask_rl.run.config import ConfigError, validate
-from absmask_rl.run.overrides import unknown_choices, unknown_keys
+from absmask_rl.run.cli import unknown_choices, unknown_keys
 from absmask_rl.run.plugins import load
 from tests.conftest import CONF, ROOT, SCRIPT_ENV, compose_config, run_script
 from tests.test_resume import reference_and_killed, rows, seed_dirs

@@ -42,7 +42,7 @@ def probe(args: list[str], cwd) -> str:
         (["foo=1"], "error: foo is not a config key"),
         (["mask=criticc"], "error: mask=criticc is not a preset (did you mean critic?)"),
         (["resume=true"], "error: resume=true needs the job's directory"),
-        (["algo.gamma=abc"], "error: algo.gamma='abc' is invalid: must be a number"),
+        (["algo.gamma=abc"], "error: algo.gamma='abc' is invalid: must be a finite number in [0, 1]"),
         (["algo=td3", "algo.target_noise=abc"], "error: algo.target_noise='abc' is invalid"),
         (["distractors.bias_low=abc"], "error: distractors.bias_low='abc' is invalid"),
         (["mask.temperature=-1"], "error: mask.temperature=-1 is invalid: must be a finite number > 0"),
@@ -63,7 +63,10 @@ def test_help_and_config_errors_answer_before_torch_is_imported(tmp_path, args, 
 
 def test_a_bad_value_is_one_line_exit_2_and_leaves_no_directory(tmp_path):
     proc = run_without_traceback(["algo.gamma=abc"], tmp_path, timeout=120)
-    assert proc.returncode == 2 and proc.stderr == "error: algo.gamma='abc' is invalid: must be a number\n"
+    assert (
+        proc.returncode == 2
+        and proc.stderr == "error: algo.gamma='abc' is invalid: must be a finite number in [0, 1]\n"
+    )
     assert list(tmp_path.iterdir()) == []
 
 
@@ -201,7 +204,7 @@ def test_help_lists_every_task_by_name(tmp_path):
 
 def test_a_sweep_an_optimiser_samples_is_not_expanded_up_front():
     """``interval(...)`` cannot be listed (Hydra refuses): its jobs are checked as they start."""
-    from absmask_rl.run.overrides import sweep_jobs
+    from absmask_rl.run.cli import sweep_jobs
 
     assert sweep_jobs(["mask.lam=tag(log, interval(1e-5, 1e-2))", "seed=0,1"]) == ([], [])
     jobs, empty = sweep_jobs(["seed=0,1", "task=cartpole-balance"])

@@ -1,6 +1,7 @@
 """The built-in algorithms' agent builders, ``(cfg, method, env, seeds) -> agent``: each seed's
 streams handed to the algorithm's ``make_*`` factory (:mod:`absmask_rl.algos`). Named by import
-path in :data:`absmask_rl.run.algorithms.AGENTS`, so checking a config imports none of them."""
+path in the ``builder`` of the algo schemas (:mod:`absmask_rl.run.config`), so checking a config
+imports none of them."""
 
 from __future__ import annotations
 

@@ -1,71 +1,226 @@
-"""Checks on the composed config, run before any env is built: one clear error per bad value.
+"""The run config: its schema (one dataclass per group and the root, registered with Hydra's
+ConfigStore), the rules that cross fields, and the algorithms its ``algo`` group names.
 
-Unknown group choices (``task=``, ``mask=``, ``algo=``...) are rejected by Hydra itself with the
-list of available options; this module checks the values inside the groups. It imports no torch
-(the declarations it reads are torch-free: :mod:`~absmask_rl.methods.specs`,
-:mod:`~absmask_rl.algos.configs`, :mod:`~absmask_rl.modules.options`,
-:mod:`~absmask_rl.envs.tasks`, :mod:`~absmask_rl.envs.kind_specs`), so ``run.py`` answers a
-bad config in a second, before torch's own seconds of import. The task and distractor options
-follow :mod:`~absmask_rl.envs.option_rules`, the rules the Gymnasium env applies too.
+Types and defaults live in the dataclasses below, nowhere else: ``conf/config.yaml`` starts from
+the root schema and every ``conf/algo/<name>.yaml`` from its algorithm's
+(``defaults: [/schema/algo/sac@_here_, _self_]``), so the YAML presets only set values, and Hydra
+composes a typed config (``algo.gamma=abc`` or an unknown key fails while composing, which
+:func:`compose` says in one line). A field's range (``low``, ``above``, ``high``, ``choices`` in
+its ``metadata``) is checked from the schema too; what is written by hand in :func:`validate` is
+only what crosses fields. The ``mask`` and ``aux`` groups are the methods' own
+(:func:`absmask_rl.methods.registry.checked_method`), the task and distractor options follow
+:mod:`~absmask_rl.envs.option_rules` (the rules the Gymnasium env applies too).
+
+Nothing here imports torch, so ``run.py`` answers a bad config in a second, before torch's own
+seconds of import. Registering the schemas is an explicit call (:func:`register_schemas`, made
+by the entry points before Hydra composes), never a side effect of importing this module.
 """
 
-from __future__ import annotations
-
-from collections.abc import Callable
+import difflib
+import importlib
+import re
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
+from typing import Any, get_type_hints
 
-from omegaconf import DictConfig, OmegaConf, open_dict
+from hydra import compose as hydra_compose
+from hydra import initialize_config_dir
+from hydra.core.config_store import ConfigStore
+from hydra.core.global_hydra import GlobalHydra
+from omegaconf import MISSING, DictConfig, OmegaConf
+from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException
 
-from absmask_rl.envs.distractor_family import STRUCTURE
-from absmask_rl.envs.option_rules import check_distractors, check_task_options, is_number
+from absmask_rl.envs.option_rules import (
+    available_bytes,
+    check_distractors,
+    check_task_options,
+    distractor_bytes,
+)
+from absmask_rl.envs.option_rules import is_number as _finite
 from absmask_rl.envs.tasks import GENERIC_GYM_HINT, TaskSpec
 from absmask_rl.modules.options import ACTIVATIONS, COMPILE_MODES, PRECISIONS
-from absmask_rl.run import memory_estimate
-from absmask_rl.run.algorithms import AGENTS, LOOPS, SCHEMAS
-
-EVAL_SOURCES = ("eval_env", "training_episodes")
-BACKENDS = ("wandb", "csv", "tensorboard", "none")  # logger.backend (run.loggers makes each)
-WANDB_MODES = ("offline", "online")
 
 
-# Keys added after runs were first written, with the value an absent key means: a run directory
-# saved before them resumes, evaluates and reports as the paper's family it ran.
-ADDED_KEYS = {
-    **{f"distractors.{k}": v for k, v in STRUCTURE.items()},
-    "task.backend": "dmc",
-    "task.time_limit": None,
-    "algo.layer_norm": False,
-    "aux.name": "none",
-    "compile": False,
-    "compile_mode": "default",
-    "plugins": [],
-}
-RENAMED_KEYS = {"mask.lambda": "mask.lam"}  # old -> new (a Python keyword cannot be a dataclass field)
+def _f(default: Any = MISSING, **rules: Any) -> Any:
+    """A schema field with its range: ``low`` / ``high`` (inclusive), ``above`` (exclusive),
+    ``choices``; a list default is copied per instance."""
+    if isinstance(default, list):
+        return field(default_factory=lambda: list(default), metadata=rules)
+    return field(default=default, metadata=rules)
 
 
-def with_renamed_keys(cfg: DictConfig) -> DictConfig:
-    """``cfg`` with every key of :data:`RENAMED_KEYS` it has under its old name moved to the new."""
-    for old, new in RENAMED_KEYS.items():
-        value = OmegaConf.select(cfg, old, default="<absent>")
-        if value != "<absent>":
-            parent, leaf = old.rsplit(".", 1)
-            with open_dict(cfg):
-                OmegaConf.select(cfg, parent).pop(leaf)
-                OmegaConf.update(cfg, new, value, force_add=True)
-    return cfg
+@dataclass
+class AlgoConfig:
+    """The keys every algorithm has. ``builder``: the agent's builder by import path
+    (``"module:function"``, imported when the run is built), ``loop``: the training loop's."""
+
+    name: str = MISSING
+    family: str = _f(
+        MISSING, choices=("off_policy", "on_policy")
+    )  # which rules; a plugin's loop adds its own
+    builder: str = MISSING
+    loop: str = MISSING
+    total_frames: int = _f(1_000_000, low=1)
+    hidden_sizes: list[int] = _f([256, 256], above=0)
+    activation: str = _f("relu", choices=ACTIVATIONS)
+    layer_norm: bool = False  # after every hidden layer of actor and critics (SAC, TD3)
+    gamma: float = _f(0.99, low=0, high=1)
+    max_grad_norm: float | None = _f(None, above=0)  # per optimizer; null: no clipping
 
 
-def with_added_keys(cfg: DictConfig) -> DictConfig:
-    """``cfg`` with every key of :data:`ADDED_KEYS` it lacks set to its old meaning."""
-    for key, value in ADDED_KEYS.items():
-        if OmegaConf.select(cfg, key, default="<absent>") == "<absent>":
-            OmegaConf.update(cfg, key, value, force_add=True)
-    return cfg
+@dataclass
+class OffPolicyConfig(AlgoConfig):
+    family: str = _f("off_policy", choices=("off_policy", "on_policy"))
+    loop: str = "absmask_rl.loops.off_policy:train_off_policy"
+    num_q_nets: int = _f(2, low=1)
+    tau: float = _f(0.005, above=0, high=1)  # soft target update
+    batch_size: int = _f(256, low=1)
+    buffer_size: int = _f(1_000_000, low=1)  # capped at total_frames
+    learning_starts: int = _f(10_000, low=0)  # uniform random actions before the first update
+    utd_ratio: int = _f(1, low=1)  # gradient updates per collected frame
+    frames_per_batch: int = _f(1, low=1)  # frames between update rounds (1: step by step)
+    actor_lr: float = _f(3.0e-4, above=0)
+    critic_lr: float = _f(1.0e-3, above=0)
 
 
-def load_saved_config(path: Path) -> DictConfig:
-    """A run directory's ``config.yaml``, with the keys added since it was written."""
-    return with_added_keys(with_renamed_keys(OmegaConf.load(path)))
+@dataclass
+class SACConfig(OffPolicyConfig):
+    name: str = "sac"
+    builder: str = "absmask_rl.run.agent_builders:sac"
+    alpha_lr: float = _f(1.0e-3, above=0)
+    alpha_init: float = _f(1.0, above=0)
+    target_entropy: Any = "auto"  # "auto" (-|A|) or a number
+
+
+@dataclass
+class TD3Config(OffPolicyConfig):
+    name: str = "td3"
+    builder: str = "absmask_rl.run.agent_builders:td3"
+    policy_delay: int = _f(2, low=1)  # actor and targets update every policy_delay-th critic update
+    target_noise: float = _f(0.2, low=0)  # std of the target policy smoothing noise
+    target_noise_clip: float = _f(0.5, low=0)
+    exploration_noise: float = _f(0.1, low=0)
+
+
+@dataclass
+class PPOConfig(AlgoConfig):
+    name: str = "ppo"
+    family: str = _f("on_policy", choices=("off_policy", "on_policy"))
+    builder: str = "absmask_rl.run.agent_builders:ppo"
+    loop: str = "absmask_rl.loops.on_policy:train_on_policy"
+    gae_lambda: float = _f(0.95, low=0, high=1)
+    frames_per_batch: int = _f(2000, low=1)  # rollout length
+    num_minibatches: int = _f(40, low=1)
+    epochs: int = _f(10, low=1)
+    lr: float = _f(3.0e-4, above=0)
+    anneal_lr: bool = True
+    clip_epsilon: float = _f(0.2, above=0)
+    clip_value: bool = True
+    entropy_coeff: float = _f(0.0, low=0)
+    critic_coeff: float = _f(0.5, above=0)
+    normalize_advantage: bool = True
+    init_log_std: float = 0.0
+    normalize_observations: bool = True
+    obs_clip: float = _f(10.0, above=0)
+    normalize_rewards: bool = True
+    reward_clip: float = _f(10.0, above=0)
+
+
+@dataclass
+class EvalConfig:
+    source: str = _f("eval_env", choices=("eval_env", "training_episodes"))
+    interval: Any = 10_000  # frames between evaluations, or "episode"
+    episodes: int = _f(10, low=1)
+    max_steps: int | None = _f(None, low=1)  # null: the task's episode length
+    resample_distractors: bool = True
+    video: bool = False
+    video_every: int = _f(4, low=1)
+    video_height: int = _f(120, low=1)
+    video_width: int = _f(160, low=1)
+
+
+@dataclass
+class LoggerConfig:
+    backend: str = _f("none", choices=("wandb", "csv", "tensorboard", "none"))
+    mode: str = _f("offline", choices=("offline", "online"))  # wandb's
+    project: str = "absmask-rl"
+    group: str | None = None
+
+
+@dataclass
+class TaskConfig:
+    """A dm_control task (``domain``, ``task``) or a Gymnasium id (``backend: gym``, ``id``); the
+    ranges of ``velocity_scale``, ``time_limit``, ``max_episode_steps`` are
+    :func:`~absmask_rl.envs.option_rules.check_task_options`'."""
+
+    name: str = MISSING
+    backend: str = _f("dmc", choices=("dmc", "gym"))
+    domain: str | None = None
+    task: str | None = None
+    id: str | None = None
+    velocity_scale: float = 1.0
+    time_limit: Any = None  # seconds, null: the task's own (the range: check_task_options, as the env's)
+    max_episode_steps: int | None = None
+    kwargs: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class DistractorsConfig:
+    """The keys that say what a family is; the kinds' own options are declared by the kinds
+    (:mod:`~absmask_rl.envs.kind_specs`), so this node is open to them and
+    :func:`~absmask_rl.envs.option_rules.check_distractors` checks them all."""
+
+    family: str = "paper"
+    n_controllable: int = _f(20, low=0)
+    n_uncontrollable: int = _f(20, low=0)
+    controllable: str = "linear"
+    uncontrollable: str = "uniform"
+    projection: bool = False
+    reward_coupling: float = 0.0
+
+
+@dataclass
+class RunConfig:
+    seed: int = _f(0, low=0)
+    plugins: list[str] = _f([])  # modules imported first (what they register is then chosen by name)
+    resume: Any = False  # true | false | auto: continue this job directory from its last checkpoint
+    overwrite: bool = False  # a fresh run in a directory that holds a job trains over it
+    replay_check: bool = True  # on resume, the replay buffer's files against their checksums
+    batch_seeds: int = _f(1, low=1)  # seeds seed..seed+batch_seeds-1 trained together
+    device: str = "cpu"  # cpu | cuda | cuda:N (envs always step on the CPU)
+    precision: str = _f("fp32", choices=PRECISIONS)
+    compile: bool = False  # torch.compile the seed-batched networks
+    compile_mode: str = _f("default", choices=COMPILE_MODES)
+    total_frames: int = _f("${algo.total_frames}", low=1)
+    log_interval: int = _f(1000, low=1)  # frames between logged training scalars
+    num_threads: int | None = _f(None, low=1)  # torch intra-op threads; null: torch's default
+    task: TaskConfig = MISSING
+    distractors: DistractorsConfig = MISSING
+    eval: EvalConfig = MISSING
+    logger: LoggerConfig = MISSING
+    algo: Any = MISSING
+    mask: Any = MISSING
+    aux: Any = MISSING
+
+
+ALGO_SCHEMAS = {"sac": SACConfig, "td3": TD3Config, "ppo": PPOConfig}
+
+
+def _root_schema() -> DictConfig:
+    root = OmegaConf.structured(RunConfig)
+    root.distractors = OmegaConf.structured(DistractorsConfig)
+    OmegaConf.set_struct(root.distractors, False)  # open to the kinds' options
+    return root
+
+
+def register_schemas() -> None:
+    """Store the schemas in Hydra's ConfigStore (``schema``: the root, ``schema/algo/<name>``),
+    where the presets' defaults lists find them; called before Hydra composes."""
+    store = ConfigStore.instance()
+    store.store(name="schema", node=_root_schema())
+    for name, schema in ALGO_SCHEMAS.items():
+        store.store(group="schema/algo", name=name, node=schema)
 
 
 class ConfigError(ValueError):
@@ -77,38 +232,201 @@ def _require(ok: bool, key: str, value: object, rule: str) -> None:
         raise ConfigError(f"{key}={value!r} is invalid: {rule}")
 
 
-def _positive_int(cfg: DictConfig, key: str, allow_zero: bool = False) -> None:
-    value = _select(cfg, key)
-    low = 0 if allow_zero else 1
+# -- composing: once per job, every failure one line -------------------------------------------
+
+
+def compose(conf_dir: Path, overrides: Sequence[str]) -> DictConfig:
+    """The config of ``conf_dir/config.yaml`` with the command line's ``overrides`` (Hydra's
+    compose API; no directory is made). A key no group has or a value of the wrong type is
+    :class:`ConfigError`, one line; another composition error (an unknown preset) is Hydra's own."""
+    register_schemas()
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(config_dir=str(Path(conf_dir).resolve()), version_base=None):
+            try:
+                return hydra_compose(config_name="config", overrides=list(overrides))
+            except Exception as e:
+                cause = e
+                while cause.__cause__ is not None:
+                    cause = cause.__cause__
+                if not isinstance(cause, OmegaConfBaseException) or not getattr(cause, "full_key", None):
+                    raise
+                raise _composition_error(cause, overrides) from None
+    finally:
+        GlobalHydra.instance().clear()
+
+
+def _composition_error(e: OmegaConfBaseException, overrides: Sequence[str]) -> ConfigError:
+    key = str(e.full_key)
+    if isinstance(e, (ConfigAttributeError, ConfigKeyError)):
+        close = difflib.get_close_matches(key, _keys_without(key, overrides), n=3)
+        hint = f" (did you mean {' or '.join(close)}?)" if close else ""
+        return ConfigError(f"{key} is not a config key{hint}; python run.py --cfg job lists every key")
+    given = {o.split("=", 1)[0].lstrip("+~"): o.split("=", 1)[1] for o in overrides if "=" in o}
+    value = given.get(key, (re.findall(r"Value '(.*?)'", str(e)) or ["?"])[0])
+    schema, leaf = getattr(e, "object_type", None), key.rsplit(".", 1)[-1]
+    spec = next((f for f in fields(schema) if f.name == leaf), None) if is_dataclass(schema) else None
+    rule = _rule(spec, get_type_hints(schema)[leaf]) if spec else "of the schema's type"
+    shown = value if _is_number_text(value) or value[:1] in "[{" else repr(value)
+    return ConfigError(f"{key}={shown} is invalid: must be {rule}")
+
+
+def _rule(spec: Any, hint: Any) -> str:
+    """What a field's type and range allow, in words: ``a finite number > 0``."""
+    r = spec.metadata
+    if "choices" in r:
+        return f"one of {list(r['choices'])}"
+    base = list if getattr(hint, "__origin__", None) is list else getattr(hint, "__args__", (hint,))[0]
+    kind = {
+        int: "an integer",
+        bool: "true or false",
+        str: "a string",
+        list: "a list of positive integers, not empty",
+    }
+    words = kind.get(base, "a finite number")
+    if base is list:
+        return words
+    if "high" in r:
+        low = f"[{r['low']}" if "low" in r else f"({r['above']}"
+        return f"{words} in {low}, {r['high']}]"
+    return words + (f" >= {r['low']}" if "low" in r else "") + (f" > {r['above']}" if "above" in r else "")
+
+
+def _is_number_text(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _keys_without(key: str, overrides: Sequence[str]) -> list[str]:
+    """Every key of the config composed without the override of ``key`` (the error path only)."""
+    kept = [o for o in overrides if o.split("=", 1)[0].lstrip("+~") != key]
+    try:
+        cfg = hydra_compose(config_name="config", overrides=kept)
+    except Exception:
+        return []
+    return _flat_keys(OmegaConf.to_container(cfg, resolve=False))
+
+
+def _flat_keys(node: object, prefix: str = "") -> list[str]:
+    if isinstance(node, dict):
+        return [k for key, v in node.items() for k in _flat_keys(v, f"{prefix}{key}.")] + [prefix[:-1]]
+    return [prefix[:-1]]
+
+
+def load_saved_config(path: Path) -> DictConfig:
+    """A run directory's ``config.yaml``, typed by the root schema (one format: a run directory
+    of another schema version is refused by its ``schema_version``, not read here)."""
+    return OmegaConf.merge(_root_schema(), OmegaConf.load(path))
+
+
+# -- the rules ---------------------------------------------------------------------------------
+
+
+def _check_fields(schema: type, node: DictConfig, prefix: str) -> None:
+    """Every field of ``node`` within the range its ``schema`` field declares (a float finite)."""
+    hints = get_type_hints(schema)
+    for f in fields(schema):
+        value, rules = node.get(f.name), f.metadata
+        base = getattr(hints[f.name], "__args__", (hints[f.name],))[0]
+        if value is None or f.name not in node or not (rules or base is float):
+            continue
+        if "choices" in rules:
+            ok = value in rules["choices"]
+        else:
+            items = list(value) if OmegaConf.is_list(value) else [value]
+            ok = bool(items) and all(
+                _finite(v)
+                and v >= rules.get("low", v)
+                and v <= rules.get("high", v)
+                and ("above" not in rules or v > rules["above"])
+                for v in items
+            )
+        shown = list(value) if OmegaConf.is_list(value) else value
+        _require(ok, f"{prefix}{f.name}", shown, f"must be {_rule(f, hints[f.name])}")
+
+
+def validate(cfg: DictConfig) -> None:
+    """Raise :class:`ConfigError` on the first invalid value: each group's ranges, then the rules
+    across fields, the method's, the task's and the family's, and the job's memory."""
+    a, e = cfg.algo, cfg.eval
+    schema = ALGO_SCHEMAS.get(a.name) if OmegaConf.get_type(a) is dict else OmegaConf.get_type(a)
+    if schema is None and a.name in SCHEMAS:  # a plugin's algorithm with its own schema
+        schema = SCHEMAS[a.name]
+        try:
+            OmegaConf.merge(OmegaConf.structured(schema), a)
+        except OmegaConfBaseException as err:
+            raise _composition_error(err, []) from None
     _require(
-        isinstance(value, int) and not isinstance(value, bool) and value >= low,
-        key,
-        value,
-        f"must be an integer >= {low}",
+        a.family in ("off_policy", "on_policy", *LOOPS),
+        "algo.family",
+        a.family,
+        f"must be one of {sorted({'off_policy', 'on_policy', *LOOPS})}",
     )
-
-
-def _hidden_sizes(cfg: DictConfig, key: str, allow_empty: bool) -> None:
-    value = _select(cfg, key)
-    ok = OmegaConf.is_list(value) and all(
-        isinstance(h, int) and not isinstance(h, bool) and h > 0 for h in value
+    for group_schema, node, prefix in (
+        (RunConfig, cfg, ""),
+        (schema, a, "algo."),
+        (EvalConfig, e, "eval."),
+        (LoggerConfig, cfg.logger, "logger."),
+    ):
+        if group_schema is not None:
+            _check_fields(group_schema, node, prefix)
+    _require(
+        isinstance(cfg.resume, bool) or cfg.resume == "auto",
+        "resume",
+        cfg.resume,
+        "must be true, false or auto (or a job directory: resume=<dir>)",
     )
     _require(
-        ok and (allow_empty or len(value) > 0),
-        key,
-        list(value) if OmegaConf.is_list(value) else value,
-        "must be a list of positive integers" + ("" if allow_empty else ", not empty"),
+        not (cfg.overwrite and cfg.resume),
+        "overwrite",
+        True,
+        "starts a job over, resume continues it: give one of them",
     )
+    device = str(cfg.device)
+    _require(
+        device == "cpu" or device.startswith("cuda"), "device", device, "must be 'cpu', 'cuda' or 'cuda:N'"
+    )
+    if device.startswith("cuda"):
+        import torch
 
+        _require(torch.cuda.is_available(), "device", device, "CUDA is not available on this machine")
+    if cfg.compile and cfg.compile_mode == "reduce-overhead":
+        _require(
+            device.startswith("cuda"),
+            "compile_mode",
+            cfg.compile_mode,
+            "uses CUDA graphs: it needs device=cuda",
+        )
+    _validate_task(cfg)
+    _checked(check_distractors, OmegaConf.to_container(cfg.distractors, resolve=True))
+    from absmask_rl.methods.registry import MethodError, checked_method
 
-def _positive_float(cfg: DictConfig, key: str) -> None:
-    value = _select(cfg, key)
-    _require(is_number(value) and value > 0, key, value, "must be a finite number > 0")
-
-
-def _non_negative_float(cfg: DictConfig, key: str) -> None:
-    value = _select(cfg, key)
-    _require(is_number(value) and value >= 0, key, value, "must be a finite number >= 0")
+    try:
+        checked_method(cfg)  # the method's config entry, its rules and the algorithms it supports
+    except MethodError as err:
+        raise ConfigError(str(err)) from None
+    _validate_algo(cfg)
+    interval_ok = e.interval == "episode" or (isinstance(e.interval, int) and e.interval > 0)
+    _require(interval_ok, "eval.interval", e.interval, "must be a positive number of frames or 'episode'")
+    _require(
+        not (e.interval == "episode" and cfg.task.backend == "gym"),
+        "eval.interval",
+        e.interval,
+        "'episode' needs fixed-length episodes (DMC's); Gymnasium episodes end when the agent "
+        "falls, at a different step for each seed: give a number of frames",
+    )
+    _require(
+        not (e.video and e.source == "training_episodes"),
+        "eval.video",
+        e.video,
+        "needs eval.source=eval_env (an env to render)",
+    )
+    too_large = memory_needed(cfg)
+    if too_large is not None:
+        raise ConfigError(too_large)
 
 
 def _checked(rules: Callable[..., object], *args: object) -> None:
@@ -119,227 +437,130 @@ def _checked(rules: Callable[..., object], *args: object) -> None:
         raise ConfigError(str(e)) from None
 
 
-def _select(cfg: DictConfig, key: str) -> object:
-    node: object = cfg
-    for part in key.split("."):
-        node = node[part]  # type: ignore[index]
-    return node
-
-
-def _validate_compile(cfg: DictConfig, device: str) -> None:
-    enabled, mode = cfg.get("compile", False), cfg.get("compile_mode", "default")
-    _require(isinstance(enabled, bool), "compile", enabled, "must be true or false")
-    _require(mode in COMPILE_MODES, "compile_mode", mode, f"must be one of {COMPILE_MODES}")
-    if enabled and mode == "reduce-overhead":
-        _require(device.startswith("cuda"), "compile_mode", mode, "uses CUDA graphs: it needs device=cuda")
-
-
-def validate(cfg: DictConfig) -> None:
-    """Raise :class:`ConfigError` on the first invalid value."""
-    algos = sorted(AGENTS)
-    _require(cfg.algo.name in AGENTS, "algo.name", cfg.algo.name, f"must be one of {algos}")
-    _typed(cfg, "algo", SCHEMAS.get(cfg.algo.name))  # types before any rule compares values
-    _require(isinstance(cfg.seed, int) and cfg.seed >= 0, "seed", cfg.seed, "must be an integer >= 0")
-    _require(
-        isinstance(cfg.resume, bool) or cfg.resume == "auto",
-        "resume",
-        cfg.resume,
-        "must be true, false or auto (or a job directory: resume=<dir>)",
-    )
-    for key in ("replay_check", "overwrite"):
-        value = cfg.get(key, key == "replay_check")
-        _require(isinstance(value, bool), key, value, "must be true or false")
-    _require(
-        not (cfg.get("overwrite", False) and cfg.resume),
-        "overwrite",
-        True,
-        "starts a job over, resume continues it: give one of them",
-    )
-    _positive_int(cfg, "batch_seeds")
-    _require(cfg.precision in PRECISIONS, "precision", cfg.precision, f"must be one of {PRECISIONS}")
-    device = str(cfg.device)
-    _require(
-        device == "cpu" or device.startswith("cuda"), "device", device, "must be 'cpu', 'cuda' or 'cuda:N'"
-    )
-    if device.startswith("cuda"):
-        import torch
-
-        _require(torch.cuda.is_available(), "device", device, "CUDA is not available on this machine")
-
-    _validate_compile(cfg, device)
-    _validate_task(cfg)
-    _validate_distractors(cfg)
-    _validate_method(cfg)
-    _validate_algo(cfg)
-    _validate_eval(cfg)
-    _positive_int(cfg, "log_interval")
-    too_large = memory_estimate.too_large(cfg)  # after the types: it multiplies them
-    if too_large is not None:
-        raise ConfigError(too_large)
-    if cfg.num_threads is not None:
-        _positive_int(cfg, "num_threads")
-    _require(
-        cfg.logger.backend in BACKENDS, "logger.backend", cfg.logger.backend, f"must be one of {BACKENDS}"
-    )
-    if cfg.logger.backend == "wandb":
-        _require(
-            cfg.logger.mode in WANDB_MODES, "logger.mode", cfg.logger.mode, f"must be one of {WANDB_MODES}"
-        )
-
-
 def _validate_task(cfg: DictConfig) -> None:
     """The task exists on its backend (closest names when it does not), with a continuous
     action space and a time limit."""
-    _checked(check_task_options, OmegaConf.to_container(cfg.task, resolve=True))
-    kwargs = OmegaConf.select(cfg, "task.kwargs")
-    _require(kwargs is None or OmegaConf.is_dict(kwargs), "task.kwargs", kwargs, "must be a mapping")
-    if OmegaConf.select(cfg, "task.backend") == "gym" and OmegaConf.is_missing(cfg.task, "id"):
+    if cfg.task.backend == "gym" and OmegaConf.is_missing(cfg.task, "id"):
         raise ConfigError(f"task.id is missing: {GENERIC_GYM_HINT}")
-    try:
-        TaskSpec.from_config(OmegaConf.to_container(cfg.task, resolve=True)).check()
-    except ValueError as e:
-        raise ConfigError(str(e)) from None
-
-
-def _validate_distractors(cfg: DictConfig) -> None:
-    _checked(check_distractors, OmegaConf.to_container(cfg.distractors, resolve=True))
-
-
-def _typed(cfg: DictConfig, group: str, schema: type | None) -> None:
-    """``cfg[group]`` against its dataclass ``schema`` (types, unknown keys), one line if not."""
-    if schema is None:
-        return
-    from absmask_rl.methods.registry import MethodError, typed_config
-
-    try:
-        typed_config(schema, cfg[group], group)
-    except MethodError as e:
-        raise ConfigError(str(e)) from None
-
-
-def _validate_method(cfg: DictConfig) -> None:
-    """The method's own checks: its config entry against its dataclass (types, unknown keys), then
-    its rules (:meth:`absmask_rl.methods.base.Method.check`, the algorithms it supports included)."""
-    from absmask_rl.methods.registry import MethodError, checked_method
-
-    try:
-        checked_method(cfg)
-    except MethodError as e:
-        raise ConfigError(str(e)) from None
+    _checked(check_task_options, OmegaConf.to_container(cfg.task, resolve=True))
+    _checked(lambda t: TaskSpec.from_config(t).check(), OmegaConf.to_container(cfg.task, resolve=True))
 
 
 def _validate_algo(cfg: DictConfig) -> None:
     a = cfg.algo
-    _require(a.family in LOOPS, "algo.family", a.family, f"must be one of {sorted(LOOPS)}")
-    _positive_int(cfg, "total_frames")
-    _require(0 <= a.gamma <= 1, "algo.gamma", a.gamma, "must be in [0, 1]")
     _require(
-        a.activation in ACTIVATIONS, "algo.activation", a.activation, f"must be one of {list(ACTIVATIONS)}"
-    )
-    _hidden_sizes(cfg, "algo.hidden_sizes", allow_empty=False)
-    layer_norm = a.get("layer_norm", False)
-    _require(isinstance(layer_norm, bool), "algo.layer_norm", layer_norm, "must be true or false")
-    _require(
-        not (layer_norm and a.name == "ppo"),
+        not (a.get("layer_norm") and a.name == "ppo"),
         "algo.layer_norm",
-        layer_norm,
+        True,
         "is for SAC and TD3 (PPO's MLPs follow the paper's Appendix C.2)",
     )
-    if a.max_grad_norm is not None:
-        _positive_float(cfg, "algo.max_grad_norm")
-    if a.family == "off_policy":
-        _validate_off_policy(cfg)
     if a.name == "sac":
-        for key in ("alpha_lr", "alpha_init"):
-            _positive_float(cfg, f"algo.{key}")
         _require(
-            a.target_entropy == "auto" or is_number(a.target_entropy),
+            a.target_entropy == "auto" or _finite(a.target_entropy),
             "algo.target_entropy",
             a.target_entropy,
             "must be 'auto' or a finite number",
         )
+    if a.family == "off_policy":
+        _require(
+            cfg.total_frames > a.learning_starts,
+            "total_frames",
+            cfg.total_frames,
+            f"must be greater than algo.learning_starts={a.learning_starts} (no update would ever run)",
+        )
+        _require(
+            a.batch_size <= min(a.buffer_size, cfg.total_frames),
+            "algo.batch_size",
+            a.batch_size,
+            "must not exceed the replay capacity min(algo.buffer_size, total_frames)",
+        )
     if a.family == "on_policy":
-        _validate_on_policy(cfg)
-    if a.name == "td3":
-        _positive_int(cfg, "algo.policy_delay")
-        for key in ("target_noise", "target_noise_clip", "exploration_noise"):
-            _non_negative_float(cfg, f"algo.{key}")
+        _require(
+            a.frames_per_batch % a.num_minibatches == 0,
+            "algo.num_minibatches",
+            a.num_minibatches,
+            f"must divide algo.frames_per_batch={a.frames_per_batch}",
+        )
 
 
-def _validate_off_policy(cfg: DictConfig) -> None:
-    a = cfg.algo
-    for key in ("batch_size", "buffer_size", "utd_ratio", "frames_per_batch", "num_q_nets"):
-        _positive_int(cfg, f"algo.{key}")
-    _positive_int(cfg, "algo.learning_starts", allow_zero=True)
-    for key in ("actor_lr", "critic_lr", "tau"):
-        _positive_float(cfg, f"algo.{key}")
-    _require(a.tau <= 1, "algo.tau", a.tau, "must be in (0, 1]")
-    _require(
-        cfg.total_frames > a.learning_starts,
-        "total_frames",
-        cfg.total_frames,
-        f"must be greater than algo.learning_starts={a.learning_starts} (no update would ever run)",
+# -- the job's memory, estimated before anything is built --------------------------------------
+
+# A seed's sub-envs (one training env, ``eval.episodes`` evaluation envs) hold about ENV_BYTES each
+# (measured: 12.6 MB per dm_control env on cheetah-run and humanoid-run alike, mostly MuJoCo's
+# ``mjData`` arena) plus their distractor inputs' ``distractor_bytes``; its networks with their
+# gradients, target copies and Adam moments a few MB at the paper's sizes. The replay buffer is
+# memory-mapped on disk (TorchRL's ``LazyMemmapStorage``) and counts only through the page cache,
+# which the kernel gives back, so it is left out.
+ENV_BYTES = 13_000_000
+TASK_INPUTS = 100  # an upper bound of a task's own inputs (the obs size is known only once built)
+ACTIONS = 21  # humanoid's, an upper bound of the action size
+
+
+def _mlp(sizes: list[int]) -> int:
+    return sum(i * o + o for i, o in zip(sizes[:-1], sizes[1:], strict=True))
+
+
+def memory_estimate(cfg: DictConfig) -> tuple[int, int, int]:
+    """``(sub-envs per seed, bytes per seed, bytes of the job)`` for the job ``cfg`` describes."""
+    d, a = cfg.distractors, cfg.algo
+    envs = 1 + (int(cfg.eval.episodes) if cfg.eval.source == "eval_env" else 0)
+    counts = int(d.n_controllable), int(d.n_uncontrollable)
+    obs, hidden = TASK_INPUTS + sum(counts), [int(h) for h in a.hidden_sizes]
+    critic = _mlp([obs + ACTIONS, *hidden, 1]) * int(a.get("num_q_nets", 1))
+    networks = 4 * (4 * _mlp([obs, *hidden, 2 * ACTIONS]) + 5 * critic)  # weights, grads, Adam; targets
+    per_seed = envs * (ENV_BYTES + distractor_bytes(*counts)) + networks
+    return envs, per_seed, per_seed * int(cfg.batch_seeds)
+
+
+def memory_needed(cfg: DictConfig) -> str | None:
+    """The one line that refuses a job larger than this machine's available memory, or ``None``:
+    a ``batch_seeds`` too large is refused now instead of building for minutes while memory climbs."""
+    available = available_bytes()
+    envs, per_seed, total = memory_estimate(cfg)
+    if available is None or total <= available:
+        return None
+    return (
+        f"batch_seeds={cfg.batch_seeds} needs about {total / 1e9:.1f} GB ({per_seed / 1e6:.0f} MB per seed: "
+        f"{envs} env{'s' if envs > 1 else ''} and its networks), this machine has {available / 1e9:.1f} GB "
+        f"available: at most batch_seeds={max(1, available // per_seed)} here (sweep over seed= for more)"
     )
-    _require(
-        a.batch_size <= min(a.buffer_size, cfg.total_frames),
-        "algo.batch_size",
-        a.batch_size,
-        "must not exceed the replay capacity min(algo.buffer_size, total_frames)",
-    )
 
 
-def _validate_on_policy(cfg: DictConfig) -> None:
-    a = cfg.algo
-    for key in ("frames_per_batch", "num_minibatches", "epochs"):
-        _positive_int(cfg, f"algo.{key}")
-    _require(
-        a.frames_per_batch % a.num_minibatches == 0,
-        "algo.num_minibatches",
-        a.num_minibatches,
-        f"must divide algo.frames_per_batch={a.frames_per_batch}",
-    )
-    for key in ("lr", "clip_epsilon", "critic_coeff", "obs_clip", "reward_clip"):
-        _positive_float(cfg, f"algo.{key}")
-    _require(0 <= a.gae_lambda <= 1, "algo.gae_lambda", a.gae_lambda, "must be in [0, 1]")
-    _non_negative_float(cfg, "algo.entropy_coeff")
-    _require(is_number(a.init_log_std), "algo.init_log_std", a.init_log_std, "must be a finite number")
-    for key in (
-        "anneal_lr",
-        "clip_value",
-        "normalize_advantage",
-        "normalize_observations",
-        "normalize_rewards",
-    ):
-        _require(isinstance(a[key], bool), f"algo.{key}", a[key], "must be true or false")
+# -- the algorithms a config names -------------------------------------------------------------
+
+AGENTS: dict[str, Callable] = {}  # a plugin's builders by algo.name (register_algorithm)
+LOOPS: dict[str, Callable] = {}  # a plugin's loops by algo.family (register_loop)
+SCHEMAS: dict[str, type] = {}  # a plugin's algo schemas by algo.name
 
 
-def _validate_eval(cfg: DictConfig) -> None:
-    e = cfg.eval
-    _require(e.source in EVAL_SOURCES, "eval.source", e.source, f"must be one of {EVAL_SOURCES}")
-    interval_ok = e.interval == "episode" or (isinstance(e.interval, int) and e.interval > 0)
-    _require(interval_ok, "eval.interval", e.interval, "must be a positive number of frames or 'episode'")
-    _require(
-        not (e.interval == "episode" and cfg.task.get("backend", "dmc") == "gym"),
-        "eval.interval",
-        e.interval,
-        "'episode' needs fixed-length episodes (DMC's); Gymnasium episodes end when the agent "
-        "falls, at a different step for each seed: give a number of frames",
-    )
-    if e.source == "training_episodes":
-        video = e.get("video", False)
-        _require(video is False, "eval.video", video, "needs eval.source=eval_env (an env to render)")
-        return
-    _positive_int(cfg, "eval.episodes")
-    if e.max_steps is not None:  # null: the task's episode length
-        _positive_int(cfg, "eval.max_steps")
-    video = e.get("video", False)
-    _require(isinstance(video, bool), "eval.video", video, "must be true or false")
-    for key in ("video_every", "video_height", "video_width"):
-        if key in e:
-            _positive_int(cfg, f"eval.{key}")
-    _require(
-        isinstance(e.resample_distractors, bool),
-        "eval.resample_distractors",
-        e.resample_distractors,
-        "must be true or false",
-    )
+def _load(path: str) -> Callable:
+    module, _, attr = path.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def agent_builder(algo: DictConfig) -> Callable:
+    """``build(cfg, method, env, seeds) -> agent`` of ``algo.name``: a plugin's registered one,
+    else the one ``algo.builder`` names by import path (imported now)."""
+    return AGENTS.get(algo.name) or _load(algo.builder)
+
+
+def training_loop(algo: DictConfig) -> Callable:
+    """``loop(cfg, env, agent, monitor, replay)`` of ``algo.family``: a plugin's registered one,
+    else the one ``algo.loop`` names by import path."""
+    return LOOPS.get(algo.family) or _load(algo.loop)
+
+
+def register_algorithm(name: str, build: Callable, schema: type | None = None) -> Callable:
+    """Make ``algo.name=<name>`` build its agent with ``build(cfg, method, env, seeds)``;
+    ``schema``: the dataclass its ``algo`` entry is checked against (``None``: its preset's own,
+    e.g. ``defaults: [/schema/algo/sac@_here_, _self_]``, or unchecked)."""
+    AGENTS[name] = build
+    if schema is not None:
+        SCHEMAS[name] = schema
+    return build
+
+
+def register_loop(family: str, loop: Callable) -> Callable:
+    """Make ``algo.family=<family>`` train with ``loop(cfg, env, agent, monitor, replay)``."""
+    LOOPS[family] = loop
+    return loop

@@ -30,7 +30,7 @@ from omegaconf import DictConfig, OmegaConf
 from absmask_rl.loops.compact_storage import ReplayLayoutError, checked_layout, file_names
 from absmask_rl.loops.replay import STORED_KEYS
 from absmask_rl.run import checkpoint
-from absmask_rl.run.config import ConfigError, load_saved_config, with_added_keys
+from absmask_rl.run.config import ConfigError, load_saved_config
 from absmask_rl.run.job_search import JOB_EXISTS, holds_job
 
 log = logging.getLogger(__name__)
@@ -133,8 +133,7 @@ def plan(cfg: DictConfig, job_dir: Path, run_dirs: Sequence[Path], seed_cfgs: Se
                 f"resume=true: {saved_path} is damaged ({type(e).__name__}); restore it from a copy "
                 "(each seed's config.yaml is its job's config with its own seed)"
             ) from e
-        # Both read with the keys added since: a key one of them lacks means its old value.
-        differ = config_differences(saved, with_added_keys(seed_cfg.copy()))
+        differ = config_differences(saved, seed_cfg)
         if differ:
             raise ResumeConfigError(
                 f"resume=true: the config differs from {saved_path} in "
@@ -143,8 +142,8 @@ def plan(cfg: DictConfig, job_dir: Path, run_dirs: Sequence[Path], seed_cfgs: Se
             )
     summaries = [_summary(run_dir / "summary.json") for run_dir in run_dirs]
     job_state, seed_states = checkpoint.load(job_dir, run_dirs)
-    trained = with_added_keys(OmegaConf.create(job_state["config"]))  # what the checkpoint was trained with
-    differ = config_differences(trained, with_added_keys(cfg.copy()))
+    trained = OmegaConf.create(job_state["config"])  # what the checkpoint was trained with
+    differ = config_differences(trained, cfg)
     if differ:
         raise ResumeConfigError(
             f"resume=true: the config differs from the one {job_dir / checkpoint.JOB_STATE} was "

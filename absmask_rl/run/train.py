@@ -32,7 +32,7 @@ from absmask_rl.loops.replay import make_replay_buffer
 from absmask_rl.methods import Method, MethodContext, make_method
 from absmask_rl.modules.compiled import compile_counts, compile_networks
 from absmask_rl.run import atomic, checkpoint, experiment_state, interrupts, job_lock, resume
-from absmask_rl.run.algorithms import AGENTS, LOOPS
+from absmask_rl.run.config import agent_builder, training_loop
 from absmask_rl.run.experiment import Experiment
 from absmask_rl.run.job_search import link_error
 from absmask_rl.run.loggers import close_logger, make_logger, truncate_csv_logs
@@ -54,7 +54,7 @@ def build_agent(cfg: DictConfig, method: Method, env: TransformedEnv, seeds: lis
     (AVX-512) a [256, 256] matmul with 45% subnormal weights ran over 200x slower, a group-lasso job
     4x slower. Only values below 1.2e-38 become 0; the batch-invariance references still match."""
     torch.set_flush_denormal(True)
-    agent = AGENTS[cfg.algo.name](cfg, method, env, seeds)
+    agent = agent_builder(cfg.algo)(cfg, method, env, seeds)
     if cfg.get("compile", False):
         roots = [*vars(agent).values(), *method.masks.values()]
         n = compile_networks(roots, cfg.get("compile_mode", "default"))
@@ -252,7 +252,7 @@ def run_experiment(exp: Experiment) -> list[dict]:
 
 def _run_and_summarise(exp: Experiment) -> list[dict]:
     try:
-        LOOPS[exp.cfg.algo.family](exp.cfg, exp.train_env, exp.agent, exp.monitor, exp.replay)
+        training_loop(exp.cfg.algo)(exp.cfg, exp.train_env, exp.agent, exp.monitor, exp.replay)
         frames = exp.monitor.frames
         experiment_state.save(exp, frames, final=True)
         with interrupts.shielded():

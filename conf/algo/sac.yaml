@@ -1,4 +1,8 @@
 # Soft Actor-Critic, Appendix C.1 (Table 1) of the paper.
+defaults:
+  - /schema/algo/sac@_here_   # its types and defaults: absmask_rl/run/config.py
+  - _self_
+
 name: sac
 family: off_policy
 total_frames: 1_000_000

@@ -1,4 +1,8 @@
 # TD3, Appendix C.3 (Table 3) of the paper.
+defaults:
+  - /schema/algo/td3@_here_   # its types and defaults: absmask_rl/run/config.py
+  - _self_
+
 name: td3
 family: off_policy
 total_frames: 1_000_000

@@ -9,7 +9,7 @@ from tensordict import TensorDict
 
 from absmask_rl.envs.dmc import TaskSpec, make_env
 from absmask_rl.loops.replay import STORED_KEYS
-from absmask_rl.run.algorithms import AGENTS
+from absmask_rl.run.config import agent_builder
 from absmask_rl.run.seeding import derive_seeds
 from absmask_rl.run.train import build_method
 from tests.conftest import compose_config
@@ -39,7 +39,7 @@ def make_agent(algo: str, mode: str, seeds: Sequence[int] = (0,), overrides: Seq
     torch.manual_seed(derived[0].torch)
     env = reacher_env(seeds)
     masks = build_method(cfg, len(env.input_labels), derived)
-    agent = AGENTS[algo](cfg, masks, env, derived)
+    agent = agent_builder(cfg.algo)(cfg, masks, env, derived)
     agent.policy.warmup = False
     with torch.no_grad():
         batch = env.rollout(64, agent.policy).select(*STORED_KEYS)

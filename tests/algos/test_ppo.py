@@ -9,7 +9,7 @@ from torchrl.envs import VecNormV2
 from absmask_rl.algos import ppo
 from absmask_rl.envs.dmc import TaskSpec, distractor_transform, make_env
 from absmask_rl.envs.normalization import ReturnScaling
-from absmask_rl.run.algorithms import AGENTS
+from absmask_rl.run.config import agent_builder
 from absmask_rl.run.seeding import derive_seeds
 from absmask_rl.run.train import build_envs, build_experiment, build_method, run_experiment
 from tests.conftest import compose_config
@@ -58,7 +58,7 @@ def make_agent(mode: str, seeds=(0,), overrides=()):
         **ppo.env_options(cfg.algo),
     )
     masks = build_method(cfg, len(env.input_labels), derived)
-    agent = AGENTS["ppo"](cfg, masks, env, derived)
+    agent = agent_builder(cfg.algo)(cfg, masks, env, derived)
     with torch.no_grad():
         data = agent.advantage(env.rollout(64, agent.policy))
     return agent, data
@@ -176,7 +176,7 @@ def test_an_input_constant_at_reset_is_normalised_to_finite_values():
     cfg = compose_config(["algo=ppo", "task=cartpole-balance", "logger=none"])
     seeds = [derive_seeds(0)]
     env, _ = build_envs(cfg, seeds, [s.generator("eval_distractors") for s in seeds])
-    agent = AGENTS["ppo"](
+    agent = agent_builder(cfg.algo)(
         cfg, build_method(cfg, env.observation_spec["observation"].shape[-1], seeds), env, seeds
     )
     td = env.reset()

@@ -1,10 +1,12 @@
-"""Group choices on the command line checked before Hydra composes anything: ``distractors=foo``
-is one line naming the allowed presets (and the closest), exit 2, instead of Hydra's multi-line
-``MissingConfigException`` and exit 1.
+"""The command line's answers before training: a bad group choice, key, type, value or
+combination is one line and exit 2, before Hydra makes any directory and before torch is imported.
 
-Why by hand: Hydra reports an unknown choice only while composing, inside ``hydra.main``, in its
-own format. The overrides are parsed with Hydra's own ``OverridesParser``, so sweeps
-(``distractors=paper,ou``), ``+experiment=...`` and quoting behave exactly as Hydra reads them.
+Choices are checked before anything is composed (:func:`unknown_choices`: ``distractors=foo``
+names the allowed presets and the closest, instead of Hydra's multi-line
+``MissingConfigException``); then each job's config is composed once and validated once
+(:func:`config_errors`, through :func:`absmask_rl.run.config.compose`). The overrides are parsed
+with Hydra's own ``OverridesParser``, so sweeps (``distractors=paper,ou``), ``+experiment=...`` and
+quoting behave exactly as Hydra reads them.
 """
 
 from __future__ import annotations
@@ -13,16 +15,20 @@ import difflib
 import importlib.resources
 import itertools
 from collections.abc import Sequence
+from dataclasses import fields
 from pathlib import Path
 
-from hydra import compose, initialize_config_dir
 from hydra.core.config_store import ConfigStore
-from hydra.core.global_hydra import GlobalHydra
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import OverrideType
-from omegaconf import OmegaConf
+from omegaconf import DictConfig
 
+from absmask_rl.envs.kind_specs import kind_spec
 from absmask_rl.envs.task_names import GENERIC_GYM_HINT
+from absmask_rl.run.config import ConfigError, DistractorsConfig, compose, validate
+from absmask_rl.run.job_search import is_multirun
+from absmask_rl.run.plugins import PluginError
+from absmask_rl.run.plugins import load as load_plugins
 
 LISTED = 20  # a group with more presets is summarised, not listed, in an error
 
@@ -111,87 +117,82 @@ def missing_values(argv: Sequence[str]) -> list[str]:
     return []
 
 
-MAX_COMPOSITIONS = 16  # group-choice combinations of a sweep checked for unknown keys
+MAX_JOBS = 16  # jobs of a sweep checked before it starts
 
 
-def _flat_keys(node: object, prefix: str = "") -> list[str]:
-    if isinstance(node, dict):
-        return [k for key, v in node.items() for k in _flat_keys(v, f"{prefix}{key}.")] + [prefix[:-1]]
-    return [prefix[:-1]]
+def _distractor_keys(cfg: DictConfig, overrides: Sequence[str]) -> None:
+    """A ``distractors.<key>=`` of the command line that neither the schema nor the chosen kinds
+    declare (the group is open to the kinds' options, so Hydra would add it unread)."""
+    d = cfg.distractors
+    known = {f.name for f in fields(DistractorsConfig)}
+    for block in ("controllable", "uncontrollable"):
+        known |= set(kind_spec(block, str(d[block])).options)
+    for o in overrides:
+        key = o.split("=", 1)[0]
+        if key.startswith("distractors.") and key.removeprefix("distractors.") not in known:
+            close = difflib.get_close_matches(key, [f"distractors.{k}" for k in sorted(known)], n=3)
+            hint = f" (did you mean {' or '.join(close)}?)" if close else ""
+            raise ConfigError(
+                f"{key} is not a config key of distractors.controllable={d.controllable} or "
+                f"uncontrollable={d.uncontrollable}{hint}; python run.py --cfg job lists every key"
+            )
 
 
-def unknown_keys(argv: Sequence[str], conf_dir: Path) -> list[str]:
-    """One message per ``key=value`` of the command line whose key the composed config does not
-    have (Hydra would say so in seven lines, exit 1, and suggest ``+key``, which then adds it
-    unchecked), with the closest keys. The config is composed with the command line's group
-    choices (every combination of a sweep's, up to ``MAX_COMPOSITIONS``), so a key that only one
-    algorithm has is checked against that algorithm. ``+key=`` and ``++key=`` (adding a key on
-    purpose) and ``hydra.*`` are left to Hydra."""
-    overrides = [a for a in argv if "=" in a and not a.startswith("-")]
+def job_error(job: Sequence[str], conf_dir: Path) -> str | None:
+    """The first error of one job's config: composed once (Hydra's compose API, before Hydra makes
+    any directory), its plugins imported, validated once; ``None`` if it passes or Hydra cannot
+    compose it (Hydra then says why itself)."""
+    overrides = [a for a in job if "=" in a and not a.startswith("-")]
+    kept = [a for a in overrides if not a.lstrip("+~").startswith("hydra.") or SEARCHPATH in a]
     try:
-        parsed = OverridesParser.create().parse_overrides(overrides)
-    except Exception:
-        return []
-    choices, values = [], []
-    for raw, o in zip(overrides, parsed, strict=True):
-        key = o.key_or_group
-        if key.startswith("hydra") or o.type == OverrideType.DEL:
-            continue
-        if (Path(conf_dir) / key).is_dir() or o.type == OverrideType.ADD and "." not in key:
-            options = list(o.sweep_string_iterator()) if o.is_sweep_override() else [raw.split("=", 1)[1]]
-            choices.append([f"{raw.split('=', 1)[0]}={v}" for v in options])
-        elif o.type == OverrideType.CHANGE:
-            values.append((raw, key))
-    if not values:
-        return []
-    searchpath = [a.lstrip("+") for a in overrides if a.lstrip("+").startswith(f"{SEARCHPATH}=")]
-    unknown: dict[str, tuple[list[str], list[str]]] = {}
-    GlobalHydra.instance().clear()
-    try:
-        with initialize_config_dir(config_dir=str(Path(conf_dir).resolve()), version_base=None):
-            for combination in itertools.islice(itertools.product(*choices), MAX_COMPOSITIONS):
-                try:
-                    cfg = compose(config_name="config", overrides=[*searchpath, *combination])
-                except Exception:  # Hydra reports a composition error itself
-                    return []
-                keys = _flat_keys(OmegaConf.to_container(cfg, resolve=False))
-                for raw, key in values:
-                    if key not in keys and raw not in unknown:
-                        close = difflib.get_close_matches(key, keys, n=3)
-                        unknown[raw] = (close, list(combination) if any(len(c) > 1 for c in choices) else [])
-    finally:
-        GlobalHydra.instance().clear()
-    return [
-        f"{raw.split('=', 1)[0]} is not a config key"
-        + (f" with {' '.join(combination)}" if combination else "")
-        + (f" (did you mean {' or '.join(close)}?)" if close else "")
-        + "; python run.py --cfg job lists every key"
-        for raw, (close, combination) in unknown.items()
-    ]
+        cfg = compose(conf_dir, kept)
+        load_plugins(cfg.plugins)  # what they register is validated like the built-ins
+        _distractor_keys(cfg, kept)
+        validate(cfg)
+    except (ConfigError, PluginError) as e:
+        return str(e)
+    except Exception:  # a composition error: Hydra reports it itself, in its own words
+        return None
+    return None
 
 
 INFO_FLAGS = ("--help", "-h", "--hydra-help", "--cfg", "-c", "--info", "-i", "--shell-completion", "-sc")
 
 
-def composed(argv: Sequence[str], conf_dir: Path):
-    """The config ``run.py`` would run with for the command line ``argv`` (a single run: no
-    ``-m``), composed by Hydra's compose API before Hydra makes any directory; ``None`` if Hydra
-    cannot compose it (Hydra then says why itself)."""
-    overrides = [a for a in argv if "=" in a and not a.startswith("-")]
-    kept = [a for a in overrides if not a.lstrip("+~").startswith("hydra.") or SEARCHPATH in a]
-    GlobalHydra.instance().clear()
-    try:
-        with initialize_config_dir(config_dir=str(Path(conf_dir).resolve()), version_base=None):
-            return compose(config_name="config", overrides=kept)
-    except Exception:
-        return None
-    finally:
-        GlobalHydra.instance().clear()
+def config_errors(argv: Sequence[str], conf_dir: Path) -> list[str]:
+    """The one-line errors of the command line's config, checked before Hydra makes a directory,
+    so a rejected config leaves nothing behind. A single run: its config's first error. A sweep
+    (``-m``): an empty sweep; a key no job has; or the errors when every job checked (up to
+    :data:`MAX_JOBS`) is refused: a sweep where only some jobs are refused runs, those jobs
+    failing alone. Nothing for ``--help``, ``--cfg``..."""
+    if any(a.split("=")[0] in INFO_FLAGS for a in argv):
+        return []
+    if not is_multirun(argv):
+        return [e for e in [job_error(argv, conf_dir)] if e]
+    jobs, empty = sweep_jobs(argv)
+    if empty:
+        return [f"the sweep has no job: {' '.join(empty)} expands to no value"]
+    swept = {
+        a.split("=", 1)[0]
+        for a in argv
+        if "," in a and (Path(conf_dir) / a.split("=")[0].lstrip("+")).is_dir()
+    }
+    errors = {}
+    for job in jobs:
+        error = job_error(job, conf_dir)
+        if error and "is not a config key" in error and swept:
+            choices = " ".join(o for o in job if o.split("=", 1)[0] in swept)
+            error = error.replace(" is not a config key", f" is not a config key with {choices}", 1)
+        errors[error] = errors.get(error, 0) + 1
+    unknown = sorted(e for e in errors if e and "is not a config key" in e)
+    if unknown or (jobs and None not in errors):
+        return unknown or sorted(errors)
+    return []
 
 
 def sweep_jobs(argv: Sequence[str]) -> tuple[list[list[str]], list[str]]:
     """The jobs of a ``-m`` command line as Hydra's basic sweeper expands them (every combination
-    of the sweep overrides, the others in each, up to ``MAX_COMPOSITIONS``), and the sweep
+    of the sweep overrides, the others in each, up to :data:`MAX_JOBS`), and the sweep
     overrides that expand to no value at all (``seed=range(0)``: a sweep of no job). A sweep that
     cannot be listed (``interval(...)``: a range an optimising sweeper samples, Optuna's) gives no
     jobs: they are known only once the sweeper runs, and each is checked then."""
@@ -209,4 +210,4 @@ def sweep_jobs(argv: Sequence[str]) -> tuple[list[list[str]], list[str]]:
         if not values:
             empty.append(raw)
         axes.append([f"{key}={v}" for v in values])
-    return [list(c) for c in itertools.islice(itertools.product(*axes), MAX_COMPOSITIONS)], empty
+    return [list(c) for c in itertools.islice(itertools.product(*axes), MAX_JOBS)], empty
