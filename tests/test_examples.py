@@ -18,8 +18,8 @@ from pathlib import Path
 
 import pytest
 
+from absmask_rl.run.cli import config_errors, unknown_choices
 from absmask_rl.run.config import ConfigError, validate
-from absmask_rl.run.cli import unknown_choices, unknown_keys
 from absmask_rl.run.plugins import load
 from tests.conftest import CONF, ROOT, SCRIPT_ENV, compose_config, run_script
 from tests.test_resume import reference_and_killed, rows, seed_dirs
@@ -83,7 +83,7 @@ def test_the_example_composes_and_validates_from_its_directory(tmp_path, example
     monkeypatch.chdir(here)
     monkeypatch.syspath_prepend(str(here))  # PYTHONPATH=. as the docs print it
     argv = [SEARCHPATH, *overrides, "logger=none"]
-    assert unknown_choices(argv, CONF) == [] and unknown_keys(argv, CONF) == []
+    assert unknown_choices(argv, CONF) == [] and config_errors(argv, CONF) == []
     cfg = compose_config([f"hydra.searchpath=[file://{here / 'conf'}]", *overrides, "logger=none"])
     load(cfg.plugins)
     validate(cfg)

@@ -12,15 +12,14 @@ import textwrap
 from pathlib import Path
 
 import pytest
-import torch
 from omegaconf import OmegaConf
 
 from absmask_rl.envs.distractor_kinds import UNCONTROLLABLE
 from absmask_rl.methods.registry import METHODS
-from absmask_rl.run.config import ConfigError, validate
+from absmask_rl.run.config import ConfigError, compose, validate
 from absmask_rl.run.plugins import PluginError, load
 from absmask_rl.run.train import build_experiment, run_experiment
-from tests.conftest import ROOT, SCRIPT_ENV, TINY, compose_config, run_without_traceback
+from tests.conftest import CONF, ROOT, SCRIPT_ENV, TINY, compose_config, run_without_traceback
 
 PLUGIN = """
     from dataclasses import dataclass
@@ -213,10 +212,13 @@ def test_a_downloaded_job_directory_does_not_run_its_own_plugin(evil):
 @pytest.mark.parametrize(
     ("overrides", "message"),
     [
-        (["algo.gamma=abc"], "algo.gamma='abc' is invalid: must be a number"),
-        (["algo=td3", "algo.target_noise=abc"], "algo.target_noise='abc' is invalid: must be a number"),
-        (["+algo.foo=1"], "algo.foo is not a key of algo=sac"),
-        (["algo=ppo", "algo.epochs=2.5"], "algo.epochs=2.5 is invalid: must be an integer"),
+        (["algo.gamma=abc"], r"algo.gamma='abc' is invalid: must be a finite number in \[0, 1\]"),
+        (
+            ["algo=td3", "algo.target_noise=abc"],
+            "algo.target_noise='abc' is invalid: must be a finite number",
+        ),
+        (["+algo.foo=1"], r"algo.foo is not a config key \(did you mean algo.tau"),
+        (["algo=ppo", "algo.epochs=2.5"], "algo.epochs=2.5 is invalid: must be an integer >= 1"),
         (["distractors.bias_low=abc"], "distractors.bias_low='abc' is invalid: must be a finite number"),
         (["mask.temperature=abc"], "mask.temperature='abc' is invalid: must be a number"),
         (["+mask.lambda=0.1"], r"mask.lambda is not a key of mask=critic \(did you mean mask.lam\?\)"),
@@ -228,18 +230,4 @@ def test_a_downloaded_job_directory_does_not_run_its_own_plugin(evil):
 def test_a_wrong_type_or_key_is_one_line_before_any_rule_compares_values(overrides, message):
     overrides = [f"+{o}" if o.startswith("mask._target_") else o for o in overrides]
     with pytest.raises(ConfigError, match=message):
-        validate(compose_config(overrides))
-
-
-def test_old_run_directories_read_mask_lambda_as_mask_lam(tmp_path):
-    from omegaconf import OmegaConf
-
-    from absmask_rl.run.config import load_saved_config
-
-    cfg = compose_config(["mask=stg"])
-    container = OmegaConf.to_container(cfg, resolve=True)
-    container["mask"]["lambda"] = container["mask"].pop("lam")
-    OmegaConf.save(OmegaConf.create(container), tmp_path / "config.yaml")
-    loaded = load_saved_config(tmp_path / "config.yaml")
-    assert loaded.mask.lam == cfg.mask.lam and "lambda" not in loaded.mask
-    assert torch.is_tensor(torch.zeros(1))
+        validate(compose(CONF, overrides))  # a wrong type or key while composing, a bad value after

@@ -327,7 +327,11 @@ def load_saved_config(path: Path) -> DictConfig:
 
 def _check_fields(schema: type, node: DictConfig, prefix: str) -> None:
     """Every field of ``node`` within the range its ``schema`` field declares (a float finite)."""
-    hints = get_type_hints(schema)
+    hints, names = get_type_hints(schema), [f.name for f in fields(schema)]
+    for extra in [k for k in node if k not in names and prefix]:  # a +key= the schema lacks
+        close = difflib.get_close_matches(extra, names, n=1)
+        hint = f" (did you mean {prefix}{close[0]}?)" if close else ""
+        raise ConfigError(f"{prefix}{extra} is not a config key{hint}; allowed: {', '.join(names)}")
     for f in fields(schema):
         value, rules = node.get(f.name), f.metadata
         base = getattr(hints[f.name], "__args__", (hints[f.name],))[0]

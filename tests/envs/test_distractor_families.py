@@ -19,7 +19,7 @@ from absmask_rl.envs.dmc import (
     projection_transform,
     record_relevant,
 )
-from absmask_rl.run.config import ConfigError, validate
+from absmask_rl.run.config import ConfigError, compose, validate
 from absmask_rl.run.seeding import derive_seeds
 from tests.algos.agents import reacher_env
 from tests.conftest import CONF, compose_config
@@ -252,9 +252,8 @@ def test_bad_family_values_name_the_key_and_the_allowed_values(override, key):
         "rho": "integrated",
     }
     chosen = next((v for k, v in preset.items() if k in override), "paper")
-    cfg = compose_config([f"distractors={chosen}", override])
-    with pytest.raises(ConfigError) as err:
-        validate(cfg)
+    with pytest.raises(ConfigError) as err:  # a wrong type while composing, a bad value after
+        validate(compose(CONF, [f"distractors={chosen}", override]))
     assert key in str(err.value) and override.split("=", 1)[1] in str(err.value)
 
 
