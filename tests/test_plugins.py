@@ -217,7 +217,7 @@ def test_a_downloaded_job_directory_does_not_run_its_own_plugin(evil):
             ["algo=td3", "algo.target_noise=abc"],
             "algo.target_noise='abc' is invalid: must be a finite number",
         ),
-        (["+algo.foo=1"], r"algo.foo is not a config key \(did you mean algo.tau"),
+        (["+algo.foo=1"], "algo.foo is not a config key; allowed: name, family, builder"),
         (["algo=ppo", "algo.epochs=2.5"], "algo.epochs=2.5 is invalid: must be an integer >= 1"),
         (["distractors.bias_low=abc"], "distractors.bias_low='abc' is invalid: must be a finite number"),
         (["mask.temperature=abc"], "mask.temperature='abc' is invalid: must be a number"),
