@@ -56,9 +56,7 @@ class AlgoConfig:
     (``"module:function"``, imported when the run is built), ``loop``: the training loop's."""
 
     name: str = MISSING
-    family: str = _f(
-        MISSING, choices=("off_policy", "on_policy")
-    )  # which rules; a plugin's loop adds its own
+    family: str = MISSING  # off_policy | on_policy (the rules that apply), or a plugin loop's
     builder: str = MISSING
     loop: str = MISSING
     total_frames: int = _f(1_000_000, low=1)
@@ -71,7 +69,7 @@ class AlgoConfig:
 
 @dataclass
 class OffPolicyConfig(AlgoConfig):
-    family: str = _f("off_policy", choices=("off_policy", "on_policy"))
+    family: str = "off_policy"
     loop: str = "absmask_rl.loops.off_policy:train_off_policy"
     num_q_nets: int = _f(2, low=1)
     tau: float = _f(0.005, above=0, high=1)  # soft target update
@@ -86,6 +84,9 @@ class OffPolicyConfig(AlgoConfig):
 
 @dataclass
 class SACConfig(OffPolicyConfig):
+    """Soft Actor-Critic: the defaults are Table 1 of the paper (Appendix C.1), ``conf/algo/sac.yaml``
+    sets the rest (``alpha_lr`` is not in Table 1: CleanRL's SAC uses the critic lr)."""
+
     name: str = "sac"
     builder: str = "absmask_rl.run.agent_builders:sac"
     alpha_lr: float = _f(1.0e-3, above=0)
@@ -95,6 +96,8 @@ class SACConfig(OffPolicyConfig):
 
 @dataclass
 class TD3Config(OffPolicyConfig):
+    """TD3, Table 3 of the paper (Appendix C.3), with ``conf/algo/td3.yaml``'s values."""
+
     name: str = "td3"
     builder: str = "absmask_rl.run.agent_builders:td3"
     policy_delay: int = _f(2, low=1)  # actor and targets update every policy_delay-th critic update
@@ -105,8 +108,10 @@ class TD3Config(OffPolicyConfig):
 
 @dataclass
 class PPOConfig(AlgoConfig):
+    """PPO, Table 2 of the paper (Appendix C.2), with ``conf/algo/ppo.yaml``'s values."""
+
     name: str = "ppo"
-    family: str = _f("on_policy", choices=("off_policy", "on_policy"))
+    family: str = "on_policy"
     builder: str = "absmask_rl.run.agent_builders:ppo"
     loop: str = "absmask_rl.loops.on_policy:train_on_policy"
     gae_lambda: float = _f(0.95, low=0, high=1)
@@ -129,6 +134,9 @@ class PPOConfig(AlgoConfig):
 
 @dataclass
 class EvalConfig:
+    """Deterministic evaluation every 10k frames, 10 episodes, on the evaluation env
+    (``eval=default``); ``eval=paper`` and ``eval=training`` change it."""
+
     source: str = _f("eval_env", choices=("eval_env", "training_episodes"))
     interval: Any = 10_000  # frames between evaluations, or "episode"
     episodes: int = _f(10, low=1)
@@ -142,6 +150,8 @@ class EvalConfig:
 
 @dataclass
 class LoggerConfig:
+    """The experiment logger (``backend``); wandb's ``mode``, ``project`` and ``group``."""
+
     backend: str = _f("none", choices=("wandb", "csv", "tensorboard", "none"))
     mode: str = _f("offline", choices=("offline", "online"))  # wandb's
     project: str = "absmask-rl"
@@ -182,6 +192,8 @@ class DistractorsConfig:
 
 @dataclass
 class RunConfig:
+    """The root: the job's own keys, then the groups (``mask`` and ``aux`` are the methods' own)."""
+
     seed: int = _f(0, low=0)
     plugins: list[str] = _f([])  # modules imported first (what they register is then chosen by name)
     resume: Any = False  # true | false | auto: continue this job directory from its last checkpoint
@@ -267,7 +279,7 @@ def _composition_error(e: OmegaConfBaseException, overrides: Sequence[str]) -> C
     schema, leaf = getattr(e, "object_type", None), key.rsplit(".", 1)[-1]
     spec = next((f for f in fields(schema) if f.name == leaf), None) if is_dataclass(schema) else None
     rule = _rule(spec, get_type_hints(schema)[leaf]) if spec else "of the schema's type"
-    shown = value if _is_number_text(value) or value[:1] in "[{" else repr(value)
+    shown = value if value[:1] in "-+.0123456789[{" else repr(value)  # a number or a list as given
     return ConfigError(f"{key}={shown} is invalid: must be {rule}")
 
 
@@ -277,27 +289,13 @@ def _rule(spec: Any, hint: Any) -> str:
     if "choices" in r:
         return f"one of {list(r['choices'])}"
     base = list if getattr(hint, "__origin__", None) is list else getattr(hint, "__args__", (hint,))[0]
-    kind = {
-        int: "an integer",
-        bool: "true or false",
-        str: "a string",
-        list: "a list of positive integers, not empty",
-    }
-    words = kind.get(base, "a finite number")
     if base is list:
-        return words
+        return "a list of positive integers, not empty"
+    words = {int: "an integer", bool: "true or false", str: "a string"}.get(base, "a finite number")
     if "high" in r:
         low = f"[{r['low']}" if "low" in r else f"({r['above']}"
         return f"{words} in {low}, {r['high']}]"
     return words + (f" >= {r['low']}" if "low" in r else "") + (f" > {r['above']}" if "above" in r else "")
-
-
-def _is_number_text(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
 
 
 def _keys_without(key: str, overrides: Sequence[str]) -> list[str]:
@@ -353,138 +351,75 @@ def _check_fields(schema: type, node: DictConfig, prefix: str) -> None:
 
 
 def validate(cfg: DictConfig) -> None:
-    """Raise :class:`ConfigError` on the first invalid value: each group's ranges, then the rules
-    across fields, the method's, the task's and the family's, and the job's memory."""
-    a, e = cfg.algo, cfg.eval
-    schema = ALGO_SCHEMAS.get(a.name) if OmegaConf.get_type(a) is dict else OmegaConf.get_type(a)
-    if schema is None and a.name in SCHEMAS:  # a plugin's algorithm with its own schema
-        schema = SCHEMAS[a.name]
-        try:
-            OmegaConf.merge(OmegaConf.structured(schema), a)
-        except OmegaConfBaseException as err:
-            raise _composition_error(err, []) from None
-    _require(
-        a.family in ("off_policy", "on_policy", *LOOPS),
-        "algo.family",
-        a.family,
-        f"must be one of {sorted({'off_policy', 'on_policy', *LOOPS})}",
-    )
-    for group_schema, node, prefix in (
-        (RunConfig, cfg, ""),
-        (schema, a, "algo."),
-        (EvalConfig, e, "eval."),
-        (LoggerConfig, cfg.logger, "logger."),
+    """Raise :class:`ConfigError` on the first invalid value: each group's ranges, then the task's
+    and the family's rules, the method's, those across fields, and the job's memory."""
+    a = cfg.algo
+    schema = OmegaConf.get_type(a) if OmegaConf.get_type(a) is not dict else SCHEMAS.get(a.name)
+    families = sorted({"off_policy", "on_policy", *LOOPS})
+    _require(a.family in families, "algo.family", a.family, f"must be one of {families}")
+    for group, node, prefix in ((RunConfig, cfg, ""), (schema, a, "algo."), (EvalConfig, cfg.eval, "eval.")):
+        if group is not None:
+            _check_fields(group, node, prefix)
+    _check_fields(LoggerConfig, cfg.logger, "logger.")
+    if cfg.task.backend == "gym" and OmegaConf.is_missing(cfg.task, "id"):
+        raise ConfigError(f"task.id is missing: {GENERIC_GYM_HINT}")
+    task = OmegaConf.to_container(cfg.task, resolve=True)
+    from absmask_rl.methods.registry import checked_method
+
+    for check, arg in (
+        (check_task_options, task),
+        (lambda t: TaskSpec.from_config(t).check(), task),  # it exists, continuous actions, a time limit
+        (check_distractors, OmegaConf.to_container(cfg.distractors, resolve=True)),
+        (checked_method, cfg),  # the method's entry, its rules and the algorithms it supports
     ):
-        if group_schema is not None:
-            _check_fields(group_schema, node, prefix)
-    _require(
-        isinstance(cfg.resume, bool) or cfg.resume == "auto",
-        "resume",
-        cfg.resume,
-        "must be true, false or auto (or a job directory: resume=<dir>)",
-    )
-    _require(
-        not (cfg.overwrite and cfg.resume),
-        "overwrite",
-        True,
-        "starts a job over, resume continues it: give one of them",
-    )
-    device = str(cfg.device)
-    _require(
-        device == "cpu" or device.startswith("cuda"), "device", device, "must be 'cpu', 'cuda' or 'cuda:N'"
-    )
-    if device.startswith("cuda"):
+        try:
+            check(arg)
+        except ValueError as e:  # MethodError and the option rules' one line
+            raise ConfigError(str(e)) from None
+    for ok, key, value, rule in _across_fields(cfg):
+        _require(ok, key, value, rule)
+    if str(cfg.device).startswith("cuda"):
         import torch
 
-        _require(torch.cuda.is_available(), "device", device, "CUDA is not available on this machine")
-    if cfg.compile and cfg.compile_mode == "reduce-overhead":
-        _require(
-            device.startswith("cuda"),
-            "compile_mode",
-            cfg.compile_mode,
-            "uses CUDA graphs: it needs device=cuda",
-        )
-    _validate_task(cfg)
-    _checked(check_distractors, OmegaConf.to_container(cfg.distractors, resolve=True))
-    from absmask_rl.methods.registry import MethodError, checked_method
-
-    try:
-        checked_method(cfg)  # the method's config entry, its rules and the algorithms it supports
-    except MethodError as err:
-        raise ConfigError(str(err)) from None
-    _validate_algo(cfg)
-    interval_ok = e.interval == "episode" or (isinstance(e.interval, int) and e.interval > 0)
-    _require(interval_ok, "eval.interval", e.interval, "must be a positive number of frames or 'episode'")
-    _require(
-        not (e.interval == "episode" and cfg.task.backend == "gym"),
-        "eval.interval",
-        e.interval,
-        "'episode' needs fixed-length episodes (DMC's); Gymnasium episodes end when the agent "
-        "falls, at a different step for each seed: give a number of frames",
-    )
-    _require(
-        not (e.video and e.source == "training_episodes"),
-        "eval.video",
-        e.video,
-        "needs eval.source=eval_env (an env to render)",
-    )
+        _require(torch.cuda.is_available(), "device", cfg.device, "CUDA is not available on this machine")
     too_large = memory_needed(cfg)
     if too_large is not None:
         raise ConfigError(too_large)
 
 
-def _checked(rules: Callable[..., object], *args: object) -> None:
-    """The shared rules of :mod:`~absmask_rl.envs.option_rules`, their ``ValueError`` as ours."""
-    try:
-        rules(*args)
-    except ValueError as e:
-        raise ConfigError(str(e)) from None
-
-
-def _validate_task(cfg: DictConfig) -> None:
-    """The task exists on its backend (closest names when it does not), with a continuous
-    action space and a time limit."""
-    if cfg.task.backend == "gym" and OmegaConf.is_missing(cfg.task, "id"):
-        raise ConfigError(f"task.id is missing: {GENERIC_GYM_HINT}")
-    _checked(check_task_options, OmegaConf.to_container(cfg.task, resolve=True))
-    _checked(lambda t: TaskSpec.from_config(t).check(), OmegaConf.to_container(cfg.task, resolve=True))
-
-
-def _validate_algo(cfg: DictConfig) -> None:
-    a = cfg.algo
-    _require(
-        not (a.get("layer_norm") and a.name == "ppo"),
-        "algo.layer_norm",
-        True,
-        "is for SAC and TD3 (PPO's MLPs follow the paper's Appendix C.2)",
-    )
-    if a.name == "sac":
-        _require(
-            a.target_entropy == "auto" or _finite(a.target_entropy),
-            "algo.target_entropy",
-            a.target_entropy,
-            "must be 'auto' or a finite number",
-        )
-    if a.family == "off_policy":
-        _require(
-            cfg.total_frames > a.learning_starts,
-            "total_frames",
-            cfg.total_frames,
-            f"must be greater than algo.learning_starts={a.learning_starts} (no update would ever run)",
-        )
-        _require(
-            a.batch_size <= min(a.buffer_size, cfg.total_frames),
-            "algo.batch_size",
-            a.batch_size,
-            "must not exceed the replay capacity min(algo.buffer_size, total_frames)",
-        )
-    if a.family == "on_policy":
-        _require(
-            a.frames_per_batch % a.num_minibatches == 0,
-            "algo.num_minibatches",
-            a.num_minibatches,
-            f"must divide algo.frames_per_batch={a.frames_per_batch}",
-        )
+def _across_fields(cfg: DictConfig) -> list[tuple[bool, str, object, str]]:
+    """``(ok, key, value, rule)`` of every rule that reads more than one field (or more than a
+    field's type and range), in the order they are reported."""
+    a, e, device, frames = cfg.algo, cfg.eval, str(cfg.device), cfg.total_frames
+    off, on, gym = a.family == "off_policy", a.family == "on_policy", cfg.task.backend == "gym"
+    # fmt: off
+    return [
+        (isinstance(cfg.resume, bool) or cfg.resume == "auto", "resume", cfg.resume,
+         "must be true, false or auto (or a job directory: resume=<dir>)"),
+        (not (cfg.overwrite and cfg.resume), "overwrite", True,
+         "starts a job over, resume continues it: give one of them"),
+        (device == "cpu" or device.startswith("cuda"), "device", device, "must be 'cpu', 'cuda' or 'cuda:N'"),
+        (not cfg.compile or cfg.compile_mode != "reduce-overhead" or device.startswith("cuda"),
+         "compile_mode", cfg.compile_mode, "uses CUDA graphs: it needs device=cuda"),
+        (not (a.get("layer_norm") and a.name == "ppo"), "algo.layer_norm", True,
+         "is for SAC and TD3 (PPO's MLPs follow the paper's Appendix C.2)"),
+        (a.get("target_entropy", "auto") == "auto" or _finite(a.target_entropy), "algo.target_entropy",
+         a.get("target_entropy"), "must be 'auto' or a finite number"),
+        (not off or frames > a.learning_starts, "total_frames", frames,
+         f"must be greater than algo.learning_starts={a.get('learning_starts')} (no update would ever run)"),
+        (not off or a.batch_size <= min(a.buffer_size, frames), "algo.batch_size", a.get("batch_size"),
+         "must not exceed the replay capacity min(algo.buffer_size, total_frames)"),
+        (not on or a.frames_per_batch % a.num_minibatches == 0, "algo.num_minibatches",
+         a.get("num_minibatches"), f"must divide algo.frames_per_batch={a.get('frames_per_batch')}"),
+        (e.interval == "episode" or (isinstance(e.interval, int) and e.interval > 0), "eval.interval",
+         e.interval, "must be a positive number of frames or 'episode'"),
+        (not (e.interval == "episode" and gym), "eval.interval", e.interval,
+         "'episode' needs fixed-length episodes (DMC's); Gymnasium episodes end when the agent falls, "
+         "at a different step for each seed: give a number of frames"),
+        (not (e.video and e.source == "training_episodes"), "eval.video", e.video,
+         "needs eval.source=eval_env (an env to render)"),
+    ]
+    # fmt: on
 
 
 # -- the job's memory, estimated before anything is built --------------------------------------
