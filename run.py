@@ -80,7 +80,7 @@ from omegaconf import DictConfig, OmegaConf
 # Light imports only up to main(): --help, a bad choice or key and a refused resume answer before
 # torch and TorchRL are imported (seconds, not the ten or more the training stack takes).
 from absmask_rl.run.atomic import DISK_FULL_EXIT, DiskFullError
-from absmask_rl.run.cli import config_errors, missing_values, unknown_choices
+from absmask_rl.run.cli import config_errors, unknown_choices
 from absmask_rl.run.config import register_schemas
 from absmask_rl.run.interrupts import Interrupted, ignore_while_exiting
 from absmask_rl.run.job_lock import JobLockedError
@@ -187,7 +187,7 @@ def main(cfg: DictConfig) -> float | None:
 
 if __name__ == "__main__":
     sys.argv[1:] = expand_resume(sys.argv[1:])  # resume=<job dir>: its directory, resume=true
-    unknown = unknown_choices(sys.argv[1:], CONF) + missing_values(sys.argv[1:])
+    unknown = unknown_choices(sys.argv[1:], CONF)
     if not unknown:  # resume=true pointing at no job (never a silent fresh start), a read-only dir,
         # a fresh run into a job, a link in the job directory
         argv, run_dir = sys.argv[1:], job_dir_of(sys.argv[1:])

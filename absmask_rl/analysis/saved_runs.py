@@ -91,7 +91,7 @@ def load_job(job_dir: Path, frame: int | None = None) -> SavedJob:
         first = min(seed_dirs, key=lambda p: _seed_of(p.parent.name))  # by name: no file is parsed
     cfg = load_saved_config(first)
     try:  # the run's own code (plugins, classes named by import path) before anything is built
-        plugins.load(cfg.get("plugins"))
+        plugins.load(cfg.plugins)
         method_entry(cfg)
         DistractorFamily.from_config(OmegaConf.to_container(cfg.distractors, resolve=True))
         TaskSpec.from_config(OmegaConf.to_container(cfg.task, resolve=True)).check()

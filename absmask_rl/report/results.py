@@ -93,7 +93,7 @@ class Run:
     @property
     def backend(self) -> str:
         """``dmc`` or ``gym`` (the task's backend; runs from before Gymnasium tasks are DMC's)."""
-        return str(self.config.task.get("backend", "dmc"))
+        return str(self.config.task.backend)
 
     @property
     def task(self) -> str:
@@ -120,7 +120,7 @@ class Run:
             label = VARIANTS[mode] if mode in VARIANTS else method_label(cfg.mask)
         if cfg.mask.get("gate", "sigmoid") == "stg":
             label = f"STG-{label}"
-        if cfg.algo.get("layer_norm", False):
+        if cfg.algo.layer_norm:
             label = f"{label}+LN"
         return label
 

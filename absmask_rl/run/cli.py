@@ -24,7 +24,6 @@ from hydra.core.override_parser.types import OverrideType
 from omegaconf import DictConfig
 
 from absmask_rl.envs.kind_specs import kind_spec
-from absmask_rl.envs.task_names import GENERIC_GYM_HINT
 from absmask_rl.run.config import ConfigError, DistractorsConfig, compose, validate
 from absmask_rl.run.job_search import is_multirun
 from absmask_rl.run.plugins import PluginError
@@ -81,40 +80,20 @@ def unknown_choices(argv: Sequence[str], conf_dir: Path) -> list[str]:
         parsed = OverridesParser.create().parse_overrides(overrides)
     except Exception:  # Hydra reports a malformed override itself, with its grammar's message
         return []
-    extra = search_dirs(argv)
-    errors = []
-    for override in parsed:
-        group = override.key_or_group
-        if (
-            override.type == OverrideType.DEL
-            or group.startswith("hydra")
-            or not (Path(conf_dir) / group).is_dir()
-        ):
+    extra, errors = search_dirs(argv), []
+    for o in parsed:
+        group = o.key_or_group
+        if o.type == OverrideType.DEL or group.startswith("hydra") or not (Path(conf_dir) / group).is_dir():
             continue  # hydra/*: Hydra and its plugins add choices of their own (basic, joblib, ...)
-        values = (
-            list(override.sweep_string_iterator()) if override.is_sweep_override() else [override.value()]
-        )
         choices = available(conf_dir, group, extra)
-        for value in values:
+        for value in list(o.sweep_string_iterator()) if o.is_sweep_override() else [o.value()]:
             if isinstance(value, str) and "${" not in value and value not in choices:
                 close = difflib.get_close_matches(value, choices, n=3)
                 hint = f" (did you mean {' or '.join(close)}?)" if close else ""
-                allowed = (
-                    ", ".join(choices)
-                    if len(choices) <= LISTED
-                    else f"{len(choices)} presets, listed by python run.py --help"
-                )
+                listed = f"{len(choices)} presets, listed by python run.py --help"
+                allowed = ", ".join(choices) if len(choices) <= LISTED else listed
                 errors.append(f"{group}={value} is not a preset{hint}; allowed: {allowed}")
     return errors
-
-
-def missing_values(argv: Sequence[str]) -> list[str]:
-    """One message per choice that needs a value the command line does not give: ``task=gym``
-    without ``task.id=`` (Hydra would report it as a missing ``hydra.run.dir``)."""
-    overrides = [a.lstrip("+") for a in argv if "=" in a and not a.startswith("-")]
-    if "task=gym" in overrides and not any(a.startswith("task.id=") for a in overrides):
-        return [f"task.id is missing: {GENERIC_GYM_HINT}"]
-    return []
 
 
 MAX_JOBS = 16  # jobs of a sweep checked before it starts
@@ -172,11 +151,8 @@ def config_errors(argv: Sequence[str], conf_dir: Path) -> list[str]:
     jobs, empty = sweep_jobs(argv)
     if empty:
         return [f"the sweep has no job: {' '.join(empty)} expands to no value"]
-    swept = {
-        a.split("=", 1)[0]
-        for a in argv
-        if "," in a and (Path(conf_dir) / a.split("=")[0].lstrip("+")).is_dir()
-    }
+    groups = [a.split("=", 1)[0] for a in argv if "," in a]
+    swept = {g for g in groups if (Path(conf_dir) / g.lstrip("+")).is_dir()}  # group choices swept
     errors = {}
     for job in jobs:
         error = job_error(job, conf_dir)

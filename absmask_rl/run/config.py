@@ -3,7 +3,7 @@ ConfigStore), the rules that cross fields, and the algorithms its ``algo`` group
 
 Types and defaults live in the dataclasses below, nowhere else: ``conf/config.yaml`` starts from
 the root schema and every ``conf/algo/<name>.yaml`` from its algorithm's
-(``defaults: [/schema/algo/sac@_here_, _self_]``), so the YAML presets only set values, and Hydra
+(``defaults: [/schema_sac@_here_, _self_]``), so the YAML presets only set values, and Hydra
 composes a typed config (``algo.gamma=abc`` or an unknown key fails while composing, which
 :func:`compose` says in one line). A field's range (``low``, ``above``, ``high``, ``choices`` in
 its ``metadata``) is checked from the schema too; what is written by hand in :func:`validate` is
@@ -227,12 +227,12 @@ def _root_schema() -> DictConfig:
 
 
 def register_schemas() -> None:
-    """Store the schemas in Hydra's ConfigStore (``schema``: the root, ``schema/algo/<name>``),
+    """Store the schemas in Hydra's ConfigStore (``schema``: the root, ``schema_<name>``),
     where the presets' defaults lists find them; called before Hydra composes."""
     store = ConfigStore.instance()
     store.store(name="schema", node=_root_schema())
     for name, schema in ALGO_SCHEMAS.items():
-        store.store(group="schema/algo", name=name, node=schema)
+        store.store(name=f"schema_{name}", node=schema)
 
 
 class ConfigError(ValueError):
@@ -257,13 +257,10 @@ def compose(conf_dir: Path, overrides: Sequence[str]) -> DictConfig:
         with initialize_config_dir(config_dir=str(Path(conf_dir).resolve()), version_base=None):
             try:
                 return hydra_compose(config_name="config", overrides=list(overrides))
-            except Exception as e:
-                cause = e
-                while cause.__cause__ is not None:
-                    cause = cause.__cause__
-                if not isinstance(cause, OmegaConfBaseException) or not getattr(cause, "full_key", None):
+            except Exception as e:  # Hydra's ConfigCompositionException from OmegaConf's error
+                if not isinstance(e.__cause__, OmegaConfBaseException) or not e.__cause__.full_key:
                     raise
-                raise _composition_error(cause, overrides) from None
+                raise _composition_error(e.__cause__, overrides) from None
     finally:
         GlobalHydra.instance().clear()
 
@@ -271,7 +268,9 @@ def compose(conf_dir: Path, overrides: Sequence[str]) -> DictConfig:
 def _composition_error(e: OmegaConfBaseException, overrides: Sequence[str]) -> ConfigError:
     key = str(e.full_key)
     if isinstance(e, (ConfigAttributeError, ConfigKeyError)):
-        close = difflib.get_close_matches(key, _keys_without(key, overrides), n=3)
+        parent, prefix = getattr(e, "parent_node", None), key.rpartition(".")[0]
+        keys = [f"{prefix}.{k}" if prefix else str(k) for k in (parent.keys() if parent is not None else ())]
+        close = difflib.get_close_matches(key, keys, n=3)
         hint = f" (did you mean {' or '.join(close)}?)" if close else ""
         return ConfigError(f"{key} is not a config key{hint}; python run.py --cfg job lists every key")
     given = {o.split("=", 1)[0].lstrip("+~"): o.split("=", 1)[1] for o in overrides if "=" in o}
@@ -296,22 +295,6 @@ def _rule(spec: Any, hint: Any) -> str:
         low = f"[{r['low']}" if "low" in r else f"({r['above']}"
         return f"{words} in {low}, {r['high']}]"
     return words + (f" >= {r['low']}" if "low" in r else "") + (f" > {r['above']}" if "above" in r else "")
-
-
-def _keys_without(key: str, overrides: Sequence[str]) -> list[str]:
-    """Every key of the config composed without the override of ``key`` (the error path only)."""
-    kept = [o for o in overrides if o.split("=", 1)[0].lstrip("+~") != key]
-    try:
-        cfg = hydra_compose(config_name="config", overrides=kept)
-    except Exception:
-        return []
-    return _flat_keys(OmegaConf.to_container(cfg, resolve=False))
-
-
-def _flat_keys(node: object, prefix: str = "") -> list[str]:
-    if isinstance(node, dict):
-        return [k for key, v in node.items() for k in _flat_keys(v, f"{prefix}{key}.")] + [prefix[:-1]]
-    return [prefix[:-1]]
 
 
 def load_saved_config(path: Path) -> DictConfig:
@@ -361,7 +344,7 @@ def validate(cfg: DictConfig) -> None:
         if group is not None:
             _check_fields(group, node, prefix)
     _check_fields(LoggerConfig, cfg.logger, "logger.")
-    if cfg.task.backend == "gym" and OmegaConf.is_missing(cfg.task, "id"):
+    if cfg.task.backend == "gym" and cfg.task.id is None:  # a "???" merged onto the schema's null
         raise ConfigError(f"task.id is missing: {GENERIC_GYM_HINT}")
     task = OmegaConf.to_container(cfg.task, resolve=True)
     from absmask_rl.methods.registry import checked_method
@@ -492,7 +475,7 @@ def training_loop(algo: DictConfig) -> Callable:
 def register_algorithm(name: str, build: Callable, schema: type | None = None) -> Callable:
     """Make ``algo.name=<name>`` build its agent with ``build(cfg, method, env, seeds)``;
     ``schema``: the dataclass its ``algo`` entry is checked against (``None``: its preset's own,
-    e.g. ``defaults: [/schema/algo/sac@_here_, _self_]``, or unchecked)."""
+    e.g. ``defaults: [/schema_sac@_here_, _self_]``, or unchecked)."""
     AGENTS[name] = build
     if schema is not None:
         SCHEMAS[name] = schema

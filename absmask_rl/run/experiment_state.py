@@ -94,7 +94,7 @@ def rewritable_rows(
     if final:
         return 0
     batch = int(cfg.algo.get("frames_per_batch", 1))
-    interval = cfg.eval.get("interval")
+    interval = cfg.eval.interval
     rows = (episode_steps if interval in (None, "episode") else int(interval)) + batch + episode_steps
     return rows if budget is None else min(rows, budget)
 
@@ -216,7 +216,7 @@ def restore(exp: Experiment, job: dict, seeds: list[dict], budget: int | None = 
             except ReplayLayoutError as e:
                 raise ReplayCorruptError(f"{Path(exp.job_dir) / checkpoint.JOB_STATE}: {e}") from e
         replay.storage.checksums.load_state_dict(saved["checksums"])
-        if exp.cfg.get("replay_check", True):
+        if exp.cfg.replay_check:
             _verify_replay(exp, job, budget)
         replay.writer.load_state_dict(saved["writer"])
         checkpoint.load_generator_states(replay.sampler.generators, saved["sampler"])

@@ -105,7 +105,7 @@ def start_over(job_dir: Path, run_dirs: Sequence[Path]) -> None:
 def plan(cfg: DictConfig, job_dir: Path, run_dirs: Sequence[Path], seed_cfgs: Sequence[DictConfig]) -> Plan:
     """What a run of ``cfg`` in ``job_dir`` does (see the module docstring)."""
     if not cfg.resume:
-        if cfg.get("overwrite", False):
+        if cfg.overwrite:
             start_over(job_dir, run_dirs)
         elif holds_job(job_dir):
             raise JobExistsError(JOB_EXISTS.format(job_dir=job_dir))

@@ -55,9 +55,9 @@ def build_agent(cfg: DictConfig, method: Method, env: TransformedEnv, seeds: lis
     4x slower. Only values below 1.2e-38 become 0; the batch-invariance references still match."""
     torch.set_flush_denormal(True)
     agent = agent_builder(cfg.algo)(cfg, method, env, seeds)
-    if cfg.get("compile", False):
+    if cfg.compile:
         roots = [*vars(agent).values(), *method.masks.values()]
-        n = compile_networks(roots, cfg.get("compile_mode", "default"))
+        n = compile_networks(roots, cfg.compile_mode)
         log.info("compile=true: %d seed-batched networks compiled as they are first called", n)
     return agent
 
@@ -136,7 +136,7 @@ def build_evaluator(
     e, generators = cfg.eval, eval_distractor_generators
     steps = e.max_steps or eval_env.base_env.max_episode_steps  # null: the task's episode length
     evaluator = Evaluator(eval_env, generators, e.resample_distractors, steps, cfg.device, sync)
-    if e.get("video", False):  # each seed's first evaluation episode
+    if e.video:  # each seed's first evaluation episode
         first = [k * e.episodes for k in range(len(generators))]
         evaluator.recorder = EpisodeRecorder(eval_env, first, e.video_every, e.video_height, e.video_width)
     return evaluator
@@ -239,7 +239,7 @@ def run_experiment(exp: Experiment) -> list[dict]:
             return _run_and_summarise(exp)
         finally:
             with interrupts.shielded():  # files and loggers closed whatever arrives meanwhile
-                if exp.cfg.get("compile", False):
+                if exp.cfg.compile:
                     counts = compile_counts()
                     log.info(
                         "torch.compile: %d graphs compiled, %d recompiles, %d graph breaks",
@@ -315,13 +315,13 @@ def startup_line(cfg: DictConfig, job_dir: Path) -> str:
     """What this run is, in one line, before anything else prints (a logger's banner included)."""
     seeds = batch_seeds(cfg)
     d = cfg.distractors
-    logger = cfg.logger.get("backend", "none")
-    if logger == "wandb" and cfg.logger.get("mode", "offline") == "offline":
+    logger = cfg.logger.backend
+    if logger == "wandb" and cfg.logger.mode == "offline":
         logger = "wandb offline (no account needed: runs in <run dir>/wandb, `wandb sync` uploads them)"
     return (
         f"{job_dir}: {cfg.algo.name} on {cfg.task.name}, mask={cfg.mask.mode}, "
         + (
-            f"distractors={d.get('family', 'paper')} ({d.n_controllable} controllable + "
+            f"distractors={d.family} ({d.n_controllable} controllable + "
             f"{d.n_uncontrollable} uncontrollable), "
             if d.n_controllable or d.n_uncontrollable
             else "no distractors, "
