@@ -19,6 +19,7 @@ sys.path.insert(0, str(ROOT))
 
 from absmask_rl.envs.dmc import TaskSpec, make_env  # noqa: E402
 from absmask_rl.loops.replay import add_steps, make_replay_buffer  # noqa: E402
+from absmask_rl.run.config import register_schemas  # noqa: E402
 from absmask_rl.run.seeding import derive_seeds  # noqa: E402
 from absmask_rl.run.train import build_agent, build_envs, build_experiment, build_method, run_experiment  # noqa: E402
 
@@ -36,6 +37,7 @@ def cpu_model() -> str:
 
 
 def compose_config(overrides: list[str]) -> DictConfig:
+    register_schemas()  # as run.py does: the schemas the presets start from
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
         return compose(config_name="config", overrides=overrides)
 

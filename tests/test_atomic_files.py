@@ -17,7 +17,7 @@ import torch
 from absmask_rl.report.results import load
 from absmask_rl.run import atomic
 from absmask_rl.run.records import RunRecords
-from tests.conftest import ROOT, compose_config
+from tests.conftest import CONF, ROOT, compose_config
 from tests.test_report import write_run
 
 FAULTED_SUMMARY = """
@@ -128,9 +128,9 @@ def test_evaluate_skips_a_job_it_cannot_read_and_evaluates_the_others(tmp_path: 
     assert not (bad / "seed0" / "evaluate").exists()
 
 
-@pytest.mark.parametrize("key", ["replay_check=1", "replay_check=maybe"])
+@pytest.mark.parametrize("key", ["replay_check=maybe", "replay_check=[1]"])
 def test_replay_check_must_be_a_boolean(key: str) -> None:
-    from absmask_rl.run.config import ConfigError, validate
+    from absmask_rl.run.config import ConfigError, compose, validate
 
-    with pytest.raises(ConfigError, match="replay_check"):
-        validate(compose_config([key]))
+    with pytest.raises(ConfigError, match="replay_check=.* is invalid: must be true or false"):
+        validate(compose(CONF, [key]))  # a wrong type while composing
