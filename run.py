@@ -81,7 +81,6 @@ from omegaconf import DictConfig, OmegaConf
 # torch and TorchRL are imported (seconds, not the ten or more the training stack takes).
 from absmask_rl.run.atomic import DISK_FULL_EXIT, DiskFullError
 from absmask_rl.run.cli import config_errors, unknown_choices
-from absmask_rl.run.config import register_schemas
 from absmask_rl.run.interrupts import Interrupted, ignore_while_exiting
 from absmask_rl.run.job_lock import JobLockedError
 from absmask_rl.run.job_search import (
@@ -122,7 +121,6 @@ def resume_command(overrides: list[str], job_dir: Path) -> str:
 
 CONF = Path(__file__).parent / "conf"
 register(CONF)  # task=<any dm_control suite task or Gymnasium MuJoCo v5 id>
-register_schemas()  # the schemas the presets start from (absmask_rl/run/config.py)
 CHECKED: list[bool] = []  # the command line's config was composed and validated before Hydra ran
 
 
@@ -199,6 +197,9 @@ if __name__ == "__main__":
         ]
         unknown = [e for e in errors if e][:1]
     if not unknown:  # composed once and validated once, before Hydra makes its directory
+        from absmask_rl.run.config import register_schemas
+
+        register_schemas()  # the schemas the presets start from, before Hydra composes
         unknown = config_errors(sys.argv[1:], CONF)
         CHECKED.append(not unknown)
     if unknown:

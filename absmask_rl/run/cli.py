@@ -15,7 +15,6 @@ import difflib
 import importlib.resources
 import itertools
 from collections.abc import Sequence
-from dataclasses import fields
 from pathlib import Path
 
 from hydra.core.config_store import ConfigStore
@@ -23,11 +22,7 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import OverrideType
 from omegaconf import DictConfig
 
-from absmask_rl.envs.kind_specs import kind_spec
-from absmask_rl.run.config import ConfigError, DistractorsConfig, compose, validate
 from absmask_rl.run.job_search import is_multirun
-from absmask_rl.run.plugins import PluginError
-from absmask_rl.run.plugins import load as load_plugins
 
 LISTED = 20  # a group with more presets is summarised, not listed, in an error
 
@@ -102,8 +97,11 @@ MAX_JOBS = 16  # jobs of a sweep checked before it starts
 def _distractor_keys(cfg: DictConfig, overrides: Sequence[str]) -> None:
     """A ``distractors.<key>=`` of the command line that neither the schema nor the chosen kinds
     declare (the group is open to the kinds' options, so Hydra would add it unread)."""
+    from absmask_rl.envs.kind_specs import kind_spec
+    from absmask_rl.run.config import ConfigError, DistractorsConfig
+
     d = cfg.distractors
-    known = {f.name for f in fields(DistractorsConfig)}
+    known = set(DistractorsConfig.__dataclass_fields__)
     for block in ("controllable", "uncontrollable"):
         known |= set(kind_spec(block, str(d[block])).options)
     for o in overrides:
@@ -121,6 +119,10 @@ def job_error(job: Sequence[str], conf_dir: Path) -> str | None:
     """The first error of one job's config: composed once (Hydra's compose API, before Hydra makes
     any directory), its plugins imported, validated once; ``None`` if it passes or Hydra cannot
     compose it (Hydra then says why itself)."""
+    from absmask_rl.run.config import ConfigError, compose, validate  # after the choices: a bad one is faster
+    from absmask_rl.run.plugins import PluginError
+    from absmask_rl.run.plugins import load as load_plugins
+
     overrides = [a for a in job if "=" in a and not a.startswith("-")]
     kept = [a for a in overrides if not a.lstrip("+~").startswith("hydra.") or SEARCHPATH in a]
     try:
