@@ -34,13 +34,10 @@ def search_dirs(argv: Sequence[str]) -> list[Path]:
     """The config directories a ``hydra.searchpath=[file://dir, pkg://module]`` override of the
     command line adds (Hydra's own way to bring presets of your own; ``pkg://`` read through
     ``importlib.resources``)."""
-    raw = [a for a in argv if a.lstrip("+").startswith(f"{SEARCHPATH}=")]
-    if not raw:
-        return []
+    raw = [a.lstrip("+") for a in argv if a.lstrip("+").startswith(f"{SEARCHPATH}=")]
     try:
-        (override,) = OverridesParser.create().parse_overrides([raw[-1].lstrip("+")])
-        entries = override.value()
-    except Exception:
+        entries = OverridesParser.create().parse_overrides(raw[-1:])[0].value() if raw else []
+    except Exception:  # Hydra reports a malformed override itself
         return []
     dirs = []
     for entry in entries if isinstance(entries, list) else [entries]:

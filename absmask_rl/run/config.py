@@ -19,7 +19,7 @@ by the entry points before Hydra composes), never a side effect of importing thi
 import difflib
 import importlib
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any, get_type_hints
@@ -45,9 +45,8 @@ from absmask_rl.modules.options import ACTIVATIONS, COMPILE_MODES, PRECISIONS
 def _f(default: Any = MISSING, **rules: Any) -> Any:
     """A schema field with its range: ``low`` / ``high`` (inclusive), ``above`` (exclusive),
     ``choices``; a list default is copied per instance."""
-    if isinstance(default, list):
-        return field(default_factory=lambda: list(default), metadata=rules)
-    return field(default=default, metadata=rules)
+    copied = {"default_factory": lambda: list(default)} if isinstance(default, list) else {"default": default}
+    return field(**copied, metadata=rules)
 
 
 @dataclass
@@ -322,15 +321,13 @@ def _check_fields(schema: type, node: DictConfig, prefix: str) -> None:
             ok = value in rules["choices"]
         else:
             items = list(value) if OmegaConf.is_list(value) else [value]
-            ok = bool(items) and all(
-                _finite(v)
-                and v >= rules.get("low", v)
-                and v <= rules.get("high", v)
-                and ("above" not in rules or v > rules["above"])
-                for v in items
-            )
+            ok = bool(items) and all(_in_range(v, rules) for v in items)
         shown = list(value) if OmegaConf.is_list(value) else value
         _require(ok, f"{prefix}{f.name}", shown, f"must be {_rule(f, hints[f.name])}")
+
+
+def _in_range(v: object, r: Mapping[str, Any]) -> bool:
+    return _finite(v) and r.get("low", v) <= v <= r.get("high", v) and v > r.get("above", v - 1)  # type: ignore[operator]
 
 
 def validate(cfg: DictConfig) -> None:
