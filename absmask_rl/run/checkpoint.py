@@ -536,7 +536,7 @@ def _restore_replay(exp: Experiment, job: dict, budget: int | None) -> None:
         except ReplayLayoutError as e:
             raise ReplayCorruptError(f"{Path(exp.job_dir) / JOB_STATE}: {e}") from e
     replay.storage.checksums.load_state_dict(saved["checksums"])
-    if exp.cfg.get("replay_check", True):
+    if exp.cfg.replay_check:
         _verify_replay(exp, job, budget)
     replay.writer.load_state_dict(saved["writer"])
     _load_generators(replay.sampler.generators, saved["sampler"])
@@ -633,7 +633,7 @@ def plan(cfg: DictConfig, job_dir: Path, run_dirs: Sequence[Path], seed_cfgs: Se
     schema version is refused first, in one line, before its config is compared."""
     job_path = Path(job_dir) / JOB_STATE
     if not cfg.resume:
-        if cfg.get("overwrite", False):
+        if cfg.overwrite:
             start_over(job_dir, run_dirs)
         elif jobs.holds_job(job_dir):
             raise JobExistsError(jobs.JOB_EXISTS.format(job_dir=job_dir))

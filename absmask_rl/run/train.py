@@ -31,7 +31,7 @@ from absmask_rl.loops.replay import make_replay_buffer
 from absmask_rl.methods import Method, MethodContext, make_method
 from absmask_rl.modules.compiled import compile_counts, compile_networks
 from absmask_rl.run import checkpoint, jobs
-from absmask_rl.run.algorithms import AGENTS, LOOPS
+from absmask_rl.run.config import agent_builder, training_loop
 from absmask_rl.run.experiment import Experiment
 from absmask_rl.run.monitor import TrainingMonitor
 from absmask_rl.run.records import (
@@ -58,10 +58,10 @@ def build_agent(cfg: DictConfig, method: Method, env: TransformedEnv, seeds: lis
     (AVX-512) a [256, 256] matmul with 45% subnormal weights ran over 200x slower, a group-lasso job
     4x slower. Only values below 1.2e-38 become 0; the batch-invariance references still match."""
     torch.set_flush_denormal(True)
-    agent = AGENTS[cfg.algo.name](cfg, method, env, seeds)
-    if cfg.get("compile", False):
+    agent = agent_builder(cfg.algo)(cfg, method, env, seeds)
+    if cfg.compile:
         roots = [*vars(agent).values(), *method.masks.values()]
-        n = compile_networks(roots, cfg.get("compile_mode", "default"))
+        n = compile_networks(roots, cfg.compile_mode)
         log.info("compile=true: %d seed-batched networks compiled as they are first called", n)
     return agent
 
@@ -140,7 +140,7 @@ def build_evaluator(
     e, generators = cfg.eval, eval_distractor_generators
     steps = e.max_steps or eval_env.base_env.max_episode_steps  # null: the task's episode length
     evaluator = Evaluator(eval_env, generators, e.resample_distractors, steps, cfg.device, sync)
-    if e.get("video", False):  # each seed's first evaluation episode
+    if e.video:  # each seed's first evaluation episode
         first = [k * e.episodes for k in range(len(generators))]
         evaluator.recorder = EpisodeRecorder(eval_env, first, e.video_every, e.video_height, e.video_width)
     return evaluator
@@ -243,7 +243,7 @@ def run_experiment(exp: Experiment) -> list[dict]:
             return _run_and_summarise(exp)
         finally:
             with jobs.shielded():  # files and loggers closed whatever arrives meanwhile
-                if exp.cfg.get("compile", False):
+                if exp.cfg.compile:
                     counts = compile_counts()
                     log.info(
                         "torch.compile: %d graphs compiled, %d recompiles, %d graph breaks",
@@ -256,7 +256,7 @@ def run_experiment(exp: Experiment) -> list[dict]:
 
 def _run_and_summarise(exp: Experiment) -> list[dict]:
     try:
-        LOOPS[exp.cfg.algo.family](exp.cfg, exp.train_env, exp.agent, exp.monitor, exp.replay)
+        training_loop(exp.cfg.algo)(exp.cfg, exp.train_env, exp.agent, exp.monitor, exp.replay)
         checkpoint.save(exp, exp.monitor.frames, final=True)
         return _summarise(exp, "completed")
     except jobs.Interrupted as e:
@@ -326,13 +326,13 @@ def startup_line(cfg: DictConfig, job_dir: Path) -> str:
     """What this run is, in one line, before anything else prints (a logger's banner included)."""
     seeds = batch_seeds(cfg)
     d = cfg.distractors
-    logger = cfg.logger.get("backend", "none")
-    if logger == "wandb" and cfg.logger.get("mode", "offline") == "offline":
+    logger = cfg.logger.backend
+    if logger == "wandb" and cfg.logger.mode == "offline":
         logger = "wandb offline (no account needed: runs in <run dir>/wandb, `wandb sync` uploads them)"
     return (
         f"{job_dir}: {cfg.algo.name} on {cfg.task.name}, mask={cfg.mask.mode}, "
         + (
-            f"distractors={d.get('family', 'paper')} ({d.n_controllable} controllable + "
+            f"distractors={d.family} ({d.n_controllable} controllable + "
             f"{d.n_uncontrollable} uncontrollable), "
             if d.n_controllable or d.n_uncontrollable
             else "no distractors, "
