@@ -1,4 +1,4 @@
-"""A seed that diverges stops alone (:mod:`absmask_rl.algos.divergence`): real runs in which one
+"""A seed that diverges stops alone (:mod:`absmask_rl.algos.agent`): real runs in which one
 seed's critic is set to NaN through the public API, so every update of that seed goes non-finite.
 
 Only the critic is broken: it does not act, so the broken seed keeps acting (and is evaluated)

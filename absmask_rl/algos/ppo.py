@@ -14,15 +14,29 @@ log-std, a ``[K, T]`` rollout and ``[K, B]`` minibatches, TorchRL's ``ClipPPOLos
 TorchRL would share across the batch is kept per seed: advantage standardisation
 (``normalize_advantage_exclude_dims=(0,)``), the policy's sampling noise (:class:`SeedNormal`,
 each seed's exploration stream), minibatch permutations (:class:`SeedMinibatches`), gradient
-clipping (:func:`clip_grad_norm_per_seed`), and in the env the observation and return
+clipping (:func:`~absmask_rl.algos.agent.clip_grad_norm_per_seed`), and in the env the observation and return
 statistics (:mod:`absmask_rl.envs.normalization`). The lr schedule is the same function of the
 update count for every seed, and Adam is elementwise, so one optimizer serves the batch.
 ``batch_seeds=1`` is the same code with K = 1.
+
+The method enters through the hooks of :attr:`PPOAgent.HOOKS`: what each network reads, its
+parameter groups (they join the one Adam), what it adds to the actor and critic losses (added to
+the one backward), and its setup, attach and after-step phases. PPO has no critic-only or
+actor-only step, no actor-through-critic term and no gate sampling in its update, so a method that
+overrides ``inside`` or the before-loss phases is refused for PPO when the run is built.
+
+Minibatches: PPO's minibatches for a seed batch: each seed's own rollout, permuted by its own generator.
+
+Hand-written because TorchRL's ``SamplerWithoutReplacement`` draws one permutation of the whole
+storage: over a ``[K, T]`` rollout it would mix the seeds in each minibatch and give every seed
+the same order. Here minibatch ``i`` is ``[K, T / n]``: for every seed ``k`` the ``i``-th slice of
+a permutation of its ``T`` steps drawn from its generator, so seed ``k``'s minibatches are the
+same alone or in any batch.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import torch
@@ -37,13 +51,11 @@ from torchrl.modules import ProbabilisticActor, ValueOperator
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from absmask_rl.algos import seed_state
-from absmask_rl.algos.divergence import SeedHealth, per_seed_grad_norms
-from absmask_rl.algos.minibatches import SeedMinibatches
-from absmask_rl.algos.optimizers import adam_with_masks, clip_grad_norm_per_seed, trainable
+from absmask_rl.algos.agent import Agent, SeedHealth, adam_with_masks, step_optimizers, trainable
 from absmask_rl.envs.normalization import ReturnScaling, observation_normalization
-from absmask_rl.methods.base import AgentParts, Method
+from absmask_rl.methods.base import AgentParts, Method, refuse_unheard
 from absmask_rl.modules.networks import activation_class, prepend
+from absmask_rl.modules.routing import LOSSES
 from absmask_rl.modules.seed_batched import SeedBatchedLogStd, SeedBatchedMLP, orthogonal_
 from absmask_rl.modules.seed_noise import SeedNoise, SeedNormal
 
@@ -69,19 +81,21 @@ class SeedBatchedClipPPOLoss(ClipPPOLoss):
 
 
 @dataclass
-class PPOAgent:
+class PPOAgent(Agent):
     """Everything a PPO update touches, for K seeds. ``policy`` acts (samples per seed) and is
-    evaluated (its deterministic action, the mean); ``params`` are the optimizer's tensors in its
-    order, ``seed_dims`` their seed dimensions (all 0)."""
+    evaluated (its deterministic action, the mean: ``actor`` is ``policy``); ``optimizers`` holds
+    the one Adam (``"adam"``), whose tensors all lead with the seed dimension."""
 
+    HOOKS = frozenset(
+        {"reads", "param_groups", "loss_terms", "scores", "on_setup", "on_attach", "on_after_step"}
+    )
     policy: ProbabilisticActor
     critic: TensorDictSequential
     loss: SeedBatchedClipPPOLoss
     advantage: GAE
-    optimizer: Adam
+    optimizers: dict[str, Adam]
     scheduler: LambdaLR
-    params: list[Tensor]
-    seed_dims: list[int]
+    seed_dims: dict[str, list[int]]
     method: Method
     max_grad_norm: float | None
     noise: SeedNoise
@@ -89,35 +103,30 @@ class PPOAgent:
     health: SeedHealth | None = None  # built from the K seeds and the device
 
     def __post_init__(self) -> None:
+        self.actor = self.policy
         if self.health is None:
-            self.health = SeedHealth(self.n_seeds, self.params[0].device)
-
-    @property
-    def n_seeds(self) -> int:
-        return self.noise.n_seeds
+            device = self.optimizers["adam"].param_groups[0]["params"][0].device
+            self.health = SeedHealth(self.n_seeds, device)
 
     def update(self, batch: TensorDictBase) -> TensorDictBase:
         """One minibatch step of the clipped PPO loss of every seed (``batch`` is ``[K, B]``); the
         lr schedule advances by one step. A seed whose loss or gradient is not finite is not
-        stepped (:class:`~absmask_rl.algos.divergence.SeedHealth`). Returns detached ``[K]``
+        stepped (:class:`~absmask_rl.algos.agent.SeedHealth`). Returns detached ``[K]``
         metrics."""
         k = self.n_seeds
         out = self.loss(batch)
         losses = {name: out[name].reshape(k, -1).mean(-1) for name in LOSS_KEYS if name in out.keys()}
-        self.optimizer.zero_grad(set_to_none=True)
+        optimizer, dims = self.optimizers["adam"], self.seed_dims["adam"]
+        optimizer.zero_grad(set_to_none=True)
         total = sum(losses.values())
-        for name in ("actor", "critic"):  # a method's penalties (none of the paper's masks has one)
-            penalty = self.method.penalty(name)
-            if penalty is not None:
-                total = total + penalty
-        total.sum().backward(inputs=self.params)
-        if self.max_grad_norm is not None:
-            norm = clip_grad_norm_per_seed(self.params, self.seed_dims, self.max_grad_norm)
-        else:
-            norm = per_seed_grad_norms(self.params, self.seed_dims, k)
-        self.health.guard(total.detach(), [norm], [(self.optimizer, self.seed_dims)])  # no step if diverged
-        self.optimizer.step()
+        for name in LOSSES:  # a method's penalties (none of the paper's masks has one)
+            added = self.method.loss_terms(name, batch)
+            if name in added:
+                total = total + added[name]
+        total.sum().backward(inputs=[p for g in optimizer.param_groups for p in g["params"]])
+        step_optimizers(self.health, total.detach(), [(optimizer, dims, True)], self.max_grad_norm)
         self.scheduler.step()
+        self.method.on("after_step")
         self.health.hold()
         metrics = {name: v.detach() for name, v in losses.items()}
         if "loss_entropy" in losses:  # loss_entropy = -coeff * entropy, per sample
@@ -125,38 +134,43 @@ class PPOAgent:
         metrics["clip_fraction"] = self.loss.seed_clip_fraction()
         return TensorDict(metrics, batch_size=[k])
 
-    def freeze(self, k: int, info: dict) -> None:
-        """Seed ``k`` diverged: its state stops changing (:mod:`absmask_rl.algos.divergence`)."""
-        seed_state.freeze(self, k, info, {"adam": self.optimizer}, {"adam": self.seed_dims})
+    def extra_state(self, k: int | None) -> dict:
+        """The lr schedule's state (the same for every seed); a seed's slice also its minibatch
+        generator's."""
+        extra = {"scheduler": self.scheduler.state_dict()}
+        return extra if k is None else {**extra, "minibatches": self.minibatches.seed_state(k)}
 
-    def state_dict(self) -> dict:
-        return {
-            "loss": self.loss.state_dict(),
-            "masks": self.method.state_dict(),
-            "optimizers": {"adam": self.optimizer.state_dict()},
-            "scheduler": self.scheduler.state_dict(),
-        }
-
-    def seed_state_dict(self, k: int) -> dict:
-        """Seed ``k``'s state, as the same agent run alone would hold it (every seed-batched
-        tensor leads with the seed dimension; the schedule's state is the same for every seed)."""
-        return {
-            "loss": seed_state.loss_state(self.loss.state_dict(), k),
-            "masks": self.method.seed_state_dict(k),
-            "optimizers": {"adam": seed_state.optimizer_state(self.optimizer, self.seed_dims, k)},
-            "scheduler": self.scheduler.state_dict(),
-            "minibatches": self.minibatches.seed_state(k),
-            "diverged": self.health.seed_state(k),
-        }
-
-    def load_seed_state_dicts(self, states: list[dict]) -> None:
-        self.loss.load_state_dict(seed_state.join_loss_states([s["loss"] for s in states]))
-        seed_state.load_mask_states(self.method, states)
-        adam = [s["optimizers"]["adam"] for s in states]
-        self.optimizer.load_state_dict(seed_state.join_optimizer_states(adam, self.seed_dims))
+    def load_extra_state(self, states: list[dict]) -> None:
         self.scheduler.load_state_dict(states[0]["scheduler"])
         self.minibatches.load_seed_states([s["minibatches"] for s in states])
-        seed_state.refreeze(self, states)
+
+
+class SeedMinibatches:
+    """``epoch(rollout)`` yields ``num_minibatches`` minibatches of every seed, without replacement."""
+
+    def __init__(self, generators: Sequence[torch.Generator], num_minibatches: int) -> None:
+        self.generators = list(generators)
+        self.num_minibatches = num_minibatches
+
+    def epoch(self, rollout: TensorDictBase) -> Iterator[TensorDictBase]:
+        k, t = rollout.shape
+        if k != len(self.generators):
+            raise ValueError(
+                f"a rollout of {len(self.generators)} seeds is [K, T], got {list(rollout.shape)}"
+            )
+        size = t // self.num_minibatches
+        perms = torch.stack([torch.randperm(t, generator=g) for g in self.generators])
+        flat = (perms + t * torch.arange(k).unsqueeze(1)).to(rollout.device)
+        steps = rollout.reshape(-1)
+        for i in range(self.num_minibatches):
+            yield steps[flat[:, i * size : (i + 1) * size].reshape(-1)].reshape(k, size)
+
+    def seed_state(self, k: int) -> torch.Tensor:
+        return self.generators[k].get_state()
+
+    def load_seed_states(self, states: Sequence[torch.Tensor]) -> None:
+        for g, s in zip(self.generators, states, strict=True):
+            g.set_state(s)
 
 
 def orthogonal_mlp(
@@ -188,22 +202,23 @@ def make_ppo(
     """PPO of Appendix C.2 for ``env``'s observation and action specs, one agent per seed:
     weights from ``init`` (actor, then critic), sampling noise from ``noise``, minibatch
     permutations from ``minibatch_generators`` (one of each per seed)."""
+    refuse_unheard(method, PPOAgent, "ppo")
     n_seeds = len(init)
     obs_dim = env.observation_spec["observation"].shape[-1]
     action_spec = env.action_spec_unbatched.to(device)
     action_dim = action_spec.shape[-1]
-    method.setup(AgentParts(obs_dim, action_dim, init, noise, None, algo.gamma, device))
-    obs_dim = method.input_dim(obs_dim)
+    method.on("setup", AgentParts(obs_dim, action_dim, init, noise, None, algo.gamma, device))
+    reads = method.reads("actor", obs_dim)
     actor_body = TensorDictModule(
         nn.Sequential(
-            orthogonal_mlp(obs_dim, action_dim, algo, 0.01, init, device),
+            orthogonal_mlp(reads.dim, action_dim, algo, 0.01, init, device),
             SeedBatchedLogStd(n_seeds, action_dim, algo.init_log_std, device),
         ),
-        in_keys=[method.actor_in_key],
+        in_keys=[reads.key],
         out_keys=["loc", "scale"],
     )
     policy = ProbabilisticActor(
-        prepend(method.actor_module(), actor_body),
+        prepend(reads.module, actor_body),
         in_keys=["loc", "scale"],
         spec=action_spec,
         distribution_class=SeedNormal,
@@ -211,9 +226,10 @@ def make_ppo(
         return_log_prob=True,
         default_interaction_type="random",
     )
+    reads = method.reads("critic", obs_dim)
     critic = prepend(
-        method.critic_module(),
-        ValueOperator(orthogonal_mlp(obs_dim, 1, algo, 1.0, init, device), in_keys=[method.critic_in_key]),
+        reads.module,
+        ValueOperator(orthogonal_mlp(reads.dim, 1, algo, 1.0, init, device), in_keys=[reads.key]),
     )
     loss = SeedBatchedClipPPOLoss(
         policy,
@@ -229,23 +245,31 @@ def make_ppo(
         reduction="none",
     )
     advantage = GAE(gamma=algo.gamma, lmbda=algo.gae_lambda, value_network=critic, average_gae=False)
-    method.attach(loss)
-    mask_params = [p for m in method.masks.values() for p in m.parameters()]
+    method.on("attach", loss)
+    groups = method.param_groups()
+    if set(groups) - set(LOSSES):
+        raise ValueError(
+            f"mask={method.name!r} is invalid for algo=ppo: its parameter groups "
+            f"{sorted(set(groups) - set(LOSSES))} need an optimizer of their own, which PPO's one Adam is not"
+        )
+    mask_params = []  # each mask once, in the order of the losses that train it
+    for group in (g for name in LOSSES for g in groups.get(name, [])):
+        mask_params += [p for p in group["params"] if all(p is not q for q in mask_params)]
+    mask_lr = next((g["lr"] for gs in groups.values() for g in gs if "lr" in g), None)
     params = trainable(loss.actor_network_params) + trainable(loss.critic_network_params)
-    optimizer = adam_with_masks(params, algo.lr, mask_params, method.lr)
+    optimizer = adam_with_masks(params, algo.lr, mask_params, mask_lr)
     total_updates = num_rollouts(total_frames, algo.frames_per_batch) * algo.epochs * algo.num_minibatches
     anneal = (lambda step: max(0.0, 1.0 - step / total_updates)) if algo.anneal_lr else (lambda step: 1.0)
     scheduler = LambdaLR(optimizer, anneal)
-    all_params = [p for g in optimizer.param_groups for p in g["params"]]
+    n_params = sum(len(g["params"]) for g in optimizer.param_groups)
     return PPOAgent(
         policy,
         critic,
         loss,
         advantage,
-        optimizer,
+        {"adam": optimizer},
         scheduler,
-        all_params,
-        [0] * len(all_params),  # every PPO tensor leads with the seed dimension
+        {"adam": [0] * n_params},  # every PPO tensor leads with the seed dimension
         method,
         algo.max_grad_norm,
         noise,

@@ -5,7 +5,7 @@ batch of K independent seeds at once.
 ``SACAgent.update`` is one gradient step of each loss on one replay batch of every seed. The
 mask's gradient routing of §4 is in what each loss sees: the network whose loss does not train a
 mask sees it detached, and inside the actor loss the critic's mask is detached along with the
-critic's parameters (:meth:`Method.critic_fixed`); in ``mask=critic`` the actor loss, whose
+critic's parameters (``method.inside("critic_fixed")``); in ``mask=critic`` the actor loss, whose
 ``Q(alpha * s, pi(s))`` term would otherwise reach the mask, leaves it untouched.
 
 Seed batching, and why this design: the networks are seed-batched (:mod:`seed_batched`, every
@@ -21,9 +21,10 @@ before the loss and read by the actor's :class:`SeedTanhNormal` (the loss itself
 ``batch_seeds=1`` is the same code with K = 1.
 
 The method (mask, baseline) enters only through the hooks of
-:class:`~absmask_rl.methods.base.Method`: what each network reads, what it adds to each loss (a
-penalty, an auxiliary loss added to the same backward), its own optimizers, and what it does
-before each loss and after the step. No line here tests which method it is.
+:class:`~absmask_rl.methods.base.Method` (every one: :attr:`SACAgent.HOOKS`): what each network
+reads, its parameter groups, what it adds to each loss (a penalty, an auxiliary loss added to the
+same backward), and what it does before each loss and after the step. No line here tests which
+method it is.
 """
 
 from __future__ import annotations
@@ -38,21 +39,21 @@ from tensordict.nn import TensorDictSequential
 from torch import Tensor, nn
 from torch.optim import Adam
 from torchrl.envs import EnvBase
-from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
+from torchrl.objectives import SACLoss, SoftUpdate
 
-from absmask_rl.algos import seed_state
-from absmask_rl.algos.divergence import SeedHealth, per_seed_grad_norms
-from absmask_rl.algos.optimizers import (
+from absmask_rl.algos.agent import (
     MASK_OPTIMIZER,
-    actor_critic_optimizers,
+    Agent,
+    Precision,
+    SeedHealth,
     adam,
-    clip_grad_norm_per_seed,
-    trainable,
+    build_off_policy,
+    ensemble_call,
+    own_optimizers,
+    step_optimizers,
 )
-from absmask_rl.algos.precision import Precision
-from absmask_rl.algos.q_ensemble import ensemble_call
-from absmask_rl.methods.base import AUX_LOSS, AgentParts, Method
-from absmask_rl.modules.networks import deterministic_tanh_actor, make_gaussian_actor, make_q_networks
+from absmask_rl.methods.base import AUX_LOSS, HOOKS, Method
+from absmask_rl.modules.networks import deterministic_tanh_actor, make_gaussian_actor
 from absmask_rl.modules.seed_noise import NOISE_KEY, NoiseInput, SeedNoise, WarmupPolicy
 
 
@@ -62,7 +63,7 @@ class SeedBatchedSACLoss(SACLoss):
     ``SACLoss`` scales log-probabilities of shape ``[K, B]`` by alpha in the actor loss and of
     shape ``[K, B, 1]`` in the soft target; a ``[K, 1]`` alpha broadcasts correctly in the first,
     so the target computation reads it as ``[K, 1, 1]``. The Q ensemble is evaluated by one batched
-    call (:mod:`absmask_rl.algos.q_ensemble`), not ``vmap``. The loss itself is TorchRL's,
+    call (:func:`absmask_rl.algos.agent.ensemble_call`), not ``vmap``. The loss itself is TorchRL's,
     unchanged. (No ``min_alpha``/``max_alpha`` clamping: the paper does not use it.)
     """
 
@@ -86,12 +87,13 @@ class SeedBatchedSACLoss(SACLoss):
 
 
 @dataclass
-class SACAgent:
+class SACAgent(Agent):
     """Everything one SAC update touches, for K seeds. ``policy`` acts in the training env
     (uniform warm-up, then the actor's samples); ``actor`` is the deterministic policy that is
     evaluated (``tanh(loc)``, the distribution's deterministic sample).
     """
 
+    HOOKS = frozenset(HOOKS)  # every hook of the method protocol
     policy: WarmupPolicy
     actor: TensorDictSequential
     loss: SeedBatchedSACLoss
@@ -111,10 +113,6 @@ class SACAgent:
     STANDARD = ("critic", "actor", "alpha", "entropy")  # the losses' own terms; others: the method's
     CLIPPED = ("critic", "actor", MASK_OPTIMIZER)  # max_grad_norm: per optimizer
     PARAMS = ("actor_network_params", "qvalue_network_params", "target_qvalue_network_params")  # an update's
-
-    @property
-    def n_seeds(self) -> int:
-        return self.loss.log_alpha.shape[0]
 
     def draw_noise(self, batch: TensorDictBase) -> TensorDictBase:
         """Each seed's reparameterisation noise for the update, from its own stream: the soft
@@ -145,30 +143,32 @@ class SACAgent:
         batch = self.draw_noise(batch)
         method = self.method
         with (
-            method.sampled(self.noise),
-            method.recording("train"),
+            method.inside("sampled", self.noise),
+            method.inside("recording", "train"),
             self.precision.autocast(self.loss, self.PARAMS),
         ):
-            method.before_critic(batch)
+            method.on("before_critic", batch)
             critic = self.critic_terms(batch)
-            method.before_actor(batch)
-            with method.critic_fixed():
+            method.on("before_actor", batch)
+            with method.inside("critic_fixed"):
                 actor = self.actor_terms(batch)
+        extra = {}
         for name, terms in (("critic", critic), ("actor", actor)):
-            penalty = method.penalty(name)
-            if penalty is not None:
-                terms[name] = terms[name] + penalty
-        aux = method.auxiliary_loss(batch)
-        return {**critic, **actor, **aux}
+            added = method.loss_terms(name, batch)
+            if name in added:
+                terms[name] = terms[name] + added.pop(name)
+            extra.update(added)
+        aux = method.loss_terms(AUX_LOSS, batch)
+        return {**critic, **actor, **extra, **aux}
 
     def update(self, batch: TensorDictBase) -> TensorDictBase:
         """One step of critic, actor and entropy coefficient per seed; returns detached ``[K]``
         metrics. A seed whose losses or gradients are not finite is not stepped
-        (:class:`~absmask_rl.algos.divergence.SeedHealth`).
+        (:class:`~absmask_rl.algos.agent.SeedHealth`).
 
         One backward of the three losses summed over seeds: each parameter is reached by exactly
         one loss (TorchRL detaches the critic in the actor loss and the log-probabilities in the
-        alpha loss; :meth:`Method.critic_fixed` the critic's mask) and each seed by its own
+        alpha loss; ``inside("critic_fixed")`` the critic's mask) and each seed by its own
         losses only, so every gradient is that of its own loss and seed.
         """
         losses = self.losses(batch)
@@ -178,19 +178,10 @@ class SACAgent:
         if AUX_LOSS in losses:
             total = total + losses[AUX_LOSS]
         total.sum().backward()
-        norms = []
-        for name in self.optimizers:
-            params, dims = self.trained_by(name), self.seed_dims[name]
-            if self.max_grad_norm is not None and name in self.CLIPPED:
-                norms.append(clip_grad_norm_per_seed(params, dims, self.max_grad_norm))
-            else:
-                norms.append(per_seed_grad_norms(params, dims, self.n_seeds))
-        steps = [(opt, self.seed_dims[name]) for name, opt in self.optimizers.items()]
-        self.health.guard(total.detach(), norms, steps)  # a diverged seed is not stepped
-        for optimizer in self.optimizers.values():
-            optimizer.step()
+        steps = [(opt, self.seed_dims[name], name in self.CLIPPED) for name, opt in self.optimizers.items()]
+        step_optimizers(self.health, total.detach(), steps, self.max_grad_norm)  # a diverged seed: no step
         self.target_updater.step()
-        self.method.after_step()
+        self.method.on("after_step")
         self.health.hold()
         metrics = TensorDict(
             loss_qvalue=losses["critic"].detach(),
@@ -205,25 +196,6 @@ class SACAgent:
             metrics.set(f"loss_{name}", losses[name].detach())
         return metrics
 
-    def trained_by(self, name: str) -> list[Tensor]:
-        """The parameters ``optimizers[name]`` steps, in ``seed_dims[name]`` order."""
-        return [p for g in self.optimizers[name].param_groups for p in g["params"]]
-
-    def freeze(self, k: int, info: dict) -> None:
-        """Seed ``k`` diverged: its state stops changing (:mod:`absmask_rl.algos.divergence`)."""
-        seed_state.freeze(self, k, info)
-
-    def state_dict(self) -> dict:
-        return seed_state.agent_state(self)
-
-    def seed_state_dict(self, k: int) -> dict:
-        """Seed ``k``'s part of :meth:`state_dict`, as the same agent run alone would hold it."""
-        return seed_state.agent_state(self, k)
-
-    def load_seed_state_dicts(self, states: list[dict]) -> None:
-        """Seed ``k`` from ``states[k]`` (what :meth:`seed_state_dict` gave)."""
-        seed_state.load_agent_state(self, states)
-
 
 def make_sac(
     algo: DictConfig,
@@ -237,61 +209,57 @@ def make_sac(
     """SAC of Appendix C.1 for ``env``'s observation and action specs, one agent per generator of
     ``init_generators`` (seed ``k``'s weights come from ``init_generators[k]``), with the method
     ``masks`` in front of its networks."""
-    obs_dim = env.observation_spec["observation"].shape[-1]
     action_spec = env.full_action_spec_unbatched["action"].to(device)
     precision = precision or Precision()
-    parts = AgentParts(obs_dim, action_spec.shape[-1], init_generators, noise, precision, algo.gamma, device)
-    method.setup(parts)
-    net_in = method.input_dim(obs_dim)
-    actor = make_gaussian_actor(
-        net_in,
-        action_spec,
-        algo.hidden_sizes,
-        algo.activation,
-        method.actor_in_key,
-        method.actor_module(),
-        init_generators,
-        device=device,
-        layer_norm=algo.get("layer_norm", False),
-    )
-    q_nets = make_q_networks(
-        net_in,
-        action_spec.shape[-1],
-        algo,
-        method.critic_in_key,
-        method.critic_module(),
-        init_generators,
-        device,
-    )
-    loss = SeedBatchedSACLoss(
-        actor,
-        q_nets,
-        num_qvalue_nets=algo.num_q_nets,
-        loss_function="l2",
-        alpha_init=algo.alpha_init,
-        target_entropy=algo.target_entropy,
-        action_spec=action_spec,
-        reduction="none",
-        scalar_output_mode="exclude",
-    )
-    loss.log_alpha = nn.Parameter(
-        torch.full((len(init_generators), 1), math.log(algo.alpha_init), device=device)
-    )
-    loss.make_value_estimator(ValueEstimators.TD0, gamma=algo.gamma)
-    target_updater = SoftUpdate(loss, tau=algo.tau)
-    method.attach(loss)
 
-    # One forward, one backward, then every step (as TorchRL's SAC example); a mask both losses
-    # train (mask=shared) is stepped once, by its own optimizer, on the sum of their gradients.
-    networks = {
-        "critic": (trainable(loss.qvalue_network_params), 1, algo.critic_lr),
-        "actor": (trainable(loss.actor_network_params), 0, algo.actor_lr),
-    }
-    optimizers, seed_dims, _ = actor_critic_optimizers(networks, method)
+    def make_actor(reads):
+        return make_gaussian_actor(
+            reads.dim,
+            action_spec,
+            algo.hidden_sizes,
+            algo.activation,
+            reads.key,
+            reads.module,
+            init_generators,
+            device=device,
+            layer_norm=algo.get("layer_norm", False),
+        )
+
+    def make_loss(actor, q_nets):
+        loss = SeedBatchedSACLoss(
+            actor,
+            q_nets,
+            num_qvalue_nets=algo.num_q_nets,
+            loss_function="l2",
+            alpha_init=algo.alpha_init,
+            target_entropy=algo.target_entropy,
+            action_spec=action_spec,
+            reduction="none",
+            scalar_output_mode="exclude",
+        )
+        loss.log_alpha = nn.Parameter(
+            torch.full((len(init_generators), 1), math.log(algo.alpha_init), device=device)
+        )
+        return loss
+
+    actor, loss, target_updater, optimizers, seed_dims, _ = build_off_policy(
+        SACAgent,
+        algo,
+        method,
+        env,
+        action_spec,
+        device,
+        init_generators,
+        noise,
+        precision,
+        make_actor,
+        make_loss,
+    )
     optimizers["alpha"] = adam([loss.log_alpha], lr=algo.alpha_lr)
     seed_dims["alpha"] = [0]
-    for name, (groups, dims) in method.optimizers().items():
-        optimizers[name], seed_dims[name] = adam(groups), dims
+    own, own_dims = own_optimizers(method)
+    optimizers.update(own)
+    seed_dims.update(own_dims)
     low, high = action_spec.space.low, action_spec.space.high
     acting = TensorDictSequential(NoiseInput(action_spec.shape[-1], noise), actor)
     policy = WarmupPolicy(acting, low, high, noise)

@@ -6,7 +6,10 @@ target networks every ``policy_delay``-th update, the actor loss computed with t
 critic. Each backward is restricted to the parameters its loss trains, so a mask trained by one
 loss never receives the other's gradient; with ``mask=shared`` the mask's own optimizer steps it
 once per update, after both losses, on the sum of their gradients (the critic's every update,
-the actor's on the actor's updates; :mod:`absmask_rl.algos.optimizers`).
+the actor's on the actor's updates; :func:`absmask_rl.algos.agent.actor_critic_optimizers`). A
+method's own losses (``loss_terms("aux")``, its ``param_groups`` beyond the networks') get a
+backward and a step of their own after the critic's; ``on("after_step")`` follows the update's
+steps, as in SAC.
 
 Seed batching works as for SAC (see :mod:`absmask_rl.algos.sac`): seed-batched networks, a
 ``[K, B]`` replay batch, ``TD3Loss(reduction="none")`` and one backward of the per-seed means.
@@ -29,27 +32,27 @@ from torch import Tensor
 from torch.optim import Adam
 from torchrl.envs import EnvBase
 from torchrl.modules import TanhModule
-from torchrl.objectives import SoftUpdate, TD3Loss, ValueEstimators
+from torchrl.objectives import SoftUpdate, TD3Loss
 
-from absmask_rl.algos import seed_state
-from absmask_rl.algos.divergence import SeedHealth, per_seed_grad_norms
-from absmask_rl.algos.optimizers import (
+from absmask_rl.algos.agent import (
     MASK_OPTIMIZER,
-    actor_critic_optimizers,
-    clip_grad_norm_per_seed,
-    trainable,
+    Agent,
+    Precision,
+    SeedHealth,
+    build_off_policy,
+    ensemble_call,
+    own_optimizers,
+    step_optimizers,
 )
-from absmask_rl.algos.precision import Precision
-from absmask_rl.algos.q_ensemble import ensemble_call
-from absmask_rl.methods.base import AgentParts, Method
-from absmask_rl.modules.networks import activation_class, make_q_networks, prepend
+from absmask_rl.methods.base import AUX_LOSS, HOOKS, Method
+from absmask_rl.modules.networks import activation_class, prepend
 from absmask_rl.modules.seed_batched import SeedBatchedMLP
 from absmask_rl.modules.seed_noise import GaussianActionNoise, SeedNoise, SmoothingNoise, WarmupPolicy
 
 
 class SeedBatchedTD3Loss(TD3Loss):
     """TorchRL's ``TD3Loss`` with its Q ensemble evaluated by one batched call
-    (:mod:`absmask_rl.algos.q_ensemble`), not ``vmap``; otherwise unchanged."""
+    (:func:`absmask_rl.algos.agent.ensemble_call`), not ``vmap``; otherwise unchanged."""
 
     def _make_vmap(self) -> None:
         super()._make_vmap()
@@ -57,10 +60,11 @@ class SeedBatchedTD3Loss(TD3Loss):
 
 
 @dataclass
-class TD3Agent:
+class TD3Agent(Agent):
     """``policy`` acts in the training env (uniform warm-up, then the actor plus exploration
     noise); ``actor`` is the deterministic policy that is evaluated."""
 
+    HOOKS = frozenset(HOOKS)  # every hook of the method protocol
     policy: WarmupPolicy
     actor: TensorDictSequential
     loss: SeedBatchedTD3Loss
@@ -82,47 +86,42 @@ class TD3Agent:
         if self.health is None:
             self.health = SeedHealth(self.n_seeds, self.policy.low.device)
 
-    @property
-    def n_seeds(self) -> int:
-        return self.noise.n_seeds
-
     def _clip_and_step(self, name: str, losses: Tensor) -> None:
-        """Clip per seed, zero the gradients of a seed whose ``losses`` (``[K]``) or gradients
-        are not finite (:class:`~absmask_rl.algos.divergence.SeedHealth`), step."""
-        optimizer = self.optimizers[name]
-        params, dims = [p for g in optimizer.param_groups for p in g["params"]], self.seed_dims[name]
-        if self.max_grad_norm is not None:
-            norm = clip_grad_norm_per_seed(params, dims, self.max_grad_norm)
-        else:
-            norm = per_seed_grad_norms(params, dims, self.n_seeds)
-        self.health.guard(losses, [norm], [(optimizer, dims)])
-        optimizer.step()
+        """Clip per seed, guard (``losses``: ``[K]``), step optimizer ``name``."""
+        step_optimizers(
+            self.health, losses, [(self.optimizers[name], self.seed_dims[name], True)], self.max_grad_norm
+        )
 
-    def _step(self, name: str, loss: Tensor) -> Tensor:
-        """``loss`` is ``[K, B]``: each seed's mean (plus the penalty of the stochastic gates it
-        trains), summed, one backward; returns the ``[K]`` means."""
-        per_seed = loss.float().mean(-1)
-        penalty = self.method.penalty(name)
-        if penalty is not None:
-            per_seed = per_seed + penalty
+    def _backward_and_step(self, name: str, per_seed: Tensor) -> Tensor:
+        """``per_seed`` is ``[K]``: summed, one backward restricted to what ``name`` trains, then
+        its step; returns it detached."""
         self.optimizers[name].zero_grad(set_to_none=True)
         per_seed.sum().backward(inputs=self.trained[name])
         self._clip_and_step(name, per_seed.detach())
         return per_seed.detach()
+
+    def _loss_step(self, name: str, loss: Tensor, batch: TensorDictBase) -> Tensor:
+        """``loss`` is ``[K, B]``: each seed's mean plus the method's term for it (the penalty of
+        the stochastic gates it trains), then :meth:`_backward_and_step`; returns the ``[K]`` means."""
+        per_seed = loss.float().mean(-1)
+        added = self.method.loss_terms(name, batch)
+        if name in added:
+            per_seed = per_seed + added[name]
+        return self._backward_and_step(name, per_seed)
 
     def update_critic(self, batch: TensorDictBase) -> Tensor:
         params = ("target_actor_network_params", "target_qvalue_network_params", "qvalue_network_params")
         shape = (*batch.batch_size, self.policy.low.shape[-1])
         with self.smoothing.drawn(shape, batch.device), self.precision.autocast(self.loss, params):
             loss, _ = self.loss.value_loss(batch)
-        return self._step("critic", loss)
+        return self._loss_step("critic", loss, batch)
 
     def update_actor(self, batch: TensorDictBase) -> Tensor:
         """The actor loss sees the critic, mask included, as a fixed function."""
         params = ("actor_network_params", "qvalue_network_params")
-        with self.precision.autocast(self.loss, params), self.method.critic_fixed():
+        with self.precision.autocast(self.loss, params), self.method.inside("critic_fixed"):
             loss, _ = self.loss.actor_loss(batch)
-        return self._step("actor", loss)
+        return self._loss_step("actor", loss, batch)
 
     def update(self, batch: TensorDictBase) -> TensorDictBase:
         """One critic step; every ``policy_delay``-th call also an actor step and a target update."""
@@ -131,13 +130,16 @@ class TD3Agent:
         shared = self.optimizers.get(MASK_OPTIMIZER)
         if shared is not None:
             shared.zero_grad(set_to_none=True)
-        with self.method.recording("train"):  # a state-conditioned mask's gates of the batch
-            with self.method.sampled(self.noise):
-                self.method.before_critic(batch)
+        with self.method.inside("recording", "train"):  # a state-conditioned mask's gates of the batch
+            with self.method.inside("sampled", self.noise):
+                self.method.on("before_critic", batch)
                 loss_qvalue = self.update_critic(batch)
+            aux = self.method.loss_terms(AUX_LOSS, batch)
+            if AUX_LOSS in aux:  # the method's own loss: its own backward and step
+                self._backward_and_step(AUX_LOSS, aux[AUX_LOSS])
             if actor_step:
-                with self.method.sampled(self.noise):
-                    self.method.before_actor(batch)
+                with self.method.inside("sampled", self.noise):
+                    self.method.on("before_actor", batch)
                     self.last_actor_loss = self.update_actor(batch)
         if shared is not None:  # the shared mask: once, on the sum of this update's gradients
             self._clip_and_step(MASK_OPTIMIZER, loss_qvalue)
@@ -145,27 +147,24 @@ class TD3Agent:
             self.target_updater.step()
         elif self.last_actor_loss is None:
             self.last_actor_loss = torch.zeros_like(loss_qvalue)  # on the loss's device
+        self.method.on("after_step")
         self.health.hold()
         # loss_actor: the most recent actor loss (the actor is not updated at every call).
-        return TensorDict(
+        metrics = TensorDict(
             loss_qvalue=loss_qvalue, loss_actor=self.last_actor_loss, batch_size=loss_qvalue.shape
         )
+        for name, value in aux.items():
+            metrics.set(f"loss_{name}", value.detach())
+        return metrics
 
-    def freeze(self, k: int, info: dict) -> None:
-        """Seed ``k`` diverged: its state stops changing (:mod:`absmask_rl.algos.divergence`)."""
-        seed_state.freeze(self, k, info)
-
-    def state_dict(self) -> dict:
-        return {**seed_state.agent_state(self), "updates": self.updates}
-
-    def seed_state_dict(self, k: int) -> dict:
-        """Seed ``k``'s part of :meth:`state_dict`, as the same agent run alone would hold it."""
+    def extra_state(self, k: int | None) -> dict:
+        """The update count; a seed's slice also the most recent actor loss."""
+        if k is None:
+            return {"updates": self.updates}
         last = None if self.last_actor_loss is None else self.last_actor_loss[k : k + 1].clone()
-        return {**seed_state.agent_state(self, k), "updates": self.updates, "last_actor_loss": last}
+        return {"updates": self.updates, "last_actor_loss": last}
 
-    def load_seed_state_dicts(self, states: list[dict]) -> None:
-        """Seed ``k`` from ``states[k]`` (what :meth:`seed_state_dict` gave)."""
-        seed_state.load_agent_state(self, states)
+    def load_extra_state(self, states: list[dict]) -> None:
         self.updates = states[0]["updates"]
         last = [s["last_actor_loss"] for s in states]
         self.last_actor_loss = None if last[0] is None else torch.cat(last)
@@ -211,54 +210,47 @@ def make_td3(
 ) -> TD3Agent:
     """TD3 of Appendix C.3 for ``env``'s observation and action specs, one agent per generator of
     ``init_generators``, with ``method`` in front of its networks."""
-    obs_dim = env.observation_spec["observation"].shape[-1]
     action_spec = env.action_spec_unbatched.to(device)
     precision = precision or Precision()
-    parts = AgentParts(obs_dim, action_spec.shape[-1], init_generators, noise, precision, algo.gamma, device)
-    method.setup(parts)
-    obs_dim = method.input_dim(obs_dim)
     smoothing = SmoothingNoise(algo.target_noise, algo.target_noise_clip, noise)
-    actor = make_deterministic_actor(
-        obs_dim,
+
+    def make_actor(reads):
+        return make_deterministic_actor(
+            reads.dim, action_spec, algo, reads.key, reads.module, init_generators, device, smoothing
+        )
+
+    def make_loss(actor, q_nets):
+        return SeedBatchedTD3Loss(
+            actor,
+            q_nets,
+            action_spec=action_spec,
+            num_qvalue_nets=algo.num_q_nets,
+            policy_noise=0.0,  # drawn per seed by ``smoothing`` instead
+            noise_clip=algo.target_noise_clip,
+            loss_function="l2",
+            reduction="none",
+        )
+
+    actor, loss, target_updater, optimizers, seed_dims, trained = build_off_policy(
+        TD3Agent,
+        algo,
+        method,
+        env,
         action_spec,
-        algo,
-        method.actor_in_key,
-        method.actor_module(),
-        init_generators,
         device,
-        smoothing,
-    )
-    q_nets = make_q_networks(
-        obs_dim,
-        action_spec.shape[-1],
-        algo,
-        method.critic_in_key,
-        method.critic_module(),
         init_generators,
-        device,
+        noise,
+        precision,
+        make_actor,
+        make_loss,
     )
-    loss = SeedBatchedTD3Loss(
-        actor,
-        q_nets,
-        action_spec=action_spec,
-        num_qvalue_nets=algo.num_q_nets,
-        policy_noise=0.0,  # drawn per seed by ``smoothing`` instead
-        noise_clip=algo.target_noise_clip,
-        loss_function="l2",
-        reduction="none",
-    )
-    loss.make_value_estimator(ValueEstimators.TD0, gamma=algo.gamma)
-    target_updater = SoftUpdate(loss, tau=algo.tau)
-    method.attach(loss)
+    own, own_dims = own_optimizers(method)
+    optimizers.update(own)
+    seed_dims.update(own_dims)
+    trained.update({name: [p for g in opt.param_groups for p in g["params"]] for name, opt in own.items()})
     low, high = action_spec.space.low, action_spec.space.high
     exploring = TensorDictSequential(actor, GaussianActionNoise(algo.exploration_noise, low, high, noise))
     policy = WarmupPolicy(exploring, low, high, noise)
-
-    networks = {
-        "critic": (trainable(loss.qvalue_network_params), 1, algo.critic_lr),
-        "actor": (trainable(loss.actor_network_params), 0, algo.actor_lr),
-    }
-    optimizers, seed_dims, trained = actor_critic_optimizers(networks, method)
     return TD3Agent(
         policy,
         actor,

@@ -17,7 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import TransformedEnv
 
-from absmask_rl.algos.seed_state import IncompatibleStateError
+from absmask_rl.algos.agent import IncompatibleStateError
 from absmask_rl.envs.distractor_family import DistractorFamily
 from absmask_rl.envs.snapshot import load_env_state
 from absmask_rl.envs.tasks import TaskSpec

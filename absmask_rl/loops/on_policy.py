@@ -24,7 +24,7 @@ def train_on_policy(
     cfg: DictConfig, env: EnvBase, agent: PPOAgent, monitor: TrainingMonitor, replay: None = None
 ) -> None:
     """Every seed of the batch in lockstep: ``[K, T]`` rollouts, each seed's own advantages and
-    minibatches (:class:`~absmask_rl.algos.minibatches.SeedMinibatches`). A resumed run starts at
+    minibatches (:class:`~absmask_rl.algos.ppo.SeedMinibatches`). A resumed run starts at
     the monitor's frame count; a SIGTERM or SIGINT stops the loop after a rollout's updates
     (the monitor raises it)."""
     algo = cfg.algo

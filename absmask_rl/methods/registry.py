@@ -1,12 +1,14 @@
 """Methods by name, and the one way a run's config chooses one.
 
-``mask.mode`` names a registered method (:data:`METHODS`; a plugin registers its own with
+``mask.mode`` names a method (:data:`METHODS`; a plugin registers its own with
 :func:`register_method` when imported, ``plugins: [my_pkg]``), or ``mask._target_`` names a
 :class:`~absmask_rl.methods.base.Method` subclass by its import path, as Hydra's ``_target_``
 names a class (``mask: {_target_: my_pkg.masks.L1Gate, mode: l1, lam: 0.01}``). The ``aux`` group
 chooses the auxiliary-loss baselines the same way (``aux.name``). A method's config entry is
 checked against its ``Config`` dataclass by OmegaConf (types, unknown keys), then by its
-:meth:`~absmask_rl.methods.base.Method.check` (rules across fields and the algorithm).
+:meth:`~absmask_rl.methods.configs.Declaration.check` (rules across fields and the algorithm).
+A built-in's implementation is imported only when a run builds it (its config's ``target``), so a
+config is checked before torch is imported.
 """
 
 from __future__ import annotations
@@ -20,15 +22,15 @@ from typing import TYPE_CHECKING, Any
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from absmask_rl.methods.specs import AUX_SPECS, SPECS, MethodSpec
+from absmask_rl.methods.configs import AUX_BUILT_IN, BUILT_IN, Declaration
 
 if TYPE_CHECKING:
     from absmask_rl.methods.base import Method, MethodContext
 
-# mode -> its declaration: a built-in's spec (its code imported only when a run builds it, so a
-# config is checked before torch is imported) or a plugin's Method subclass, its own spec.
-METHODS: dict[str, type[MethodSpec]] = dict(SPECS)
-AUX_METHODS: dict[str, type[MethodSpec]] = dict(AUX_SPECS)
+# name -> its declaration (its config class); a registered plugin's implementation beside it.
+METHODS: dict[str, type[Declaration]] = dict(BUILT_IN)
+AUX_METHODS: dict[str, type[Declaration]] = dict(AUX_BUILT_IN)
+REGISTERED: dict[str, type[Method]] = {}
 TARGET = "_target_"
 
 
@@ -42,7 +44,7 @@ def register_method(name: str, cls: type[Method]) -> type[Method]:
 
     if not (isinstance(cls, type) and issubclass(cls, Method)):
         raise TypeError(f"register_method({name!r}, ...) needs a Method subclass, got {cls!r}")
-    METHODS[name] = cls
+    METHODS[name], REGISTERED[name] = cls.Config, cls
     return cls
 
 
@@ -63,9 +65,9 @@ def _resolve_target(path: str) -> type[Method]:
     return cls
 
 
-def method_entry(cfg: DictConfig) -> tuple[type[MethodSpec], str]:
-    """The declaration of the method a run config chooses (:class:`~absmask_rl.methods.specs.MethodSpec`)
-    and the group its entry is in (``mask`` or ``aux``)."""
+def method_entry(cfg: DictConfig) -> tuple[type[Declaration], str]:
+    """The declaration (config class) of the method a run config chooses and the group its entry
+    is in (``mask`` or ``aux``)."""
     aux = OmegaConf.select(cfg, "aux.name", default="none")
     if aux not in (None, "none"):
         if aux not in AUX_METHODS:
@@ -75,7 +77,7 @@ def method_entry(cfg: DictConfig) -> tuple[type[MethodSpec], str]:
         return AUX_METHODS[aux], "aux"
     target = cfg.mask.get(TARGET)
     if target is not None:
-        return _resolve_target(str(target)), "mask"
+        return _resolve_target(str(target)).Config, "mask"
     mode = cfg.mask.get("mode")
     if mode not in METHODS:
         raise MethodError(
@@ -127,39 +129,45 @@ def _type_name(annotation: object) -> str:
     return f"of type {text}"
 
 
-def checked_method(cfg: DictConfig) -> tuple[type[MethodSpec], Any]:
+def checked_method(cfg: DictConfig) -> tuple[type[Declaration], Any]:
     """The chosen method's declaration and typed config, after its own checks (raises
     :class:`MethodError` with one line); nothing of the method's code is imported for a built-in."""
-    cls, group = method_entry(cfg)
-    config = typed_config(cls.Config, cfg[group], group)
+    declaration, group = method_entry(cfg)
+    config = typed_config(declaration, cfg[group], group)
     try:
-        cls.check(config, cfg)
+        config.check(cfg)
     except ValueError as e:
         raise MethodError(str(e)) from None
-    return cls, config
+    return declaration, config
 
 
 def make_method(cfg: DictConfig, context: MethodContext) -> Method:
     """The run config's method for ``context`` (its inputs, seeds and device)."""
-    spec, config = checked_method(cfg)
-    return implementation(spec)(config, context)
+    _, config = checked_method(cfg)
+    return implementation(cfg)(config, context)
 
 
-def implementation(spec: type[MethodSpec]) -> type[Method]:
-    """The :class:`~absmask_rl.methods.base.Method` subclass a declaration names (its
-    ``entry_point``, imported now), or ``spec`` itself when it is one."""
-    if spec.entry_point is None:
-        return spec  # type: ignore[return-value]
-    module, _, attr = spec.entry_point.partition(":")
+def implementation(cfg: DictConfig) -> type[Method]:
+    """The :class:`~absmask_rl.methods.base.Method` subclass the run config chooses: the class
+    ``mask._target_`` names, a registered plugin's, or a built-in's (its config's ``target``,
+    imported now)."""
+    declaration, group = method_entry(cfg)
+    target = cfg.mask.get(TARGET) if group == "mask" else None
+    if target is not None:
+        return _resolve_target(str(target))
+    registered = REGISTERED.get(str(cfg.mask.get("mode"))) if group == "mask" else None
+    if registered is not None:
+        return registered
+    module, _, attr = declaration.target.partition(":")
     return getattr(importlib.import_module(module), attr)
 
 
 def method_label(mask: DictConfig) -> str:
-    """A ``mask`` entry's report label: its method class's ``label``, else its ``mode``."""
+    """A ``mask`` entry's report label: its declaration's ``label``, else its identity (``mode``)."""
     mode = str(mask.get("mode"))
     target = mask.get(TARGET)
     try:
-        cls = _resolve_target(str(target)) if target is not None else METHODS.get(mode)
+        declaration = _resolve_target(str(target)).Config if target is not None else METHODS.get(mode)
     except MethodError:
-        cls = None
-    return getattr(cls, "label", None) or mode
+        declaration = None
+    return getattr(declaration, "label", None) or mode

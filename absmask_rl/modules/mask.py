@@ -11,9 +11,9 @@ actor's (or duplicated per Q net) and the target critics would see a stale, soft
 So the parameters live in :class:`InputMask`, owned by the method, and each network is prepended a
 :class:`MaskModule` holding a :class:`MaskedInput` *view* that reads the live parameters without
 registering them. As a result both Q nets and their targets always apply the current online mask.
-Which loss trains a mask is the method's routing (:mod:`absmask_rl.methods.input_mask`): the views
+Which loss trains a mask is the method's routing (:func:`absmask_rl.modules.routing.routed`): the views
 of the other network are detached, and inside an actor loss the critic's view is detached as the
-critic's parameters are (:meth:`absmask_rl.methods.base.Method.critic_fixed`).
+critic's parameters are (:meth:`absmask_rl.modules.routing.Routed.critic_fixed`).
 """
 
 from __future__ import annotations
@@ -31,7 +31,43 @@ ACTOR_INPUT_KEY = "actor_input"
 CRITIC_INPUT_KEY = "critic_input"
 
 
-class InputMask(nn.Module):
+class Gate(nn.Module):
+    """The contract of a mask with one gate per (seed, input): what the views, the methods and
+    the records call. A gate of your own subclasses it (the *Extending* page of the docs).
+
+    - ``phi``: its ``[n_seeds, n_inputs]`` parameter (``routed`` compares two masks' shapes by it).
+    - :meth:`alpha`: ``[n_seeds, n_inputs]``, the deterministic gates: what acting and evaluation
+      apply and what is recorded as ``alpha/<name>`` and scored by the gate AUROC.
+    - :meth:`gates`: what a view multiplies its input by (:class:`MaskedInput`); ``alpha()`` but
+      inside :meth:`sampled`, where a stochastic gate applies its draw.
+    - :meth:`sampled`: the context of one update's losses; ``noise`` is the agent's
+      :class:`~absmask_rl.modules.seed_noise.SeedNoise`, whose ``noise.normal(shape, dtype,
+      device)`` draws a ``shape`` tensor (leading dim ``n_seeds``) row ``k`` from seed ``k``'s own
+      stream. Draw once on entry: every ``gates()`` inside (the actor's and the critics' forwards
+      of that update) must apply the same draw; outside, the gates are deterministic again.
+    - :meth:`penalty`: ``[n_seeds]`` added to each loss that trains the gate, or ``None``.
+    """
+
+    phi: nn.Parameter
+
+    def alpha(self) -> Tensor:
+        raise NotImplementedError
+
+    def gates(self) -> Tensor:
+        return self.alpha()
+
+    @contextmanager
+    def sampled(self, noise) -> Iterator[None]:
+        yield  # deterministic gates draw nothing
+
+    def penalty(self) -> Tensor | None:
+        return None
+
+    def forward(self, x: Tensor) -> Tensor:
+        return gate(x, self.gates())
+
+
+class InputMask(Gate):
     """One learnable gate per (seed, input variable): ``alpha = sigmoid(temperature * phi)``,
     ``phi`` of shape ``[n_seeds, n_inputs]`` (one row per seed of a seed batch)."""
 
@@ -47,13 +83,6 @@ class InputMask(nn.Module):
             return torch.sigmoid(self.phi)
         return torch.sigmoid(self.temperature * self.phi)
 
-    def gates(self) -> Tensor:
-        """The gates a network's input is multiplied by (``alpha``; stochastic ones may differ)."""
-        return self.alpha()
-
-    def forward(self, x: Tensor) -> Tensor:
-        return gate(x, self.gates())
-
     def extra_repr(self) -> str:
         n_seeds, n_inputs = self.phi.shape
         return f"n_seeds={n_seeds}, n_inputs={n_inputs}, temperature={self.temperature}"
@@ -65,7 +94,8 @@ class StochasticGates(InputMask):
     ``init``: 0 gives the paper mask's 0.5) per seed and input. ``eps ~ N(0, 1)`` while
     :attr:`noise` is set (an update, the method's ``sampled``), else ``eps = 0``: acting,
     evaluation and the recorded gates, ``alpha = clamp(mu + 0.5, 0, 1)``. :meth:`penalty` is the
-    expected number of open gates, ``sum_j Phi((mu_j + 0.5) / sigma)``, weighted by ``weight``."""
+    expected number of open gates, ``sum_j Phi((mu_j + 0.5) / sigma)``, weighted by ``weight``.
+    Inside :meth:`sampled`, ``eps`` is one ``[n_seeds, n_inputs]`` draw of the agent's noise."""
 
     def __init__(
         self, n_inputs: int, sigma: float, weight: float, init: float = 0.0, n_seeds: int = 1
@@ -83,6 +113,14 @@ class StochasticGates(InputMask):
         if self.noise is None:
             return self.alpha()
         return torch.clamp(self.phi + self.sigma * self.noise + 0.5, 0.0, 1.0)
+
+    @contextmanager
+    def sampled(self, noise) -> Iterator[None]:
+        self.noise = noise.normal(tuple(self.phi.shape), self.phi.dtype, self.phi.device)
+        try:
+            yield
+        finally:
+            self.noise = None
 
     def penalty(self) -> Tensor:
         """``[n_seeds]``: ``weight * sum_j Phi((mu_j + 0.5) / sigma)``."""
@@ -109,7 +147,7 @@ class MaskedInput(nn.Module):
     it is not in ``parameters()``, ``state_dict()`` or a loss module's functional copies.
     """
 
-    def __init__(self, mask: InputMask, detach: bool) -> None:
+    def __init__(self, mask: Gate, detach: bool) -> None:
         super().__init__()
         object.__setattr__(self, "mask", mask)
         self.detach = detach

@@ -24,12 +24,19 @@ from __future__ import annotations
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-from torch import nn
+if TYPE_CHECKING:  # imported where a view is built: this table is read before torch is imported
+    from torch import nn
 
-from absmask_rl.modules.mask import InputMask, MaskedInput
+    from absmask_rl.modules.mask import InputMask, MaskedInput
 
-ROUTINGS = ("critic", "actor", "separate", "shared")
+ROUTINGS: dict[str, tuple[str, ...]] = {  # routing -> the losses that train its mask(s)
+    "critic": ("critic",),
+    "actor": ("actor",),
+    "separate": ("actor", "critic"),  # each its own network's mask
+    "shared": ("actor", "critic"),  # one mask, both losses
+}
 LOSSES = ("actor", "critic")
 
 
@@ -86,8 +93,10 @@ def routed(mask: InputMask | tuple[InputMask, InputMask], trained_by: str = "cri
     a pair ``(actor_mask, critic_mask)`` of two distinct masks for ``separate``. A view maps an
     input ``[..., n]`` to ``alpha * x`` of the same shape; a mask of ``n_seeds = K`` gates a seed
     batch ``[K, ..., n]`` (or seed-major ``[K * M, n]``) seed by seed."""
+    from absmask_rl.modules.mask import MaskedInput
+
     if trained_by not in ROUTINGS:
-        raise ValueError(f"trained_by={trained_by!r} is invalid: must be one of {ROUTINGS}")
+        raise ValueError(f"trained_by={trained_by!r} is invalid: must be one of {tuple(ROUTINGS)}")
     if trained_by == "separate":
         if not (isinstance(mask, (tuple, list)) and len(mask) == 2):
             raise ValueError("trained_by='separate' needs a pair (actor_mask, critic_mask) of two masks")
@@ -107,13 +116,16 @@ def routed(mask: InputMask | tuple[InputMask, InputMask], trained_by: str = "cri
     if isinstance(mask, (tuple, list)):
         raise ValueError(f"trained_by={trained_by!r} takes one mask; a pair is for 'separate'")
     _check(mask)
-    actor_detached = trained_by == "critic"
-    critic_detached = trained_by == "actor"
+    losses = ROUTINGS[trained_by]
     return Routed(
-        MaskedInput(mask, detach=actor_detached), MaskedInput(mask, detach=critic_detached), trained_by
+        MaskedInput(mask, detach="actor" not in losses),
+        MaskedInput(mask, detach="critic" not in losses),
+        trained_by,
     )
 
 
 def _check(mask: object) -> None:
-    if not isinstance(mask, InputMask):
-        raise TypeError(f"expected an InputMask, got {type(mask).__name__}")
+    from absmask_rl.modules.mask import Gate
+
+    if not isinstance(mask, Gate):
+        raise TypeError(f"expected a Gate (an InputMask, say), got {type(mask).__name__}")

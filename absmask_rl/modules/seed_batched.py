@@ -9,7 +9,7 @@ gradient is shared, and Adam, being elementwise, keeps the seeds independent.
 
 Every parameter leads with the seed dimension (weights ``[K, in, out]``), and inputs are
 ``[K, ..., in]`` or, seed-major, ``[K * M, in]``. TorchRL's losses stack the Q nets in front of it
-(``[num_q, K, in, out]``); lent those stacked parameters (:mod:`absmask_rl.algos.q_ensemble`), an
+(``[num_q, K, in, out]``); lent those stacked parameters (:mod:`absmask_rl.algos.agent`), an
 MLP runs all ``num_q * K`` networks at once on the same input and returns ``[num_q, K, ..., out]``.
 Outputs come back in the input's dtype, so under ``torch.autocast`` only the matrix products and
 activations run in low precision while losses and distributions stay in float32.

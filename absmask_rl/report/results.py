@@ -257,7 +257,7 @@ class Group:
         return self.runs[0].backend
 
 
-# A diverged seed (its agent went non-finite and was frozen; :mod:`absmask_rl.algos.divergence`)
+# A diverged seed (its agent went non-finite and was frozen; :mod:`absmask_rl.algos.agent`)
 # is reported with the returns its frozen policy was evaluated to, never dropped.
 REPORTED = ("completed", "diverged")
 

@@ -8,8 +8,8 @@ import torch
 from omegaconf import DictConfig
 from torchrl.envs import TransformedEnv
 
+from absmask_rl.algos.agent import Precision
 from absmask_rl.algos.ppo import make_ppo
-from absmask_rl.algos.precision import Precision
 from absmask_rl.algos.sac import make_sac
 from absmask_rl.algos.td3 import make_td3
 from absmask_rl.methods.base import Method

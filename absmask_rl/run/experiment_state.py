@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers import WandbLogger
 
-from absmask_rl.algos.seed_state import IncompatibleStateError
+from absmask_rl.algos.agent import IncompatibleStateError
 from absmask_rl.envs.dmc import distractor_transform
 from absmask_rl.envs.snapshot import env_state, load_env_state, resume_state
 from absmask_rl.loops.compact_storage import ReplayLayoutError

@@ -5,7 +5,7 @@ Each seed has its own records (run directory) and logger; one progress bar shows
 Frames are counted per seed (every seed collects the same number, in lockstep).
 
 Host syncs happen only here: one per collected batch (has a seed diverged? Its agent is then
-frozen and the others train on: :mod:`absmask_rl.algos.divergence`; the run stops only when every
+frozen and the others train on: :mod:`absmask_rl.algos.agent`; the run stops only when every
 seed has), one per ``log_interval`` frames (loss scalars) and at evaluations; never per update.
 
 Memory is flat in the length of a run: between two log rows the updates' metrics are summed in
@@ -201,9 +201,8 @@ class TrainingMonitor:
         evaluator: over the batches sampled since the last training log)."""
         window = "train"
         if self.evaluator is not None:
-            window = "eval"
-            self.method.reset_records(window)
-            with self.method.recording(window):
+            window = "eval"  # its record is empty: the previous evaluation's was reset once read
+            with self.method.inside("recording", window):
                 returns: list[torch.Tensor | None] = list(self.evaluator(self.policy))
             if self.evaluator.recorder is not None:
                 self._write_videos(frames)
@@ -211,7 +210,7 @@ class TrainingMonitor:
             returns = [torch.tensor(r) if r else None for r in self._unevaluated_returns]
             for r in self._unevaluated_returns:
                 r.clear()
-        alphas, spreads = self.method.alphas(window), self.method.spreads(window)
+        alphas, spreads = _seen(*self.method.scores(window, reset=window == "eval"))
         means = []
         for k, seed_returns in enumerate(returns):
             if seed_returns is None:
@@ -262,8 +261,7 @@ class TrainingMonitor:
         fps = (frames - then[1]) / max(now - then[0], 1e-9)
         self._clock = (now, frames)
         # A state-conditioned mask: its mean gate (and spread) over the batches sampled since the last log.
-        alphas, spreads = self.method.alphas("train"), self.method.spreads("train")
-        self.method.reset_records("train")
+        alphas, spreads = _seen(*self.method.scores("train", reset=True))
         spread_values = {name: s.tolist() for name, s in spreads.items()}
         for k in range(self.n_seeds):
             per_seed[k]["train/frames_per_s"] = fps
@@ -315,6 +313,15 @@ class TrainingMonitor:
         if logger is not None:
             for name, value in scalars.items():
                 logger.log_scalar(name, value, step=frames)
+
+
+def _seen(gates: dict, spreads: dict) -> tuple[dict, dict]:
+    """The scores of :meth:`~absmask_rl.methods.base.Method.scores` that exist (a
+    state-conditioned mask that has seen no state of the window has none)."""
+    return (
+        {n: g for n, g in gates.items() if g is not None},
+        {n: s for n, s in spreads.items() if s is not None},
+    )
 
 
 def _json_number(value: float) -> float | str:

@@ -21,7 +21,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import TransformedEnv
 
 from absmask_rl.algos import ppo
-from absmask_rl.algos.precision import resolve_precision, slow_bf16_warning
+from absmask_rl.algos.agent import resolve_precision, slow_bf16_warning
 from absmask_rl.envs.distractor_family import DistractorFamily
 from absmask_rl.envs.dmc import make_env
 from absmask_rl.envs.normalization import copy_normalization
@@ -56,7 +56,7 @@ def build_agent(cfg: DictConfig, method: Method, env: TransformedEnv, seeds: lis
     torch.set_flush_denormal(True)
     agent = AGENTS[cfg.algo.name](cfg, method, env, seeds)
     if cfg.get("compile", False):
-        roots = [*vars(agent).values(), *method.masks.values()]
+        roots = list(vars(agent).values())  # the method among them: an nn.Module, its masks within
         n = compile_networks(roots, cfg.get("compile_mode", "default"))
         log.info("compile=true: %d seed-batched networks compiled as they are first called", n)
     return agent
@@ -185,13 +185,14 @@ def build_experiment(cfg: DictConfig, job_dir: Path, resumed: dict | None = None
     evaluator = build_evaluator(cfg, train_env, eval_env, eval_distractors)
     frame = None if resumed is None else resumed["frame"]
     wall = 0.0 if resumed is None else resumed["wall_time_s"]
+    gates, spreads = method.scores("train")  # their names: every gate or score, the spreads'
     records = [
         RunRecords(
             d,
             labels,
-            method.names,
+            list(gates),
             seed=s,
-            spread_names=method.state_conditioned,
+            spread_names=list(spreads),
             resume_frame=frame,
             wall_time_s=wall,
         )
@@ -206,8 +207,7 @@ def build_experiment(cfg: DictConfig, job_dir: Path, resumed: dict | None = None
         loggers.append(
             make_logger(c, d, exp_name=name, batch=len(seeds), wandb_id=wandb_id, resume_frame=frame)
         )
-    evaluated = agent.policy if cfg.algo.family == "on_policy" else agent.actor
-    monitor = TrainingMonitor(cfg, evaluated, method, labels, evaluator, records, loggers, agent=agent)
+    monitor = TrainingMonitor(cfg, agent.actor, method, labels, evaluator, records, loggers, agent=agent)
     exp = Experiment(
         cfg,
         job_dir,

@@ -10,8 +10,7 @@ import pytest
 import torch
 from torch.distributions import Normal
 
-from absmask_rl.methods.latent_losses import bisimulation, reward_mse, transition_nll
-from absmask_rl.modules.encoder import CRITIC_LATENT_KEY
+from absmask_rl.methods.latent import CRITIC_LATENT_KEY, bisimulation, reward_mse, transition_nll
 from absmask_rl.run.config import ConfigError, validate
 from tests.algos.agents import make_agent
 from tests.conftest import compose_config

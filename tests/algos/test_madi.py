@@ -6,8 +6,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from absmask_rl.algos.optimizers import trainable
-from absmask_rl.modules.madi import GateRecord
+from absmask_rl.algos.agent import trainable
+from absmask_rl.methods.masks import GateRecord
 from absmask_rl.modules.mask import ACTOR_INPUT_KEY, CRITIC_INPUT_KEY
 from tests.algos.agents import make_agent
 

@@ -10,7 +10,7 @@ import torch
 from omegaconf import OmegaConf
 from torch.utils._python_dispatch import TorchDispatchMode
 
-from absmask_rl.algos.precision import fast_bf16, resolve_precision, slow_bf16_warning
+from absmask_rl.algos.agent import fast_bf16, resolve_precision, slow_bf16_warning
 from absmask_rl.run.train import train
 from tests.algos.agents import make_agent
 from tests.conftest import TINY, compose_config

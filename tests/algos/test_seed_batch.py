@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from absmask_rl.algos.optimizers import clip_grad_norm_per_seed
+from absmask_rl.algos.agent import clip_grad_norm_per_seed
 from absmask_rl.envs.dmc import distractor_transform
 from absmask_rl.run.seeding import derive_seeds
 from absmask_rl.run.train import build_envs

@@ -1,13 +1,13 @@
 """``mask=shared`` is one ablation in SAC and TD3: the mask has an optimizer of its own, stepped
 once per update on the sum of the gradients of the losses that update computes (Eq. 2 with
-``L`` = the sum of the losses that train the mask; :mod:`absmask_rl.algos.optimizers`)."""
+``L`` = the sum of the losses that train the mask; :mod:`absmask_rl.algos.agent`)."""
 
 from __future__ import annotations
 
 import pytest
 import torch
 
-from absmask_rl.algos.optimizers import MASK_OPTIMIZER
+from absmask_rl.algos.agent import MASK_OPTIMIZER
 from tests.algos.agents import make_agent
 
 
