@@ -26,28 +26,27 @@ PLUGIN = """
     from dataclasses import dataclass
 
     from absmask_rl.envs.distractor_kinds import Uniform, register_kind
+    from typing import ClassVar
+
     from absmask_rl.methods import Method, MethodConfig, register_method
-    from absmask_rl.methods.base import routed_views
     from absmask_rl.modules.mask import InputMask
+    from absmask_rl.modules.routing import routed
 
 
     @dataclass
     class HalfConfig(MethodConfig):
         mode: str = "{name}"
         init: float = 0.0
+        algorithms: ClassVar[tuple[str, ...]] = ("sac",)
 
 
     class Half(Method):
-        name = "{name}"
         Config = HalfConfig
-        algorithms = ("sac",)
 
         def __init__(self, config, context):
             super().__init__(config, context)
-            gates = InputMask(context.n_inputs, init=config.init, n_seeds=context.n_seeds)
-            self.masks = {{"critic": gates}}
-            self.trained_by = {{"critic": ["critic"]}}
-            self.actor_view, self.critic_view = routed_views(self.masks, self.trained_by, "critic", "critic")
+            self.masks["critic"] = InputMask(context.n_inputs, init=config.init, n_seeds=context.n_seeds)
+            self.routed = routed(self.masks["critic"], "critic")
 
 
     register_method("{name}", Half)

@@ -15,40 +15,40 @@ sees ``alpha.detach() * s``. Run it from this directory, on PYTHONPATH, with no 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 from absmask_rl.methods import Method, MethodConfig
-from absmask_rl.methods.base import routed_views
 from absmask_rl.modules.mask import InputMask
+from absmask_rl.modules.routing import routed
 
 
 @dataclass
 class L1GateConfig(MethodConfig):
-    """The ``mask`` entry's schema: Hydra checks its types and keys (``mask.lam=abc`` is refused)."""
+    """The ``mask`` entry's schema and the method's declaration: Hydra checks its types and keys
+    (``mask.lam=abc`` is refused), :meth:`check` its rules, before torch is imported."""
 
-    mode: str = "l1_gate"
+    mode: str = "l1_gate"  # its identity: the name its runs are filed under
     lam: float = 1.0e-3  # weight of sum_j alpha_j in the critic loss
     lr: float | None = None  # null: the critic's learning rate
 
+    label: ClassVar[str] = "L1-C"  # what report.py calls its runs
+
+    def check(self, cfg) -> None:
+        super().check(cfg)  # the algorithms it supports: SAC, TD3 and PPO (the default)
+        if self.lam < 0:
+            raise ValueError(f"mask.lam={self.lam} is invalid: must be a number >= 0")
+
 
 class L1Gate(Method):
-    name = "l1_gate"
     Config = L1GateConfig
-    label = "L1-C"  # what report.py calls its runs
 
     def __init__(self, config: L1GateConfig, context) -> None:
         super().__init__(config, context)
-        self.masks = {"critic": InputMask(context.n_inputs, n_seeds=context.n_seeds).to(context.device)}
-        self.trained_by = {"critic": ["critic"]}  # the actor loss never reaches it
-        self.actor_view, self.critic_view = routed_views(self.masks, self.trained_by, "critic", "critic")
+        self.masks["critic"] = InputMask(context.n_inputs, n_seeds=context.n_seeds).to(context.device)
+        self.routed = routed(self.masks["critic"], "critic")  # the actor sees it detached
 
-    def penalty(self, loss: str):
+    def loss_terms(self, loss: str, batch=None):
         """``[n_seeds]`` added to the critic loss: the prior on the gates."""
         if loss != "critic":
-            return None
-        return self.config.lam * self.masks["critic"].alpha().sum(-1)
-
-    @classmethod
-    def check(cls, config: L1GateConfig, cfg) -> None:
-        super().check(config, cfg)  # the algorithms it supports: SAC, TD3 and PPO (the default)
-        if config.lam < 0:
-            raise ValueError(f"mask.lam={config.lam} is invalid: must be a number >= 0")
+            return {}
+        return {"critic": self.config.lam * self.masks["critic"].alpha().sum(-1)}

@@ -8,8 +8,8 @@ from __future__ import annotations
 import pytest
 import torch
 
+from absmask_rl.methods import group_lasso
 from absmask_rl.methods.group_lasso import first_layer_weight
-from absmask_rl.modules import group_lasso
 from absmask_rl.run.config import ConfigError, validate
 from tests.algos.agents import make_agent
 from tests.conftest import compose_config
@@ -39,7 +39,7 @@ def test_the_penalty_is_lambda_times_the_sum_of_the_observation_column_norms(alg
     n = batch["observation"].shape[-1]
     for loss, params in (("actor", a.loss.actor_network_params), ("critic", a.loss.qvalue_network_params)):
         expected = LAMBDA * column_norm_sums(first_layer_weight(params).detach(), n)
-        torch.testing.assert_close(masks.penalty(loss).detach(), expected)
+        torch.testing.assert_close(masks.loss_terms(loss)[loss].detach(), expected)
     critic = first_layer_weight(a.loss.qvalue_network_params)
     assert critic.shape[-2] == n + batch["action"].shape[-1]  # the action columns are not penalised
 
@@ -48,8 +48,8 @@ def test_the_penalty_is_lambda_times_the_sum_of_the_observation_column_norms(alg
 def test_the_penalty_is_added_to_the_loss_of_the_network_it_penalises(algo):
     with_penalty, masks, batch = agent(algo)
     without, _, _ = agent(algo, lam=0.0)
-    masks.before_critic(batch)  # the batch's deviations, as the update measures them
-    expected = {loss: masks.penalty(loss).detach() for loss in ("actor", "critic")}
+    masks.on("before_critic", batch)  # the batch's deviations, as the update measures them
+    expected = {loss: masks.loss_terms(loss)[loss].detach() for loss in ("actor", "critic")}
     a = with_penalty.update(batch.clone())  # the same per-seed noise: both agents have the same seeds
     b = without.update(batch.clone())
     torch.testing.assert_close(a["loss_qvalue"] - b["loss_qvalue"], expected["critic"])
@@ -63,7 +63,7 @@ def test_the_subgradient_shrinks_each_column_along_itself_and_leaves_a_zero_colu
     with torch.no_grad():
         weight[0, 3].zero_()
     weight.grad = None
-    masks.penalty("actor").sum().backward()
+    masks.loss_terms("actor")["actor"].sum().backward()
     n = batch["observation"].shape[-1]
     grad = weight.grad[0]
     assert torch.equal(grad[3], torch.zeros_like(grad[3]))
@@ -76,8 +76,8 @@ def test_the_subgradient_shrinks_each_column_along_itself_and_leaves_a_zero_colu
 def test_the_relevance_scores_are_the_column_norms_over_the_largest(algo):
     a, masks, batch = agent(algo)
     n = batch["observation"].shape[-1]
-    scores = masks.alphas()
-    assert sorted(scores) == ["actor", "critic"] and masks.names == ["actor", "critic"]
+    scores = masks.scores()[0]
+    assert sorted(scores) == ["actor", "critic"] and list(masks.scores()[0]) == ["actor", "critic"]
     actor = torch.linalg.vector_norm(first_layer_weight(a.loss.actor_network_params).detach()[:, :n], dim=-1)
     torch.testing.assert_close(scores["actor"], actor / actor.amax(-1, keepdim=True))
     critic = first_layer_weight(a.loss.qvalue_network_params).detach()[:, :, :n]
@@ -138,9 +138,9 @@ def test_an_update_weights_each_column_by_its_input_s_batch_deviation_per_seed(a
     n = sd.shape[-1]
     weight = first_layer_weight(a.loss.actor_network_params).detach()
     norms = torch.linalg.vector_norm(weight[:, :n], dim=-1) * sd
-    torch.testing.assert_close(method.alphas()["actor"], norms / norms.amax(-1, keepdim=True))
-    torch.testing.assert_close(method.penalty("actor").detach(), LAMBDA * norms.sum(-1))
-    assert method.seed_state_dict(1)["input_scale"]["sd"].shape == (1, n)
+    torch.testing.assert_close(method.scores()[0]["actor"], norms / norms.amax(-1, keepdim=True))
+    torch.testing.assert_close(method.loss_terms("actor")["actor"].detach(), LAMBDA * norms.sum(-1))
+    assert method.state_dict()["input_scale"][1:2].shape == (1, n)
     unscaled, plain, _ = make_agent(algo, "group_lasso", seeds=(0, 1), overrides=["mask.scale=none"])
     unscaled.update(batch.clone())
     assert plain.scale is None and plain.state_dict() == {}
@@ -176,10 +176,10 @@ def test_standardised_inputs_are_measured_on_the_first_batch_then_fixed_and_chec
     n = obs.shape[-1]
     weight = first_layer_weight(a.loss.actor_network_params).detach()
     norms = torch.linalg.vector_norm(weight[:, :n], dim=-1)  # unweighted: the network reads z
-    torch.testing.assert_close(method.alphas()["actor"], norms / norms.amax(-1, keepdim=True))
-    torch.testing.assert_close(method.penalty("actor").detach(), LAMBDA * norms.sum(-1))
-    state = method.seed_state_dict(1)["standardised_input"]
-    assert state["mean"].shape == (1, n) and bool(state["measured"])
+    torch.testing.assert_close(method.scores()[0]["actor"], norms / norms.amax(-1, keepdim=True))
+    torch.testing.assert_close(method.loss_terms("actor")["actor"].detach(), LAMBDA * norms.sum(-1))
+    state = method.state_dict()
+    assert state["input_mean"][1:2].shape == (1, n) and bool(state["input_measured"][1])
     _, fresh, _ = standardised(algo)
     fresh.load_state_dict(method.state_dict())
     assert fresh.measured and torch.equal(fresh.inputs.sd, method.inputs.sd)
@@ -205,7 +205,7 @@ def test_standardised_training_ignores_each_input_s_scale_and_offset_and_the_wei
                 batch = affine(batch, c, d)
             for _ in range(3):
                 a.update(batch.clone())
-            scores[form, name] = method.alphas()["critic"]
+            scores[form, name] = method.scores()[0]["critic"]
             weights[form, name] = first_layer_weight(a.loss.actor_network_params).detach().clone()
     same = {"atol": 1e-4, "rtol": 1e-3}
     torch.testing.assert_close(scores["standardised", "scaled"], scores["standardised", "plain"], **same)

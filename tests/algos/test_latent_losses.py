@@ -112,10 +112,10 @@ def test_the_target_critic_reads_the_polyak_averaged_encoder():
 
 def test_the_relevance_score_is_the_encoders_first_layer_column_norms():
     a, masks, batch = agent("deepmdp")
-    assert masks.names == ["encoder"]
+    assert list(masks.scores()[0]) == ["encoder"]
     w = a.method.encoder.net.layers[0].weight.detach()  # [K, in, hidden]: input j is row j
     norms = w.pow(2).sum(-1).sqrt()
-    torch.testing.assert_close(masks.alphas()["encoder"], norms / norms.amax(-1, keepdim=True))
+    torch.testing.assert_close(masks.scores()[0]["encoder"], norms / norms.amax(-1, keepdim=True))
 
 
 def test_a_checkpointed_agent_continues_exactly():

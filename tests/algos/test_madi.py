@@ -87,8 +87,8 @@ def test_actor_critics_and_targets_apply_the_current_masker(algo):
         agent.update(batch.clone())
     masker = masks.masks["madi"]
     td = batch[:, :8].clone()
-    masks.actor_module()(td)
-    masks.critic_module()(td)
+    masks.reads("actor", 0).module(td)
+    masks.reads("critic", 0).module(td)
     gated = masker(td["observation"]) * td["observation"]
     torch.testing.assert_close(td[ACTOR_INPUT_KEY], gated)
     torch.testing.assert_close(td[CRITIC_INPUT_KEY], gated)
@@ -153,10 +153,13 @@ def test_the_training_record_is_the_gates_of_the_sampled_batch():
     with torch.no_grad():
         states = torch.cat([batch["observation"], batch["next", "observation"]], 1)
         gates = masker(states)  # before the update: the masker the update's forward passes use
-    assert masks.alphas("train") == {} and masks.spreads("train") == {}
+    assert masks.scores("train") == ({"madi": None}, {"madi": None})  # no state seen yet
     agent.update(batch.clone())
-    torch.testing.assert_close(masks.alphas("train")["madi"], gates.mean(1))
-    torch.testing.assert_close(masks.spreads("train")["madi"], gates.std(1, unbiased=False).mean(-1))
-    assert masks.alphas("eval") == {}  # an evaluation records only while it runs
-    masks.reset_records("train")
-    assert masks.alphas("train") == {}
+    alphas, spreads = masks.scores("train", reset=True)
+    torch.testing.assert_close(alphas["madi"], gates.mean(1))
+    torch.testing.assert_close(spreads["madi"], gates.std(1, unbiased=False).mean(-1))
+    assert masks.scores("eval") == (
+        {"madi": None},
+        {"madi": None},
+    )  # an evaluation records only while it runs
+    assert masks.scores("train") == ({"madi": None}, {"madi": None})  # reset once read

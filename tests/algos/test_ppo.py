@@ -66,7 +66,7 @@ def make_agent(mode: str, seeds=(0,), overrides=()):
 
 def test_lr_anneals_linearly_to_zero_at_the_end_of_the_budget(tmp_path):
     exp = build_experiment(compose_config(TINY_PPO), tmp_path)
-    groups = exp.agent.optimizer.param_groups
+    groups = exp.agent.optimizers["adam"].param_groups
     assert all(g["lr"] == pytest.approx(3e-4) for g in groups)
     run_experiment(exp)
     # 2 rollouts x 2 epochs x 2 minibatches = 8 updates, the last at lr = 3e-4 / 8.
@@ -78,7 +78,7 @@ def test_lr_is_half_way_at_half_the_updates():
     agent, data = make_agent("shared")
     for _ in range(4):
         agent.update(data[:, :32].clone())
-    assert all(g["lr"] == pytest.approx(1.5e-4) for g in agent.optimizer.param_groups)
+    assert all(g["lr"] == pytest.approx(1.5e-4) for g in agent.optimizers["adam"].param_groups)
 
 
 def test_observation_normalisation_touches_only_the_relevant_inputs():
@@ -133,10 +133,11 @@ def test_controllable_distractors_see_the_clipped_action():
 @pytest.mark.parametrize("mode", ["none", *TRAINED_BY])
 def test_one_update_moves_every_network_and_mask(mode):
     agent, data = make_agent(mode)
-    before = [p.detach().clone() for p in agent.params]
+    params = [p for g in agent.optimizers["adam"].param_groups for p in g["params"]]
+    before = [p.detach().clone() for p in params]
     agent.update(data[:, :32].clone())
-    assert all(not torch.equal(a, b) for a, b in zip(before, agent.params, strict=True))
-    assert len(agent.params) == 2 * 6 + 1 + len(agent.method.masks)  # 2 MLPs (3 layers) + log-std + masks
+    assert all(not torch.equal(a, b) for a, b in zip(before, params, strict=True))
+    assert len(params) == 2 * 6 + 1 + len(agent.method.masks)  # 2 MLPs (3 layers) + log-std + masks
 
 
 @pytest.mark.parametrize("mode", list(TRAINED_BY))

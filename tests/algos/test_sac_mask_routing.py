@@ -64,7 +64,7 @@ def test_actor_loss_does_reach_the_critic_mask_unless_routed():
     unrouted = agent.actor_terms(agent.draw_noise(batch.clone()))["actor"].sum()
     assert torch.autograd.grad(unrouted, [phi])[0].abs().sum() > 0
     assert loss_gradients(agent, batch)["actor"]["critic"].abs().sum() == 0
-    assert not masks.critic_view.detach  # the critic loss still trains it
+    assert not masks.routed.critic.detach  # the critic loss still trains it
 
 
 @pytest.mark.parametrize("mode", ["none", *EXPECTED_GRADIENTS])
@@ -101,7 +101,7 @@ def test_actor_and_critic_see_the_same_alpha_when_sharing(mode):
     agent, masks, batch = make_agent(mode)
     td = batch[:, :5].clone()
     agent.actor(td)
-    masks.critic_module()(td)
+    masks.reads("critic", 0).module(td)
     mask = next(iter(masks.masks.values()))
     torch.testing.assert_close(td[ACTOR_INPUT_KEY], td[CRITIC_INPUT_KEY])
     torch.testing.assert_close(td[ACTOR_INPUT_KEY], mask.alpha() * td["observation"])
@@ -109,8 +109,8 @@ def test_actor_and_critic_see_the_same_alpha_when_sharing(mode):
 
 def test_separate_masks_are_distinct_objects():
     _, masks, _ = make_agent("separate")
-    assert masks.actor_view.mask is not masks.critic_view.mask
-    assert not masks.actor_view.detach and not masks.critic_view.detach
+    assert masks.routed.actor.mask is not masks.routed.critic.mask
+    assert not masks.routed.actor.detach and not masks.routed.critic.detach
 
 
 def test_q_network_masks_the_observation_but_not_the_action():
@@ -153,8 +153,8 @@ def test_target_critics_use_the_online_mask_after_updates():
 def test_a_network_sees_the_mask_detached_unless_its_loss_trains_it(mode):
     _, masks, batch = make_agent(mode)
     td = batch[:, :4].clone()
-    masks.actor_module()(td)
-    masks.critic_module()(td)
+    masks.reads("actor", 0).module(td)
+    masks.reads("critic", 0).module(td)
     trains = {loss for loss, names in EXPECTED_GRADIENTS[mode].items() if names}
     assert td[ACTOR_INPUT_KEY].requires_grad == ("actor" in trains)
     assert td[CRITIC_INPUT_KEY].requires_grad == ("critic" in trains)

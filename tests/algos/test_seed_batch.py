@@ -33,7 +33,7 @@ def flat_state(agent, k: int) -> dict[str, torch.Tensor]:
 
 
 def per_seed_grad_norms(agent, name: str) -> torch.Tensor:
-    params = agent.trained_by(name) if hasattr(agent, "trained_by") else agent.trained[name]
+    params = [p for g in agent.optimizers[name].param_groups for p in g["params"]]
     squares = [
         p.grad.pow(2).sum([i for i in range(p.ndim) if i != d])
         for p, d in zip(params, agent.seed_dims[name], strict=True)
@@ -61,7 +61,7 @@ def test_perturbing_one_seeds_batch_leaves_the_other_seeds_untouched(algo):
         for key in a:
             assert torch.equal(a[key], b[key]), f"seed {k}: {key} changed"
     a, b = flat_state(plain, 0), flat_state(perturbed, 0)
-    assert not torch.equal(a["/masks/critic/phi"], b["/masks/critic/phi"])
+    assert not torch.equal(a["/method/masks.critic.phi"], b["/method/masks.critic.phi"])
 
 
 @pytest.mark.parametrize("algo", ["sac", "td3"])
@@ -131,9 +131,9 @@ def test_a_seed_in_a_batch_starts_and_updates_as_it_would_alone(algo, method):
     after_batched, after_alone = flat_state(batched, 1), flat_state(alone, 0)
     moved = [k for k in start_alone if not torch.equal(after_alone[k], start_alone[k])]
     assert any("actor_network_params" in k for k in moved) and any("qvalue" in k for k in moved)
-    networks = [k for k in moved if "aux_" not in k]  # the actor's and critics' (not the latent models')
+    networks = [k for k in moved if "/method/" not in k]  # the actor's and critics' (not the latent models')
     assert any(".norms." in k for k in networks) == layer_norm  # the LayerNorms' affine pairs train
-    assert any("aux_encoder.net" in k for k in moved) == (method in ("deepmdp", "dbc"))
+    assert any("/method/encoder.net" in k for k in moved) == (method in ("deepmdp", "dbc"))
     # atol: Adam turns a rounding difference of a near-zero gradient into up to ~1e-5 of a weight
     # (seen on 1 or 2 of the encoder's 65536: 1.6e-5 on an Intel AVX-512 CPU, under 1e-5 on an AMD
     # AVX2 one); another seed's gradient would move every weight by ~lr = 1e-3, ten times atol.
