@@ -31,7 +31,7 @@ from scipy import stats
 
 from absmask_rl.analysis.probe import run_probe
 from absmask_rl.analysis.saved_runs import LoadedAgent, SavedRunError, find_jobs, load_agent, load_job
-from absmask_rl.evaluation.video import EpisodeRecorder
+from absmask_rl.evaluation.evaluator import EpisodeRecorder
 from absmask_rl.run import atomic
 from absmask_rl.run.checkpoint import CheckpointError
 

@@ -37,8 +37,8 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from absmask_rl.loops.collection import make_collector  # noqa: E402
 from absmask_rl.loops.replay import STORED_KEYS, add_steps, make_replay_buffer  # noqa: E402
+from absmask_rl.loops.training import make_collector  # noqa: E402
 from absmask_rl.run import (
     checkpoint,  # noqa: E402
     experiment_state,  # noqa: E402

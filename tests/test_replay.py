@@ -12,8 +12,13 @@ import torch
 from omegaconf import OmegaConf
 from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
 
-from absmask_rl.loops.compact_storage import CompactMemmapStorage
-from absmask_rl.loops.replay import STORED_KEYS, PerSeedSampler, add_steps, make_replay_buffer
+from absmask_rl.loops.replay import (
+    STORED_KEYS,
+    CompactMemmapStorage,
+    PerSeedSampler,
+    add_steps,
+    make_replay_buffer,
+)
 from tests.algos.agents import reacher_env
 
 

@@ -8,8 +8,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from absmask_rl.loops.compact_storage import CompactMemmapStorage, ReplayLayoutError
-from absmask_rl.loops.replay import STORED_KEYS
+from absmask_rl.loops.replay import STORED_KEYS, CompactMemmapStorage, ReplayLayoutError
 from absmask_rl.run import checkpoint, job_lock
 from absmask_rl.run.job_search import _unquoted, exists_error, job_dir_of, link_error, linked_path
 

@@ -7,7 +7,7 @@ The agent contract. The loops and the run lifecycle read an agent through :class
 ``n_seeds``, ``update(batch)``, ``method``, ``noise`` (each seed's exploration stream, saved with
 the checkpoint), ``health`` (:class:`SeedHealth`), ``freeze(k, info)``, ``state_dict()``,
 ``seed_state_dict(k)``, ``load_seed_state_dicts(states)``; an on-policy agent also
-``advantage`` and ``minibatches`` (:mod:`absmask_rl.loops.on_policy`). ``HOOKS`` names the method
+``advantage`` and ``minibatches`` (:mod:`absmask_rl.loops.training`). ``HOOKS`` names the method
 hooks its update calls (:func:`~absmask_rl.methods.base.refuse_unheard`).
 
 Precision. Mixed precision for the networks of an update (``precision`` config key).
@@ -85,7 +85,7 @@ which adds its own per-op dispatch; the elementwise tail and the bookkeeping of 
 ``batch_seeds=8`` SAC update took more time than its products (docs "Benchmarks").
 
 :func:`ensemble_call` replaces those functions: the critic parameters go into the module as
-they are (``[num_q, K, in, out]``), and :class:`~absmask_rl.modules.seed_batched.SeedBatchedMLP`
+they are (``[num_q, K, in, out]``), and :class:`~absmask_rl.modules.networks.SeedBatchedMLP`
 reads a leading Q-net dimension as more independent networks (``[num_q * K]``: one ``baddbmm``
 with its bias per layer, one activation call). The mask in front of the critic is applied once,
 as under ``vmap`` (its input is not batched over the Q nets). The result is a tensordict without
@@ -110,10 +110,9 @@ from torchrl.envs import EnvBase
 from torchrl.objectives import SoftUpdate, ValueEstimators
 
 from absmask_rl.methods.base import AgentParts, Method, refuse_unheard
-from absmask_rl.modules.networks import make_q_networks
+from absmask_rl.modules.networks import SeedBatchedLinear, make_q_networks
 from absmask_rl.modules.options import PRECISIONS
 from absmask_rl.modules.routing import LOSSES
-from absmask_rl.modules.seed_batched import SeedBatchedLinear
 
 
 def fast_bf16(device: str) -> bool:

@@ -54,10 +54,16 @@ from torchrl.objectives.value import GAE
 from absmask_rl.algos.agent import Agent, SeedHealth, adam_with_masks, step_optimizers, trainable
 from absmask_rl.envs.normalization import ReturnScaling, observation_normalization
 from absmask_rl.methods.base import AgentParts, Method, refuse_unheard
-from absmask_rl.modules.networks import activation_class, prepend
+from absmask_rl.modules.networks import (
+    SeedBatchedLogStd,
+    SeedBatchedMLP,
+    SeedNoise,
+    SeedNormal,
+    activation_class,
+    orthogonal_,
+    prepend,
+)
 from absmask_rl.modules.routing import LOSSES
-from absmask_rl.modules.seed_batched import SeedBatchedLogStd, SeedBatchedMLP, orthogonal_
-from absmask_rl.modules.seed_noise import SeedNoise, SeedNormal
 
 LOSS_KEYS = ("loss_objective", "loss_critic", "loss_entropy")
 

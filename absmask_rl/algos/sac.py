@@ -53,8 +53,14 @@ from absmask_rl.algos.agent import (
     step_optimizers,
 )
 from absmask_rl.methods.base import AUX_LOSS, HOOKS, Method
-from absmask_rl.modules.networks import deterministic_tanh_actor, make_gaussian_actor
-from absmask_rl.modules.seed_noise import NOISE_KEY, NoiseInput, SeedNoise, WarmupPolicy
+from absmask_rl.modules.networks import (
+    NOISE_KEY,
+    NoiseInput,
+    SeedNoise,
+    WarmupPolicy,
+    deterministic_tanh_actor,
+    make_gaussian_actor,
+)
 
 
 class SeedBatchedSACLoss(SACLoss):

@@ -45,9 +45,15 @@ from absmask_rl.algos.agent import (
     step_optimizers,
 )
 from absmask_rl.methods.base import AUX_LOSS, HOOKS, Method
-from absmask_rl.modules.networks import activation_class, prepend
-from absmask_rl.modules.seed_batched import SeedBatchedMLP
-from absmask_rl.modules.seed_noise import GaussianActionNoise, SeedNoise, SmoothingNoise, WarmupPolicy
+from absmask_rl.modules.networks import (
+    GaussianActionNoise,
+    SeedBatchedMLP,
+    SeedNoise,
+    SmoothingNoise,
+    WarmupPolicy,
+    activation_class,
+    prepend,
+)
 
 
 class SeedBatchedTD3Loss(TD3Loss):

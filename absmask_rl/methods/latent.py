@@ -59,9 +59,9 @@ from tensordict.nn import TensorDictModuleBase
 from torch import Tensor, nn
 
 from absmask_rl.methods.base import AgentParts, Method, MethodContext, Reads
-from absmask_rl.methods.configs import DBCConfig, DeepMDPConfig
+from absmask_rl.methods.registry import DBCConfig, DeepMDPConfig
 from absmask_rl.modules.mask import OBSERVATION_KEY
-from absmask_rl.modules.seed_batched import SeedBatchedMLP
+from absmask_rl.modules.networks import SeedBatchedMLP
 
 ACTOR_LATENT_KEY = "actor_latent"
 CRITIC_LATENT_KEY = "critic_latent"

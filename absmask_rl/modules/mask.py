@@ -41,7 +41,7 @@ class Gate(nn.Module):
     - :meth:`gates`: what a view multiplies its input by (:class:`MaskedInput`); ``alpha()`` but
       inside :meth:`sampled`, where a stochastic gate applies its draw.
     - :meth:`sampled`: the context of one update's losses; ``noise`` is the agent's
-      :class:`~absmask_rl.modules.seed_noise.SeedNoise`, whose ``noise.normal(shape, dtype,
+      :class:`~absmask_rl.modules.networks.SeedNoise`, whose ``noise.normal(shape, dtype,
       device)`` draws a ``shape`` tensor (leading dim ``n_seeds``) row ``k`` from seed ``k``'s own
       stream. Draw once on entry: every ``gates()`` inside (the actor's and the critics' forwards
       of that update) must apply the same draw; outside, the gates are deterministic again.

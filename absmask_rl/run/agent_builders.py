@@ -13,7 +13,7 @@ from absmask_rl.algos.ppo import make_ppo
 from absmask_rl.algos.sac import make_sac
 from absmask_rl.algos.td3 import make_td3
 from absmask_rl.methods.base import Method
-from absmask_rl.modules.seed_noise import SeedNoise
+from absmask_rl.modules.networks import SeedNoise
 from absmask_rl.run.seeding import Seeds
 
 

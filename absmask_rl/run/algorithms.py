@@ -41,8 +41,8 @@ AGENTS: dict[str, Callable] = {
     name: EntryPoint(f"absmask_rl.run.agent_builders:{name}") for name in ("sac", "td3", "ppo")
 }
 LOOPS: dict[str, Callable] = {
-    "off_policy": EntryPoint("absmask_rl.loops.off_policy:train_off_policy"),
-    "on_policy": EntryPoint("absmask_rl.loops.on_policy:train_on_policy"),
+    "off_policy": EntryPoint("absmask_rl.loops.training:train_off_policy"),
+    "on_policy": EntryPoint("absmask_rl.loops.training:train_on_policy"),
 }
 SCHEMAS: dict[str, type | None] = {"sac": SACConfig, "td3": TD3Config, "ppo": PPOConfig}
 

@@ -20,7 +20,7 @@ from torchrl.record.loggers import WandbLogger
 from absmask_rl.algos.agent import IncompatibleStateError
 from absmask_rl.envs.dmc import distractor_transform
 from absmask_rl.envs.snapshot import env_state, load_env_state, resume_state
-from absmask_rl.loops.compact_storage import ReplayLayoutError
+from absmask_rl.loops.replay import ReplayLayoutError
 from absmask_rl.run import atomic, checkpoint, interrupts
 
 log = logging.getLogger(__name__)

@@ -32,8 +32,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.record.loggers import Logger, TensorboardLogger, WandbLogger
 from tqdm import tqdm
 
-from absmask_rl.evaluation.evaluator import Evaluator
-from absmask_rl.evaluation.video import filmstrip
+from absmask_rl.evaluation.evaluator import Evaluator, filmstrip
 from absmask_rl.methods.base import Method
 from absmask_rl.run import interrupts
 from absmask_rl.run.records import RunRecords, alpha_group_means, gate_auroc

@@ -27,8 +27,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from absmask_rl.loops.compact_storage import ReplayLayoutError, checked_layout, file_names
-from absmask_rl.loops.replay import STORED_KEYS
+from absmask_rl.loops.replay import STORED_KEYS, ReplayLayoutError, checked_layout, file_names
 from absmask_rl.run import checkpoint
 from absmask_rl.run.config import ConfigError, load_saved_config, with_added_keys
 from absmask_rl.run.job_search import JOB_EXISTS, holds_job

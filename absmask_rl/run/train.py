@@ -26,11 +26,10 @@ from absmask_rl.envs.distractor_family import DistractorFamily
 from absmask_rl.envs.dmc import make_env
 from absmask_rl.envs.normalization import copy_normalization
 from absmask_rl.envs.tasks import TaskSpec
-from absmask_rl.evaluation.evaluator import Evaluator
-from absmask_rl.evaluation.video import EpisodeRecorder
+from absmask_rl.evaluation.evaluator import EpisodeRecorder, Evaluator
 from absmask_rl.loops.replay import make_replay_buffer
 from absmask_rl.methods import Method, MethodContext, make_method
-from absmask_rl.modules.compiled import compile_counts, compile_networks
+from absmask_rl.modules.networks import compile_counts, compile_networks
 from absmask_rl.run import atomic, checkpoint, experiment_state, interrupts, job_lock, resume
 from absmask_rl.run.algorithms import AGENTS, LOOPS
 from absmask_rl.run.experiment import Experiment
@@ -46,7 +45,7 @@ log = logging.getLogger(__name__)
 def build_agent(cfg: DictConfig, method: Method, env: TransformedEnv, seeds: list[Seeds]):
     """The ``algo`` group's agent for ``env`` (one network per seed) with ``method`` in front of
     its networks, its seed-batched networks compiled with ``compile=true``
-    (:mod:`absmask_rl.modules.compiled`).
+    (:mod:`absmask_rl.modules.networks`).
 
     It also turns on torch's flush of subnormal floats to zero, for the whole process. A group-lasso
     column shrunk towards zero, or the Adam moments of a unit whose gradient stopped, pass through

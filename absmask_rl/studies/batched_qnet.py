@@ -21,7 +21,7 @@ import torch
 from torch import Tensor, nn
 
 from absmask_rl.modules.mask import InputMask
-from absmask_rl.modules.seed_batched import SeedBatchedMLP
+from absmask_rl.modules.networks import SeedBatchedMLP
 
 
 class SeedBatchedQNet(nn.Module):

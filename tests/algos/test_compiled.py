@@ -6,8 +6,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from absmask_rl.modules.compiled import compile_counts, compile_networks
-from absmask_rl.modules.seed_batched import SeedBatchedMLP, run_layers
+from absmask_rl.modules.networks import SeedBatchedMLP, compile_counts, compile_networks, run_layers
 from absmask_rl.run.train import train
 from tests.algos.agents import make_agent
 from tests.algos.test_seed_batch import flat_state

@@ -8,8 +8,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from absmask_rl.methods import group_lasso
-from absmask_rl.methods.group_lasso import first_layer_weight
+from absmask_rl.methods import masks as group_lasso
+from absmask_rl.methods.masks import first_layer_weight
 from absmask_rl.run.config import ConfigError, validate
 from tests.algos.agents import make_agent
 from tests.conftest import compose_config

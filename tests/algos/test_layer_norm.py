@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from absmask_rl.modules.seed_batched import SeedBatchedMLP
+from absmask_rl.modules.networks import SeedBatchedMLP
 from absmask_rl.run.config import ConfigError, validate
 from tests.algos.agents import make_agent
 from tests.conftest import compose_config

@@ -7,7 +7,7 @@ import pytest
 import torch
 from torchrl.objectives import SACLoss, TD3Loss
 
-from absmask_rl.modules.seed_batched import SeedBatchedMLP
+from absmask_rl.modules.networks import SeedBatchedMLP
 from tests.algos.agents import make_agent
 from tests.algos.test_seed_batch import flat_state
 

@@ -8,7 +8,7 @@ import torch
 from scipy.stats import norm
 
 from absmask_rl.modules.mask import MaskedInput, StochasticGates
-from absmask_rl.modules.seed_noise import SeedNoise
+from absmask_rl.modules.networks import SeedNoise
 from absmask_rl.run.config import ConfigError, validate
 from tests.algos.agents import make_agent
 from tests.conftest import compose_config
