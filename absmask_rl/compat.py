@@ -41,3 +41,143 @@ def checked(owner: Any, name: str, library: str, params: tuple[str, ...] | None 
                 f"{params} (absmask_rl/compat.py); install the version pyproject.toml pins"
             )
     return obj
+
+
+# -- core: the agents', the networks' and the loops' uses (algos/, modules/, loops/) ---------------
+import torch  # noqa: E402 (this section's libraries: imported with it)
+from torchrl.collectors import Collector  # noqa: E402
+from torchrl.data import LazyMemmapStorage  # noqa: E402
+from torchrl.objectives import ClipPPOLoss, LossModule  # noqa: E402
+
+_ERASE_CACHE = checked(LossModule, "_erase_cache", "torchrl", ())
+_CLIP_BOUNDS = checked(ClipPPOLoss, "_clip_bounds", "torchrl")
+_STORAGE_INIT = checked(LazyMemmapStorage, "_init", "torchrl", ("data",))
+_DYNAMO = torch._dynamo  # the compiler's config and counters (torch.compiler has neither)
+
+
+def erase_loss_cache(loss: LossModule) -> None:
+    """Drop a TorchRL loss's cached derived parameter sets (its detached critic): a bf16 copy lent
+    to the loss must be what they derive from inside the block. No public API: TorchRL caches them
+    with ``_cache_values`` and clears them only on its own parameter updates."""
+    loss._erase_cache()
+
+
+def clip_bounds(loss: ClipPPOLoss) -> tuple:
+    """``ClipPPOLoss``'s ``(log(1 - eps), log(1 + eps))``, as its own clipping uses them (the
+    public ``clip_epsilon`` is a buffer whose bounds TorchRL derives privately)."""
+    return loss._clip_bounds
+
+
+def set_found_inf(optimizer: torch.optim.Optimizer, found_inf: torch.Tensor) -> None:
+    """A fused Adam skips its next step where ``found_inf`` is 1, on the device: the attribute
+    ``GradScaler`` sets for it (no public API skips a step without a host sync)."""
+    optimizer.found_inf = found_inf
+
+
+def amx_tile_supported() -> bool:
+    """Whether this CPU has AMX tiles: torch's own CPU probe (no public one exists)."""
+    return bool(getattr(torch.cpu, "_is_amx_tile_supported", lambda: False)())
+
+
+def dynamo_config():
+    """``torch._dynamo.config`` (its ``recompile_limit``; ``torch.compiler`` has no setter)."""
+    return _DYNAMO.config
+
+
+def dynamo_counters():
+    """``torch._dynamo.utils.counters``: graphs compiled, frames, graph breaks (no public API)."""
+    return _DYNAMO.utils.counters
+
+
+def collector_carrier(collector: Collector):
+    """The collector's carried tensordict (the next step's input, the envs' current state): what a
+    resumed run continues from (no public accessor; also read by :mod:`absmask_rl.envs.snapshot`)."""
+    return collector._carrier
+
+
+def storage_tensors(storage: LazyMemmapStorage):
+    """A ``LazyMemmapStorage``'s tensordict of memory-mapped tensors (no public accessor)."""
+    return storage._storage
+
+
+def set_storage(storage: LazyMemmapStorage, tensors, length: int) -> None:
+    """Give a ``LazyMemmapStorage`` existing files as its tensors, holding ``length`` rows (a resumed
+    run maps the files it wrote; TorchRL's ``loads`` copies them instead)."""
+    storage._storage = tensors
+    storage.initialized = True
+    storage._len = length
+
+
+from torchrl.data.replay_buffers.samplers import Sampler  # noqa: E402
+from torchrl.objectives import SACLoss, TD3Loss  # noqa: E402
+
+_Q_ENSEMBLE_CALLS = {  # the loss's Q-ensemble function, and whether its input is expanded per Q net
+    SACLoss: ("_vmap_qnetworkN0", False),
+    TD3Loss: ("_vmap_qvalue_network00", True),
+}
+for _loss, (_name, _) in _Q_ENSEMBLE_CALLS.items():
+    checked(_loss, "_make_vmap", "torchrl", ())  # where TorchRL builds that function, at __init__ only
+checked(SACLoss, "_compute_target_v2", "torchrl", ("tensordict",))
+checked(SACLoss, "_alpha", "torchrl")
+checked(ClipPPOLoss, "_log_weight", "torchrl", ("tensordict", "adv_shape"))
+checked(Sampler, "_empty", "torchrl", ())
+
+
+def replace_q_ensemble(loss: SACLoss | TD3Loss, make_call) -> None:
+    """Evaluate ``loss``'s Q ensemble with ``make_call(qvalue_network, expanded_input, vmapped)``
+    instead of TorchRL's ``vmap`` function (built once, in ``__init__``; no public hook replaces it)."""
+    name, expanded = next(v for cls, v in _Q_ENSEMBLE_CALLS.items() if isinstance(loss, cls))
+    setattr(loss, name, make_call(loss.qvalue_network, expanded, getattr(loss, name)))
+
+
+class SeedAlphaSACLoss(SACLoss):
+    """``SACLoss`` with a ``[K, 1]`` ``log_alpha``: its private ``_alpha`` is read as ``[K, 1]`` in
+    the actor loss and as ``[K, 1, 1]`` in the soft target (``_compute_target_v2``), the two shapes
+    TorchRL multiplies it with. No public API gives an entropy coefficient per batch row. (TorchRL's
+    ``_alpha`` also clamps to ``min_alpha``/``max_alpha``; both are None here, a no-op.)"""
+
+    _alpha_view: tuple[int, ...] = (-1, 1)
+
+    def _compute_target_v2(self, tensordict):
+        self._alpha_view = (-1, 1, 1)
+        try:
+            return super()._compute_target_v2(tensordict)
+        finally:
+            self._alpha_view = (-1, 1)
+
+    @property
+    def _alpha(self) -> torch.Tensor:
+        with torch.no_grad():
+            return self.log_alpha.exp().view(self._alpha_view)
+
+
+class LogWeightPPOLoss(ClipPPOLoss):
+    """``ClipPPOLoss`` that keeps the log-weights of its latest call (``log_weights``), from its
+    private ``_log_weight``: TorchRL reports one clip fraction for the whole minibatch, none per row."""
+
+    log_weights: torch.Tensor | None = None
+
+    def _log_weight(self, tensordict, adv_shape):
+        out = super()._log_weight(tensordict, adv_shape)
+        self.log_weights = out[0].detach()
+        return out
+
+
+class InitHookStorage(LazyMemmapStorage):
+    """``LazyMemmapStorage`` that calls :meth:`on_init` once its files exist (TorchRL creates them
+    in its private ``_init``, at the first write; no public hook follows it)."""
+
+    def _init(self, data) -> None:
+        super()._init(data)
+        self.on_init()
+
+    def on_init(self) -> None:
+        """Called once the storage's tensors exist."""
+
+
+class PlainSampler(Sampler):
+    """A TorchRL ``Sampler`` without state of its own to empty: its abstract private ``_empty``
+    (what ``ReplayBuffer.empty`` calls) does nothing."""
+
+    def _empty(self) -> None:
+        pass

@@ -46,7 +46,8 @@ def main(argv: list[str] | None = None) -> int:
             if method.scale is None and not standardised:
                 print(f"{job.job_dir}: mask.scale=none, its scores are the column norms")
                 continue
-            scores = {net: method.relevance[net]() for net in ("actor", "critic")}
+            gates, _ = method.scores()
+            scores = {net: gates[net] for net in ("actor", "critic")}
             for k in range(len(loaded.seeds)):
                 sd = method.inputs.sd[k] if standardised else method.scale[k]
                 cells = [f"{gate_auroc(sd, loaded.labels):.3f}"]

@@ -104,11 +104,12 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import Tensor, nn
-from torch.nn.utils import clip_grad_norm_
+from torch.nn.utils import clip_grad_norm_, get_total_norm
 from torch.optim import Adam, Optimizer
 from torchrl.envs import EnvBase
 from torchrl.objectives import SoftUpdate, ValueEstimators
 
+from absmask_rl import compat
 from absmask_rl.methods.base import AgentParts, Method, refuse_unheard
 from absmask_rl.modules.networks import SeedBatchedLinear, make_q_networks
 from absmask_rl.modules.options import PRECISIONS
@@ -123,8 +124,7 @@ def fast_bf16(device: str) -> bool:
     update ~12x)."""
     if str(device).startswith("cuda"):
         return torch.cuda.get_device_capability(torch.device(device)) >= (8, 0)
-    amx = getattr(torch.cpu, "_is_amx_tile_supported", lambda: False)  # torch's own CPU probe
-    return bool(amx())
+    return compat.amx_tile_supported()
 
 
 def resolve_precision(name: str, device: str) -> str:
@@ -227,14 +227,14 @@ def _lend_bf16(loss: nn.Module | None, params: tuple[str, ...]) -> Iterator[None
         master = getattr(loss, name)
         cast = {k: v.to(torch.bfloat16) if k in keys else v for k, v in master.items(True, True)}
         lent[name] = TensorDict(cast, batch_size=master.batch_size)
-    loss._erase_cache()
+    compat.erase_loss_cache(loss)
     loss.__dict__.update(lent)
     try:
         yield
     finally:
         for name in lent:
             del loss.__dict__[name]
-        loss._erase_cache()
+        compat.erase_loss_cache(loss)
 
 
 def per_seed_grad_norms(params: Sequence[Tensor], seed_dims: Sequence[int], n_seeds: int) -> Tensor:
@@ -243,7 +243,7 @@ def per_seed_grad_norms(params: Sequence[Tensor], seed_dims: Sequence[int], n_se
     if not grads:
         return torch.zeros(n_seeds, device=params[0].device if params else "cpu")
     if n_seeds == 1:  # one fused kernel for the whole list
-        return torch.linalg.vector_norm(torch.stack(torch._foreach_norm([g for g, _ in grads]))).view(1)
+        return get_total_norm([g for g, _ in grads]).view(1)
     squares = [
         torch.linalg.vector_norm(g, dim=[i for i in range(g.ndim) if i != d]).square() for g, d in grads
     ]
@@ -281,7 +281,7 @@ class SeedHealth:
         if self.n_seeds == 1:
             found_inf = bad.to(torch.float32).reshape(())
             for opt, _ in optimizers:
-                opt.found_inf = found_inf
+                compat.set_found_inf(opt, found_inf)
             return
         views: dict[tuple[int, int], Tensor] = {}
         for opt, dims in optimizers:
@@ -296,7 +296,8 @@ class SeedHealth:
     def hold(self) -> None:
         """After every step of an update: the frozen seeds' state back as it was frozen."""
         if self._targets:
-            torch._foreach_copy_(self._targets, self._frozen)
+            for target, frozen in zip(self._targets, self._frozen, strict=True):
+                target.copy_(frozen)
 
     def newly_diverged(self) -> list[int]:
         """The seeds ``alive`` lost since the last call (one host sync)."""

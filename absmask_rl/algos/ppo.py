@@ -48,9 +48,9 @@ from torch.optim import Adam
 from torch.optim.lr_scheduler import LambdaLR
 from torchrl.envs import EnvBase
 from torchrl.modules import ProbabilisticActor, ValueOperator
-from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
+from absmask_rl import compat
 from absmask_rl.algos.agent import Agent, SeedHealth, adam_with_masks, step_optimizers, trainable
 from absmask_rl.envs.normalization import ReturnScaling, observation_normalization
 from absmask_rl.methods.base import AgentParts, Method, refuse_unheard
@@ -68,21 +68,14 @@ from absmask_rl.modules.routing import LOSSES
 LOSS_KEYS = ("loss_objective", "loss_critic", "loss_entropy")
 
 
-class SeedBatchedClipPPOLoss(ClipPPOLoss):
+class SeedBatchedClipPPOLoss(compat.LogWeightPPOLoss):
     """TorchRL's ``ClipPPOLoss``, unchanged, that also gives each seed's clip fraction: TorchRL
     reports one fraction for the whole minibatch, so the log-weights of the latest call are kept
     (until the next) and :meth:`seed_clip_fraction` reduces them per seed."""
 
-    _log_weights: Tensor | None = None
-
-    def _log_weight(self, tensordict: TensorDictBase, adv_shape: torch.Size):
-        out = super()._log_weight(tensordict, adv_shape)
-        self._log_weights = out[0].detach()
-        return out
-
     def seed_clip_fraction(self) -> Tensor:
-        lw = self._log_weights
-        clipped = (lw.clamp(*self._clip_bounds) != lw).to(lw.dtype)
+        lw = self.log_weights
+        clipped = (lw.clamp(*compat.clip_bounds(self)) != lw).to(lw.dtype)
         return clipped.reshape(lw.shape[0], -1).mean(-1)
 
 

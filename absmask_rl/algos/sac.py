@@ -39,8 +39,9 @@ from tensordict.nn import TensorDictSequential
 from torch import Tensor, nn
 from torch.optim import Adam
 from torchrl.envs import EnvBase
-from torchrl.objectives import SACLoss, SoftUpdate
+from torchrl.objectives import SoftUpdate
 
+from absmask_rl import compat
 from absmask_rl.algos.agent import (
     MASK_OPTIMIZER,
     Agent,
@@ -63,33 +64,20 @@ from absmask_rl.modules.networks import (
 )
 
 
-class SeedBatchedSACLoss(SACLoss):
+class SeedBatchedSACLoss(compat.SeedAlphaSACLoss):
     """TorchRL's ``SACLoss`` with one entropy coefficient per seed: ``log_alpha`` is ``[K, 1]``.
 
     ``SACLoss`` scales log-probabilities of shape ``[K, B]`` by alpha in the actor loss and of
     shape ``[K, B, 1]`` in the soft target; a ``[K, 1]`` alpha broadcasts correctly in the first,
-    so the target computation reads it as ``[K, 1, 1]``. The Q ensemble is evaluated by one batched
-    call (:func:`absmask_rl.algos.agent.ensemble_call`), not ``vmap``. The loss itself is TorchRL's,
-    unchanged. (No ``min_alpha``/``max_alpha`` clamping: the paper does not use it.)
+    so the target computation reads it as ``[K, 1, 1]`` (:class:`~absmask_rl.compat.SeedAlphaSACLoss`).
+    The Q ensemble is evaluated by one batched call (:func:`absmask_rl.algos.agent.ensemble_call`),
+    not ``vmap``. The loss itself is TorchRL's, unchanged. (No ``min_alpha``/``max_alpha``
+    clamping: the paper does not use it.)
     """
 
-    _alpha_view: tuple[int, ...] = (-1, 1)
-
-    def _make_vmap(self) -> None:
-        super()._make_vmap()
-        self._vmap_qnetworkN0 = ensemble_call(self.qvalue_network, False, self._vmap_qnetworkN0)
-
-    def _compute_target_v2(self, tensordict: TensorDictBase) -> Tensor:
-        self._alpha_view = (-1, 1, 1)
-        try:
-            return super()._compute_target_v2(tensordict)
-        finally:
-            self._alpha_view = (-1, 1)
-
-    @property
-    def _alpha(self) -> Tensor:
-        with torch.no_grad():
-            return self.log_alpha.exp().view(self._alpha_view)
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        compat.replace_q_ensemble(self, ensemble_call)
 
 
 @dataclass

@@ -34,6 +34,7 @@ from torchrl.envs import EnvBase
 from torchrl.modules import TanhModule
 from torchrl.objectives import SoftUpdate, TD3Loss
 
+from absmask_rl import compat
 from absmask_rl.algos.agent import (
     MASK_OPTIMIZER,
     Agent,
@@ -60,9 +61,9 @@ class SeedBatchedTD3Loss(TD3Loss):
     """TorchRL's ``TD3Loss`` with its Q ensemble evaluated by one batched call
     (:func:`absmask_rl.algos.agent.ensemble_call`), not ``vmap``; otherwise unchanged."""
 
-    def _make_vmap(self) -> None:
-        super()._make_vmap()
-        self._vmap_qvalue_network00 = ensemble_call(self.qvalue_network, True, self._vmap_qvalue_network00)
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        compat.replace_q_ensemble(self, ensemble_call)
 
 
 @dataclass

@@ -66,9 +66,10 @@ import torch
 from omegaconf import DictConfig
 from tensordict import MemoryMappedTensor, TensorDict, TensorDictBase
 from torch import Tensor
-from torchrl.data import LazyMemmapStorage, TensorDictReplayBuffer
-from torchrl.data.replay_buffers.samplers import Sampler
+from torchrl.data import TensorDictReplayBuffer
 from torchrl.data.replay_buffers.storages import Storage
+
+from absmask_rl import compat
 
 # What the SAC and TD3 losses read; the rest of the collected data is not stored
 # (("next", "observation") is rebuilt from the successor's observation where it equals it).
@@ -83,7 +84,7 @@ STORED_KEYS = (
 )
 
 
-class PerSeedSampler(Sampler):
+class PerSeedSampler(compat.PlainSampler):
     """Seed ``k`` draws its rows from ``generators[k]``; indices ``(rows, seeds)``, each ``[K, B]``."""
 
     requires_shared_state = False
@@ -98,9 +99,6 @@ class PerSeedSampler(Sampler):
             raise RuntimeError("cannot sample from an empty replay buffer")
         rows = torch.stack([torch.randint(0, n, (batch_size,), generator=g) for g in self.generators])
         return (rows, self._seeds.expand_as(rows)), {}
-
-    def _empty(self) -> None:
-        pass
 
     def dumps(self, path: Any) -> None:
         pass
@@ -176,7 +174,7 @@ def _bits(x: Tensor) -> Tensor:
     return x.view({1: torch.uint8, 2: torch.int16, 4: torch.int32, 8: torch.int64}[x.element_size()])
 
 
-class CompactMemmapStorage(LazyMemmapStorage):
+class CompactMemmapStorage(compat.InitHookStorage):
     """``LazyMemmapStorage`` of transitions without ``("next", "observation")``, which
     :meth:`get` rebuilds from the successor row or the kept table (see the module docstring).
     Written by a round-robin writer (consecutive rows, wrapping around); :meth:`kept_state` and
@@ -189,8 +187,7 @@ class CompactMemmapStorage(LazyMemmapStorage):
         self._newest: int | None = None
         self.checksums = ReplayChecksums()
 
-    def _init(self, data: TensorDictBase) -> None:
-        super()._init(data)
+    def on_init(self) -> None:
         self.reserve()
 
     def reserve(self) -> None:
@@ -199,7 +196,7 @@ class CompactMemmapStorage(LazyMemmapStorage):
         write into the mapping (what happens on a full ``tmpfs`` here), killing the process
         without a word; reserved, it is an ``ENOSPC`` ``OSError`` at the first write, naming the
         file and the bytes the whole buffer needs."""
-        files = memmap_files(self._storage)
+        files = memmap_files(compat.storage_tensors(self))
         needed = sum(t.numel() * t.element_size() for t in files.values())
         for tensor in files.values():
             fd = os.open(tensor.filename, os.O_RDWR)
@@ -221,14 +218,14 @@ class CompactMemmapStorage(LazyMemmapStorage):
             return None
         return {
             name: {"dtype": str(t.dtype).removeprefix("torch."), "shape": list(t.shape)}
-            for name, t in memmap_files(self._storage).items()
+            for name, t in memmap_files(compat.storage_tensors(self)).items()
         }
 
     def sync(self) -> list[str]:
         """The memory-mapped files' paths, for a checkpoint to ``fsync`` (their dirty pages)."""
         if not self.initialized:
             return []
-        return [t.filename for t in memmap_files(self._storage).values()]
+        return [t.filename for t in memmap_files(compat.storage_tensors(self)).values()]
 
     def map_files(self, layout: dict[str, dict], length: int) -> None:
         """Map the files that a checkpoint's ``layout`` describes, as they are on disk, and take
@@ -246,16 +243,16 @@ class CompactMemmapStorage(LazyMemmapStorage):
             except PermissionError as e:
                 raise PermissionError(errno.EACCES, "Permission denied", str(path)) from e
             storage.set(key if len(key) > 1 else key[0], tensor)
-        self._storage = storage
-        self.initialized = True
-        self._len = length
+        compat.set_storage(self, storage, length)
 
     def checksum_state(self) -> dict:
         """The checksums of every block of rows, recomputed where written since the last call
         (:class:`~absmask_rl.loops.replay.ReplayChecksums`); a checkpoint keeps them."""
         if not self.initialized:
             return self.checksums.state_dict()
-        return self.checksums.update(memmap_files(self._storage), len(self), self._newest, f"{KEPT}.memmap")
+        return self.checksums.update(
+            memmap_files(compat.storage_tensors(self)), len(self), self._newest, f"{KEPT}.memmap"
+        )
 
     def rows_ahead(self, window: int) -> dict | None:
         """Of the ``window`` rows after the write cursor, those that hold transitions (the ring
@@ -270,13 +267,16 @@ class CompactMemmapStorage(LazyMemmapStorage):
         rows = rows[rows < len(self)]
         if rows.numel() == 0:
             return None
-        return {"rows": rows, "files": {n: t[rows] for n, t in memmap_files(self._storage).items()}}  # copies
+        return {
+            "rows": rows,
+            "files": {n: t[rows] for n, t in memmap_files(compat.storage_tensors(self)).items()},
+        }  # copies
 
     def put_back(self, saved: dict) -> None:
         """Write a checkpoint's :meth:`rows_ahead` back into the files (what a crashed run after
         it overwrote); its rows and shapes must be this storage's, else a
         :class:`ReplayLayoutError`."""
-        files, rows = memmap_files(self._storage), saved["rows"]
+        files, rows = memmap_files(compat.storage_tensors(self)), saved["rows"]
         if sorted(saved["files"]) != sorted(files):
             raise ReplayLayoutError(
                 f"the checkpoint keeps rows of {sorted(saved['files'])}, not {sorted(files)}"
@@ -294,7 +294,7 @@ class CompactMemmapStorage(LazyMemmapStorage):
         checksums (the ``window`` rows after the write cursor are not compared)."""
         if not self.initialized or len(self) == 0:
             return []
-        files = memmap_files(self._storage)
+        files = memmap_files(compat.storage_tensors(self))
         cursor = 0 if self._newest is None else (self._newest + 1) % self.max_size
         bad = self.checksums.verify(
             files, len(self), self.max_size, cursor, window, self._newest, f"{KEPT}.memmap"
@@ -319,7 +319,7 @@ class CompactMemmapStorage(LazyMemmapStorage):
         previous = self._newest
         if previous is not None and previous not in rows and previous in self._kept:
             still = (_bits(self._kept[previous]) != _bits(obs[0])).any(-1)  # its successor arrived
-            self._storage[KEPT][previous] = still
+            compat.storage_tensors(self)[KEPT][previous] = still
             self.checksums.mark([previous])
             if not bool(still.any()):
                 del self._kept[previous]
@@ -333,7 +333,7 @@ class CompactMemmapStorage(LazyMemmapStorage):
         rows, seeds = index
         kept = out.pop(KEPT)
         successor = torch.where(kept, rows, (rows + 1) % self.max_size)
-        next_obs = self._storage[OBSERVATION][successor, seeds]
+        next_obs = compat.storage_tensors(self)[OBSERVATION][successor, seeds]
         if bool(kept.any()):
             at = kept.nonzero(as_tuple=True)
             next_obs[at] = torch.stack(

@@ -31,6 +31,7 @@ from torchrl.collectors import Collector
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
 
+from absmask_rl import compat
 from absmask_rl.envs.snapshot import continue_episode, resume_point
 from absmask_rl.loops.replay import add_steps
 
@@ -75,7 +76,7 @@ def make_collector(
     # carrier, the tensordict it steps from, is updated in place.
     point = resume_point(env)
     if point is not None:
-        collector._carrier.update(continue_episode(env, collector._carrier))
+        compat.collector_carrier(collector).update(continue_episode(env, compat.collector_carrier(collector)))
         point.watch(collector)  # a checkpoint saves its carrier
     return collector
 

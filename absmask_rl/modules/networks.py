@@ -76,6 +76,7 @@ from torchrl.data import TensorSpec
 from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import IndependentNormal, ProbabilisticActor, TanhModule, TanhNormal
 
+from absmask_rl import compat
 from absmask_rl.modules.options import ACTIVATIONS as ACTIVATION_NAMES
 from absmask_rl.modules.options import COMPILE_MODES as MODES
 
@@ -260,7 +261,7 @@ def compile_networks(roots: Iterable[nn.Module], mode: str = "default") -> int:
     runs its layers through one compiled :func:`run_layers`; returns how many MLPs were switched."""
     if mode not in MODES:
         raise ValueError(f"compile_mode must be one of {MODES}, got {mode!r}")
-    config = torch._dynamo.config
+    config = compat.dynamo_config()
     config.recompile_limit = max(config.recompile_limit, RECOMPILE_LIMIT)
     compiled = torch.compile(run_layers, dynamic=False, mode=None if mode == "default" else mode)
     # TorchRL's losses keep their networks in the instance __dict__, outside the module registry.
@@ -276,7 +277,7 @@ def compile_counts() -> dict[str, int]:
     """This process's ``torch.compile`` work so far, from ``torch._dynamo``'s own counters: graphs
     compiled, recompiles (compiles of :func:`run_layers` after its first: a new shape, grad mode
     or autocast state) and graph breaks (0 expected: the function is one graph)."""
-    counters = torch._dynamo.utils.counters
+    counters = compat.dynamo_counters()
     graphs = int(counters["stats"]["unique_graphs"])
     return {
         "graphs": graphs,
