@@ -4,7 +4,7 @@ any method a user registers (:func:`~absmask_rl.methods.registry.register_method
 ``mask._target_``.
 
 The names below are imported when first used (PEP 562): importing a light submodule
-(:mod:`~absmask_rl.methods.registry`, :mod:`~absmask_rl.methods.registry`) imports no torch.
+(:mod:`~absmask_rl.methods.configs`, :mod:`~absmask_rl.methods.registry`) imports no torch.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ _WHERE = {
     "Method": "absmask_rl.methods.base",
     "MethodContext": "absmask_rl.methods.base",
     "Reads": "absmask_rl.methods.base",
-    "MethodConfig": "absmask_rl.methods.registry",
+    "MethodConfig": "absmask_rl.methods.configs",
     "METHODS": "absmask_rl.methods.registry",
     "make_method": "absmask_rl.methods.registry",
     "register_method": "absmask_rl.methods.registry",

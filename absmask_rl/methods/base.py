@@ -39,7 +39,7 @@ import torch
 from tensordict import TensorDictBase
 from torch import Tensor, nn
 
-from absmask_rl.methods.registry import MethodConfig
+from absmask_rl.methods.configs import MethodConfig
 from absmask_rl.modules.mask import ACTOR_INPUT_KEY, CRITIC_INPUT_KEY, OBSERVATION_KEY, Gate, MaskModule
 from absmask_rl.modules.routing import LOSSES, Routed
 
@@ -92,7 +92,7 @@ class Method(nn.Module):
     parameter, nothing added; a subclass sets what it changes.
 
     Its members: ``Config`` (its config dataclass, which is also its declaration:
-    :mod:`~absmask_rl.methods.registry`), ``name`` (its identity, ``Config.identity``: the name its
+    :mod:`~absmask_rl.methods.configs`), ``name`` (its identity, ``Config.identity``: the name its
     runs are filed and labelled under), ``config`` and ``context`` (what it was built with),
     ``masks`` (name -> :class:`~absmask_rl.modules.mask.Gate` or a state-conditioned masker,
     recorded as ``alpha/<name>``), ``routed`` (the actor's and critic's views of the masks, as

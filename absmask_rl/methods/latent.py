@@ -59,7 +59,7 @@ from tensordict.nn import TensorDictModuleBase
 from torch import Tensor, nn
 
 from absmask_rl.methods.base import AgentParts, Method, MethodContext, Reads
-from absmask_rl.methods.registry import DBCConfig, DeepMDPConfig
+from absmask_rl.methods.configs import DBCConfig, DeepMDPConfig
 from absmask_rl.modules.mask import OBSERVATION_KEY
 from absmask_rl.modules.networks import SeedBatchedMLP
 

@@ -94,7 +94,7 @@ from tensordict import TensorDictBase
 from torch import Tensor, linalg, nn
 
 from absmask_rl.methods.base import Method, MethodContext, Reads
-from absmask_rl.methods.registry import GroupLassoConfig, InputMaskConfig, MaDiConfig
+from absmask_rl.methods.configs import GroupLassoConfig, InputMaskConfig, MaDiConfig
 from absmask_rl.modules.mask import ACTOR_INPUT_KEY, CRITIC_INPUT_KEY, InputMask, MaskModule, StochasticGates
 from absmask_rl.modules.networks import SeedBatchedMLP, activation_class
 from absmask_rl.modules.routing import Routed, routed

@@ -2,7 +2,7 @@
 
 Unknown group choices (``task=``, ``mask=``, ``algo=``...) are rejected by Hydra itself with the
 list of available options; this module checks the values inside the groups. It imports no torch
-(the declarations it reads are torch-free: :mod:`~absmask_rl.methods.registry`,
+(the declarations it reads are torch-free: :mod:`~absmask_rl.methods.configs`,
 :mod:`~absmask_rl.algos.configs`, :mod:`~absmask_rl.modules.options`,
 :mod:`~absmask_rl.envs.tasks`, :mod:`~absmask_rl.envs.kind_specs`), so ``run.py`` answers a
 bad config in a second, before torch's own seconds of import. The task and distractor options

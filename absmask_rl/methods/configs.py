@@ -1,0 +1,247 @@
+"""What a method declares before anything is built: its config dataclass IS its declaration.
+
+A method's ``Config`` (the ``mask`` group's schema, or the ``aux`` group's) carries, beside its
+typed fields, the class attributes that say what the method is: ``target`` (``"module:Class"`` of
+its implementation, a :class:`~absmask_rl.methods.base.Method` subclass that points back with
+``Config = ...``), ``algorithms`` (those it supports), ``requires`` (why the others are refused),
+``label`` (what ``report.py`` calls its runs; ``None``: its identity) and :meth:`MethodConfig.check`
+(its rules across fields and the algorithm). There is one declaration per method, no twin.
+
+Why torch-free: ``run.py`` checks a config before torch is imported (torch alone takes seconds
+to import), so a typo is answered at once and leaves nothing behind; the implementation is
+imported only when a run builds it (:func:`implementation`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+from absmask_rl.modules.options import ACTIVATIONS
+from absmask_rl.modules.routing import ROUTINGS
+
+ALL_ALGORITHMS = ("sac", "td3", "ppo")
+GATES = ("sigmoid", "stg")
+GROUP_LASSO_SCALES = ("std", "standardised", "none")  # mask.scale: why, methods.group_lasso
+
+
+def shown(value: object) -> str:
+    """A config value as an error message shows it: as typed (a float field's ``-1`` read back as
+    ``-1.0`` is shown ``-1``)."""
+    if isinstance(value, float) and value.is_integer():
+        return repr(int(value))
+    return repr(list(value) if isinstance(value, (list, tuple)) else value)
+
+
+def _below(value: float, low: float, strict: bool = True) -> bool:
+    """Whether ``value`` breaks "a finite number > low" (``>= low`` when not ``strict``): NaN and
+    inf are refused here as they are by ``run.py``'s own checks, where a bare comparison lets NaN pass."""
+    return not math.isfinite(value) or (value <= low if strict else value < low)
+
+
+def _optional_lr(group: str, lr: float | None) -> None:
+    if lr is not None and _below(lr, 0):
+        raise ValueError(f"{group}.lr={shown(lr)} is invalid: must be null or a finite number > 0")
+
+
+class Declaration:
+    """What every method's config class declares beside its fields (the class attributes) and
+    its identity (:attr:`identity`: the name its runs are filed and labelled under)."""
+
+    target: ClassVar[str | None] = None  # "module:Class" of the implementation; None: a plugin's
+    algorithms: ClassVar[tuple[str, ...]] = ALL_ALGORITHMS
+    requires: ClassVar[str] = ""  # why the other algorithms are refused
+    label: ClassVar[str | None] = None  # report.py's label of its runs (None: its identity)
+
+    @property
+    def identity(self) -> str:
+        return self.mode
+
+    def check(self, cfg: Any) -> None:
+        """Raise ``ValueError`` (one line naming the key, the value and the rule) for a combination
+        this method refuses; ``cfg`` is the whole run config. The default refuses the algorithms
+        not in :attr:`algorithms`, saying why (:attr:`requires`)."""
+        algo = cfg.algo.name
+        if algo not in self.algorithms:
+            names = " and ".join(a.upper() for a in self.algorithms)
+            why = f" ({self.requires})" if self.requires else ""
+            raise ValueError(f"mask={self.identity!r} is invalid: is for {names}{why}, not algo={algo}")
+
+
+@dataclass
+class MethodConfig(Declaration):
+    """The schema every ``mask`` entry extends, and the full agent's (``mask=none``: every input
+    reaches both networks). ``mode`` is the method's identity: the name its runs are filed
+    (``${mask.mode}`` in the run directory) and labelled under. A subclass adds its own typed
+    fields; OmegaConf checks types and unknown keys against it
+    (:func:`absmask_rl.methods.registry.typed_config`)."""
+
+    mode: str = "none"
+
+    target: ClassVar[str | None] = "absmask_rl.methods.base:Method"
+
+
+@dataclass
+class InputMaskConfig(MethodConfig):
+    """The paper's input mask in one of the routings of :data:`absmask_rl.modules.routing.ROUTINGS`
+    (``mode``), with sigmoid gates or stochastic gates (``gate``)."""
+
+    mode: str = "critic"
+    temperature: float = 1.0  # alpha = sigmoid(temperature * phi), > 0
+    init: float = 0.0  # initial phi (alpha = 0.5); stochastic gates: initial mu
+    lr: float | None = None  # null: the lr of the optimizer that steps the mask
+    gate: str = "sigmoid"  # sigmoid | stg
+    sigma: float = 0.5  # stochastic gates' noise scale
+    lam: float = 0.0  # stochastic gates' penalty weight
+
+    target: ClassVar[str] = "absmask_rl.methods.masks:InputMaskMethod"
+
+    def check(self, cfg: Any) -> None:
+        super().check(cfg)
+        if self.gate not in GATES:
+            raise ValueError(f"mask.gate={shown(self.gate)} is invalid: must be one of {GATES}")
+        if self.gate == "sigmoid":
+            if _below(self.temperature, 0):
+                raise ValueError(
+                    f"mask.temperature={shown(self.temperature)} is invalid: must be a finite number > 0"
+                )
+        else:
+            if cfg.algo.family != "off_policy":
+                raise ValueError(
+                    f"mask.gate={shown(self.gate)} is invalid: is for SAC and TD3 (their updates sample "
+                    f"the gates and add the penalty), not algo={cfg.algo.name}"
+                )
+            if _below(self.sigma, 0):
+                raise ValueError(f"mask.sigma={shown(self.sigma)} is invalid: must be a finite number > 0")
+            if _below(self.lam, 0, strict=False):
+                raise ValueError(f"mask.lam={shown(self.lam)} is invalid: must be a finite number >= 0")
+        _optional_lr("mask", self.lr)
+
+
+@dataclass
+class MaDiConfig(MethodConfig):
+    """MaDi's state-conditioned masker (Grooten et al. 2023), trained by a Q critic."""
+
+    mode: str = "madi"
+    hidden_sizes: list[int] = field(default_factory=lambda: [64, 64])
+    activation: str = "relu"
+    lr: float | None = None  # null: the critic's lr (MaDi's masker uses the critic's)
+
+    target: ClassVar[str] = "absmask_rl.methods.masks:MaDi"
+    algorithms: ClassVar[tuple[str, ...]] = ("sac", "td3")
+    requires: ClassVar[str] = "MaDi's masker is trained by a Q critic"
+
+    def check(self, cfg: Any) -> None:
+        super().check(cfg)
+        if any(h <= 0 for h in self.hidden_sizes):
+            raise ValueError(
+                f"mask.hidden_sizes={shown(self.hidden_sizes)} is invalid: "
+                "must be a list of positive integers"
+            )
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(
+                f"mask.activation={shown(self.activation)} is invalid: must be one of {sorted(ACTIVATIONS)}"
+            )
+        _optional_lr("mask", self.lr)
+
+
+@dataclass
+class GroupLassoConfig(MethodConfig):
+    """Group lasso on the first layers' input columns."""
+
+    mode: str = "group_lasso"
+    lam: float = 1.0e-3  # weight of the column norms' sum (per network and seed), >= 0
+    scale: str = "standardised"  # the nets read standardised inputs (measured on the first
+    # update's batch) | std: raw inputs, each column weighted by its input's sd | none: unweighted
+
+    target: ClassVar[str] = "absmask_rl.methods.masks:GroupLasso"
+    algorithms: ClassVar[tuple[str, ...]] = ("sac", "td3")
+    requires: ClassVar[str] = "a term of their actor and critic losses"
+
+    def check(self, cfg: Any) -> None:
+        super().check(cfg)
+        if _below(self.lam, 0, strict=False):
+            raise ValueError(f"mask.lam={shown(self.lam)} is invalid: must be a finite number >= 0")
+        if self.scale not in GROUP_LASSO_SCALES:
+            raise ValueError(
+                f"mask.scale={shown(self.scale)} is invalid: must be one of {GROUP_LASSO_SCALES}"
+            )
+
+
+@dataclass
+class DeepMDPConfig(Declaration):
+    """DeepMDP for states (``aux=deepmdp``): an encoder in front of both networks. The ``aux``
+    group's schema: ``name`` is its identity, as ``mask.mode`` is a mask's (``mode`` is not a key
+    of this group)."""
+
+    name: str = "deepmdp"
+    latent_dim: int = 50
+    hidden_sizes: list[int] = field(default_factory=lambda: [256, 256])
+    model_hidden: int = 512
+    encoder_lr: float = 1.0e-3
+    model_lr: float = 1.0e-3
+    model_weight_decay: float = 1.0e-7
+    encoder_tau: float = 0.05
+
+    target: ClassVar[str] = "absmask_rl.methods.latent:LatentMethod"
+    algorithms: ClassVar[tuple[str, ...]] = ("sac",)  # its critic trains the encoder
+
+    @property
+    def identity(self) -> str:
+        return self.name
+
+    def check(self, cfg: Any) -> None:
+        if cfg.algo.name not in self.algorithms:
+            raise ValueError(
+                f"aux={self.name!r} is invalid: is for SAC (its critic trains the encoder), "
+                f"not algo={cfg.algo.name}"
+            )
+        if cfg.mask.mode != "none":
+            raise ValueError(
+                f"aux={self.name!r} is invalid: brings its own encoder in front of both networks: "
+                f"use mask=none, not mask={cfg.mask.mode}"
+            )
+        for key in ("latent_dim", "model_hidden"):
+            if getattr(self, key) < 1:
+                raise ValueError(f"aux.{key}={shown(getattr(self, key))} is invalid: must be an integer >= 1")
+        if not self.hidden_sizes or any(h <= 0 for h in self.hidden_sizes):
+            raise ValueError(
+                f"aux.hidden_sizes={shown(self.hidden_sizes)} is invalid: must be a list of positive "
+                "integers, not empty"
+            )
+        for key in ("encoder_lr", "model_lr"):
+            if _below(getattr(self, key), 0):
+                raise ValueError(
+                    f"aux.{key}={shown(getattr(self, key))} is invalid: must be a finite number > 0"
+                )
+        if _below(self.model_weight_decay, 0, strict=False):
+            raise ValueError(
+                f"aux.model_weight_decay={shown(self.model_weight_decay)} is invalid: "
+                "must be a finite number >= 0"
+            )
+        if not 0 < self.encoder_tau <= 1:
+            raise ValueError(f"aux.encoder_tau={shown(self.encoder_tau)} is invalid: must be in (0, 1]")
+        if _below(getattr(self, "bisim_coef", 0.0), 0, strict=False):
+            raise ValueError(
+                f"aux.bisim_coef={shown(self.bisim_coef)} is invalid: must be a finite number >= 0"
+            )
+
+
+@dataclass
+class DBCConfig(DeepMDPConfig):
+    """DBC for states (``aux=dbc``): DeepMDP's encoder with the bisimulation term."""
+
+    name: str = "dbc"
+    bisim_coef: float = 5.0
+
+    target: ClassVar[str] = "absmask_rl.methods.latent:DBC"
+
+
+BUILT_IN: dict[str, type[MethodConfig]] = {
+    "none": MethodConfig,
+    **{mode: InputMaskConfig for mode in ROUTINGS},
+    "madi": MaDiConfig,
+    "group_lasso": GroupLassoConfig,
+}
+AUX_BUILT_IN: dict[str, type[Declaration]] = {"deepmdp": DeepMDPConfig, "dbc": DBCConfig}
