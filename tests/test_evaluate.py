@@ -108,9 +108,9 @@ def test_the_probe_finds_a_policy_blind_to_the_distractors_insensitive(trained, 
     for f in ("config.yaml", "evaluations.csv", "job_state.pt", "summary.json"):
         (blind / f).write_bytes((trained["sac"] / f).read_bytes())
     state = checkpoint._load(trained["sac"] / "checkpoint.pt")
-    phi = state["masks"]["critic"]["phi"]
+    phi = state["method"]["masks.critic.phi"]
     phi[:, -40:] = -1e4  # the 20 + 20 distractors follow the task's inputs: alpha = sigmoid(-1e4) = 0
-    state["masks"]["critic"]["phi"] = phi
+    state["method"]["masks.critic.phi"] = phi
     data = checkpoint._serialized(state)
     (blind / "checkpoint.pt").write_bytes(data)
     job = checkpoint._load(blind / "job_state.pt")  # committed with the edited file, as a forger would

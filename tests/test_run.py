@@ -56,8 +56,8 @@ def test_run_writes_config_logs_checkpoint_table_and_summary(tmp_path, algo):
     assert (out / "logs" / "scalars" / "mask" / "critic" / "auroc.csv").exists()
 
     state = torch.load(out / "checkpoint.pt", weights_only=True)
-    assert {"loss", "masks", "optimizers"} <= set(state)
-    assert state["masks"]["critic"]["phi"].shape == (1, 6 + 40)  # the seed dimension, size 1
+    assert {"loss", "method", "optimizers"} <= set(state)
+    assert state["method"]["masks.critic.phi"].shape == (1, 6 + 40)  # the seed dimension, size 1
     assert state["distractors"]["train"]["weight"].shape == (20, 2)
 
     rows = read_evaluations(out)
@@ -160,7 +160,7 @@ def test_same_seed_same_run(tmp_path, algo):
     for i in range(2):
         run_experiment(build_experiment(compose_config([*overrides, "seed=5"]), tmp_path / str(i)))
         state = torch.load(tmp_path / str(i) / "checkpoint.pt", weights_only=True)
-        results.append(state["masks"]["critic"]["phi"])
+        results.append(state["method"]["masks.critic.phi"])
     torch.testing.assert_close(results[0], results[1], rtol=0, atol=0)
     assert (results[0] != 0).any()  # the mask trained, so equality is not trivial
 
@@ -198,7 +198,7 @@ def test_a_seed_batch_writes_one_complete_run_directory_per_seed(tmp_path, algo)
         assert [int(r["frame"]) for r in rows] == [300, 600] and all(int(r["episodes"]) == 2 for r in rows)
         assert (d / "logs" / "scalars" / "train" / f"{LOSS_LOG[algo]}.csv").exists()  # logged per seed
         state = torch.load(d / "checkpoint.pt", weights_only=True)
-        assert state["frame"] == 600 and state["masks"]["critic"]["phi"].shape == (1, 46)
+        assert state["frame"] == 600 and state["method"]["masks.critic.phi"].shape == (1, 46)
         states.append(state)
         alphas.append(summary["final_alpha"]["critic"])
     for key in ("weight", "bias", "mean"):
@@ -240,7 +240,7 @@ def test_madi_runs_write_every_file_with_the_maskers_gates(tmp_path, algo, batch
         for group in ("relevant", "uncontrollable", "spread"):
             assert (d / "logs" / "scalars" / "mask" / "madi" / f"{group}.csv").exists()
         state = torch.load(d / "checkpoint.pt", weights_only=True)
-        assert state["masks"]["madi"]["net.layers.0.weight"].shape == (1, 46, 64)  # a seed's masker
+        assert state["method"]["masks.madi.net.layers.0.weight"].shape == (1, 46, 64)  # a seed's masker
         finals.append(summary["final_alpha"]["madi"])
     if batch_seeds == 2:
         assert finals[0] != finals[1]
