@@ -29,7 +29,7 @@ from pathlib import Path
 import torch
 from scipy import stats
 
-from absmask_rl.evaluation.video import EpisodeRecorder
+from absmask_rl.evaluation.evaluator import EpisodeRecorder
 from absmask_rl.report.probe import run_probe
 from absmask_rl.report.saved_runs import LoadedAgent, SavedRunError, find_jobs, load_agent, load_job
 from absmask_rl.run import jobs

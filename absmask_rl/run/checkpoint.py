@@ -88,10 +88,9 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers import WandbLogger
 
-from absmask_rl.algos.seed_state import IncompatibleStateError
+from absmask_rl.algos.agent import IncompatibleStateError
 from absmask_rl.envs.env import distractor_transform, env_state, load_env_state, resume_state
-from absmask_rl.loops.compact_storage import ReplayLayoutError, checked_layout, file_names
-from absmask_rl.loops.replay import STORED_KEYS
+from absmask_rl.loops.replay import STORED_KEYS, ReplayLayoutError, checked_layout, file_names
 from absmask_rl.run import jobs
 from absmask_rl.run.config import ConfigError
 from absmask_rl.run.jobs import DiskFullError

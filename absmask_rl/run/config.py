@@ -65,7 +65,7 @@ class AlgoConfig:
 @dataclass
 class OffPolicyConfig(AlgoConfig):
     family: str = "off_policy"
-    loop: str = "absmask_rl.loops.off_policy:train_off_policy"
+    loop: str = "absmask_rl.loops.training:train_off_policy"
     num_q_nets: int = _f(2, low=1)
     tau: float = _f(0.005, above=0, high=1)  # soft target update
     batch_size: int = _f(256, low=1)
@@ -108,7 +108,7 @@ class PPOConfig(AlgoConfig):
     name: str = "ppo"
     family: str = "on_policy"
     builder: str = "absmask_rl.run.agent_builders:ppo"
-    loop: str = "absmask_rl.loops.on_policy:train_on_policy"
+    loop: str = "absmask_rl.loops.training:train_on_policy"
     gae_lambda: float = _f(0.95, low=0, high=1)
     frames_per_batch: int = _f(2000, low=1)  # rollout length
     num_minibatches: int = _f(40, low=1)

@@ -21,15 +21,14 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import TransformedEnv
 
 from absmask_rl.algos import ppo
-from absmask_rl.algos.precision import resolve_precision, slow_bf16_warning
+from absmask_rl.algos.agent import resolve_precision, slow_bf16_warning
 from absmask_rl.envs.distractors.family import DistractorFamily
 from absmask_rl.envs.env import copy_normalization, make_env
 from absmask_rl.envs.tasks import TaskSpec
-from absmask_rl.evaluation.evaluator import Evaluator
-from absmask_rl.evaluation.video import EpisodeRecorder
+from absmask_rl.evaluation.evaluator import EpisodeRecorder, Evaluator
 from absmask_rl.loops.replay import make_replay_buffer
 from absmask_rl.methods import Method, MethodContext, make_method
-from absmask_rl.modules.compiled import compile_counts, compile_networks
+from absmask_rl.modules.networks import compile_counts, compile_networks
 from absmask_rl.run import checkpoint, jobs
 from absmask_rl.run.config import agent_builder, training_loop
 from absmask_rl.run.experiment import Experiment
@@ -50,7 +49,7 @@ log = logging.getLogger(__name__)
 def build_agent(cfg: DictConfig, method: Method, env: TransformedEnv, seeds: list[Seeds]):
     """The ``algo`` group's agent for ``env`` (one network per seed) with ``method`` in front of
     its networks, its seed-batched networks compiled with ``compile=true``
-    (:mod:`absmask_rl.modules.compiled`).
+    (:mod:`absmask_rl.modules.networks`).
 
     It also turns on torch's flush of subnormal floats to zero, for the whole process. A group-lasso
     column shrunk towards zero, or the Adam moments of a unit whose gradient stopped, pass through
@@ -60,7 +59,7 @@ def build_agent(cfg: DictConfig, method: Method, env: TransformedEnv, seeds: lis
     torch.set_flush_denormal(True)
     agent = agent_builder(cfg.algo)(cfg, method, env, seeds)
     if cfg.compile:
-        roots = [*vars(agent).values(), *method.masks.values()]
+        roots = list(vars(agent).values())  # the method among them: an nn.Module, its masks within
         n = compile_networks(roots, cfg.compile_mode)
         log.info("compile=true: %d seed-batched networks compiled as they are first called", n)
     return agent
@@ -189,13 +188,14 @@ def build_experiment(cfg: DictConfig, job_dir: Path, resumed: dict | None = None
     evaluator = build_evaluator(cfg, train_env, eval_env, eval_distractors)
     frame = None if resumed is None else resumed["frame"]
     wall = 0.0 if resumed is None else resumed["wall_time_s"]
+    gates, spreads = method.scores("train")  # their names: every gate or score, the spreads'
     records = [
         RunRecords(
             d,
             labels,
-            method.names,
+            list(gates),
             seed=s,
-            spread_names=method.state_conditioned,
+            spread_names=list(spreads),
             resume_frame=frame,
             wall_time_s=wall,
         )
@@ -210,8 +210,7 @@ def build_experiment(cfg: DictConfig, job_dir: Path, resumed: dict | None = None
         loggers.append(
             make_logger(c, d, exp_name=name, batch=len(seeds), wandb_id=wandb_id, resume_frame=frame)
         )
-    evaluated = agent.policy if cfg.algo.family == "on_policy" else agent.actor
-    monitor = TrainingMonitor(cfg, evaluated, method, labels, evaluator, records, loggers, agent=agent)
+    monitor = TrainingMonitor(cfg, agent.actor, method, labels, evaluator, records, loggers, agent=agent)
     exp = Experiment(
         cfg,
         job_dir,

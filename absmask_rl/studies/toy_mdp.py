@@ -58,7 +58,7 @@ from torchrl.objectives import DQNLoss, HardUpdate
 from absmask_rl.envs.distractors.family import PAPER_OPTIONS, DistractorFamily
 from absmask_rl.envs.distractors.transform import draw_parameters
 from absmask_rl.modules.mask import InputMask
-from absmask_rl.modules.seed_batched import SeedBatchedMLP
+from absmask_rl.modules.networks import SeedBatchedMLP
 from absmask_rl.studies import common
 from absmask_rl.studies.common import (
     MeanCI,

@@ -10,8 +10,7 @@ import pytest
 import torch
 from torch.distributions import Normal
 
-from absmask_rl.methods.latent_losses import bisimulation, reward_mse, transition_nll
-from absmask_rl.modules.encoder import CRITIC_LATENT_KEY
+from absmask_rl.methods.latent import CRITIC_LATENT_KEY, bisimulation, reward_mse, transition_nll
 from absmask_rl.run.config import ConfigError, validate
 from tests.algos.agents import make_agent
 from tests.conftest import compose_config
@@ -113,10 +112,10 @@ def test_the_target_critic_reads_the_polyak_averaged_encoder():
 
 def test_the_relevance_score_is_the_encoders_first_layer_column_norms():
     a, masks, batch = agent("deepmdp")
-    assert masks.names == ["encoder"]
+    assert list(masks.scores()[0]) == ["encoder"]
     w = a.method.encoder.net.layers[0].weight.detach()  # [K, in, hidden]: input j is row j
     norms = w.pow(2).sum(-1).sqrt()
-    torch.testing.assert_close(masks.alphas()["encoder"], norms / norms.amax(-1, keepdim=True))
+    torch.testing.assert_close(masks.scores()[0]["encoder"], norms / norms.amax(-1, keepdim=True))
 
 
 def test_a_checkpointed_agent_continues_exactly():
