@@ -104,7 +104,6 @@ def private_uses(path: Path, private: set[str]) -> list[str]:
     return found
 
 
-@pytest.mark.xfail(reason="issue 48: moving into compat.py package by package", strict=False)
 def test_only_the_compat_module_names_library_internals() -> None:
     private = library_private_names()
     uses = [
