@@ -18,7 +18,7 @@ TINY = [*conftest.TINY, "task=reacher-hard", "algo.hidden_sizes=[32,32]"]
 RUNS = {  # name -> (overrides, the gates or scores recorded)
     "sac-stg": (["mask=stg"], ["critic"]),
     "td3-stg-separate": (
-        ["algo=td3", "mask=stg", "mask.mode=separate", "batch_seeds=2"],
+        ["algo=td3", "mask=stg", "mask.routing=separate", "batch_seeds=2"],
         ["actor", "critic"],
     ),
     "sac-group_lasso": (["mask=group_lasso"], ["actor", "critic"]),

@@ -51,7 +51,7 @@ def test_every_combination_composes_and_validates(algo):
             continue  # rejected, see below, tests/algos/test_stochastic_gates.py and test_group_lasso.py
         cfg = compose_config([f"algo={algo}", f"task={task}", f"mask={mask}", f"distractors={distractors}"])
         validate(cfg)
-        assert cfg.task.name == task and cfg.mask.mode == ("critic" if mask == "stg" else mask)
+        assert cfg.task.name == task and cfg.mask.mode == mask
         assert cfg.total_frames == cfg.algo.total_frames
 
 

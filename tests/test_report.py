@@ -272,7 +272,7 @@ def test_every_baseline_has_its_label_and_shares_the_methods_base_setting(tmp_pa
         "C": ("mask=critic",),
         "D": ("mask=none",),
         "STG-C": ("mask=stg",),
-        "STG-AC": ("mask=stg", "mask.mode=separate"),
+        "STG-AC": ("mask=stg", "mask.routing=separate"),
         "GL": ("mask=group_lasso",),
         "D+LN": ("mask=none", "algo.layer_norm=true"),
         "C+LN": ("mask=critic", "algo.layer_norm=true"),

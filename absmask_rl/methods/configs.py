@@ -85,9 +85,13 @@ class MethodConfig(Declaration):
 @dataclass
 class InputMaskConfig(MethodConfig):
     """The paper's input mask in one of the routings of :data:`absmask_rl.modules.routing.ROUTINGS`
-    (``mode``), with sigmoid gates or stochastic gates (``gate``)."""
+    (``mode``, its identity: ``mask=critic|actor|separate|shared``), or stochastic gates
+    (``mask=stg``, ``gate: stg``) routed as ``routing`` says (null: ``critic``). One identity per
+    method: ``stg`` runs are filed and labelled as ``stg``, never under the sigmoid mask of their
+    routing."""
 
     mode: str = "critic"
+    routing: str | None = None  # mask=stg: critic (null) | actor | separate | shared
     temperature: float = 1.0  # alpha = sigmoid(temperature * phi), > 0
     init: float = 0.0  # initial phi (alpha = 0.5); stochastic gates: initial mu
     lr: float | None = None  # null: the lr of the optimizer that steps the mask
@@ -97,10 +101,29 @@ class InputMaskConfig(MethodConfig):
 
     target: ClassVar[str] = "absmask_rl.methods.masks:InputMaskMethod"
 
+    @property
+    def route(self) -> str:
+        """The routing of the gates: the mode itself, or ``mask=stg``'s ``routing``."""
+        return self.mode if self.mode in ROUTINGS else self.routing or "critic"
+
     def check(self, cfg: Any) -> None:
         super().check(cfg)
         if self.gate not in GATES:
             raise ValueError(f"mask.gate={shown(self.gate)} is invalid: must be one of {GATES}")
+        stochastic = self.mode == "stg"
+        if stochastic != (self.gate == "stg"):
+            raise ValueError(
+                f"mask.gate={shown(self.gate)} is invalid for mask={self.mode}: stochastic gates are "
+                "mask=stg (mask.routing=critic|actor|separate|shared), the sigmoid masks "
+                "mask=critic|actor|separate|shared"
+            )
+        if self.routing is not None and (not stochastic or self.routing not in ROUTINGS):
+            rule = (
+                f"must be one of {tuple(ROUTINGS)}"
+                if stochastic
+                else "is for mask=stg (a mask's mode is its routing)"
+            )
+            raise ValueError(f"mask.routing={shown(self.routing)} is invalid: {rule}")
         if self.gate == "sigmoid":
             if _below(self.temperature, 0):
                 raise ValueError(
@@ -240,7 +263,7 @@ class DBCConfig(DeepMDPConfig):
 
 BUILT_IN: dict[str, type[MethodConfig]] = {
     "none": MethodConfig,
-    **{mode: InputMaskConfig for mode in ROUTINGS},
+    **{mode: InputMaskConfig for mode in (*ROUTINGS, "stg")},
     "madi": MaDiConfig,
     "group_lasso": GroupLassoConfig,
 }

@@ -101,18 +101,20 @@ from absmask_rl.modules.routing import Routed, routed
 
 
 class InputMaskMethod(Method):
-    """One learnable gate per (seed, input), routed as ``mode`` says
-    (:data:`~absmask_rl.modules.routing.ROUTINGS`)."""
+    """One learnable gate per (seed, input), routed as the config's ``route`` says
+    (:data:`~absmask_rl.modules.routing.ROUTINGS`); each mask is named for its routing (``critic``,
+    ``actor`` and ``critic`` for ``separate``, ...), the names its gates are recorded under."""
 
     Config = InputMaskConfig
 
     def __init__(self, config: InputMaskConfig, context: MethodContext) -> None:
         super().__init__(config, context)
-        names = ["actor", "critic"] if config.mode == "separate" else [config.mode]
+        route = config.route
+        names = ["actor", "critic"] if route == "separate" else [route]
         for name in names:
             self.masks[name] = self._new_mask()
         gates = tuple(self.masks.values())
-        self.routed = routed(gates if config.mode == "separate" else gates[0], config.mode)
+        self.routed = routed(gates if route == "separate" else gates[0], route)
 
     def _new_mask(self) -> InputMask:
         c, ctx = self.config, self.context

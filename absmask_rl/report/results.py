@@ -51,6 +51,8 @@ def variant_label(cfg: DictConfig) -> str:
     oracle = cfg.mask.mode == "none" and d.n_controllable == 0 and d.n_uncontrollable == 0
     aux = OmegaConf.select(cfg, "aux.name", default="none")
     mode = "oracle" if oracle else cfg.mask.mode
+    if mode == "stg":  # stochastic gates: labelled by their routing, STG-<routing>
+        mode = cfg.mask.routing or "critic"
     label = AUX_VARIANTS.get(aux) or VARIANTS.get(mode) or method_label(cfg.mask)
     prefix = "STG-" if cfg.mask.get("gate", "sigmoid") == "stg" else ""
     return prefix + label + ("+LN" if cfg.algo.get("layer_norm", False) else "")

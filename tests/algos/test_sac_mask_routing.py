@@ -19,7 +19,7 @@ EXPECTED_GRADIENTS = {
 
 
 def make_agent(mode: str, seed: int = 0, gate: str = "sigmoid"):
-    overrides = [] if gate == "sigmoid" else ["mask=stg", f"mask.mode={mode}", "mask.lam=0.1"]
+    overrides = [] if gate == "sigmoid" else ["mask=stg", f"mask.routing={mode}", "mask.lam=0.1"]
     return make_batched_agent("sac", mode, seeds=(seed,), overrides=overrides)
 
 

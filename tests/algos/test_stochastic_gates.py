@@ -80,7 +80,14 @@ def test_an_update_samples_the_gates_from_each_seeds_stream_and_evaluation_does_
         (["algo=ppo", "mask=stg"], "mask.gate='stg' is invalid: is for SAC and TD3"),
         (["mask=stg", "mask.lam=-1"], "mask.lam=-1 is invalid: must be a finite number >= 0"),
         (["mask=stg", "mask.sigma=0"], "mask.sigma=0 is invalid"),
-        (["mask=stg", "mask.mode=none"], "mask.gate is not a key of mask=none"),
+        (["mask=stg", "mask.mode=none"], "mask.routing is not a key of mask=none"),
+        (["mask=stg", "mask.routing=both"], "mask.routing='both' is invalid: must be one of ('critic', "),
+        (
+            ["mask=critic", "+mask.gate=stg"],
+            "mask.gate='stg' is invalid for mask=critic: stochastic gates are mask=stg",
+        ),
+        (["mask=stg", "mask.gate=sigmoid"], "mask.gate='sigmoid' is invalid for mask=stg"),
+        (["mask=actor", "+mask.routing=critic"], "mask.routing='critic' is invalid: is for mask=stg"),
     ],
 )
 def test_bad_stg_values_are_one_clear_error(overrides, message):
@@ -101,3 +108,16 @@ def test_the_penalty_is_added_to_the_loss_that_trains_the_gates(algo):
     b = without.update(batch.clone())
     expected = torch.full((2,), 0.1 * n * norm.cdf(1.0), dtype=torch.float32)  # mu = 0: Phi(0.5 / 0.5)
     torch.testing.assert_close(a["loss_qvalue"] - b["loss_qvalue"], expected)
+
+
+def test_stochastic_gates_have_an_identity_of_their_own():
+    """``mask=stg`` is filed and labelled as ``stg`` (``STG-<routing>``), never under the sigmoid
+    mask of its routing, while its gates keep the routing's names."""
+    from absmask_rl.report.results import variant_label
+
+    for routing, label in ((None, "STG-C"), ("separate", "STG-AC")):
+        overrides = ["mask=stg", *([f"mask.routing={routing}"] if routing else [])]
+        cfg = compose_config(overrides)
+        assert cfg.mask.mode == "stg" and variant_label(cfg) == label
+    _, method, _ = make_agent("sac", "critic", overrides=["mask=stg", "mask.routing=separate"])
+    assert sorted(method.masks) == ["actor", "critic"]
