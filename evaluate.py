@@ -34,6 +34,7 @@ from absmask_rl.report.probe import run_probe
 from absmask_rl.report.saved_runs import LoadedAgent, SavedRunError, find_jobs, load_agent, load_job
 from absmask_rl.run import jobs
 from absmask_rl.run.checkpoint import CheckpointError
+from absmask_rl.run.train import flush_subnormals
 
 SCHEMA_VERSION = 1
 
@@ -166,6 +167,7 @@ def print_table(results: list[dict]) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    flush_subnormals()  # as run.py trains: the policies evaluate with the same arithmetic
     command = " ".join(["python evaluate.py", *map(shlex.quote, sys.argv[1:] if argv is None else argv)])
     try:
         found = find_jobs(args.dirs)

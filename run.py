@@ -137,7 +137,9 @@ def main(cfg: DictConfig) -> float | None:
     logging.raiseExceptions = False
     from absmask_rl.run.checkpoint import CheckpointError
     from absmask_rl.run.config import ConfigError, validate
-    from absmask_rl.run.train import train
+    from absmask_rl.run.train import flush_subnormals, train
+
+    flush_subnormals()
 
     hydra_cfg = HydraConfig.get()
     STARTED[:] = [Path(hydra_cfg.runtime.output_dir)]

@@ -22,7 +22,14 @@ from absmask_rl.envs.tasks import TaskSpec  # noqa: E402
 from absmask_rl.loops.replay import add_steps, make_replay_buffer  # noqa: E402
 from absmask_rl.run.config import register_schemas  # noqa: E402
 from absmask_rl.run.seeding import derive_seeds  # noqa: E402
-from absmask_rl.run.train import build_agent, build_envs, build_experiment, build_method, run_experiment  # noqa: E402
+from absmask_rl.run.train import (  # noqa: E402
+    build_agent,
+    build_envs,
+    build_experiment,
+    build_method,
+    flush_subnormals,
+    run_experiment,
+)
 
 
 def cpu_model() -> str:
@@ -39,6 +46,7 @@ def cpu_model() -> str:
 
 def compose_config(overrides: list[str]) -> DictConfig:
     register_schemas()  # as run.py does: the schemas the presets start from
+    flush_subnormals()  # as run.py does before it builds an agent
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
         return compose(config_name="config", overrides=overrides)
 

@@ -22,6 +22,7 @@ from omegaconf import DictConfig
 
 from absmask_rl.envs.tasks import register
 from absmask_rl.run.config import register_schemas
+from absmask_rl.run.train import flush_subnormals
 
 torch.set_num_threads(1)
 
@@ -29,6 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
 register(CONF)  # as run.py does: every dm_control and Gymnasium MuJoCo task by name
 register_schemas()  # as run.py does: the schemas the presets start from
+flush_subnormals()  # as run.py and evaluate.py do before they build an agent
 
 # A few thousand frames at most: real physics and real losses, small budgets.
 TINY = [

@@ -49,20 +49,25 @@ log = logging.getLogger(__name__)
 def build_agent(cfg: DictConfig, method: Method, env: TransformedEnv, seeds: list[Seeds]):
     """The ``algo`` group's agent for ``env`` (one network per seed) with ``method`` in front of
     its networks, its seed-batched networks compiled with ``compile=true``
-    (:mod:`absmask_rl.modules.networks`).
-
-    It also turns on torch's flush of subnormal floats to zero, for the whole process. A group-lasso
-    column shrunk towards zero, or the Adam moments of a unit whose gradient stopped, pass through
-    subnormal values, and on x86 a kernel that meets them falls back to microcode: on an Intel Xeon
-    (AVX-512) a [256, 256] matmul with 45% subnormal weights ran over 200x slower, a group-lasso job
-    4x slower. Only values below 1.2e-38 become 0; the batch-invariance references still match."""
-    torch.set_flush_denormal(True)
+    (:mod:`absmask_rl.modules.networks`). Building changes no process-wide setting: the entry
+    points turn on torch's flush of subnormal floats to zero (:func:`flush_subnormals`)."""
     agent = agent_builder(cfg.algo)(cfg, method, env, seeds)
     if cfg.compile:
         roots = list(vars(agent).values())  # the method among them: an nn.Module, its masks within
         n = compile_networks(roots, cfg.compile_mode)
         log.info("compile=true: %d seed-batched networks compiled as they are first called", n)
     return agent
+
+
+def flush_subnormals() -> None:
+    """Turn on torch's flush of subnormal floats to zero, for the whole process: what ``run.py``
+    and ``evaluate.py`` do before they build an agent (a process setting, so the entry points make
+    it, never a build or an import). A group-lasso column shrunk towards zero, or the Adam moments
+    of a unit whose gradient stopped, pass through subnormal values, and on x86 a kernel that
+    meets them falls back to microcode: on an Intel Xeon (AVX-512) a [256, 256] matmul with 45%
+    subnormal weights ran over 200x slower, a group-lasso job 4x slower. Only values below
+    1.2e-38 become 0; the batch-invariance references were recorded with it on."""
+    torch.set_flush_denormal(True)
 
 
 def batch_seeds(cfg: DictConfig) -> list[int]:
