@@ -135,6 +135,7 @@ def main(cfg: DictConfig) -> float | None:
     # A log handler that cannot write (a full disk) stays quiet instead of printing a traceback
     # per record: the run's own error line says what happened (the logging docs' production setting).
     logging.raiseExceptions = False
+    from absmask_rl.methods.base import UnheardHookError
     from absmask_rl.run.checkpoint import CheckpointError
     from absmask_rl.run.config import ConfigError, validate
     from absmask_rl.run.train import flush_subnormals, train
@@ -150,7 +151,7 @@ def main(cfg: DictConfig) -> float | None:
             load_plugins(cfg.plugins)  # what they register is validated like the built-ins
             validate(cfg)
         summaries = train(cfg, Path(hydra_cfg.runtime.output_dir))
-    except (ConfigError, CheckpointError, JobLockedError, PluginError) as e:
+    except (ConfigError, CheckpointError, JobLockedError, PluginError, UnheardHookError) as e:
         if os.environ.get("HYDRA_FULL_ERROR") == "1" or hydra_cfg.mode == RunMode.MULTIRUN:
             raise  # in a sweep: this job fails, the others go on
         print(f"error: {e}", file=sys.stderr)

@@ -178,13 +178,17 @@ class Method(nn.Module):
             yield
 
 
+class UnheardHookError(ValueError):
+    """A method overrides a hook its algorithm never calls (one line; ``run.py`` prints it)."""
+
+
 def refuse_unheard(method: Method, agent: type, algorithm: str) -> None:
     """Refuse, in one line, a method that overrides a hook ``agent`` (its class) does not call
     (``agent.HOOKS``): that hook would silently do nothing in this algorithm."""
     cls = type(method)
     for hook in HOOKS:
         if getattr(cls, hook, None) is not getattr(Method, hook, None) and hook not in agent.HOOKS:
-            raise ValueError(
+            raise UnheardHookError(
                 f"mask={method.name!r} is invalid for algo={algorithm}: {cls.__name__} overrides "
                 f"{hook}, which {agent.__name__} never calls (it calls: {', '.join(sorted(agent.HOOKS))})"
             )

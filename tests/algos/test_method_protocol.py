@@ -43,3 +43,30 @@ def test_a_hook_the_algorithm_never_calls_is_refused_in_one_line():
 
 def test_every_agent_declares_only_hooks_of_the_protocol():
     assert SACAgent.HOOKS == set(HOOKS) and PPOAgent.HOOKS < set(HOOKS)
+
+
+RECORDER = '''
+from absmask_rl.methods import Method
+
+
+class Recorder(Method):
+    def on_before_actor(self, batch):
+        """A phase PPO's update has no place for."""
+'''
+
+
+@pytest.mark.slow
+def test_run_py_refuses_the_unheard_hook_in_one_line_before_any_step(tmp_path, monkeypatch):
+    from tests.conftest import SCRIPT_ENV, run_without_traceback
+
+    (tmp_path / "recorder.py").write_text(RECORDER)
+    monkeypatch.setitem(SCRIPT_ENV, "PYTHONPATH", str(tmp_path))
+    job = tmp_path / "job"
+    ppo = ["total_frames=500", "algo.frames_per_batch=250", "algo.num_minibatches=2", "eval.max_steps=50"]
+    args = ["algo=ppo", "mask=none", "+mask._target_=recorder.Recorder", "logger=none", *ppo]
+    result = run_without_traceback([*args, f"hydra.run.dir={job}"], tmp_path)
+    assert result.returncode == 2, result.stderr[-2000:]
+    errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and "Recorder overrides on_before_actor" in errors[0], result.stderr[-2000:]
+    assert "Traceback" not in result.stderr
+    assert not (job / "evaluations.csv").exists() and not (job / "job_state.pt").exists()
