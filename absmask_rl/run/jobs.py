@@ -390,13 +390,14 @@ def _size(n: int) -> str:
 
 def as_disk_full(error: BaseException, where: Path) -> DiskFullError | None:
     """``error`` as a :class:`DiskFullError` naming the file it failed on (``where`` when it names
-    none) if it is, or was raised from (libraries wrap it), a full disk; else ``None``."""
+    none) and the bytes needed when known (a replay buffer's reservation says them), if it is, or
+    was raised from (libraries wrap it), a full disk; else ``None``."""
     seen = set()
     while error is not None and id(error) not in seen:
         if isinstance(error, DiskFullError):
             return error
         if isinstance(error, OSError) and error.errno in NO_SPACE:
-            return DiskFullError(error.filename or where, None, error)
+            return DiskFullError(error.filename or where, getattr(error, "needed", None), error)
         seen.add(id(error))
         error = error.__cause__ or error.__context__
     return None
