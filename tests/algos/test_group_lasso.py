@@ -213,21 +213,34 @@ def test_standardised_training_ignores_each_input_s_scale_and_offset_and_the_wei
     assert not torch.allclose(scores["std", "scaled"], scores["std", "plain"], atol=1e-2)
 
 
-def test_building_an_agent_flushes_subnormal_floats():
+def test_the_entry_points_flush_subnormal_floats_and_building_an_agent_does_not():
     """Shrunk columns pass through subnormal values, on which x86 kernels run 200x slower:
-    ``build_agent`` (what ``run.py`` and ``evaluate.py`` build with) flushes them to zero."""
+    ``run.py`` and ``evaluate.py`` flush them to zero (:func:`~absmask_rl.run.train.flush_subnormals`)
+    before they build an agent; building one changes no process setting (a library user's
+    process stays as it was)."""
+    import ast
+
     from absmask_rl.run.seeding import derive_seeds
-    from absmask_rl.run.train import build_agent, build_method
+    from absmask_rl.run.train import build_agent, build_method, flush_subnormals
     from tests.algos.agents import reacher_env
+    from tests.conftest import ROOT
 
     torch.set_flush_denormal(False)
-    tiny = torch.tensor([1e-39]) * 0.5
-    assert tiny.item() != 0.0  # a subnormal survives by default
     cfg = compose_config(["mask=group_lasso", "algo.hidden_sizes=[16,16]"])
     seeds = [derive_seeds(0)]
     env = reacher_env([0])
     try:
         build_agent(cfg, build_method(cfg, len(env.input_labels), seeds), env, seeds)
+        assert (torch.tensor([1e-39]) * 0.5).item() != 0.0  # a subnormal survives the build
+        flush_subnormals()
         assert (torch.tensor([1e-39]) * 0.5).item() == 0.0
     finally:
+        torch.set_flush_denormal(True)  # as the suite's setup leaves it
         env.close()
+    for script in ("run.py", "evaluate.py"):
+        calls = [
+            node
+            for node in ast.walk(ast.parse((ROOT / script).read_text()))
+            if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "flush_subnormals"
+        ]
+        assert calls, f"{script} does not call flush_subnormals()"
