@@ -77,50 +77,52 @@ def start(args: list[str], cwd: Path, log: Path) -> subprocess.Popen:
     )
 
 
-def wait_for_rows(path: Path, n: int, proc: subprocess.Popen, timeout: float = 300) -> None:
+def wait_until(done, proc: subprocess.Popen, what: str, timeout: float = 300, poll: float = 0.01) -> None:
+    """Until ``done()`` holds (a file, a row, a line: synchronised on the run's output, never on
+    time); the run ending first, or ``timeout`` seconds passing, fails saying ``what`` it waited for."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        if path.exists() and len(path.read_text().splitlines()) >= n + 1:
+        if done():
             return
-        assert proc.poll() is None, f"the run ended (exit {proc.returncode}) before {n} evaluations"
-        time.sleep(0.05)
-    raise TimeoutError(f"{path} did not reach {n} rows")
+        assert proc.poll() is None, f"the run ended (exit {proc.returncode}) before {what}"
+        time.sleep(poll)
+    raise TimeoutError(f"no {what} after {timeout} s")
 
 
-def wait_for_checkpoint(job: Path, frame: int, proc: subprocess.Popen, timeout: float = 300) -> None:
+def wait_for_rows(path: Path, n: int, proc: subprocess.Popen) -> None:
+    wait_until(
+        lambda: path.exists() and len(path.read_text().splitlines()) >= n + 1, proc, f"{n} rows in {path}"
+    )
+
+
+def wait_for_checkpoint(job: Path, frame: int, proc: subprocess.Popen) -> None:
     """Until the job's committed checkpoint (``job_state.pt``, renamed into place) is of ``frame``."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        path = job / "job_state.pt"
-        if path.exists() and torch.load(path, weights_only=True)["frame"] >= frame:
-            return
-        assert proc.poll() is None, f"the run ended (exit {proc.returncode}) before frame {frame}"
-        time.sleep(0.05)
-    raise TimeoutError(f"{path} did not reach frame {frame}")
+    path = job / "job_state.pt"
+
+    def committed() -> bool:
+        return path.exists() and torch.load(path, weights_only=True)["frame"] >= frame
+
+    wait_until(committed, proc, f"a checkpoint of frame {frame} in {job}")
 
 
-def wait_for_logged_frame(run_dir: Path, frame: int, proc: subprocess.Popen, timeout: float = 300) -> None:
+def wait_for_logged_frame(run_dir: Path, frame: int, proc: subprocess.Popen) -> None:
     """Until the CSV logger (``logger=csv``) has logged a row at ``frame`` or later: the run is
-    that far, wherever its checkpoints are (synchronised on the file, not on time)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+    that far, wherever its checkpoints are."""
+
+    def logged() -> bool:
         for path in (run_dir / "logs" / "scalars").rglob("*.csv"):
             if any(int(line.split(",")[0]) >= frame for line in path.read_text().split("\n")[:-1]):
-                return
-        assert proc.poll() is None, f"the run ended (exit {proc.returncode}) before frame {frame}"
-        time.sleep(0.01)
-    raise TimeoutError(f"{run_dir} logged no row at frame {frame}")
+                return True
+        return False
+
+    wait_until(logged, proc, f"a logged row at frame {frame} in {run_dir}")
 
 
-def wait_for_line(path: Path, needle: str, proc: subprocess.Popen, timeout: float = 300) -> None:
+def wait_for_line(path: Path, needle: str, proc: subprocess.Popen) -> None:
     """Until the log file ``path`` has a line holding ``needle``."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if path.exists() and needle in path.read_text():
-            return
-        assert proc.poll() is None, f"the run ended (exit {proc.returncode}) before it logged {needle!r}"
-        time.sleep(0.001)
-    raise TimeoutError(f"{path} did not log {needle!r}")
+    wait_until(
+        lambda: path.exists() and needle in path.read_text(), proc, f"{needle!r} in {path}", poll=0.001
+    )
 
 
 def reference_and_killed(args: list[str], root: Path, frame: int) -> tuple[Path, Path]:
