@@ -128,8 +128,10 @@ def test_a_requeued_job_continues_from_its_checkpoint_exactly(tmp_path, slurm_en
 
 
 # Long enough that the first attempt is still training when the time-limit signal comes (30 to 90 s
-# after the start: Slurm sends it up to a minute early), about 140 s uninterrupted here.
-TIME_LIMITED = [*LONGER, "total_frames=20000"]
+# after the start: Slurm sends it up to a minute early) on a fast machine too: 20000 frames took 73 s
+# on one CI machine and 140 s on another, so 40000. A slow machine may be signalled twice; each
+# attempt resumes (``max_num_timeout`` is 20).
+TIME_LIMITED = [*LONGER, "total_frames=40000"]
 
 
 def test_a_job_at_its_time_limit_is_requeued_by_submitit_and_resumes_exactly(tmp_path, slurm_env):
