@@ -1,8 +1,8 @@
 """Stable-Baselines3's SAC on ``absmask_rl/Distracted-v0``, with the input mask trained by the critic.
 
-The mask enters through SB3's own extension points: a policy class (a subclass of SB3's
-``SACPolicy``, its options in ``policy_kwargs``) whose actor and critics get a features extractor
-that gates the observation first. The critic's extractor sees ``alpha * s`` and the actor's
+The mask enters through SB3's own extension points, as the package's
+:class:`absmask_rl.interop.sb3.MaskedSACPolicy` (a subclass of SB3's ``SACPolicy``, its options in
+``policy_kwargs``): the critic's features extractor sees ``alpha * s`` and the actor's
 ``alpha.detach() * s`` (-C, the paper's Eq. 2); ``phi`` joins the critic's optimizer.
 ``--mask none`` is SB3's plain ``MlpPolicy`` (the full agent). Needs the ``sb3`` extra
 (``pip install -e .[sb3]``).
@@ -16,69 +16,12 @@ import argparse
 
 import gymnasium
 import numpy as np
-import torch
 from scipy.stats import mannwhitneyu
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
-from stable_baselines3.sac.policies import SACPolicy
 
 import absmask_rl
-from absmask_rl.modules.mask import InputMask, MaskedInput
-from absmask_rl.modules.routing import routed
-
-
-class Gated(BaseFeaturesExtractor):
-    """``inner(view(s))``: the mask's view in front of SB3's usual features extractor (a flatten)."""
-
-    def __init__(self, view: MaskedInput, inner: BaseFeaturesExtractor) -> None:
-        super().__init__(inner._observation_space, inner.features_dim)
-        self.view, self.inner = view, inner
-
-    def forward(self, observations: torch.Tensor) -> torch.Tensor:
-        return self.inner(self.view(observations))
-
-
-class MaskedSACPolicy(SACPolicy):
-    """SB3's ``SACPolicy`` with one input mask, routed as ``mask`` says (``critic`` or ``actor``).
-
-    The mask belongs to the policy (saved and moved with it), not to the actor or the critics, and
-    each network's extractor holds a view that reads it without registering it. So SB3's target
-    critic, built by ``make_critic`` and Polyak-averaged over the critic's ``parameters()``, applies
-    the live mask, and the mask's parameters are added to the optimizer of the loss that trains it.
-    SB3 runs each loss's ``backward`` after zeroing its own optimizer, so the gradient SAC's actor
-    loss sends through the critic to a critic-trained mask is discarded before the critic's step.
-    """
-
-    def __init__(self, *args, mask: str = "critic", **kwargs) -> None:
-        if mask not in ("critic", "actor"):
-            raise ValueError(f"mask={mask!r} is invalid: this policy routes one mask, 'critic' or 'actor'")
-        if kwargs.get("share_features_extractor"):
-            raise ValueError("share_features_extractor=True would give the critic the actor's view")
-        self.mask_mode = mask
-        super().__init__(*args, **kwargs)
-
-    def _build(self, lr_schedule) -> None:
-        (n_inputs,) = self.observation_space.shape
-        self.input_mask = InputMask(n_inputs)  # phi = 0: every gate at 0.5
-        self.routing = routed(self.input_mask, self.mask_mode)
-        super()._build(lr_schedule)
-        for loss, net in (("actor", self.actor), ("critic", self.critic)):
-            if self.routing.parameters(loss):
-                net.optimizer.add_param_group({"params": self.routing.parameters(loss)})
-
-    def make_actor(self, features_extractor=None):
-        return super().make_actor(
-            features_extractor or Gated(self.routing.actor, self.make_features_extractor())
-        )
-
-    def make_critic(self, features_extractor=None):
-        return super().make_critic(
-            features_extractor or Gated(self.routing.critic, self.make_features_extractor())
-        )
-
-    def _get_constructor_parameters(self) -> dict:
-        return {**super()._get_constructor_parameters(), "mask": self.mask_mode}
+from absmask_rl.interop.sb3 import MaskedSACPolicy
 
 
 class EpisodeReturns(BaseCallback):
