@@ -22,6 +22,7 @@ import argparse
 import csv
 import json
 import math
+import os
 import shlex
 import sys
 from pathlib import Path
@@ -147,20 +148,28 @@ def evaluate_job(loaded: LoadedAgent, args: argparse.Namespace, command: str) ->
     return results
 
 
+def shown(run_dir: str) -> str:
+    """``run_dir`` as the user can paste it here: relative to the working directory when inside it."""
+    relative = os.path.relpath(run_dir)
+    return run_dir if relative.startswith("..") else relative
+
+
 def print_table(results: list[dict]) -> None:
-    print(f"{'run':<48} {'frame':>8} {'condition':<11} {'mean':>9}  {'95% CI':<21} {'note'}")
+    """One row per run and condition; the run column as wide as its longest name (never cut)."""
+    width = max([len("run"), *(len(shown(r["run_dir"])) for r in results)])
+    print(f"{'run':<{width}} {'frame':>8} {'condition':<11} {'mean':>9}  {'95% CI':<21} {'note'}")
     for r in results:
         for name, c in r["conditions"].items():
             lo, hi = c["ci95"]
             note = ""
             if name == "own" and r["matches_evaluations_csv"] is not None:
                 note = "= evaluations.csv" if r["matches_evaluations_csv"] else "DIFFERS from evaluations.csv"
-            run, frame = r["run_dir"][-48:], r["checkpoint_frame"]
-            print(f"{run:<48} {frame:>8} {name:<11} {c['mean']:>9.2f}  [{lo:8.2f}, {hi:8.2f}] {note}")
+            run, frame = shown(r["run_dir"]), r["checkpoint_frame"]
+            print(f"{run:<{width}} {frame:>8} {name:<11} {c['mean']:>9.2f}  [{lo:8.2f}, {hi:8.2f}] {note}")
         if r["sensitivity"] is not None:
             s = r["sensitivity"]
             print(
-                f"{'':<48} {'':>8} sensitivity to distractors {s['relative']:.4f} (distractor "
+                f"{'':<{width}} {'':>8} sensitivity to distractors {s['relative']:.4f} (distractor "
                 f"{s['distractor']:.4f} / task {s['task']:.4f})"
             )
 

@@ -164,3 +164,25 @@ def test_the_group_lasso_decomposition_refuses_what_it_cannot_read_in_one_line(t
         proc = gl_scores(path)
         one_line = proc.stderr.count("\n") == 1
         assert proc.returncode == 2 and proc.stderr.startswith(says) and one_line, proc.stderr
+
+
+def test_the_table_shows_whole_run_names(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    inside = str(tmp_path / "multirun" / "2026-12-24" / "05-00-00" / "3_sac_cheetah-run_critic_seed0")
+    outside = "/elsewhere/" + "a_long_job_directory_name_" * 3 + "seed1"
+    own = {"own": {"ci95": [1.0, 2.0], "mean": 1.5}}
+    rows = [
+        {
+            "run_dir": d,
+            "conditions": own,
+            "matches_evaluations_csv": True,
+            "checkpoint_frame": 600,
+            "sensitivity": None,
+        }
+        for d in (inside, outside)
+    ]
+    evaluate.print_table(rows)
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[1].startswith("multirun/2026-12-24/05-00-00/3_sac_cheetah-run_critic_seed0 ")
+    assert lines[2].startswith(outside + " ") and "= evaluations.csv" in lines[2]
+    assert len({line.index("600") for line in lines[1:]}) == 1  # the columns line up
