@@ -301,10 +301,6 @@ def _load(path: Path) -> dict:
     return _parse(path, _read(path))
 
 
-def exists(job_dir: Path) -> bool:
-    return os.path.lexists(Path(job_dir) / JOB_STATE)
-
-
 def _remove_uncommitted(job_dir: Path, run_dirs: Sequence[Path]) -> None:
     """Remove what no commit needs: the job state's partial (a commit is its rename) and the atomic
     writer's temporary files (``.<name>.*.tmp``), each named in the log; links are removed, never
@@ -507,6 +503,14 @@ def _verify_replay(exp: Experiment, job: dict, budget: int | None) -> None:
         )
 
 
+def _unloadable(replay_dir: Path, e: Exception) -> ReplayCorruptError:
+    """A replay buffer whose files are gone, cut short, linked or foreign, in one line."""
+    return ReplayCorruptError(
+        f"the replay buffer in {replay_dir} cannot be loaded ({type(e).__name__}: {e}); "
+        "restore it from a copy, or train the job again"
+    )
+
+
 def _restore_replay(exp: Experiment, job: dict, budget: int | None) -> None:
     replay, saved = exp.replay, job["replay"]
     replay_dir = Path(exp.job_dir) / REPLAY_DIR
@@ -521,10 +525,7 @@ def _restore_replay(exp: Experiment, job: dict, budget: int | None) -> None:
     except PermissionError:  # an unwritable file: said by run.py in one line
         raise
     except (OSError, ReplayLayoutError) as e:  # a file gone, cut short, linked or foreign
-        raise ReplayCorruptError(
-            f"the replay buffer in {replay_dir} cannot be loaded ({type(e).__name__}: {e}); "
-            "restore it from a copy, or train the job again"
-        ) from e
+        raise _unloadable(replay_dir, e) from e
     replay.storage.load_kept_state(saved["kept"])
     if replay.storage.initialized:  # a job copied to another disk may hold sparse files: reserve them
         with jobs.disk_full_named(replay_dir):
@@ -637,7 +638,7 @@ def plan(cfg: DictConfig, job_dir: Path, run_dirs: Sequence[Path], seed_cfgs: Se
         elif jobs.holds_job(job_dir):
             raise JobExistsError(jobs.JOB_EXISTS.format(job_dir=job_dir))
         return Plan()
-    if not exists(job_dir):
+    if not os.path.lexists(job_path):
         committed = [d / CHECKPOINT for d in run_dirs if os.path.lexists(d / CHECKPOINT)]
         if committed:
             raise CheckpointError(
@@ -648,22 +649,18 @@ def plan(cfg: DictConfig, job_dir: Path, run_dirs: Sequence[Path], seed_cfgs: Se
         return Plan()
     trained = OmegaConf.create(_load(job_path)["config"])  # what the checkpoint was trained with
     saved = [_saved_config(d / "config.yaml", job_dir) for d in run_dirs]
-    for path, old, seed_cfg in zip([d / "config.yaml" for d in run_dirs], saved, seed_cfgs, strict=True):
-        differ = config_differences(old, seed_cfg)
+    compared = [
+        (d / "config.yaml", "", old, new) for d, old, new in zip(run_dirs, saved, seed_cfgs, strict=True)
+    ]
+    compared.append((f"the one {job_path} was trained with", "config.yaml edited by hand? ", trained, cfg))
+    for what, hint, old, new in compared:
+        differ = config_differences(old, new)
         if differ:
             raise ResumeConfigError(
-                f"resume=true: the config differs from {path} in "
+                f"resume=true: the config differs from {what} in "
                 + "; ".join(differ)
-                + " (only resume, replay_check, total_frames and the logging keys may change)"
+                + f" ({hint}only resume, replay_check, total_frames and the logging keys may change)"
             )
-    differ = config_differences(trained, cfg)
-    if differ:
-        raise ResumeConfigError(
-            f"resume=true: the config differs from the one {job_path} was trained with in "
-            + "; ".join(differ)
-            + " (config.yaml edited by hand? only resume, replay_check, total_frames and the logging keys"
-            " may change)"
-        )
     summaries = [_summary(d / "summary.json") for d in run_dirs]
     job_state, seed_states = load(job_dir, run_dirs)
     replay = job_state["replay"]
@@ -676,10 +673,7 @@ def plan(cfg: DictConfig, job_dir: Path, run_dirs: Sequence[Path], seed_cfgs: Se
                 file_names(STORED_KEYS),
             )
         except (OSError, ReplayLayoutError) as e:
-            raise CheckpointError(
-                f"the replay buffer in {Path(job_dir) / REPLAY_DIR} cannot be loaded "
-                f"({type(e).__name__}: {e}); restore it from a copy, or train the job again"
-            ) from e
+            raise _unloadable(Path(job_dir) / REPLAY_DIR, e) from e
     statuses = [None if s is None else s.get("status") for s in summaries]
     frame = job_state["frame"]
     if all(s == "diverged" for s in statuses):  # the run stopped: nothing left that trains

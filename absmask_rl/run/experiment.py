@@ -40,8 +40,3 @@ class Experiment:
     records: list[RunRecords]
     loggers: list[Logger | None]
     monitor: TrainingMonitor
-
-    @property
-    def run_dir(self) -> Path:
-        """The first seed's run directory (the only one for ``batch_seeds=1``)."""
-        return self.run_dirs[0]

@@ -100,32 +100,27 @@ def build_envs(
     task = TaskSpec.from_config(OmegaConf.to_container(cfg.task, resolve=True))
     d = cfg.distractors
     family = DistractorFamily.from_config(OmegaConf.to_container(d, resolve=True))
-    counts = (d.n_controllable, d.n_uncontrollable)
     on_policy = cfg.algo.family == "on_policy"
-    train_env = make_env(
-        task,
-        *counts,
-        [s.train_env for s in seeds],
-        [s.generator("train_distractors") for s in seeds],
-        [s.generator("train_noise") for s in seeds],
-        family,
-        resumable=True,
-        world_generators=[s.generator("world") for s in seeds],
-        **(ppo.env_options(cfg.algo) if on_policy else {}),
-    )
+
+    def env(which: str, distractors: list[torch.Generator], **options) -> TransformedEnv:
+        """``which``'s (``train``, ``eval``) env: its seeds, distractor parameters and noise."""
+        return make_env(
+            task,
+            d.n_controllable,
+            d.n_uncontrollable,
+            [getattr(s, f"{which}_env") for s in seeds],
+            distractors,
+            [s.generator(f"{which}_noise") for s in seeds],
+            family,
+            world_generators=[s.generator("world") for s in seeds],
+            **options,
+            **(ppo.env_options(cfg.algo, evaluation=which == "eval") if on_policy else {}),
+        )
+
+    train_env = env("train", [s.generator("train_distractors") for s in seeds], resumable=True)
     if cfg.eval.source != "eval_env":
         return train_env, None
-    eval_env = make_env(
-        task,
-        *counts,
-        [s.eval_env for s in seeds],
-        eval_distractor_generators,
-        [s.generator("eval_noise") for s in seeds],
-        family,
-        envs_per_seed=cfg.eval.episodes,
-        world_generators=[s.generator("world") for s in seeds],
-        **(ppo.env_options(cfg.algo, evaluation=True) if on_policy else {}),
-    )
+    eval_env = env("eval", eval_distractor_generators, envs_per_seed=cfg.eval.episodes)
     return train_env, eval_env
 
 
@@ -248,12 +243,10 @@ def run_experiment(exp: Experiment) -> list[dict]:
         finally:
             with jobs.shielded():  # files and loggers closed whatever arrives meanwhile
                 if exp.cfg.compile:
-                    counts = compile_counts()
                     log.info(
-                        "torch.compile: %d graphs compiled, %d recompiles, %d graph breaks",
-                        counts["graphs"],
-                        counts["recompiles"],
-                        counts["graph_breaks"],
+                        "torch.compile: %(graphs)d graphs compiled, %(recompiles)d recompiles, "
+                        "%(graph_breaks)d graph breaks",
+                        compile_counts(),
                     )
                 close_experiment(exp)
 
