@@ -437,9 +437,7 @@ def capture(exp: Experiment, frames: int, final: bool = False) -> tuple[dict, li
     return job, [seed_checkpoint(exp, k) for k in range(len(exp.run_dirs))]
 
 
-def rewritable_rows(
-    cfg: DictConfig, final: bool, budget: int | None = None, episode_steps: int = 1000
-) -> int:
+def rewritable_rows(cfg: DictConfig, final: bool, budget: int | None, episode_steps: int) -> int:
     """The replay rows the stopped run may have written after its checkpoint, as the checkpoint
     tells: none after a checkpoint the run stopped at (``final``: a signal, the end, and no
     resumed run has started from it since); otherwise an upper bound, the rows a run writes
@@ -475,15 +473,10 @@ def mark_resumed(exp: Experiment, job: dict, seeds: list[dict]) -> None:
     puts back (the checkpoint's ``ahead`` rows) or leaves out of its check (:func:`rewritable_rows`)."""
     if not job["final"] or exp.replay is None:
         return
-    state = {k: v for k, v in job.items() if k not in ("schema_version", "checkpoints")}
-    own = ("schema_version", "job_id", "seed", "frame")
-    with jobs.shielded():
-        write(
-            exp.job_dir,
-            exp.run_dirs,
-            {**state, "final": False},
-            [{k: v for k, v in s.items() if k not in own} for s in seeds],
-        )
+    with (
+        jobs.shielded()
+    ):  # the files' own keys (schema, job id, seed, frame, digests): written anew, in place
+        write(exp.job_dir, exp.run_dirs, {**job, "final": False}, seeds)
 
 
 def _verify_replay(exp: Experiment, job: dict, budget: int | None) -> None:

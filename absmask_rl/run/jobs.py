@@ -432,14 +432,11 @@ def write_bytes(path: Path, data: bytes, sync_directory: bool = True) -> None:
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        try:
+        with open(fd, "wb") as f:
             os.fchmod(fd, 0o644)  # mkstemp's 0600 would hide the file from a group's readers
-            view = memoryview(data)
-            while view:
-                view = view[os.write(fd, view) :]
+            f.write(data)
+            f.flush()
             os.fsync(fd)
-        finally:
-            os.close(fd)
         os.replace(tmp, path)
     except BaseException as e:
         Path(tmp).unlink(missing_ok=True)

@@ -53,8 +53,7 @@ class RunningMeans:
         if self._sums is None:
             self._sums = metrics.apply(lambda x: x.detach().to(torch.float64, copy=True))
         else:
-            for key, value in metrics.items():
-                self._sums[key].add_(value.detach())
+            self._sums.add_(metrics.detach())
         self.count += 1
 
     def pop(self) -> dict[str, list[float]]:
@@ -77,15 +76,15 @@ class TrainingMonitor:
         evaluator: Evaluator | None,
         records: Sequence[RunRecords],
         loggers: Sequence[Logger | None],
-        checkpoint: Callable[[int], None] | None = None,
         agent=None,
     ) -> None:
-        """``records`` and ``loggers``: one per seed; ``checkpoint(frames)`` commits a checkpoint of
-        the whole experiment, after every evaluation; ``policy`` is the one evaluated; ``agent``
-        (its ``health`` and ``freeze``) the one whose diverged seeds are frozen."""
+        """``records`` and ``loggers``: one per seed; ``checkpoint(frames)``, set once the experiment
+        is built, commits a checkpoint of the whole experiment after every evaluation; ``policy`` is
+        the one evaluated; ``agent`` (its ``health`` and ``freeze``) the one whose diverged seeds are
+        frozen."""
         self.policy = policy
         self.agent = agent
-        self.checkpoint = checkpoint
+        self.checkpoint: Callable[[int], None] | None = None
         self.method = method
         self.labels = list(labels)
         self.evaluator = evaluator
@@ -248,10 +247,10 @@ class TrainingMonitor:
         recorder.clear()
 
     def log(self, frames: int) -> None:
-        per_seed: list[dict[str, float]] = [{} for _ in range(self.n_seeds)]
-        for name, values in self._means.pop().items():
-            for k in range(self.n_seeds):
-                per_seed[k][f"train/{name}"] = values[k]
+        means = self._means.pop()
+        per_seed = [
+            {f"train/{name}": values[k] for name, values in means.items()} for k in range(self.n_seeds)
+        ]
         for k, sums in enumerate(self._episode_sums):
             if sums[1]:
                 per_seed[k]["train/episode_return"] = sums[0] / sums[1]

@@ -32,6 +32,7 @@ import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 from scipy.stats import mannwhitneyu
@@ -161,11 +162,8 @@ class RunRecords:
     def committed_bytes(self) -> torch.Tensor:
         """``evaluations.csv`` as written so far (flushed), as bytes for a checkpoint."""
         self._file.flush()
-        data = (self.run_dir / "evaluations.csv").read_bytes()
-        return (
-            torch.frombuffer(bytearray(data), dtype=torch.uint8)
-            if data
-            else torch.zeros(0, dtype=torch.uint8)
+        return torch.from_numpy(
+            np.frombuffer((self.run_dir / "evaluations.csv").read_bytes(), np.uint8).copy()
         )
 
     @property

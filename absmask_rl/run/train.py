@@ -291,19 +291,15 @@ def _summarise(exp: Experiment, status: str, error: str | None = None, failing: 
     is a warning, not a second error."""
     summaries = []
     with jobs.shielded():
-        for records, seed_cfg, d in zip(exp.records, exp.seed_cfgs, _divergences(exp), strict=True):
+        for k, (records, seed_cfg) in enumerate(zip(exp.records, exp.seed_cfgs, strict=True)):
+            diverged = exp.agent.health.seed_state(k)  # frame and losses; None: the seed trains on
             try:
-                summaries.append(records.write_summary(seed_cfg, exp.monitor.frames, status, error, d))
+                summaries.append(records.write_summary(seed_cfg, exp.monitor.frames, status, error, diverged))
             except OSError as w:
                 if not failing:
                     raise
                 log.warning("could not write %s's summary: %s", records.run_dir, w)
     return summaries
-
-
-def _divergences(exp: Experiment) -> list[dict | None]:
-    """Each seed's divergence (frame and losses), ``None`` for a seed that trains on."""
-    return [exp.agent.health.seed_state(k) for k in range(len(exp.run_dirs))]
 
 
 def close_experiment(exp: Experiment) -> None:
