@@ -251,14 +251,12 @@ def exists_error(argv: Sequence[str]) -> str | None:
     """The one line that refuses a fresh run (no ``resume``, no ``overwrite=true``) pointed at a
     directory that holds a job, before Hydra writes into it; or ``None``. A directory a running
     trainer holds is left to the lock's own line, which names it."""
-    if (_value(argv, "resume") or "false").lower() != "false" or is_multirun(argv):
+    directory = job_dir_of(argv)  # None for a sweep
+    if directory is None or (_value(argv, "resume") or "false").lower() != "false":
         return None
-    directory = job_dir_of(argv)
-    if (_value(argv, "overwrite") or "false").lower() == "true" or directory is None:
+    if (_value(argv, "overwrite") or "false").lower() == "true" or not holds_job(directory):
         return None
-    if not holds_job(directory) or is_held(directory):
-        return None
-    return JOB_EXISTS.format(job_dir=directory)
+    return None if is_held(directory) else JOB_EXISTS.format(job_dir=directory)
 
 
 def job_dir_of(argv: Sequence[str]) -> Path | None:

@@ -206,8 +206,7 @@ class TrainingMonitor:
                 self._write_videos(frames)
         else:
             returns = [torch.tensor(r) if r else None for r in self._unevaluated_returns]
-            for r in self._unevaluated_returns:
-                r.clear()
+            self._unevaluated_returns = [[] for _ in range(self.n_seeds)]
         alphas, spreads = _seen(*self.method.scores(window, reset=window == "eval"))
         means = []
         for k, seed_returns in enumerate(returns):
