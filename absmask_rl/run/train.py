@@ -100,32 +100,27 @@ def build_envs(
     task = TaskSpec.from_config(OmegaConf.to_container(cfg.task, resolve=True))
     d = cfg.distractors
     family = DistractorFamily.from_config(OmegaConf.to_container(d, resolve=True))
-    counts = (d.n_controllable, d.n_uncontrollable)
     on_policy = cfg.algo.family == "on_policy"
-    train_env = make_env(
-        task,
-        *counts,
-        [s.train_env for s in seeds],
-        [s.generator("train_distractors") for s in seeds],
-        [s.generator("train_noise") for s in seeds],
-        family,
-        resumable=True,
-        world_generators=[s.generator("world") for s in seeds],
-        **(ppo.env_options(cfg.algo) if on_policy else {}),
-    )
+
+    def env(which: str, distractors: list[torch.Generator], **options) -> TransformedEnv:
+        """``which``'s (``train``, ``eval``) env: its seeds, distractor parameters and noise."""
+        return make_env(
+            task,
+            d.n_controllable,
+            d.n_uncontrollable,
+            [getattr(s, f"{which}_env") for s in seeds],
+            distractors,
+            [s.generator(f"{which}_noise") for s in seeds],
+            family,
+            world_generators=[s.generator("world") for s in seeds],
+            **options,
+            **(ppo.env_options(cfg.algo, evaluation=which == "eval") if on_policy else {}),
+        )
+
+    train_env = env("train", [s.generator("train_distractors") for s in seeds], resumable=True)
     if cfg.eval.source != "eval_env":
         return train_env, None
-    eval_env = make_env(
-        task,
-        *counts,
-        [s.eval_env for s in seeds],
-        eval_distractor_generators,
-        [s.generator("eval_noise") for s in seeds],
-        family,
-        envs_per_seed=cfg.eval.episodes,
-        world_generators=[s.generator("world") for s in seeds],
-        **(ppo.env_options(cfg.algo, evaluation=True) if on_policy else {}),
-    )
+    eval_env = env("eval", eval_distractor_generators, envs_per_seed=cfg.eval.episodes)
     return train_env, eval_env
 
 
@@ -248,12 +243,10 @@ def run_experiment(exp: Experiment) -> list[dict]:
         finally:
             with jobs.shielded():  # files and loggers closed whatever arrives meanwhile
                 if exp.cfg.compile:
-                    counts = compile_counts()
                     log.info(
-                        "torch.compile: %d graphs compiled, %d recompiles, %d graph breaks",
-                        counts["graphs"],
-                        counts["recompiles"],
-                        counts["graph_breaks"],
+                        "torch.compile: %(graphs)d graphs compiled, %(recompiles)d recompiles, "
+                        "%(graph_breaks)d graph breaks",
+                        compile_counts(),
                     )
                 close_experiment(exp)
 
@@ -298,19 +291,15 @@ def _summarise(exp: Experiment, status: str, error: str | None = None, failing: 
     is a warning, not a second error."""
     summaries = []
     with jobs.shielded():
-        for records, seed_cfg, d in zip(exp.records, exp.seed_cfgs, _divergences(exp), strict=True):
+        for k, (records, seed_cfg) in enumerate(zip(exp.records, exp.seed_cfgs, strict=True)):
+            diverged = exp.agent.health.seed_state(k)  # frame and losses; None: the seed trains on
             try:
-                summaries.append(records.write_summary(seed_cfg, exp.monitor.frames, status, error, d))
+                summaries.append(records.write_summary(seed_cfg, exp.monitor.frames, status, error, diverged))
             except OSError as w:
                 if not failing:
                     raise
                 log.warning("could not write %s's summary: %s", records.run_dir, w)
     return summaries
-
-
-def _divergences(exp: Experiment) -> list[dict | None]:
-    """Each seed's divergence (frame and losses), ``None`` for a seed that trains on."""
-    return [exp.agent.health.seed_state(k) for k in range(len(exp.run_dirs))]
 
 
 def close_experiment(exp: Experiment) -> None:
