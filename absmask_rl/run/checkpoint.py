@@ -473,9 +473,8 @@ def mark_resumed(exp: Experiment, job: dict, seeds: list[dict]) -> None:
     puts back (the checkpoint's ``ahead`` rows) or leaves out of its check (:func:`rewritable_rows`)."""
     if not job["final"] or exp.replay is None:
         return
-    with (
-        jobs.shielded()
-    ):  # the files' own keys (schema, job id, seed, frame, digests): written anew, in place
+    # the files' own keys (schema, job id, seed, frame, digests) are written anew, in place
+    with jobs.shielded():
         write(exp.job_dir, exp.run_dirs, {**job, "final": False}, seeds)
 
 

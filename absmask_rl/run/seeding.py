@@ -16,7 +16,7 @@ batch-invariance test (seed 5 in a batch against seed 5 alone) would show one th
 from __future__ import annotations
 
 import random
-from dataclasses import make_dataclass
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -33,20 +33,28 @@ STREAMS = (
     "replay",
     "exploration",
     "masker",
-    "world",  # what a seed's training and evaluation envs share: a projection, recorded task inputs
+    "world",
 )
 
 
-def _generator(self: Seeds, stream: str, device: torch.device | str = "cpu") -> torch.Generator:
-    """A ``torch.Generator`` on ``device`` seeded for ``stream``."""
-    return torch.Generator(device=device).manual_seed(getattr(self, stream))
+@dataclass(frozen=True)
+class Seeds:
+    torch: int
+    train_env: int
+    eval_env: int
+    train_distractors: int
+    eval_distractors: int
+    train_noise: int
+    eval_noise: int
+    init: int
+    replay: int
+    exploration: int
+    masker: int
+    world: int  # what a seed's training and evaluation envs share: a projection, recorded task inputs
 
-
-# One int field per stream, in the order of STREAMS.
-Seeds = make_dataclass(
-    "Seeds", [(name, int) for name in STREAMS], frozen=True, namespace={"generator": _generator}
-)
-Seeds.__module__ = __name__  # pickled by name (make_dataclass takes module= from Python 3.12 only)
+    def generator(self, stream: str, device: torch.device | str = "cpu") -> torch.Generator:
+        """A ``torch.Generator`` on ``device`` seeded for ``stream``."""
+        return torch.Generator(device=device).manual_seed(getattr(self, stream))
 
 
 def derive_seeds(seed: int) -> Seeds:
