@@ -81,7 +81,7 @@ from absmask_rl.envs.tasks import register
 
 # Light imports only up to main(): --help, a bad choice or key and a refused resume answer before
 # torch and TorchRL are imported (seconds, not the ten or more the training stack takes).
-from absmask_rl.run.cli import config_errors, unknown_choices
+from absmask_rl.run.cli import config_errors, help_text, unknown_choices
 from absmask_rl.run.jobs import (
     DISK_FULL_EXIT,
     DiskFullError,
@@ -192,6 +192,9 @@ def main(cfg: DictConfig) -> float | None:
 
 
 if __name__ == "__main__":
+    if (text := help_text(sys.argv[1:], CONF)) is not None:  # Hydra's own takes over a second of CPU
+        print(text)
+        sys.exit(0)
     sys.argv[1:] = expand_resume(sys.argv[1:])  # resume=<job dir>: its directory, resume=true
     unknown = unknown_choices(sys.argv[1:], CONF)
     if not unknown:  # resume=true pointing at no job (never a silent fresh start), a read-only dir,

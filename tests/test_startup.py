@@ -217,6 +217,26 @@ def test_help_lists_every_task_by_name(tmp_path):
     assert "cartpole-balance" in out and "Hopper-v5" in out and "torch imported: False" in out, out
 
 
+def help_of(args: list[str], cwd) -> str:
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "run.py"), *args], cwd=cwd, capture_output=True, text=True
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return proc.stdout
+
+
+def test_our_help_is_hydras_help_listed_without_composing(tmp_path):
+    """``--help`` is answered from the config tree; overriding ``hydra.help`` hands it to Hydra,
+    whose listing composes every group: the two texts are the same."""
+    assert help_of(["--help"], tmp_path) == help_of(["--help", "hydra.help.app_name=run.py"], tmp_path)
+
+
+def test_help_lists_the_presets_a_search_path_adds(tmp_path):
+    conf = ROOT / "examples" / "l1_gate" / "conf"
+    out = help_of(["-h", f"hydra.searchpath=[file://{conf}]"], tmp_path)
+    assert "mask: actor, critic, group_lasso, l1_gate, madi," in out
+
+
 def test_a_sweep_an_optimiser_samples_is_not_expanded_up_front():
     """``interval(...)`` cannot be listed (Hydra refuses): its jobs are checked as they start."""
     from absmask_rl.run.cli import sweep_jobs

@@ -133,6 +133,24 @@ def job_error(job: Sequence[str], conf_dir: Path) -> str | None:
     return None
 
 
+def help_text(argv: Sequence[str], conf_dir: Path) -> str | None:
+    """``run.py --help``: the header and footer of ``conf/hydra/help/absmask.yaml`` around every
+    config group's presets (those of a ``hydra.searchpath`` override too), as Hydra's help template
+    prints them; ``None`` when the command line asks for no help, or overrides ``hydra.help``
+    (left to Hydra). Listed from the config tree (:func:`available`), not by Hydra's
+    ``format_config_groups``, which composes a repository per group and deep-copies the
+    ConfigStore for each: over a second of CPU for these groups."""
+    if not {"--help", "-h"} & set(argv) or any(a.lstrip("+~").startswith("hydra.help") for a in argv):
+        return None
+    from omegaconf import OmegaConf
+
+    text = OmegaConf.load(Path(conf_dir) / "hydra" / "help" / "absmask.yaml")
+    extra = search_dirs(argv)
+    dirs = {p.name for d in (Path(conf_dir), *extra) if d.is_dir() for p in d.iterdir() if p.is_dir()}
+    listing = "\n".join(f"{g}: {', '.join(available(conf_dir, g, extra))}" for g in sorted(dirs - {"hydra"}))
+    return f"{text.header}\n== Config groups (group=option) ==\n\n{listing}\n\n\n{text.footer}\n"
+
+
 INFO_FLAGS = ("--help", "-h", "--hydra-help", "--cfg", "-c", "--info", "-i", "--shell-completion", "-sc")
 
 
