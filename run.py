@@ -195,7 +195,10 @@ if __name__ == "__main__":
     if (text := help_text(sys.argv[1:], CONF)) is not None:  # Hydra's own takes over a second of CPU
         print(text)
         sys.exit(0)
+    from absmask_rl.run.config import integral_numbers, register_schemas
+
     sys.argv[1:] = expand_resume(sys.argv[1:])  # resume=<job dir>: its directory, resume=true
+    sys.argv[1:] = integral_numbers(sys.argv[1:])  # total_frames=1e4: 10000
     unknown = unknown_choices(sys.argv[1:], CONF)
     if not unknown:  # resume=true pointing at no job (never a silent fresh start), a read-only dir,
         # a fresh run into a job, a link in the job directory
@@ -208,8 +211,6 @@ if __name__ == "__main__":
         ]
         unknown = [e for e in errors if e][:1]
     if not unknown:  # composed once and validated once, before Hydra makes its directory
-        from absmask_rl.run.config import register_schemas
-
         register_schemas()  # the schemas the presets start from, before Hydra composes
         unknown = config_errors(sys.argv[1:], CONF)
         CHECKED.append(not unknown)

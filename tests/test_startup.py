@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
 
 from tests.conftest import ROOT, SCRIPT_ENV, run_without_traceback
 
@@ -53,6 +54,11 @@ def probe(args: list[str], cwd) -> str:
         (["task=gym", "task.id=Foo-v0"], "error: task.id='Foo-v0' is not a registered Gymnasium id"),
         (["batch_seeds=100000"], "error: batch_seeds=100000 needs about"),
         (["precision=fp64"], "error: precision='fp64' is invalid"),
+        (
+            ["total_frames=2e4", "eval.interval=2.5"],
+            "error: eval.interval=2.5 is invalid: must be a positive",
+        ),
+        (["total_frames=1.5e0"], "error: total_frames=1.5e0 is invalid: must be an integer >= 1"),
     ],
 )
 def test_help_and_config_errors_answer_before_torch_is_imported(tmp_path, args, says):
@@ -215,6 +221,35 @@ def test_help_lists_every_task_by_name(tmp_path):
     """The task names beyond conf/task/*.yaml (ConfigStore) are registered before Hydra runs."""
     out = probe(["--help"], tmp_path)
     assert "cartpole-balance" in out and "Hopper-v5" in out and "torch imported: False" in out, out
+
+
+def test_budgets_are_taken_as_people_write_them(tmp_path):
+    """``1e4``, ``2.5e3`` and ``256.0`` for integer keys are those integers in the composed config."""
+    args = [
+        "total_frames=1e4",
+        "eval.interval=2.5e3",
+        "algo.batch_size=256.0",
+        "algo.tau=5e-3",
+        "--cfg",
+        "job",
+    ]
+    cfg = yaml.safe_load(help_of(args, tmp_path))
+    assert (cfg["total_frames"], cfg["eval"]["interval"], cfg["algo"]["batch_size"]) == (10000, 2500, 256)
+    assert cfg["algo"]["tau"] == 5e-3
+
+
+def test_a_sweep_of_budgets_in_float_notation_is_a_sweep_of_integers():
+    from absmask_rl.run.config import integral_numbers
+
+    argv = ["-m", "total_frames=1e4,2.5e4,7", "seed=1e400", "task=1e4", "algo.tau=1e0", "+log_interval=2e3"]
+    assert integral_numbers(argv) == [
+        "-m",
+        "total_frames=10000,25000,7",
+        "seed=1e400",  # not finite: the schema refuses it
+        "task=1e4",  # not an integer key
+        "algo.tau=1e0",
+        "+log_interval=2000",
+    ]
 
 
 def help_of(args: list[str], cwd) -> str:

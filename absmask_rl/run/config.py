@@ -230,6 +230,39 @@ def register_schemas() -> None:
         store.store(name=f"schema_{name}", node=schema)
 
 
+GROUP_SCHEMAS = {"task": [TaskConfig], "distractors": [DistractorsConfig], "eval": [EvalConfig]}
+GROUP_SCHEMAS["algo"] = [AlgoConfig, *ALGO_SCHEMAS.values()]
+INTEGRAL = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)|[+-]?\d+\.0*")
+
+
+def integer_keys() -> set[str]:
+    """The dotted keys whose schema field is an integer (``eval.interval`` too: frames, or
+    ``"episode"``), in any algorithm's schema."""
+    keys = {"eval.interval"}
+    for prefix, schemas in [("", [RunConfig]), *((f"{g}.", s) for g, s in GROUP_SCHEMAS.items())]:
+        for schema in schemas:
+            hints = get_type_hints(schema)
+            keys |= {prefix + f.name for f in fields(schema) if hints[f.name] in (int, int | None)}
+    return keys
+
+
+def integral_numbers(argv: Sequence[str]) -> list[str]:
+    """Budgets as people write them: an integer key given an integral number in float notation
+    (``total_frames=1e4``, ``2.5e5``, ``1000.0``; each value of a sweep's comma list) gets that
+    integer, before Hydra parses it as a float its schema would refuse. A non-integral one
+    (``1.5e0``) is left to the schema's one-line refusal; every other argument is unchanged."""
+    keys, rewritten = integer_keys(), []
+    for arg in argv:
+        key, sep, value = arg.partition("=")
+        if sep and key.lstrip("+") in keys:
+            parts = value.split(",")
+            numbers = [float(p) if INTEGRAL.fullmatch(p) else None for p in parts]
+            whole = [str(int(n)) if n is not None and n.is_integer() else p for n, p in zip(numbers, parts)]
+            arg = f"{key}={','.join(whole)}"
+        rewritten.append(arg)
+    return rewritten
+
+
 class ConfigError(ValueError):
     """A config value outside its allowed range; the message names the key, value and the rule."""
 
