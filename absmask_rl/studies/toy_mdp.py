@@ -196,9 +196,7 @@ class SeedDistractors:
             return torch.stack([p[name] for p in params]) if n else torch.zeros(len(params), 0)
 
         return cls(
-            weight=stacked("weight", n_controllable)[..., 0]
-            if n_controllable
-            else torch.zeros(len(params), 0),
+            weight=stacked("weight", n_controllable).flatten(1),  # (S, n_con, 1): a scalar action
             bias=stacked("bias", n_controllable),
             mean=stacked("mean", n_uncontrollable),
             delta=stacked("delta", n_uncontrollable),
@@ -211,10 +209,6 @@ class SeedDistractors:
     @property
     def n_uncontrollable(self) -> int:
         return self.mean.shape[-1]
-
-    @property
-    def n_distractors(self) -> int:
-        return self.n_controllable + self.n_uncontrollable
 
     def uncontrollable(self, u: Tensor) -> Tensor:
         """``U(mu - delta, mu + delta)`` from uniforms ``u`` in [0, 1) of shape (S, n_unc)."""
@@ -278,20 +272,30 @@ class SeedReplay:
 
     All seeds of the toy study step in lockstep (fixed-length episodes), so they share the write
     position and fill level, but each seed samples only its own transitions, with indices drawn from
-    its own generator (uniform with replacement, like TorchRL's ``RandomSampler``). A sample is a
-    ``TensorDict`` of batch size ``(S, batch)`` with the keys ``DQNLoss`` reads.
+    its own generator (uniform with replacement, like TorchRL's ``RandomSampler``). ``storage`` is
+    one ``(S, capacity)`` ``TensorDict`` with the keys ``DQNLoss`` reads, and a sample a
+    ``(S, batch)`` one indexed from it.
     """
 
     def __init__(self, n_seeds: int, capacity: int, n_inputs: int) -> None:
         if capacity <= 0:
             raise ValueError(f"replay capacity must be > 0, got {capacity}")
         self.capacity = capacity
-        self.observation = torch.zeros(n_seeds, capacity, n_inputs)
-        self.next_observation = torch.zeros(n_seeds, capacity, n_inputs)
-        self.action = torch.zeros(n_seeds, capacity, dtype=torch.long)
-        self.reward = torch.zeros(n_seeds, capacity, 1)
-        self.done = torch.zeros(n_seeds, capacity, 1, dtype=torch.bool)
-        self.terminated = torch.zeros(n_seeds, capacity, 1, dtype=torch.bool)
+        shape = (n_seeds, capacity)
+        flag = torch.zeros(*shape, 1, dtype=torch.bool)
+        self.storage = TensorDict(
+            {
+                "observation": torch.zeros(*shape, n_inputs),
+                "action": torch.zeros(shape, dtype=torch.long),
+                "next": {
+                    "observation": torch.zeros(*shape, n_inputs),
+                    "reward": torch.zeros(*shape, 1),
+                    "done": flag,
+                    "terminated": flag.clone(),
+                },
+            },
+            batch_size=shape,
+        )
         self.position = 0
         self.size = 0
         self._rows = torch.arange(n_seeds).unsqueeze(-1)
@@ -307,12 +311,10 @@ class SeedReplay:
     ) -> None:
         """Append one transition per seed (tensors with leading dimension S)."""
         i = self.position
-        self.observation[:, i] = observation
-        self.action[:, i] = action
-        self.reward[:, i, 0] = reward
-        self.next_observation[:, i] = next_observation
-        self.done[:, i] = done
-        self.terminated[:, i] = terminated
+        step = {"observation": next_observation, "reward": reward.unsqueeze(-1)}
+        self.storage[:, i] = {"observation": observation, "action": action, "next": step}
+        self.storage["next", "done"][:, i] = done
+        self.storage["next", "terminated"][:, i] = terminated
         self.position = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
@@ -322,20 +324,7 @@ class SeedReplay:
 
     def sample(self, index: Tensor) -> TensorDict:
         """The transitions at ``index`` (S, batch), as a ``(S, batch)`` TensorDict."""
-        rows = self._rows
-        return TensorDict(
-            {
-                "observation": self.observation[rows, index],
-                "action": self.action[rows, index],
-                "next": {
-                    "observation": self.next_observation[rows, index],
-                    "reward": self.reward[rows, index],
-                    "done": self.done[rows, index],
-                    "terminated": self.terminated[rows, index],
-                },
-            },
-            batch_size=index.shape,
-        )
+        return self.storage[self._rows, index]
 
 
 @dataclass(frozen=True)
@@ -519,19 +508,10 @@ def evaluation_distractors(training: SeedDistractors, seeds: list[int], referenc
     Reference protocol: the same construction from constants drawn afresh, as the released code does.
     """
     if reference:
-        fresh = SeedDistractors.sample(
+        training = SeedDistractors.sample(
             seeds, training.n_controllable, training.n_uncontrollable, "reference_eval"
         )
-        return fresh.at_evaluation()
     return training.at_evaluation()
-
-
-def _input_labels(n_con: int, n_unc: int) -> list[str]:
-    return (
-        ["state"]
-        + [f"controllable[{i}]" for i in range(n_con)]
-        + [f"uncontrollable[{i}]" for i in range(n_unc)]
-    )
 
 
 def _comparison_summary(test: PairedTest) -> dict[str, Any]:
@@ -702,7 +682,8 @@ def _write_tables(
             train_rows.append([v, e, float(ret[e].mean()), td_loss])
     write_csv(run_dir / "training.csv", ["variant", "episode", "return_mean", "td_loss_mean"], train_rows)
     if gates is not None:
-        labels = _input_labels(n_con, n_unc)
+        labels = ["state", *(f"controllable[{i}]" for i in range(n_con))]
+        labels += [f"uncontrollable[{i}]" for i in range(n_unc)]
         rows = [
             [seed, label, float(gates[k, j])]
             for k, seed in enumerate(seeds)

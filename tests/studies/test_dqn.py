@@ -133,14 +133,21 @@ def test_time_limit_is_stored_as_truncation_unless_asked_otherwise(time_limit_te
     replay = SeedReplay(2, 64, 1)
     train_dqn(_qnet(seeds, 1), RandMDP.generate(0), seeds, settings, None, (0, 0), replay=replay)
     assert replay.size == 30
-    done = replay.done[:, :30, 0]
+    done = replay.storage["next", "done"][:, :30, 0]
     expected_done = torch.zeros(30, dtype=torch.bool)
     expected_done[9::10] = True
     assert torch.equal(done, expected_done.expand(2, -1))
-    assert torch.equal(replay.terminated[:, :30, 0], done if time_limit_terminal else torch.zeros_like(done))
+    assert torch.equal(
+        replay.storage["next", "terminated"][:, :30, 0],
+        done if time_limit_terminal else torch.zeros_like(done),
+    )
     # Transitions chain: the next observation of a step is the observation of the following step.
-    torch.testing.assert_close(replay.next_observation[:, :8], replay.observation[:, 1:9])
-    torch.testing.assert_close(replay.reward[:, :30, 0], replay.observation[:, :30, 0])  # r(s, a) = s
+    torch.testing.assert_close(
+        replay.storage["next", "observation"][:, :8], replay.storage["observation"][:, 1:9]
+    )
+    torch.testing.assert_close(
+        replay.storage["next", "reward"][:, :30, 0], replay.storage["observation"][:, :30, 0]
+    )  # r(s, a) = s
 
 
 def test_evaluation_inputs_use_training_constants_by_default() -> None:
