@@ -5,6 +5,7 @@ evaluation in a toy MDP (Study B, Fig. 4, 11, 12). ``python study.py study=<name
 
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
 from typing import Any
 
@@ -17,11 +18,8 @@ STUDIES = ("linear_regression", "toy_mdp")
 
 
 def _module(name: str) -> Any:
-    if name == "linear_regression":
-        from absmask_rl.studies import linear_regression as module
-    else:
-        from absmask_rl.studies import toy_mdp as module
-    return module
+    """The study's module, imported only when it runs (Study A needs no TorchRL)."""
+    return importlib.import_module(f"absmask_rl.studies.{name}")
 
 
 def validate(cfg: DictConfig) -> None:

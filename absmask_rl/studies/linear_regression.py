@@ -35,16 +35,7 @@ from torch import Tensor
 
 from absmask_rl.modules.mask import InputMask
 from absmask_rl.studies import common
-from absmask_rl.studies.common import (
-    MeanCI,
-    first_step_at_or_below,
-    generators,
-    mean_ci,
-    plot_band,
-    save_figure,
-    write_csv,
-    write_summary,
-)
+from absmask_rl.studies.common import MeanCI
 
 log = logging.getLogger(__name__)
 
@@ -147,9 +138,7 @@ class LinearModels:
         self._ones = torch.ones(n_seeds, 2, dtype=initial_w.dtype)
 
     def alpha(self, model: str) -> Tensor:
-        if model == "gated":
-            return self.mask.alpha()
-        return self._ones
+        return self.mask.alpha() if model == "gated" else self._ones
 
     def expected_step(self, step_size: float, p: Problem) -> None:
         """One step of Eq. 7, 9 and 11 for every seed."""
@@ -195,7 +184,7 @@ def initial_weights(seeds: Sequence[int]) -> Tensor:
     return torch.stack(
         [
             (torch.rand(3, generator=g, dtype=torch.float64) * 2 - 1) * INIT_BOUND
-            for g in generators(seeds, "weights")
+            for g in common.generators(seeds, "weights")
         ]
     )
 
@@ -213,7 +202,7 @@ def simulate(
     """Run the three models for every seed; the loss is recorded before each step and at the end."""
     if update not in UPDATE_MODES:
         raise ValueError(f"update must be one of {UPDATE_MODES}, got {update!r}")
-    data_gens = generators(seeds, "data")
+    data_gens = common.generators(seeds, "data")
     # The fixed evaluation set of each seed enters the loss only through its moments (exact).
     eval_x = torch.stack([torch.randn(eval_points, generator=g, dtype=torch.float64) for g in data_gens])
     eval_d = torch.stack([torch.rand(eval_points, generator=g, dtype=torch.float64) for g in data_gens])
@@ -260,10 +249,12 @@ def _summary(cfg: DictConfig, dyn: Dynamics, curves: dict[str, MeanCI], seconds:
         per_seed = dyn.loss[m].numpy()
         reached[m] = {}
         for threshold in s.thresholds:
-            firsts = [first_step_at_or_below(per_seed[:, k], threshold) for k in range(per_seed.shape[1])]
+            firsts = [
+                common.first_step_at_or_below(per_seed[:, k], threshold) for k in range(per_seed.shape[1])
+            ]
             hit = [f for f in firsts if f is not None]
             reached[m][str(threshold)] = {
-                "mean_curve": first_step_at_or_below(curves[m].mean, threshold),
+                "mean_curve": common.first_step_at_or_below(curves[m].mean, threshold),
                 "median_over_seeds": float(np.median(hit)) if len(hit) == len(firsts) else None,
                 "seeds_reached": len(hit),
             }
@@ -316,7 +307,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
         Problem(float(s.slope), float(s.intercept)),
     )
     seconds = time.perf_counter() - start
-    curves = {m: mean_ci(dyn.loss[m].numpy(), axis=1) for m in MODELS}
+    curves = {m: common.mean_ci(dyn.loss[m].numpy(), axis=1) for m in MODELS}
     gate_mean = dyn.gates.numpy().mean(1)
     steps = np.arange(s.steps + 1)
     header = ["step"] + [f"{m}_{k}" for m in MODELS for k in ("mean", "ci_low", "ci_high")]
@@ -324,10 +315,10 @@ def run(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     columns = [steps] + [getattr(curves[m], k) for m in MODELS for k in ("mean", "low", "high")]
     columns += [gate_mean[:, 0], gate_mean[:, 1]]
     rows = zip(*(c.tolist() for c in columns), strict=True)
-    write_csv(run_dir / "curves.csv", header, list(rows))
+    common.write_csv(run_dir / "curves.csv", header, list(rows))
     plot_loss_curves(steps, curves, run_dir / "loss.png", f"{s['update']} updates, {s.n_seeds} seeds")
     summary = _summary(cfg, dyn, curves, seconds)
-    write_summary(run_dir, summary)
+    common.write_summary(run_dir, summary)
     log.info("Study A done in %.1f s: %s", seconds, summary["steps_to_threshold"])
     return summary
 
@@ -341,11 +332,11 @@ def plot_loss_curves(steps: np.ndarray, curves: Mapping[str, MeanCI], path: Path
                 # A log axis cannot show a band that reaches 0 or below; clip it at the curve's floor.
                 floor = np.finfo(np.float64).tiny
                 band = MeanCI(np.maximum(band.mean, floor), np.maximum(band.low, floor), band.high)
-            plot_band(ax, steps, band, name)
+            common.plot_band(ax, steps, band, name)
         ax.set_yscale(scale)
         ax.set_xlabel("gradient step")
         ax.set_ylabel("MSE to the true function")
         ax.set_title(f"{title} ({scale} scale)")
         ax.grid(alpha=0.3)
     axes[0].legend()
-    return save_figure(fig, path)
+    return common.save_figure(fig, path)

@@ -38,6 +38,7 @@ gives every seed the gradient of its own mean loss.
 
 from __future__ import annotations
 
+import itertools
 import logging
 import time
 from collections.abc import Mapping, Sequence
@@ -60,17 +61,7 @@ from absmask_rl.envs.distractors.transform import draw_parameters
 from absmask_rl.modules.mask import InputMask
 from absmask_rl.modules.networks import SeedBatchedMLP
 from absmask_rl.studies import common
-from absmask_rl.studies.common import (
-    MeanCI,
-    PairedTest,
-    generators,
-    mean_ci,
-    paired_test,
-    plot_band,
-    save_figure,
-    write_csv,
-    write_summary,
-)
+from absmask_rl.studies.common import MeanCI, PairedTest
 
 log = logging.getLogger(__name__)
 
@@ -150,10 +141,8 @@ def value_iteration(mdp: DiscreteMDP, gamma: float, tol: float = 1e-5) -> tuple[
     if not 0.0 <= gamma < 1.0:
         raise ValueError(f"value iteration needs 0 <= gamma < 1, got {gamma}")
     q = np.zeros_like(mdp.rewards)
-    iterations = 0
-    while True:
+    for iterations in itertools.count(1):
         new = bellman_optimality(q, mdp, gamma)
-        iterations += 1
         change = np.abs(new - q).max()
         q = new
         if change < tol:
@@ -190,7 +179,7 @@ class SeedDistractors:
     ) -> SeedDistractors:
         """Draw each seed's constants from that seed's own generator."""
         kinds = TOY_FAMILY.kinds(n_controllable, n_uncontrollable, action_dim=1, relevant_dim=1)
-        params = [draw_parameters(kinds, g) for g in generators(seeds, stream)]
+        params = [draw_parameters(kinds, g) for g in common.generators(seeds, stream)]
 
         def stacked(name: str, n: int) -> Tensor:
             return torch.stack([p[name] for p in params]) if n else torch.zeros(len(params), 0)
@@ -413,7 +402,7 @@ def train_dqn(
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=settings.lr)
     if replay is None:
         replay = SeedReplay(n_seeds, settings.buffer_size, qnet.n_inputs)
-    gens = generators(seeds, "env")
+    gens = common.generators(seeds, "env")
     n_con, n_unc = noise_shape
     returns = torch.zeros(settings.episodes, n_seeds)
     losses = torch.full((settings.episodes, n_seeds), float("nan"))
@@ -558,7 +547,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
             1 + (n_con + n_unc) * with_distractors,
             N_ACTIONS,
             settings.hidden,
-            generators(seeds, "weights"),
+            common.generators(seeds, "weights"),
             mask=variant == "mask",
             temperature=s.temperature,
         )
@@ -577,8 +566,8 @@ def run(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
             gates = qnet.alpha().detach().double().numpy()
     test = None
     if "mask" in errors and "full" in errors:
-        test = paired_test(errors["mask"], errors["full"], alpha=s.significance)
-    bands = {v: mean_ci(e, axis=0) for v, e in errors.items()}
+        test = common.paired_test(errors["mask"], errors["full"], alpha=s.significance)
+    bands = {v: common.mean_ci(e, axis=0) for v, e in errors.items()}
     _write_tables(run_dir, grid, q_true, seeds, q_values, errors, bands, test, training, gates, n_con, n_unc)
     title = f"T = {s.temperature:g}, {len(seeds)} seeds, {s.episodes} episodes" + (
         ", reference protocol" if reference else ""
@@ -608,14 +597,14 @@ def run(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
         "final_gates": None if gates is None else _gate_summary(gates, n_con, n_unc),
         "runtime_seconds": {**runtime, "total": sum(runtime.values())},
     }
-    write_summary(run_dir, summary)
+    common.write_summary(run_dir, summary)
     log.info("Study B done: %s", {k: summary[k] for k in ("mean_squared_error", "mask_vs_full")})
     return summary
 
 
 def _seed_average(err: np.ndarray) -> tuple[float, float, float]:
     """Mean over states and actions per seed, then mean and 95 % band over seeds."""
-    band = mean_ci(err.reshape(err.shape[0], -1).mean(-1), axis=0)
+    band = common.mean_ci(err.reshape(err.shape[0], -1).mean(-1), axis=0)
     return float(band.mean), float(band.low), float(band.high)
 
 
@@ -644,7 +633,7 @@ def _write_tables(
 ) -> None:
     variants = list(errors)
     cells = [(i, float(grid.states[i]), a) for i in range(grid.states.size) for a in range(N_ACTIONS)]
-    write_csv(
+    common.write_csv(
         run_dir / "ground_truth.csv",
         ["state_index", "state", "action", "next_state_index", "q_true"],
         [[i, s, a, int(grid.next_index[i, a]), float(q_true[i, a])] for i, s, a in cells],
@@ -663,8 +652,8 @@ def _write_tables(
             row += [float(x[i, a]) for x in (test.mean_difference, test.statistic, test.p_value)]
             row += [bool(test.significant[i, a]), direction]
         rows.append(row)
-    write_csv(run_dir / "q_errors.csv", header, rows)
-    write_csv(
+    common.write_csv(run_dir / "q_errors.csv", header, rows)
+    common.write_csv(
         run_dir / "q_errors_per_seed.csv",
         ["variant", "seed", "state_index", "state", "action", "q", "q_true", "squared_error"],
         [
@@ -680,7 +669,9 @@ def _write_tables(
         for e in range(ret.shape[0]):
             td_loss = float(np.nanmean(loss[e])) if np.isfinite(loss[e]).any() else float("nan")
             train_rows.append([v, e, float(ret[e].mean()), td_loss])
-    write_csv(run_dir / "training.csv", ["variant", "episode", "return_mean", "td_loss_mean"], train_rows)
+    common.write_csv(
+        run_dir / "training.csv", ["variant", "episode", "return_mean", "td_loss_mean"], train_rows
+    )
     if gates is not None:
         labels = ["state", *(f"controllable[{i}]" for i in range(n_con))]
         labels += [f"uncontrollable[{i}]" for i in range(n_unc)]
@@ -689,7 +680,7 @@ def _write_tables(
             for k, seed in enumerate(seeds)
             for j, label in enumerate(labels)
         ]
-        write_csv(run_dir / "gates.csv", ["seed", "input", "gate"], rows)
+        common.write_csv(run_dir / "gates.csv", ["seed", "input", "gate"], rows)
 
 
 def plot_q_errors(
@@ -702,7 +693,7 @@ def plot_q_errors(
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
     for action, ax in enumerate(axes):
         for name, band in errors.items():
-            plot_band(
+            common.plot_band(
                 ax, states, MeanCI(band.mean[:, action], band.low[:, action], band.high[:, action]), name
             )
         if significant is not None and significant[:, action].any():
@@ -723,4 +714,4 @@ def plot_q_errors(
     axes[0].set_ylabel("squared error of Q(s, a)")
     axes[0].legend()
     fig.suptitle(title)
-    return save_figure(fig, path)
+    return common.save_figure(fig, path)
