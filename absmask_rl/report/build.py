@@ -148,16 +148,14 @@ def document(report: Report, rows: list[dict[str, object]], aggregate_md: str, r
     bases = {r.base_setting for g in report.groups for r in g.runs}
     if len(report.settings) == 1:
         lines.append("All runs share one setting ([1]).")
-    elif len(bases) == 1:
-        lines.append(
-            "All runs share one base setting; the numbered settings differ only in their variants' "
-            "own keys (`mask.*`, `distractors.*`, `aux.*`, `algo.layer_norm`: each variant's "
-            "defaults), not in how they were run:"
-        )
-        lines.append("")
-        for i, diff in enumerate(differences(report.settings), start=1):
-            lines.append(f"- [{i}] " + ", ".join(f"`{k}={v}`" for k, v in diff.items()))
     else:
+        if len(bases) == 1:
+            lines.append(
+                "All runs share one base setting; the numbered settings differ only in their variants' "
+                "own keys (`mask.*`, `distractors.*`, `aux.*`, `algo.layer_norm`: each variant's "
+                "defaults), not in how they were run:"
+            )
+            lines.append("")
         for i, diff in enumerate(differences(report.settings), start=1):
             lines.append(f"- [{i}] " + ", ".join(f"`{k}={v}`" for k, v in diff.items()))
     lines += ["", "## Figures", ""]

@@ -105,10 +105,10 @@ def sensitivity(
         a = act(states[t])
         dist_d[t] = (a - act(swap_d[t])).norm(dim=-1).cpu()
         dist_t[t] = (a - act(swap_t[t])).norm(dim=-1).cpu()
-    per_seed = {"distractor": [], "task": [], "relative": []}
-    for name, dist in (("distractor", dist_d), ("task", dist_t)):
-        d = dist.view(steps, k, -1)
-        per_seed[name] = ((d * weights).sum((0, 2)) / weights.sum((0, 2)).clamp_min(1)).tolist()
+    per_seed = {
+        name: ((dist.view(steps, k, -1) * weights).sum((0, 2)) / weights.sum((0, 2)).clamp_min(1)).tolist()
+        for name, dist in (("distractor", dist_d), ("task", dist_t))
+    }
     pairs = zip(per_seed["distractor"], per_seed["task"], strict=True)
     per_seed["relative"] = [d / t if t > 0 else float("nan") for d, t in pairs]
     return per_seed

@@ -247,16 +247,11 @@ def improvement_over(
 
 def probed(groups: Sequence[Group]) -> list[Group]:
     """The groups whose every run has a probe, with the same conditions."""
-    out = []
-    for g in groups:
-        probes = [r.probe for r in g.runs]
-        if all(probes) and len({tuple(p["conditions"]) for p in probes}) == 1:
-            out.append(g)
-    return out
-
-
-def conditions(group: Group) -> list[str]:
-    return [c for c in group.runs[0].probe["conditions"] if c != "own"]
+    return [
+        g
+        for g in groups
+        if all(r.probe for r in g.runs) and len({tuple(r.probe["conditions"]) for r in g.runs}) == 1
+    ]
 
 
 def robustness_rows(groups: Sequence[Group]) -> list[dict[str, object]]:
@@ -266,7 +261,8 @@ def robustness_rows(groups: Sequence[Group]) -> list[dict[str, object]]:
     out = []
     for g in probed(groups):
         row = _key_columns(g, ROBUSTNESS_COLUMNS)
-        values = {c: [r.probe["conditions"][c]["mean"] for r in g.runs] for c in conditions(g)}
+        conditions = [c for c in g.runs[0].probe["conditions"] if c != "own"]
+        values = {c: [r.probe["conditions"][c]["mean"] for r in g.runs] for c in conditions}
         values["sensitivity"] = [r.probe["sensitivity"]["relative"] for r in g.runs]
         values["distractor_distance"] = [r.probe["sensitivity"]["distractor"] for r in g.runs]
         for name, v in values.items():
