@@ -17,6 +17,7 @@ Runs are read by :func:`absmask_rl.report.results.load`, as the report reads the
 from __future__ import annotations
 
 import math
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -144,8 +145,7 @@ def choose(trials: Sequence[Trial]) -> Choice:
     for t in trials:
         by_value.setdefault(t.value, []).append(t)
     for value, ts in by_value.items():
-        names = [t.task for t in ts]
-        twice = sorted({n for n in names if names.count(n) > 1})
+        twice = sorted(task for task, n in Counter(t.task for t in ts).items() if n > 1)
         if twice:
             where = f"{methods[0]} at {trials[0].key}={shown_value(value)}"
             raise TuningError(f"{where}: more than one trial on {twice}")

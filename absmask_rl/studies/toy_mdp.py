@@ -92,15 +92,13 @@ class RandMDP:
 
     def next_state(self, state: Tensor, action: Tensor) -> Tensor:
         """The deterministic next state for any batch shape (``action`` holds 0 or 1)."""
-        nodes = torch.as_tensor(self.nodes, dtype=state.dtype, device=state.device)
-        values = torch.as_tensor(self.values, dtype=state.dtype, device=state.device)
-        action = action.long()
-        kinks = nodes[action, 1:3]
-        segment = (state.unsqueeze(-1) >= kinks).sum(-1).clamp_max(2).unsqueeze(-1)
-        x_lo = nodes[action].gather(-1, segment).squeeze(-1)
-        x_hi = nodes[action].gather(-1, segment + 1).squeeze(-1)
-        v_lo = values[action].gather(-1, segment).squeeze(-1)
-        v_hi = values[action].gather(-1, segment + 1).squeeze(-1)
+        nodes, values = (
+            torch.as_tensor(a, dtype=state.dtype, device=state.device)[action.long()]
+            for a in (self.nodes, self.values)
+        )
+        segment = (state.unsqueeze(-1) >= nodes[..., 1:3]).sum(-1).clamp_max(2).unsqueeze(-1)
+        x_lo, x_hi = (nodes.gather(-1, segment + i).squeeze(-1) for i in (0, 1))
+        v_lo, v_hi = (values.gather(-1, segment + i).squeeze(-1) for i in (0, 1))
         width = (x_hi - x_lo).clamp_min(torch.finfo(state.dtype).tiny)
         return v_lo + (v_hi - v_lo) * (state - x_lo) / width
 
