@@ -279,10 +279,20 @@ def write_csv(rows: list[dict[str, object]], path: Path) -> None:
         writer.writerows(rows)
 
 
-def markdown_table(head: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
-    """A Markdown table of string cells, ending in a newline."""
+def markdown_table(
+    head: Sequence[str],
+    rows: Sequence[dict[str, object]],
+    columns: Sequence[str],
+    metrics: dict[str, int],
+    prefix: Sequence[str] = (),
+) -> str:
+    """A Markdown table ending in a newline: per row the ``prefix`` cells, ``row[c]`` of every
+    column, then :func:`cell` of every metric at its number of digits."""
+    cells = [
+        [*prefix, *(str(r[c]) for c in columns), *(cell(r, m, d) for m, d in metrics.items())] for r in rows
+    ]
     lines = ["| " + " | ".join(head) + " |", "| " + " | ".join(["---"] * len(head)) + " |"]
-    return "\n".join([*lines, *("| " + " | ".join(r) + " |" for r in rows)]) + "\n"
+    return "\n".join([*lines, *("| " + " | ".join(r) + " |" for r in cells)]) + "\n"
 
 
 def cell(row: dict[str, object], name: str, digits: int) -> str:
@@ -295,14 +305,7 @@ def cell(row: dict[str, object], name: str, digits: int) -> str:
 def markdown(rows: list[dict[str, object]]) -> str:
     """The returns table as Markdown: mean [95 % CI] per metric."""
     head = [*COLUMNS, "final return", "best return", "gate AUROC"]
-    return markdown_table(
-        head,
-        [
-            [str(r[c]) for c in COLUMNS]
-            + [cell(r, "final_return", 1), cell(r, "best_return", 1), cell(r, "gate_auroc", 3)]
-            for r in rows
-        ],
-    )
+    return markdown_table(head, rows, COLUMNS, {"final_return": 1, "best_return": 1, "gate_auroc": 3})
 
 
 def aggregates_markdown(algo: str, rows: list[dict[str, object]]) -> str:
@@ -311,15 +314,7 @@ def aggregates_markdown(algo: str, rows: list[dict[str, object]]) -> str:
     head += ["optimality gap", "P(> -D)"]
     names = ("iqm", "median", "mean", "optimality_gap", "p_improvement_over_D")
     return markdown_table(
-        head,
-        [
-            [
-                algo,
-                *(str(r[c]) for c in ("variant", "tasks", "seeds", "diverged")),
-                *(cell(r, m, 3) for m in names),
-            ]
-            for r in rows
-        ],
+        head, rows, ("variant", "tasks", "seeds", "diverged"), dict.fromkeys(names, 3), [algo]
     )
 
 
@@ -327,11 +322,5 @@ def robustness_markdown(table: list[dict[str, object]]) -> str:
     if not table:
         return ""
     names = [k for k in table[0] if k not in ROBUSTNESS_COLUMNS and not k.endswith(("_low", "_high"))]
-    digits = {"sensitivity": 3, "distractor_distance": 3}
-    return markdown_table(
-        [*ROBUSTNESS_COLUMNS, *names],
-        [
-            [str(r[c]) for c in ROBUSTNESS_COLUMNS] + [cell(r, n, digits.get(n, 1)) for n in names]
-            for r in table
-        ],
-    )
+    digits = {n: 3 if n in ("sensitivity", "distractor_distance") else 1 for n in names}
+    return markdown_table([*ROBUSTNESS_COLUMNS, *names], table, ROBUSTNESS_COLUMNS, digits)
