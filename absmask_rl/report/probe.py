@@ -56,13 +56,6 @@ class StateSample:
         self.step += 1
 
 
-@torch.no_grad()
-def _actions(policy, observation: Tensor) -> Tensor:
-    td = TensorDict({"observation": observation}, batch_size=observation.shape[:1])
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
-        return policy(td).get("action")
-
-
 def _donors(states: Tensor, live: Tensor, n_seeds: int, generator: torch.Generator) -> Tensor:
     """For every entry of ``states`` ``[T, N, D]``, another live state of the same seed, drawn
     uniformly from all of that seed's evaluation episodes (not only its own: a policy that barely
@@ -97,7 +90,11 @@ def sensitivity(
     swap_t = torch.where(distractor, states, donor)
 
     def act(x: Tensor) -> Tensor:
-        return _actions(loaded.policy, x if projection is None else projection.mix(x))
+        td = TensorDict(
+            {"observation": x if projection is None else projection.mix(x)}, batch_size=x.shape[:1]
+        )
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            return loaded.policy(td).get("action")
 
     weights = live.float().cpu().view(steps, k, -1)
     dist_d, dist_t = torch.zeros(steps, n), torch.zeros(steps, n)
