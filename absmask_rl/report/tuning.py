@@ -222,15 +222,12 @@ def trials_of(groups: Sequence[Group]) -> tuple[list[Trial], dict[str, int]]:
 def _check_one_setting(groups: Sequence[Group]) -> None:
     """Within a method every trial's setting but the tuned value is the same, and across methods
     the base setting (budget, algorithm, evaluation...): otherwise values would be compared at
-    different budgets, say."""
+    different budgets, say. ``groups``: the tuned methods' groups only."""
     by_method: dict[str, set[str]] = {}
     bases: set[str] = set()
     for g in groups:
-        key = tuned_key(g.variant)
-        if key is None:
-            continue
         run = g.runs[0]
-        lines = [line for line in run.setting.splitlines() if not line.startswith(f"{key}=")]
+        lines = [line for line in run.setting.splitlines() if not line.startswith(f"{tuned_key(g.variant)}=")]
         by_method.setdefault(g.variant, set()).add("\n".join(lines))
         bases.add(run.base_setting)
     for method, settings in sorted(by_method.items()):
