@@ -592,7 +592,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
             for v, e in errors.items()
         },
         "mask_vs_full": None if test is None else _comparison_summary(test),
-        "final_gates": None if gates is None else _gate_summary(gates, n_con, n_unc),
+        "final_gates": None if gates is None else _gate_summary(gates, n_con),
         "runtime_seconds": {**runtime, "total": sum(runtime.values())},
     }
     common.write_summary(run_dir, summary)
@@ -606,13 +606,12 @@ def _seed_average(err: np.ndarray) -> tuple[float, float, float]:
     return float(band.mean), float(band.low), float(band.high)
 
 
-def _gate_summary(gates: np.ndarray, n_con: int, n_unc: int) -> dict[str, Any]:
-    groups = {
-        "state": gates[:, :1],
-        "controllable": gates[:, 1 : 1 + n_con],
-        "uncontrollable": gates[:, 1 + n_con :],
-    }
-    return {name: float(g.mean()) if g.size else None for name, g in groups.items()}
+def _gate_summary(gates: np.ndarray, n_con: int) -> dict[str, Any]:
+    """The mean gate of the state, the controllable and the uncontrollable inputs (None: no input)."""
+    groups = zip(
+        ("state", "controllable", "uncontrollable"), np.split(gates, [1, 1 + n_con], axis=1), strict=True
+    )
+    return {name: float(g.mean()) if g.size else None for name, g in groups}
 
 
 def _write_tables(
