@@ -288,13 +288,10 @@ def rows(tuning: Tuning) -> list[dict[str, object]]:
         for s in c.scores:
             common = {"method": c.method, "key": c.key, "value": s.value}
             flags = {"tied": s.value in c.tied, "chosen": s.value == c.value}
-            for task in c.tasks:
-                t = s.trials.get(task)
-                if t is None:
-                    continue
+            for t in (s.trials[task] for task in c.tasks if task in s.trials):
                 mean, se = mean_se(t.returns)
                 metrics = {"final_return": mean, "final_return_se": se, "gate_auroc": t.auroc}
-                out.append({**common, "task": task, "seeds": len(t.returns), **metrics, **flags})
+                out.append({**common, "task": t.task, "seeds": len(t.returns), **metrics, **flags})
             seeds = min(len(t.returns) for t in s.trials.values())
             metrics = {"final_return": s.mean, "final_return_se": s.se, "gate_auroc": s.auroc}
             out.append({**common, "task": "mean", "seeds": seeds, **metrics, **flags})

@@ -203,10 +203,14 @@ def simulate(
     if update not in UPDATE_MODES:
         raise ValueError(f"update must be one of {UPDATE_MODES}, got {update!r}")
     data_gens = common.generators(seeds, "data")
+
+    def draw(n: int) -> tuple[Tensor, Tensor]:
+        """``n`` points ``x`` and ``d`` (S, n) per seed, every seed's ``x`` drawn before its ``d``."""
+        x = torch.stack([torch.randn(n, generator=g, dtype=torch.float64) for g in data_gens])
+        return x, torch.stack([torch.rand(n, generator=g, dtype=torch.float64) for g in data_gens])
+
     # The fixed evaluation set of each seed enters the loss only through its moments (exact).
-    eval_x = torch.stack([torch.randn(eval_points, generator=g, dtype=torch.float64) for g in data_gens])
-    eval_d = torch.stack([torch.rand(eval_points, generator=g, dtype=torch.float64) for g in data_gens])
-    moments = second_moments(eval_x, eval_d)
+    moments = second_moments(*draw(eval_points))
     models = LinearModels(initial_weights(seeds), temperature)
     # Record the parameters at every step, then evaluate all the losses in one batched pass.
     weights = {m: torch.empty(steps + 1, len(seeds), 3, dtype=torch.float64) for m in MODELS}
@@ -221,9 +225,7 @@ def simulate(
         if update == "expected":
             models.expected_step(step_size, problem)
         else:
-            x = torch.stack([torch.randn(batch_size, generator=g, dtype=torch.float64) for g in data_gens])
-            d = torch.stack([torch.rand(batch_size, generator=g, dtype=torch.float64) for g in data_gens])
-            models.sampled_step(step_size, x, d, problem)
+            models.sampled_step(step_size, *draw(batch_size), problem)
     ones = torch.ones_like(gates)
     loss = {m: squared_error(weights[m], gates if m == "gated" else ones, moments, problem) for m in MODELS}
     return Dynamics(loss, gates, {m: w[-1].clone() for m, w in weights.items()})
