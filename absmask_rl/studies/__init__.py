@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from absmask_rl.studies import common
 
@@ -34,6 +34,6 @@ def run_study(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     """Validate, then run the selected study, writing its outputs into ``run_dir``."""
     validate(cfg)
     run_dir.mkdir(parents=True, exist_ok=True)
-    common.save_config(cfg, run_dir)
+    OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
     torch.set_num_threads(cfg.num_threads)
     return _module(cfg.study.name).run(cfg, run_dir)

@@ -32,7 +32,7 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from scipy import stats
 
 STREAM_IDS = {
@@ -183,10 +183,6 @@ def first_step_at_or_below(curve: np.ndarray, threshold: float) -> int | None:
     """The first index where ``curve <= threshold`` (``None`` if never)."""
     hits = np.flatnonzero(np.asarray(curve) <= threshold)
     return int(hits[0]) if hits.size else None
-
-
-def save_config(cfg: DictConfig, run_dir: Path) -> None:
-    OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
 
 
 def _json_safe(value: Any) -> Any:
