@@ -16,10 +16,12 @@ Runs are read by :func:`absmask_rl.report.results.load`, as the report reads the
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
+from operator import attrgetter
 from pathlib import Path
 
 import numpy as np
@@ -273,10 +275,8 @@ def tune(dirs: Sequence[Path], min_evaluations: int = 2, skip: Path | None = Non
         )
     _check_one_setting(tuned)
     trials, ignored = trials_of(groups)
-    by_method: dict[str, list[Trial]] = {}
-    for t in trials:
-        by_method.setdefault(t.method, []).append(t)
-    choices = [choose(ts) for _, ts in sorted(by_method.items())]
+    by_method = itertools.groupby(sorted(trials, key=attrgetter("method")), key=attrgetter("method"))
+    choices = [choose(list(ts)) for _, ts in by_method]
     return Tuning(choices, ignored, excluded, _budget(tuned))
 
 
