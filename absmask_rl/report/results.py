@@ -299,11 +299,9 @@ def load(dirs: list[Path], min_evaluations: int = 2, skip: Path | None = None):
             excluded.append(Excluded(path, f"{len(run.frames)} evaluations (< {min_evaluations})"))
         else:
             runs.append(run)
-    settings: list[str] = []
+    settings = list(dict.fromkeys(run.setting for run in runs))  # in order of first appearance
     by_key: dict[tuple, list[Run]] = {}
     for run in runs:
-        if run.setting not in settings:
-            settings.append(run.setting)
         key = (run.algo, run.task, run.variant, settings.index(run.setting))
         group = by_key.setdefault(key, [])
         twin = next((r for r in group if r.seed == run.seed), None)
