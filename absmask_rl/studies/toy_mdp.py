@@ -587,10 +587,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
         "episodes": s.episodes,
         "value_iteration_iterations": vi_iterations,
         "significance": s.significance,
-        "mean_squared_error": {
-            v: dict(zip(("mean", "ci95_low", "ci95_high"), _seed_average(e), strict=True))
-            for v, e in errors.items()
-        },
+        "mean_squared_error": {v: _seed_average(e) for v, e in errors.items()},
         "mask_vs_full": None if test is None else _comparison_summary(test),
         "final_gates": None if gates is None else _gate_summary(gates, n_con),
         "runtime_seconds": {**runtime, "total": sum(runtime.values())},
@@ -600,10 +597,10 @@ def run(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     return summary
 
 
-def _seed_average(err: np.ndarray) -> tuple[float, float, float]:
+def _seed_average(err: np.ndarray) -> dict[str, float]:
     """Mean over states and actions per seed, then mean and 95 % band over seeds."""
     band = common.mean_ci(err.reshape(err.shape[0], -1).mean(-1), axis=0)
-    return float(band.mean), float(band.low), float(band.high)
+    return {"mean": float(band.mean), "ci95_low": float(band.low), "ci95_high": float(band.high)}
 
 
 def _gate_summary(gates: np.ndarray, n_con: int) -> dict[str, Any]:
