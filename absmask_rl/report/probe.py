@@ -123,11 +123,9 @@ def run_probe(
         return [transform.draw(generator, scale) for _ in loaded.seeds]
 
     train = [dict(s["distractors"]["train"]) for s in loaded.job.seed_states]
-    fresh = draw(1.0)
-    conditions: dict[str, list[Parameters]] = {"train": train, "fresh": fresh}
-    for f in factors:
-        conditions[f"shift_x{f:g}"] = draw(f)
-    conditions["constant"] = fresh
+    fresh = draw(1.0)  # drawn before the shifted ones
+    shifted = {f"shift_x{f:g}": draw(f) for f in factors}
+    conditions: dict[str, list[Parameters]] = {"train": train, "fresh": fresh, **shifted, "constant": fresh}
 
     returns: dict[str, Tensor] = {}
     if loaded.own_protocol:
