@@ -56,13 +56,6 @@ class StateSample:
         self.step += 1
 
 
-@torch.no_grad()
-def _actions(policy, observation: Tensor) -> Tensor:
-    td = TensorDict({"observation": observation}, batch_size=observation.shape[:1])
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
-        return policy(td).get("action")
-
-
 def _donors(states: Tensor, live: Tensor, n_seeds: int, generator: torch.Generator) -> Tensor:
     """For every entry of ``states`` ``[T, N, D]``, another live state of the same seed, drawn
     uniformly from all of that seed's evaluation episodes (not only its own: a policy that barely
@@ -97,7 +90,11 @@ def sensitivity(
     swap_t = torch.where(distractor, states, donor)
 
     def act(x: Tensor) -> Tensor:
-        return _actions(loaded.policy, x if projection is None else projection.mix(x))
+        td = TensorDict(
+            {"observation": x if projection is None else projection.mix(x)}, batch_size=x.shape[:1]
+        )
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            return loaded.policy(td).get("action")
 
     weights = live.float().cpu().view(steps, k, -1)
     dist_d, dist_t = torch.zeros(steps, n), torch.zeros(steps, n)
@@ -105,10 +102,10 @@ def sensitivity(
         a = act(states[t])
         dist_d[t] = (a - act(swap_d[t])).norm(dim=-1).cpu()
         dist_t[t] = (a - act(swap_t[t])).norm(dim=-1).cpu()
-    per_seed = {"distractor": [], "task": [], "relative": []}
-    for name, dist in (("distractor", dist_d), ("task", dist_t)):
-        d = dist.view(steps, k, -1)
-        per_seed[name] = ((d * weights).sum((0, 2)) / weights.sum((0, 2)).clamp_min(1)).tolist()
+    per_seed = {
+        name: ((dist.view(steps, k, -1) * weights).sum((0, 2)) / weights.sum((0, 2)).clamp_min(1)).tolist()
+        for name, dist in (("distractor", dist_d), ("task", dist_t))
+    }
     pairs = zip(per_seed["distractor"], per_seed["task"], strict=True)
     per_seed["relative"] = [d / t if t > 0 else float("nan") for d, t in pairs]
     return per_seed
@@ -126,11 +123,9 @@ def run_probe(
         return [transform.draw(generator, scale) for _ in loaded.seeds]
 
     train = [dict(s["distractors"]["train"]) for s in loaded.job.seed_states]
-    fresh = draw(1.0)
-    conditions: dict[str, list[Parameters]] = {"train": train, "fresh": fresh}
-    for f in factors:
-        conditions[f"shift_x{f:g}"] = draw(f)
-    conditions["constant"] = fresh
+    fresh = draw(1.0)  # drawn before the shifted ones
+    shifted = {f"shift_x{f:g}": draw(f) for f in factors}
+    conditions: dict[str, list[Parameters]] = {"train": train, "fresh": fresh, **shifted, "constant": fresh}
 
     returns: dict[str, Tensor] = {}
     if loaded.own_protocol:

@@ -16,9 +16,12 @@ Runs are read by :func:`absmask_rl.report.results.load`, as the report reads the
 
 from __future__ import annotations
 
+import itertools
 import math
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
+from operator import attrgetter
 from pathlib import Path
 
 import numpy as np
@@ -144,8 +147,7 @@ def choose(trials: Sequence[Trial]) -> Choice:
     for t in trials:
         by_value.setdefault(t.value, []).append(t)
     for value, ts in by_value.items():
-        names = [t.task for t in ts]
-        twice = sorted({n for n in names if names.count(n) > 1})
+        twice = sorted(task for task, n in Counter(t.task for t in ts).items() if n > 1)
         if twice:
             where = f"{methods[0]} at {trials[0].key}={shown_value(value)}"
             raise TuningError(f"{where}: more than one trial on {twice}")
@@ -222,15 +224,12 @@ def trials_of(groups: Sequence[Group]) -> tuple[list[Trial], dict[str, int]]:
 def _check_one_setting(groups: Sequence[Group]) -> None:
     """Within a method every trial's setting but the tuned value is the same, and across methods
     the base setting (budget, algorithm, evaluation...): otherwise values would be compared at
-    different budgets, say."""
+    different budgets, say. ``groups``: the tuned methods' groups only."""
     by_method: dict[str, set[str]] = {}
     bases: set[str] = set()
     for g in groups:
-        key = tuned_key(g.variant)
-        if key is None:
-            continue
         run = g.runs[0]
-        lines = [line for line in run.setting.splitlines() if not line.startswith(f"{key}=")]
+        lines = [line for line in run.setting.splitlines() if not line.startswith(f"{tuned_key(g.variant)}=")]
         by_method.setdefault(g.variant, set()).add("\n".join(lines))
         bases.add(run.base_setting)
     for method, settings in sorted(by_method.items()):
@@ -276,10 +275,8 @@ def tune(dirs: Sequence[Path], min_evaluations: int = 2, skip: Path | None = Non
         )
     _check_one_setting(tuned)
     trials, ignored = trials_of(groups)
-    by_method: dict[str, list[Trial]] = {}
-    for t in trials:
-        by_method.setdefault(t.method, []).append(t)
-    choices = [choose(ts) for _, ts in sorted(by_method.items())]
+    by_method = itertools.groupby(sorted(trials, key=attrgetter("method")), key=attrgetter("method"))
+    choices = [choose(list(ts)) for _, ts in by_method]
     return Tuning(choices, ignored, excluded, _budget(tuned))
 
 
@@ -291,13 +288,10 @@ def rows(tuning: Tuning) -> list[dict[str, object]]:
         for s in c.scores:
             common = {"method": c.method, "key": c.key, "value": s.value}
             flags = {"tied": s.value in c.tied, "chosen": s.value == c.value}
-            for task in c.tasks:
-                t = s.trials.get(task)
-                if t is None:
-                    continue
+            for t in (s.trials[task] for task in c.tasks if task in s.trials):
                 mean, se = mean_se(t.returns)
                 metrics = {"final_return": mean, "final_return_se": se, "gate_auroc": t.auroc}
-                out.append({**common, "task": task, "seeds": len(t.returns), **metrics, **flags})
+                out.append({**common, "task": t.task, "seeds": len(t.returns), **metrics, **flags})
             seeds = min(len(t.returns) for t in s.trials.values())
             metrics = {"final_return": s.mean, "final_return_se": s.se, "gate_auroc": s.auroc}
             out.append({**common, "task": "mean", "seeds": seeds, **metrics, **flags})

@@ -5,11 +5,12 @@ evaluation in a toy MDP (Study B, Fig. 4, 11, 12). ``python study.py study=<name
 
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
 from typing import Any
 
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from absmask_rl.studies import common
 
@@ -17,11 +18,8 @@ STUDIES = ("linear_regression", "toy_mdp")
 
 
 def _module(name: str) -> Any:
-    if name == "linear_regression":
-        from absmask_rl.studies import linear_regression as module
-    else:
-        from absmask_rl.studies import toy_mdp as module
-    return module
+    """The study's module, imported only when it runs (Study A needs no TorchRL)."""
+    return importlib.import_module(f"absmask_rl.studies.{name}")
 
 
 def validate(cfg: DictConfig) -> None:
@@ -36,6 +34,6 @@ def run_study(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     """Validate, then run the selected study, writing its outputs into ``run_dir``."""
     validate(cfg)
     run_dir.mkdir(parents=True, exist_ok=True)
-    common.save_config(cfg, run_dir)
+    OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
     torch.set_num_threads(cfg.num_threads)
     return _module(cfg.study.name).run(cfg, run_dir)

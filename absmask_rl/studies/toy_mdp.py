@@ -38,6 +38,7 @@ gives every seed the gradient of its own mean loss.
 
 from __future__ import annotations
 
+import itertools
 import logging
 import time
 from collections.abc import Mapping, Sequence
@@ -60,17 +61,7 @@ from absmask_rl.envs.distractors.transform import draw_parameters
 from absmask_rl.modules.mask import InputMask
 from absmask_rl.modules.networks import SeedBatchedMLP
 from absmask_rl.studies import common
-from absmask_rl.studies.common import (
-    MeanCI,
-    PairedTest,
-    generators,
-    mean_ci,
-    paired_test,
-    plot_band,
-    save_figure,
-    write_csv,
-    write_summary,
-)
+from absmask_rl.studies.common import MeanCI, PairedTest
 
 log = logging.getLogger(__name__)
 
@@ -101,15 +92,13 @@ class RandMDP:
 
     def next_state(self, state: Tensor, action: Tensor) -> Tensor:
         """The deterministic next state for any batch shape (``action`` holds 0 or 1)."""
-        nodes = torch.as_tensor(self.nodes, dtype=state.dtype, device=state.device)
-        values = torch.as_tensor(self.values, dtype=state.dtype, device=state.device)
-        action = action.long()
-        kinks = nodes[action, 1:3]
-        segment = (state.unsqueeze(-1) >= kinks).sum(-1).clamp_max(2).unsqueeze(-1)
-        x_lo = nodes[action].gather(-1, segment).squeeze(-1)
-        x_hi = nodes[action].gather(-1, segment + 1).squeeze(-1)
-        v_lo = values[action].gather(-1, segment).squeeze(-1)
-        v_hi = values[action].gather(-1, segment + 1).squeeze(-1)
+        nodes, values = (
+            torch.as_tensor(a, dtype=state.dtype, device=state.device)[action.long()]
+            for a in (self.nodes, self.values)
+        )
+        segment = (state.unsqueeze(-1) >= nodes[..., 1:3]).sum(-1).clamp_max(2).unsqueeze(-1)
+        x_lo, x_hi = (nodes.gather(-1, segment + i).squeeze(-1) for i in (0, 1))
+        v_lo, v_hi = (values.gather(-1, segment + i).squeeze(-1) for i in (0, 1))
         width = (x_hi - x_lo).clamp_min(torch.finfo(state.dtype).tiny)
         return v_lo + (v_hi - v_lo) * (state - x_lo) / width
 
@@ -150,10 +139,8 @@ def value_iteration(mdp: DiscreteMDP, gamma: float, tol: float = 1e-5) -> tuple[
     if not 0.0 <= gamma < 1.0:
         raise ValueError(f"value iteration needs 0 <= gamma < 1, got {gamma}")
     q = np.zeros_like(mdp.rewards)
-    iterations = 0
-    while True:
+    for iterations in itertools.count(1):
         new = bellman_optimality(q, mdp, gamma)
-        iterations += 1
         change = np.abs(new - q).max()
         q = new
         if change < tol:
@@ -190,15 +177,13 @@ class SeedDistractors:
     ) -> SeedDistractors:
         """Draw each seed's constants from that seed's own generator."""
         kinds = TOY_FAMILY.kinds(n_controllable, n_uncontrollable, action_dim=1, relevant_dim=1)
-        params = [draw_parameters(kinds, g) for g in generators(seeds, stream)]
+        params = [draw_parameters(kinds, g) for g in common.generators(seeds, stream)]
 
         def stacked(name: str, n: int) -> Tensor:
             return torch.stack([p[name] for p in params]) if n else torch.zeros(len(params), 0)
 
         return cls(
-            weight=stacked("weight", n_controllable)[..., 0]
-            if n_controllable
-            else torch.zeros(len(params), 0),
+            weight=stacked("weight", n_controllable).flatten(1),  # (S, n_con, 1): a scalar action
             bias=stacked("bias", n_controllable),
             mean=stacked("mean", n_uncontrollable),
             delta=stacked("delta", n_uncontrollable),
@@ -211,10 +196,6 @@ class SeedDistractors:
     @property
     def n_uncontrollable(self) -> int:
         return self.mean.shape[-1]
-
-    @property
-    def n_distractors(self) -> int:
-        return self.n_controllable + self.n_uncontrollable
 
     def uncontrollable(self, u: Tensor) -> Tensor:
         """``U(mu - delta, mu + delta)`` from uniforms ``u`` in [0, 1) of shape (S, n_unc)."""
@@ -278,20 +259,30 @@ class SeedReplay:
 
     All seeds of the toy study step in lockstep (fixed-length episodes), so they share the write
     position and fill level, but each seed samples only its own transitions, with indices drawn from
-    its own generator (uniform with replacement, like TorchRL's ``RandomSampler``). A sample is a
-    ``TensorDict`` of batch size ``(S, batch)`` with the keys ``DQNLoss`` reads.
+    its own generator (uniform with replacement, like TorchRL's ``RandomSampler``). ``storage`` is
+    one ``(S, capacity)`` ``TensorDict`` with the keys ``DQNLoss`` reads, and a sample a
+    ``(S, batch)`` one indexed from it.
     """
 
     def __init__(self, n_seeds: int, capacity: int, n_inputs: int) -> None:
         if capacity <= 0:
             raise ValueError(f"replay capacity must be > 0, got {capacity}")
         self.capacity = capacity
-        self.observation = torch.zeros(n_seeds, capacity, n_inputs)
-        self.next_observation = torch.zeros(n_seeds, capacity, n_inputs)
-        self.action = torch.zeros(n_seeds, capacity, dtype=torch.long)
-        self.reward = torch.zeros(n_seeds, capacity, 1)
-        self.done = torch.zeros(n_seeds, capacity, 1, dtype=torch.bool)
-        self.terminated = torch.zeros(n_seeds, capacity, 1, dtype=torch.bool)
+        shape = (n_seeds, capacity)
+        flag = torch.zeros(*shape, 1, dtype=torch.bool)
+        self.storage = TensorDict(
+            {
+                "observation": torch.zeros(*shape, n_inputs),
+                "action": torch.zeros(shape, dtype=torch.long),
+                "next": {
+                    "observation": torch.zeros(*shape, n_inputs),
+                    "reward": torch.zeros(*shape, 1),
+                    "done": flag,
+                    "terminated": flag.clone(),
+                },
+            },
+            batch_size=shape,
+        )
         self.position = 0
         self.size = 0
         self._rows = torch.arange(n_seeds).unsqueeze(-1)
@@ -307,12 +298,10 @@ class SeedReplay:
     ) -> None:
         """Append one transition per seed (tensors with leading dimension S)."""
         i = self.position
-        self.observation[:, i] = observation
-        self.action[:, i] = action
-        self.reward[:, i, 0] = reward
-        self.next_observation[:, i] = next_observation
-        self.done[:, i] = done
-        self.terminated[:, i] = terminated
+        step = {"observation": next_observation, "reward": reward.unsqueeze(-1)}
+        self.storage[:, i] = {"observation": observation, "action": action, "next": step}
+        self.storage["next", "done"][:, i] = done
+        self.storage["next", "terminated"][:, i] = terminated
         self.position = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
@@ -322,20 +311,7 @@ class SeedReplay:
 
     def sample(self, index: Tensor) -> TensorDict:
         """The transitions at ``index`` (S, batch), as a ``(S, batch)`` TensorDict."""
-        rows = self._rows
-        return TensorDict(
-            {
-                "observation": self.observation[rows, index],
-                "action": self.action[rows, index],
-                "next": {
-                    "observation": self.next_observation[rows, index],
-                    "reward": self.reward[rows, index],
-                    "done": self.done[rows, index],
-                    "terminated": self.terminated[rows, index],
-                },
-            },
-            batch_size=index.shape,
-        )
+        return self.storage[self._rows, index]
 
 
 @dataclass(frozen=True)
@@ -424,7 +400,7 @@ def train_dqn(
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=settings.lr)
     if replay is None:
         replay = SeedReplay(n_seeds, settings.buffer_size, qnet.n_inputs)
-    gens = generators(seeds, "env")
+    gens = common.generators(seeds, "env")
     n_con, n_unc = noise_shape
     returns = torch.zeros(settings.episodes, n_seeds)
     losses = torch.full((settings.episodes, n_seeds), float("nan"))
@@ -519,19 +495,10 @@ def evaluation_distractors(training: SeedDistractors, seeds: list[int], referenc
     Reference protocol: the same construction from constants drawn afresh, as the released code does.
     """
     if reference:
-        fresh = SeedDistractors.sample(
+        training = SeedDistractors.sample(
             seeds, training.n_controllable, training.n_uncontrollable, "reference_eval"
         )
-        return fresh.at_evaluation()
     return training.at_evaluation()
-
-
-def _input_labels(n_con: int, n_unc: int) -> list[str]:
-    return (
-        ["state"]
-        + [f"controllable[{i}]" for i in range(n_con)]
-        + [f"uncontrollable[{i}]" for i in range(n_unc)]
-    )
 
 
 def _comparison_summary(test: PairedTest) -> dict[str, Any]:
@@ -578,7 +545,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
             1 + (n_con + n_unc) * with_distractors,
             N_ACTIONS,
             settings.hidden,
-            generators(seeds, "weights"),
+            common.generators(seeds, "weights"),
             mask=variant == "mask",
             temperature=s.temperature,
         )
@@ -597,8 +564,8 @@ def run(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
             gates = qnet.alpha().detach().double().numpy()
     test = None
     if "mask" in errors and "full" in errors:
-        test = paired_test(errors["mask"], errors["full"], alpha=s.significance)
-    bands = {v: mean_ci(e, axis=0) for v, e in errors.items()}
+        test = common.paired_test(errors["mask"], errors["full"], alpha=s.significance)
+    bands = {v: common.mean_ci(e, axis=0) for v, e in errors.items()}
     _write_tables(run_dir, grid, q_true, seeds, q_values, errors, bands, test, training, gates, n_con, n_unc)
     title = f"T = {s.temperature:g}, {len(seeds)} seeds, {s.episodes} episodes" + (
         ", reference protocol" if reference else ""
@@ -620,32 +587,28 @@ def run(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
         "episodes": s.episodes,
         "value_iteration_iterations": vi_iterations,
         "significance": s.significance,
-        "mean_squared_error": {
-            v: dict(zip(("mean", "ci95_low", "ci95_high"), _seed_average(e), strict=True))
-            for v, e in errors.items()
-        },
+        "mean_squared_error": {v: _seed_average(e) for v, e in errors.items()},
         "mask_vs_full": None if test is None else _comparison_summary(test),
-        "final_gates": None if gates is None else _gate_summary(gates, n_con, n_unc),
+        "final_gates": None if gates is None else _gate_summary(gates, n_con),
         "runtime_seconds": {**runtime, "total": sum(runtime.values())},
     }
-    write_summary(run_dir, summary)
+    common.write_summary(run_dir, summary)
     log.info("Study B done: %s", {k: summary[k] for k in ("mean_squared_error", "mask_vs_full")})
     return summary
 
 
-def _seed_average(err: np.ndarray) -> tuple[float, float, float]:
+def _seed_average(err: np.ndarray) -> dict[str, float]:
     """Mean over states and actions per seed, then mean and 95 % band over seeds."""
-    band = mean_ci(err.reshape(err.shape[0], -1).mean(-1), axis=0)
-    return float(band.mean), float(band.low), float(band.high)
+    band = common.mean_ci(err.reshape(err.shape[0], -1).mean(-1), axis=0)
+    return {"mean": float(band.mean), "ci95_low": float(band.low), "ci95_high": float(band.high)}
 
 
-def _gate_summary(gates: np.ndarray, n_con: int, n_unc: int) -> dict[str, Any]:
-    groups = {
-        "state": gates[:, :1],
-        "controllable": gates[:, 1 : 1 + n_con],
-        "uncontrollable": gates[:, 1 + n_con :],
-    }
-    return {name: float(g.mean()) if g.size else None for name, g in groups.items()}
+def _gate_summary(gates: np.ndarray, n_con: int) -> dict[str, Any]:
+    """The mean gate of the state, the controllable and the uncontrollable inputs (None: no input)."""
+    groups = zip(
+        ("state", "controllable", "uncontrollable"), np.split(gates, [1, 1 + n_con], axis=1), strict=True
+    )
+    return {name: float(g.mean()) if g.size else None for name, g in groups}
 
 
 def _write_tables(
@@ -664,7 +627,7 @@ def _write_tables(
 ) -> None:
     variants = list(errors)
     cells = [(i, float(grid.states[i]), a) for i in range(grid.states.size) for a in range(N_ACTIONS)]
-    write_csv(
+    common.write_csv(
         run_dir / "ground_truth.csv",
         ["state_index", "state", "action", "next_state_index", "q_true"],
         [[i, s, a, int(grid.next_index[i, a]), float(q_true[i, a])] for i, s, a in cells],
@@ -683,8 +646,8 @@ def _write_tables(
             row += [float(x[i, a]) for x in (test.mean_difference, test.statistic, test.p_value)]
             row += [bool(test.significant[i, a]), direction]
         rows.append(row)
-    write_csv(run_dir / "q_errors.csv", header, rows)
-    write_csv(
+    common.write_csv(run_dir / "q_errors.csv", header, rows)
+    common.write_csv(
         run_dir / "q_errors_per_seed.csv",
         ["variant", "seed", "state_index", "state", "action", "q", "q_true", "squared_error"],
         [
@@ -700,15 +663,18 @@ def _write_tables(
         for e in range(ret.shape[0]):
             td_loss = float(np.nanmean(loss[e])) if np.isfinite(loss[e]).any() else float("nan")
             train_rows.append([v, e, float(ret[e].mean()), td_loss])
-    write_csv(run_dir / "training.csv", ["variant", "episode", "return_mean", "td_loss_mean"], train_rows)
+    common.write_csv(
+        run_dir / "training.csv", ["variant", "episode", "return_mean", "td_loss_mean"], train_rows
+    )
     if gates is not None:
-        labels = _input_labels(n_con, n_unc)
+        labels = ["state", *(f"controllable[{i}]" for i in range(n_con))]
+        labels += [f"uncontrollable[{i}]" for i in range(n_unc)]
         rows = [
             [seed, label, float(gates[k, j])]
             for k, seed in enumerate(seeds)
             for j, label in enumerate(labels)
         ]
-        write_csv(run_dir / "gates.csv", ["seed", "input", "gate"], rows)
+        common.write_csv(run_dir / "gates.csv", ["seed", "input", "gate"], rows)
 
 
 def plot_q_errors(
@@ -721,7 +687,7 @@ def plot_q_errors(
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
     for action, ax in enumerate(axes):
         for name, band in errors.items():
-            plot_band(
+            common.plot_band(
                 ax, states, MeanCI(band.mean[:, action], band.low[:, action], band.high[:, action]), name
             )
         if significant is not None and significant[:, action].any():
@@ -742,4 +708,4 @@ def plot_q_errors(
     axes[0].set_ylabel("squared error of Q(s, a)")
     axes[0].legend()
     fig.suptitle(title)
-    return save_figure(fig, path)
+    return common.save_figure(fig, path)
