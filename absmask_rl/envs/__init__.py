@@ -28,27 +28,17 @@ SETTOTALMASS = "compiler attribute 'settotalmass' is deprecated"
 NO_DISPLAY = r".*The DISPLAY environment variable is missing"
 
 
-class DropMessage(logging.Filter):
-    """Drops log records whose message contains ``text``; every other record passes."""
-
-    def __init__(self, text: str) -> None:
-        super().__init__()
-        self.text = text
-
-    def filter(self, record: logging.LogRecord) -> bool:
-        return self.text not in record.getMessage()
-
-
-def has_display() -> bool:
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+def _drop_settotalmass(record: logging.LogRecord) -> bool:
+    """An absl log filter (logging takes a callable): drops MuJoCo's ``settotalmass`` deprecation,
+    every other record passes."""
+    return SETTOTALMASS not in record.getMessage()
 
 
 def configure() -> None:
     """Choose a headless renderer where there is no display and silence the two warnings."""
-    absl = logging.getLogger("absl")
-    if not any(isinstance(f, DropMessage) and f.text == SETTOTALMASS for f in absl.filters):
-        absl.addFilter(DropMessage(SETTOTALMASS))
-    if os.environ.get("MUJOCO_GL") is None and not has_display():
+    logging.getLogger("absl").addFilter(_drop_settotalmass)  # added once: addFilter skips a present one
+    has_display = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    if os.environ.get("MUJOCO_GL") is None and not has_display:
         if ctypes.util.find_library("EGL") is not None:
             os.environ["MUJOCO_GL"] = "egl"
         else:

@@ -190,20 +190,21 @@ def make_env(
     return env
 
 
+def _find(env: TransformedEnv, cls: type[Transform]) -> Transform | None:
+    """``env``'s first transform of class ``cls`` (``None``: it has none)."""
+    return next((t for t in getattr(env, "transform", ()) if isinstance(t, cls)), None)
+
+
 def distractor_transform(env: TransformedEnv) -> Distractors:
     """The env's :class:`Distractors` transform."""
-    for t in env.transform:
-        if isinstance(t, Distractors):
-            return t
-    raise LookupError("env has no Distractors transform")
+    if (t := _find(env, Distractors)) is None:
+        raise LookupError("env has no Distractors transform")
+    return t
 
 
 def projection_transform(env: TransformedEnv) -> Projection | None:
     """The env's :class:`Projection` (``None``: the inputs are not mixed)."""
-    for t in env.transform:
-        if isinstance(t, Projection):
-            return t
-    return None
+    return _find(env, Projection)
 
 
 def observation_normalization(clip: float) -> list[Transform]:
@@ -328,16 +329,14 @@ def load_env_state(env: TransformedEnv, state: dict) -> None:
     """Put ``state`` back into ``env``: an :func:`env_state` at once; a :func:`resume_state` of a
     training env (one with a :class:`ResumePoint`) its transforms at once, the rest when the
     resumed run's collector has reset the env (:func:`continue_episode`)."""
-    point = resume_point(env)
-    if "base" in state:
-        _load_transform_states(env, state["transforms"])
-        if point is not None:
-            point.pending = state
-        else:
-            env.base_env.load_replay_state(state["base"])
-        return
-    env.base_env.load_rng_states(state["sub_env_rngs"])
     _load_transform_states(env, state["transforms"])
+    point = resume_point(env)
+    if "base" not in state:
+        env.base_env.load_rng_states(state["sub_env_rngs"])
+    elif point is not None:
+        point.pending = state
+    else:
+        env.base_env.load_replay_state(state["base"])
 
 
 class ResumePoint(Transform):
@@ -364,15 +363,9 @@ class ResumePoint(Transform):
     def carrier(self) -> TensorDictBase | None:
         return collector_carrier(self._watched) if self._watched is not None else self.last_carrier
 
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        return tensordict_reset
-
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        return next_tensordict
-
 
 def resume_point(env: TransformedEnv) -> ResumePoint | None:
-    return next((t for t in getattr(env, "transform", ()) if isinstance(t, ResumePoint)), None)
+    return _find(env, ResumePoint)
 
 
 def resume_state(env: TransformedEnv, carrier: TensorDictBase | None = None) -> dict:
@@ -395,9 +388,7 @@ def continue_episode(env: TransformedEnv, carrier: TensorDictBase) -> TensorDict
     run's collector held. Without one, ``carrier`` itself."""
     point = resume_point(env)
     state, point.pending = point.pending, None
-    if state is None:
-        return carrier
-    if state["carrier"] is None:
+    if state is None or state["carrier"] is None:
         return carrier
     env.base_env.load_replay_state(state["base"])
     _load_transform_states(env, state["transforms"])

@@ -234,10 +234,7 @@ class LockstepEnv(EnvBase):
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None if tensordict is None else tensordict.get("_reset", None)
-        if mask is None:
-            self._reset_envs(self._all)
-        else:
-            self._reset_envs(np.flatnonzero(mask.reshape(-1).numpy()).tolist())
+        self._reset_envs(self._all if mask is None else np.flatnonzero(mask.reshape(-1).numpy()).tolist())
         flags = torch.zeros((self.num_envs, 1), dtype=torch.bool)
         return tensordict_unchecked(
             {
@@ -282,10 +279,9 @@ class LockstepEnv(EnvBase):
         actions = state["actions"]
         if len(actions) != self.num_envs:
             raise ValueError(f"a replay record of {len(actions)} sub-envs for {self.num_envs}")
-        for i, (env, rng, taken) in enumerate(zip(self._envs, state["rng"], actions, strict=True)):
-            env.load_rng_state(rng)
-            self._reset_rng[i] = env.rng_state()
-            env.reset(self._obs[i])
+        self.load_rng_states(state["rng"])
+        self._reset_envs(self._all)
+        for i, (env, taken) in enumerate(zip(self._envs, actions, strict=True)):
             self._actions[i] = list(taken.numpy().astype(np.float64))
             for a in self._actions[i]:
                 env.step(a, self._obs[i])
@@ -428,8 +424,6 @@ class DMCBatch(LockstepEnv):
         time_limit: float | None = None,
     ) -> None:
         seeds = tuple(int(s) for s in seeds)
-        if not seeds:
-            raise ValueError("DMCBatch needs at least one seed (one per sub-env)")
         sub_envs = [DMCSubEnv(domain, task, s, time_limit) for s in seeds]
         super().__init__(sub_envs, velocity_scale)
         self.seeds, self.domain, self.task_name = seeds, domain, task
@@ -647,8 +641,6 @@ class GymBatch(LockstepEnv):
         kwargs: Mapping | None = None,
     ) -> None:
         seeds = tuple(int(s) for s in seeds)
-        if not seeds:
-            raise ValueError("GymBatch needs at least one seed (one per sub-env)")
         sub_envs = [GymSubEnv(env_id, s, max_episode_steps, kwargs) for s in seeds]
         super().__init__(sub_envs)
         self.seeds, self.env_id = seeds, env_id

@@ -73,11 +73,6 @@ def is_number(value: object) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
-def dmc_names() -> list[str]:
-    """``<domain>-<task>`` of every task in ``dm_control.suite.ALL_TASKS``."""
-    return [f"{domain}-{task}" for domain, task in suite.ALL_TASKS]
-
-
 def dmc_time_limit(domain: str, task: str) -> float:
     """A suite task's own episode length in seconds: the default ``time_limit`` of its factory in
     its domain's ``SUITE`` (reading it loads no env; ``inf``: episodes end only on success)."""
@@ -86,17 +81,11 @@ def dmc_time_limit(domain: str, task: str) -> float:
 
 def presets(skip: Sequence[str] = ()) -> dict[str, dict]:
     """The ``task`` config of every name (but ``skip``: the names with a YAML preset)."""
-    out: dict[str, dict] = {}
-    for domain, task in suite.ALL_TASKS:
-        name = f"{domain}-{task}"
-        out[name] = {
-            "name": name,
-            "backend": "dmc",
-            "domain": domain,
-            "task": task,
-            "velocity_scale": 1.0,
-            "time_limit": None,
-        }
+    dmc = {"velocity_scale": 1.0, "time_limit": None}
+    out = {
+        f"{d}-{t}": {"name": f"{d}-{t}", "backend": "dmc", "domain": d, "task": t, **dmc}
+        for d, t in suite.ALL_TASKS
+    }
     gym = {"backend": "gym", "velocity_scale": 1.0, "max_episode_steps": None, "kwargs": {}}
     for env_id in MUJOCO_V5:
         out[env_id] = {"name": env_id, "id": env_id, **gym}
@@ -200,23 +189,20 @@ def check_gym_id(env_id: str, max_episode_steps: int | None = None, kwargs: Mapp
         env.close()
 
 
+# The rules on a task config's episode length and velocity scale, in the order they are checked.
+TASK_OPTION_RULES = {
+    "velocity_scale": (lambda v: is_number(v) and v > 0, "must be a finite number > 0"),
+    "time_limit": (lambda v: v is None or is_number(v) and v > 0, "must be null or a finite number > 0"),
+    "max_episode_steps": (lambda v: v is None or is_integer(v) and v > 0, "must be null or an integer > 0"),
+}
+
+
 def check_task_options(task: Mapping[str, object], prefix: str = "task.") -> None:
     """The episode length and velocity scale of a task config, where it has them (``prefix``: how
     the keys are named in the message, ``task.`` for ``run.py``, none for the env's keywords)."""
-    if "velocity_scale" in task:
-        v = task["velocity_scale"]
-        require(is_number(v) and v > 0, f"{prefix}velocity_scale", v, "must be a finite number > 0")
-    v = task.get("time_limit")
-    require(
-        v is None or is_number(v) and v > 0, f"{prefix}time_limit", v, "must be null or a finite number > 0"
-    )
-    v = task.get("max_episode_steps")
-    require(
-        v is None or is_integer(v) and v > 0,
-        f"{prefix}max_episode_steps",
-        v,
-        "must be null or an integer > 0",
-    )
+    for key, (ok, rule) in TASK_OPTION_RULES.items():
+        if key in task:
+            require(ok(task[key]), f"{prefix}{key}", task[key], rule)
 
 
 @dataclass(frozen=True)
@@ -264,7 +250,8 @@ class TaskSpec:
             check_gym_id(self.id, self.max_episode_steps, self.kwargs)
             return
         if (self.domain, self.task) not in suite.ALL_TASKS:
-            close = difflib.get_close_matches(self.name, dmc_names(), n=3)
+            names = [f"{domain}-{task}" for domain, task in suite.ALL_TASKS]
+            close = difflib.get_close_matches(self.name, names, n=3)
             hint = f" (closest: {', '.join(close)})" if close else ""
             raise ValueError(f"{self.name!r} is not a dm_control suite task{hint}")
         if self.time_limit is None and math.isinf(dmc_time_limit(self.domain, self.task)):
@@ -272,11 +259,6 @@ class TaskSpec:
                 f"{self.name} has no time limit (its episodes end only on success): set "
                 "task.time_limit to an episode length in seconds"
             )
-
-
-def _gym_task_id(name: str) -> bool:
-    bare = name.rpartition(":")[2]
-    return ":" in name or bare in gymnasium.registry
 
 
 def task_spec(name: str, time_limit: float | None = None, max_episode_steps: int | None = None) -> TaskSpec:
@@ -293,7 +275,7 @@ def task_spec(name: str, time_limit: float | None = None, max_episode_steps: int
         config = compose_preset("task", name)
     elif name in generated and name != GENERIC_GYM:
         config = generated[name]
-    elif name != GENERIC_GYM and _gym_task_id(name):
+    elif name != GENERIC_GYM and (":" in name or name in gymnasium.registry):  # "module:EnvId" too
         config = {"name": name, "id": name, "backend": "gym", "max_episode_steps": None, "kwargs": {}}
     else:
         close = difflib.get_close_matches(name, [*yaml, *(n for n in generated if n != GENERIC_GYM)], n=3)

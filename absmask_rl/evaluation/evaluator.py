@@ -62,15 +62,14 @@ class EpisodeRecorder:
         self.sub_envs = list(sub_envs)
         self.every, self.height, self.width, self.camera = every, height, width, camera
         self.once = once
-        self.frames: list[list[np.ndarray]] = [[] for _ in self.sub_envs]
-        self._step = 0
+        self.start()
 
     @property
     def fps(self) -> float:
         return 1.0 / (self.base.control_timestep * self.every)
 
     def start(self) -> None:
-        self.frames = [[] for _ in self.sub_envs]
+        self.frames: list[list[np.ndarray]] = [[] for _ in self.sub_envs]
         self._step = 0
 
     def capture(self, finished: Tensor) -> None:
@@ -133,15 +132,6 @@ class Evaluator:
         self.start_state: dict | None = None
         self.recorder: EpisodeRecorder | None = None  # records the evaluation's video when set
 
-    @property
-    def n_seeds(self) -> int:
-        return len(self.distractor_generators)
-
-    @property
-    def episodes(self) -> int:
-        """Episodes per seed."""
-        return self.env.batch_size.numel() // self.n_seeds
-
     @torch.no_grad()
     def __call__(
         self,
@@ -193,4 +183,4 @@ class Evaluator:
                 td = step_mdp(td)
             unfinished = ~finished
             returns = torch.where(unfinished, nxt.get("episode_reward").reshape(n), returns)
-        return returns.view(self.n_seeds, -1)
+        return returns.view(len(self.distractor_generators), -1)

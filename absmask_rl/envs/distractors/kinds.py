@@ -159,14 +159,10 @@ class Linear(Kind):
     parameters = ("weight", "bias")
     scaled = ("weight_low", "weight_high", "bias_low", "bias_high")  # weight_high null: 1 / |A|
 
-    def _weight_high(self, scale: float) -> float:
-        high = self.opts["weight_high"]
-        return (1.0 / self.action_dim if high is None else float(high)) * scale
-
     def draw(self, generator: torch.Generator, scale: float = 1.0) -> Parameters:
-        w = _uniform(
-            generator, (self.n, self.action_dim), self.option("weight_low", scale), self._weight_high(scale)
-        )
+        high = self.opts["weight_high"]
+        high = (1.0 / self.action_dim if high is None else float(high)) * scale
+        w = _uniform(generator, (self.n, self.action_dim), self.option("weight_low", scale), high)
         b = _uniform(generator, (self.n,), self.option("bias_low", scale), self.option("bias_high", scale))
         return {"weight": w, "bias": b}
 
@@ -368,15 +364,12 @@ class StateCorrelated(Kind):
     def prepare(self, p: Parameters) -> Parameters:
         return {**super().prepare(p), "coupling_t": p["coupling"].transpose(1, 2)}
 
-    def draw_values(self, p: Parameters, relevant: Tensor, noise: GroupNoise) -> Tensor:
+    def reset(self, p, noise, relevant):
         x = torch.bmm(relevant.to(p["coupling_t"].dtype), p["coupling_t"])
         return torch.addcmul(x, noise.normal(self.n), p["sigma"])
 
-    def reset(self, p, noise, relevant):
-        return self.draw_values(p, relevant, noise)
-
     def step(self, p, state, action, relevant, noise):
-        return self.draw_values(p, relevant, noise)
+        return self.reset(p, noise, relevant)
 
     def center(self, p: Parameters) -> Tensor:
         return torch.zeros_like(p["sigma"])
@@ -404,18 +397,15 @@ class Marginal(Kind):
             "gain": torch.full((self.n,), self.option("gain", scale)),
         }
 
-    def draw_values(self, p: Parameters, noise: GroupNoise) -> Tensor:
+    def reset(self, p, noise, relevant):
         g, t, r = self.tables.shape
         rows = noise.integers(t, self.n)  # [G, M, n]
         flat = rows * r + p["source"]
         values = torch.gather(self.tables.reshape(g, 1, t * r).expand(-1, rows.shape[1], -1), 2, flat)
         return p["gain"] * values
 
-    def reset(self, p, noise, relevant):
-        return self.draw_values(p, noise)
-
     def step(self, p, state, action, relevant, noise):
-        return self.draw_values(p, noise)
+        return self.reset(p, noise, relevant)
 
     def center(self, p: Parameters) -> Tensor:
         means = self.tables.mean(1)  # [G, R]
@@ -434,9 +424,7 @@ class NoisyTV(Kind):
     parameters = ("dims", "gain")
     scaled = ("gain",)
 
-    def __init__(self, n: int, options: Mapping[str, object], action_dim: int, relevant_dim: int) -> None:
-        super().__init__(n, options, action_dim, relevant_dim)
-        self.tv = None
+    tv = None  # the second env, bound by ``bind_tv``
 
     def bind_tv(self, tv, copies: int, tv_dim: int) -> None:
         """``tv``: a :class:`~absmask_rl.envs.lockstep.DMCBatch` of ``G * M * copies`` sub-envs."""

@@ -272,16 +272,16 @@ class Projection(Transform):
         self.register_buffer("matrices", torch.stack(list(matrices)))  # [G, D, D]
         self.register_buffer("_transposed", self.matrices.transpose(1, 2).contiguous(), persistent=False)
 
+    def _per_group(self, x: Tensor, right: Tensor) -> Tensor:
+        """``x @ right[g]`` for the sub-envs of each group ``g``, in ``x``'s shape."""
+        return torch.bmm(x.reshape(right.shape[0], -1, x.shape[-1]), right).reshape(x.shape)
+
     def mix(self, x: Tensor) -> Tensor:
-        g = self.matrices.shape[0]
-        shape = x.shape
-        return torch.bmm(x.reshape(g, -1, shape[-1]), self._transposed).reshape(shape)
+        return self._per_group(x, self._transposed)
 
     def unmix(self, y: Tensor) -> Tensor:
         """The inverse of :meth:`mix` (``A`` is orthogonal: ``A^-1 = A^T``)."""
-        g = self.matrices.shape[0]
-        shape = y.shape
-        return torch.bmm(y.reshape(g, -1, shape[-1]), self.matrices).reshape(shape)
+        return self._per_group(y, self.matrices)
 
     def _apply_transform(self, obs: Tensor) -> Tensor:
         return self.mix(obs)
@@ -306,6 +306,3 @@ class RewardCoupling(Transform):
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         next_tensordict.set("reward", self.coupled(next_tensordict.get("reward")))
         return next_tensordict
-
-    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        return tensordict_reset
