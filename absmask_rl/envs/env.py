@@ -89,16 +89,21 @@ def record_relevant(task: TaskSpec, seeds: Sequence[int], frames: int) -> torch.
     return torch.stack(rows, 1)
 
 
-def bind_kinds(
+def family_transforms(
+    family: DistractorFamily,
     kinds: Sequence[Kind],
     task: TaskSpec,
     parameter_generators: Sequence[torch.Generator],
+    noise_generators: Sequence[torch.Generator],
     world_generators: Sequence[torch.Generator] | None,
     envs_per_seed: int,
-) -> None:
-    """Give the stateful kinds what they need before their parameters are drawn: the noisy TV its
-    second env (seeded from each seed's parameter generator), the marginal kind each seed's
-    recorded task inputs (from its ``world`` stream, so training and evaluation share them)."""
+) -> tuple[Distractors, Projection | None, RewardCoupling | None]:
+    """``family``'s transforms on ``kinds`` (:func:`make_env` and the Gymnasium env build theirs
+    here), drawn in this order: first the stateful kinds get what they need before their
+    parameters are drawn (the noisy TV its second env, seeded from each seed's parameter
+    generator; the marginal kind each seed's recorded task inputs, from its ``world`` stream, so
+    training and evaluation share them), then each seed's parameters, then the ``projection`` of
+    all the inputs (from the ``world`` streams). ``None``: the family has no such transform."""
     for kind in kinds:
         if isinstance(kind, NoisyTV) and kind.n > 0:
             domain, name = str(kind.opts["tv_domain"]), str(kind.opts["tv_task"])
@@ -114,6 +119,19 @@ def bind_kinds(
                 raise ValueError("the marginal kind needs world_generators (each seed's world stream)")
             seeds = [_draw_seed(g) for g in world_generators]
             kind.bind_table(record_relevant(task, seeds, int(kind.opts["marginal_frames"])))
+    parameters = [draw_parameters(kinds, g) for g in parameter_generators]
+    distractors = Distractors(kinds, parameters, noise_generators)
+    projection = coupling = None
+    if family.projection:
+        if world_generators is None:
+            raise ValueError("projection needs world_generators (each seed's world stream)")
+        dim = kinds[0].relevant_dim + sum(kind.n for kind in kinds)  # every input the networks see
+        projection = Projection([random_orthogonal(dim, g) for g in world_generators])
+    if family.reward_coupling != 0:
+        if kinds[-1].n == 0:  # the uncontrollable block
+            raise ValueError("reward coupling needs uncontrollable inputs (n_uncontrollable > 0)")
+        coupling = RewardCoupling(distractors, family.reward_coupling)
+    return distractors, projection, coupling
 
 
 def make_env(
@@ -155,29 +173,15 @@ def make_env(
     action_dim = base.action_spec.shape[-1]
     relevant_dim = len(base.relevant_labels)
     kinds = family.kinds(n_controllable, n_uncontrollable, action_dim, relevant_dim)
-    bind_kinds(kinds, task, parameter_generators, world_generators, envs_per_seed)
-    parameters = [draw_parameters(kinds, g) for g in parameter_generators]
-    distractors = Distractors(kinds, parameters, noise_generators)
-    transforms = [
-        *([ResumePoint()] if resumable else []),
-        *relevant_transforms,
-        distractors,
-        RewardSum(),
-    ]
     labels = source_labels = input_labels(base.relevant_labels, kinds)
-    if family.projection:
-        if world_generators is None:
-            raise ValueError("projection needs world_generators (each seed's world stream)")
-        dim = len(labels)
-        transforms.insert(
-            transforms.index(distractors) + 1,
-            Projection([random_orthogonal(dim, g) for g in world_generators]),
-        )
-        labels = [f"mixed[{i}]" for i in range(dim)]
-    if family.reward_coupling != 0:
-        if n_uncontrollable == 0:
-            raise ValueError("reward coupling needs uncontrollable inputs (n_uncontrollable > 0)")
-        transforms.append(RewardCoupling(distractors, family.reward_coupling))
+    distractors, projection, coupling = family_transforms(
+        family, kinds, task, parameter_generators, noise_generators, world_generators, envs_per_seed
+    )
+    if projection is not None:
+        labels = [f"mixed[{i}]" for i in range(len(labels))]
+    point = ResumePoint() if resumable else None
+    chain = (point, *relevant_transforms, distractors, projection, RewardSum(), coupling)
+    transforms = [t for t in chain if t is not None]
     if clip_actions:
         space = base.action_spec.space
         low, high = float(space.low.min()), float(space.high.max())

@@ -129,6 +129,8 @@ class LockstepEnv(EnvBase):
         self.velocity_scale = float(velocity_scale)
         env0 = self._envs[0]
         self.relevant_labels: list[str] = list(env0.labels)
+        self.control_timestep = float(env0.control_timestep)  # seconds of simulated time per step
+        self.max_episode_steps = int(env0.max_episode_steps)  # the task's episode length (time limit)
         dim = len(self.relevant_labels)
         scale = np.where(env0.velocity, 1.0 / self.velocity_scale, 1.0)
         self._scale = None if np.all(scale == 1.0) else scale
@@ -173,16 +175,6 @@ class LockstepEnv(EnvBase):
     @property
     def num_envs(self) -> int:
         return len(self._envs)
-
-    @property
-    def control_timestep(self) -> float:
-        """Seconds of simulated time per step (the task's control timestep)."""
-        return float(self._envs[0].control_timestep)
-
-    @property
-    def max_episode_steps(self) -> int:
-        """The task's episode length in steps (its time limit)."""
-        return int(self._envs[0].max_episode_steps)
 
     def render(self, i: int, height: int, width: int, camera_id: int = 0) -> np.ndarray:
         """Sub-env ``i``'s current frame, ``[height, width, 3]`` uint8 (MuJoCo offscreen rendering;

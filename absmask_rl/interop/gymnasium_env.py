@@ -41,12 +41,10 @@ from absmask_rl.envs.distractors.transform import (
     Distractors,
     Projection,
     RewardCoupling,
-    draw_parameters,
     input_labels,
     label_group,
-    random_orthogonal,
 )
-from absmask_rl.envs.env import bind_kinds, sub_env_seeds
+from absmask_rl.envs.env import family_transforms, sub_env_seeds
 from absmask_rl.envs.lockstep import DMCSubEnv, GymSubEnv
 from absmask_rl.envs.tasks import TaskSpec, task_spec
 from absmask_rl.run.seeding import derive_seeds
@@ -190,12 +188,9 @@ class DistractedEnv(gymnasium.Env):
         self._sub.reset(self._row)
         family = self.family
         kinds = family.kinds(self.n_controllable, self.n_uncontrollable, self._action_dim, len(self._row))
-        bind_kinds(kinds, self.task_spec, [parameters], [world], 1)
-        self._distractors = Distractors(kinds, draw_parameters(kinds, parameters), [noise])
-        if family.projection:
-            self._projection = Projection([random_orthogonal(len(self.source_labels), world)])
-        if family.reward_coupling != 0:
-            self._coupling = RewardCoupling(self._distractors, family.reward_coupling)
+        self._distractors, self._projection, self._coupling = family_transforms(
+            family, kinds, self.task_spec, [parameters], [noise], [world], 1
+        )
         self.experiment_seed = int(seed)
 
     @property
