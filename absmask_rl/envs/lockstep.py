@@ -162,13 +162,8 @@ class LockstepEnv(EnvBase):
         )
         self.reward_spec = Unbounded((n, 1), dtype=torch.float32, device=self.device)
         flag = Categorical(2, (n, 1), dtype=torch.bool, device=self.device)
-        self.done_spec = Composite(
-            done=flag.clone(),
-            terminated=flag.clone(),
-            truncated=flag.clone(),
-            shape=shape,
-            device=self.device,
-        )
+        flags = {key: flag.clone() for key in ("done", "terminated", "truncated")}
+        self.done_spec = Composite(flags, shape=shape, device=self.device)
         self._reset_envs(self._all)  # the reset a seeded TorchRL env does at construction
         self.is_closed = False
 

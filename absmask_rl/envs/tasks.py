@@ -73,6 +73,12 @@ def is_number(value: object) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
+def closest(name: str, names: Sequence[str]) -> str:
+    """`` (closest: <up to three of names>)`` for an unknown ``name``, or ``""``."""
+    close = difflib.get_close_matches(name, names, n=3)
+    return f" (closest: {', '.join(close)})" if close else ""
+
+
 def dmc_time_limit(domain: str, task: str) -> float:
     """A suite task's own episode length in seconds: the default ``time_limit`` of its factory in
     its domain's ``SUITE`` (reading it loads no env; ``inf``: episodes end only on success)."""
@@ -172,8 +178,7 @@ def check_gym_id(env_id: str, max_episode_steps: int | None = None, kwargs: Mapp
             raise ValueError(f"task.id={env_id!r}: module {module!r} cannot be imported ({e})") from None
         env_id = bare
     if env_id not in gymnasium.registry:
-        close = difflib.get_close_matches(env_id, list(gymnasium.registry), n=3)
-        hint = f" (closest: {', '.join(close)})" if close else ""
+        hint = closest(env_id, list(gymnasium.registry))
         raise ValueError(f"task.id={env_id!r} is not a registered Gymnasium id{hint}")
     env = make_gym(env_id, max_episode_steps, kwargs)
     try:
@@ -250,9 +255,7 @@ class TaskSpec:
             check_gym_id(self.id, self.max_episode_steps, self.kwargs)
             return
         if (self.domain, self.task) not in suite.ALL_TASKS:
-            names = [f"{domain}-{task}" for domain, task in suite.ALL_TASKS]
-            close = difflib.get_close_matches(self.name, names, n=3)
-            hint = f" (closest: {', '.join(close)})" if close else ""
+            hint = closest(self.name, [f"{domain}-{task}" for domain, task in suite.ALL_TASKS])
             raise ValueError(f"{self.name!r} is not a dm_control suite task{hint}")
         if self.time_limit is None and math.isinf(dmc_time_limit(self.domain, self.task)):
             raise ValueError(
@@ -278,8 +281,7 @@ def task_spec(name: str, time_limit: float | None = None, max_episode_steps: int
     elif name != GENERIC_GYM and (":" in name or name in gymnasium.registry):  # "module:EnvId" too
         config = {"name": name, "id": name, "backend": "gym", "max_episode_steps": None, "kwargs": {}}
     else:
-        close = difflib.get_close_matches(name, [*yaml, *(n for n in generated if n != GENERIC_GYM)], n=3)
-        hint = f" (closest: {', '.join(close)})" if close else ""
+        hint = closest(name, [*yaml, *(n for n in generated if n != GENERIC_GYM)])
         raise ValueError(
             f"task={name!r} is not a task{hint}; allowed: a dm_control suite task <domain>-<task> "
             f"(cheetah-run), a Gymnasium MuJoCo v5 id ({', '.join(MUJOCO_V5[:3])}, ...) or any "

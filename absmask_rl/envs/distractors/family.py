@@ -303,13 +303,8 @@ def check_distractors(d: Mapping[str, object]) -> DistractorFamily:
     n_con, n_unc = counts
     _check_memory(n_con, n_unc)
     st = structure_of(d)
-    require(
-        isinstance(st["projection"], bool),
-        "distractors.projection",
-        st["projection"],
-        "must be true or false",
-    )
-    c = st["reward_coupling"]
+    projection, c = st["projection"], st["reward_coupling"]
+    require(isinstance(projection, bool), "distractors.projection", projection, "must be true or false")
     require(is_number(c), "distractors.reward_coupling", c, "must be a finite number (0: off)")
     family = DistractorFamily.from_config(d)  # the kinds exist; their options are finite numbers
     if c != 0:
