@@ -285,10 +285,9 @@ class LockstepEnv(EnvBase):
         """Sub-env ``i`` gets seed ``seed + i`` and is reset (as TorchRL's ``set_seed``)."""
         if seed is None:
             return
-        seed = int(seed)
-        for i, env in enumerate(self._envs):
-            env.seed(seed + i)
-        self.seeds = tuple(seed + i for i in self._all)
+        self.seeds = tuple(int(seed) + i for i in self._all)
+        for env, s in zip(self._envs, self.seeds, strict=True):
+            env.seed(s)
         self._reset_envs(self._all)
 
     def close(self, *, raise_if_closed: bool = True) -> None:

@@ -290,17 +290,15 @@ def task_spec(name: str, time_limit: float | None = None, max_episode_steps: int
     if str(config.get("id", "")).split(":")[-1].startswith("absmask_rl/"):
         raise ValueError(f"task={name!r} is this env itself; name the task it should distract")
     backend = config.get("backend", "dmc")
-    for key, value, on in (
-        ("time_limit", time_limit, "dmc"),
-        ("max_episode_steps", max_episode_steps, "gym"),
-    ):
-        if value is not None and backend != on:
-            other = "max_episode_steps" if key == "time_limit" else "time_limit"
+    lengths = {"time_limit": time_limit, "max_episode_steps": max_episode_steps}
+    given = {k: v for k, v in lengths.items() if v is not None}
+    for key, value in given.items():
+        on, other = ("dmc", "max_episode_steps") if key == "time_limit" else ("gym", "time_limit")
+        if backend != on:
             raise ValueError(
                 f"{key}={value!r} is for {on} tasks; task={name!r} is a {backend} task: use {other}"
             )
-    lengths = {"time_limit": time_limit, "max_episode_steps": max_episode_steps}
-    check_task_options({**config, **{k: v for k, v in lengths.items() if v is not None}}, prefix="")
+    check_task_options({**config, **given}, prefix="")
     if time_limit is not None:
         config["time_limit"] = float(time_limit)
     if max_episode_steps is not None:
