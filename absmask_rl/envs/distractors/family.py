@@ -333,11 +333,9 @@ def _check_kind_options(options: Mapping[str, object]) -> None:
     a preset's defaults: they are held to the same rules)."""
     for low, high in (*RANGES, ("theta_low", "theta_high")):
         if low in options and options.get(high) is not None:
-            for key in (low, high):
-                require(
-                    is_number(options[key]), f"distractors.{key}", options[key], "must be a finite number"
-                )
             lo, hi = options[low], options[high]
+            for key, value in ((low, lo), (high, hi)):
+                require(is_number(value), f"distractors.{key}", value, "must be a finite number")
             require(lo <= hi, f"distractors.{low}", lo, f"must be <= distractors.{high}={hi}")
     for key, (ok, rule) in OPTION_RULES.items():
         if key in options:
