@@ -129,6 +129,8 @@ class LockstepEnv(EnvBase):
         self.velocity_scale = float(velocity_scale)
         env0 = self._envs[0]
         self.relevant_labels: list[str] = list(env0.labels)
+        self.control_timestep = float(env0.control_timestep)  # seconds of simulated time per step
+        self.max_episode_steps = int(env0.max_episode_steps)  # the task's episode length (time limit)
         dim = len(self.relevant_labels)
         scale = np.where(env0.velocity, 1.0 / self.velocity_scale, 1.0)
         self._scale = None if np.all(scale == 1.0) else scale
@@ -160,29 +162,14 @@ class LockstepEnv(EnvBase):
         )
         self.reward_spec = Unbounded((n, 1), dtype=torch.float32, device=self.device)
         flag = Categorical(2, (n, 1), dtype=torch.bool, device=self.device)
-        self.done_spec = Composite(
-            done=flag.clone(),
-            terminated=flag.clone(),
-            truncated=flag.clone(),
-            shape=shape,
-            device=self.device,
-        )
+        flags = {key: flag.clone() for key in ("done", "terminated", "truncated")}
+        self.done_spec = Composite(flags, shape=shape, device=self.device)
         self._reset_envs(self._all)  # the reset a seeded TorchRL env does at construction
         self.is_closed = False
 
     @property
     def num_envs(self) -> int:
         return len(self._envs)
-
-    @property
-    def control_timestep(self) -> float:
-        """Seconds of simulated time per step (the task's control timestep)."""
-        return float(self._envs[0].control_timestep)
-
-    @property
-    def max_episode_steps(self) -> int:
-        """The task's episode length in steps (its time limit)."""
-        return int(self._envs[0].max_episode_steps)
 
     def render(self, i: int, height: int, width: int, camera_id: int = 0) -> np.ndarray:
         """Sub-env ``i``'s current frame, ``[height, width, 3]`` uint8 (MuJoCo offscreen rendering;
@@ -234,10 +221,7 @@ class LockstepEnv(EnvBase):
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None if tensordict is None else tensordict.get("_reset", None)
-        if mask is None:
-            self._reset_envs(self._all)
-        else:
-            self._reset_envs(np.flatnonzero(mask.reshape(-1).numpy()).tolist())
+        self._reset_envs(self._all if mask is None else np.flatnonzero(mask.reshape(-1).numpy()).tolist())
         flags = torch.zeros((self.num_envs, 1), dtype=torch.bool)
         return tensordict_unchecked(
             {
@@ -282,10 +266,9 @@ class LockstepEnv(EnvBase):
         actions = state["actions"]
         if len(actions) != self.num_envs:
             raise ValueError(f"a replay record of {len(actions)} sub-envs for {self.num_envs}")
-        for i, (env, rng, taken) in enumerate(zip(self._envs, state["rng"], actions, strict=True)):
-            env.load_rng_state(rng)
-            self._reset_rng[i] = env.rng_state()
-            env.reset(self._obs[i])
+        self.load_rng_states(state["rng"])
+        self._reset_envs(self._all)
+        for i, (env, taken) in enumerate(zip(self._envs, actions, strict=True)):
             self._actions[i] = list(taken.numpy().astype(np.float64))
             for a in self._actions[i]:
                 env.step(a, self._obs[i])
@@ -302,10 +285,9 @@ class LockstepEnv(EnvBase):
         """Sub-env ``i`` gets seed ``seed + i`` and is reset (as TorchRL's ``set_seed``)."""
         if seed is None:
             return
-        seed = int(seed)
-        for i, env in enumerate(self._envs):
-            env.seed(seed + i)
-        self.seeds = tuple(seed + i for i in self._all)
+        self.seeds = tuple(int(seed) + i for i in self._all)
+        for env, s in zip(self._envs, self.seeds, strict=True):
+            env.seed(s)
         self._reset_envs(self._all)
 
     def close(self, *, raise_if_closed: bool = True) -> None:
@@ -428,8 +410,6 @@ class DMCBatch(LockstepEnv):
         time_limit: float | None = None,
     ) -> None:
         seeds = tuple(int(s) for s in seeds)
-        if not seeds:
-            raise ValueError("DMCBatch needs at least one seed (one per sub-env)")
         sub_envs = [DMCSubEnv(domain, task, s, time_limit) for s in seeds]
         super().__init__(sub_envs, velocity_scale)
         self.seeds, self.domain, self.task_name = seeds, domain, task
@@ -647,8 +627,6 @@ class GymBatch(LockstepEnv):
         kwargs: Mapping | None = None,
     ) -> None:
         seeds = tuple(int(s) for s in seeds)
-        if not seeds:
-            raise ValueError("GymBatch needs at least one seed (one per sub-env)")
         sub_envs = [GymSubEnv(env_id, s, max_episode_steps, kwargs) for s in seeds]
         super().__init__(sub_envs)
         self.seeds, self.env_id = seeds, env_id

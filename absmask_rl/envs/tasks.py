@@ -73,9 +73,10 @@ def is_number(value: object) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
-def dmc_names() -> list[str]:
-    """``<domain>-<task>`` of every task in ``dm_control.suite.ALL_TASKS``."""
-    return [f"{domain}-{task}" for domain, task in suite.ALL_TASKS]
+def closest(name: str, names: Sequence[str]) -> str:
+    """`` (closest: <up to three of names>)`` for an unknown ``name``, or ``""``."""
+    close = difflib.get_close_matches(name, names, n=3)
+    return f" (closest: {', '.join(close)})" if close else ""
 
 
 def dmc_time_limit(domain: str, task: str) -> float:
@@ -86,17 +87,11 @@ def dmc_time_limit(domain: str, task: str) -> float:
 
 def presets(skip: Sequence[str] = ()) -> dict[str, dict]:
     """The ``task`` config of every name (but ``skip``: the names with a YAML preset)."""
-    out: dict[str, dict] = {}
-    for domain, task in suite.ALL_TASKS:
-        name = f"{domain}-{task}"
-        out[name] = {
-            "name": name,
-            "backend": "dmc",
-            "domain": domain,
-            "task": task,
-            "velocity_scale": 1.0,
-            "time_limit": None,
-        }
+    dmc = {"velocity_scale": 1.0, "time_limit": None}
+    out = {
+        f"{d}-{t}": {"name": f"{d}-{t}", "backend": "dmc", "domain": d, "task": t, **dmc}
+        for d, t in suite.ALL_TASKS
+    }
     gym = {"backend": "gym", "velocity_scale": 1.0, "max_episode_steps": None, "kwargs": {}}
     for env_id in MUJOCO_V5:
         out[env_id] = {"name": env_id, "id": env_id, **gym}
@@ -183,8 +178,7 @@ def check_gym_id(env_id: str, max_episode_steps: int | None = None, kwargs: Mapp
             raise ValueError(f"task.id={env_id!r}: module {module!r} cannot be imported ({e})") from None
         env_id = bare
     if env_id not in gymnasium.registry:
-        close = difflib.get_close_matches(env_id, list(gymnasium.registry), n=3)
-        hint = f" (closest: {', '.join(close)})" if close else ""
+        hint = closest(env_id, list(gymnasium.registry))
         raise ValueError(f"task.id={env_id!r} is not a registered Gymnasium id{hint}")
     env = make_gym(env_id, max_episode_steps, kwargs)
     try:
@@ -200,23 +194,20 @@ def check_gym_id(env_id: str, max_episode_steps: int | None = None, kwargs: Mapp
         env.close()
 
 
+# The rules on a task config's episode length and velocity scale, in the order they are checked.
+TASK_OPTION_RULES = {
+    "velocity_scale": (lambda v: is_number(v) and v > 0, "must be a finite number > 0"),
+    "time_limit": (lambda v: v is None or is_number(v) and v > 0, "must be null or a finite number > 0"),
+    "max_episode_steps": (lambda v: v is None or is_integer(v) and v > 0, "must be null or an integer > 0"),
+}
+
+
 def check_task_options(task: Mapping[str, object], prefix: str = "task.") -> None:
     """The episode length and velocity scale of a task config, where it has them (``prefix``: how
     the keys are named in the message, ``task.`` for ``run.py``, none for the env's keywords)."""
-    if "velocity_scale" in task:
-        v = task["velocity_scale"]
-        require(is_number(v) and v > 0, f"{prefix}velocity_scale", v, "must be a finite number > 0")
-    v = task.get("time_limit")
-    require(
-        v is None or is_number(v) and v > 0, f"{prefix}time_limit", v, "must be null or a finite number > 0"
-    )
-    v = task.get("max_episode_steps")
-    require(
-        v is None or is_integer(v) and v > 0,
-        f"{prefix}max_episode_steps",
-        v,
-        "must be null or an integer > 0",
-    )
+    for key, (ok, rule) in TASK_OPTION_RULES.items():
+        if key in task:
+            require(ok(task[key]), f"{prefix}{key}", task[key], rule)
 
 
 @dataclass(frozen=True)
@@ -264,19 +255,13 @@ class TaskSpec:
             check_gym_id(self.id, self.max_episode_steps, self.kwargs)
             return
         if (self.domain, self.task) not in suite.ALL_TASKS:
-            close = difflib.get_close_matches(self.name, dmc_names(), n=3)
-            hint = f" (closest: {', '.join(close)})" if close else ""
+            hint = closest(self.name, [f"{domain}-{task}" for domain, task in suite.ALL_TASKS])
             raise ValueError(f"{self.name!r} is not a dm_control suite task{hint}")
         if self.time_limit is None and math.isinf(dmc_time_limit(self.domain, self.task)):
             raise ValueError(
                 f"{self.name} has no time limit (its episodes end only on success): set "
                 "task.time_limit to an episode length in seconds"
             )
-
-
-def _gym_task_id(name: str) -> bool:
-    bare = name.rpartition(":")[2]
-    return ":" in name or bare in gymnasium.registry
 
 
 def task_spec(name: str, time_limit: float | None = None, max_episode_steps: int | None = None) -> TaskSpec:
@@ -293,11 +278,10 @@ def task_spec(name: str, time_limit: float | None = None, max_episode_steps: int
         config = compose_preset("task", name)
     elif name in generated and name != GENERIC_GYM:
         config = generated[name]
-    elif name != GENERIC_GYM and _gym_task_id(name):
+    elif name != GENERIC_GYM and (":" in name or name in gymnasium.registry):  # "module:EnvId" too
         config = {"name": name, "id": name, "backend": "gym", "max_episode_steps": None, "kwargs": {}}
     else:
-        close = difflib.get_close_matches(name, [*yaml, *(n for n in generated if n != GENERIC_GYM)], n=3)
-        hint = f" (closest: {', '.join(close)})" if close else ""
+        hint = closest(name, [*yaml, *(n for n in generated if n != GENERIC_GYM)])
         raise ValueError(
             f"task={name!r} is not a task{hint}; allowed: a dm_control suite task <domain>-<task> "
             f"(cheetah-run), a Gymnasium MuJoCo v5 id ({', '.join(MUJOCO_V5[:3])}, ...) or any "
@@ -306,17 +290,15 @@ def task_spec(name: str, time_limit: float | None = None, max_episode_steps: int
     if str(config.get("id", "")).split(":")[-1].startswith("absmask_rl/"):
         raise ValueError(f"task={name!r} is this env itself; name the task it should distract")
     backend = config.get("backend", "dmc")
-    for key, value, on in (
-        ("time_limit", time_limit, "dmc"),
-        ("max_episode_steps", max_episode_steps, "gym"),
-    ):
-        if value is not None and backend != on:
-            other = "max_episode_steps" if key == "time_limit" else "time_limit"
+    lengths = {"time_limit": time_limit, "max_episode_steps": max_episode_steps}
+    given = {k: v for k, v in lengths.items() if v is not None}
+    for key, value in given.items():
+        on, other = ("dmc", "max_episode_steps") if key == "time_limit" else ("gym", "time_limit")
+        if backend != on:
             raise ValueError(
                 f"{key}={value!r} is for {on} tasks; task={name!r} is a {backend} task: use {other}"
             )
-    lengths = {"time_limit": time_limit, "max_episode_steps": max_episode_steps}
-    check_task_options({**config, **{k: v for k, v in lengths.items() if v is not None}}, prefix="")
+    check_task_options({**config, **given}, prefix="")
     if time_limit is not None:
         config["time_limit"] = float(time_limit)
     if max_episode_steps is not None:

@@ -303,13 +303,8 @@ def check_distractors(d: Mapping[str, object]) -> DistractorFamily:
     n_con, n_unc = counts
     _check_memory(n_con, n_unc)
     st = structure_of(d)
-    require(
-        isinstance(st["projection"], bool),
-        "distractors.projection",
-        st["projection"],
-        "must be true or false",
-    )
-    c = st["reward_coupling"]
+    projection, c = st["projection"], st["reward_coupling"]
+    require(isinstance(projection, bool), "distractors.projection", projection, "must be true or false")
     require(is_number(c), "distractors.reward_coupling", c, "must be a finite number (0: off)")
     family = DistractorFamily.from_config(d)  # the kinds exist; their options are finite numbers
     if c != 0:
@@ -338,11 +333,9 @@ def _check_kind_options(options: Mapping[str, object]) -> None:
     a preset's defaults: they are held to the same rules)."""
     for low, high in (*RANGES, ("theta_low", "theta_high")):
         if low in options and options.get(high) is not None:
-            for key in (low, high):
-                require(
-                    is_number(options[key]), f"distractors.{key}", options[key], "must be a finite number"
-                )
             lo, hi = options[low], options[high]
+            for key, value in ((low, lo), (high, hi)):
+                require(is_number(value), f"distractors.{key}", value, "must be a finite number")
             require(lo <= hi, f"distractors.{low}", lo, f"must be <= distractors.{high}={hi}")
     for key, (ok, rule) in OPTION_RULES.items():
         if key in options:
