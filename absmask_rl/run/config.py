@@ -246,6 +246,12 @@ def integer_keys() -> set[str]:
     return keys
 
 
+def _integral(number: str) -> str:
+    """``"1e4"`` -> ``"10000"``; anything not an integral number in float notation unchanged."""
+    value = float(number) if INTEGRAL.fullmatch(number) else None
+    return str(int(value)) if value is not None and value.is_integer() else number
+
+
 def integral_numbers(argv: Sequence[str]) -> list[str]:
     """Budgets as people write them: an integer key given an integral number in float notation
     (``total_frames=1e4``, ``2.5e5``, ``1000.0``; each value of a sweep's comma list) gets that
@@ -255,10 +261,7 @@ def integral_numbers(argv: Sequence[str]) -> list[str]:
     for arg in argv:
         key, sep, value = arg.partition("=")
         if sep and key.lstrip("+") in keys:
-            parts = value.split(",")
-            numbers = [float(p) if INTEGRAL.fullmatch(p) else None for p in parts]
-            whole = [str(int(n)) if n is not None and n.is_integer() else p for n, p in zip(numbers, parts)]
-            arg = f"{key}={','.join(whole)}"
+            arg = f"{key}={','.join(_integral(p) for p in value.split(','))}"
         rewritten.append(arg)
     return rewritten
 
