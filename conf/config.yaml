@@ -20,5 +20,9 @@ hydra:
   sweep:
     dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}_${algo.name}_${task.name}_${mask.mode}_seed${seed}
+  callbacks:
+    sweep_summary:  # -m: the sweep ends with "done: N jobs in <dir> (...)" and its report command
+      _target_: absmask_rl.run.cli.SweepSummary
   job:
+    name: run     # the log is run.log, whichever of absmask-run and python run.py started it
     chdir: false

@@ -110,7 +110,7 @@ def test_evaluate_skips_a_job_it_cannot_read_and_evaluates_the_others(tmp_path: 
     older version could leave): the other is evaluated, the bad one named, exit 2."""
     import shutil
 
-    import evaluate
+    from absmask_rl.report import evaluate
     from absmask_rl.run.train import train
     from tests.conftest import compose_config
     from tests.test_checkpoint_compat import OVERRIDES

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-import evaluate
+from absmask_rl.report import evaluate
 from absmask_rl.run import checkpoint
 from absmask_rl.run.checkpoint import SCHEMA_VERSION, CheckpointError
 from absmask_rl.run.train import train

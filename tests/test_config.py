@@ -262,7 +262,7 @@ def test_unknown_choices_are_found_in_sweeps_and_plus_groups_with_the_closest_pr
 
 def test_unknown_keys_are_one_line_with_the_closest_keys_and_the_choices_they_lack():
     assert config_errors(["foo=1"], CONF) == [
-        "foo is not a config key; python run.py --cfg job lists every key"
+        "foo is not a config key; absmask-run --cfg job lists every key"
     ]
     (gama,) = config_errors(["algo.gama=0.5", "mask.temperature=2"], CONF)
     assert gama.startswith("algo.gama is not a config key (did you mean algo.gamma")
@@ -281,6 +281,6 @@ def test_unknown_keys_are_one_line_with_the_closest_keys_and_the_choices_they_la
 def test_an_unknown_key_is_one_line_exit_2_and_leaves_no_directory(tmp_path):
     proc = run_without_traceback(["foo=1", f"hydra.run.dir={tmp_path / 'job'}"], tmp_path)
     assert proc.returncode == 2 and proc.stderr.strip().splitlines() == [
-        "error: foo is not a config key; python run.py --cfg job lists every key"
+        "error: foo is not a config key; absmask-run --cfg job lists every key"
     ]
     assert not (tmp_path / "job").exists() and not (tmp_path / "outputs").exists()

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-import evaluate
+from absmask_rl.report import evaluate
 from absmask_rl.report.build import build
 from absmask_rl.run import checkpoint
 from absmask_rl.run.train import build_experiment, run_experiment

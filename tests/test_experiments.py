@@ -11,8 +11,8 @@ import pytest
 from hydra import compose
 from hydra.core.override_parser.overrides_parser import OverridesParser
 
+from absmask_rl.run.cli import launcher_threads
 from absmask_rl.run.config import validate
-from run import launcher_threads
 from tests.conftest import CONF, compose_config
 
 # preset -> (jobs, runs: jobs x seeds per job, algo, distractor counts)

@@ -76,7 +76,7 @@ def test_resume_pointing_at_no_job_is_one_line_naming_the_latest_interrupted_job
     interrupted = job(tmp_path / "outputs" / "run", ["interrupted"])
     error = resume_error(argv)
     assert message in error and "\n" not in error
-    assert f"python run.py resume={interrupted.relative_to(tmp_path)}" in error
+    assert f"absmask-run resume={interrupted.relative_to(tmp_path)}" in error
     assert resume_error(["resume=true", f"hydra.run.dir={interrupted}"]) is None
     assert resume_error(["resume=false"]) is None
 

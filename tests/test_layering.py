@@ -27,9 +27,10 @@ RANK = {
     "report": 6,
     "studies": 6,
     "interop": 6,
+    "commands": 7,  # the installed commands: each imports its tool, above everything
 }
 LOWER = ("envs", "modules", "methods", "algos", "loops", "evaluation")
-UPPER = ("run", "report", "studies", "interop")
+UPPER = ("run", "report", "studies", "interop", "commands")
 
 
 def module_name(path: Path) -> str:

@@ -237,7 +237,7 @@ def test_a_signal_checkpoints_marks_interrupted_and_the_run_resumes(tmp_path, si
     proc.send_signal(signum)
     assert proc.wait(timeout=120) == 128 + signum
     said = (tmp_path / "run.log").read_text()  # the last line is the command that resumes it
-    assert said.rstrip().splitlines()[-1].startswith("resume with: python run.py "), said[-2000:]
+    assert said.rstrip().splitlines()[-1].startswith("resume with: absmask-run "), said[-2000:]
     assert "no checkpoint yet" not in said and "during start-up" not in said, said[-2000:]
     summary = json.loads((job / "summary.json").read_text())
     assert summary["status"] == "interrupted" and signal.Signals(signum).name in summary["error"]
@@ -488,12 +488,12 @@ def test_the_printed_resume_command_run_as_printed_resumes(tmp_path):
     assert proc.wait(timeout=120) == 128 + signal.SIGTERM
     (line,) = [x for x in (tmp_path / "run.log").read_text().splitlines() if x.startswith("resume with: ")]
     command = shlex.split(line.removeprefix("resume with: "))
-    assert command[:2] == ["python", "run.py"] and command[-1] == "resume=true"
+    assert command[0] == "absmask-run" and command[-1] == "resume=true"
     assert f"hydra.run.dir={job}" in command and "algo.hidden_sizes=[16,16]" in command
     elsewhere = tmp_path / "elsewhere"  # the command names the job by its absolute path
     elsewhere.mkdir()
     resumed = subprocess.run(
-        [sys.executable, str(ROOT / "run.py"), *command[2:]],
+        [str(Path(sys.executable).parent / command[0]), *command[1:]],  # the installed command
         cwd=elsewhere,
         env=SCRIPT_ENV,
         capture_output=True,

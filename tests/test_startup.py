@@ -136,8 +136,7 @@ def test_sigterm_while_building_leaves_a_job_that_resume_starts(tmp_path):
     resumed = run_without_traceback([*TINY, f"resume={job}"], tmp_path)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert (
-        f"done: 1 run(s) in {job}" in resumed.stdout
-        and f"plot them: python report.py {job}" in resumed.stdout
+        f"done: 1 run(s) in {job}" in resumed.stdout and f"plot them: absmask-report {job}" in resumed.stdout
     )
 
 
@@ -195,7 +194,7 @@ def test_the_quickstart_learns_and_names_its_results(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     lines = proc.stdout.strip().splitlines()
     assert (
-        lines[-2].startswith(f"done: 1 run(s) in {job}") and lines[-1] == f"plot them: python report.py {job}"
+        lines[-2].startswith(f"done: 1 run(s) in {job}") and lines[-1] == f"plot them: absmask-report {job}"
     )
     summary = json.loads((job / "summary.json").read_text())
     assert summary["status"] == "completed", summary

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-import evaluate
+from absmask_rl.report import evaluate
 from absmask_rl.run.train import build_experiment, run_experiment
 from tests.conftest import compose_config
 

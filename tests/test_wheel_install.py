@@ -43,7 +43,8 @@ def test_the_listed_packages_are_the_checkouts_and_conf_is_mapped_in():
     assert sorted(table["packages"]) == sorted([*found, "absmask_rl._conf"])
     assert table["package-dir"] == {"absmask_rl._conf": "conf"}
     data = table["package-data"]["absmask_rl._conf"]
-    assert sorted(data) == sorted(f"{group}/*.yaml" for group in PRESET_GROUPS)
+    depth = max(len(p.relative_to(ROOT / "conf").parts) for p in (ROOT / "conf").rglob("*.yaml"))
+    assert data == ["/".join(["*"] * n) + ".yaml" for n in range(1, depth + 1)]  # every preset of conf/
 
 
 @pytest.mark.slow

@@ -10,12 +10,17 @@ across settings.
 
 from __future__ import annotations
 
+import argparse
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from absmask_rl.report import figures, statistics
 from absmask_rl.report.results import Excluded, Group, differences, load
+from absmask_rl.report.tuning import TuningError, shown_value
+from absmask_rl.report.tuning import write as write_tuning
+from absmask_rl.run.jobs import PluginError
 
 
 class ReportError(ValueError):
@@ -194,3 +199,47 @@ def document(report: Report, rows: list[dict[str, object]], aggregate_md: str, r
     lines += ["## Excluded runs", ""]
     lines += [f"- `{e.path}`: {e.reason}" for e in report.excluded] or ["None."]
     return "\n".join(lines) + "\n"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``absmask-report outputs/multirun/<time> [more dirs] [--out DIR]`` (``python report.py`` in a
+    checkout). Finds every run below the given directories (single seeds and seed batches), groups
+    them by (algo, task, variant, setting) and writes into ``--out`` (default ``<first
+    dir>/report``): Figure 1 per algorithm (mean over tasks), the per-task curves of Appendix A,
+    the gates over training (Figure 2 for ``--gates algo/task/variant``, a per-task grid per
+    variant), ``returns.csv`` / ``returns.md`` and ``report.md``, which links them and lists every
+    excluded run and why. Exit codes: 0 written, 2 nothing to report or a bad argument (one line on
+    stderr)."""
+    description = "The paper's figures and tables from the run directories of sweeps."
+    parser = argparse.ArgumentParser(prog="absmask-report", description=description)
+    parser.add_argument("dirs", nargs="+", type=Path, help="sweep or run directories")
+    parser.add_argument("--out", type=Path, default=None, help="output directory (default: DIR/report)")
+    parser.add_argument(
+        "--gates",
+        action="append",
+        default=[],
+        metavar="ALGO/TASK/VARIANT",
+        help="a Figure-2 gate plot of this group (repeatable; default: the first -C group)",
+    )
+    parser.add_argument("--min-evaluations", type=int, default=2, help="runs with fewer are excluded")
+    parser.add_argument(
+        "--tuning",
+        action="store_true",
+        help="also write tuning.md / tuning.csv: each tuned baseline's values and the chosen one",
+    )
+    args = parser.parse_args(argv)
+    out = args.out or args.dirs[0] / "report"
+    try:
+        report = build(args.dirs, out, args.gates, args.min_evaluations)
+        tuning = write_tuning(args.dirs, out, args.min_evaluations) if args.tuning else None
+    except (ReportError, TuningError, FileNotFoundError, PluginError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    n_runs = sum(len(g.runs) for g in report.groups)
+    print(
+        f"{n_runs} runs, {len(report.groups)} groups, {len(report.excluded)} excluded -> {out / 'report.md'}"
+    )
+    if tuning is not None:
+        chosen = ", ".join(f"{c.method} {c.key}={shown_value(c.value)}" for c in tuning.choices)
+        print(f"chosen: {chosen} -> {out / 'tuning.md'}")
+    return 0

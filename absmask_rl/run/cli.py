@@ -14,15 +14,44 @@ from __future__ import annotations
 import difflib
 import importlib.resources
 import itertools
+import json
+import logging
+import os
+import shlex
+import shutil
+import signal
+import sys
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NoReturn
 
+import hydra
 from hydra.core.config_store import ConfigStore
+from hydra.core.hydra_config import HydraConfig
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import OverrideType
+from hydra.experimental.callback import Callback
+from hydra.types import RunMode
 from omegaconf import DictConfig
 
-from absmask_rl.run.jobs import is_multirun
+from absmask_rl.run.jobs import (
+    DISK_FULL_EXIT,
+    DiskFullError,
+    Interrupted,
+    JobLockedError,
+    PluginError,
+    exists_error,
+    expand_resume,
+    holds_job,
+    ignore_while_exiting,
+    is_multirun,
+    job_dir_of,
+    link_error,
+    load_plugins,
+    resume_error,
+    unwritable_error,
+)
 
 LISTED = 20  # a group with more presets is summarised, not listed, in an error
 
@@ -82,7 +111,7 @@ def unknown_choices(argv: Sequence[str], conf_dir: Path) -> list[str]:
             if isinstance(value, str) and "${" not in value and value not in choices:
                 close = difflib.get_close_matches(value, choices, n=3)
                 hint = f" (did you mean {' or '.join(close)}?)" if close else ""
-                listed = f"{len(choices)} presets, listed by python run.py --help"
+                listed = f"{len(choices)} presets, listed by absmask-run --help"
                 allowed = ", ".join(choices) if len(choices) <= LISTED else listed
                 errors.append(f"{group}={value} is not a preset{hint}; allowed: {allowed}")
     return errors
@@ -108,7 +137,7 @@ def _distractor_keys(cfg: DictConfig, overrides: Sequence[str]) -> None:
             hint = f" (did you mean {' or '.join(close)}?)" if close else ""
             raise ConfigError(
                 f"{key} is not a config key of distractors.controllable={d.controllable} or "
-                f"uncontrollable={d.uncontrollable}{hint}; python run.py --cfg job lists every key"
+                f"uncontrollable={d.uncontrollable}{hint}; absmask-run --cfg job lists every key"
             )
 
 
@@ -117,7 +146,6 @@ def job_error(job: Sequence[str], conf_dir: Path) -> str | None:
     any directory), its plugins imported, validated once; ``None`` if it passes or Hydra cannot
     compose it (Hydra then says why itself)."""
     from absmask_rl.run.config import ConfigError, compose, validate  # after the choices: a bad one is faster
-    from absmask_rl.run.jobs import PluginError, load_plugins
 
     overrides = [a for a in job if "=" in a and not a.startswith("-")]
     kept = [a for a in overrides if not a.lstrip("+~").startswith("hydra.") or SEARCHPATH in a]
@@ -203,3 +231,230 @@ def sweep_jobs(argv: Sequence[str]) -> tuple[list[list[str]], list[str]]:
             empty.append(raw)
         axes.append([f"{key}={v}" for v in values])
     return [list(c) for c in itertools.islice(itertools.product(*axes), MAX_JOBS)], empty
+
+
+# The command itself: ``absmask-run`` (installed by pip) and ``python run.py`` (the checkout's
+# wrapper) both call main().
+
+STARTED: list[Path] = []  # the job directory, once Hydra has made it
+STARTUP_FILES = {".hydra", "run.log", "trainer.lock"}  # what a run leaves before its config.yaml
+CHECKED: list[bool] = []  # the command line's config was composed and validated before Hydra ran
+
+
+def _interrupted_during_startup(signum: int, frame: object) -> None:
+    """SIGINT or SIGTERM before the run's own handlers (:mod:`absmask_rl.run.jobs`) are
+    installed: one line and exit 128 + signal, never an import's traceback, saying what is on
+    disk: a job whose last checkpoint is intact (a resume's restore), a job with no checkpoint yet
+    (``resume=<dir>`` starts it from frame 0), or nothing of the job (before Hydra made the
+    directory, or one holding only what start-up made, removed here)."""
+    name = signal.Signals(signum).name
+    job = STARTED[0] if STARTED else _hydra_job_dir()
+    where = "nothing was written"
+    if job is not None and (job / "job_state.pt").exists():
+        where = f"{job}'s last checkpoint is intact (absmask-run resume={job} continues from it)"
+    elif job is not None and holds_job(job):
+        where = f"{job} has no checkpoint yet (absmask-run resume={job} starts it from frame 0)"
+    elif job is not None and job.is_dir():
+        if {p.name for p in job.iterdir()} <= STARTUP_FILES:
+            shutil.rmtree(job, ignore_errors=True)  # what Hydra and the lock made for this run only
+            where = f"nothing of the job was written ({job}, made for it, removed)"
+    print(f"interrupted by {name} during start-up: {where}", file=sys.stderr, flush=True)
+    os._exit(128 + signum)
+
+
+def _hydra_job_dir() -> Path | None:
+    """The directory Hydra chose for this run, once it has (before :func:`train_job` is called)."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        return Path(HydraConfig.get().runtime.output_dir) if HydraConfig.initialized() else None
+    except Exception:  # not yet set: Hydra has made no directory
+        return None
+
+
+def launcher_threads(launcher: DictConfig) -> int | None:
+    """Torch threads for a job that shares its machine with others: one under joblib, the job's
+    ``num_cpus`` under Ray and its ``cpus_per_task`` under Slurm (torch's default is one thread per
+    core of the machine, which packed jobs would oversubscribe where Slurm binds no CPUs);
+    ``None`` (torch's default) for a single local process."""
+    from omegaconf import OmegaConf
+
+    target = str(launcher.get("_target_", "")).lower()
+    if "joblib" in target:
+        return 1
+    if "ray" in target:
+        return max(1, int(OmegaConf.select(launcher, "ray.remote.num_cpus", default=1) or 1))
+    if "submitit" in target and launcher.get("cpus_per_task"):
+        return int(launcher.cpus_per_task)
+    return None
+
+
+def resume_command(overrides: list[str], job_dir: Path) -> str:
+    """The command that continues the job in ``job_dir``: its own overrides (a sweep job's
+    included), its directory and ``resume=true``, quoted for a POSIX shell."""
+    own = {"resume", "hydra.run.dir"}
+    kept = [o for o in overrides if o.split("=", 1)[0].lstrip("+~") not in own]
+    return shlex.join(["absmask-run", *kept, f"hydra.run.dir={job_dir}", "resume=true"])
+
+
+def _fail(e: BaseException, line: str, code: int, multirun: bool) -> NoReturn:
+    """A job's error: raised on in a sweep (this job fails, the others go on) or with
+    ``HYDRA_FULL_ERROR=1``; otherwise one line and ``code``."""
+    if os.environ.get("HYDRA_FULL_ERROR") == "1" or multirun:
+        raise e
+    print(f"error: {line}", file=sys.stderr)
+    sys.exit(code)
+
+
+def train_job(cfg: DictConfig) -> float | None:
+    """One job: train it and return the mean final evaluation return of its seeds (what Hydra
+    sweepers optimise)."""
+    # A log handler that cannot write (a full disk) stays quiet instead of printing a traceback
+    # per record: the run's own error line says what happened (the logging docs' production setting).
+    logging.raiseExceptions = False
+    from absmask_rl.methods.base import UnheardHookError
+    from absmask_rl.run.checkpoint import CheckpointError
+    from absmask_rl.run.config import ConfigError, validate
+    from absmask_rl.run.train import flush_subnormals, train
+
+    flush_subnormals()
+    hydra_cfg = HydraConfig.get()
+    multirun = hydra_cfg.mode == RunMode.MULTIRUN
+    job_dir = Path(hydra_cfg.runtime.output_dir)
+    STARTED[:] = [job_dir]
+    if cfg.num_threads is None:
+        cfg.num_threads = launcher_threads(hydra_cfg.launcher)
+    try:
+        if not (CHECKED and not multirun):  # a sweep's job: checked as it starts
+            load_plugins(cfg.plugins)  # what they register is validated like the built-ins
+            validate(cfg)
+        summaries = train(cfg, job_dir)
+    except (ConfigError, CheckpointError, JobLockedError, PluginError, UnheardHookError) as e:
+        _fail(e, str(e), 2, multirun)
+    except DiskFullError as e:  # the last checkpoint is intact: free space, then resume
+        _fail(e, str(e), DISK_FULL_EXIT, multirun)
+    except PermissionError as e:  # a job file that cannot be written (another owner, chattr +i)
+        path = e.filename2 or e.filename
+        line = f"{path} cannot be written ({e.strerror})" if path else str(e)
+        _fail(e, f"{line}: make it writable, then rerun", 2, multirun)
+    except FloatingPointError as e:  # every seed diverged; their summaries say where
+        _fail(e, str(e), 1, multirun)
+    except Interrupted as e:
+        ignore_while_exiting()
+        print(f"resume with: {resume_command(list(hydra_cfg.overrides.task), job_dir)}", file=sys.stderr)
+        if e.previous_handler is not _interrupted_during_startup:  # that one would say "no checkpoint"
+            e.hand_over()  # submitit's requeue, now that the checkpoint is on disk
+        sys.exit(e.exit_code)
+    except KeyboardInterrupt:
+        sys.exit(130)
+    finals = [s["final_return"] for s in summaries if s["final_return"] is not None]
+    if not multirun:  # where the results are, and the one command that plots them
+        mean = f", mean final return {sum(finals) / len(finals):.1f}" if finals else ""
+        print(f"done: {len(summaries)} run(s) in {job_dir}{mean} (evaluations.csv, summary.json)")
+        print(f"plot them: absmask-report {shlex.quote(str(job_dir))}")
+    return sum(finals) / len(finals) if finals else None
+
+
+SWEEPS: list[Path] = []  # the sweep's directory, once Hydra's sweeper starts (-m)
+
+
+class SweepSummary(Callback):
+    """Notes the sweep's directory where a ``-m`` sweep starts, in the process that launches it
+    (for every launcher), so that :func:`main` can close the sweep as a run closes: Hydra's basic
+    sweeper raises a failed job's error before its ``on_multirun_end`` hook runs."""
+
+    def on_multirun_start(self, config: DictConfig, **kwargs: object) -> None:
+        SWEEPS[:] = [Path(config.hydra.sweep.dir)]
+
+
+def job_outcome(job_dir: Path) -> str:
+    """A job's outcome from its seeds' ``summary.json``: ``failed`` (no summary, an unreadable one
+    or a failed seed), ``interrupted``, ``diverged`` (a seed diverged) or ``completed``."""
+    found = [job_dir / "summary.json"] if (job_dir / "summary.json").exists() else []
+    statuses = set()
+    for path in found or sorted(job_dir.glob("seed*/summary.json")):
+        try:
+            statuses.add(json.loads(path.read_text()).get("status"))
+        except (OSError, ValueError, AttributeError):  # cut short by a crash or a full disk
+            statuses.add("failed")
+    for outcome in ("failed", "interrupted", "diverged"):
+        if outcome in statuses:
+            return outcome
+    return "completed" if statuses == {"completed"} else "failed"
+
+
+def sweep_lines(sweep_dir: Path) -> list[str]:
+    """The sweep's closing lines: its jobs (the directories Hydra made, ``.hydra`` in each) by
+    outcome, and the command that plots them."""
+    jobs = sorted(d.parent for d in sweep_dir.glob("**/.hydra") if d.parent != sweep_dir)
+    counts = Counter(job_outcome(d) for d in jobs)
+    shown = ["completed", "failed", "diverged", *(["interrupted"] if counts["interrupted"] else [])]
+    outcomes = ", ".join(f"{counts[o]} {o}" for o in shown)
+    where = shlex.quote(str(sweep_dir))
+    return [f"done: {len(jobs)} jobs in {sweep_dir} ({outcomes})", f"plot them: absmask-report {where}"]
+
+
+def pre_checks(argv: list[str], conf_dir: Path) -> list[str]:
+    """The one-line errors of the command line, before Hydra makes any directory: a bad group
+    choice, ``resume=true`` pointing at no job (never a silent fresh start), a read-only
+    directory, a fresh run into a job, a link in the job directory, then the config composed
+    once and validated once."""
+    from absmask_rl.run.config import register_schemas
+
+    unknown = unknown_choices(argv, conf_dir)
+    if not unknown:
+        run_dir = job_dir_of(argv)
+        errors = [
+            resume_error(argv),
+            exists_error(argv),
+            run_dir and link_error(run_dir),
+            unwritable_error(argv),
+        ]
+        unknown = [e for e in errors if e][:1]
+    if not unknown:
+        register_schemas()  # the schemas the presets start from, before Hydra composes
+        unknown = config_errors(argv, conf_dir)
+        CHECKED.append(not unknown)
+    return unknown
+
+
+def main() -> None:
+    """``absmask-run`` / ``python run.py``: train one job, or a sweep with ``-m``.
+
+    Exit codes: 0 completed (or nothing left to resume; a seed that diverged stops alone and the
+    others complete); 1 failed (every seed diverged included); 2 bad config, unreadable, corrupt or
+    foreign checkpoint or replay buffer, a job directory that another trainer holds, that holds a
+    job (a fresh run without ``overwrite=true``) or a link, or a file of it that cannot be written
+    (one line on stderr; ``HYDRA_FULL_ERROR=1`` shows the traceback); 3 a full disk or quota (one
+    line naming the file and the bytes needed; the last committed checkpoint is intact: free
+    space, then ``resume=true``); 130 / 143 / 138 / 140 interrupted by SIGINT / SIGTERM / SIGUSR1 /
+    SIGUSR2, with a checkpoint to resume from (under submitit, its requeue handler runs after the
+    checkpoint). In a sweep (``-m``) a job that fails or has a bad config is recorded as failed and
+    the other jobs go on; the sweep then exits 1. A signal stops the whole sweep. Under a launcher
+    each job runs as many torch threads as it has CPUs (one under joblib, Ray's ``num_cpus``,
+    Slurm's ``cpus_per_task``) unless ``num_threads`` says otherwise.
+    """
+    for signum in (signal.SIGINT, signal.SIGTERM):  # a launcher's worker never runs main()
+        signal.signal(signum, _interrupted_during_startup)
+    from absmask_rl.envs import configure
+
+    configure()  # before dm_control is imported: a headless renderer, MuJoCo's known warnings quiet
+    from absmask_rl.envs.tasks import CONF, register
+    from absmask_rl.run.config import integral_numbers
+
+    if (text := help_text(sys.argv[1:], CONF)) is not None:  # Hydra's own takes over a second of CPU
+        print(text)
+        sys.exit(0)
+
+    register(CONF)  # task=<any dm_control suite task or Gymnasium MuJoCo v5 id>
+    sys.argv[1:] = expand_resume(sys.argv[1:])  # resume=<job dir>: its directory, resume=true
+    sys.argv[1:] = integral_numbers(sys.argv[1:])  # total_frames=1e4: 10000
+    errors = pre_checks(sys.argv[1:], CONF)
+    if errors:
+        print("\n".join(f"error: {line}" for line in errors), file=sys.stderr)
+        sys.exit(2)
+    try:
+        hydra.main(config_path=str(CONF), config_name="config", version_base=None)(train_job)()
+    finally:  # a sweep ends as a run does, however its jobs ended
+        if SWEEPS:
+            print("\n".join(sweep_lines(SWEEPS[0])), flush=True)

@@ -303,7 +303,7 @@ def _composition_error(e: OmegaConfBaseException, overrides: Sequence[str]) -> C
         keys = [f"{prefix}.{k}" if prefix else str(k) for k in (parent.keys() if parent is not None else ())]
         close = difflib.get_close_matches(key, keys, n=3)
         hint = f" (did you mean {' or '.join(close)}?)" if close else ""
-        return ConfigError(f"{key} is not a config key{hint}; python run.py --cfg job lists every key")
+        return ConfigError(f"{key} is not a config key{hint}; absmask-run --cfg job lists every key")
     given = {o.split("=", 1)[0].lstrip("+~"): o.split("=", 1)[1] for o in overrides if "=" in o}
     value = given.get(key, (re.findall(r"Value '(.*?)'", str(e)) or ["?"])[0])
     schema, leaf = getattr(e, "object_type", None), key.rsplit(".", 1)[-1]

@@ -207,7 +207,7 @@ def resume_error(argv: Sequence[str]) -> str | None:
     directory = _value(argv, key)
     hint = "; there is no interrupted job under outputs/"
     if latest is not None:
-        hint = f"; the latest interrupted job under outputs/ is {latest} (python run.py resume={latest})"
+        hint = f"; the latest interrupted job under outputs/ is {latest} (absmask-run resume={latest})"
     if directory is None:
         return (
             f"resume=true needs the job's directory: resume=<job dir>, or {key}=<job dir> resume=true{hint}"

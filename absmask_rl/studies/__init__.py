@@ -1,6 +1,6 @@
 """Controlled studies of §6: gradient dynamics of linear models (Study A, Fig. 3) and DQN policy
-evaluation in a toy MDP (Study B, Fig. 4, 11, 12). ``python study.py study=<name>`` runs one;
-:func:`run_study` is what that entry point calls.
+evaluation in a toy MDP (Study B, Fig. 4, 11, 12). ``absmask-study study=<name>`` (``python
+study.py`` in a checkout) runs one: :func:`main`, which calls :func:`run_study`.
 """
 
 from __future__ import annotations
@@ -37,3 +37,17 @@ def run_study(cfg: DictConfig, run_dir: Path) -> dict[str, Any]:
     OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
     torch.set_num_threads(cfg.num_threads)
     return _module(cfg.study.name).run(cfg, run_dir)
+
+
+def _hydra_job(cfg: DictConfig) -> None:
+    from hydra.core.hydra_config import HydraConfig
+
+    run_study(cfg, Path(HydraConfig.get().runtime.output_dir))
+
+
+def main() -> None:
+    """``absmask-study``: one study (``-m``: a sweep), its config from ``studies/conf``."""
+    import hydra
+
+    conf = Path(__file__).parent / "conf"
+    hydra.main(config_path=str(conf), config_name="config", version_base=None)(_hydra_job)()

@@ -13,6 +13,7 @@ hydra:
     dir: outputs/studies/multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${study.name}/${hydra.job.num}_${hydra.job.override_dirname}
   job:
+    name: study   # the log is study.log, whichever of absmask-study and python study.py started it
     chdir: false
     config:
       override_dirname:

@@ -1,0 +1,68 @@
+"""A ``-m`` sweep ends as a run does: ``done: N jobs in <dir> (k completed, f failed, d
+diverged)`` and the command that plots them, for the basic and joblib launchers (Slurm's
+submitit: ``tests/test_slurm.py``), however its jobs ended."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from absmask_rl.run.cli import job_outcome, sweep_lines
+from tests.conftest import TINY, run_script
+
+
+def job(sweep: Path, name: str, *statuses: str | None) -> Path:
+    """A job directory as Hydra and the run leave it: ``.hydra``, then one summary per seed
+    (``None``: none written; ``"torn"``: cut short)."""
+    d = sweep / name
+    (d / ".hydra").mkdir(parents=True)
+    for k, status in enumerate(statuses):
+        seed = d if len(statuses) == 1 else d / f"seed{k}"
+        seed.mkdir(exist_ok=True)
+        if status == "torn":
+            (seed / "summary.json").write_text('{"status": "compl')
+        elif status is not None:
+            (seed / "summary.json").write_text(json.dumps({"status": status}))
+    return d
+
+
+def test_a_job_is_as_good_as_its_worst_seed(tmp_path):
+    cases = {
+        ("completed",): "completed",
+        ("completed", "completed"): "completed",
+        ("completed", "diverged"): "diverged",
+        ("diverged", "failed"): "failed",
+        ("completed", "interrupted"): "interrupted",
+        ("completed", "torn"): "failed",
+        (None,): "failed",  # a job that failed before it wrote a summary
+    }
+    for i, (statuses, outcome) in enumerate(cases.items()):
+        assert job_outcome(job(tmp_path, str(i), *statuses)) == outcome, statuses
+
+
+def test_the_closing_lines_count_the_jobs_by_outcome(tmp_path):
+    sweep = tmp_path / "multirun" / "05-00-00"
+    for i, statuses in enumerate([("completed",), ("completed",), ("diverged",), (None,)]):
+        job(sweep, f"{i}_sac", *statuses)
+    (sweep / ".hydra").mkdir()  # Hydra's own files of the sweep: not a job
+    assert sweep_lines(sweep) == [
+        f"done: 4 jobs in {sweep} (2 completed, 1 failed, 1 diverged)",
+        f"plot them: absmask-report {sweep}",
+    ]
+    job(sweep, "4_sac", "interrupted")
+    assert sweep_lines(sweep)[0].endswith("(2 completed, 1 failed, 1 diverged, 1 interrupted)")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("launcher", ["basic", "joblib"])
+def test_a_sweep_with_a_failing_job_ends_with_its_summary(tmp_path, launcher):
+    out = tmp_path / "sweep"
+    args = ["-m", f"hydra/launcher={launcher}", "task=cartpole-balance", *TINY, "seed=0,-1"]
+    proc = run_script("run.py", [*args, f"hydra.sweep.dir={out}"], tmp_path)
+    assert proc.returncode == 1, proc.stderr[-3000:]
+    assert proc.stdout.strip().splitlines()[-2:] == [
+        f"done: 2 jobs in {out} (1 completed, 1 failed, 0 diverged)",
+        f"plot them: absmask-report {out}",
+    ]
