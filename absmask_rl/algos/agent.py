@@ -237,19 +237,6 @@ def _lend_bf16(loss: nn.Module | None, params: tuple[str, ...]) -> Iterator[None
         compat.erase_loss_cache(loss)
 
 
-def per_seed_grad_norms(params: Sequence[Tensor], seed_dims: Sequence[int], n_seeds: int) -> Tensor:
-    """``[K]``: each seed's gradient norm over its slices of ``params`` (no gradient: 0)."""
-    grads = [(p.grad, d) for p, d in zip(params, seed_dims, strict=True) if p.grad is not None]
-    if not grads:
-        return torch.zeros(n_seeds, device=params[0].device if params else "cpu")
-    if n_seeds == 1:  # one fused kernel for the whole list
-        return get_total_norm([g for g, _ in grads]).view(1)
-    squares = [
-        torch.linalg.vector_norm(g, dim=[i for i in range(g.ndim) if i != d]).square() for g, d in grads
-    ]
-    return torch.stack(squares).sum(0).sqrt()
-
-
 class SeedHealth:
     """Which seeds of a batch still train. ``alive`` (``[K]`` bool, on the agent's device) is
     updated inside every update; :attr:`diverged` (seed index -> ``{"frame", "losses"}``) on the
@@ -321,12 +308,6 @@ class SeedHealth:
         return self.diverged.get(k)
 
 
-def state_views(tensors: Sequence[tuple[Tensor, int | None]], k: int) -> list[Tensor]:
-    """Seed ``k``'s slices (views) of the seed-batched tensors of ``tensors`` (``(tensor, seed
-    dim)``; ``None``: shared by the seeds, left out)."""
-    return [t.detach().narrow(d, k, 1) for t, d in tensors if d is not None and t.ndim > 0]
-
-
 MASK_OPTIMIZER = "mask"
 
 
@@ -352,24 +333,33 @@ def trainable(params: TensorDictBase) -> list[Tensor]:
     return [p for p in params.values(True, True) if p.requires_grad]
 
 
-def clip_grad_norm_per_seed(params: Sequence[Tensor], seed_dims: Sequence[int], max_norm: float) -> Tensor:
-    """``torch.nn.utils.clip_grad_norm_`` applied to each seed of a seed batch on its own.
+def clip_grad_norm_per_seed(
+    params: Sequence[Tensor], seed_dims: Sequence[int], max_norm: float | None = None
+) -> Tensor:
+    """``torch.nn.utils.clip_grad_norm_`` applied to each seed of a seed batch on its own
+    (``max_norm=None``: the norms only, nothing clipped).
 
     Seed ``k``'s norm is taken over its slices of every gradient (``seed_dims[i]`` is the seed
     dimension of ``params[i]``) and only its slices are scaled, so one seed's large gradient never
     shrinks another's. Same formula as PyTorch: scale by ``min(1, max_norm / (norm + 1e-6))``.
-    Hand-written: PyTorch clips one global norm. Returns the per-seed norms before clipping.
+    Hand-written: PyTorch clips one global norm. Returns the per-seed norms before clipping
+    (``[K]``; no gradient: 0).
     """
     grads = [(p.grad, d) for p, d in zip(params, seed_dims, strict=True) if p.grad is not None]
-    if all(g.shape[d] == 1 for g, d in grads):  # one seed: PyTorch's own (fused) clipping
+    if not grads:
+        return torch.zeros(1, device=params[0].device if params else "cpu")
+    if all(g.shape[d] == 1 for g, d in grads):  # one seed: PyTorch's own (fused) kernels
+        if max_norm is None:
+            return get_total_norm([g for g, _ in grads]).view(1)
         return clip_grad_norm_([p for p in params if p.grad is not None], max_norm, foreach=True).reshape(1)
     norms = torch.stack(
         [torch.linalg.vector_norm(g, dim=[i for i in range(g.ndim) if i != d]) for g, d in grads]
     )
     total = torch.linalg.vector_norm(norms, dim=0)
-    coef = torch.clamp(max_norm / (total + 1e-6), max=1.0)
-    for g, d in grads:
-        g.mul_(coef.view([-1 if i == d else 1 for i in range(g.ndim)]))
+    if max_norm is not None:
+        coef = torch.clamp(max_norm / (total + 1e-6), max=1.0)
+        for g, d in grads:
+            g.mul_(coef.view([-1 if i == d else 1 for i in range(g.ndim)]))
     return total
 
 
@@ -420,10 +410,7 @@ def step_optimizers(
     norms = []
     for optimizer, dims, clipped in steps:
         params = [p for g in optimizer.param_groups for p in g["params"]]
-        if max_grad_norm is not None and clipped:
-            norms.append(clip_grad_norm_per_seed(params, dims, max_grad_norm))
-        else:
-            norms.append(per_seed_grad_norms(params, dims, health.n_seeds))
+        norms.append(clip_grad_norm_per_seed(params, dims, max_grad_norm if clipped else None))
     health.guard(losses, norms, [(optimizer, dims) for optimizer, dims, _ in steps])
     for optimizer, _, _ in steps:
         optimizer.step()
@@ -455,23 +442,17 @@ def loss_seed_dim(key: str) -> int | None:
     return 1 if key.startswith(Q_PREFIXES) else 0
 
 
-def loss_state(state: Mapping[str, Tensor], k: int) -> dict[str, Tensor]:
-    return {key: take_seed(v, loss_seed_dim(key), k) for key, v in state.items()}
-
-
 def optimizer_state(optimizer: Optimizer, seed_dims: Sequence[int], k: int) -> dict:
     """Seed ``k``'s slice of an optimizer's ``state_dict`` (``seed_dims`` in param-group order)."""
     state = optimizer.state_dict()
     sliced = {
         i: {
-            name: take_seed(v, seed_dims[i] if isinstance(v, Tensor) and v.ndim > 0 else None, k)
-            if isinstance(v, Tensor)
-            else v
+            name: take_seed(v, seed_dims[i] if v.ndim > 0 else None, k) if isinstance(v, Tensor) else v
             for name, v in s.items()
         }
         for i, s in state["state"].items()
     }
-    return {"state": sliced, "param_groups": state["param_groups"]}
+    return {**state, "state": sliced}
 
 
 def agent_state(agent, k: int | None = None) -> dict:
@@ -485,7 +466,7 @@ def agent_state(agent, k: int | None = None) -> dict:
             "optimizers": {name: opt.state_dict() for name, opt in agent.optimizers.items()},
         }
     return {
-        "loss": loss_state(agent.loss.state_dict(), k),
+        "loss": {key: take_seed(v, loss_seed_dim(key), k) for key, v in agent.loss.state_dict().items()},
         "method": {key: take_seed(v, 0, k) for key, v in agent.method.state_dict().items()},
         "optimizers": {
             name: optimizer_state(opt, agent.seed_dims[name], k) for name, opt in agent.optimizers.items()
@@ -510,7 +491,7 @@ def state_tensors(
 
 
 def join_loss_states(states: Sequence[Mapping[str, Tensor]]) -> dict[str, Tensor]:
-    """The batch's loss state from its seeds' slices (the inverse of :func:`loss_state`)."""
+    """The batch's loss state from its seeds' slices (the inverse of :func:`agent_state`'s)."""
     out = {}
     for key, first in states[0].items():
         dim = loss_seed_dim(key)
@@ -520,15 +501,16 @@ def join_loss_states(states: Sequence[Mapping[str, Tensor]]) -> dict[str, Tensor
 
 def join_optimizer_states(states: Sequence[dict], seed_dims: Sequence[int]) -> dict:
     """An optimizer's ``state_dict`` from its seeds' slices (the inverse of :func:`optimizer_state`)."""
-    joined = {}
-    for i, first in states[0]["state"].items():
-        joined[i] = {
+    joined = {
+        i: {
             name: torch.cat([s["state"][i][name] for s in states], seed_dims[i])
             if isinstance(v, Tensor) and v.ndim > 0
             else v
             for name, v in first.items()
         }
-    return {"state": joined, "param_groups": states[0]["param_groups"]}
+        for i, first in states[0]["state"].items()
+    }
+    return {**states[0], "state": joined}
 
 
 def load_agent_state(agent, states: Sequence[dict]) -> None:
@@ -547,21 +529,7 @@ def load_agent_state(agent, states: Sequence[dict]) -> None:
         opt.load_state_dict(
             join_optimizer_states([s["optimizers"][name] for s in states], agent.seed_dims[name])
         )
-    refreeze(agent, states)
-
-
-def freeze(agent, k: int, info: dict, optimizers=None, seed_dims=None) -> None:
-    """Freeze diverged seed ``k`` of an agent (:class:`~absmask_rl.algos.agent.SeedHealth`):
-    its slice of every tensor of :func:`state_tensors` stays as it is now."""
-    tensors = state_tensors(
-        agent.loss, agent.method, optimizers or agent.optimizers, seed_dims or agent.seed_dims
-    )
-    agent.health.freeze(k, state_views(tensors, k), info)
-
-
-def refreeze(agent, states: Sequence[dict]) -> None:
-    """A resumed batch keeps its diverged seeds frozen."""
-    for k, state in enumerate(states):
+    for k, state in enumerate(states):  # a resumed batch keeps its diverged seeds frozen
         if state["diverged"] is not None:
             agent.freeze(k, state["diverged"])
 
@@ -622,7 +590,8 @@ class Agent:
     def freeze(self, k: int, info: dict) -> None:
         """Seed ``k`` diverged: its state stops changing (:class:`SeedHealth`)."""
         tensors = state_tensors(self.loss, self.method, self.optimizers, self.seed_dims)
-        self.health.freeze(k, state_views(tensors, k), info)
+        views = [t.detach().narrow(d, k, 1) for t, d in tensors if d is not None and t.ndim > 0]
+        self.health.freeze(k, views, info)
 
     def extra_state(self, k: int | None) -> dict:
         """What else the agent keeps (the whole batch's, or seed ``k``'s): none by default."""

@@ -40,6 +40,14 @@ def _below(value: float, low: float, strict: bool = True) -> bool:
     return not math.isfinite(value) or (value <= low if strict else value < low)
 
 
+def _finite(key: str, value: float, strict: bool = True) -> None:
+    """Refuse ``key=value`` unless it is a finite number > 0 (``>= 0`` when not ``strict``)."""
+    if _below(value, 0, strict):
+        raise ValueError(
+            f"{key}={shown(value)} is invalid: must be a finite number {'>' if strict else '>='} 0"
+        )
+
+
 def _optional_lr(group: str, lr: float | None) -> None:
     if lr is not None and _below(lr, 0):
         raise ValueError(f"{group}.lr={shown(lr)} is invalid: must be null or a finite number > 0")
@@ -125,20 +133,15 @@ class InputMaskConfig(MethodConfig):
             )
             raise ValueError(f"mask.routing={shown(self.routing)} is invalid: {rule}")
         if self.gate == "sigmoid":
-            if _below(self.temperature, 0):
-                raise ValueError(
-                    f"mask.temperature={shown(self.temperature)} is invalid: must be a finite number > 0"
-                )
+            _finite("mask.temperature", self.temperature)
         else:
             if cfg.algo.family != "off_policy":
                 raise ValueError(
                     f"mask.gate={shown(self.gate)} is invalid: is for SAC and TD3 (their updates sample "
                     f"the gates and add the penalty), not algo={cfg.algo.name}"
                 )
-            if _below(self.sigma, 0):
-                raise ValueError(f"mask.sigma={shown(self.sigma)} is invalid: must be a finite number > 0")
-            if _below(self.lam, 0, strict=False):
-                raise ValueError(f"mask.lam={shown(self.lam)} is invalid: must be a finite number >= 0")
+            _finite("mask.sigma", self.sigma)
+            _finite("mask.lam", self.lam, strict=False)
         _optional_lr("mask", self.lr)
 
 
@@ -184,8 +187,7 @@ class GroupLassoConfig(MethodConfig):
 
     def check(self, cfg: Any) -> None:
         super().check(cfg)
-        if _below(self.lam, 0, strict=False):
-            raise ValueError(f"mask.lam={shown(self.lam)} is invalid: must be a finite number >= 0")
+        _finite("mask.lam", self.lam, strict=False)
         if self.scale not in GROUP_LASSO_SCALES:
             raise ValueError(
                 f"mask.scale={shown(self.scale)} is invalid: must be one of {GROUP_LASSO_SCALES}"
@@ -234,21 +236,11 @@ class DeepMDPConfig(Declaration):
                 "integers, not empty"
             )
         for key in ("encoder_lr", "model_lr"):
-            if _below(getattr(self, key), 0):
-                raise ValueError(
-                    f"aux.{key}={shown(getattr(self, key))} is invalid: must be a finite number > 0"
-                )
-        if _below(self.model_weight_decay, 0, strict=False):
-            raise ValueError(
-                f"aux.model_weight_decay={shown(self.model_weight_decay)} is invalid: "
-                "must be a finite number >= 0"
-            )
+            _finite(f"aux.{key}", getattr(self, key))
+        _finite("aux.model_weight_decay", self.model_weight_decay, strict=False)
         if not 0 < self.encoder_tau <= 1:
             raise ValueError(f"aux.encoder_tau={shown(self.encoder_tau)} is invalid: must be in (0, 1]")
-        if _below(getattr(self, "bisim_coef", 0.0), 0, strict=False):
-            raise ValueError(
-                f"aux.bisim_coef={shown(self.bisim_coef)} is invalid: must be a finite number >= 0"
-            )
+        _finite("aux.bisim_coef", getattr(self, "bisim_coef", 0.0), strict=False)
 
 
 @dataclass

@@ -95,7 +95,14 @@ from torch import Tensor, linalg, nn
 
 from absmask_rl.methods.base import Method, MethodContext, Reads
 from absmask_rl.methods.configs import GroupLassoConfig, InputMaskConfig, MaDiConfig
-from absmask_rl.modules.mask import ACTOR_INPUT_KEY, CRITIC_INPUT_KEY, InputMask, MaskModule, StochasticGates
+from absmask_rl.modules.mask import (
+    ACTOR_INPUT_KEY,
+    CRITIC_INPUT_KEY,
+    InputMask,
+    MaskedInput,
+    MaskModule,
+    StochasticGates,
+)
 from absmask_rl.modules.networks import SeedBatchedMLP, activation_class
 from absmask_rl.modules.routing import Routed, routed
 
@@ -222,18 +229,16 @@ class GateRecord:
         return variance.sqrt().mean(-1).float()
 
 
-class MaskerInput(nn.Module):
-    """``M(s) * s`` (or ``M(s).detach() * s``): the masker's view for one network. Like
-    :class:`~absmask_rl.modules.mask.MaskedInput` it does not register the masker (no functional
-    copies, no lagging target copy).
+class MaskerInput(MaskedInput):
+    """``M(s) * s`` (or ``M(s).detach() * s``): the masker's view for one network. As a
+    :class:`~absmask_rl.modules.mask.MaskedInput` (whose ``detach`` and ``detached`` it shares),
+    it does not register the masker (no functional copies, no lagging target copy).
 
     ``active``: the :class:`GateRecord` its gates are added to, while :meth:`recording`.
     """
 
     def __init__(self, masker: Masker, detach: bool) -> None:
-        super().__init__()
-        object.__setattr__(self, "mask", masker)
-        self.detach = detach
+        super().__init__(masker, detach)
         self.active: GateRecord | None = None
 
     @contextmanager
@@ -244,16 +249,6 @@ class MaskerInput(nn.Module):
         finally:
             self.active = None
 
-    @contextmanager
-    def detached(self) -> Iterator[None]:
-        """As :meth:`~absmask_rl.modules.mask.MaskedInput.detached`: inside, the masker is read
-        detached (the critic of an actor loss)."""
-        before, self.detach = self.detach, True
-        try:
-            yield
-        finally:
-            self.detach = before
-
     def apply(self, x: Tensor) -> Tensor:
         gates = self.mask(x)
         if self.active is not None:
@@ -263,9 +258,6 @@ class MaskerInput(nn.Module):
         return x * gates
 
     forward = apply
-
-    def extra_repr(self) -> str:
-        return f"detach={self.detach}"
 
 
 FIRST_WEIGHT = ("layers", "0", "weight")  # the first SeedBatchedLinear of a loss's network
