@@ -193,48 +193,39 @@ class Precision:
     def autocast(self, loss: nn.Module | None = None, params: tuple[str, ...] = ()) -> Iterator[None]:
         """Autocast for a block of ``loss``'s calls; ``params`` names the loss's parameter sets the
         block reads (``"qvalue_network_params"``, ``"target_actor_network_params"``, ...). A name
-        left out is still correct, only cast in every forward again."""
+        left out is still correct, only cast in every forward again.
+
+        Inside, ``loss.<name>`` reads a bf16 copy of each named parameter set's seed-batched layer
+        weights and biases (the operands of its products). The copy goes in the loss's instance
+        ``__dict__``, which attribute lookup reads before ``nn.Module``'s registry; TorchRL's cached
+        derived sets (the detached critic) are erased on the way in and out so that they derive from
+        the copy inside and the master outside."""
         if self.name == "fp32":
             yield
             return
-        with torch.autocast(self.device_type, dtype=torch.bfloat16), _lend_bf16(loss, params):
-            yield
-
-
-def _matmul_keys(network: nn.Module) -> set[tuple[str, ...]]:
-    """The parameter keys of ``network``'s seed-batched layers (the operands of its products)."""
-    return {
-        (*name.split("."), leaf)
-        for name, module in network.named_modules()
-        if isinstance(module, SeedBatchedLinear)
-        for leaf in ("weight", "bias")
-    }
-
-
-@contextlib.contextmanager
-def _lend_bf16(loss: nn.Module | None, params: tuple[str, ...]) -> Iterator[None]:
-    """``loss.<name>`` reads a bf16 copy of each named parameter set's layer weights and biases
-    inside the block. The copy goes in the loss's instance ``__dict__``, which attribute lookup
-    reads before ``nn.Module``'s registry; TorchRL's cached derived sets (the detached critic) are
-    erased on the way in and out so that they derive from the copy inside and the master outside."""
-    if loss is None or not params:
-        yield
-        return
-    lent = {}
-    for name in params:
-        network = getattr(loss, name.removeprefix("target_").removesuffix("_params"))
-        keys = _matmul_keys(network)
-        master = getattr(loss, name)
-        cast = {k: v.to(torch.bfloat16) if k in keys else v for k, v in master.items(True, True)}
-        lent[name] = TensorDict(cast, batch_size=master.batch_size)
-    compat.erase_loss_cache(loss)
-    loss.__dict__.update(lent)
-    try:
-        yield
-    finally:
-        for name in lent:
-            del loss.__dict__[name]
-        compat.erase_loss_cache(loss)
+        lent = {}
+        with torch.autocast(self.device_type, dtype=torch.bfloat16):
+            for name in params if loss is not None else ():
+                network = getattr(loss, name.removeprefix("target_").removesuffix("_params"))
+                keys = {
+                    (*path.split("."), leaf)
+                    for path, module in network.named_modules()
+                    if isinstance(module, SeedBatchedLinear)
+                    for leaf in ("weight", "bias")
+                }
+                master = getattr(loss, name)
+                cast = {k: v.to(torch.bfloat16) if k in keys else v for k, v in master.items(True, True)}
+                lent[name] = TensorDict(cast, batch_size=master.batch_size)
+            if lent:
+                compat.erase_loss_cache(loss)
+                loss.__dict__.update(lent)
+            try:
+                yield
+            finally:
+                for name in lent:
+                    del loss.__dict__[name]
+                if lent:
+                    compat.erase_loss_cache(loss)
 
 
 class SeedHealth:
@@ -475,21 +466,6 @@ def agent_state(agent, k: int | None = None) -> dict:
     }
 
 
-def state_tensors(
-    loss, method, optimizers: Mapping[str, Optimizer], seed_dims: Mapping[str, Sequence[int]]
-) -> list[tuple[Tensor, int | None]]:
-    """Every tensor of an agent's state that an update changes, with its seed dimension (``None``:
-    shared by the seeds): the loss module's (networks, targets, SAC's entropy coefficient), the
-    masks' and the optimizers' moments. The live tensors, not copies."""
-    out = [(v, loss_seed_dim(key)) for key, v in loss.state_dict().items()]
-    out += [(v, 0) for v in method.state_dict().values()]
-    for name, opt in optimizers.items():
-        params = [p for g in opt.param_groups for p in g["params"]]
-        for p, d in zip(params, seed_dims[name], strict=True):
-            out += [(v, d) for v in opt.state.get(p, {}).values() if isinstance(v, Tensor) and v.ndim > 0]
-    return out
-
-
 def join_loss_states(states: Sequence[Mapping[str, Tensor]]) -> dict[str, Tensor]:
     """The batch's loss state from its seeds' slices (the inverse of :func:`agent_state`'s)."""
     out = {}
@@ -511,27 +487,6 @@ def join_optimizer_states(states: Sequence[dict], seed_dims: Sequence[int]) -> d
         for i, first in states[0]["state"].items()
     }
     return {**states[0], "state": joined}
-
-
-def load_agent_state(agent, states: Sequence[dict]) -> None:
-    """Load an agent from its seeds' states, seed ``k`` from ``states[k]``."""
-    saved, expected = sorted(states[0]["optimizers"]), sorted(agent.optimizers)
-    if saved != expected:  # e.g. mask=shared before its mask had an optimizer of its own
-        raise IncompatibleStateError(
-            f"this checkpoint holds the optimizers {saved}, this version's agent has {expected}; "
-            "it was written by an older version and cannot be resumed (train the run again)"
-        )
-    agent.loss.load_state_dict(join_loss_states([s["loss"] for s in states]))
-    agent.method.load_state_dict(
-        {key: torch.cat([s["method"][key] for s in states]) for key in states[0]["method"]}
-    )
-    for name, opt in agent.optimizers.items():
-        opt.load_state_dict(
-            join_optimizer_states([s["optimizers"][name] for s in states], agent.seed_dims[name])
-        )
-    for k, state in enumerate(states):  # a resumed batch keeps its diverged seeds frozen
-        if state["diverged"] is not None:
-            agent.freeze(k, state["diverged"])
 
 
 EnsembleFn = Callable[[TensorDictBase, TensorDictBase], TensorDictBase]
@@ -579,6 +534,12 @@ class Agent:
     seed_dims: dict[str, list[int]]
     health: SeedHealth
 
+    def __post_init__(self) -> None:
+        """A dataclass subclass given no ``health``: one built for its K seeds, on its device."""
+        if self.health is None:
+            device = next(iter(self.optimizers.values())).param_groups[0]["params"][0].device
+            self.health = SeedHealth(self.n_seeds, device)
+
     @property
     def n_seeds(self) -> int:
         return self.noise.n_seeds
@@ -588,8 +549,17 @@ class Agent:
         raise NotImplementedError
 
     def freeze(self, k: int, info: dict) -> None:
-        """Seed ``k`` diverged: its state stops changing (:class:`SeedHealth`)."""
-        tensors = state_tensors(self.loss, self.method, self.optimizers, self.seed_dims)
+        """Seed ``k`` diverged: its state stops changing (:class:`SeedHealth`). What is held: its
+        slice of every tensor of the state that an update changes (the loss module's networks,
+        targets and SAC's entropy coefficient, the masks', the optimizers' moments), live."""
+        tensors = [(v, loss_seed_dim(key)) for key, v in self.loss.state_dict().items()]
+        tensors += [(v, 0) for v in self.method.state_dict().values()]
+        for name, opt in self.optimizers.items():
+            params = [p for g in opt.param_groups for p in g["params"]]
+            for p, d in zip(params, self.seed_dims[name], strict=True):
+                tensors += [
+                    (v, d) for v in opt.state.get(p, {}).values() if isinstance(v, Tensor) and v.ndim > 0
+                ]
         views = [t.detach().narrow(d, k, 1) for t, d in tensors if d is not None and t.ndim > 0]
         self.health.freeze(k, views, info)
 
@@ -609,7 +579,23 @@ class Agent:
 
     def load_seed_state_dicts(self, states: list[dict]) -> None:
         """Seed ``k`` from ``states[k]`` (what :meth:`seed_state_dict` gave)."""
-        load_agent_state(self, states)
+        saved, expected = sorted(states[0]["optimizers"]), sorted(self.optimizers)
+        if saved != expected:  # e.g. mask=shared before its mask had an optimizer of its own
+            raise IncompatibleStateError(
+                f"this checkpoint holds the optimizers {saved}, this version's agent has {expected}; "
+                "it was written by an older version and cannot be resumed (train the run again)"
+            )
+        self.loss.load_state_dict(join_loss_states([s["loss"] for s in states]))
+        self.method.load_state_dict(
+            {key: torch.cat([s["method"][key] for s in states]) for key in states[0]["method"]}
+        )
+        for name, opt in self.optimizers.items():
+            opt.load_state_dict(
+                join_optimizer_states([s["optimizers"][name] for s in states], self.seed_dims[name])
+            )
+        for k, state in enumerate(states):  # a resumed batch keeps its diverged seeds frozen
+            if state["diverged"] is not None:
+                self.freeze(k, state["diverged"])
         self.load_extra_state(states)
 
 

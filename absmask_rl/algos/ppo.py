@@ -59,7 +59,7 @@ from absmask_rl.modules.networks import (
     SeedBatchedMLP,
     SeedNoise,
     SeedNormal,
-    activation_class,
+    algo_mlp,
     orthogonal_,
     prepend,
 )
@@ -103,9 +103,7 @@ class PPOAgent(Agent):
 
     def __post_init__(self) -> None:
         self.actor = self.policy
-        if self.health is None:
-            device = self.optimizers["adam"].param_groups[0]["params"][0].device
-            self.health = SeedHealth(self.n_seeds, device)
+        super().__post_init__()
 
     def update(self, batch: TensorDictBase) -> TensorDictBase:
         """One minibatch step of the clipped PPO loss of every seed (``batch`` is ``[K, B]``); the
@@ -181,11 +179,8 @@ def orthogonal_mlp(
     device: str,
 ) -> SeedBatchedMLP:
     """One Tanh MLP per seed with orthogonal weights (gain sqrt 2; ``last_gain`` for the output
-    layer) from each seed's generator, and zero biases."""
-    net = SeedBatchedMLP(
-        in_features, out_features, algo.hidden_sizes, activation_class(algo.activation), generators, device
-    )
-    return orthogonal_(net, last_gain, generators)
+    layer) from each seed's generator, and zero biases (PPO refuses ``algo.layer_norm``)."""
+    return orthogonal_(algo_mlp(algo, in_features, out_features, generators, device), last_gain, generators)
 
 
 def make_ppo(

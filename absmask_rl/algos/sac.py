@@ -98,11 +98,7 @@ class SACAgent(Agent):
     max_grad_norm: float | None
     noise: SeedNoise
     precision: Precision = field(default_factory=Precision)
-    health: SeedHealth | None = None  # built from the loss's K seeds and device
-
-    def __post_init__(self) -> None:
-        if self.health is None:
-            self.health = SeedHealth(self.n_seeds, self.loss.log_alpha.device)
+    health: SeedHealth | None = None  # built from the K seeds and the device (Agent.__post_init__)
 
     STANDARD = ("critic", "actor", "alpha", "entropy")  # the losses' own terms; others: the method's
     CLIPPED = ("critic", "actor", MASK_OPTIMIZER)  # max_grad_norm: per optimizer
@@ -208,15 +204,7 @@ def make_sac(
 
     def make_actor(reads):
         return make_gaussian_actor(
-            reads.dim,
-            action_spec,
-            algo.hidden_sizes,
-            algo.activation,
-            reads.key,
-            reads.module,
-            init_generators,
-            device=device,
-            layer_norm=algo.get("layer_norm", False),
+            reads.dim, action_spec, algo, reads.key, reads.module, init_generators, device
         )
 
     def make_loss(actor, q_nets):

@@ -48,11 +48,10 @@ from absmask_rl.algos.agent import (
 from absmask_rl.methods.base import AUX_LOSS, HOOKS, Method
 from absmask_rl.modules.networks import (
     GaussianActionNoise,
-    SeedBatchedMLP,
     SeedNoise,
     SmoothingNoise,
     WarmupPolicy,
-    activation_class,
+    algo_mlp,
     prepend,
 )
 
@@ -87,11 +86,7 @@ class TD3Agent(Agent):
     precision: Precision = field(default_factory=Precision)
     updates: int = 0
     last_actor_loss: Tensor | None = None
-    health: SeedHealth | None = None  # built from the K seeds and the device
-
-    def __post_init__(self) -> None:
-        if self.health is None:
-            self.health = SeedHealth(self.n_seeds, self.policy.low.device)
+    health: SeedHealth | None = None  # built from the K seeds and the device (Agent.__post_init__)
 
     def _clip_and_step(self, name: str, losses: Tensor) -> None:
         """Clip per seed, guard (``losses``: ``[K]``), step optimizer ``name``."""
@@ -189,15 +184,7 @@ def make_deterministic_actor(
 ) -> TensorDictSequential:
     """``a = tanh(MLP(s))`` scaled to the action bounds (then ``smoothing``, the identity but
     in the target computation)."""
-    net = SeedBatchedMLP(
-        obs_dim,
-        action_spec.shape[-1],
-        algo.hidden_sizes,
-        activation_class(algo.activation),
-        generators,
-        device,
-        algo.get("layer_norm", False),
-    )
+    net = algo_mlp(algo, obs_dim, action_spec.shape[-1], generators, device)
     return prepend(
         mask,
         TensorDictModule(net, in_keys=[in_key], out_keys=["param"]),

@@ -51,7 +51,6 @@ DBC's paper's (Eq. 4); its code uses an elementwise smooth-L1 instead.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDictBase
@@ -98,7 +97,6 @@ class LatentMethod(Method):
         self.models = LatentModels(
             c.latent_dim, parts.action_dim, c.model_hidden, parts.init_generators, parts.device
         )
-        self.latent_losses = LatentLosses(self.name, self.models, parts.gamma, getattr(c, "bisim_coef", 0.0))
 
     def param_groups(self) -> dict[str, list[dict]]:
         """The ``aux`` optimizer: the encoder and the latent models (the critic's gradient reaches
@@ -128,17 +126,28 @@ class LatentMethod(Method):
     def loss_terms(self, loss: str, batch: TensorDictBase | None = None) -> dict[str, Tensor]:
         """``"aux"``: the auxiliary losses ``[K]`` of this update's ``z``: the next states encoded
         by the online encoder (detached, as DeepMDP's and DBC's code), DBC's pairs a per-seed
-        random permutation of the batch (from each seed's own stream)."""
+        random permutation of the batch (from each seed's own stream). ``"aux"`` is their weighted
+        sum: transition + reward for DeepMDP, plus ``bisim_coef`` times the bisimulation loss for
+        DBC (as DBC's ``bisim_coef * encoder_loss + transition_reward_loss``)."""
         if loss != "aux":
             return {}
         z, self._z = self._z, None
         with torch.no_grad():
             z_next = self.encoder(batch.get(("next", "observation")))
-        perm = None
         if self.pairs:
             perm = self.parts.noise.normal(tuple(batch.batch_size), torch.float32, z.device).argsort(-1)
+        action, reward = batch.get("action"), batch.get(("next", "reward"))
         with self.parts.precision.autocast():
-            terms = self.latent_losses(z, z_next, batch.get("action"), batch.get(("next", "reward")), perm)
+            mu, sigma = self.models.predict(z, action)
+            terms = {
+                "transition": transition_nll(mu, sigma, z_next.detach()),
+                "reward": reward_mse(self.models.reward(z, action), reward),
+            }
+            total = terms["transition"] + terms["reward"]
+            if self.pairs:
+                terms["bisim"] = bisimulation(z, reward, mu.detach(), sigma.detach(), perm, self.parts.gamma)
+                total = total + self.config.bisim_coef * terms["bisim"]
+            terms["aux"] = total
         return {name: t.float() for name, t in terms.items()}
 
     def on_after_step(self, _: None) -> None:
@@ -257,31 +266,3 @@ def bisimulation(z: Tensor, reward: Tensor, mu: Tensor, sigma: Tensor, perm: Ten
     r_dist = (reward - pair(reward)).abs().squeeze(-1)
     w2 = ((mu - pair(mu)).pow(2).sum(-1) + (sigma - pair(sigma)).pow(2).sum(-1)).sqrt()
     return (z_dist - (r_dist + gamma * w2)).pow(2).mean(-1)
-
-
-@dataclass
-class LatentLosses:
-    """The auxiliary loss of ``aux=name`` (``deepmdp``: transition + reward; ``dbc``: those plus
-    ``bisim_coef`` times the bisimulation loss, as DBC's ``bisim_coef * encoder_loss +
-    transition_reward_loss``)."""
-
-    name: str
-    models: LatentModels
-    gamma: float
-    bisim_coef: float = 0.0
-
-    def __call__(
-        self, z: Tensor, z_next: Tensor, action: Tensor, reward: Tensor, perm: Tensor | None
-    ) -> dict[str, Tensor]:
-        """Per-seed ``[K]`` terms and their weighted sum ``"aux"``; ``z_next`` is detached here."""
-        mu, sigma = self.models.predict(z, action)
-        terms = {
-            "transition": transition_nll(mu, sigma, z_next.detach()),
-            "reward": reward_mse(self.models.reward(z, action), reward),
-        }
-        total = terms["transition"] + terms["reward"]
-        if self.name == "dbc":
-            terms["bisim"] = bisimulation(z, reward, mu.detach(), sigma.detach(), perm, self.gamma)
-            total = total + self.bisim_coef * terms["bisim"]
-        terms["aux"] = total
-        return terms

@@ -295,6 +295,21 @@ def activation_class(name: str) -> type[nn.Module]:
     return ACTIVATIONS[name]
 
 
+def algo_mlp(
+    algo: DictConfig,
+    in_features: int,
+    out_features: int,
+    generators: Sequence[torch.Generator],
+    device: torch.device | str | None = None,
+) -> SeedBatchedMLP:
+    """A :class:`SeedBatchedMLP` of ``algo.hidden_sizes``, ``algo.activation`` and ``algo.layer_norm``."""
+    activation = activation_class(algo.activation)
+    layer_norm = algo.get("layer_norm", False)
+    return SeedBatchedMLP(
+        in_features, out_features, algo.hidden_sizes, activation, generators, device, layer_norm
+    )
+
+
 def prepend(mask: TensorDictModuleBase | None, *modules: TensorDictModule) -> TensorDictSequential:
     """``TensorDictSequential(mask, *modules)``, or of ``modules`` alone without a mask."""
     return TensorDictSequential(*([mask] if mask is not None else []), *modules)
@@ -303,21 +318,16 @@ def prepend(mask: TensorDictModuleBase | None, *modules: TensorDictModule) -> Te
 def make_gaussian_actor(
     obs_dim: int,
     action_spec: TensorSpec,
-    hidden_sizes: Sequence[int],
-    activation: str,
+    algo: DictConfig,
     in_key: str,
     mask: TensorDictModuleBase | None,
     generators: Sequence[torch.Generator],
     device: str = "cpu",
-    layer_norm: bool = False,
 ) -> ProbabilisticActor:
-    """SAC's tanh-Gaussian policy: ``MLP -> (loc, scale)`` on ``in_key``; its sample is
-    ``tanh(loc + scale * noise)`` scaled to the bounds, with ``noise`` read from the tensordict
-    (see :class:`SeedTanhNormal`)."""
-    action_dim = action_spec.shape[-1]
-    net = SeedBatchedMLP(
-        obs_dim, 2 * action_dim, hidden_sizes, activation_class(activation), generators, device, layer_norm
-    )
+    """SAC's tanh-Gaussian policy (:func:`algo_mlp`): ``MLP -> (loc, scale)`` on ``in_key``; its
+    sample is ``tanh(loc + scale * noise)`` scaled to the bounds, with ``noise`` read from the
+    tensordict (see :class:`SeedTanhNormal`)."""
+    net = algo_mlp(algo, obs_dim, 2 * action_spec.shape[-1], generators, device)
     params = TensorDictModule(
         nn.Sequential(net, NormalParamExtractor()), in_keys=[in_key], out_keys=["loc", "scale"]
     )
@@ -361,15 +371,7 @@ def make_q_networks(
     """
     nets = []
     for _ in range(algo.num_q_nets):
-        mlp = SeedBatchedMLP(
-            obs_dim + action_dim,
-            1,
-            algo.hidden_sizes,
-            activation_class(algo.activation),
-            generators,
-            device,
-            algo.get("layer_norm", False),
-        )
+        mlp = algo_mlp(algo, obs_dim + action_dim, 1, generators, device)
         q = TensorDictModule(mlp, in_keys=[in_key, "action"], out_keys=["state_action_value"])
         nets.append(prepend(mask, q))
     return nets

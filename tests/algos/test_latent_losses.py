@@ -65,7 +65,7 @@ def test_the_agents_auxiliary_loss_is_its_terms_on_the_encoded_batch(aux):
     torch.testing.assert_close(losses["aux"], expected)
     with torch.no_grad():  # the reward model's error, recomputed from the batch
         z = a.method.encoder(batch["observation"])
-        r_hat = a.method.latent_losses.models.reward(z, batch["action"])
+        r_hat = a.method.models.reward(z, batch["action"])
     torch.testing.assert_close(losses["reward"], reward_mse(r_hat, batch["next", "reward"]))
 
 
@@ -73,7 +73,7 @@ def test_the_agents_auxiliary_loss_is_its_terms_on_the_encoded_batch(aux):
 def test_the_encoder_gets_gradients_from_the_critic_and_auxiliary_losses_only(aux):
     a, _, batch = agent(aux)
     encoder = list(a.method.encoder.net.parameters())
-    models = list(a.method.latent_losses.models.parameters())
+    models = list(a.method.models.parameters())
 
     def grads(term: str) -> tuple[bool, bool]:
         losses = a.losses(batch.clone())
