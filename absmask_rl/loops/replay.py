@@ -360,11 +360,16 @@ class CompactMemmapStorage(compat.InitHookStorage):
         self._newest = state["newest"]
 
 
+def file_name(key: str | tuple[str, ...]) -> str:
+    """The memory-mapped file of a stored key, relative to the storage directory."""
+    return f"{'/'.join(key) if isinstance(key, tuple) else key}.memmap"
+
+
 def file_names(keys: Sequence[str | tuple[str, ...]]) -> list[str]:
     """The storage's own files for the stored ``keys``: every key but the next observation, and
     the kept flags."""
     names = [k for k in keys if k != NEXT_OBSERVATION] + [KEPT]
-    return sorted(f"{'/'.join(k) if isinstance(k, tuple) else k}.memmap" for k in names)
+    return sorted(map(file_name, names))
 
 
 def checked_layout(
@@ -415,11 +420,7 @@ BLOCK_ROWS = 4096
 
 def memmap_files(storage: TensorDictBase) -> dict[str, torch.Tensor]:
     """The storage's memory-mapped leaves by their file name, relative to the storage directory."""
-    out = {}
-    for key, tensor in storage.items(include_nested=True, leaves_only=True):
-        name = "/".join(key) if isinstance(key, tuple) else key
-        out[f"{name}.memmap"] = tensor
-    return dict(sorted(out.items()))
+    return dict(sorted((file_name(k), t) for k, t in storage.items(include_nested=True, leaves_only=True)))
 
 
 def _crc(tensor: torch.Tensor, start: int, stop: int, skip_row: int | None = None) -> int:

@@ -119,15 +119,15 @@ class InputMaskMethod(Method):
         route = config.route
         names = ["actor", "critic"] if route == "separate" else [route]
         for name in names:
-            self.masks[name] = self._new_mask()
+            if config.gate == "stg":
+                mask = StochasticGates(
+                    context.n_inputs, config.sigma, config.lam, config.init, context.n_seeds
+                )
+            else:
+                mask = InputMask(context.n_inputs, config.temperature, config.init, context.n_seeds)
+            self.masks[name] = mask.to(context.device)
         gates = tuple(self.masks.values())
         self.routed = routed(gates if route == "separate" else gates[0], route)
-
-    def _new_mask(self) -> InputMask:
-        c, ctx = self.config, self.context
-        if c.gate == "stg":
-            return StochasticGates(ctx.n_inputs, c.sigma, c.lam, c.init, ctx.n_seeds).to(ctx.device)
-        return InputMask(ctx.n_inputs, c.temperature, c.init, ctx.n_seeds).to(ctx.device)
 
 
 class MaDi(Method):
@@ -141,7 +141,7 @@ class MaDi(Method):
         n = context.n_inputs
         act = activation_class(config.activation)
         self.masks[NAME] = masker = Masker(n, config.hidden_sizes, act, context.generators, context.device)
-        self.records = {w: GateRecord(masker.n_seeds, n) for w in WINDOWS}
+        self.records = {w: GateRecord(context.n_seeds, n) for w in WINDOWS}
         self.routed = Routed(MaskerInput(masker, True), MaskerInput(masker, detach=False), "critic")
 
     @contextmanager
@@ -184,10 +184,6 @@ class Masker(nn.Module):
     ) -> None:
         super().__init__()
         self.net = SeedBatchedMLP(n_inputs, n_inputs, hidden_sizes, activation_class, generators, device)
-
-    @property
-    def n_seeds(self) -> int:
-        return self.net.n_seeds
 
     def forward(self, x: Tensor) -> Tensor:
         return torch.sigmoid(self.net(x))
