@@ -615,7 +615,8 @@ def build_off_policy(
     """What SAC and TD3 build alike, in this order (the order of the initialisation draws): the
     method's setup, the actor (``make_actor(reads)``), the Q nets, the loss (``make_loss(actor,
     q_nets)``) with its TD(0) estimator and soft target update, the method's attach, the
-    optimizers. Returns ``(actor, loss, target_updater, optimizers, seed_dims, trained)``."""
+    optimizers (the networks', then the method's own, :func:`own_optimizers`). Returns ``(actor,
+    loss, target_updater, optimizers, seed_dims, trained)``."""
     refuse_unheard(method, agent, algo.name)
     obs_dim = env.observation_spec["observation"].shape[-1]
     action_dim = action_spec.shape[-1]
@@ -634,4 +635,8 @@ def build_off_policy(
         "actor": (trainable(loss.actor_network_params), 0, algo.actor_lr),
     }
     optimizers, seed_dims, trained = actor_critic_optimizers(networks, method)
+    own, own_dims = own_optimizers(method)
+    optimizers.update(own)
+    seed_dims.update(own_dims)
+    trained.update({name: [p for g in opt.param_groups for p in g["params"]] for name, opt in own.items()})
     return actor, loss, target_updater, optimizers, seed_dims, trained

@@ -43,7 +43,7 @@ import torch
 from omegaconf import DictConfig
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
-from torch import Tensor, nn
+from torch import nn
 from torch.optim import Adam
 from torch.optim.lr_scheduler import LambdaLR
 from torchrl.envs import EnvBase
@@ -68,17 +68,6 @@ from absmask_rl.modules.routing import LOSSES
 LOSS_KEYS = ("loss_objective", "loss_critic", "loss_entropy")
 
 
-class SeedBatchedClipPPOLoss(compat.LogWeightPPOLoss):
-    """TorchRL's ``ClipPPOLoss``, unchanged, that also gives each seed's clip fraction: TorchRL
-    reports one fraction for the whole minibatch, so the log-weights of the latest call are kept
-    (until the next) and :meth:`seed_clip_fraction` reduces them per seed."""
-
-    def seed_clip_fraction(self) -> Tensor:
-        lw = self.log_weights
-        clipped = (lw.clamp(*compat.clip_bounds(self)) != lw).to(lw.dtype)
-        return clipped.reshape(lw.shape[0], -1).mean(-1)
-
-
 @dataclass
 class PPOAgent(Agent):
     """Everything a PPO update touches, for K seeds. ``policy`` acts (samples per seed) and is
@@ -90,7 +79,7 @@ class PPOAgent(Agent):
     )
     policy: ProbabilisticActor
     critic: TensorDictSequential
-    loss: SeedBatchedClipPPOLoss
+    loss: compat.LogWeightPPOLoss
     advantage: GAE
     optimizers: dict[str, Adam]
     scheduler: LambdaLR
@@ -128,7 +117,11 @@ class PPOAgent(Agent):
         metrics = {name: v.detach() for name, v in losses.items()}
         if "loss_entropy" in losses:  # loss_entropy = -coeff * entropy, per sample
             metrics["entropy"] = -metrics["loss_entropy"] / self.loss.entropy_coeff
-        metrics["clip_fraction"] = self.loss.seed_clip_fraction()
+        # Each seed's clip fraction (TorchRL reports one for the whole minibatch), from the
+        # log-weights the loss kept of this call.
+        lw = self.loss.log_weights
+        clipped = (lw.clamp(*compat.clip_bounds(self.loss)) != lw).to(lw.dtype)
+        metrics["clip_fraction"] = clipped.reshape(lw.shape[0], -1).mean(-1)
         return TensorDict(metrics, batch_size=[k])
 
     def extra_state(self, k: int | None) -> dict:
@@ -225,7 +218,7 @@ def make_ppo(
         reads.module,
         ValueOperator(orthogonal_mlp(reads.dim, 1, algo, 1.0, init, device), in_keys=[reads.key]),
     )
-    loss = SeedBatchedClipPPOLoss(
+    loss = compat.LogWeightPPOLoss(
         policy,
         critic,
         clip_epsilon=algo.clip_epsilon,

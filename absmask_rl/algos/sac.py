@@ -50,7 +50,6 @@ from absmask_rl.algos.agent import (
     adam,
     build_off_policy,
     ensemble_call,
-    own_optimizers,
     step_optimizers,
 )
 from absmask_rl.methods.base import AUX_LOSS, HOOKS, Method
@@ -239,9 +238,6 @@ def make_sac(
     )
     optimizers["alpha"] = adam([loss.log_alpha], lr=algo.alpha_lr)
     seed_dims["alpha"] = [0]
-    own, own_dims = own_optimizers(method)
-    optimizers.update(own)
-    seed_dims.update(own_dims)
     low, high = action_spec.space.low, action_spec.space.high
     acting = TensorDictSequential(NoiseInput(action_spec.shape[-1], noise), actor)
     policy = WarmupPolicy(acting, low, high, noise)

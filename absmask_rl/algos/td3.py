@@ -42,7 +42,6 @@ from absmask_rl.algos.agent import (
     SeedHealth,
     build_off_policy,
     ensemble_call,
-    own_optimizers,
     step_optimizers,
 )
 from absmask_rl.methods.base import AUX_LOSS, HOOKS, Method
@@ -238,10 +237,6 @@ def make_td3(
         make_actor,
         make_loss,
     )
-    own, own_dims = own_optimizers(method)
-    optimizers.update(own)
-    seed_dims.update(own_dims)
-    trained.update({name: [p for g in opt.param_groups for p in g["params"]] for name, opt in own.items()})
     low, high = action_spec.space.low, action_spec.space.high
     exploring = TensorDictSequential(actor, GaussianActionNoise(algo.exploration_noise, low, high, noise))
     policy = WarmupPolicy(exploring, low, high, noise)
