@@ -86,7 +86,7 @@ resumed run records the scores it would have.
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
-from contextlib import ExitStack, contextmanager
+from contextlib import AbstractContextManager, ExitStack, contextmanager
 from typing import Any
 
 import torch
@@ -102,6 +102,7 @@ from absmask_rl.modules.mask import (
     MaskedInput,
     MaskModule,
     StochasticGates,
+    setting,
 )
 from absmask_rl.modules.networks import SeedBatchedMLP, activation_class
 from absmask_rl.modules.routing import Routed, routed
@@ -237,13 +238,8 @@ class MaskerInput(MaskedInput):
         super().__init__(masker, detach)
         self.active: GateRecord | None = None
 
-    @contextmanager
-    def recording(self, record: GateRecord) -> Iterator[None]:
-        self.active = record
-        try:
-            yield
-        finally:
-            self.active = None
+    def recording(self, record: GateRecord) -> AbstractContextManager[None]:
+        return setting(self, "active", record)
 
     def apply(self, x: Tensor) -> Tensor:
         gates = self.mask(x)

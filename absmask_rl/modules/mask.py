@@ -19,7 +19,7 @@ critic's parameters are (:meth:`absmask_rl.modules.routing.Routed.critic_fixed`)
 from __future__ import annotations
 
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager
 
 import torch
 from tensordict import TensorDictBase
@@ -29,6 +29,17 @@ from torch import Tensor, nn
 OBSERVATION_KEY = "observation"
 ACTOR_INPUT_KEY = "actor_input"
 CRITIC_INPUT_KEY = "critic_input"
+
+
+@contextmanager
+def setting(obj: object, name: str, value: object) -> Iterator[None]:
+    """Inside, ``obj.<name>`` is ``value``; after, as it was (a view's ``detach``, a gate's draw)."""
+    before = getattr(obj, name)
+    setattr(obj, name, value)
+    try:
+        yield
+    finally:
+        setattr(obj, name, before)
 
 
 class Gate(nn.Module):
@@ -114,13 +125,8 @@ class StochasticGates(InputMask):
             return self.alpha()
         return torch.clamp(self.phi + self.sigma * self.noise + 0.5, 0.0, 1.0)
 
-    @contextmanager
-    def sampled(self, noise) -> Iterator[None]:
-        self.noise = noise.normal(tuple(self.phi.shape), self.phi.dtype, self.phi.device)
-        try:
-            yield
-        finally:
-            self.noise = None
+    def sampled(self, noise) -> AbstractContextManager[None]:
+        return setting(self, "noise", noise.normal(tuple(self.phi.shape), self.phi.dtype, self.phi.device))
 
     def penalty(self) -> Tensor:
         """``[n_seeds]``: ``weight * sum_j Phi((mu_j + 0.5) / sigma)``."""
@@ -160,15 +166,10 @@ class MaskedInput(nn.Module):
 
     forward = apply
 
-    @contextmanager
-    def detached(self) -> Iterator[None]:
+    def detached(self) -> AbstractContextManager[None]:
         """Inside, the view reads its mask detached (the critic of an actor loss, a fixed function);
         after, as it was."""
-        before, self.detach = self.detach, True
-        try:
-            yield
-        finally:
-            self.detach = before
+        return setting(self, "detach", True)
 
     def extra_repr(self) -> str:
         return f"detach={self.detach}"

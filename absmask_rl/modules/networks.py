@@ -63,8 +63,8 @@ clipped noise instead, while the agent's update holds it (TorchRL's own draw is 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Iterable, Sequence
+from contextlib import AbstractContextManager, nullcontext
 
 import torch
 from omegaconf import DictConfig
@@ -77,6 +77,7 @@ from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import IndependentNormal, ProbabilisticActor, TanhModule, TanhNormal
 
 from absmask_rl import compat
+from absmask_rl.modules.mask import setting
 from absmask_rl.modules.options import ACTIVATIONS as ACTIVATION_NAMES
 from absmask_rl.modules.options import COMPILE_MODES as MODES
 
@@ -565,18 +566,12 @@ class SmoothingNoise(TensorDictModuleBase):
         self.noise = noise
         self.eps: Tensor | None = None
 
-    @contextmanager
-    def drawn(self, shape: Sequence[int], device: torch.device) -> Iterator[None]:
+    def drawn(self, shape: Sequence[int], device: torch.device) -> AbstractContextManager[None]:
         """Inside, the actor adds one fresh per-seed draw of ``shape`` (``[K, B, action_dim]``)."""
         if self.sigma == 0:  # TD3 without smoothing draws nothing
-            yield
-            return
+            return nullcontext()
         eps = self.noise.normal(shape, torch.float32, device)
-        self.eps = (eps * self.sigma).clamp(-self.clip, self.clip)
-        try:
-            yield
-        finally:
-            self.eps = None
+        return setting(self, "eps", (eps * self.sigma).clamp(-self.clip, self.clip))
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         if self.eps is not None:

@@ -22,7 +22,7 @@ explicitly: :meth:`Routed.parameters` says which loss's optimizer gets them. A c
 from __future__ import annotations
 
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -69,8 +69,7 @@ class Routed:
         view = getattr(self, loss)
         return [] if view.detach else list(view.mask.parameters())
 
-    @contextmanager
-    def critic_fixed(self) -> Iterator[None]:
+    def critic_fixed(self) -> AbstractContextManager[None]:
         """Wrap the actor loss in this: it detaches the critic's view unless the actor loss trains
         the critic's mask (``shared``). Without it, SAC's and TD3's actor loss ``-Q(alpha * s,
         pi(s))`` sends a gradient to the critic's mask (``critic``, ``separate``) through the
@@ -78,11 +77,7 @@ class Routed:
         zero the critic optimizer's gradients before each critic ``backward`` (CleanRL, SB3)
         discard that gradient anyway; an agent that sums the losses before one ``backward`` does
         not."""
-        if self.mode == "shared":
-            yield
-            return
-        with self.critic.detached():
-            yield
+        return nullcontext() if self.mode == "shared" else self.critic.detached()
 
 
 def routed(mask: InputMask | tuple[InputMask, InputMask], trained_by: str = "critic") -> Routed:
