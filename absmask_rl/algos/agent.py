@@ -95,6 +95,7 @@ batch dimensions holding the ``[num_q, K, B, 1]`` values: TorchRL's losses only 
 from __future__ import annotations
 
 import contextlib
+import functools
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -261,15 +262,12 @@ class SeedHealth:
             for opt, _ in optimizers:
                 compat.set_found_inf(opt, found_inf)
             return
-        views: dict[tuple[int, int], Tensor] = {}
+        view = functools.cache(lambda ndim, d: bad.view([-1 if i == d else 1 for i in range(ndim)]))
         for opt, dims in optimizers:
             params = [p for g in opt.param_groups for p in g["params"]]
             for p, d in zip(params, dims, strict=True):
                 if p.grad is not None:
-                    key = (p.grad.ndim, d)
-                    if key not in views:
-                        views[key] = bad.view([-1 if i == d else 1 for i in range(p.grad.ndim)])
-                    p.grad.masked_fill_(views[key], 0.0)
+                    p.grad.masked_fill_(view(p.grad.ndim, d), 0.0)
 
     def hold(self) -> None:
         """After every step of an update: the frozen seeds' state back as it was frozen."""

@@ -179,7 +179,7 @@ def make_deterministic_actor(
     mask: TensorDictModuleBase | None,
     generators: Sequence[torch.Generator],
     device: str,
-    smoothing: SmoothingNoise | None = None,
+    smoothing: SmoothingNoise,
 ) -> TensorDictSequential:
     """``a = tanh(MLP(s))`` scaled to the action bounds (then ``smoothing``, the identity but
     in the target computation)."""
@@ -188,7 +188,7 @@ def make_deterministic_actor(
         mask,
         TensorDictModule(net, in_keys=[in_key], out_keys=["param"]),
         TanhModule(in_keys=["param"], out_keys=["action"], spec=action_spec),
-        *([smoothing] if smoothing is not None else []),
+        smoothing,
     )
 
 

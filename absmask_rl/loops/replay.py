@@ -187,9 +187,6 @@ class CompactMemmapStorage(compat.InitHookStorage):
         self._newest: int | None = None
         self.checksums = ReplayChecksums()
 
-    def on_init(self) -> None:
-        self.reserve()
-
     def reserve(self) -> None:
         """Allocate every memory-mapped file's blocks on disk now. TorchRL creates them sparse, so
         a full disk would otherwise surface hours later as a ``SIGBUS`` on the page fault of a
@@ -210,6 +207,8 @@ class CompactMemmapStorage(compat.InitHookStorage):
                 raise error from e
             finally:
                 os.close(fd)
+
+    on_init = reserve  # once the storage's files exist
 
     def layout(self) -> dict[str, dict] | None:
         """Each memory-mapped file's name, dtype and shape (``None`` before the first write): what
