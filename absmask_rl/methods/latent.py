@@ -59,6 +59,7 @@ from torch import Tensor, nn
 
 from absmask_rl.methods.base import AgentParts, Method, MethodContext, Reads
 from absmask_rl.methods.configs import DBCConfig, DeepMDPConfig
+from absmask_rl.methods.masks import relevance
 from absmask_rl.modules.mask import OBSERVATION_KEY
 from absmask_rl.modules.networks import SeedBatchedMLP
 
@@ -120,8 +121,9 @@ class LatentMethod(Method):
         batch.set(CRITIC_LATENT_KEY, self._z.detach())
 
     def scores(self, window: str = "train", reset: bool = False) -> tuple[dict, dict]:
-        """The encoder's first-layer column norms (``encoder``)."""
-        return {"encoder": self.encoder.relevance()}, {}
+        """The encoder's first-layer column norms over each seed's largest (``encoder``, ``[K, obs_dim]``
+        in [0, 1]), as group lasso scores a network's."""
+        return {"encoder": relevance(self.encoder.net.layers[0].weight, self.encoder.net.in_features)}, {}
 
     def loss_terms(self, loss: str, batch: TensorDictBase | None = None) -> dict[str, Tensor]:
         """``"aux"``: the auxiliary losses ``[K]`` of this update's ``z``: the next states encoded
@@ -199,11 +201,6 @@ class LatentEncoder(nn.Module):
         (hand-written: ``SoftUpdate`` updates a loss module's ``target_*`` parameter sets only)."""
         for target, online in zip(self.target.parameters(), self.net.parameters(), strict=True):
             target.lerp_(online, self.tau)
-
-    def relevance(self) -> Tensor:
-        """``[K, obs_dim]`` in [0, 1]: each input's first-layer column norm over the seed's largest."""
-        norms = torch.linalg.vector_norm(self.net.layers[0].weight.detach(), dim=-1)
-        return norms / norms.amax(-1, keepdim=True).clamp_min(1e-12)
 
 
 class EncoderModule(TensorDictModuleBase):
