@@ -187,13 +187,18 @@ class CompactMemmapStorage(compat.InitHookStorage):
         self._newest: int | None = None
         self.checksums = ReplayChecksums()
 
+    @property
+    def files(self) -> dict[str, Tensor]:
+        """The memory-mapped tensors by file name (:func:`memmap_files`)."""
+        return memmap_files(compat.storage_tensors(self))
+
     def reserve(self) -> None:
         """Allocate every memory-mapped file's blocks on disk now. TorchRL creates them sparse, so
         a full disk would otherwise surface hours later as a ``SIGBUS`` on the page fault of a
         write into the mapping (what happens on a full ``tmpfs`` here), killing the process
         without a word; reserved, it is an ``ENOSPC`` ``OSError`` at the first write, naming the
         file and the bytes the whole buffer needs."""
-        files = memmap_files(compat.storage_tensors(self))
+        files = self.files
         needed = sum(t.numel() * t.element_size() for t in files.values())
         for tensor in files.values():
             fd = os.open(tensor.filename, os.O_RDWR)
@@ -217,14 +222,14 @@ class CompactMemmapStorage(compat.InitHookStorage):
             return None
         return {
             name: {"dtype": str(t.dtype).removeprefix("torch."), "shape": list(t.shape)}
-            for name, t in memmap_files(compat.storage_tensors(self)).items()
+            for name, t in self.files.items()
         }
 
     def sync(self) -> list[str]:
         """The memory-mapped files' paths, for a checkpoint to ``fsync`` (their dirty pages)."""
         if not self.initialized:
             return []
-        return [t.filename for t in memmap_files(compat.storage_tensors(self)).values()]
+        return [t.filename for t in self.files.values()]
 
     def map_files(self, layout: dict[str, dict], length: int) -> None:
         """Map the files that a checkpoint's ``layout`` describes, as they are on disk, and take
@@ -249,9 +254,7 @@ class CompactMemmapStorage(compat.InitHookStorage):
         (:class:`~absmask_rl.loops.replay.ReplayChecksums`); a checkpoint keeps them."""
         if not self.initialized:
             return self.checksums.state_dict()
-        return self.checksums.update(
-            memmap_files(compat.storage_tensors(self)), len(self), self._newest, f"{KEPT}.memmap"
-        )
+        return self.checksums.update(self.files, len(self), self._newest, f"{KEPT}.memmap")
 
     def rows_ahead(self, window: int) -> dict | None:
         """Of the ``window`` rows after the write cursor, those that hold transitions (the ring
@@ -266,16 +269,13 @@ class CompactMemmapStorage(compat.InitHookStorage):
         rows = rows[rows < len(self)]
         if rows.numel() == 0:
             return None
-        return {
-            "rows": rows,
-            "files": {n: t[rows] for n, t in memmap_files(compat.storage_tensors(self)).items()},
-        }  # copies
+        return {"rows": rows, "files": {n: t[rows] for n, t in self.files.items()}}  # copies
 
     def put_back(self, saved: dict) -> None:
         """Write a checkpoint's :meth:`rows_ahead` back into the files (what a crashed run after
         it overwrote); its rows and shapes must be this storage's, else a
         :class:`ReplayLayoutError`."""
-        files, rows = memmap_files(compat.storage_tensors(self)), saved["rows"]
+        files, rows = self.files, saved["rows"]
         if sorted(saved["files"]) != sorted(files):
             raise ReplayLayoutError(
                 f"the checkpoint keeps rows of {sorted(saved['files'])}, not {sorted(files)}"
@@ -293,7 +293,7 @@ class CompactMemmapStorage(compat.InitHookStorage):
         checksums (the ``window`` rows after the write cursor are not compared)."""
         if not self.initialized or len(self) == 0:
             return []
-        files = memmap_files(compat.storage_tensors(self))
+        files = self.files
         cursor = 0 if self._newest is None else (self._newest + 1) % self.max_size
         bad = self.checksums.verify(
             files, len(self), self.max_size, cursor, window, self._newest, f"{KEPT}.memmap"
