@@ -61,6 +61,7 @@ class Declaration:
     algorithms: ClassVar[tuple[str, ...]] = ALL_ALGORITHMS
     requires: ClassVar[str] = ""  # why the other algorithms are refused
     label: ClassVar[str | None] = None  # report.py's label of its runs (None: its identity)
+    group: ClassVar[str] = "mask"  # the config group of its entry (mask | aux)
 
     @property
     def identity(self) -> str:
@@ -74,7 +75,9 @@ class Declaration:
         if algo not in self.algorithms:
             names = " and ".join(a.upper() for a in self.algorithms)
             why = f" ({self.requires})" if self.requires else ""
-            raise ValueError(f"mask={self.identity!r} is invalid: is for {names}{why}, not algo={algo}")
+            raise ValueError(
+                f"{self.group}={self.identity!r} is invalid: is for {names}{why}, not algo={algo}"
+            )
 
 
 @dataclass
@@ -210,18 +213,16 @@ class DeepMDPConfig(Declaration):
     encoder_tau: float = 0.05
 
     target: ClassVar[str] = "absmask_rl.methods.latent:LatentMethod"
-    algorithms: ClassVar[tuple[str, ...]] = ("sac",)  # its critic trains the encoder
+    algorithms: ClassVar[tuple[str, ...]] = ("sac",)
+    requires: ClassVar[str] = "its critic trains the encoder"
+    group: ClassVar[str] = "aux"
 
     @property
     def identity(self) -> str:
         return self.name
 
     def check(self, cfg: Any) -> None:
-        if cfg.algo.name not in self.algorithms:
-            raise ValueError(
-                f"aux={self.name!r} is invalid: is for SAC (its critic trains the encoder), "
-                f"not algo={cfg.algo.name}"
-            )
+        super().check(cfg)
         if cfg.mask.mode != "none":
             raise ValueError(
                 f"aux={self.name!r} is invalid: brings its own encoder in front of both networks: "
