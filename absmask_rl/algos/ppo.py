@@ -56,7 +56,6 @@ from absmask_rl.envs.env import ReturnScaling, observation_normalization
 from absmask_rl.methods.base import AgentParts, Method, refuse_unheard
 from absmask_rl.modules.networks import (
     SeedBatchedLogStd,
-    SeedBatchedMLP,
     SeedNoise,
     SeedNormal,
     algo_mlp,
@@ -163,19 +162,6 @@ class SeedMinibatches:
             g.set_state(s)
 
 
-def orthogonal_mlp(
-    in_features: int,
-    out_features: int,
-    algo: DictConfig,
-    last_gain: float,
-    generators: Sequence[torch.Generator],
-    device: str,
-) -> SeedBatchedMLP:
-    """One Tanh MLP per seed with orthogonal weights (gain sqrt 2; ``last_gain`` for the output
-    layer) from each seed's generator, and zero biases (PPO refuses ``algo.layer_norm``)."""
-    return orthogonal_(algo_mlp(algo, in_features, out_features, generators, device), last_gain, generators)
-
-
 def make_ppo(
     algo: DictConfig,
     method: Method,
@@ -187,8 +173,10 @@ def make_ppo(
     minibatch_generators: Sequence[torch.Generator],
 ) -> PPOAgent:
     """PPO of Appendix C.2 for ``env``'s observation and action specs, one agent per seed:
-    weights from ``init`` (actor, then critic), sampling noise from ``noise``, minibatch
-    permutations from ``minibatch_generators`` (one of each per seed)."""
+    weights from ``init`` (actor, then critic: Tanh MLPs with orthogonal weights, gain sqrt 2,
+    :func:`~absmask_rl.modules.networks.orthogonal_`; PPO refuses ``algo.layer_norm``), sampling
+    noise from ``noise``, minibatch permutations from ``minibatch_generators`` (one of each per
+    seed)."""
     refuse_unheard(method, PPOAgent, "ppo")
     n_seeds = len(init)
     obs_dim = env.observation_spec["observation"].shape[-1]
@@ -198,7 +186,7 @@ def make_ppo(
     reads = method.reads("actor", obs_dim)
     actor_body = TensorDictModule(
         nn.Sequential(
-            orthogonal_mlp(reads.dim, action_dim, algo, 0.01, init, device),
+            orthogonal_(algo_mlp(algo, reads.dim, action_dim, init, device), 0.01, init),
             SeedBatchedLogStd(n_seeds, action_dim, algo.init_log_std, device),
         ),
         in_keys=[reads.key],
@@ -216,7 +204,9 @@ def make_ppo(
     reads = method.reads("critic", obs_dim)
     critic = prepend(
         reads.module,
-        ValueOperator(orthogonal_mlp(reads.dim, 1, algo, 1.0, init, device), in_keys=[reads.key]),
+        ValueOperator(
+            orthogonal_(algo_mlp(algo, reads.dim, 1, init, device), 1.0, init), in_keys=[reads.key]
+        ),
     )
     loss = compat.LogWeightPPOLoss(
         policy,

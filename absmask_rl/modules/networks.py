@@ -119,7 +119,8 @@ def run_layers(
 
 
 class SeedBatchedLinear(nn.Module):
-    """``y[k] = x[k] @ W[k] + b[k]`` for every seed ``k``; ``x`` is ``[K, N, in]``."""
+    """The parameters of ``y[k] = x[k] @ W[k] + b[k]`` for every seed ``k`` (``x``: ``[K, N, in]``),
+    which :class:`SeedBatchedMLP` runs through :func:`linear`."""
 
     def __init__(
         self,
@@ -143,24 +144,19 @@ class SeedBatchedLinear(nn.Module):
     def n_seeds(self) -> int:
         return self.weight.shape[0]
 
-    def forward(self, x: Tensor) -> Tensor:
-        return linear(x, self.weight, self.bias)
-
     def extra_repr(self) -> str:
         return f"n_seeds={self.n_seeds}, in_features={self.in_features}, out_features={self.out_features}"
 
 
 class SeedBatchedLayerNorm(nn.Module):
-    """``nn.LayerNorm`` over the last dimension with one affine pair per seed (``[K, 1, features]``,
-    initialised as ``nn.LayerNorm``'s: weight 1, bias 0); ``x`` is ``[K, N, features]``."""
+    """The parameters of ``nn.LayerNorm`` over the last dimension with one affine pair per seed
+    (``[K, 1, features]``, initialised as ``nn.LayerNorm``'s: weight 1, bias 0), which
+    :class:`SeedBatchedMLP` runs through :func:`layer_norm`; ``x`` is ``[K, N, features]``."""
 
     def __init__(self, features: int, n_seeds: int, device: torch.device | str | None = None) -> None:
         super().__init__()
         self.weight = nn.Parameter(torch.ones(n_seeds, 1, features, device=device))
         self.bias = nn.Parameter(torch.zeros(n_seeds, 1, features, device=device))
-
-    def forward(self, x: Tensor) -> Tensor:
-        return layer_norm(x, self.weight, self.bias)
 
 
 ACTIVATION_FUNCTIONS: dict[type[nn.Module], Callable[[Tensor], Tensor]] = {
