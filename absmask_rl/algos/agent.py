@@ -96,7 +96,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import time
+import timeit
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -143,13 +143,8 @@ def bf16_slowdown(size: int = 128, repeats: int = 3) -> float:
 
     def best(dtype: torch.dtype) -> float:
         a = torch.randn(1, size, size).to(dtype)
-        torch.bmm(a, a)
-        times = []
-        for _ in range(repeats):
-            start = time.perf_counter()
-            torch.bmm(a, a)
-            times.append(time.perf_counter() - start)
-        return min(times)
+        torch.bmm(a, a)  # warm-up
+        return min(timeit.repeat(lambda: torch.bmm(a, a), number=1, repeat=repeats))
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -271,9 +266,8 @@ class SeedHealth:
 
     def hold(self) -> None:
         """After every step of an update: the frozen seeds' state back as it was frozen."""
-        if self._targets:
-            for target, frozen in zip(self._targets, self._frozen, strict=True):
-                target.copy_(frozen)
+        for target, frozen in zip(self._targets, self._frozen, strict=True):
+            target.copy_(frozen)
 
     def newly_diverged(self) -> list[int]:
         """The seeds ``alive`` lost since the last call (one host sync)."""

@@ -279,9 +279,8 @@ def input_scale(observation: Tensor) -> Tensor:
 def input_moments(observation: Tensor) -> tuple[Tensor, Tensor]:
     """``[K, n]`` mean and standard deviation of each input over a ``[K, B, n]`` batch, per seed;
     a constant input's deviation is taken as 1 (it carries nothing to rescale)."""
-    x = observation.detach().float()
-    sd = x.std(dim=-2, correction=0)
-    return x.mean(dim=-2), torch.where(sd > 0, sd, torch.ones_like(sd))
+    sd = input_scale(observation)
+    return observation.detach().float().mean(dim=-2), torch.where(sd > 0, sd, torch.ones_like(sd))
 
 
 class StandardisedInput(nn.Module):

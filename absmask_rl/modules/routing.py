@@ -105,16 +105,15 @@ def routed(mask: InputMask | tuple[InputMask, InputMask], trained_by: str = "cri
                 f"the two masks differ in shape: {tuple(actor_mask.phi.shape)} and "
                 f"{tuple(critic_mask.phi.shape)}"
             )
-        return Routed(
-            MaskedInput(actor_mask, detach=False), MaskedInput(critic_mask, detach=False), trained_by
-        )
-    if isinstance(mask, (tuple, list)):
-        raise ValueError(f"trained_by={trained_by!r} takes one mask; a pair is for 'separate'")
-    _check(mask)
-    losses = ROUTINGS[trained_by]
+    else:
+        if isinstance(mask, (tuple, list)):
+            raise ValueError(f"trained_by={trained_by!r} takes one mask; a pair is for 'separate'")
+        _check(mask)
+        actor_mask = critic_mask = mask
+    losses = ROUTINGS[trained_by]  # separate: each view trained by its own loss
     return Routed(
-        MaskedInput(mask, detach="actor" not in losses),
-        MaskedInput(mask, detach="critic" not in losses),
+        MaskedInput(actor_mask, detach="actor" not in losses),
+        MaskedInput(critic_mask, detach="critic" not in losses),
         trained_by,
     )
 
