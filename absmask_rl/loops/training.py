@@ -43,10 +43,11 @@ if TYPE_CHECKING:
 
 
 def make_collector(
-    cfg: DictConfig, env: EnvBase, policy: TensorDictModuleBase, n_seeds: int = 1, frames: int | None = None
+    cfg: DictConfig, env: EnvBase, policy: TensorDictModuleBase, n_seeds: int, frames: int
 ) -> Collector:
     """``algo.frames_per_batch`` frames of each of the ``n_seeds`` seeds per batch (``[K, T]``), up to
-    ``frames`` per seed (``total_frames``; what is left of it for a resumed run), stored on the CPU.
+    ``frames`` per seed (what is left of ``total_frames``, all of it but for a resumed run), stored
+    on the CPU.
 
     Per-step work the loops do not use is off: no trajectory ids, and the same output tensordict
     every batch (the loops copy what they keep, into the replay or the rollout buffer, before the
@@ -54,7 +55,6 @@ def make_collector(
     calls the policy once to learn its outputs, and that call must not draw from the seeds'
     exploration streams (a resumed run builds a collector again). A resumed training env
     continues its interrupted episode (:func:`~absmask_rl.envs.env.continue_episode`)."""
-    frames = cfg.total_frames if frames is None else frames
     if frames <= 0:  # TorchRL reads a total of 0 or less as "no limit"
         raise ValueError(f"a collector needs a positive frame budget per seed, got {frames}")
     with set_exploration_type(ExplorationType.DETERMINISTIC):
