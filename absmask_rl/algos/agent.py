@@ -95,7 +95,8 @@ batch dimensions holding the ``[num_q, K, B, 1]`` values: TorchRL's losses only 
 from __future__ import annotations
 
 import contextlib
-import time
+import functools
+import timeit
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -142,13 +143,8 @@ def bf16_slowdown(size: int = 128, repeats: int = 3) -> float:
 
     def best(dtype: torch.dtype) -> float:
         a = torch.randn(1, size, size).to(dtype)
-        torch.bmm(a, a)
-        times = []
-        for _ in range(repeats):
-            start = time.perf_counter()
-            torch.bmm(a, a)
-            times.append(time.perf_counter() - start)
-        return min(times)
+        torch.bmm(a, a)  # warm-up
+        return min(timeit.repeat(lambda: torch.bmm(a, a), number=1, repeat=repeats))
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -193,61 +189,39 @@ class Precision:
     def autocast(self, loss: nn.Module | None = None, params: tuple[str, ...] = ()) -> Iterator[None]:
         """Autocast for a block of ``loss``'s calls; ``params`` names the loss's parameter sets the
         block reads (``"qvalue_network_params"``, ``"target_actor_network_params"``, ...). A name
-        left out is still correct, only cast in every forward again."""
+        left out is still correct, only cast in every forward again.
+
+        Inside, ``loss.<name>`` reads a bf16 copy of each named parameter set's seed-batched layer
+        weights and biases (the operands of its products). The copy goes in the loss's instance
+        ``__dict__``, which attribute lookup reads before ``nn.Module``'s registry; TorchRL's cached
+        derived sets (the detached critic) are erased on the way in and out so that they derive from
+        the copy inside and the master outside."""
         if self.name == "fp32":
             yield
             return
-        with torch.autocast(self.device_type, dtype=torch.bfloat16), _lend_bf16(loss, params):
-            yield
-
-
-def _matmul_keys(network: nn.Module) -> set[tuple[str, ...]]:
-    """The parameter keys of ``network``'s seed-batched layers (the operands of its products)."""
-    return {
-        (*name.split("."), leaf)
-        for name, module in network.named_modules()
-        if isinstance(module, SeedBatchedLinear)
-        for leaf in ("weight", "bias")
-    }
-
-
-@contextlib.contextmanager
-def _lend_bf16(loss: nn.Module | None, params: tuple[str, ...]) -> Iterator[None]:
-    """``loss.<name>`` reads a bf16 copy of each named parameter set's layer weights and biases
-    inside the block. The copy goes in the loss's instance ``__dict__``, which attribute lookup
-    reads before ``nn.Module``'s registry; TorchRL's cached derived sets (the detached critic) are
-    erased on the way in and out so that they derive from the copy inside and the master outside."""
-    if loss is None or not params:
-        yield
-        return
-    lent = {}
-    for name in params:
-        network = getattr(loss, name.removeprefix("target_").removesuffix("_params"))
-        keys = _matmul_keys(network)
-        master = getattr(loss, name)
-        cast = {k: v.to(torch.bfloat16) if k in keys else v for k, v in master.items(True, True)}
-        lent[name] = TensorDict(cast, batch_size=master.batch_size)
-    compat.erase_loss_cache(loss)
-    loss.__dict__.update(lent)
-    try:
-        yield
-    finally:
-        for name in lent:
-            del loss.__dict__[name]
-        compat.erase_loss_cache(loss)
-
-
-def per_seed_grad_norms(params: Sequence[Tensor], seed_dims: Sequence[int], n_seeds: int) -> Tensor:
-    """``[K]``: each seed's gradient norm over its slices of ``params`` (no gradient: 0)."""
-    grads = [(p.grad, d) for p, d in zip(params, seed_dims, strict=True) if p.grad is not None]
-    if not grads:
-        return torch.zeros(n_seeds, device=params[0].device if params else "cpu")
-    if n_seeds == 1:  # one fused kernel for the whole list
-        return get_total_norm([g for g, _ in grads]).view(1)
-    squares = [
-        torch.linalg.vector_norm(g, dim=[i for i in range(g.ndim) if i != d]).square() for g, d in grads
-    ]
-    return torch.stack(squares).sum(0).sqrt()
+        lent = {}
+        with torch.autocast(self.device_type, dtype=torch.bfloat16):
+            for name in params if loss is not None else ():
+                network = getattr(loss, name.removeprefix("target_").removesuffix("_params"))
+                keys = {
+                    (*path.split("."), leaf)
+                    for path, module in network.named_modules()
+                    if isinstance(module, SeedBatchedLinear)
+                    for leaf in ("weight", "bias")
+                }
+                master = getattr(loss, name)
+                cast = {k: v.to(torch.bfloat16) if k in keys else v for k, v in master.items(True, True)}
+                lent[name] = TensorDict(cast, batch_size=master.batch_size)
+            if lent:
+                compat.erase_loss_cache(loss)
+                loss.__dict__.update(lent)
+            try:
+                yield
+            finally:
+                for name in lent:
+                    del loss.__dict__[name]
+                if lent:
+                    compat.erase_loss_cache(loss)
 
 
 class SeedHealth:
@@ -283,21 +257,17 @@ class SeedHealth:
             for opt, _ in optimizers:
                 compat.set_found_inf(opt, found_inf)
             return
-        views: dict[tuple[int, int], Tensor] = {}
+        view = functools.cache(lambda ndim, d: bad.view([-1 if i == d else 1 for i in range(ndim)]))
         for opt, dims in optimizers:
             params = [p for g in opt.param_groups for p in g["params"]]
             for p, d in zip(params, dims, strict=True):
                 if p.grad is not None:
-                    key = (p.grad.ndim, d)
-                    if key not in views:
-                        views[key] = bad.view([-1 if i == d else 1 for i in range(p.grad.ndim)])
-                    p.grad.masked_fill_(views[key], 0.0)
+                    p.grad.masked_fill_(view(p.grad.ndim, d), 0.0)
 
     def hold(self) -> None:
         """After every step of an update: the frozen seeds' state back as it was frozen."""
-        if self._targets:
-            for target, frozen in zip(self._targets, self._frozen, strict=True):
-                target.copy_(frozen)
+        for target, frozen in zip(self._targets, self._frozen, strict=True):
+            target.copy_(frozen)
 
     def newly_diverged(self) -> list[int]:
         """The seeds ``alive`` lost since the last call (one host sync)."""
@@ -319,12 +289,6 @@ class SeedHealth:
     def seed_state(self, k: int) -> dict | None:
         """What seed ``k``'s checkpoint keeps: its divergence, ``None`` while it trains."""
         return self.diverged.get(k)
-
-
-def state_views(tensors: Sequence[tuple[Tensor, int | None]], k: int) -> list[Tensor]:
-    """Seed ``k``'s slices (views) of the seed-batched tensors of ``tensors`` (``(tensor, seed
-    dim)``; ``None``: shared by the seeds, left out)."""
-    return [t.detach().narrow(d, k, 1) for t, d in tensors if d is not None and t.ndim > 0]
 
 
 MASK_OPTIMIZER = "mask"
@@ -352,24 +316,33 @@ def trainable(params: TensorDictBase) -> list[Tensor]:
     return [p for p in params.values(True, True) if p.requires_grad]
 
 
-def clip_grad_norm_per_seed(params: Sequence[Tensor], seed_dims: Sequence[int], max_norm: float) -> Tensor:
-    """``torch.nn.utils.clip_grad_norm_`` applied to each seed of a seed batch on its own.
+def clip_grad_norm_per_seed(
+    params: Sequence[Tensor], seed_dims: Sequence[int], max_norm: float | None = None
+) -> Tensor:
+    """``torch.nn.utils.clip_grad_norm_`` applied to each seed of a seed batch on its own
+    (``max_norm=None``: the norms only, nothing clipped).
 
     Seed ``k``'s norm is taken over its slices of every gradient (``seed_dims[i]`` is the seed
     dimension of ``params[i]``) and only its slices are scaled, so one seed's large gradient never
     shrinks another's. Same formula as PyTorch: scale by ``min(1, max_norm / (norm + 1e-6))``.
-    Hand-written: PyTorch clips one global norm. Returns the per-seed norms before clipping.
+    Hand-written: PyTorch clips one global norm. Returns the per-seed norms before clipping
+    (``[K]``; no gradient: 0).
     """
     grads = [(p.grad, d) for p, d in zip(params, seed_dims, strict=True) if p.grad is not None]
-    if all(g.shape[d] == 1 for g, d in grads):  # one seed: PyTorch's own (fused) clipping
+    if not grads:
+        return torch.zeros(1, device=params[0].device if params else "cpu")
+    if all(g.shape[d] == 1 for g, d in grads):  # one seed: PyTorch's own (fused) kernels
+        if max_norm is None:
+            return get_total_norm([g for g, _ in grads]).view(1)
         return clip_grad_norm_([p for p in params if p.grad is not None], max_norm, foreach=True).reshape(1)
     norms = torch.stack(
         [torch.linalg.vector_norm(g, dim=[i for i in range(g.ndim) if i != d]) for g, d in grads]
     )
     total = torch.linalg.vector_norm(norms, dim=0)
-    coef = torch.clamp(max_norm / (total + 1e-6), max=1.0)
-    for g, d in grads:
-        g.mul_(coef.view([-1 if i == d else 1 for i in range(g.ndim)]))
+    if max_norm is not None:
+        coef = torch.clamp(max_norm / (total + 1e-6), max=1.0)
+        for g, d in grads:
+            g.mul_(coef.view([-1 if i == d else 1 for i in range(g.ndim)]))
     return total
 
 
@@ -420,10 +393,7 @@ def step_optimizers(
     norms = []
     for optimizer, dims, clipped in steps:
         params = [p for g in optimizer.param_groups for p in g["params"]]
-        if max_grad_norm is not None and clipped:
-            norms.append(clip_grad_norm_per_seed(params, dims, max_grad_norm))
-        else:
-            norms.append(per_seed_grad_norms(params, dims, health.n_seeds))
+        norms.append(clip_grad_norm_per_seed(params, dims, max_grad_norm if clipped else None))
     health.guard(losses, norms, [(optimizer, dims) for optimizer, dims, _ in steps])
     for optimizer, _, _ in steps:
         optimizer.step()
@@ -455,23 +425,17 @@ def loss_seed_dim(key: str) -> int | None:
     return 1 if key.startswith(Q_PREFIXES) else 0
 
 
-def loss_state(state: Mapping[str, Tensor], k: int) -> dict[str, Tensor]:
-    return {key: take_seed(v, loss_seed_dim(key), k) for key, v in state.items()}
-
-
 def optimizer_state(optimizer: Optimizer, seed_dims: Sequence[int], k: int) -> dict:
     """Seed ``k``'s slice of an optimizer's ``state_dict`` (``seed_dims`` in param-group order)."""
     state = optimizer.state_dict()
     sliced = {
         i: {
-            name: take_seed(v, seed_dims[i] if isinstance(v, Tensor) and v.ndim > 0 else None, k)
-            if isinstance(v, Tensor)
-            else v
+            name: take_seed(v, seed_dims[i] if v.ndim > 0 else None, k) if isinstance(v, Tensor) else v
             for name, v in s.items()
         }
         for i, s in state["state"].items()
     }
-    return {"state": sliced, "param_groups": state["param_groups"]}
+    return {**state, "state": sliced}
 
 
 def agent_state(agent, k: int | None = None) -> dict:
@@ -485,7 +449,7 @@ def agent_state(agent, k: int | None = None) -> dict:
             "optimizers": {name: opt.state_dict() for name, opt in agent.optimizers.items()},
         }
     return {
-        "loss": loss_state(agent.loss.state_dict(), k),
+        "loss": {key: take_seed(v, loss_seed_dim(key), k) for key, v in agent.loss.state_dict().items()},
         "method": {key: take_seed(v, 0, k) for key, v in agent.method.state_dict().items()},
         "optimizers": {
             name: optimizer_state(opt, agent.seed_dims[name], k) for name, opt in agent.optimizers.items()
@@ -494,23 +458,8 @@ def agent_state(agent, k: int | None = None) -> dict:
     }
 
 
-def state_tensors(
-    loss, method, optimizers: Mapping[str, Optimizer], seed_dims: Mapping[str, Sequence[int]]
-) -> list[tuple[Tensor, int | None]]:
-    """Every tensor of an agent's state that an update changes, with its seed dimension (``None``:
-    shared by the seeds): the loss module's (networks, targets, SAC's entropy coefficient), the
-    masks' and the optimizers' moments. The live tensors, not copies."""
-    out = [(v, loss_seed_dim(key)) for key, v in loss.state_dict().items()]
-    out += [(v, 0) for v in method.state_dict().values()]
-    for name, opt in optimizers.items():
-        params = [p for g in opt.param_groups for p in g["params"]]
-        for p, d in zip(params, seed_dims[name], strict=True):
-            out += [(v, d) for v in opt.state.get(p, {}).values() if isinstance(v, Tensor) and v.ndim > 0]
-    return out
-
-
 def join_loss_states(states: Sequence[Mapping[str, Tensor]]) -> dict[str, Tensor]:
-    """The batch's loss state from its seeds' slices (the inverse of :func:`loss_state`)."""
+    """The batch's loss state from its seeds' slices (the inverse of :func:`agent_state`'s)."""
     out = {}
     for key, first in states[0].items():
         dim = loss_seed_dim(key)
@@ -520,50 +469,16 @@ def join_loss_states(states: Sequence[Mapping[str, Tensor]]) -> dict[str, Tensor
 
 def join_optimizer_states(states: Sequence[dict], seed_dims: Sequence[int]) -> dict:
     """An optimizer's ``state_dict`` from its seeds' slices (the inverse of :func:`optimizer_state`)."""
-    joined = {}
-    for i, first in states[0]["state"].items():
-        joined[i] = {
+    joined = {
+        i: {
             name: torch.cat([s["state"][i][name] for s in states], seed_dims[i])
             if isinstance(v, Tensor) and v.ndim > 0
             else v
             for name, v in first.items()
         }
-    return {"state": joined, "param_groups": states[0]["param_groups"]}
-
-
-def load_agent_state(agent, states: Sequence[dict]) -> None:
-    """Load an agent from its seeds' states, seed ``k`` from ``states[k]``."""
-    saved, expected = sorted(states[0]["optimizers"]), sorted(agent.optimizers)
-    if saved != expected:  # e.g. mask=shared before its mask had an optimizer of its own
-        raise IncompatibleStateError(
-            f"this checkpoint holds the optimizers {saved}, this version's agent has {expected}; "
-            "it was written by an older version and cannot be resumed (train the run again)"
-        )
-    agent.loss.load_state_dict(join_loss_states([s["loss"] for s in states]))
-    agent.method.load_state_dict(
-        {key: torch.cat([s["method"][key] for s in states]) for key in states[0]["method"]}
-    )
-    for name, opt in agent.optimizers.items():
-        opt.load_state_dict(
-            join_optimizer_states([s["optimizers"][name] for s in states], agent.seed_dims[name])
-        )
-    refreeze(agent, states)
-
-
-def freeze(agent, k: int, info: dict, optimizers=None, seed_dims=None) -> None:
-    """Freeze diverged seed ``k`` of an agent (:class:`~absmask_rl.algos.agent.SeedHealth`):
-    its slice of every tensor of :func:`state_tensors` stays as it is now."""
-    tensors = state_tensors(
-        agent.loss, agent.method, optimizers or agent.optimizers, seed_dims or agent.seed_dims
-    )
-    agent.health.freeze(k, state_views(tensors, k), info)
-
-
-def refreeze(agent, states: Sequence[dict]) -> None:
-    """A resumed batch keeps its diverged seeds frozen."""
-    for k, state in enumerate(states):
-        if state["diverged"] is not None:
-            agent.freeze(k, state["diverged"])
+        for i, first in states[0]["state"].items()
+    }
+    return {**states[0], "state": joined}
 
 
 EnsembleFn = Callable[[TensorDictBase, TensorDictBase], TensorDictBase]
@@ -611,6 +526,12 @@ class Agent:
     seed_dims: dict[str, list[int]]
     health: SeedHealth
 
+    def __post_init__(self) -> None:
+        """A dataclass subclass given no ``health``: one built for its K seeds, on its device."""
+        if self.health is None:
+            device = next(iter(self.optimizers.values())).param_groups[0]["params"][0].device
+            self.health = SeedHealth(self.n_seeds, device)
+
     @property
     def n_seeds(self) -> int:
         return self.noise.n_seeds
@@ -620,9 +541,19 @@ class Agent:
         raise NotImplementedError
 
     def freeze(self, k: int, info: dict) -> None:
-        """Seed ``k`` diverged: its state stops changing (:class:`SeedHealth`)."""
-        tensors = state_tensors(self.loss, self.method, self.optimizers, self.seed_dims)
-        self.health.freeze(k, state_views(tensors, k), info)
+        """Seed ``k`` diverged: its state stops changing (:class:`SeedHealth`). What is held: its
+        slice of every tensor of the state that an update changes (the loss module's networks,
+        targets and SAC's entropy coefficient, the masks', the optimizers' moments), live."""
+        tensors = [(v, loss_seed_dim(key)) for key, v in self.loss.state_dict().items()]
+        tensors += [(v, 0) for v in self.method.state_dict().values()]
+        for name, opt in self.optimizers.items():
+            params = [p for g in opt.param_groups for p in g["params"]]
+            for p, d in zip(params, self.seed_dims[name], strict=True):
+                tensors += [
+                    (v, d) for v in opt.state.get(p, {}).values() if isinstance(v, Tensor) and v.ndim > 0
+                ]
+        views = [t.detach().narrow(d, k, 1) for t, d in tensors if d is not None and t.ndim > 0]
+        self.health.freeze(k, views, info)
 
     def extra_state(self, k: int | None) -> dict:
         """What else the agent keeps (the whole batch's, or seed ``k``'s): none by default."""
@@ -640,7 +571,23 @@ class Agent:
 
     def load_seed_state_dicts(self, states: list[dict]) -> None:
         """Seed ``k`` from ``states[k]`` (what :meth:`seed_state_dict` gave)."""
-        load_agent_state(self, states)
+        saved, expected = sorted(states[0]["optimizers"]), sorted(self.optimizers)
+        if saved != expected:  # e.g. mask=shared before its mask had an optimizer of its own
+            raise IncompatibleStateError(
+                f"this checkpoint holds the optimizers {saved}, this version's agent has {expected}; "
+                "it was written by an older version and cannot be resumed (train the run again)"
+            )
+        self.loss.load_state_dict(join_loss_states([s["loss"] for s in states]))
+        self.method.load_state_dict(
+            {key: torch.cat([s["method"][key] for s in states]) for key in states[0]["method"]}
+        )
+        for name, opt in self.optimizers.items():
+            opt.load_state_dict(
+                join_optimizer_states([s["optimizers"][name] for s in states], self.seed_dims[name])
+            )
+        for k, state in enumerate(states):  # a resumed batch keeps its diverged seeds frozen
+            if state["diverged"] is not None:
+                self.freeze(k, state["diverged"])
         self.load_extra_state(states)
 
 
@@ -660,7 +607,8 @@ def build_off_policy(
     """What SAC and TD3 build alike, in this order (the order of the initialisation draws): the
     method's setup, the actor (``make_actor(reads)``), the Q nets, the loss (``make_loss(actor,
     q_nets)``) with its TD(0) estimator and soft target update, the method's attach, the
-    optimizers. Returns ``(actor, loss, target_updater, optimizers, seed_dims, trained)``."""
+    optimizers (the networks', then the method's own, :func:`own_optimizers`). Returns ``(actor,
+    loss, target_updater, optimizers, seed_dims, trained)``."""
     refuse_unheard(method, agent, algo.name)
     obs_dim = env.observation_spec["observation"].shape[-1]
     action_dim = action_spec.shape[-1]
@@ -679,4 +627,8 @@ def build_off_policy(
         "actor": (trainable(loss.actor_network_params), 0, algo.actor_lr),
     }
     optimizers, seed_dims, trained = actor_critic_optimizers(networks, method)
+    own, own_dims = own_optimizers(method)
+    optimizers.update(own)
+    seed_dims.update(own_dims)
+    trained.update({name: [p for g in opt.param_groups for p in g["params"]] for name, opt in own.items()})
     return actor, loss, target_updater, optimizers, seed_dims, trained

@@ -43,7 +43,7 @@ import torch
 from omegaconf import DictConfig
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
-from torch import Tensor, nn
+from torch import nn
 from torch.optim import Adam
 from torch.optim.lr_scheduler import LambdaLR
 from torchrl.envs import EnvBase
@@ -56,27 +56,15 @@ from absmask_rl.envs.env import ReturnScaling, observation_normalization
 from absmask_rl.methods.base import AgentParts, Method, refuse_unheard
 from absmask_rl.modules.networks import (
     SeedBatchedLogStd,
-    SeedBatchedMLP,
     SeedNoise,
     SeedNormal,
-    activation_class,
+    algo_mlp,
     orthogonal_,
     prepend,
 )
 from absmask_rl.modules.routing import LOSSES
 
 LOSS_KEYS = ("loss_objective", "loss_critic", "loss_entropy")
-
-
-class SeedBatchedClipPPOLoss(compat.LogWeightPPOLoss):
-    """TorchRL's ``ClipPPOLoss``, unchanged, that also gives each seed's clip fraction: TorchRL
-    reports one fraction for the whole minibatch, so the log-weights of the latest call are kept
-    (until the next) and :meth:`seed_clip_fraction` reduces them per seed."""
-
-    def seed_clip_fraction(self) -> Tensor:
-        lw = self.log_weights
-        clipped = (lw.clamp(*compat.clip_bounds(self)) != lw).to(lw.dtype)
-        return clipped.reshape(lw.shape[0], -1).mean(-1)
 
 
 @dataclass
@@ -90,7 +78,7 @@ class PPOAgent(Agent):
     )
     policy: ProbabilisticActor
     critic: TensorDictSequential
-    loss: SeedBatchedClipPPOLoss
+    loss: compat.LogWeightPPOLoss
     advantage: GAE
     optimizers: dict[str, Adam]
     scheduler: LambdaLR
@@ -103,9 +91,7 @@ class PPOAgent(Agent):
 
     def __post_init__(self) -> None:
         self.actor = self.policy
-        if self.health is None:
-            device = self.optimizers["adam"].param_groups[0]["params"][0].device
-            self.health = SeedHealth(self.n_seeds, device)
+        super().__post_init__()
 
     def update(self, batch: TensorDictBase) -> TensorDictBase:
         """One minibatch step of the clipped PPO loss of every seed (``batch`` is ``[K, B]``); the
@@ -130,7 +116,11 @@ class PPOAgent(Agent):
         metrics = {name: v.detach() for name, v in losses.items()}
         if "loss_entropy" in losses:  # loss_entropy = -coeff * entropy, per sample
             metrics["entropy"] = -metrics["loss_entropy"] / self.loss.entropy_coeff
-        metrics["clip_fraction"] = self.loss.seed_clip_fraction()
+        # Each seed's clip fraction (TorchRL reports one for the whole minibatch), from the
+        # log-weights the loss kept of this call.
+        lw = self.loss.log_weights
+        clipped = (lw.clamp(*compat.clip_bounds(self.loss)) != lw).to(lw.dtype)
+        metrics["clip_fraction"] = clipped.reshape(lw.shape[0], -1).mean(-1)
         return TensorDict(metrics, batch_size=[k])
 
     def extra_state(self, k: int | None) -> dict:
@@ -172,22 +162,6 @@ class SeedMinibatches:
             g.set_state(s)
 
 
-def orthogonal_mlp(
-    in_features: int,
-    out_features: int,
-    algo: DictConfig,
-    last_gain: float,
-    generators: Sequence[torch.Generator],
-    device: str,
-) -> SeedBatchedMLP:
-    """One Tanh MLP per seed with orthogonal weights (gain sqrt 2; ``last_gain`` for the output
-    layer) from each seed's generator, and zero biases."""
-    net = SeedBatchedMLP(
-        in_features, out_features, algo.hidden_sizes, activation_class(algo.activation), generators, device
-    )
-    return orthogonal_(net, last_gain, generators)
-
-
 def make_ppo(
     algo: DictConfig,
     method: Method,
@@ -199,8 +173,10 @@ def make_ppo(
     minibatch_generators: Sequence[torch.Generator],
 ) -> PPOAgent:
     """PPO of Appendix C.2 for ``env``'s observation and action specs, one agent per seed:
-    weights from ``init`` (actor, then critic), sampling noise from ``noise``, minibatch
-    permutations from ``minibatch_generators`` (one of each per seed)."""
+    weights from ``init`` (actor, then critic: Tanh MLPs with orthogonal weights, gain sqrt 2,
+    :func:`~absmask_rl.modules.networks.orthogonal_`; PPO refuses ``algo.layer_norm``), sampling
+    noise from ``noise``, minibatch permutations from ``minibatch_generators`` (one of each per
+    seed)."""
     refuse_unheard(method, PPOAgent, "ppo")
     n_seeds = len(init)
     obs_dim = env.observation_spec["observation"].shape[-1]
@@ -210,7 +186,7 @@ def make_ppo(
     reads = method.reads("actor", obs_dim)
     actor_body = TensorDictModule(
         nn.Sequential(
-            orthogonal_mlp(reads.dim, action_dim, algo, 0.01, init, device),
+            orthogonal_(algo_mlp(algo, reads.dim, action_dim, init, device), 0.01, init),
             SeedBatchedLogStd(n_seeds, action_dim, algo.init_log_std, device),
         ),
         in_keys=[reads.key],
@@ -228,9 +204,11 @@ def make_ppo(
     reads = method.reads("critic", obs_dim)
     critic = prepend(
         reads.module,
-        ValueOperator(orthogonal_mlp(reads.dim, 1, algo, 1.0, init, device), in_keys=[reads.key]),
+        ValueOperator(
+            orthogonal_(algo_mlp(algo, reads.dim, 1, init, device), 1.0, init), in_keys=[reads.key]
+        ),
     )
-    loss = SeedBatchedClipPPOLoss(
+    loss = compat.LogWeightPPOLoss(
         policy,
         critic,
         clip_epsilon=algo.clip_epsilon,

@@ -42,17 +42,15 @@ from absmask_rl.algos.agent import (
     SeedHealth,
     build_off_policy,
     ensemble_call,
-    own_optimizers,
     step_optimizers,
 )
 from absmask_rl.methods.base import AUX_LOSS, HOOKS, Method
 from absmask_rl.modules.networks import (
     GaussianActionNoise,
-    SeedBatchedMLP,
     SeedNoise,
     SmoothingNoise,
     WarmupPolicy,
-    activation_class,
+    algo_mlp,
     prepend,
 )
 
@@ -87,11 +85,7 @@ class TD3Agent(Agent):
     precision: Precision = field(default_factory=Precision)
     updates: int = 0
     last_actor_loss: Tensor | None = None
-    health: SeedHealth | None = None  # built from the K seeds and the device
-
-    def __post_init__(self) -> None:
-        if self.health is None:
-            self.health = SeedHealth(self.n_seeds, self.policy.low.device)
+    health: SeedHealth | None = None  # built from the K seeds and the device (Agent.__post_init__)
 
     def _clip_and_step(self, name: str, losses: Tensor) -> None:
         """Clip per seed, guard (``losses``: ``[K]``), step optimizer ``name``."""
@@ -185,24 +179,16 @@ def make_deterministic_actor(
     mask: TensorDictModuleBase | None,
     generators: Sequence[torch.Generator],
     device: str,
-    smoothing: SmoothingNoise | None = None,
+    smoothing: SmoothingNoise,
 ) -> TensorDictSequential:
     """``a = tanh(MLP(s))`` scaled to the action bounds (then ``smoothing``, the identity but
     in the target computation)."""
-    net = SeedBatchedMLP(
-        obs_dim,
-        action_spec.shape[-1],
-        algo.hidden_sizes,
-        activation_class(algo.activation),
-        generators,
-        device,
-        algo.get("layer_norm", False),
-    )
+    net = algo_mlp(algo, obs_dim, action_spec.shape[-1], generators, device)
     return prepend(
         mask,
         TensorDictModule(net, in_keys=[in_key], out_keys=["param"]),
         TanhModule(in_keys=["param"], out_keys=["action"], spec=action_spec),
-        *([smoothing] if smoothing is not None else []),
+        smoothing,
     )
 
 
@@ -251,10 +237,6 @@ def make_td3(
         make_actor,
         make_loss,
     )
-    own, own_dims = own_optimizers(method)
-    optimizers.update(own)
-    seed_dims.update(own_dims)
-    trained.update({name: [p for g in opt.param_groups for p in g["params"]] for name, opt in own.items()})
     low, high = action_spec.space.low, action_spec.space.high
     exploring = TensorDictSequential(actor, GaussianActionNoise(algo.exploration_noise, low, high, noise))
     policy = WarmupPolicy(exploring, low, high, noise)

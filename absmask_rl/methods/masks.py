@@ -86,7 +86,7 @@ resumed run records the scores it would have.
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
-from contextlib import ExitStack, contextmanager
+from contextlib import AbstractContextManager, ExitStack, contextmanager
 from typing import Any
 
 import torch
@@ -95,7 +95,15 @@ from torch import Tensor, linalg, nn
 
 from absmask_rl.methods.base import Method, MethodContext, Reads
 from absmask_rl.methods.configs import GroupLassoConfig, InputMaskConfig, MaDiConfig
-from absmask_rl.modules.mask import ACTOR_INPUT_KEY, CRITIC_INPUT_KEY, InputMask, MaskModule, StochasticGates
+from absmask_rl.modules.mask import (
+    ACTOR_INPUT_KEY,
+    CRITIC_INPUT_KEY,
+    InputMask,
+    MaskedInput,
+    MaskModule,
+    StochasticGates,
+    setting,
+)
 from absmask_rl.modules.networks import SeedBatchedMLP, activation_class
 from absmask_rl.modules.routing import Routed, routed
 
@@ -112,15 +120,15 @@ class InputMaskMethod(Method):
         route = config.route
         names = ["actor", "critic"] if route == "separate" else [route]
         for name in names:
-            self.masks[name] = self._new_mask()
+            if config.gate == "stg":
+                mask = StochasticGates(
+                    context.n_inputs, config.sigma, config.lam, config.init, context.n_seeds
+                )
+            else:
+                mask = InputMask(context.n_inputs, config.temperature, config.init, context.n_seeds)
+            self.masks[name] = mask.to(context.device)
         gates = tuple(self.masks.values())
         self.routed = routed(gates if route == "separate" else gates[0], route)
-
-    def _new_mask(self) -> InputMask:
-        c, ctx = self.config, self.context
-        if c.gate == "stg":
-            return StochasticGates(ctx.n_inputs, c.sigma, c.lam, c.init, ctx.n_seeds).to(ctx.device)
-        return InputMask(ctx.n_inputs, c.temperature, c.init, ctx.n_seeds).to(ctx.device)
 
 
 class MaDi(Method):
@@ -134,7 +142,7 @@ class MaDi(Method):
         n = context.n_inputs
         act = activation_class(config.activation)
         self.masks[NAME] = masker = Masker(n, config.hidden_sizes, act, context.generators, context.device)
-        self.records = {w: GateRecord(masker.n_seeds, n) for w in WINDOWS}
+        self.records = {w: GateRecord(context.n_seeds, n) for w in WINDOWS}
         self.routed = Routed(MaskerInput(masker, True), MaskerInput(masker, detach=False), "critic")
 
     @contextmanager
@@ -178,10 +186,6 @@ class Masker(nn.Module):
         super().__init__()
         self.net = SeedBatchedMLP(n_inputs, n_inputs, hidden_sizes, activation_class, generators, device)
 
-    @property
-    def n_seeds(self) -> int:
-        return self.net.n_seeds
-
     def forward(self, x: Tensor) -> Tensor:
         return torch.sigmoid(self.net(x))
 
@@ -222,37 +226,20 @@ class GateRecord:
         return variance.sqrt().mean(-1).float()
 
 
-class MaskerInput(nn.Module):
-    """``M(s) * s`` (or ``M(s).detach() * s``): the masker's view for one network. Like
-    :class:`~absmask_rl.modules.mask.MaskedInput` it does not register the masker (no functional
-    copies, no lagging target copy).
+class MaskerInput(MaskedInput):
+    """``M(s) * s`` (or ``M(s).detach() * s``): the masker's view for one network. As a
+    :class:`~absmask_rl.modules.mask.MaskedInput` (whose ``detach`` and ``detached`` it shares),
+    it does not register the masker (no functional copies, no lagging target copy).
 
     ``active``: the :class:`GateRecord` its gates are added to, while :meth:`recording`.
     """
 
     def __init__(self, masker: Masker, detach: bool) -> None:
-        super().__init__()
-        object.__setattr__(self, "mask", masker)
-        self.detach = detach
+        super().__init__(masker, detach)
         self.active: GateRecord | None = None
 
-    @contextmanager
-    def recording(self, record: GateRecord) -> Iterator[None]:
-        self.active = record
-        try:
-            yield
-        finally:
-            self.active = None
-
-    @contextmanager
-    def detached(self) -> Iterator[None]:
-        """As :meth:`~absmask_rl.modules.mask.MaskedInput.detached`: inside, the masker is read
-        detached (the critic of an actor loss)."""
-        before, self.detach = self.detach, True
-        try:
-            yield
-        finally:
-            self.detach = before
+    def recording(self, record: GateRecord) -> AbstractContextManager[None]:
+        return setting(self, "active", record)
 
     def apply(self, x: Tensor) -> Tensor:
         gates = self.mask(x)
@@ -263,9 +250,6 @@ class MaskerInput(nn.Module):
         return x * gates
 
     forward = apply
-
-    def extra_repr(self) -> str:
-        return f"detach={self.detach}"
 
 
 FIRST_WEIGHT = ("layers", "0", "weight")  # the first SeedBatchedLinear of a loss's network
@@ -295,9 +279,8 @@ def input_scale(observation: Tensor) -> Tensor:
 def input_moments(observation: Tensor) -> tuple[Tensor, Tensor]:
     """``[K, n]`` mean and standard deviation of each input over a ``[K, B, n]`` batch, per seed;
     a constant input's deviation is taken as 1 (it carries nothing to rescale)."""
-    x = observation.detach().float()
-    sd = x.std(dim=-2, correction=0)
-    return x.mean(dim=-2), torch.where(sd > 0, sd, torch.ones_like(sd))
+    sd = input_scale(observation)
+    return observation.detach().float().mean(dim=-2), torch.where(sd > 0, sd, torch.ones_like(sd))
 
 
 class StandardisedInput(nn.Module):

@@ -63,8 +63,8 @@ clipped noise instead, while the agent's update holds it (TorchRL's own draw is 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Iterable, Sequence
+from contextlib import AbstractContextManager, nullcontext
 
 import torch
 from omegaconf import DictConfig
@@ -77,6 +77,7 @@ from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import IndependentNormal, ProbabilisticActor, TanhModule, TanhNormal
 
 from absmask_rl import compat
+from absmask_rl.modules.mask import setting
 from absmask_rl.modules.options import ACTIVATIONS as ACTIVATION_NAMES
 from absmask_rl.modules.options import COMPILE_MODES as MODES
 
@@ -118,7 +119,8 @@ def run_layers(
 
 
 class SeedBatchedLinear(nn.Module):
-    """``y[k] = x[k] @ W[k] + b[k]`` for every seed ``k``; ``x`` is ``[K, N, in]``."""
+    """The parameters of ``y[k] = x[k] @ W[k] + b[k]`` for every seed ``k`` (``x``: ``[K, N, in]``),
+    which :class:`SeedBatchedMLP` runs through :func:`linear`."""
 
     def __init__(
         self,
@@ -142,24 +144,19 @@ class SeedBatchedLinear(nn.Module):
     def n_seeds(self) -> int:
         return self.weight.shape[0]
 
-    def forward(self, x: Tensor) -> Tensor:
-        return linear(x, self.weight, self.bias)
-
     def extra_repr(self) -> str:
         return f"n_seeds={self.n_seeds}, in_features={self.in_features}, out_features={self.out_features}"
 
 
 class SeedBatchedLayerNorm(nn.Module):
-    """``nn.LayerNorm`` over the last dimension with one affine pair per seed (``[K, 1, features]``,
-    initialised as ``nn.LayerNorm``'s: weight 1, bias 0); ``x`` is ``[K, N, features]``."""
+    """The parameters of ``nn.LayerNorm`` over the last dimension with one affine pair per seed
+    (``[K, 1, features]``, initialised as ``nn.LayerNorm``'s: weight 1, bias 0), which
+    :class:`SeedBatchedMLP` runs through :func:`layer_norm`; ``x`` is ``[K, N, features]``."""
 
     def __init__(self, features: int, n_seeds: int, device: torch.device | str | None = None) -> None:
         super().__init__()
         self.weight = nn.Parameter(torch.ones(n_seeds, 1, features, device=device))
         self.bias = nn.Parameter(torch.zeros(n_seeds, 1, features, device=device))
-
-    def forward(self, x: Tensor) -> Tensor:
-        return layer_norm(x, self.weight, self.bias)
 
 
 ACTIVATION_FUNCTIONS: dict[type[nn.Module], Callable[[Tensor], Tensor]] = {
@@ -295,6 +292,21 @@ def activation_class(name: str) -> type[nn.Module]:
     return ACTIVATIONS[name]
 
 
+def algo_mlp(
+    algo: DictConfig,
+    in_features: int,
+    out_features: int,
+    generators: Sequence[torch.Generator],
+    device: torch.device | str | None = None,
+) -> SeedBatchedMLP:
+    """A :class:`SeedBatchedMLP` of ``algo.hidden_sizes``, ``algo.activation`` and ``algo.layer_norm``."""
+    activation = activation_class(algo.activation)
+    layer_norm = algo.get("layer_norm", False)
+    return SeedBatchedMLP(
+        in_features, out_features, algo.hidden_sizes, activation, generators, device, layer_norm
+    )
+
+
 def prepend(mask: TensorDictModuleBase | None, *modules: TensorDictModule) -> TensorDictSequential:
     """``TensorDictSequential(mask, *modules)``, or of ``modules`` alone without a mask."""
     return TensorDictSequential(*([mask] if mask is not None else []), *modules)
@@ -303,21 +315,16 @@ def prepend(mask: TensorDictModuleBase | None, *modules: TensorDictModule) -> Te
 def make_gaussian_actor(
     obs_dim: int,
     action_spec: TensorSpec,
-    hidden_sizes: Sequence[int],
-    activation: str,
+    algo: DictConfig,
     in_key: str,
     mask: TensorDictModuleBase | None,
     generators: Sequence[torch.Generator],
     device: str = "cpu",
-    layer_norm: bool = False,
 ) -> ProbabilisticActor:
-    """SAC's tanh-Gaussian policy: ``MLP -> (loc, scale)`` on ``in_key``; its sample is
-    ``tanh(loc + scale * noise)`` scaled to the bounds, with ``noise`` read from the tensordict
-    (see :class:`SeedTanhNormal`)."""
-    action_dim = action_spec.shape[-1]
-    net = SeedBatchedMLP(
-        obs_dim, 2 * action_dim, hidden_sizes, activation_class(activation), generators, device, layer_norm
-    )
+    """SAC's tanh-Gaussian policy (:func:`algo_mlp`): ``MLP -> (loc, scale)`` on ``in_key``; its
+    sample is ``tanh(loc + scale * noise)`` scaled to the bounds, with ``noise`` read from the
+    tensordict (see :class:`SeedTanhNormal`)."""
+    net = algo_mlp(algo, obs_dim, 2 * action_spec.shape[-1], generators, device)
     params = TensorDictModule(
         nn.Sequential(net, NormalParamExtractor()), in_keys=[in_key], out_keys=["loc", "scale"]
     )
@@ -361,15 +368,7 @@ def make_q_networks(
     """
     nets = []
     for _ in range(algo.num_q_nets):
-        mlp = SeedBatchedMLP(
-            obs_dim + action_dim,
-            1,
-            algo.hidden_sizes,
-            activation_class(algo.activation),
-            generators,
-            device,
-            algo.get("layer_norm", False),
-        )
+        mlp = algo_mlp(algo, obs_dim + action_dim, 1, generators, device)
         q = TensorDictModule(mlp, in_keys=[in_key, "action"], out_keys=["state_action_value"])
         nets.append(prepend(mask, q))
     return nets
@@ -563,18 +562,12 @@ class SmoothingNoise(TensorDictModuleBase):
         self.noise = noise
         self.eps: Tensor | None = None
 
-    @contextmanager
-    def drawn(self, shape: Sequence[int], device: torch.device) -> Iterator[None]:
+    def drawn(self, shape: Sequence[int], device: torch.device) -> AbstractContextManager[None]:
         """Inside, the actor adds one fresh per-seed draw of ``shape`` (``[K, B, action_dim]``)."""
         if self.sigma == 0:  # TD3 without smoothing draws nothing
-            yield
-            return
+            return nullcontext()
         eps = self.noise.normal(shape, torch.float32, device)
-        self.eps = (eps * self.sigma).clamp(-self.clip, self.clip)
-        try:
-            yield
-        finally:
-            self.eps = None
+        return setting(self, "eps", (eps * self.sigma).clamp(-self.clip, self.clip))
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         if self.eps is not None:
