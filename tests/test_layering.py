@@ -100,7 +100,8 @@ def test_every_import_goes_down_or_sideways_in_the_layers() -> None:
 
 
 def test_the_package_root_holds_no_loose_modules() -> None:
-    loose = sorted(p.name for p in PACKAGE.glob("*.py") if p.name not in ("__init__.py", "compat.py"))
+    allowed = ("__init__.py", "compat.py", "commands.py")  # compat below every layer, commands above
+    loose = sorted(p.name for p in PACKAGE.glob("*.py") if p.name not in allowed)
     assert not loose, f"modules directly under absmask_rl/: {loose} (put each in the package of its job)"
 
 

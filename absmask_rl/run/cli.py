@@ -442,11 +442,10 @@ def main() -> None:
     from absmask_rl.envs.tasks import CONF, register
     from absmask_rl.run.config import integral_numbers
 
+    register(CONF)  # task=<any dm_control suite task or Gymnasium MuJoCo v5 id>
     if (text := help_text(sys.argv[1:], CONF)) is not None:  # Hydra's own takes over a second of CPU
         print(text)
         sys.exit(0)
-
-    register(CONF)  # task=<any dm_control suite task or Gymnasium MuJoCo v5 id>
     sys.argv[1:] = expand_resume(sys.argv[1:])  # resume=<job dir>: its directory, resume=true
     sys.argv[1:] = integral_numbers(sys.argv[1:])  # total_frames=1e4: 10000
     errors = pre_checks(sys.argv[1:], CONF)

@@ -215,8 +215,8 @@ def test_standardised_training_ignores_each_input_s_scale_and_offset_and_the_wei
 
 def test_the_entry_points_flush_subnormal_floats_and_building_an_agent_does_not():
     """Shrunk columns pass through subnormal values, on which x86 kernels run 200x slower:
-    ``run.py`` and ``evaluate.py`` flush them to zero (:func:`~absmask_rl.run.train.flush_subnormals`)
-    before they build an agent; building one changes no process setting (a library user's
+    ``absmask-run`` and ``absmask-evaluate`` flush them to zero
+    (:func:`~absmask_rl.run.train.flush_subnormals`) before they build an agent; building one changes no process setting (a library user's
     process stays as it was)."""
     import ast
 
@@ -237,10 +237,10 @@ def test_the_entry_points_flush_subnormal_floats_and_building_an_agent_does_not(
     finally:
         torch.set_flush_denormal(True)  # as the suite's setup leaves it
         env.close()
-    for script in ("run.py", "evaluate.py"):
+    for module in ("run/cli.py", "report/evaluate.py"):  # absmask-run's and absmask-evaluate's
         calls = [
             node
-            for node in ast.walk(ast.parse((ROOT / script).read_text()))
+            for node in ast.walk(ast.parse((ROOT / "absmask_rl" / module).read_text()))
             if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "flush_subnormals"
         ]
-        assert calls, f"{script} does not call flush_subnormals()"
+        assert calls, f"{module} does not call flush_subnormals()"
