@@ -216,8 +216,8 @@ def test_standardised_training_ignores_each_input_s_scale_and_offset_and_the_wei
 def test_the_entry_points_flush_subnormal_floats_and_building_an_agent_does_not():
     """Shrunk columns pass through subnormal values, on which x86 kernels run 200x slower:
     ``absmask-run`` and ``absmask-evaluate`` flush them to zero
-    (:func:`~absmask_rl.run.train.flush_subnormals`) before they build an agent; building one changes no process setting (a library user's
-    process stays as it was)."""
+    (:func:`~absmask_rl.run.train.flush_subnormals`) before they build an agent; building one
+    changes no process setting (a library user's process stays as it was)."""
     import ast
 
     from absmask_rl.run.seeding import derive_seeds
