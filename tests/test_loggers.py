@@ -1,9 +1,12 @@
 """``logger=tensorboard``: TorchRL's TensorboardLogger writes the same scalars as the other
 backends, one event directory per seed of a batch; a resumed run hides what a lost process logged
-after its checkpoint."""
+after its checkpoint. wandb is quiet on the console unless ``logger.verbose=true``."""
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -45,3 +48,26 @@ def test_a_resumed_tensorboard_log_hides_what_came_after_the_checkpoint(tmp_path
         resumed.log_scalar("x", -float(step), step=step)
     close_logger(resumed)
     assert scalars(tmp_path)["x"] == [(100, 100.0), (200, 200.0), (300, -300.0), (400, -400.0)]
+
+
+WANDB_RUN = """
+from omegaconf import OmegaConf
+from absmask_rl.run.records import close_logger, make_logger
+cfg = OmegaConf.create({{"logger": {{"backend": "wandb", "mode": "offline", "project": "p", "group": None,
+                                    "verbose": {verbose}}}}})
+logger = make_logger(cfg, {run_dir!r}, "run")
+logger.log_scalar("x", 1.0, step=1)
+close_logger(logger)
+print("our last line")
+"""
+
+
+@pytest.mark.parametrize("verbose", [False, True])
+def test_wandb_prints_only_when_asked(tmp_path, verbose):
+    env = {k: v for k, v in os.environ.items() if k != "WANDB_SILENT"}  # the suite's own silencing
+    code = WANDB_RUN.format(verbose=verbose, run_dir=str(tmp_path))
+    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    said = [line for line in (proc.stdout + proc.stderr).splitlines() if line.startswith("wandb:")]
+    assert bool(said) == verbose, said
+    assert list(tmp_path.glob("wandb/offline-run-*"))  # written either way

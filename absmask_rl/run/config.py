@@ -145,12 +145,15 @@ class EvalConfig:
 
 @dataclass
 class LoggerConfig:
-    """The experiment logger (``backend``); wandb's ``mode``, ``project`` and ``group``."""
+    """The experiment logger (``backend``); wandb's ``mode``, ``project``, ``group`` and
+    ``verbose`` (its banner, sync lines and closing history on the console; off, so a run's own
+    lines come last)."""
 
     backend: str = _f("none", choices=("wandb", "csv", "tensorboard", "none"))
     mode: str = _f("offline", choices=("offline", "online"))  # wandb's
     project: str = "absmask-rl"
     group: str | None = None
+    verbose: bool = False  # wandb's console output
 
 
 @dataclass

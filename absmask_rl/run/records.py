@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import wandb
 from omegaconf import DictConfig, OmegaConf
 from scipy.stats import mannwhitneyu
 from torch import Tensor
@@ -302,6 +303,7 @@ def make_logger(
         **({"group": logger.group} | batched),
         config=OmegaConf.to_container(cfg, resolve=True),
         log_env_packages=False,
+        settings=wandb.Settings(silent=not logger.verbose),
     )
 
 
