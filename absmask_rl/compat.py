@@ -13,6 +13,7 @@ Each entry says why public API does not do the job.
 from __future__ import annotations
 
 import inspect
+import warnings
 from importlib.metadata import version
 from typing import Any
 
@@ -73,6 +74,14 @@ class RunningNorm(VecNormV2):
     zero gives; every other input is normalised exactly as by ``VecNormV2``. Why here: the
     variance is computed inside ``_norm`` and ``_get_loc_scale`` from the private ``_loc`` and
     ``_var`` (instance attributes), and ``VecNormV2`` has no public hook for it."""
+
+    def set_container(self, container: Any) -> None:
+        """As ``VecNormV2``'s, without its warning that statistics per entry of a batched env are
+        experimental: one set per sub-env (``reduce_batch_dims=False``) is what the lockstep env
+        needs, and the tests hold it to PPO's results (``tests/algos/test_ppo_seed_batch.py``)."""
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", "Support of RunningNorm for containers with non-empty")
+            super().set_container(container)
 
     def _norm(self, data, loc, var, count):
         return super()._norm(data, loc, var.apply(lambda v, m: torch.maximum(v, m.square()), loc), count)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import pytest
 import torch
 from torchrl.envs import VecNormV2
@@ -100,6 +102,13 @@ def test_observation_normalisation_touches_only_the_relevant_inputs():
     torch.testing.assert_close(obs_a[-1, :N_REL], ((obs_b[-1, :N_REL] - loc) / scale).clamp(-10, 10))
     seen = torch.cat([b["observation"][:1, :N_REL], obs_b[:, :N_REL]])
     torch.testing.assert_close(loc, seen.mean(0), rtol=1e-3, atol=1e-4)
+
+
+def test_the_per_sub_env_normaliser_warns_of_nothing():
+    """TorchRL calls statistics per entry of a batched env experimental; they are what we use."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ppo_env(compose_config(TINY_PPO).algo).rollout(3)
 
 
 def test_rewards_are_scaled_but_episode_return_is_the_tasks_own():
