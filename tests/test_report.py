@@ -10,6 +10,7 @@ import torch
 from omegaconf import OmegaConf
 
 from absmask_rl.report.build import ReportError, build
+from absmask_rl.report.build import main as report_main
 from absmask_rl.report.results import load, read_run
 from absmask_rl.report.statistics import bootstrap, common_grid, group_rows, markdown, on_grid, task_averaged
 from absmask_rl.run.records import RunRecords, save_config
@@ -159,6 +160,16 @@ def test_the_report_writes_every_figure_and_table_and_lists_exclusions(tmp_path)
     )  # O, D, C, M(+1 setting)
     again = build([runs], out)  # the report's own directory is not read as runs
     assert len(again.groups) == len(report.groups)
+
+
+def test_a_run_whose_method_class_cannot_be_imported_is_one_line_and_exit_2(tmp_path, capsys):
+    run = write_run(tmp_path, "r", [1.0, 2.0])
+    plugin = "mask:\n  _target_: no_such_pkg.Gate\n  mode: hard_concrete\n"  # as a plugin's run records it
+    config = (run / "config.yaml").read_text().replace("mask:\n  mode: critic\n", plugin, 1)
+    (run / "config.yaml").write_text(config)
+    assert report_main([str(tmp_path)]) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith(f"error: {run}: mask._target_='no_such_pkg.Gate' cannot be imported"), line
 
 
 @pytest.mark.slow

@@ -164,11 +164,10 @@ def implementation(cfg: DictConfig) -> type[Method]:
 
 
 def method_label(mask: DictConfig) -> str:
-    """A ``mask`` entry's report label: its declaration's ``label``, else its identity (``mode``)."""
+    """A ``mask`` entry's report label: its declaration's ``label``, else its identity (``mode``).
+    A class named by import path that cannot be imported raises :class:`MethodError` (its label
+    is the class's to say)."""
     mode = str(mask.get("mode"))
     target = mask.get(TARGET)
-    try:
-        declaration = _resolve_target(str(target)).Config if target is not None else METHODS.get(mode)
-    except MethodError:
-        declaration = None
+    declaration = _resolve_target(str(target)).Config if target is not None else METHODS.get(mode)
     return getattr(declaration, "label", None) or mode

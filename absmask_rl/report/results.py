@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from absmask_rl.methods.registry import method_label
+from absmask_rl.methods.registry import MethodError, method_label
 from absmask_rl.run import jobs
 from absmask_rl.run.config import load_saved_config
 from absmask_rl.run.jobs import link_error
@@ -180,6 +180,10 @@ def read_run(path: Path) -> Run:
     summary = json.loads((path / "summary.json").read_text())
     config = load_saved_config(path / "config.yaml")
     jobs.load_plugins(config.get("plugins"))  # a plugin's method names its own label
+    try:
+        variant_label(config)  # a method class named by import path, which names its label
+    except MethodError as e:  # never a run filed under a label that is not its method's
+        raise jobs.PluginError(f"{path}: {e}") from e
     with open(path / "evaluations.csv", newline="") as f:
         header, *rows = list(csv.reader(f)) or [[]]
     columns = {c: [r[i] for r in rows] for i, c in enumerate(header)}
