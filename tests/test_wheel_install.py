@@ -1,14 +1,19 @@
 """The package as a wheel, not an editable checkout: ``pip install .`` or ``pip install
-git+<url>`` must carry the task and distractor presets the Gymnasium env reads (conf/ lies
-outside the package; pyproject.toml maps it into the wheel as ``absmask_rl._conf``), and the
-list of packages pyproject.toml names must be every package of the checkout."""
+git+<url>`` must carry the presets (conf/ lies outside the package; pyproject.toml maps it into
+the wheel as ``absmask_rl._conf``) and put the commands on the path, and the list of packages
+pyproject.toml names must be every package of the checkout. The installed commands run the
+quickstart, a sweep, the report and the evaluation from a directory that is not the checkout,
+and every command they print works when pasted there."""
 
 from __future__ import annotations
 
 import json
+import os
+import shlex
 import shutil
 import subprocess
 import sys
+import sysconfig
 import zipfile
 from pathlib import Path
 
@@ -87,3 +92,74 @@ def test_a_wheel_installed_apart_from_the_checkout_makes_the_gymnasium_env(tmp_p
     expected = checkout.reset(seed=0)[0]
     assert expected.shape == (5 + 40,)
     np.testing.assert_array_equal(np.asarray(out["obs"], dtype=expected.dtype), expected)
+
+
+QUICK = ["total_frames=600", "algo.learning_starts=300", "eval.interval=300", "eval.episodes=1"]
+QUICK += ["eval.max_steps=20", "algo.hidden_sizes=[16,16]"]
+
+
+def installed_venv(tmp_path: Path) -> dict[str, str]:
+    """A fresh venv in ``tmp_path`` with the wheel installed by pip (its commands in ``bin/``) and
+    the checkout's dependencies on its path (no network); the environment of a shell in which it
+    is activated."""
+    wheels, venv = tmp_path / "wheels", tmp_path / "venv"
+    pip = [sys.executable, "-m", "pip", "--disable-pip-version-check", "-q"]
+    source = tmp_path / "source"
+    source.mkdir()
+    for name in SOURCES:  # built from a copy: an in-tree build would leave build/ in the checkout
+        src = ROOT / name
+        copy = shutil.copytree if src.is_dir() else shutil.copy2
+        copy(
+            src, source / name, **({"ignore": shutil.ignore_patterns("__pycache__")} if src.is_dir() else {})
+        )
+    subprocess.run(
+        [*pip, "wheel", str(source), "--no-deps", "--no-build-isolation", "-w", str(wheels)], check=True
+    )
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
+    python = venv / "bin" / "python"
+    (wheel,) = wheels.glob("absmask_rl-*.whl")
+    subprocess.run(
+        [*pip, "--python", str(python), "install", "--no-deps", str(wheel)], check=True, timeout=300
+    )
+    site = subprocess.run(
+        [str(python), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
+        capture_output=True,
+        text=True,
+    ).stdout.strip()
+    (Path(site) / "dependencies.pth").write_text(sysconfig.get_path("purelib") + "\n")
+    return {**SCRIPT_ENV, "PATH": f"{venv / 'bin'}{os.pathsep}{os.environ['PATH']}", "VIRTUAL_ENV": str(venv)}
+
+
+def shell(line: str, cwd: Path, env: dict[str, str]) -> subprocess.CompletedProcess:
+    """``line`` as a user pastes it into a shell in ``cwd``."""
+    proc = subprocess.run(line, shell=True, cwd=cwd, env=env, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, f"{line}\n{proc.stderr[-3000:]}"
+    return proc
+
+
+def printed(out: str, prefix: str) -> str:
+    (line,) = [x for x in out.splitlines() if x.startswith(prefix)]
+    return line.removeprefix(prefix)
+
+
+@pytest.mark.slow
+def test_the_installed_commands_run_report_and_evaluate_where_they_are_run(tmp_path):
+    env = installed_venv(tmp_path)
+    outside = tmp_path / "work"
+    outside.mkdir()
+    assert shutil.which("absmask-run", path=env["PATH"]) == str(tmp_path / "venv" / "bin" / "absmask-run")
+    module = shell("python -c 'import absmask_rl; print(absmask_rl.__file__)'", outside, env).stdout
+    assert module.startswith(str(tmp_path / "venv"))  # the wheel, not the checkout
+
+    run = shell(shlex.join(["absmask-run", "+experiment=quickstart", *QUICK]), outside, env).stdout
+    job = Path(outside / printed(run, "done: 1 run(s) in ").split(",")[0])
+    assert (job / "summary.json").exists() and (job / "run.log").exists()
+    shell(printed(run, "plot them: "), outside, env)  # pasted where it was printed
+    assert (job / "report" / "report.md").exists()
+    said = shell(f"absmask-evaluate {shlex.quote(str(job.relative_to(outside)))}", outside, env).stdout
+    assert "= evaluations.csv" in said, said
+
+    sweep = ["absmask-run", "-m", "+experiment=quickstart", *QUICK, "seed=0,1", "logger=none"]
+    out = shell(shlex.join(sweep), outside, env).stdout
+    assert printed(out, "done: ").startswith("2 jobs in ") and "(2 completed, 0 failed, 0 diverged)" in out
+    assert "2 runs" in shell(printed(out, "plot them: "), outside, env).stdout
