@@ -92,6 +92,7 @@ def test_a_plugin_registers_a_method_and_a_kind_that_train(plugin, tmp_path):
     validate(cfg)
     summary = run_experiment(build_experiment(cfg, tmp_path / "run"))[0]
     assert summary["status"] == "completed"
+    assert summary["distractors"]["family"] == "paper+uncontrollable=flat"  # never pooled with paper
     header = (tmp_path / "run" / "evaluations.csv").read_text().splitlines()[0]
     assert "alpha/critic/uncontrollable:flat[0]" in header
     alpha = float((tmp_path / "run" / "evaluations.csv").read_text().splitlines()[1].split(",")[7])

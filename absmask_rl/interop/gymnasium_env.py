@@ -29,6 +29,7 @@ Importing it imports TorchRL, which sets ``multiprocessing``'s start method to `
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium
@@ -47,12 +48,14 @@ from absmask_rl.envs.distractors.transform import (
 from absmask_rl.envs.env import family_transforms, sub_env_seeds
 from absmask_rl.envs.lockstep import DMCSubEnv, GymSubEnv
 from absmask_rl.envs.tasks import TaskSpec, task_spec
+from absmask_rl.run.jobs import PluginError, load_plugins
 from absmask_rl.run.seeding import derive_seeds
 
 ROLES = ("train", "eval")
 ENV_OPTIONS = (
     "task",
     "distractors",
+    "plugins",
     "role",
     "render_mode",
     "time_limit",
@@ -68,8 +71,11 @@ class DistractedEnv(gymnasium.Env):
 
     ``task``: a dm_control ``<domain>-<task>`` name, a Gymnasium MuJoCo v5 id or any registered
     Gymnasium id with a continuous ``Box`` action space (``conf/task/`` presets keep their
-    velocity scales). ``distractors``: a ``conf/distractors/`` preset; its counts and its kinds'
-    options are keyword arguments (``n_controllable=20``, ``sigma=0.2``) overriding the preset.
+    velocity scales). ``distractors``: a ``conf/distractors/`` preset; its counts, its kinds'
+    options and the kinds themselves are keyword arguments overriding the preset
+    (``n_controllable=20``, ``sigma=0.2``, ``uncontrollable="my_pkg.lorenz.Lorenz"`` or a name a
+    plugin registers), by the same rules as ``run.py``'s ``distractors.*`` keys; ``plugins``:
+    modules imported first, as ``run.py``'s ``plugins=[...]``.
     ``role``: ``"train"`` or ``"eval"``, which of a run's two envs this is. ``time_limit``: a
     dm_control task's episode length in seconds, as ``task.time_limit`` (``gymnasium.make``'s own
     ``max_episode_steps`` adds Gymnasium's ``TimeLimit`` wrapper, on either backend).
@@ -114,6 +120,7 @@ class DistractedEnv(gymnasium.Env):
         self,
         task: str = "cheetah-run",
         distractors: str = "paper",
+        plugins: Sequence[str] = (),
         role: str = "train",
         render_mode: str | None = None,
         time_limit: float | None = None,
@@ -127,6 +134,10 @@ class DistractedEnv(gymnasium.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             modes = self.metadata["render_modes"]
             raise ValueError(f"render_mode={render_mode!r} is invalid: must be None or one of {modes}")
+        try:
+            load_plugins(list(plugins))  # what they register is chosen by name, as in run.py
+        except PluginError as e:
+            raise ValueError(str(e)) from None
         try:
             family, n_con, n_unc = distractor_family(distractors, options)
         except ValueError as e:

@@ -27,6 +27,7 @@ from pathlib import Path
 import torch
 from scipy import stats
 
+from absmask_rl.envs.distractors.family import family_name
 from absmask_rl.evaluation.evaluator import EpisodeRecorder
 from absmask_rl.report.probe import run_probe
 from absmask_rl.report.saved_runs import LoadedAgent, SavedRunError, find_jobs, load_agent, load_job
@@ -121,7 +122,7 @@ def evaluate_job(loaded: LoadedAgent, args: argparse.Namespace, command: str) ->
             "algo": job.cfg.algo.name,
             "task": job.cfg.task.name,
             "mask": job.cfg.mask.mode,
-            "distractors": job.cfg.distractors.family,
+            "distractors": family_name(job.cfg.distractors),
             "seed": seed,
             "checkpoint_frame": job.frame,
             "episodes": loaded.cfg.eval.episodes,

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from absmask_rl.envs.distractors.family import family_name
 from absmask_rl.methods.registry import MethodError, method_label
 from absmask_rl.run import jobs
 from absmask_rl.run.config import load_saved_config
@@ -99,8 +100,9 @@ class Run:
 
     @property
     def family(self) -> str:
-        """The distractor family (``conf/distractors/``); ``-`` for the oracle, which has none."""
-        return "-" if self.variant == "O" else str(self.config.distractors.family)
+        """The distractor family (``conf/distractors/``, and what the run changed of it:
+        :func:`~absmask_rl.envs.distractors.family.family_name`); ``-`` for the oracle."""
+        return "-" if self.variant == "O" else family_name(self.config.distractors)
 
     @property
     def algo(self) -> str:

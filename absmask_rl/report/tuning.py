@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 from omegaconf import OmegaConf
 
+from absmask_rl.envs.distractors.family import family_name
 from absmask_rl.report.results import Excluded, Group, differences, load
 from absmask_rl.report.statistics import run_metrics, write_csv
 
@@ -253,7 +254,7 @@ def _budget(groups: Sequence[Group]) -> str:
     return (
         f"{cfg.algo.name.upper()}, {int(cfg.total_frames)} frames per seed "
         f"({int(cfg.algo.learning_starts)} random), seeds {_seed_list(seeds)}, distractors "
-        f"{d.family} ({d.n_controllable} controllable + {d.n_uncontrollable} uncontrollable), "
+        f"{family_name(d)} ({d.n_controllable} controllable + {d.n_uncontrollable} uncontrollable), "
         f"evaluation every {cfg.eval.interval} frames, {cfg.eval.episodes} episodes"
     )
 

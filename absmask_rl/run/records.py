@@ -41,7 +41,7 @@ from torch import Tensor
 from torch.utils.tensorboard import SummaryWriter
 from torchrl.record.loggers import CSVLogger, Logger, TensorboardLogger, WandbLogger
 
-from absmask_rl.envs.distractors.family import limit_of, structure_of
+from absmask_rl.envs.distractors.family import family_name, limit_of, structure_of
 from absmask_rl.envs.distractors.transform import DISTRACTOR_GROUPS, GROUPS, is_distractor, label_group
 from absmask_rl.run.jobs import write_bytes, write_text
 
@@ -61,7 +61,7 @@ def distractor_summary(d: DictConfig) -> dict:
     a case an input mask should solve)."""
     st = structure_of(d)
     return {
-        "family": st["family"],
+        "family": family_name(d),  # paper+uncontrollable=lorenz where a kind was overridden
         "n_controllable": d.n_controllable,
         "n_uncontrollable": d.n_uncontrollable,
         "controllable": st["controllable"],

@@ -273,3 +273,20 @@ def test_a_seeds_noise_stream_is_untouched_by_another_seeds_reset(preset):
     env.reset(td.set("_reset", torch.tensor([[True], [False]])))  # seed 0 only
     after = [g.get_state() for g in distractors.noise_generators]
     assert not torch.equal(after[0], before[0]) and torch.equal(after[1], before[1])
+
+
+def test_a_family_whose_structure_was_changed_is_named_for_the_change():
+    from absmask_rl.envs.distractors.family import distractor_preset, family_name
+
+    paper = distractor_preset("paper")
+    assert family_name(paper) == "paper"
+    assert family_name({**paper, "uncontrollable": "ou"}) == "paper+uncontrollable=ou"
+    assert family_name({**paper, "controllable": "my.Kind", "projection": True}) == (
+        "paper+controllable=my.Kind+projection=True"
+    )
+    coupled = distractor_preset("reward_coupled")
+    assert (
+        family_name({**coupled, "reward_coupling": 0.3}) == "reward_coupled"
+    )  # an option, not the structure
+    assert family_name({**paper, "reward_coupling": 0.3}) == "paper+reward_coupling=0.3"
+    assert family_name({**paper, "family": "mine"}) == "mine"  # no preset: its own name

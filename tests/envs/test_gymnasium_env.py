@@ -352,8 +352,9 @@ def test_rgb_array_renders_the_tasks_frame():
         ({"distractors": "randomwalk"}, "distractors='randomwalk' is not a distractor family (did you mean"),
         (
             {"distractors": "random_walk", "theta_low": 0.1},
-            "has no option theta_low; allowed: ['bias_high', 'bias_low', 'delta', 'mean_high', "
-            "'mean_low', 'n_controllable', 'n_uncontrollable', 'sigma', 'weight_high', 'weight_low']",
+            "has no option theta_low; allowed: ['bias_high', 'bias_low', 'controllable', 'delta', "
+            "'mean_high', 'mean_low', 'n_controllable', 'n_uncontrollable', 'sigma', 'uncontrollable', "
+            "'weight_high', 'weight_low']",
         ),
         ({"distractors": "paper", "sigma": 0.1}, "has no option sigma; allowed:"),
         ({"role": "test"}, "role='test' is invalid: must be one of ('train', 'eval')"),
@@ -377,5 +378,34 @@ def test_bad_arguments_are_one_line_value_errors_naming_the_allowed(kwargs, says
 
 
 def test_an_unknown_keyword_also_names_the_envs_own_arguments():
-    with pytest.raises(ValueError, match=r"and the env's own: \['task', 'distractors', 'role'"):
+    with pytest.raises(ValueError, match=r"and the env's own: \['task', 'distractors', 'plugins', 'role'"):
         DistractedEnv(distractors="gaussian", rho=0.5)
+
+
+SINUSOIDS = {"freq_low": 0.01, "freq_high": 0.1, "mean_low": 1.0, "mean_high": 2.0, "amplitude": 1.0}
+
+
+def test_a_users_kind_by_import_path_is_the_stacks_env_for_the_same_config(monkeypatch):
+    """``uncontrollable=<import path>`` and its options, as ``run.py``'s ``distractors.*`` keys
+    take them: the same env step for step, filed under a family name that says the kind changed."""
+    monkeypatch.syspath_prepend(str(ROOT / "examples" / "sinusoid_distractors"))
+    kind = {"uncontrollable": "sinusoids.Sinusoid", **SINUSOIDS}
+    train, _ = stack_envs("cheetah-run", "paper", 3, **SMALL, **kind)
+    env = make(**SMALL, **kind)
+    assert env.unwrapped.labels == train.input_labels and "uncontrollable:sinusoid[0]" in train.input_labels
+    assert_same_episode(train, env, 3, 8)
+    assert env.unwrapped.family.name == "paper+uncontrollable=sinusoids.Sinusoid"
+
+
+def test_a_plugin_registers_a_kind_the_env_chooses_by_name(tmp_path, monkeypatch):
+    (tmp_path / "my_kinds.py").write_text(
+        "from absmask_rl.envs.distractors.family import register_kind\n"
+        "from sinusoids import Sinusoid\n"
+        "register_kind(type('Waves', (Sinusoid,), {'name': 'waves'}))\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.syspath_prepend(str(ROOT / "examples" / "sinusoid_distractors"))
+    env = make(plugins=["my_kinds"], uncontrollable="waves", **SMALL, **SINUSOIDS)
+    assert "uncontrollable:waves[0]" in env.unwrapped.labels
+    with pytest.raises(ValueError, match="plugin 'no_such_plugin' cannot be imported"):
+        make(plugins=["no_such_plugin"])

@@ -365,14 +365,36 @@ def family_options(preset: Mapping[str, object]) -> list[str]:
     return sorted(keys)
 
 
+def family_name(d: Mapping[str, object]) -> str:
+    """The name a run's distractors are filed under: the preset's (``distractors.family``) or,
+    where the config changed what the family is (a block's kind, the projection, a reward
+    coupling turned on or off), the preset's name and each change, ``paper+uncontrollable=lorenz``:
+    a report never pools such runs with the preset's own. A name that is no preset stays as it is."""
+    st = structure_of(d)
+    base = str(st["family"]).split("+")[0]
+    try:
+        preset = structure_of(distractor_preset(base))
+    except ValueError:
+        return str(st["family"])
+    changed = [f"{k}={st[k]}" for k in (*BLOCK_NAMES, "projection") if str(st[k]) != str(preset[k])]
+    if (float(st["reward_coupling"]) != 0) != (float(preset["reward_coupling"]) != 0):
+        changed.append(f"reward_coupling={st['reward_coupling']}")
+    return "+".join([base, *changed])
+
+
 def distractor_family(name: str, overrides: Mapping[str, object]) -> tuple[DistractorFamily, int, int]:
     """The family ``distractors=<name>`` with ``overrides`` (``ValueError`` for a key the family
     does not read, or a value ``run.py`` refuses: :func:`check_distractors`), and its
-    ``n_controllable``, ``n_uncontrollable``."""
-    preset = distractor_preset(name)
-    allowed = family_options(preset)
+    ``n_controllable``, ``n_uncontrollable``. ``controllable`` / ``uncontrollable`` choose a
+    block's kind (a registered name or a ``Kind`` subclass's import path) as
+    ``distractors.<block>=`` does for ``run.py``; its options join the allowed ones, and the
+    family's name says so (:func:`family_name`)."""
+    kinds = {k: v for k, v in overrides.items() if k in BLOCK_NAMES}  # a kind by name or import path
+    preset = {**distractor_preset(name), **kinds}
+    allowed = sorted([*family_options(preset), *BLOCK_NAMES])
     unknown = sorted(set(overrides) - set(allowed))
     if unknown:
         raise ValueError(f"distractors={name!r} has no option {', '.join(unknown)}; allowed: {allowed}")
     config = {**preset, **overrides}
+    config["family"] = family_name(config)
     return check_distractors(config), config["n_controllable"], config["n_uncontrollable"]
