@@ -231,3 +231,23 @@ def test_a_wrong_type_or_key_is_one_line_before_any_rule_compares_values(overrid
     overrides = [f"+{o}" if o.startswith("mask._target_") else o for o in overrides]
     with pytest.raises(ConfigError, match=message):
         validate(compose(CONF, overrides))  # a wrong type or key while composing, a bad value after
+
+
+def test_a_plugins_method_chosen_by_mode_alone_takes_only_its_configs_keys(plugin):
+    """``plugins=[pkg] mask.mode=half`` from the default config (``mask=critic``): the method's
+    Config decides its keys, not the default preset's (whose ``temperature`` it lacks)."""
+    from absmask_rl.run.cli import method_choice, pre_checks
+
+    argv = [f"plugins=[{plugin}]", "mask.mode=half", "distractors.uncontrollable=flat"]
+    chosen = method_choice(argv, CONF)
+    assert chosen == [f"plugins=[{plugin}]", "mask=none", "mask.mode=half", "distractors.uncontrollable=flat"]
+    assert pre_checks(chosen, CONF) == []
+    assert "temperature" in pre_checks([f"plugins=[{plugin}]", "mask=critic", "mask.mode=half"], CONF)[0]
+
+
+def test_a_built_in_mode_alone_is_its_preset():
+    from absmask_rl.run.cli import method_choice
+
+    assert method_choice(["mask.mode=group_lasso", "seed=1"], CONF) == ["mask=group_lasso", "seed=1"]
+    assert method_choice(["-m", "mask.mode=critic,actor"], CONF) == ["-m", "mask=critic,actor"]
+    assert method_choice(["mask=stg", "mask.mode=stg"], CONF) == ["mask=stg", "mask.mode=stg"]  # chosen

@@ -161,6 +161,28 @@ def job_error(job: Sequence[str], conf_dir: Path) -> str | None:
     return None
 
 
+def method_choice(argv: Sequence[str], conf_dir: Path) -> list[str]:
+    """``mask.mode=X`` without a ``mask=`` choice chooses the method: ``mask=X`` where ``X`` is a
+    preset, else ``mask=none mask.mode=X`` (a plugin's method, whose ``Config`` then decides
+    every key), never the default preset's keys under another method's name. A sweep of
+    presets (``mask.mode=critic,actor``) becomes ``mask=critic,actor``; anything else is left
+    as it is."""
+    if any(a.lstrip("+~").startswith("mask=") for a in argv):
+        return list(argv)
+    presets = available(conf_dir, "mask", search_dirs(argv))
+    rewritten = []
+    for arg in argv:
+        key, sep, value = arg.partition("=")
+        if sep and key == "mask.mode" and "${" not in value:
+            modes = value.split(",")
+            if all(m in presets for m in modes):
+                arg = f"mask={value}"
+            elif len(modes) == 1:
+                rewritten.append("mask=none")
+        rewritten.append(arg)
+    return rewritten
+
+
 def help_text(argv: Sequence[str], conf_dir: Path) -> str | None:
     """``run.py --help``: the header and footer of ``conf/hydra/help/absmask.yaml`` around every
     config group's presets (those of a ``hydra.searchpath`` override too), as Hydra's help template
@@ -448,6 +470,7 @@ def main() -> None:
         sys.exit(0)
     sys.argv[1:] = expand_resume(sys.argv[1:])  # resume=<job dir>: its directory, resume=true
     sys.argv[1:] = integral_numbers(sys.argv[1:])  # total_frames=1e4: 10000
+    sys.argv[1:] = method_choice(sys.argv[1:], CONF)  # mask.mode=my_method: its Config's keys only
     errors = pre_checks(sys.argv[1:], CONF)
     if errors:
         print("\n".join(f"error: {line}" for line in errors), file=sys.stderr)
