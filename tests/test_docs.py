@@ -64,3 +64,20 @@ def test_every_section_a_comment_or_docstring_names_exists() -> None:
             if section not in known:
                 stale.append(f'{path.relative_to(ROOT)}: {where} "{section}"')
     assert not stale, f"pointers to sections that do not exist: {stale}"
+
+
+def test_the_loggers_the_configuration_page_lists_are_the_presets() -> None:
+    text = (ROOT / "docs" / "configuration.md").read_text()
+    (listed,) = re.findall(r"`logger/` \(([^)]*)\)", text)
+    names = sorted(n.removesuffix(" default") for n in re.findall(r"`([a-z]+)`(?: default)?", listed))
+    assert names == sorted(p.stem for p in (ROOT / "conf" / "logger").glob("*.yaml"))
+
+
+def test_every_timing_names_where_it_was_measured_or_links_there() -> None:
+    """A time the docs quote for a tier, the quickstart or a command is measured in one place
+    (docs/testing.md, docs/quickstart.md), which names the CPU; elsewhere it links there."""
+    for page in (ROOT / "README.md", ROOT / ".ci" / "run", ROOT / "conf" / "hydra" / "help" / "absmask.yaml"):
+        quoted = re.findall(r"(?:about|~|at most)\s*\d+\s*min", page.read_text())
+        assert not quoted, f"{page.relative_to(ROOT)} quotes {quoted}: link to docs/testing.md instead"
+    for page in ("testing.md", "quickstart.md"):
+        assert re.search(r"AMD EPYC|Intel Xeon", (ROOT / "docs" / page).read_text()), page

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -14,8 +15,9 @@ from absmask_rl.report.build import main as report_main
 from absmask_rl.report.results import load, read_run
 from absmask_rl.report.statistics import bootstrap, common_grid, group_rows, markdown, on_grid, task_averaged
 from absmask_rl.run.records import RunRecords, save_config
-from tests.conftest import TINY, compose_config, run_script, run_without_traceback
+from tests.conftest import ROOT, TINY, compose_config, run_script, run_without_traceback
 
+DOCS = ROOT / "docs" / "results-and-sweeps.md"
 LABELS = ["relevant:position[0]", "relevant:velocity[0]", "controllable[0]", "uncontrollable[0]"]
 
 
@@ -152,6 +154,10 @@ def test_the_report_writes_every_figure_and_table_and_lists_exclusions(tmp_path)
     for pattern in ("figure1_sac", "tasks_sac", "gates_sac_C_s*", "gates_sac_M_s*", "figure2_sac_*_C_s*"):
         (png,) = out.glob(f"{pattern}.png")
         assert png.stat().st_size > 0 and png.with_suffix(".pdf").exists(), pattern
+    documented = re.findall(r"`((?:figure1|figure2|tasks|gates)_[a-z<>_]+)`", DOCS.read_text())
+    patterns = [re.compile(re.sub(r"<[a-z]+>", "[^_]+", d)) for d in documented]
+    for png in out.glob("*.png"):  # every figure under a name docs/results-and-sweeps.md gives
+        assert any(p.fullmatch(png.stem) for p in patterns), f"{png.name} is not one of {documented}"
     text = (out / "report.md").read_text()
     assert "failed" in text and "status failed (boom)" in text
     assert "| sac | reacher-hard | C |" in (out / "returns.md").read_text()

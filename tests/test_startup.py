@@ -39,7 +39,7 @@ def probe(args: list[str], cwd) -> str:
 @pytest.mark.parametrize(
     ("args", "says"),
     [
-        (["--help"], "python run.py +experiment=quickstart"),
+        (["--help"], "absmask-run +experiment=quickstart"),
         (["foo=1"], "error: foo is not a config key"),
         (["mask=criticc"], "error: mask=criticc is not a preset (did you mean critic?)"),
         (["resume=true"], "error: resume=true needs the job's directory"),
