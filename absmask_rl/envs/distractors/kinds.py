@@ -88,7 +88,15 @@ class Kind:
     a built-in kind's ``name`` and options come from its declaration, :func:`declared`) and
     ``scaled`` (the options the probe's ``shift_x<f>`` multiplies by ``f``). ``action_dim`` and
     ``relevant_dim`` are the task's; the kinds that need more (``noisy_tv``'s second env,
-    ``marginal``'s recording) get it from ``make_env`` before their parameters are drawn."""
+    ``marginal``'s recording) get it from ``make_env`` before their parameters are drawn.
+
+    Shapes, for ``G`` seed groups of ``M`` sub-envs and a kind of ``n`` inputs: :meth:`draw`
+    returns one seed's parameters, ``[n]`` vectors (or ``[n, k]`` matrices, e.g. a weight
+    ``[n, |A|]``); :meth:`prepare` gets them stacked per seed, ``[G, n]`` (``[G, n, k]``), and
+    makes the vectors ``[G, 1, n]``; the state that :meth:`reset` returns and :meth:`step`
+    receives and returns is ``[G, M, n]`` (a kind with more state than inputs: ``[G, M, s]``,
+    which :meth:`observe` maps to ``[G, M, n]``); ``action`` is ``[G, M, |A|]`` and
+    ``relevant`` (the task's inputs) ``[G, M, R]``."""
 
     name: ClassVar[str]
     group: ClassVar[str]
@@ -116,7 +124,7 @@ class Kind:
         raise NotImplementedError
 
     def reset(self, p: Parameters, noise: GroupNoise, relevant: Tensor) -> Tensor:
-        """The state ``[G, M, s]`` at reset (stacked parameters ``p``, relevant inputs ``[G, M, R]``)."""
+        """The state at reset, ``[G, M, n]`` (or ``[G, M, s]``; shapes: the class docstring)."""
         raise NotImplementedError
 
     def step(
