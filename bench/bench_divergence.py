@@ -19,7 +19,7 @@ from contextlib import contextmanager
 import torch
 from common import agent_and_batches, cpu_model, interleaved, update_rate
 
-from absmask_rl.algos import ppo, sac, td3
+from absmask_rl.algos import agent as agent_module
 
 
 class NoGuard:
@@ -40,15 +40,18 @@ class NoGuard:
 
 @contextmanager
 def without_norms():
-    """The per-seed norms the guard reads, not computed (clipping still computes its own)."""
-    saved = [m.per_seed_grad_norms for m in (sac, td3, ppo)]
-    for m in (sac, td3, ppo):
-        m.per_seed_grad_norms = lambda params, dims, k: torch.zeros(k)
+    """The per-seed norms the guard reads, not computed where nothing is clipped (clipping still
+    computes its own): ``step_optimizers`` looks ``clip_grad_norm_per_seed`` up in its module."""
+    clip = agent_module.clip_grad_norm_per_seed
+
+    def clip_only(params, dims, max_norm=None):
+        return torch.zeros(1) if max_norm is None else clip(params, dims, max_norm)
+
+    agent_module.clip_grad_norm_per_seed = clip_only
     try:
         yield
     finally:
-        for m, f in zip((sac, td3, ppo), saved, strict=True):
-            m.per_seed_grad_norms = f
+        agent_module.clip_grad_norm_per_seed = clip
 
 
 def before(agent, algo: str):
