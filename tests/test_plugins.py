@@ -251,3 +251,22 @@ def test_a_built_in_mode_alone_is_its_preset():
     assert method_choice(["mask.mode=group_lasso", "seed=1"], CONF) == ["mask=group_lasso", "seed=1"]
     assert method_choice(["-m", "mask.mode=critic,actor"], CONF) == ["-m", "mask=critic,actor"]
     assert method_choice(["mask=stg", "mask.mode=stg"], CONF) == ["mask=stg", "mask.mode=stg"]  # chosen
+
+
+def test_a_plugin_algorithms_schema_types_its_entry():
+    """``register_algorithm(name, build, schema)``: an ``algo`` entry that its preset did not
+    type is checked against the schema, a wrong type in one line as for the built-ins."""
+    from absmask_rl.run.config import AGENTS, SCHEMAS, SACConfig, register_algorithm
+
+    register_algorithm("my_sac", AGENTS.get("sac"), schema=SACConfig)
+    try:
+        cfg = compose_config(["mask=none"])  # the built-in methods name the algorithms they support
+        entry = {**OmegaConf.to_container(cfg.algo, resolve=True), "name": "my_sac"}
+        cfg.algo = OmegaConf.create(entry)  # as a preset without defaults: [/schema_sac@_here_]
+        validate(cfg)
+        cfg.algo.batch_size = "abc"
+        with pytest.raises(ConfigError, match=r"^algo.batch_size='abc' is invalid: must be an integer >= 1$"):
+            validate(cfg)
+    finally:
+        AGENTS.pop("my_sac", None)
+        SCHEMAS.pop("my_sac", None)

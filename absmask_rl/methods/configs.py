@@ -21,7 +21,6 @@ from typing import Any, ClassVar
 from absmask_rl.modules.options import ACTIVATIONS
 from absmask_rl.modules.routing import ROUTINGS
 
-ALL_ALGORITHMS = ("sac", "td3", "ppo")
 GATES = ("sigmoid", "stg")
 GROUP_LASSO_SCALES = ("std", "standardised", "none")  # mask.scale: why, methods.group_lasso
 
@@ -58,7 +57,7 @@ class Declaration:
     its identity (:attr:`identity`: the name its runs are filed and labelled under)."""
 
     target: ClassVar[str | None] = None  # "module:Class" of the implementation; None: a plugin's
-    algorithms: ClassVar[tuple[str, ...]] = ALL_ALGORITHMS
+    algorithms: ClassVar[tuple[str, ...] | None] = None  # those it supports; None: any, a plugin's too
     requires: ClassVar[str] = ""  # why the other algorithms are refused
     label: ClassVar[str | None] = None  # report.py's label of its runs (None: its identity)
     group: ClassVar[str] = "mask"  # the config group of its entry (mask | aux)
@@ -72,7 +71,7 @@ class Declaration:
         this method refuses; ``cfg`` is the whole run config. The default refuses the algorithms
         not in :attr:`algorithms`, saying why (:attr:`requires`)."""
         algo = cfg.algo.name
-        if algo not in self.algorithms:
+        if self.algorithms is not None and algo not in self.algorithms:
             names = " and ".join(a.upper() for a in self.algorithms)
             why = f" ({self.requires})" if self.requires else ""
             raise ValueError(

@@ -372,6 +372,12 @@ def validate(cfg: DictConfig) -> None:
     schema = OmegaConf.get_type(a) if OmegaConf.get_type(a) is not dict else SCHEMAS.get(a.name)
     families = sorted({"off_policy", "on_policy", *LOOPS})
     _require(a.family in families, "algo.family", a.family, f"must be one of {families}")
+    if schema is not None and OmegaConf.get_type(a) is dict:  # a plugin's schema: its types too
+        try:
+            OmegaConf.merge(OmegaConf.structured(schema), a)
+        except OmegaConfBaseException as e:
+            e.full_key = f"algo.{e.full_key}"
+            raise _composition_error(e, []) from None
     for group, node, prefix in ((RunConfig, cfg, ""), (schema, a, "algo."), (EvalConfig, cfg.eval, "eval.")):
         if group is not None:
             _check_fields(group, node, prefix)
