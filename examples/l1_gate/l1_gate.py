@@ -4,7 +4,7 @@
 gets ``lam * sum_j alpha_j`` added (a sparsity prior that pushes unused gates shut); the actor
 sees ``alpha.detach() * s``. Run it from this directory, on PYTHONPATH, with no edit of absmask-rl:
 
-    PYTHONPATH=. python <absmask-rl>/run.py hydra.searchpath=[file://conf] mask=l1_gate
+    PYTHONPATH=. absmask-run hydra.searchpath=[file://conf] mask=l1_gate
 
 ``conf/mask/l1_gate.yaml`` names this class by ``_target_``; ``evaluate.py``, ``report.py`` and
 ``resume=true`` import it as the run's ``config.yaml`` records it, from the installed packages or

@@ -5,7 +5,7 @@ drawn at each reset; the reward is minus the distance; an episode is 100 steps. 
 module registers ``PointMass-v0``; Gymnasium's ``module:EnvId`` form imports it for you, from
 the installed packages or PYTHONPATH (never the current directory), so from this directory:
 
-    PYTHONPATH=. python <absmask-rl>/run.py task=gym task.id=point_mass:PointMass-v0 eval.interval=1000
+    PYTHONPATH=. absmask-run task=gym task.id=point_mass:PointMass-v0 eval.interval=1000
 
 (or ``plugins=[point_mass] task=gym task.id=PointMass-v0``). The observation's inputs are
 labelled ``relevant:observation[i]``, the distractors are appended after them.

@@ -7,7 +7,7 @@ drawn once per experiment from the seed's distractor stream (:meth:`draw`), the 
 Uncontrollable and predictable: a mask should close these gates. Run it from this directory,
 on PYTHONPATH (the tools never import from the current directory):
 
-    PYTHONPATH=. python <absmask-rl>/run.py hydra.searchpath=[file://conf] distractors=sinusoids
+    PYTHONPATH=. absmask-run hydra.searchpath=[file://conf] distractors=sinusoids
 
 ``conf/distractors/sinusoids.yaml`` names this class by its import path; the run's
 ``config.yaml`` records it, so ``evaluate.py --probe`` (which scales ``scaled``) finds it too,
