@@ -26,6 +26,7 @@ try:
     runpy.run_path({script!r}, run_name="__main__")
 except SystemExit as e:
     print("exit", e.code, "torch imported:", "torch" in sys.modules)
+    print("suite imported:", "dm_control.suite" in sys.modules)
 """
 
 
@@ -65,6 +66,12 @@ def test_help_and_config_errors_answer_before_torch_is_imported(tmp_path, args, 
     out = probe(args, tmp_path)
     assert says in out and "torch imported: False" in out, out
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("args", [["--help"], ["foo=1"], ["algo.gamma=abc"]])
+def test_help_an_unknown_key_and_a_bad_value_import_no_mujoco_task_suite(tmp_path, args):
+    """dm_control's suite imports MuJoCo: the task names come from its sources instead."""
+    assert "suite imported: False" in probe(args, tmp_path)
 
 
 def test_a_bad_value_is_one_line_exit_2_and_leaves_no_directory(tmp_path):

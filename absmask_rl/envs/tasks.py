@@ -24,8 +24,11 @@ composes with, gives the same values (the tests compare them with Hydra's compos
 
 from __future__ import annotations
 
+import ast
 import difflib
+import functools
 import importlib
+import importlib.util
 import inspect
 import math
 from collections.abc import Mapping, Sequence
@@ -33,7 +36,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import gymnasium
-from dm_control import suite
 from gymnasium.spaces import Box
 from omegaconf import OmegaConf
 
@@ -79,9 +81,41 @@ def closest(name: str, names: Sequence[str]) -> str:
     return f" (closest: {', '.join(close)})" if close else ""
 
 
+def _registers_a_task(decorator: ast.expr) -> bool:
+    """``@SUITE.add(...)``, how a suite domain files a task under its function's name."""
+    func = getattr(decorator, "func", None)
+    return isinstance(func, ast.Attribute) and func.attr == "add" and getattr(func.value, "id", "") == "SUITE"
+
+
+@functools.cache
+def dmc_tasks() -> tuple[tuple[str, str], ...]:
+    """``dm_control.suite.ALL_TASKS``, read from the installed suite's sources instead of
+    importing it: the suite imports MuJoCo, which ``--help`` and a config error should not wait
+    for. The domains are the modules the suite's ``__init__`` imports, sorted as ``ALL_TASKS``
+    sorts them; a domain's tasks are its functions decorated ``@SUITE.add(...)``, in file order
+    (``TaggedTasks`` files each under its function's name). Hand-written because dm_control offers
+    no list without the import; ``tests/envs/test_tasks.py`` holds it equal to ``ALL_TASKS``."""
+    root = Path(importlib.util.find_spec("dm_control.suite").origin).parent
+    init = ast.parse((root / "__init__.py").read_text())
+    domains = [
+        a.name
+        for n in init.body
+        if isinstance(n, ast.ImportFrom) and n.module == "dm_control.suite"
+        for a in n.names
+    ]
+    tasks = []
+    for domain in sorted(domains):
+        for node in ast.parse((root / f"{domain}.py").read_text()).body:
+            if isinstance(node, ast.FunctionDef) and any(map(_registers_a_task, node.decorator_list)):
+                tasks.append((domain, node.name))
+    return tuple(tasks)
+
+
 def dmc_time_limit(domain: str, task: str) -> float:
     """A suite task's own episode length in seconds: the default ``time_limit`` of its factory in
     its domain's ``SUITE`` (reading it loads no env; ``inf``: episodes end only on success)."""
+    from dm_control import suite  # MuJoCo: only once a task is checked or built
+
     return float(inspect.signature(getattr(suite, domain).SUITE[task]).parameters["time_limit"].default)
 
 
@@ -90,7 +124,7 @@ def presets(skip: Sequence[str] = ()) -> dict[str, dict]:
     dmc = {"velocity_scale": 1.0, "time_limit": None}
     out = {
         f"{d}-{t}": {"name": f"{d}-{t}", "backend": "dmc", "domain": d, "task": t, **dmc}
-        for d, t in suite.ALL_TASKS
+        for d, t in dmc_tasks()
     }
     gym = {"backend": "gym", "velocity_scale": 1.0, "max_episode_steps": None, "kwargs": {}}
     for env_id in MUJOCO_V5:
@@ -254,8 +288,8 @@ class TaskSpec:
                 raise ValueError(f"task.id is missing: {GENERIC_GYM_HINT}")
             check_gym_id(self.id, self.max_episode_steps, self.kwargs)
             return
-        if (self.domain, self.task) not in suite.ALL_TASKS:
-            hint = closest(self.name, [f"{domain}-{task}" for domain, task in suite.ALL_TASKS])
+        if (self.domain, self.task) not in dmc_tasks():
+            hint = closest(self.name, [f"{domain}-{task}" for domain, task in dmc_tasks()])
             raise ValueError(f"{self.name!r} is not a dm_control suite task{hint}")
         if self.time_limit is None and math.isinf(dmc_time_limit(self.domain, self.task)):
             raise ValueError(
