@@ -56,6 +56,7 @@ def test_a_sweep_runs_as_ray_tasks_completes_and_reports(tmp_path, ray_env):
     proc = sweep([*args, f"hydra.sweep.dir={out}"], tmp_path, ray_env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "Ray Launcher is launching 4 jobs" in proc.stdout + proc.stderr
+    assert f"done: 4 jobs in {out} (4 completed, 0 failed, 0 diverged)" in proc.stdout
     summaries = sorted(out.rglob("summary.json"))
     assert len(summaries) == 4
     assert all(json.loads(p.read_text())["status"] == "completed" for p in summaries)
@@ -77,5 +78,6 @@ def test_a_failing_job_does_not_stop_the_others(tmp_path, ray_env):
     out = tmp_path / "sweep"
     proc = sweep(["task=reacher-hard", "seed=0,-1", *TINY, f"hydra.sweep.dir={out}"], tmp_path, ray_env)
     assert proc.returncode == 1, proc.stderr[-3000:]
+    assert f"done: 2 jobs in {out} (1 completed, 1 failed, 0 diverged)" in proc.stdout
     (summary,) = out.rglob("summary.json")
     assert json.loads(summary.read_text())["status"] == "completed"

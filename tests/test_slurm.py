@@ -53,6 +53,10 @@ def test_a_sweep_completes_and_reports(tmp_path, slurm_env):
     assert len(summaries) == 4
     assert all(json.loads(p.read_text())["status"] == "completed" for p in summaries)
     assert all(OmegaConf.load(p.parent / "config.yaml").num_threads == 1 for p in summaries)  # cpus_per_task
+    assert proc.stdout.strip().splitlines()[-2:] == [  # the sweep ends as a run does
+        f"done: 4 jobs in {out} (4 completed, 0 failed, 0 diverged)",
+        f"plot them: absmask-report {out}",
+    ]
     report = run_script("report.py", [str(out)], tmp_path)
     assert report.returncode == 0, report.stderr[-3000:]
     for name in ("figure1_sac.png", "returns.csv", "report.md"):
@@ -63,6 +67,7 @@ def test_a_failing_job_does_not_stop_the_others(tmp_path, slurm_env):
     out = tmp_path / "sweep"
     proc = sweep(["task=reacher-hard", "seed=0,-1", *TINY, f"hydra.sweep.dir={out}"], tmp_path, slurm_env)
     assert proc.returncode == 1, proc.stderr[-3000:]
+    assert f"done: 2 jobs in {out} (1 completed, 1 failed, 0 diverged)" in proc.stdout
     (summary,) = out.rglob("summary.json")
     assert json.loads(summary.read_text())["status"] == "completed"
     report = run_script("report.py", [str(out)], tmp_path)
