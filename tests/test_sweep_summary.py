@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from absmask_rl.run.cli import job_outcome, sweep_lines
+from absmask_rl.run.cli import job_outcome, resume_command, sweep_lines
 from tests.conftest import TINY, run_script
 
 
@@ -42,7 +42,8 @@ def test_a_job_is_as_good_as_its_worst_seed(tmp_path):
         assert job_outcome(job(tmp_path, str(i), *statuses)) == outcome, statuses
 
 
-def test_the_closing_lines_count_the_jobs_by_outcome(tmp_path):
+def test_the_closing_lines_count_the_jobs_by_outcome(tmp_path, monkeypatch):
+    monkeypatch.delenv("PYTHONPATH", raising=False)
     sweep = tmp_path / "multirun" / "05-00-00"
     for i, statuses in enumerate([("completed",), ("completed",), ("diverged",), (None,)]):
         job(sweep, f"{i}_sac", *statuses)
@@ -66,3 +67,16 @@ def test_a_sweep_with_a_failing_job_ends_with_its_summary(tmp_path, launcher):
         f"done: 2 jobs in {out} (1 completed, 1 failed, 0 diverged)",
         f"plot them: absmask-report {out}",
     ]
+
+
+def test_a_printed_command_carries_the_pythonpath_it_was_run_with(tmp_path, monkeypatch):
+    """Run from an example's directory with ``PYTHONPATH=.``: pasted there, the report command
+    imports the run's plugin as the run did."""
+    monkeypatch.setenv("PYTHONPATH", ".")
+    assert (
+        sweep_lines(tmp_path / "my sweep")[1]
+        == f"plot them: PYTHONPATH=. absmask-report '{tmp_path / 'my sweep'}'"
+    )
+    assert resume_command(["mask=l1_gate"], Path("job")) == (
+        "PYTHONPATH=. absmask-run mask=l1_gate hydra.run.dir=job resume=true"
+    )

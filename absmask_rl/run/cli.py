@@ -311,12 +311,19 @@ def launcher_threads(launcher: DictConfig) -> int | None:
     return None
 
 
+def pasteable(*argv: str) -> str:
+    """A printed command, quoted for a POSIX shell, that works where it was printed: with this
+    process's ``PYTHONPATH`` in front when one is set (where a run's plugins came from)."""
+    path = os.environ.get("PYTHONPATH")
+    return (f"PYTHONPATH={shlex.quote(path)} " if path else "") + shlex.join(argv)
+
+
 def resume_command(overrides: list[str], job_dir: Path) -> str:
     """The command that continues the job in ``job_dir``: its own overrides (a sweep job's
     included), its directory and ``resume=true``, quoted for a POSIX shell."""
     own = {"resume", "hydra.run.dir"}
     kept = [o for o in overrides if o.split("=", 1)[0].lstrip("+~") not in own]
-    return shlex.join(["absmask-run", *kept, f"hydra.run.dir={job_dir}", "resume=true"])
+    return pasteable("absmask-run", *kept, f"hydra.run.dir={job_dir}", "resume=true")
 
 
 def _fail(e: BaseException, line: str, code: int, multirun: bool) -> NoReturn:
@@ -373,7 +380,7 @@ def train_job(cfg: DictConfig) -> float | None:
     if not multirun:  # where the results are, and the one command that plots them
         mean = f", mean final return {sum(finals) / len(finals):.1f}" if finals else ""
         print(f"done: {len(summaries)} run(s) in {job_dir}{mean} (evaluations.csv, summary.json)")
-        print(f"plot them: absmask-report {shlex.quote(str(job_dir))}")
+        print(f"plot them: {pasteable('absmask-report', str(job_dir))}")
     return sum(finals) / len(finals) if finals else None
 
 
@@ -412,8 +419,10 @@ def sweep_lines(sweep_dir: Path) -> list[str]:
     counts = Counter(job_outcome(d) for d in jobs)
     shown = ["completed", "failed", "diverged", *(["interrupted"] if counts["interrupted"] else [])]
     outcomes = ", ".join(f"{counts[o]} {o}" for o in shown)
-    where = shlex.quote(str(sweep_dir))
-    return [f"done: {len(jobs)} jobs in {sweep_dir} ({outcomes})", f"plot them: absmask-report {where}"]
+    return [
+        f"done: {len(jobs)} jobs in {sweep_dir} ({outcomes})",
+        f"plot them: {pasteable('absmask-report', str(sweep_dir))}",
+    ]
 
 
 def pre_checks(argv: list[str], conf_dir: Path) -> list[str]:
