@@ -12,7 +12,9 @@ import path, and that it stays short."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -133,7 +135,15 @@ def test_the_example_trains_resumes_evaluates_and_reports_from_outside_the_repos
     assert probe.returncode == 0, probe.stderr[-3000:]
     evaluation = json.loads((seed_dirs(cut)[0] / "evaluate" / "evaluation.json").read_text())
     assert evaluation["sensitivity"] is not None
-    report = run_script("report.py", [str(cut)], here)
+    (printed,) = [
+        x.removeprefix("plot them: ") for x in proc.stdout.splitlines() if x.startswith("plot them: ")
+    ]
+    assert printed.startswith(f"PYTHONPATH={here} absmask-report "), printed  # the run's PYTHONPATH
+    shell = {k: v for k, v in SCRIPT_ENV.items() if k != "PYTHONPATH"}  # a fresh shell: only what it says
+    shell["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{shell['PATH']}"
+    report = subprocess.run(
+        printed, shell=True, cwd=here, env=shell, capture_output=True, text=True, timeout=600
+    )
     assert report.returncode == 0, report.stderr[-3000:]
     assert "2 runs, 1 groups, 0 excluded" in report.stdout
     if example == "l1_gate":  # its class's label
