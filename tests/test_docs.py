@@ -76,7 +76,14 @@ def test_the_loggers_the_configuration_page_lists_are_the_presets() -> None:
 def test_every_timing_names_where_it_was_measured_or_links_there() -> None:
     """A time the docs quote for a tier, the quickstart or a command is measured in one place
     (docs/testing.md, docs/quickstart.md), which names the CPU; elsewhere it links there."""
-    for page in (ROOT / "README.md", ROOT / ".ci" / "run", ROOT / "conf" / "hydra" / "help" / "absmask.yaml"):
+    quoting = [
+        "README.md",
+        "docs/index.md",
+        ".ci/run",
+        "conf/hydra/help/absmask.yaml",
+        "conf/experiment/quickstart.yaml",
+    ]
+    for page in (ROOT / name for name in quoting):
         quoted = re.findall(r"(?:about|~|at most)\s*\d+\s*min", page.read_text())
         assert not quoted, f"{page.relative_to(ROOT)} quotes {quoted}: link to docs/testing.md instead"
     for page in ("testing.md", "quickstart.md"):

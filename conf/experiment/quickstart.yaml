@@ -1,7 +1,7 @@
 # @package _global_
 # The first run: SAC with the critic-trained mask learns cartpole-balance among 20 + 20 distractors
-# in about 5 minutes on one CPU core (docs "Quickstart"):   python run.py +experiment=quickstart
-# Its last lines name the run directory and the command that plots it (python report.py <dir>).
+# in a few minutes on one CPU core (timed in docs "Quickstart"):   absmask-run +experiment=quickstart
+# Its last lines name the run directory and the command that plots it (absmask-report <dir>).
 defaults:
   - override /task: cartpole-balance
   - override /mask: critic
