@@ -14,14 +14,18 @@ from tests.conftest import TINY, run_script
 
 
 def job(sweep: Path, name: str, *statuses: str | None) -> Path:
-    """A job directory as Hydra and the run leave it: ``.hydra``, then one summary per seed
-    (``None``: none written; ``"torn"``: cut short)."""
+    """A job directory as Hydra and the run leave it: ``.hydra``, then each seed's config and
+    summary (``None``: no summary written; ``"torn"``: cut short; ``"link"``: a link to one)."""
     d = sweep / name
     (d / ".hydra").mkdir(parents=True)
     for k, status in enumerate(statuses):
         seed = d if len(statuses) == 1 else d / f"seed{k}"
         seed.mkdir(exist_ok=True)
-        if status == "torn":
+        (seed / "config.yaml").write_text("seed: 0\n")
+        if status == "link":
+            (sweep.parent / "elsewhere.json").write_text(json.dumps({"status": "completed"}))
+            (seed / "summary.json").symlink_to(sweep.parent / "elsewhere.json")
+        elif status == "torn":
             (seed / "summary.json").write_text('{"status": "compl')
         elif status is not None:
             (seed / "summary.json").write_text(json.dumps({"status": status}))
@@ -36,6 +40,7 @@ def test_a_job_is_as_good_as_its_worst_seed(tmp_path):
         ("diverged", "failed"): "failed",
         ("completed", "interrupted"): "interrupted",
         ("completed", "torn"): "failed",
+        ("completed", "link"): "failed",  # never followed out of the job
         (None,): "failed",  # a job that failed before it wrote a summary
     }
     for i, (statuses, outcome) in enumerate(cases.items()):

@@ -14,7 +14,6 @@ from __future__ import annotations
 import difflib
 import importlib.resources
 import itertools
-import json
 import logging
 import os
 import shlex
@@ -50,6 +49,7 @@ from absmask_rl.run.jobs import (
     link_error,
     load_plugins,
     resume_error,
+    seed_statuses,
     unwritable_error,
 )
 
@@ -287,8 +287,6 @@ def _interrupted_during_startup(signum: int, frame: object) -> None:
 def _hydra_job_dir() -> Path | None:
     """The directory Hydra chose for this run, once it has (before :func:`train_job` is called)."""
     try:
-        from hydra.core.hydra_config import HydraConfig
-
         return Path(HydraConfig.get().runtime.output_dir) if HydraConfig.initialized() else None
     except Exception:  # not yet set: Hydra has made no directory
         return None
@@ -397,25 +395,26 @@ class SweepSummary(Callback):
 
 
 def job_outcome(job_dir: Path) -> str:
-    """A job's outcome from its seeds' ``summary.json``: ``failed`` (no summary, an unreadable one
-    or a failed seed), ``interrupted``, ``diverged`` (a seed diverged) or ``completed``."""
-    found = [job_dir / "summary.json"] if (job_dir / "summary.json").exists() else []
-    statuses = set()
-    for path in found or sorted(job_dir.glob("seed*/summary.json")):
-        try:
-            statuses.add(json.loads(path.read_text()).get("status"))
-        except (OSError, ValueError, AttributeError):  # cut short by a crash or a full disk
-            statuses.add("failed")
+    """A job's outcome from its seeds' statuses (:func:`~absmask_rl.run.jobs.seed_statuses`):
+    ``failed`` (no seed started, a seed without a readable summary, or a failed one),
+    ``interrupted``, ``diverged`` (a seed diverged) or ``completed``."""
+    statuses = seed_statuses(job_dir)
+    if not statuses or None in statuses:
+        return "failed"
     for outcome in ("failed", "interrupted", "diverged"):
         if outcome in statuses:
             return outcome
-    return "completed" if statuses == {"completed"} else "failed"
+    return "completed" if set(statuses) == {"completed"} else "failed"
 
 
 def sweep_lines(sweep_dir: Path) -> list[str]:
-    """The sweep's closing lines: its jobs (the directories Hydra made, ``.hydra`` in each) by
-    outcome, and the command that plots them."""
-    jobs = sorted(d.parent for d in sweep_dir.glob("**/.hydra") if d.parent != sweep_dir)
+    """The sweep's closing lines: its jobs (the directories Hydra made, ``.hydra`` in each; no
+    link followed) by outcome, and the command that plots them."""
+    jobs = []
+    for root, dirs, _ in os.walk(sweep_dir):
+        if ".hydra" in dirs and Path(root) != Path(sweep_dir):
+            jobs.append(Path(root))
+        dirs[:] = [d for d in dirs if d not in (".hydra", "replay", "wandb", "report", "evaluate")]
     counts = Counter(job_outcome(d) for d in jobs)
     shown = ["completed", "failed", "diverged", *(["interrupted"] if counts["interrupted"] else [])]
     outcomes = ", ".join(f"{counts[o]} {o}" for o in shown)

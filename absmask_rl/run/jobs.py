@@ -177,6 +177,26 @@ def holds_job(directory: Path) -> bool:
     return any(os.path.lexists(d / f) for f in JOB_FILES) or any(d.glob("seed*/config.yaml"))
 
 
+def seed_statuses(job: Path) -> list[str | None]:
+    """The ``summary.json`` status of each seed of the job in ``job`` (a single run, or the
+    ``seed<s>/`` of a batch: those with a ``config.yaml``); ``None`` for a seed with none yet (a
+    SIGKILL), a damaged one, or a link, which is never followed."""
+    job = Path(job)
+    seeds = (
+        [job] if (job / "config.yaml").exists() else [c.parent for c in sorted(job.glob("seed*/config.yaml"))]
+    )
+    statuses: list[str | None] = []
+    for seed in seeds:
+        summary = seed / "summary.json"
+        try:
+            if seed.is_symlink() or summary.is_symlink():
+                raise OSError(f"{summary} is a link")
+            statuses.append(json.loads(summary.read_text()).get("status"))
+        except (OSError, ValueError, AttributeError):
+            statuses.append(None)
+    return statuses
+
+
 def latest_interrupted(outputs: Path = Path("outputs")) -> Path | None:
     """The most recently checkpointed job under ``outputs`` that did not complete (a seed's
     summary missing or not ``completed``/``diverged``) and that no trainer holds (a running job is
@@ -187,14 +207,8 @@ def latest_interrupted(outputs: Path = Path("outputs")) -> Path | None:
         if "job_state.pt" not in files:
             continue
         job = Path(root)
-        seeds = [job] if (job / "config.yaml").exists() else [c.parent for c in job.glob("seed*/config.yaml")]
-        statuses = []
-        for seed in seeds:
-            try:
-                statuses.append(json.loads((seed / "summary.json").read_text()).get("status"))
-            except (OSError, ValueError, AttributeError):
-                statuses.append(None)  # none yet (a SIGKILL), or damaged
-        if not (seeds and all(s in ("completed", "diverged") for s in statuses) or is_held(job)):
+        statuses = seed_statuses(job)
+        if not (statuses and all(s in ("completed", "diverged") for s in statuses) or is_held(job)):
             found.append(((job / "job_state.pt").stat().st_mtime, job))
     return max(found)[1] if found else None
 
