@@ -135,7 +135,7 @@ class DistractedEnv(gymnasium.Env):
             modes = self.metadata["render_modes"]
             raise ValueError(f"render_mode={render_mode!r} is invalid: must be None or one of {modes}")
         try:
-            load_plugins(list(plugins))  # what they register is chosen by name, as in run.py
+            load_plugins(plugins)  # what they register is chosen by name, as in run.py
         except PluginError as e:
             raise ValueError(str(e)) from None
         try:

@@ -358,6 +358,7 @@ def test_rgb_array_renders_the_tasks_frame():
         ),
         ({"distractors": "paper", "sigma": 0.1}, "has no option sigma; allowed:"),
         ({"role": "test"}, "role='test' is invalid: must be one of ('train', 'eval')"),
+        ({"plugins": "my_pkg"}, "plugins='my_pkg' is invalid: must be a list of module names"),
         ({"n_controllable": -1}, "n_controllable=-1 is invalid: must be an integer >= 0"),
         (
             {"distractors": "ou", "sigma": "big"},
