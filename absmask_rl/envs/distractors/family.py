@@ -21,6 +21,7 @@ defined; the run's ``summary.json`` and the README label them so.
 from __future__ import annotations
 
 import difflib
+import functools
 import importlib
 import os
 from collections.abc import Mapping
@@ -365,6 +366,12 @@ def family_options(preset: Mapping[str, object]) -> list[str]:
     return sorted(keys)
 
 
+@functools.cache
+def _preset_structure(name: str) -> dict[str, object]:
+    """:func:`structure_of` the preset ``name``, read once per process (a report asks per run)."""
+    return structure_of(distractor_preset(name))
+
+
 def family_name(d: Mapping[str, object]) -> str:
     """The name a run's distractors are filed under: the preset's (``distractors.family``) or,
     where the config changed what the family is (a block's kind, the projection, a reward
@@ -373,7 +380,7 @@ def family_name(d: Mapping[str, object]) -> str:
     st = structure_of(d)
     base = str(st["family"]).split("+")[0]
     try:
-        preset = structure_of(distractor_preset(base))
+        preset = _preset_structure(base)
     except ValueError:
         return str(st["family"])
     changed = [f"{k}={st[k]}" for k in (*BLOCK_NAMES, "projection") if str(st[k]) != str(preset[k])]
