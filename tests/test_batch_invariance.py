@@ -109,4 +109,6 @@ def test_seed_5_alone_gives_the_references(tmp_path, algo, method):
     alone = evaluations(run(overrides, tmp_path / "alone"))
     assert len(alone) == len(expected)
     for a, b in zip(alone, expected, strict=True):
-        assert a == pytest.approx(b, rel=1e-4, abs=1e-4)
+        # the per-group gate means (schema 6) are derived from the gates the references hold
+        assert {k for k in a.keys() - b.keys() if not k.startswith("alpha_mean/")} == set()
+        assert {k: a[k] for k in b} == pytest.approx(b, rel=1e-4, abs=1e-4)

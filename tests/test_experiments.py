@@ -27,7 +27,8 @@ PRESETS = {
     "baselines_small": (16, 48, "sac", 40),  # 8 methods x 2 tasks, 3 seeds a job
     "distractor_families": (44, 132, "sac", 40),
     "distractor_scaling": (16, 80, "sac", (24, 72, 240, 720)),  # 1:1 .. 30:1 of 24 relevant inputs
-    "tune_baselines": (24, 120, "sac", 40),  # 12 trials x 2 tuning tasks, 5 seeds a job
+    "tune_baselines": (24, 120, "sac", 40),
+    "breakdown_map": (60, 180, "sac", (40, 45)),  # 2 tasks x 5 families x 3 ratios x 2 masks  # 12 trials x 2 tuning tasks, 5 seeds a job
 }
 
 
@@ -81,6 +82,12 @@ def test_every_job_of_a_preset_is_a_valid_config_of_the_paper_grid(preset):
         families = {o for c in combos for o in c if o.startswith("distractors=")}
         presets = {f"distractors={p.stem}" for p in (CONF / "distractors").glob("*.yaml") if p.stem != "none"}
         assert families == presets and variants == {"none", "critic"}
+    if preset == "breakdown_map":
+        counts = set()
+        for combo in sorted(distinct):
+            d = compose_config([f"+experiment={preset}", *combo]).distractors
+            counts.add((d.family, d.n_controllable, d.n_uncontrollable))
+        assert len(counts) == 15 and {(c, u) for _, c, u in counts} == {(20, 20), (5, 40), (40, 5)}
 
 
 # launcher -> (cpus_per_task, gpus_per_node, torch threads per job); ray_cluster needs the ray extra

@@ -137,6 +137,7 @@ class EvalConfig:
     episodes: int = _f(10, low=1)
     max_steps: int | None = _f(None, low=1)  # null: the task's episode length
     resample_distractors: bool = True
+    probe: bool = True  # the input-sensitivity probe on one more evaluation at the end (summary.json)
     video: bool = False
     video_every: int = _f(4, low=1)
     video_height: int = _f(120, low=1)

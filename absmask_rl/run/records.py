@@ -1,16 +1,21 @@
 """The run-directory contract: the files every run writes, read later by sweep aggregation, and
 the experiment loggers beside them.
 
-Files (``SCHEMA_VERSION`` 5; documented in ``docs/run-directory.md``, changed only with a version
+Files (``SCHEMA_VERSION`` 6; documented in ``docs/run-directory.md``, changed only with a version
 bump; a release reads its own version only):
 
 - ``config.yaml``: the resolved Hydra config.
 - ``evaluations.csv``: one row per evaluation, written as soon as it happens (a crash keeps it):
   ``frame, wall_time_s, episodes, return_mean, return_std, return_min, return_max`` then one column
   ``alpha/<mask>/<label>`` per mask and input dimension (no alpha columns for ``mask=none``), and
-  for a state-conditioned mask (``madi``) ``gate_spread/<mask>`` (the gates' spread across states).
+  for a state-conditioned mask (``madi``) ``gate_spread/<mask>`` (the gates' spread across states),
+  then ``alpha_mean/<mask>/<group>``: each mask's mean gate over every input group present
+  (relevant, controllable, uncontrollable, redundant, mixed) and over all distractors
+  (``distractor``), so a family whose distractor gates stay near their start shows even where the
+  AUROC is high because the relevant gates rose.
 - ``summary.json``: final and best evaluation return, final alpha per label, mean alpha per input
-  group, the final gates' relevant-vs-distractor AUROC, wall time, frames/s and the run's status
+  group, the final gates' relevant-vs-distractor AUROC, the input sensitivity of the policy and
+  critics at the end (``input_sensitivity``, :mod:`absmask_rl.evaluation.sensitivity`), wall time, frames/s and the run's status
   (``completed``, ``failed``, ``interrupted``, or ``diverged``: a seed whose agent went
   non-finite and was frozen, with ``diverged: {frame, losses}``).
 - ``checkpoint.pt`` (and the job's ``job_state.pt`` and ``replay/``): see
@@ -47,7 +52,7 @@ from absmask_rl.run.jobs import write_bytes, write_text
 
 log = logging.getLogger(__name__)
 
-SCHEMA_VERSION = 5  # of the whole run directory: these files, the checkpoint's and the replay's
+SCHEMA_VERSION = 6  # of the whole run directory: these files, the checkpoint's and the replay's
 PAPER_GROUPS = GROUPS[:3]  # relevant, controllable, uncontrollable: in every summary (None when empty)
 EVAL_COLUMNS = ("frame", "wall_time_s", "episodes", "return_mean", "return_std", "return_min", "return_max")
 
@@ -88,6 +93,12 @@ def alpha_group_means(alpha: Tensor, labels: Sequence[str]) -> dict[str, float |
     return out
 
 
+def present_groups(labels: Sequence[str]) -> list[str]:
+    """The groups of :func:`alpha_group_means` that have inputs among ``labels``."""
+    groups = {label_group(label) for label in labels}
+    return [g for g in GROUPS if g in groups] + (["distractor"] if groups & set(DISTRACTOR_GROUPS) else [])
+
+
 def gate_auroc(alpha: Tensor, labels: Sequence[str]) -> float | None:
     """How well the gates separate relevant inputs from distractors: the probability that a
     relevant input's gate exceeds a distractor's (ties count half), i.e. the area under the ROC
@@ -125,6 +136,7 @@ class RunRecords:
         self.labels = list(labels)
         self.mask_names = list(mask_names)
         self.spread_names = list(spread_names)
+        self.groups = present_groups(self.labels)
         self.start = time.perf_counter() - wall_time_s
         self.final_alphas: dict[str, Tensor] = {}
         self.final_spreads: dict[str, float] = {}
@@ -132,6 +144,7 @@ class RunRecords:
             list(EVAL_COLUMNS)
             + [f"alpha/{m}/{label}" for m in self.mask_names for label in self.labels]
             + [f"gate_spread/{m}" for m in self.spread_names]
+            + [f"alpha_mean/{m}/{g}" for m in self.mask_names for g in self.groups]
         )
         kept = self._rows_until(resume_frame, columns) if resume_frame is not None else []
         # The header and the rows kept from before a resume are written atomically (a crash here
@@ -195,7 +208,9 @@ class RunRecords:
         spreads = spreads or {}
         self.final_spreads = {m: float(spreads[m]) for m in self.spread_names}
         spread_values = [self.final_spreads[m] for m in self.spread_names]
-        self._writer.writerow([row[c] for c in EVAL_COLUMNS] + alpha_values + spread_values)
+        means = {m: alpha_group_means(self.final_alphas[m], self.labels) for m in self.mask_names}
+        mean_values = [means[m][g] for m in self.mask_names for g in self.groups]
+        self._writer.writerow([row[c] for c in EVAL_COLUMNS] + alpha_values + spread_values + mean_values)
         self._file.flush()
         return row
 
@@ -206,9 +221,11 @@ class RunRecords:
         status: str,
         error: str | None = None,
         diverged: dict | None = None,
+        sensitivity: dict | None = None,
     ) -> dict:
         """``diverged``: the seed's divergence (``{"frame", "losses"}``), which makes its status
-        ``diverged`` whatever became of the job."""
+        ``diverged`` whatever became of the job; ``sensitivity``: its input sensitivity at the end
+        of training (:func:`absmask_rl.evaluation.sensitivity.agent_sensitivity`)."""
         returns = [e["return_mean"] for e in self.evaluations]
         wall = self.wall_time
         summary = {
@@ -231,6 +248,7 @@ class RunRecords:
             "alpha_group_mean": {m: alpha_group_means(a, self.labels) for m, a in self.final_alphas.items()},
             "gate_auroc": {m: gate_auroc(a, self.labels) for m, a in self.final_alphas.items()},
             "final_gate_spread": dict(self.final_spreads),
+            "input_sensitivity": sensitivity,
             "wall_time_s": round(wall, 3),
             "frames_per_s": frames / wall if wall > 0 else None,
         }

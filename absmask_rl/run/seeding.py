@@ -34,6 +34,7 @@ STREAMS = (
     "exploration",
     "masker",
     "world",
+    "probe",
 )
 
 
@@ -51,6 +52,7 @@ class Seeds:
     exploration: int
     masker: int
     world: int  # what a seed's training and evaluation envs share: a projection, recorded task inputs
+    probe: int  # the input-sensitivity probe's donor states at the end of training
 
     def generator(self, stream: str, device: torch.device | str = "cpu") -> torch.Generator:
         """A ``torch.Generator`` on ``device`` seeded for ``stream``."""

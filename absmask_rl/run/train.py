@@ -23,9 +23,10 @@ from torchrl.envs import TransformedEnv
 from absmask_rl.algos import ppo
 from absmask_rl.algos.agent import resolve_precision, slow_bf16_warning
 from absmask_rl.envs.distractors.family import DistractorFamily
-from absmask_rl.envs.env import copy_normalization, make_env
+from absmask_rl.envs.env import copy_normalization, make_env, projection_transform
 from absmask_rl.envs.tasks import TaskSpec
 from absmask_rl.evaluation.evaluator import EpisodeRecorder, Evaluator
+from absmask_rl.evaluation.sensitivity import StateSample, agent_sensitivity
 from absmask_rl.loops.replay import make_replay_buffer
 from absmask_rl.methods import Method, MethodContext, make_method
 from absmask_rl.modules.networks import compile_counts, compile_networks
@@ -255,7 +256,7 @@ def _run_and_summarise(exp: Experiment) -> list[dict]:
     try:
         training_loop(exp.cfg.algo)(exp.cfg, exp.train_env, exp.agent, exp.monitor, exp.replay)
         checkpoint.save(exp, exp.monitor.frames, final=True)
-        return _summarise(exp, "completed")
+        return _summarise(exp, "completed", sensitivity=final_probe(exp))
     except jobs.Interrupted as e:
         with jobs.shielded():  # from the line on: a further signal waits for the checkpoint and summaries
             log.info("%s at frame %d: committing the checkpoint", e, exp.monitor.frames)
@@ -285,16 +286,52 @@ def _run_and_summarise(exp: Experiment) -> list[dict]:
         raise
 
 
-def _summarise(exp: Experiment, status: str, error: str | None = None, failing: bool = False) -> list[dict]:
+def final_probe(exp: Experiment, stride: int = 10) -> list[dict | None]:
+    """Each seed's input sensitivity (:mod:`absmask_rl.evaluation.sensitivity`) on the states of
+    one more evaluation after the last checkpoint (so a resumed or extended run is unchanged by
+    it); ``None`` per seed without an evaluation env (``eval.source=training_episodes``: ``evaluate.py
+    --probe`` measures it) or with ``eval.probe=false``."""
+    evaluator = exp.monitor.evaluator
+    if evaluator is None or not exp.cfg.eval.probe:
+        return [None] * len(exp.seeds)
+    sample, recorder, evaluator.recorder = StateSample(stride), evaluator.recorder, None  # no video
+    try:
+        evaluator(exp.monitor.policy, observe=sample)
+    finally:
+        evaluator.recorder = recorder
+    generators = [s.generator("probe", exp.cfg.device) for s in exp.seeds]
+    projection = projection_transform(exp.eval_env)
+    return agent_sensitivity(
+        exp.monitor.policy,
+        exp.agent.loss,
+        sample,
+        exp.eval_env.source_labels,
+        generators,
+        *(() if projection is None else (projection.unmix, projection.mix)),
+    )
+
+
+def _summarise(
+    exp: Experiment,
+    status: str,
+    error: str | None = None,
+    failing: bool = False,
+    sensitivity: list[dict | None] | None = None,
+) -> list[dict]:
     """Every seed's ``summary.json`` (a seed that diverged says so whatever became of the job),
     committed whatever signal arrives meanwhile; ``failing``: a summary that cannot be written
-    is a warning, not a second error."""
+    is a warning, not a second error; ``sensitivity``: each seed's :func:`final_probe`."""
     summaries = []
+    sensitivity = sensitivity or [None] * len(exp.records)
     with jobs.shielded():
         for k, (records, seed_cfg) in enumerate(zip(exp.records, exp.seed_cfgs, strict=True)):
             diverged = exp.agent.health.seed_state(k)  # frame and losses; None: the seed trains on
             try:
-                summaries.append(records.write_summary(seed_cfg, exp.monitor.frames, status, error, diverged))
+                summaries.append(
+                    records.write_summary(
+                        seed_cfg, exp.monitor.frames, status, error, diverged, sensitivity[k]
+                    )
+                )
             except OSError as w:
                 if not failing:
                     raise
