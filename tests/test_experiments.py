@@ -27,8 +27,8 @@ PRESETS = {
     "baselines_small": (16, 48, "sac", 40),  # 8 methods x 2 tasks, 3 seeds a job
     "distractor_families": (44, 132, "sac", 40),
     "distractor_scaling": (16, 80, "sac", (24, 72, 240, 720)),  # 1:1 .. 30:1 of 24 relevant inputs
-    "tune_baselines": (24, 120, "sac", 40),
-    "breakdown_map": (60, 180, "sac", (40, 45)),  # 2 tasks x 5 families x 3 ratios x 2 masks  # 12 trials x 2 tuning tasks, 5 seeds a job
+    "tune_baselines": (24, 120, "sac", 40),  # 12 trials x 2 tuning tasks, 5 seeds a job
+    "breakdown_map": (60, 180, "sac", (40, 45)),  # 2 tasks x 5 families x 3 ratios x 2 masks
 }
 
 

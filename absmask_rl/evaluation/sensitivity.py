@@ -93,11 +93,12 @@ def input_sensitivity(
     generators: Sequence[torch.Generator],
 ) -> list[dict[str, Tensor] | None]:
     """Per seed, ``{network: s [D]}`` (the module docstring's ``s_i``, NaN for an input that does
-    not move) for ``states`` ``[T, N, D]`` of ``N = n_seeds x episodes`` seed-major sub-envs and
-    their ``live`` mask ``[T, N]``, seed ``k``'s donors drawn from ``generators[k]``; ``None`` for every seed when there is one episode per seed
-    (no other episode to draw from). ``action(x)`` is the deterministic action; ``networks``
-    map a name to ``(x, action) -> [E, N, C]`` outputs (``E`` heads, e.g. twin critics, reported
-    as ``<name>_<e>`` where ``E > 1``)."""
+    not move) for ``states`` ``[T, N, D]`` of ``N = K x episodes`` seed-major sub-envs and their
+    ``live`` mask ``[T, N]``, seed ``k``'s donors drawn from ``generators[k]``; ``None`` for
+    every seed when there is one episode per seed (no other episode to draw from).
+    ``action(x)`` is the deterministic action; ``networks`` map a name to ``(x, action) ->
+    [E, N, C]`` outputs (``E`` heads, e.g. twin critics, reported as ``<name>_<e>`` where
+    ``E > 1``)."""
     steps, n, dim = states.shape
     n_seeds = len(generators)
     episodes = n // n_seeds

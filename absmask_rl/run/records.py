@@ -15,7 +15,8 @@ bump; a release reads its own version only):
   AUROC is high because the relevant gates rose.
 - ``summary.json``: final and best evaluation return, final alpha per label, mean alpha per input
   group, the final gates' relevant-vs-distractor AUROC, the input sensitivity of the policy and
-  critics at the end (``input_sensitivity``, :mod:`absmask_rl.evaluation.sensitivity`), wall time, frames/s and the run's status
+  critics at the end (``input_sensitivity``, :mod:`absmask_rl.evaluation.sensitivity`), wall
+  time, frames/s and the run's status
   (``completed``, ``failed``, ``interrupted``, or ``diverged``: a seed whose agent went
   non-finite and was frozen, with ``diverged: {frame, losses}``).
 - ``checkpoint.pt`` (and the job's ``job_state.pt`` and ``replay/``): see
