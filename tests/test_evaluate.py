@@ -120,6 +120,10 @@ def test_the_probe_finds_a_policy_blind_to_the_distractors_insensitive(trained, 
     assert evaluate.main([str(blind), "--probe"]) == 0
     (r,) = results(blind)
     assert r["sensitivity"]["distractor"] == 0.0 and r["sensitivity"]["relative"] == 0.0
+    s = r["input_sensitivity"]  # the policy and both critics read the distractors through the mask
+    for network in ("policy", "critic_0", "critic_1"):
+        assert s[network]["distractor"] == 0.0 and s[network]["relevant"] > 0
+        assert s[network]["ratio"] == {"controllable": 0.0, "uncontrollable": 0.0, "distractor": 0.0}
     returns = {name: c["returns"] for name, c in r["conditions"].items() if name != "own"}
     assert set(returns) == {"train", "fresh", "shift_x2", "shift_x5", "constant"}
     assert all(v == returns["train"] for v in returns.values())
@@ -127,6 +131,9 @@ def test_the_probe_finds_a_policy_blind_to_the_distractors_insensitive(trained, 
     assert evaluate.main([str(trained["sac-mask=none"]), "--probe"]) == 0
     (seen,) = results(trained["sac-mask=none"])
     assert seen["sensitivity"]["distractor"] > 0 and seen["sensitivity"]["relative"] > 0
+    assert all(
+        seen["input_sensitivity"]["policy"]["ratio"][g] > 0 for g in ("controllable", "uncontrollable")
+    )
 
     build([blind, trained["sac-mask=none"]], tmp_path / "report")  # the report's robustness table
     table = (tmp_path / "report" / "robustness.md").read_text()

@@ -56,13 +56,16 @@ class StateSample:
 def critic_networks(loss: nn.Module) -> Network | None:
     """Every critic of a TorchRL loss as one call: the Q ensemble of ``SACLoss``/``TD3Loss``
     (``qvalue_network`` with its stacked ``qvalue_network_params``, one output per Q net) or
-    ``ClipPPOLoss``'s value network; ``None`` for a loss with neither."""
+    ``ClipPPOLoss``'s value network; ``None`` for a loss with neither, or whose critic reads more
+    than the observation and the action."""
     if hasattr(loss, "qvalue_network"):
         net, params, key = loss.qvalue_network, loss.qvalue_network_params, "state_action_value"
     elif hasattr(loss, "critic_network"):
         net, params, key = loss.critic_network, loss.critic_network_params, "state_value"
     else:
         return None
+    if not set(net.in_keys) <= {"observation", "action"}:
+        return None  # it reads what the method computes outside it (DBC's, DeepMDP's encoder latent)
 
     def call(x: Tensor, action: Tensor) -> Tensor:
         td = TensorDict({"observation": x, "action": action}, batch_size=[])  # no batch dims, as the loss

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from absmask_rl.report import figures, statistics
+from absmask_rl.report.breakdown import MapError, write_map
 from absmask_rl.report.results import Excluded, Group, differences, load
 from absmask_rl.report.tuning import TuningError, shown_value
 from absmask_rl.report.tuning import write as write_tuning
@@ -227,8 +228,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         action="store_true",
         help="also write tuning.md / tuning.csv: each tuned baseline's values and the chosen one",
     )
+    parser.add_argument(
+        "--map",
+        action="store_true",
+        help="only the breakdown map (map.md, map.csv, a figure per task): families x ratios x tasks",
+    )
     args = parser.parse_args(argv)
     out = args.out or args.dirs[0] / "report"
+    if args.map:
+        try:
+            rows, _, excluded = write_map(args.dirs, out, args.min_evaluations)
+        except (MapError, FileNotFoundError, PluginError) as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        missing = sum(r["status"] == "missing" for r in rows)
+        print(
+            f"{len(rows)} map entries ({missing} missing), {len(excluded)} runs excluded -> {out / 'map.md'}"
+        )
+        return 0
     try:
         report = build(args.dirs, out, args.gates, args.min_evaluations)
         tuning = write_tuning(args.dirs, out, args.min_evaluations) if args.tuning else None

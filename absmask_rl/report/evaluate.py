@@ -5,7 +5,8 @@ Every job directory below the given ones (a single run, or a batch whose seeds a
 together in one lockstep env, as in training) is rebuilt from its ``config.yaml`` and latest
 checkpoint. By default each run's latest evaluation is run again under its own protocol and draw,
 which reproduces that ``evaluations.csv`` row exactly (the table says whether it does).
-``--probe`` adds the distractor-shift conditions and the policy's sensitivity to the distractors
+``--probe`` adds the distractor-shift conditions, the policy's swap sensitivity to the distractors
+and the input sensitivity of the policy and critics per input group
 (:mod:`absmask_rl.report.probe`). Results: a table on stdout and ``<run dir>/evaluate/evaluation.json``
 per seed. Exit codes: 0 done; 2 a directory without a readable checkpoint, from an older schema,
 or a frame not kept (one line naming it; among several jobs the others are still evaluated and
@@ -95,7 +96,7 @@ def matches(row: dict[str, str] | None, returns: torch.Tensor) -> bool | None:
 
 def evaluate_job(loaded: LoadedAgent, args: argparse.Namespace, command: str) -> list[dict]:
     job = loaded.job
-    sensitivity = None
+    sensitivity, input_sensitivity = None, [None] * len(job.seeds)
     recorder = None
     if args.video:  # the first evaluation below: the run's own one when it can be run again
         first = [k * loaded.cfg.eval.episodes for k in range(len(job.seeds))]
@@ -103,7 +104,7 @@ def evaluate_job(loaded: LoadedAgent, args: argparse.Namespace, command: str) ->
         loaded.evaluator.recorder = recorder
     if args.probe:
         generator = torch.Generator().manual_seed(args.seed)
-        returns, sensitivity = run_probe(loaded, args.factors, generator)
+        returns, sensitivity, input_sensitivity = run_probe(loaded, args.factors, generator)
     elif loaded.own_protocol:
         start = job.job_state["evaluator"]["start_state"]
         returns = {"own": loaded.evaluator(loaded.policy, start_state=start)}
@@ -133,6 +134,7 @@ def evaluate_job(loaded: LoadedAgent, args: argparse.Namespace, command: str) ->
             "factors": list(args.factors) if args.probe else None,
             "probe_seed": args.seed if args.probe else None,
             "sensitivity": None if sensitivity is None else {n: v[k] for n, v in sensitivity.items()},
+            "input_sensitivity": input_sensitivity[k],
         }
         out = run_dir / "evaluate"
         out.mkdir(exist_ok=True)
@@ -170,6 +172,10 @@ def print_table(results: list[dict]) -> None:
                 f"{'':<{width}} {'':>8} sensitivity to distractors {s['relative']:.4f} (distractor "
                 f"{s['distractor']:.4f} / task {s['task']:.4f})"
             )
+        if r.get("input_sensitivity") is not None:
+            ratio = r["input_sensitivity"]["policy"]["ratio"]
+            parts = ", ".join(f"{g} {v:.3f}" for g, v in ratio.items() if v is not None)
+            print(f"{'':<{width}} {'':>8} input sensitivity per unit spread, vs relevant: {parts}")
 
 
 def main(argv: list[str] | None = None) -> int:

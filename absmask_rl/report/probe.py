@@ -17,11 +17,16 @@ uncontrollable ``x ~ U(mu - delta, mu + delta)``):
 - ``constant``: the ``fresh`` draws with every input held at its kind's centre (the paper's: ``x =
   b``, ``x = mu``; zero-centred kinds: 0).
 
-**Sensitivity** (on the states of the ``fresh`` episodes, every ``stride``-th step of each episode
-before it ends): the mean distance between the action for a state and for the same state with only
-its distractor inputs taken from another state of the same seed's evaluation (any episode), divided
-by the same quantity for the task inputs. 0: the policy ignores the distractors; 1: they move it as
-much as the task's own state does. The absolute distance (``distractor``) is reported beside it.
+**Input sensitivity** (``input_sensitivity``, on the ``fresh`` episodes' states): each input
+group's effect on the policy and every critic per unit of the group's own spread, with donors from
+other episodes (:mod:`absmask_rl.evaluation.sensitivity`): the measure that compares families.
+
+**Swap sensitivity** (``sensitivity``, the older measure, kept as it was; on the states of the
+``fresh`` episodes, every ``stride``-th step of each episode before it ends): the mean distance
+between the action for a state and for the same state with only its distractor inputs taken from
+another state of the same seed's evaluation (any episode), divided by the same quantity for the
+task inputs. 0: the policy ignores the distractors; 1: they move it as much as the task's own
+state does. The absolute distance (``distractor``) is reported beside it.
 """
 
 from __future__ import annotations
@@ -29,31 +34,15 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDict
 from torch import Tensor
 from torchrl.envs import ExplorationType, set_exploration_type
 
 from absmask_rl.envs.distractors.kinds import Parameters
 from absmask_rl.envs.distractors.transform import is_distractor
 from absmask_rl.envs.env import distractor_transform, env_state, load_env_state, projection_transform
+from absmask_rl.evaluation.sensitivity import StateSample, agent_sensitivity
 from absmask_rl.report.saved_runs import LoadedAgent
-
-
-class StateSample:
-    """Policy inputs seen during an evaluation, every ``stride``-th step, only of episodes that
-    have not ended: ``[steps, sub-envs, inputs]`` plus the mask of live entries."""
-
-    def __init__(self, stride: int) -> None:
-        self.stride = stride
-        self.step = 0
-        self.states: list[Tensor] = []
-        self.live: list[Tensor] = []
-
-    def __call__(self, obs: TensorDictBase, live: Tensor) -> None:
-        if self.step % self.stride == 0:
-            self.states.append(obs.get("observation").detach().clone())
-            self.live.append(live.clone())
-        self.step += 1
 
 
 def _donors(states: Tensor, live: Tensor, n_seeds: int, generator: torch.Generator) -> Tensor:
@@ -113,9 +102,11 @@ def sensitivity(
 
 def run_probe(
     loaded: LoadedAgent, factors: Sequence[float], generator: torch.Generator, stride: int = 10
-) -> tuple[dict[str, Tensor], dict[str, list[float]]]:
-    """``({condition: [K, episodes] returns}, sensitivity)``; see the module docstring. The
-    ``own`` condition is present when :attr:`LoadedAgent.own_protocol` holds."""
+) -> tuple[dict[str, Tensor], dict[str, list[float]], list[dict | None]]:
+    """``({condition: [K, episodes] returns}, swap sensitivity, input sensitivity per seed)``; see
+    the module docstring. The ``own`` condition is present when :attr:`LoadedAgent.own_protocol`
+    holds. Seed ``k``'s input-sensitivity donors come from a generator of its own, seeded by
+    ``generator``'s first draw and the seed's ``probe`` stream."""
     evaluator, env = loaded.evaluator, loaded.eval_env
     transform = distractor_transform(env)
 
@@ -140,4 +131,15 @@ def run_probe(
         transform.hold = name == "constant"
         returns[name] = evaluator(loaded.policy, observe=sample if name == "fresh" else None)
     transform.hold = False
-    return returns, sensitivity(loaded, sample, generator)
+    base = int(torch.randint(2**62, (1,), generator=generator))
+    generators = [torch.Generator().manual_seed(base ^ s.probe) for s in loaded.seeds]
+    projection = projection_transform(env)
+    per_input = agent_sensitivity(
+        loaded.policy,
+        loaded.loss,
+        sample,
+        env.source_labels,
+        generators,
+        *(() if projection is None else (projection.unmix, projection.mix)),
+    )
+    return returns, sensitivity(loaded, sample, generator), per_input

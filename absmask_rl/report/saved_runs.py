@@ -15,6 +15,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 from tensordict.nn import TensorDictModuleBase
+from torch import nn
 from torchrl.envs import TransformedEnv
 
 from absmask_rl.algos.agent import IncompatibleStateError
@@ -122,6 +123,7 @@ class LoadedAgent:
     cfg: DictConfig
     seeds: list[Seeds]
     policy: TensorDictModuleBase
+    loss: nn.Module  # the agent's TorchRL loss: its critics, for the input-sensitivity probe
     method: Method
     labels: list[str]
     train_env: TransformedEnv
@@ -170,4 +172,4 @@ def load_agent(job: SavedJob, episodes: int | None = None, device: str | None = 
         load_env_state(train_env, job.job_state["envs"]["train"])
     policy = agent.policy if cfg.algo.family == "on_policy" else agent.actor
     evaluator = build_evaluator(cfg, train_env, eval_env, eval_distractors)
-    return LoadedAgent(job, cfg, seeds, policy, method, labels, train_env, eval_env, evaluator)
+    return LoadedAgent(job, cfg, seeds, policy, agent.loss, method, labels, train_env, eval_env, evaluator)
