@@ -1,6 +1,6 @@
-"""The breakdown map on real runs (fast tier: seconds): a tiny two-family, two-ratio set of -D and -C SAC runs (one
-cell left out), their per-group gate means and input sensitivity in the records, and
-``report.py --map`` drawing every cell and marking the missing one."""
+"""The breakdown map on real runs (fast tier: seconds): a tiny two-family, two-ratio set of -D
+and -C SAC runs (one cell left out), their per-group gate means and input sensitivity in the
+records, and ``report.py --map`` drawing every cell and marking the missing one."""
 
 from __future__ import annotations
 
