@@ -34,6 +34,7 @@ nav:
   - Run-directory schema: run-directory.md
   - Tasks: tasks.md
   - Distractor families: distractor-families.md
+  - Where the mask breaks: breakdown-map.md
   - Baselines: baselines.md
   - How it works: how-it-works.md
   - After training: after-training.md

@@ -299,7 +299,7 @@ def final_probe(exp: Experiment, stride: int = 10) -> list[dict | None]:
         evaluator(exp.monitor.policy, observe=sample)
     finally:
         evaluator.recorder = recorder
-    generators = [s.generator("probe", exp.cfg.device) for s in exp.seeds]
+    generators = [s.generator("probe") for s in exp.seeds]  # on the CPU, as the live mask
     projection = projection_transform(exp.eval_env)
     return agent_sensitivity(
         exp.monitor.policy,
