@@ -196,8 +196,14 @@ def help_text(argv: Sequence[str], conf_dir: Path) -> str | None:
 
     text = OmegaConf.load(Path(conf_dir) / "hydra" / "help" / "absmask.yaml")
     extra = search_dirs(argv)
-    dirs = {p.name for d in (Path(conf_dir), *extra) if d.is_dir() for p in d.iterdir() if p.is_dir()}
-    listing = "\n".join(f"{g}: {', '.join(available(conf_dir, g, extra))}" for g in sorted(dirs - {"hydra"}))
+    dirs = {  # every group, nested ones too (experiment/ratio), as Hydra lists them
+        p.relative_to(d).as_posix()
+        for d in (Path(conf_dir), *extra)
+        if d.is_dir()
+        for p in d.rglob("*")
+        if p.is_dir() and p.relative_to(d).parts[0] != "hydra"
+    }
+    listing = "\n".join(f"{g}: {', '.join(available(conf_dir, g, extra))}" for g in sorted(dirs))
     return f"{text.header}\n== Config groups (group=option) ==\n\n{listing}\n\n\n{text.footer}\n"
 
 
