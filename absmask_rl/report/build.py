@@ -209,7 +209,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     dir>/report``): Figure 1 per algorithm (mean over tasks), the per-task curves of Appendix A,
     the gates over training (Figure 2 for ``--gates algo/task/variant``, a per-task grid per
     variant), ``returns.csv`` / ``returns.md`` and ``report.md``, which links them and lists every
-    excluded run and why. Exit codes: 0 written, 2 nothing to report or a bad argument (one line on
+    excluded run and why; with ``--map`` only the breakdown map (:mod:`absmask_rl.report.breakdown`). Exit codes: 0 written, 2 nothing to report or a bad argument (one line on
     stderr)."""
     description = "The paper's figures and tables from the run directories of sweeps."
     parser = argparse.ArgumentParser(prog="absmask-report", description=description)
