@@ -206,11 +206,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``absmask-report outputs/multirun/<time> [more dirs] [--out DIR]`` (``python report.py`` in a
     checkout). Finds every run below the given directories (single seeds and seed batches), groups
     them by (algo, task, variant, setting) and writes into ``--out`` (default ``<first
-    dir>/report``): Figure 1 per algorithm (mean over tasks), the per-task curves of Appendix A,
-    the gates over training (Figure 2 for ``--gates algo/task/variant``, a per-task grid per
-    variant), ``returns.csv`` / ``returns.md`` and ``report.md``, which links them and lists every
-    excluded run and why; with ``--map`` only the breakdown map (:mod:`absmask_rl.report.breakdown`). Exit codes: 0 written, 2 nothing to report or a bad argument (one line on
-    stderr)."""
+    dir>/report``): Figure 1 per algorithm (mean over tasks), the per-task curves of Appendix A, the
+    gates over training (Figure 2 for ``--gates algo/task/variant``, a per-task grid per variant),
+    ``returns.csv`` / ``returns.md`` and ``report.md``, which links them and lists every excluded
+    run and why; with ``--map`` only the breakdown map (:mod:`absmask_rl.report.breakdown`). Exit
+    codes: 0 written, 2 nothing to report or a bad argument (one line on stderr)."""
     description = "The paper's figures and tables from the run directories of sweeps."
     parser = argparse.ArgumentParser(prog="absmask-report", description=description)
     parser.add_argument("dirs", nargs="+", type=Path, help="sweep or run directories")
