@@ -99,7 +99,9 @@ def main() -> None:
     for name in READS:
         setattr(torch.Tensor, name, counting(name, getattr(torch.Tensor, name)))
     print(f"CPU: {cpu_model()}; torch {torch.__version__}; batch_seeds={args.k}")
-    print("| algo | frames (warm-up included) | log rows | host reads between log rows | per frame | by call |")
+    print(
+        "| algo | frames (warm-up included) | log rows | host reads between log rows | per frame | by call |"
+    )
     print("| --- | --- | --- | --- | --- | --- |")
     for algo in args.algos:
         with contextlib.redirect_stderr(sys.stderr):
