@@ -69,9 +69,9 @@ def test_run_writes_config_logs_checkpoint_table_and_summary(tmp_path, algo):
     assert all(int(r["episodes"]) == (1 if algo == "ppo" else 2) for r in rows)
 
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["status"] == "completed" and summary["schema_version"] == 5
+    assert summary["status"] == "completed" and summary["schema_version"] == 6
     job_state = torch.load(out / "job_state.pt", weights_only=True)  # plain tensors and containers
-    assert job_state["frame"] == frames[-1] and job_state["schema_version"] == 5
+    assert job_state["frame"] == frames[-1] and job_state["schema_version"] == 6
     assert (out / "replay" / "storage").is_dir() == (algo != "ppo")  # the memory-mapped replay
     assert summary["frames"] == frames[-1] and summary["evaluations"] == 2 and summary["algo"] == algo
     assert summary["final_return"] == pytest.approx(float(rows[-1]["return_mean"]))
@@ -83,6 +83,15 @@ def test_run_writes_config_logs_checkpoint_table_and_summary(tmp_path, algo):
         "uncontrollable",
         "distractor",
     }
+    assert [c for c in rows[0] if c.startswith("alpha_mean/")] == [
+        f"alpha_mean/critic/{g}" for g in ("relevant", "controllable", "uncontrollable", "distractor")
+    ]
+    probe = summary["input_sensitivity"]  # PPO's default eval=training has no evaluation env
+    assert (
+        probe is None
+        if algo == "ppo"
+        else set(probe) == {"states", "policy", "critic_0", "critic_1", "per_input"}
+    )
     assert summary["frames_per_s"] > 0 and summary["wall_time_s"] > 0
     assert summary["gate_auroc"]["critic"] == pytest.approx(auroc_of_final_gates(summary, "critic"))
     # The mask trained: its final gates are no longer all at their initial 0.5.
