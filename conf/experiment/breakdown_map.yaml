@@ -8,7 +8,8 @@
 # physics env's state) and integrated (a controllable object with memory, pushed by the actions).
 # Ratios, as controllable + uncontrollable counts against the task's relevant inputs (cheetah-run
 # 17, walker-walk 24): the paper's 20 + 20, 5 + 40 (more uncontrollable than relevant) and 40 + 5
-# (more controllable than relevant). Cost (docs "Where the mask breaks"): about 2.5 core-hours.
+# (more controllable than relevant). Cost (docs "Where the mask breaks", AMD EPYC): about 2.6
+# core-hours, 1 h 20 min on 2 cores (2.2 min a cheetah-run job, 3.0 a walker-walk one).
 # A cluster budget is the same map with larger numbers, e.g.
 #   python run.py -m +experiment=breakdown_map total_frames=300000 algo.learning_starts=5000 \
 #     eval.interval=10000 eval.episodes=10 batch_seeds=5 hydra/launcher=slurm_per_core
