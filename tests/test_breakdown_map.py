@@ -107,3 +107,15 @@ def test_report_map_without_runs_says_so(tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     assert report_main([str(tmp_path / "empty"), "--map"]) == 2
     assert "no completed run" in capsys.readouterr().err
+
+
+def test_report_map_refuses_runs_of_different_settings(sweep, tmp_path, capsys):
+    """A run of another budget in a cell would be averaged with the others: refused, keys named."""
+    other = tmp_path / "other"
+    overrides = [*COMMON, "distractors=paper", "mask=critic", "algo.actor_lr=0.001"]
+    overrides += ["distractors.n_controllable=2", "distractors.n_uncontrollable=3"]
+    run_experiment(build_experiment(compose_config(overrides), other))
+    assert report_main([str(sweep), str(other), "--map", "--out", str(tmp_path / "map")]) == 2
+    err = capsys.readouterr().err
+    assert "2 settings" in err and "algo.actor_lr" in err
+    assert not (tmp_path / "map").exists()

@@ -30,7 +30,7 @@ from tensordict import TensorDict, TensorDictBase
 from torch import Tensor, nn
 from torchrl.envs import ExplorationType, set_exploration_type
 
-from absmask_rl.envs.distractors.transform import DISTRACTOR_GROUPS, GROUPS, label_group
+from absmask_rl.envs.distractors.transform import input_groups
 
 Network = Callable[[Tensor, Tensor], Tensor]  # (inputs [N, D], actions [N, A]) -> outputs [E, N, C]
 
@@ -158,16 +158,10 @@ def group_sensitivity(per_input: Tensor, labels: Sequence[str]) -> dict:
     """A network's ``s`` ``[D]`` by input group: each group's sum over its inputs that move (``None``:
     the group is empty or none of its inputs moves), ``distractor`` over every distractor input, and
     ``ratio``: each group's sum over the relevant inputs' (``None`` where either is missing)."""
-    groups = [label_group(label) for label in labels]
     values = per_input.double().tolist()
-    present = [g for g in GROUPS if g in groups or g in GROUPS[:3]]
     sums: dict[str, float | None] = {}
-    for group in (*present, "distractor"):
-        members = [
-            v
-            for v, g in zip(values, groups, strict=True)
-            if (g == group or (group == "distractor" and g in DISTRACTOR_GROUPS)) and v == v
-        ]
+    for group, idx in input_groups(labels).items():
+        members = [values[i] for i in idx if values[i] == values[i]]  # NaN: an input that never moved
         sums[group] = sum(members) if members else None
     relevant = sums["relevant"]
     ratio = {

@@ -17,7 +17,10 @@ report's other tables, :func:`~absmask_rl.report.statistics.bootstrap`):
   relevant ones (``summary.json``'s ``input_sensitivity``, else ``evaluate.py --probe``'s;
   :mod:`absmask_rl.evaluation.sensitivity`), for every variant, ``D`` included.
 
-The axes are every family, ratio and variant found for a task; a combination without a completed
+The runs must share one base setting (all keys but the seed, the task, the mask's, the
+distractors' and the auxiliary loss's): runs of different budgets or learning rates are refused
+in one line naming the keys, never pooled into a cell. The axes are every family, ratio and
+variant found for a task; a combination without a completed
 run is a *missing* cell, drawn hatched and listed as such in ``map.md`` and ``map.csv``. Files:
 ``map.csv`` (one row per cell and variant), ``map.md``, and per (algo, task, masked variant) a
 figure ``map_<algo>_<task>_<variant>.png``/``.pdf``: family x ratio heat maps of each quantity.
@@ -35,7 +38,7 @@ from matplotlib import patheffects
 
 from absmask_rl.report import statistics
 from absmask_rl.report.figures import _save
-from absmask_rl.report.results import Excluded, Run, load, variant_rank
+from absmask_rl.report.results import Excluded, Run, differences, load, variant_rank
 
 BASELINE = statistics.BASELINE
 GROUPS = ("relevant", "controllable", "uncontrollable")
@@ -251,6 +254,13 @@ def write_map(
         raise MapError(
             f"no completed run with distractors and >= {min_evaluations} evaluations below "
             f"{list(map(str, dirs))}"
+        )
+    bases = list(dict.fromkeys(r.base_setting for r in runs))
+    if len(bases) > 1:  # as the report's figures: runs of different settings are never averaged
+        keys = sorted({k for diff in differences(bases) for k in diff})
+        raise MapError(
+            f"the runs below {list(map(str, dirs))} were run in {len(bases)} settings (they differ in "
+            f"{', '.join(keys)}): give --map the runs of one setting"
         )
     out.mkdir(parents=True, exist_ok=True)
     rows = map_rows(runs)

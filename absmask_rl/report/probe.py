@@ -34,14 +34,12 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
-from tensordict import TensorDict
 from torch import Tensor
-from torchrl.envs import ExplorationType, set_exploration_type
 
 from absmask_rl.envs.distractors.kinds import Parameters
 from absmask_rl.envs.distractors.transform import is_distractor
 from absmask_rl.envs.env import distractor_transform, env_state, load_env_state, projection_transform
-from absmask_rl.evaluation.sensitivity import StateSample, agent_sensitivity
+from absmask_rl.evaluation.sensitivity import StateSample, agent_sensitivity, deterministic_action
 from absmask_rl.report.saved_runs import LoadedAgent
 
 
@@ -78,12 +76,7 @@ def sensitivity(
     swap_d = torch.where(distractor, donor, states)
     swap_t = torch.where(distractor, states, donor)
 
-    def act(x: Tensor) -> Tensor:
-        td = TensorDict(
-            {"observation": x if projection is None else projection.mix(x)}, batch_size=x.shape[:1]
-        )
-        with set_exploration_type(ExplorationType.DETERMINISTIC):
-            return loaded.policy(td).get("action")
+    act = deterministic_action(loaded.policy, None if projection is None else projection.mix)
 
     weights = live.float().cpu().view(steps, k, -1)
     dist_d, dist_t = torch.zeros(steps, n), torch.zeros(steps, n)

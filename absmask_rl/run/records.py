@@ -48,13 +48,12 @@ from torch.utils.tensorboard import SummaryWriter
 from torchrl.record.loggers import CSVLogger, Logger, TensorboardLogger, WandbLogger
 
 from absmask_rl.envs.distractors.family import family_name, limit_of, structure_of
-from absmask_rl.envs.distractors.transform import DISTRACTOR_GROUPS, GROUPS, is_distractor, label_group
+from absmask_rl.envs.distractors.transform import input_groups, is_distractor, label_group
 from absmask_rl.run.jobs import write_bytes, write_text
 
 log = logging.getLogger(__name__)
 
 SCHEMA_VERSION = 6  # of the whole run directory: these files, the checkpoint's and the replay's
-PAPER_GROUPS = GROUPS[:3]  # relevant, controllable, uncontrollable: in every summary (None when empty)
 EVAL_COLUMNS = ("frame", "wall_time_s", "episodes", "return_mean", "return_std", "return_min", "return_max")
 
 
@@ -81,23 +80,15 @@ def distractor_summary(d: DictConfig) -> dict:
 def alpha_group_means(alpha: Tensor, labels: Sequence[str]) -> dict[str, float | None]:
     """Mean gate over the relevant, controllable and uncontrollable inputs and over all distractor
     inputs (None: empty), plus the ``redundant`` and ``mixed`` groups of the families that have them."""
-    groups = [label_group(label) for label in labels]
     values = alpha.detach().cpu().tolist()
-    out: dict[str, float | None] = {}
-    for group in (*[g for g in GROUPS if g in PAPER_GROUPS or g in groups], "distractor"):
-        members = [
-            v
-            for v, g in zip(values, groups, strict=True)
-            if g == group or (group == "distractor" and g in DISTRACTOR_GROUPS)
-        ]
-        out[group] = sum(members) / len(members) if members else None
-    return out
+    return {
+        g: sum(values[i] for i in idx) / len(idx) if idx else None for g, idx in input_groups(labels).items()
+    }
 
 
 def present_groups(labels: Sequence[str]) -> list[str]:
     """The groups of :func:`alpha_group_means` that have inputs among ``labels``."""
-    groups = {label_group(label) for label in labels}
-    return [g for g in GROUPS if g in groups] + (["distractor"] if groups & set(DISTRACTOR_GROUPS) else [])
+    return [g for g, idx in input_groups(labels).items() if idx]
 
 
 def gate_auroc(alpha: Tensor, labels: Sequence[str]) -> float | None:

@@ -76,6 +76,18 @@ def is_distractor(label: str) -> bool:
     return label_group(label) in DISTRACTOR_GROUPS
 
 
+def input_groups(labels: Sequence[str]) -> dict[str, list[int]]:
+    """The indices of each input group's inputs: ``relevant``, ``controllable`` and
+    ``uncontrollable`` always (empty where absent), ``redundant`` and ``mixed`` where present, and
+    ``distractor``, every distractor input. What the records' gate means and the probe's group
+    sensitivities are taken over."""
+    groups = [label_group(label) for label in labels]
+    present = [g for g in GROUPS if g in groups or g in GROUPS[:3]]
+    out = {g: [i for i, h in enumerate(groups) if h == g] for g in present}
+    out["distractor"] = [i for i, h in enumerate(groups) if h in DISTRACTOR_GROUPS]
+    return out
+
+
 def draw_parameters(kinds: Sequence[Kind], generator: torch.Generator, scale: float = 1.0) -> Parameters:
     """One seed's parameters of every kind, in order, from one generator (the paper's order:
     ``W, b`` then ``mu``, as the released code draws them)."""
