@@ -81,23 +81,27 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
-from torchrl.record.loggers import WandbLogger
+from torchrl.data import TensorDictReplayBuffer
+from torchrl.envs import TransformedEnv
+from torchrl.record.loggers import Logger, WandbLogger
 
 from absmask_rl.algos.agent import IncompatibleStateError
+from absmask_rl.algos.ppo import PPOAgent
+from absmask_rl.algos.sac import SACAgent
+from absmask_rl.algos.td3 import TD3Agent
 from absmask_rl.envs.env import distractor_transform, env_state, load_env_state, resume_state
 from absmask_rl.loops.replay import STORED_KEYS, ReplayLayoutError, checked_layout, file_names
+from absmask_rl.methods.base import Method
 from absmask_rl.run import jobs
 from absmask_rl.run.config import ConfigError
 from absmask_rl.run.jobs import DiskFullError
-from absmask_rl.run.records import SCHEMA_VERSION
-
-if TYPE_CHECKING:
-    from absmask_rl.run.experiment import Experiment
+from absmask_rl.run.monitor import TrainingMonitor
+from absmask_rl.run.records import SCHEMA_VERSION, RunRecords
+from absmask_rl.run.seeding import Seeds
 
 log = logging.getLogger(__name__)
 
@@ -138,6 +142,27 @@ class JobExistsError(ConfigError):
 
 
 # -- random streams ---------------------------------------------------------------------------
+
+
+@dataclass
+class Experiment:
+    """Everything one job is made of, built from the config before any step is taken; what this
+    module saves and restores."""
+
+    cfg: DictConfig
+    job_dir: Path
+    job_id: str  # drawn when the job starts; every checkpoint file of the job carries it
+    run_dirs: list[Path]
+    seed_cfgs: list[DictConfig]
+    seeds: list[Seeds]
+    train_env: TransformedEnv
+    eval_env: TransformedEnv | None
+    method: Method
+    agent: SACAgent | TD3Agent | PPOAgent
+    replay: TensorDictReplayBuffer | None
+    records: list[RunRecords]
+    loggers: list[Logger | None]
+    monitor: TrainingMonitor
 
 
 def global_rng_state() -> dict:

@@ -31,8 +31,8 @@ from absmask_rl.loops.replay import make_replay_buffer
 from absmask_rl.methods import Method, MethodContext, make_method
 from absmask_rl.modules.networks import compile_counts, compile_networks
 from absmask_rl.run import checkpoint, jobs
+from absmask_rl.run.checkpoint import Experiment
 from absmask_rl.run.config import agent_builder, training_loop
-from absmask_rl.run.experiment import Experiment
 from absmask_rl.run.monitor import TrainingMonitor
 from absmask_rl.run.records import (
     RunRecords,
