@@ -22,6 +22,8 @@ from tensordict import TensorDict
 from torchrl.data import LazyMemmapStorage
 from torchrl.data.replay_buffers.samplers import Sampler
 from torchrl.envs import VecNormV2
+from torchrl.modules import TanhNormal
+from torchrl.modules.distributions import continuous as _continuous
 from torchrl.objectives import ClipPPOLoss, LossModule, SACLoss, TD3Loss
 
 
@@ -165,6 +167,49 @@ def set_storage(storage: LazyMemmapStorage, tensors, length: int) -> None:
     storage._len = length
 
 
+_SAFE_TANH = checked(_continuous, "SafeTanhTransform", "torchrl")
+checked(TanhNormal, "update", "torchrl", ("loc", "scale"))
+
+
+def tanh_normal_unit_bounds(
+    dist: TanhNormal, loc: torch.Tensor, scale: torch.Tensor, low: torch.Tensor, high: torch.Tensor
+) -> None:
+    """Initialise ``dist`` as ``TanhNormal(loc, scale, low=low, high=high)`` for bounds known to be
+    ``[-1, 1]`` (a safe tanh,
+    no affine rescaling, ``tanh_loc=False``), without TorchRL's checks of the bounds: its
+    ``__init__`` reads ``(high > low).all()`` and ``(high != 1).any()`` back to the host for every
+    distribution it builds (six reads per SAC update; on CUDA each a sync). The bounds are checked
+    once, when the actor is built (:func:`absmask_rl.modules.networks.make_gaussian_actor`). Sets
+    the attributes ``TanhNormal.__init__`` sets (checked at import, :data:`_TANH_NORMAL_ATTRS`),
+    then TorchRL's own ``update``."""
+    dist.non_trivial_max = dist.non_trivial_min = False
+    dist.tanh_loc = False
+    dist._event_dims = min(1, loc.ndim)
+    dist.device = loc.device
+    dist.upscale = 5.0
+    dist.low, dist.high = low, high
+    dist._t = _SAFE_TANH()
+    dist.update(loc, scale)
+
+
+def _tanh_normal_attrs() -> tuple[set[str], set[str]]:
+    """The instance attributes of a ``TanhNormal`` built by TorchRL and by
+    :func:`tanh_normal_unit_bounds` (the same, or TorchRL's ``__init__`` changed)."""
+    theirs = TanhNormal(torch.zeros(1), torch.ones(1))
+    ours = TanhNormal.__new__(TanhNormal)
+    tanh_normal_unit_bounds(ours, torch.zeros(1), torch.ones(1), -torch.ones(1), torch.ones(1))
+    return set(vars(theirs)), set(vars(ours))
+
+
+_TANH_NORMAL_ATTRS = _tanh_normal_attrs()
+if _TANH_NORMAL_ATTRS[0] != _TANH_NORMAL_ATTRS[1]:
+    raise CompatError(
+        f"torchrl {version('torchrl')}: TanhNormal.__init__ sets {sorted(_TANH_NORMAL_ATTRS[0])}, "
+        f"absmask-rl relies on {sorted(_TANH_NORMAL_ATTRS[1])} (absmask_rl/compat.py); install the "
+        "version pyproject.toml pins"
+    )
+
+
 _Q_ENSEMBLE_CALLS = {  # the loss's Q-ensemble function, and whether its input is expanded per Q net
     SACLoss: ("_vmap_qnetworkN0", False),
     TD3Loss: ("_vmap_qvalue_network00", True),
@@ -207,9 +252,19 @@ class SeedAlphaSACLoss(SACLoss):
 
 class LogWeightPPOLoss(ClipPPOLoss):
     """``ClipPPOLoss`` that keeps the log-weights of its latest call (``log_weights``), from its
-    private ``_log_weight``: TorchRL reports one clip fraction for the whole minibatch, none per row."""
+    private ``_log_weight``: TorchRL reports one clip fraction for the whole minibatch, none per row.
+
+    Its value-clip threshold is also read as a Python float: TorchRL tests ``if self.clip_value:``
+    on the buffer twice per minibatch, a host read (on CUDA a sync) for a constant. The float goes
+    in the instance ``__dict__``, which attribute lookup reads before ``nn.Module``'s buffers, so
+    the buffer, and with it the loss's ``state_dict``, stays TorchRL's."""
 
     log_weights: torch.Tensor | None = None
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        if self.clip_value is not None:
+            self.__dict__["clip_value"] = float(self.get_buffer("clip_value"))
 
     def _log_weight(self, tensordict, adv_shape):
         out = super()._log_weight(tensordict, adv_shape)

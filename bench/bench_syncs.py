@@ -4,14 +4,21 @@
 
 Runs a short real training per algorithm (cheetah-run, ``mask=critic``, 20 + 20 distractors,
 ``batch_seeds`` = ``--k``) and counts every ``.item()``, ``.tolist()``, ``.cpu()``, ``.numpy()``,
-``bool()``, ``float()`` and ``int()`` of a tensor made while the loop is inside an update
-(``agent.update``), the replay sample, or the monitor's bookkeeping (``add_update``,
-``after_batch``), split into the calls made between log rows and those made by a log row or an
-evaluation itself (``monitor.log``, ``monitor.evaluate``: allowed there). The env and the
-collector run on the CPU in every configuration and are not counted. On a CPU-only machine these
-calls cost little; on CUDA each is a sync that stalls the update stream, so the target (issue 51)
-is zero between log rows. Counting is by Python-level wrappers of those tensor methods, installed
-in this process only.
+``bool()``, ``float()`` and ``int()`` of a tensor, by call site and by what the tensor is:
+
+- *device data*: read inside an update (``agent.update``), or by the monitor's bookkeeping of the
+  updates (``add_update``, the divergence check): the agent's tensors, on ``device`` in a CUDA
+  run, where each read is a sync that stalls the update stream. The target (issue 51) is zero
+  between log rows.
+- *host data*: read inside the replay's sample or the monitor's handling of a collected batch
+  (``after_batch`` outside the divergence check): the replay's storage and the collector's
+  batches live on the CPU on every device (``storing_device="cpu"``, a CPU memory map), so these
+  reads never wait for the device; counted to show they stay few.
+
+A log row or an evaluation may read (``monitor.log``, ``monitor.evaluate``): counted apart. The
+innermost marked call decides. On a CPU-only machine every tensor is on the CPU, so what a
+tensor is comes from where it is read, not from its device. Counting is by Python-level wrappers
+of those tensor methods, installed in this process only.
 """
 
 from __future__ import annotations
@@ -30,30 +37,31 @@ from common import compose_config, cpu_model
 from absmask_rl.run.train import build_experiment, run_experiment
 
 READS = ("item", "tolist", "cpu", "numpy", "__bool__", "__float__", "__int__")
-STATE = {"hot": 0, "row": 0}
+REGIONS: list[str] = []  # the marked calls the loop is inside, innermost last
 COUNTS: Counter = Counter()
 
 
 def counting(name: str, original):
     @functools.wraps(original)
     def read(self, *args, **kwargs):
-        if STATE["hot"] or STATE["row"]:
+        if REGIONS:
             caller = sys._getframe(1)  # where the read is made: which line to fix
             site = f"{Path(caller.f_code.co_filename).name}:{caller.f_lineno}"
-            COUNTS[("between rows" if not STATE["row"] else "log row / evaluation", name, site)] += 1
+            where = "row" if "row" in REGIONS else REGIONS[-1]
+            COUNTS[(where, name, site)] += 1
         return original(self, *args, **kwargs)
 
     return read
 
 
-def marked(fn, key: str):
+def marked(fn, region: str):
     @functools.wraps(fn)
     def call(*args, **kwargs):
-        STATE[key] += 1
+        REGIONS.append(region)
         try:
             return fn(*args, **kwargs)
         finally:
-            STATE[key] -= 1
+            REGIONS.pop()
 
     return call
 
@@ -76,13 +84,13 @@ def measure(algo: str, k: int, updates: int, log_interval: int) -> tuple[Counter
     overrides += ["algo.frames_per_batch=100"] if algo == "ppo" else [f"algo.learning_starts={warm}"]
     with tempfile.TemporaryDirectory() as out:
         exp = build_experiment(compose_config(overrides), Path(out) / "run")
-        exp.agent.update = marked(exp.agent.update, "hot")
+        exp.agent.update = marked(exp.agent.update, "device")
         if exp.replay is not None:
-            exp.replay.sample = marked(exp.replay.sample, "hot")
-        for name in ("add_update", "after_batch"):
-            setattr(exp.monitor, name, marked(getattr(exp.monitor, name), "hot"))
-        for name in ("log", "evaluate"):
-            setattr(exp.monitor, name, marked(getattr(exp.monitor, name), "row"))
+            exp.replay.sample = marked(exp.replay.sample, "host")
+        regions = {"add_update": "device", "_check_divergence": "device", "after_batch": "host"}
+        regions.update(log="row", evaluate="row")
+        for name, region in regions.items():
+            setattr(exp.monitor, name, marked(getattr(exp.monitor, name), region))
         COUNTS.clear()
         run_experiment(exp)
         rows = len(range(log_interval, warm + updates + 1, log_interval))
@@ -100,19 +108,23 @@ def main() -> None:
         setattr(torch.Tensor, name, counting(name, getattr(torch.Tensor, name)))
     print(f"CPU: {cpu_model()}; torch {torch.__version__}; batch_seeds={args.k}")
     print(
-        "| algo | frames (warm-up included) | log rows | host reads between log rows | per frame | by call |"
+        "| algo | frames (warm-up included) | log rows | device-data reads between log rows | by call "
+        "| host-data reads (replay, collected batches) per frame | by call |"
     )
-    print("| --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
     for algo in args.algos:
         with contextlib.redirect_stderr(sys.stderr):
             counts, rows, frames = measure(algo, args.k, args.updates, args.log_interval)
-        between = Counter()
-        for (where, n, site), c in counts.items():
-            if where == "between rows":
-                between[f"{n} at {site}"] += c
-        total = sum(between.values())
-        kinds = ", ".join(f"{n} {c}" for n, c in between.most_common()) or "-"
-        print(f"| {algo} | {frames} | {rows} | {total} | {total / frames:.2f} | {kinds} |")
+        cells = []
+        for region in ("device", "host"):
+            sites = Counter()
+            for (where, n, site), c in counts.items():
+                if where == region:
+                    sites[f"{n} at {site}"] += c
+            total = sum(sites.values())
+            cells.append(f"{total}" if region == "device" else f"{total / frames:.2f}")
+            cells.append(", ".join(f"{n} {c}" for n, c in sites.most_common()) or "-")
+        print(f"| {algo} | {frames} | {rows} | {' | '.join(cells)} |")
 
 
 if __name__ == "__main__":

@@ -89,6 +89,30 @@ def test_a_diverging_seed_is_frozen_and_the_other_trains_as_if_nothing_happened(
         assert a == pytest.approx(b, rel=1e-6, abs=1e-6)
 
 
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_a_seed_that_diverges_mid_run_keeps_the_policy_it_had_before_that_update(tmp_path, algo, caplog):
+    """Its critic broken before update 20 (frame 271: Adam's moments are not zero), with the
+    check only at the log row of frame 300: its actor is the one of update 19, exactly (no step
+    coasts on Adam's moments meanwhile), and it is recorded at the frame it stopped at."""
+    exp = build_experiment(compose_config(["algo=" + algo, *OFF_POLICY, "batch_seeds=2", "seed=4"]), tmp_path)
+    update, seen, before = exp.agent.update, [], {}
+
+    def breaking_update(batch):
+        if len(seen) == 20:
+            break_critic(exp.agent, 1)
+            before.update({key: value.clone() for key, value in actor_state(exp.agent, 1).items()})
+        seen.append(None)
+        return update(batch)
+
+    exp.agent.update = breaking_update
+    with caplog.at_level(logging.WARNING):
+        run_experiment(exp)
+    assert summary(tmp_path / "seed5")["diverged"]["frame"] == FIRST_UPDATE[algo] + 20
+    assert [r.getMessage() for r in caplog.records if "diverged at frame 271" in r.getMessage()]
+    for key, value in actor_state(exp.agent, 1).items():
+        assert torch.equal(value, before[key]), key
+
+
 def test_when_every_seed_diverged_the_run_stops_and_keeps_what_was_logged(tmp_path):
     exp = build_experiment(compose_config(CASES["sac"]), tmp_path)
     break_critic(exp.agent, 0)

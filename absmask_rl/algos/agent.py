@@ -36,17 +36,18 @@ Why masked updates: a non-finite loss or gradient in seed ``k`` must not end the
 healthy runs lost, and the divergence rate, itself a result, unmeasurable), and finding out which
 seed went bad needs a host sync, which the hot loop must not make per update. So every update
 computes, on the device, ``ok = alive & finite(seed's losses) & finite(seed's gradient norm)``,
-zeroes the gradients of every seed that is not ``ok`` (the other seeds' slices are untouched: no
-parameter is shared between seeds, see :mod:`absmask_rl.algos.sac`) and folds ``ok`` into
-``alive``; for a lone seed it skips the optimizers' steps instead (fused Adam's ``found_inf``).
-The training monitor reads ``alive`` at its one sync per collected batch
-(:meth:`SeedHealth.newly_diverged`) and freezes a newly diverged seed: a copy of its slice of
-every parameter, target network and optimizer moment, written back after every later update
-(:meth:`SeedHealth.hold`), so its state stops changing (Adam's step count is shared by the seeds
-and keeps counting). Between the update that diverged and that sync (``frames_per_batch *
-utd_ratio`` updates, one by default) the seed's gradients are zero, so its parameters stay finite
-and Adam coasts on its moments; the frozen state is the one at the sync. (A lone seed that
-diverges ends its run at that sync; its last checkpoint is the last evaluation's.)
+zeroes the gradients and Adam's first moments of every seed that is not ``ok`` (the other seeds'
+slices are untouched: no parameter is shared between seeds, see :mod:`absmask_rl.algos.sac`), so
+its step changes none of its parameters, and folds ``ok`` into ``alive``; for a lone seed it skips
+the optimizers' steps instead (fused Adam's ``found_inf``). :meth:`SeedHealth.hold` notes on the
+device the update a seed stopped at. The training monitor reads that at its log rows and
+evaluations (:meth:`SeedHealth.newly_diverged`, one host read each) and freezes a newly diverged
+seed: a copy of its slice of every parameter, target network and optimizer moment, written back
+after every later update, so its whole state stops changing (Adam's step count is shared by the
+seeds and keeps counting). Between the update that stopped it and that read, its parameters stay
+those of its last finite update; only its target networks (following them) and Adam's second
+moments (decaying) move. (A lone seed that diverges ends its run at that read; its last
+checkpoint is the last evaluation's.)
 
 A diverged seed still acts and is evaluated in lockstep with the others (with its frozen, finite
 policy), so its records run to the end of the job. Hand-written: neither TorchRL nor PyTorch
@@ -231,6 +232,9 @@ class SeedHealth:
 
     def __init__(self, n_seeds: int, device: torch.device | str) -> None:
         self.alive = torch.ones(n_seeds, dtype=torch.bool, device=device)
+        self.updates = torch.zeros((), dtype=torch.long, device=device)  # updates held in this process
+        self.stopped_at = torch.full((n_seeds,), -1, dtype=torch.long, device=device)  # -1: training
+        self.stopped_now = torch.zeros(n_seeds, dtype=torch.bool, device=device)  # in the last update
         self.diverged: dict[int, dict] = {}
         self._targets: list[Tensor] = []
         self._frozen: list[Tensor] = []
@@ -263,16 +267,25 @@ class SeedHealth:
             for p, d in zip(params, dims, strict=True):
                 if p.grad is not None:
                     p.grad.masked_fill_(view(p.grad.ndim, d), 0.0)
+                    momentum = opt.state.get(p, {}).get("exp_avg")  # zero with the gradient: no step
+                    if momentum is not None:
+                        momentum.masked_fill_(view(momentum.ndim, d), 0.0)
 
     def hold(self) -> None:
-        """After every step of an update: the frozen seeds' state back as it was frozen."""
+        """After every step of an update, on the device: the update a seed stopped at is noted
+        (:attr:`stopped_at`, :attr:`stopped_now`), and the frozen seeds' state goes back as it was
+        frozen."""
+        self.stopped_now = ~self.alive & (self.stopped_at < 0)
+        torch.where(self.stopped_now, self.updates, self.stopped_at, out=self.stopped_at)
+        self.updates.add_(1)
         for target, frozen in zip(self._targets, self._frozen, strict=True):
             target.copy_(frozen)
 
-    def newly_diverged(self) -> list[int]:
-        """The seeds ``alive`` lost since the last call (one host sync)."""
-        alive = self.alive.tolist()
-        return [k for k, a in enumerate(alive) if not a and k not in self.diverged]
+    def newly_diverged(self) -> list[tuple[int, int]]:
+        """The seeds that stopped since the last call, each with the update it stopped at (counted
+        from 0 in this process, as :meth:`hold` counts): one host read."""
+        stopped = self.stopped_at.tolist()
+        return [(k, u) for k, u in enumerate(stopped) if u >= 0 and k not in self.diverged]
 
     def freeze(self, k: int, views: Sequence[Tensor], info: dict) -> None:
         """Seed ``k`` diverged (``info``: where and how); ``views``: its slices of every state
@@ -335,15 +348,27 @@ def clip_grad_norm_per_seed(
         if max_norm is None:
             return get_total_norm([g for g, _ in grads]).view(1)
         return clip_grad_norm_([p for p in params if p.grad is not None], max_norm, foreach=True).reshape(1)
+    if max_norm is None:  # the norms only say which seeds are finite: the faster reduction
+        norms = torch.stack([_seed_norm(g, d) for g, d in grads])
+        return torch.linalg.vector_norm(norms, dim=0)
     norms = torch.stack(
         [torch.linalg.vector_norm(g, dim=[i for i in range(g.ndim) if i != d]) for g, d in grads]
     )
     total = torch.linalg.vector_norm(norms, dim=0)
-    if max_norm is not None:
-        coef = torch.clamp(max_norm / (total + 1e-6), max=1.0)
-        for g, d in grads:
-            g.mul_(coef.view([-1 if i == d else 1 for i in range(g.ndim)]))
+    coef = torch.clamp(max_norm / (total + 1e-6), max=1.0)
+    for g, d in grads:
+        g.mul_(coef.view([-1 if i == d else 1 for i in range(g.ndim)]))
     return total
+
+
+def _seed_norm(grad: Tensor, seed_dim: int) -> Tensor:
+    """Each seed's norm of ``grad`` (``[K]``), reduced over the contiguous dimensions behind the seed
+    dimension first: a Q net's gradient (``[num_q, K, in, out]``, seed dimension 1) took ~6x longer
+    reduced over dimensions 0, 2 and 3 at once (docs "Benchmarks"). It rounds differently from the
+    one-pass norm, so it serves only where the norm is not used to scale (nothing is clipped)."""
+    inner = list(range(seed_dim + 1, grad.ndim))
+    norms = torch.linalg.vector_norm(grad, dim=inner) if inner else grad.abs()
+    return torch.linalg.vector_norm(norms, dim=list(range(seed_dim))) if seed_dim else norms
 
 
 def actor_critic_optimizers(

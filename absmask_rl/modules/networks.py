@@ -87,7 +87,52 @@ def linear(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
     ``[E, K, ...]`` lent with an ensemble dimension ``E`` in front, else ``[K, N, in]``."""
     if weight.ndim == 4:
         weight, bias = weight.flatten(0, 1), bias.flatten(0, 1)
+    if weight.shape[-1] == 1 and weight.shape[0] > 1 and _plain_cpu_float(x, weight):
+        return ScalarHeadLinear.apply(bias, x, weight)
     return torch.baddbmm(bias, x, weight)
+
+
+def _plain_cpu_float(x: Tensor, weight: Tensor) -> bool:
+    return (
+        x.is_cpu
+        and x.dtype == weight.dtype == torch.float32
+        and not torch.is_autocast_enabled("cpu")
+        and not torch.compiler.is_compiling()
+    )
+
+
+class ScalarHeadLinear(torch.autograd.Function):
+    """``baddbmm(b, x, W)`` for a layer with one output (a critic's head, ``W``: ``[networks, in,
+    1]``), whose backward does without the two batched products autograd runs.
+
+    Why: on the CPU a batched product with a single column (``bmm`` of ``[2, 256, 256]`` by
+    ``[2, 256, 1]``, and both products of its backward) ran 5-20x slower than the same arithmetic
+    done otherwise (docs "Benchmarks"). The backward's input gradient is an outer product (a
+    broadcast multiply: each element one product, as in ``bmm``) and its weight gradient one
+    product per network; both gave autograd's bits. The forward stays ``baddbmm``: per-network
+    ``addmm`` rounds differently there. Used only for float32 CPU tensors outside autocast and
+    compilation (:func:`linear`)."""
+
+    generate_vmap_rule = True
+
+    @staticmethod
+    def forward(bias: Tensor, x: Tensor, weight: Tensor) -> Tensor:
+        return torch.baddbmm(bias, x, weight)
+
+    @staticmethod
+    def setup_context(ctx, inputs: tuple[Tensor, Tensor, Tensor], output: Tensor) -> None:
+        bias, x, weight = inputs
+        ctx.save_for_backward(x, weight)
+        ctx.bias_shape = bias.shape
+
+    @staticmethod
+    def backward(ctx, grad: Tensor) -> tuple[Tensor | None, Tensor | None, Tensor | None]:
+        x, weight = ctx.saved_tensors
+        need_bias, need_x, need_weight = ctx.needs_input_grad
+        grad_bias = grad.sum_to_size(ctx.bias_shape) if need_bias else None
+        grad_x = grad * weight.transpose(-1, -2) if need_x else None  # an outer product: no sum
+        grad_w = torch.stack([a.t() @ g for a, g in zip(x, grad, strict=True)]) if need_weight else None
+        return grad_bias, grad_x, grad_w
 
 
 def layer_norm(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
@@ -325,6 +370,9 @@ def make_gaussian_actor(
     sample is ``tanh(loc + scale * noise)`` scaled to the bounds, with ``noise`` read from the
     tensordict (see :class:`SeedTanhNormal`)."""
     net = algo_mlp(algo, obs_dim, 2 * action_spec.shape[-1], generators, device)
+    low, high = action_spec.space.low.to(device), action_spec.space.high.to(device)
+    if not bool((high > low).all()):
+        raise ValueError(f"the action bounds must have high > low, got low={low}, high={high}")
     params = TensorDictModule(
         nn.Sequential(net, NormalParamExtractor()), in_keys=[in_key], out_keys=["loc", "scale"]
     )
@@ -334,8 +382,9 @@ def make_gaussian_actor(
         spec=action_spec,
         distribution_class=SeedTanhNormal,
         distribution_kwargs={
-            "low": action_spec.space.low.to(device),
-            "high": action_spec.space.high.to(device),
+            "low": low,
+            "high": high,
+            "unit_bounds": bool((low == -1).all() and (high == 1).all()),  # checked once, here
         },
         return_log_prob=False,
         default_interaction_type="random",
@@ -433,9 +482,14 @@ class SeedTanhNormal(TanhNormal):
     sample is ``loc + scale * noise`` with ``noise`` read from the tensordict (the actor's
     ``noise`` in-key), drawn per seed by the agent."""
 
-    def __init__(self, loc: Tensor, scale: Tensor, noise: Tensor, **kwargs) -> None:
+    def __init__(
+        self, loc: Tensor, scale: Tensor, noise: Tensor, low: Tensor, high: Tensor, unit_bounds: bool = False
+    ) -> None:
         self.noise = noise
-        super().__init__(loc, scale, **kwargs)
+        if unit_bounds:  # every DMC task's: built without TorchRL's per-call reads of the bounds
+            compat.tanh_normal_unit_bounds(self, loc, scale, low, high)
+        else:
+            super().__init__(loc, scale, low=low, high=high)
 
     def update(self, loc: Tensor, scale: Tensor) -> None:
         super().update(loc, scale)

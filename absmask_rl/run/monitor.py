@@ -4,9 +4,11 @@ evaluation schedule and the per-evaluation records, for every seed of a seed bat
 Each seed has its own records (run directory) and logger; one progress bar shows the batch.
 Frames are counted per seed (every seed collects the same number, in lockstep).
 
-Host syncs happen only here: one per collected batch (has a seed diverged? Its agent is then
-frozen and the others train on: :mod:`absmask_rl.algos.agent`; the run stops only when every
-seed has), one per ``log_interval`` frames (loss scalars) and at evaluations; never per update.
+Reads of the agent's tensors happen only here, at a log row (every ``log_interval`` frames: loss
+scalars, and has a seed diverged? Its agent is then frozen and the others train on,
+:mod:`absmask_rl.algos.agent`; the run stops only when every seed has) and at an evaluation;
+never between them (``bench/bench_syncs.py`` counts them). The collected batches it reads for
+episode ends live on the CPU on every device.
 
 Memory is flat in the length of a run: between two log rows the updates' metrics are summed in
 place into one preallocated tensor per metric (:class:`RunningMeans`), episode returns into two
@@ -98,7 +100,11 @@ class TrainingMonitor:
         self.last_eval_frame = -1
         self.last_eval_return = float("nan")
         self._means = RunningMeans()
-        self._last_update: TensorDictBase | None = None
+        # The divergence check's host side: updates so far, (updates, frames) at the end of each
+        # batch since the last check, and each seed's metrics of the update it stopped at.
+        self._updates = 0
+        self._batch_ends: list[tuple[int, int]] = []
+        self._stop_metrics: TensorDictBase | None = None
         # Training episodes since the last log row (sum, count) and since the last evaluation row.
         self._episode_sums = [[0.0, 0] for _ in range(self.n_seeds)]
         self._unevaluated_returns: list[list[float]] = [[] for _ in range(self.n_seeds)]
@@ -125,16 +131,19 @@ class TrainingMonitor:
     def add_update(self, metrics: TensorDictBase) -> None:
         """``metrics``: one update's ``[K]`` scalars (one per seed); summed, not kept."""
         self._means.add(metrics)
-        self._last_update = metrics
+        self._updates += 1
+        health = None if self.agent is None else self.agent.health
+        if health is not None:  # on the device: the losses a seed stopped with, read at the check
+            kept = metrics if self._stop_metrics is None else self._stop_metrics
+            self._stop_metrics = metrics.where(health.stopped_now, kept)
 
     def after_batch(self, data: TensorDictBase, frames: int) -> None:
         """``data``: the batch just collected (on CPU), ``[K, T]``: seeds, then time;
         ``frames``: collected so far by each seed. Last, a pending SIGTERM or SIGINT raises
         :class:`~absmask_rl.run.jobs.Interrupted` (after this batch's evaluation and
         checkpoint), so a loop stops cleanly without knowing about signals."""
-        if self._last_update is not None:
-            self._check_divergence(self._last_update, frames)
-            self._last_update = None
+        if not self._batch_ends or self._batch_ends[-1][0] != self._updates:
+            self._batch_ends.append((self._updates, frames))
         done = data["next", "done"].reshape(self.n_seeds, -1)
         episode_ended = bool(done.any())
         if episode_ended:
@@ -160,36 +169,46 @@ class TrainingMonitor:
             while self.next_eval <= frames:  # first: the checkpoint the evaluation commits holds it
                 self.next_eval += self.eval_interval
             self.evaluate(frames)
-        jobs.check_signals()
+        try:
+            jobs.check_signals()
+        except jobs.Interrupted:
+            self._check_divergence()  # the checkpoint the interruption commits knows every stop
+            raise
 
     def _phase_desc(self, frames: int) -> str:
         """The bar's label: the seeds, and ``warm-up`` during the random frames before learning."""
         warm = "warm-up (random actions)" if frames < self.learning_starts else ""
         return " ".join(x for x in (self._desc, warm) if x)
 
-    def _check_divergence(self, metrics: TensorDictBase, frames: int) -> None:
-        """Freeze every seed whose update went non-finite since the last batch (one line in the
-        log each); when none is left training, stop the run."""
+    def _check_divergence(self) -> None:
+        """Freeze every seed that stopped since the last check (one line in the log each, with
+        the frame and losses of the update it stopped at); when none is left training, stop the
+        run. Called by every log row and evaluation (one host read each), and before an
+        interruption's checkpoint; between them a stopped seed is held on the device
+        (:class:`~absmask_rl.algos.agent.SeedHealth`)."""
         health = None if self.agent is None else self.agent.health
         if health is None:
             return
         newly = health.newly_diverged()
+        ends, self._batch_ends = self._batch_ends, []
         if not newly:
             return
-        losses = {k: v.tolist() for k, v in metrics.items() if k.startswith("loss")}
-        for k in newly:
+        losses = {k: v.tolist() for k, v in self._stop_metrics.items() if k.startswith("loss")}
+        for k, update in newly:
+            frame = next(f for n, f in ends if n > update)  # the batch whose updates it stopped in
             seed_losses = {name: _json_number(values[k]) for name, values in losses.items()}
-            self.agent.freeze(k, {"frame": frames, "losses": seed_losses})
+            self.agent.freeze(k, {"frame": frame, "losses": seed_losses})
             log.warning(
-                "seed %d diverged at frame %d (a non-finite loss or gradient; last losses %s): its "
-                "agent is frozen from here on, the other seeds train on",
+                "seed %d diverged at frame %d (a non-finite loss or gradient; its losses %s): its "
+                "agent is frozen from there on, the other seeds train on",
                 self.records[k].seed,
-                frames,
+                frame,
                 seed_losses,
             )
         if health.all_diverged():
             seeds = [r.seed for r in self.records]
-            raise FloatingPointError(f"every seed diverged (seeds {seeds}; the last at frame {frames})")
+            last = max(info["frame"] for info in health.diverged.values())
+            raise FloatingPointError(f"every seed diverged (seeds {seeds}; the last at frame {last})")
 
     def evaluate(self, frames: int) -> None:
         """One row of each seed's ``evaluations.csv``: deterministic episodes on the evaluation env
@@ -197,6 +216,7 @@ class TrainingMonitor:
         completed since the previous row (no row for a seed if none completed). A state-conditioned
         mask's (``madi``) alpha is its mean gate over the evaluation's states (without an
         evaluator: over the batches sampled since the last training log)."""
+        self._check_divergence()
         window = "train"
         if self.evaluator is not None:
             window = "eval"  # its record is empty: the previous evaluation's was reset once read
@@ -246,6 +266,7 @@ class TrainingMonitor:
         recorder.clear()
 
     def log(self, frames: int) -> None:
+        self._check_divergence()
         means = self._means.pop()
         per_seed = [
             {f"train/{name}": values[k] for name, values in means.items()} for k in range(self.n_seeds)

@@ -196,3 +196,11 @@ def test_an_input_constant_at_reset_is_normalised_to_finite_values():
         assert torch.isfinite(td["observation"]).all() and torch.isfinite(td["action"]).all()
         td = step_mdp(env.step(td))
     env.close()
+
+
+def test_the_value_clip_is_read_as_a_number_and_saved_as_torchrls_buffer():
+    """``if self.clip_value:`` in ``ClipPPOLoss`` reads a float, not the buffer (a host read per
+    minibatch), while the loss's state keeps TorchRL's buffer."""
+    agent, _ = make_agent("shared")
+    assert isinstance(agent.loss.clip_value, float) and agent.loss.clip_value == pytest.approx(0.2)
+    assert agent.loss.state_dict()["clip_value"] == torch.tensor(agent.loss.clip_value)
