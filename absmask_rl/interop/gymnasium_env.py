@@ -224,6 +224,7 @@ class DistractedEnv(gymnasium.Env):
             obs = self._projection.mix(obs)
         return obs.numpy().reshape(-1)
 
+    @torch.inference_mode()  # no autograd bookkeeping: ~10 % of a distracted cheetah's step
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
         """``seed``: start experiment ``seed`` (``run.py seed=<seed>``'s parameters and streams);
         ``None``: the next episode of the current one. ``super().reset`` seeds Gymnasium's
@@ -236,6 +237,7 @@ class DistractedEnv(gymnasium.Env):
         self._distractors.reset_states(torch.from_numpy(relevant).reshape(1, -1))
         return self._observe(relevant), {}
 
+    @torch.inference_mode()
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         """One task step, then each kind's step on the same (float32) action, as the stack's
         env's ``Distractors`` transform does."""

@@ -200,6 +200,8 @@ class Distractors(Transform):
 
     def observation(self, x_rel: Tensor) -> Tensor:
         """``(x_rel, each kind's inputs)`` in the current states (``hold``: the kinds' centres)."""
+        if not self.kinds:
+            return x_rel
         values = [
             (kind.center(p).expand_as(kind.observe(p, s)) if self.hold else kind.observe(p, s))
             for kind, p, s in zip(self.kinds, self._stacked, self._states, strict=True)
@@ -210,6 +212,8 @@ class Distractors(Transform):
     def step_states(self, action: Tensor, x_rel: Tensor) -> None:
         """Each kind's state after a step with ``action`` (``[*batch, |A|]``) that led to the
         task's inputs ``x_rel`` (``[*batch, R]``)."""
+        if not self.kinds:
+            return
         relevant = self._grouped(x_rel)
         noise = GroupNoise(self.noise_generators, relevant.shape[1])
         action = self._grouped(action).to(torch.float32)
