@@ -104,7 +104,8 @@ class TrainingMonitor:
         # batch since the last check, and each seed's metrics of the update it stopped at.
         self._updates = 0
         self._batch_ends: list[tuple[int, int]] = []
-        self._stop_metrics: TensorDictBase | None = None
+        self._loss_names: list[str] = []
+        self._stop_losses: torch.Tensor | None = None  # [losses, K]
         # Training episodes since the last log row (sum, count) and since the last evaluation row.
         self._episode_sums = [[0.0, 0] for _ in range(self.n_seeds)]
         self._unevaluated_returns: list[list[float]] = [[] for _ in range(self.n_seeds)]
@@ -134,8 +135,13 @@ class TrainingMonitor:
         self._updates += 1
         health = None if self.agent is None else self.agent.health
         if health is not None:  # on the device: the losses a seed stopped with, read at the check
-            kept = metrics if self._stop_metrics is None else self._stop_metrics
-            self._stop_metrics = metrics.where(health.stopped_now, kept)
+            if self._stop_losses is None:
+                self._loss_names = [name for name in metrics.keys() if name.startswith("loss")]
+            losses = torch.stack([metrics.get(name) for name in self._loss_names])
+            if self._stop_losses is None:
+                self._stop_losses = losses
+            else:
+                torch.where(health.stopped_now, losses, self._stop_losses, out=self._stop_losses)
 
     def after_batch(self, data: TensorDictBase, frames: int) -> None:
         """``data``: the batch just collected (on CPU), ``[K, T]``: seeds, then time;
@@ -193,7 +199,7 @@ class TrainingMonitor:
         ends, self._batch_ends = self._batch_ends, []
         if not newly:
             return
-        losses = {k: v.tolist() for k, v in self._stop_metrics.items() if k.startswith("loss")}
+        losses = dict(zip(self._loss_names, self._stop_losses.tolist(), strict=True))
         for k, update in newly:
             frame = next(f for n, f in ends if n > update)  # the batch whose updates it stopped in
             seed_losses = {name: _json_number(values[k]) for name, values in losses.items()}
