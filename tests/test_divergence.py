@@ -92,15 +92,16 @@ def test_a_diverging_seed_is_frozen_and_the_other_trains_as_if_nothing_happened(
 @pytest.mark.parametrize("algo", ["sac", "td3"])
 def test_a_seed_that_diverges_mid_run_keeps_the_policy_it_had_before_that_update(tmp_path, algo, caplog):
     """Its critic broken before update 20 (frame 271: Adam's moments are not zero), with the
-    check only at the log row of frame 300: its actor is the one of update 19, exactly (no step
-    coasts on Adam's moments meanwhile), and it is recorded at the frame it stopped at."""
+    check only at the log row of frame 300: its policy (actor and masks) is the one of update 19,
+    exactly (no step coasts on Adam's moments meanwhile), and it is recorded at the frame it
+    stopped at."""
     exp = build_experiment(compose_config(["algo=" + algo, *OFF_POLICY, "batch_seeds=2", "seed=4"]), tmp_path)
     update, seen, before = exp.agent.update, [], {}
 
     def breaking_update(batch):
         if len(seen) == 20:
             break_critic(exp.agent, 1)
-            before.update({key: value.clone() for key, value in actor_state(exp.agent, 1).items()})
+            before.update({key: value.clone() for key, value in policy_state(exp, 1).items()})
         seen.append(None)
         return update(batch)
 
@@ -109,8 +110,17 @@ def test_a_seed_that_diverges_mid_run_keeps_the_policy_it_had_before_that_update
         run_experiment(exp)
     assert summary(tmp_path / "seed5")["diverged"]["frame"] == FIRST_UPDATE[algo] + 20
     assert [r.getMessage() for r in caplog.records if "diverged at frame 271" in r.getMessage()]
-    for key, value in actor_state(exp.agent, 1).items():
+    after = policy_state(exp, 1)
+    assert any(key.startswith("mask/") for key in after)  # the critic's mask, which the policy reads
+    for key, value in after.items():
         assert torch.equal(value, before[key]), key
+
+
+def policy_state(exp, k: int) -> dict[str, torch.Tensor]:
+    """What seed ``k``'s policy reads: its actor and every mask (the critic's included: the actor
+    sees it detached)."""
+    masks = {f"mask/{key}": v[k] for key, v in exp.method.state_dict().items() if v.ndim}
+    return {**actor_state(exp.agent, k), **masks}
 
 
 def test_when_every_seed_diverged_the_run_stops_and_keeps_what_was_logged(tmp_path):

@@ -36,17 +36,19 @@ Why masked updates: a non-finite loss or gradient in seed ``k`` must not end the
 healthy runs lost, and the divergence rate, itself a result, unmeasurable), and finding out which
 seed went bad needs a host sync, which the hot loop must not make per update. So every update
 computes, on the device, ``ok = alive & finite(seed's losses) & finite(seed's gradient norm)``,
-zeroes the gradients and Adam's first moments of every seed that is not ``ok`` (the other seeds'
-slices are untouched: no parameter is shared between seeds, see :mod:`absmask_rl.algos.sac`), so
-its step changes none of its parameters, and folds ``ok`` into ``alive``; for a lone seed it skips
-the optimizers' steps instead (fused Adam's ``found_inf``). :meth:`SeedHealth.hold` notes on the
+zeroes the gradients of every seed that is not ``ok``, and the Adam first moments of what its
+policy reads (actor and masks, :attr:`SeedHealth.policy_params`), so its step changes none of
+them (the other seeds' slices are untouched: no parameter is shared between seeds, see
+:mod:`absmask_rl.algos.sac`), and folds ``ok`` into ``alive``; for a lone seed it skips the
+optimizers' steps instead (fused Adam's ``found_inf``). :meth:`SeedHealth.hold` notes on the
 device the update a seed stopped at. The training monitor reads that at its log rows and
 evaluations (:meth:`SeedHealth.newly_diverged`, one host read each) and freezes a newly diverged
 seed: a copy of its slice of every parameter, target network and optimizer moment, written back
 after every later update, so its whole state stops changing (Adam's step count is shared by the
-seeds and keeps counting). Between the update that stopped it and that read, its parameters stay
-those of its last finite update; only its target networks (following them) and Adam's second
-moments (decaying) move. (A lone seed that diverges ends its run at that read; its last
+seeds and keeps counting). Between the update that stopped it and that read, its policy stays
+that of its last finite update; what no output reads may move (its critic coasting on Adam's
+moments, whose zeroing would cost another pass over the largest gradients per update, its target
+networks, Adam's second moments). (A lone seed that diverges ends its run at that read; its last
 checkpoint is the last evaluation's.)
 
 A diverged seed still acts and is evaluated in lockstep with the others (with its frozen, finite
@@ -235,6 +237,7 @@ class SeedHealth:
         self.updates = torch.zeros((), dtype=torch.long, device=device)  # updates held in this process
         self.stopped_at = torch.full((n_seeds,), -1, dtype=torch.long, device=device)  # -1: training
         self.stopped_now = torch.zeros(n_seeds, dtype=torch.bool, device=device)  # in the last update
+        self.policy_params: set[int] = set()  # ids of the tensors the policy reads (the agent sets them)
         self.diverged: dict[int, dict] = {}
         self._targets: list[Tensor] = []
         self._frozen: list[Tensor] = []
@@ -267,9 +270,10 @@ class SeedHealth:
             for p, d in zip(params, dims, strict=True):
                 if p.grad is not None:
                     p.grad.masked_fill_(view(p.grad.ndim, d), 0.0)
-                    momentum = opt.state.get(p, {}).get("exp_avg")  # zero with the gradient: no step
-                    if momentum is not None:
-                        momentum.masked_fill_(view(momentum.ndim, d), 0.0)
+                    if id(p) in self.policy_params:  # its momentum too: the policy takes no step
+                        momentum = opt.state.get(p, {}).get("exp_avg")
+                        if momentum is not None:
+                            momentum.masked_fill_(view(momentum.ndim, d), 0.0)
 
     def hold(self) -> None:
         """After every step of an update, on the device: the update a seed stopped at is noted
@@ -556,6 +560,15 @@ class Agent:
         if self.health is None:
             device = next(iter(self.optimizers.values())).param_groups[0]["params"][0].device
             self.health = SeedHealth(self.n_seeds, device)
+        reads = {p.data_ptr() for p in self.actor.parameters()}
+        masks = {id(p) for groups in self.method.param_groups().values() for g in groups for p in g["params"]}
+        self.health.policy_params = {
+            id(p)
+            for optimizer in self.optimizers.values()
+            for group in optimizer.param_groups
+            for p in group["params"]
+            if p.data_ptr() in reads or id(p) in masks
+        }
 
     @property
     def n_seeds(self) -> int:
