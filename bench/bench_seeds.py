@@ -149,7 +149,7 @@ def evaluation_vs_physics(task: str, repeats: int) -> tuple[float, float]:
 
         recording.in_keys = policy.in_keys
         evaluator(recording)
-        seeds = sub_env_seeds([exp.seeds[0].eval_env], evaluator.episodes)
+        seeds = sub_env_seeds([exp.seeds[0].eval_env], cfg.eval.episodes)
 
         def ours() -> float:
             start = time.perf_counter()
