@@ -135,13 +135,14 @@ class TrainingMonitor:
         self._updates += 1
         health = None if self.agent is None else self.agent.health
         if health is not None:  # on the device: the losses a seed stopped with, read at the check
-            if self._stop_losses is None:
+            if not self._loss_names:
                 self._loss_names = [name for name in metrics.keys() if name.startswith("loss")]
-            losses = torch.stack([metrics.get(name) for name in self._loss_names])
-            if self._stop_losses is None:
-                self._stop_losses = losses
-            else:
-                torch.where(health.stopped_now, losses, self._stop_losses, out=self._stop_losses)
+            if self._loss_names:
+                losses = torch.stack([metrics.get(name) for name in self._loss_names])
+                if self._stop_losses is None:
+                    self._stop_losses = losses
+                else:
+                    torch.where(health.stopped_now, losses, self._stop_losses, out=self._stop_losses)
 
     def after_batch(self, data: TensorDictBase, frames: int) -> None:
         """``data``: the batch just collected (on CPU), ``[K, T]``: seeds, then time;
@@ -199,7 +200,8 @@ class TrainingMonitor:
         ends, self._batch_ends = self._batch_ends, []
         if not newly:
             return
-        losses = dict(zip(self._loss_names, self._stop_losses.tolist(), strict=True))
+        stop = [] if self._stop_losses is None else self._stop_losses.tolist()
+        losses = dict(zip(self._loss_names, stop, strict=True))
         for k, update in newly:
             frame = next(f for n, f in ends if n > update)  # the batch whose updates it stopped in
             seed_losses = {name: _json_number(values[k]) for name, values in losses.items()}
