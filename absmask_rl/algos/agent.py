@@ -46,7 +46,7 @@ evaluations (:meth:`SeedHealth.newly_diverged`, one host read each) and freezes 
 seed: a copy of its slice of every parameter, target network and optimizer moment, written back
 after every later update, so its whole state stops changing (Adam's step count is shared by the
 seeds and keeps counting). Between the update that stopped it and that read, its policy stays
-that of its last finite update; what no output reads may move (its critic coasting on Adam's
+that of its last finite update; what its policy never reads may move (its critic coasting on Adam's
 moments, whose zeroing would cost another pass over the largest gradients per update, its target
 networks, Adam's second moments). (A lone seed that diverges ends its run at that read; its last
 checkpoint is the last evaluation's.)
