@@ -175,8 +175,8 @@ def tanh_normal_unit_bounds(
     dist: TanhNormal, loc: torch.Tensor, scale: torch.Tensor, low: torch.Tensor, high: torch.Tensor
 ) -> None:
     """Initialise ``dist`` as ``TanhNormal(loc, scale, low=low, high=high)`` for bounds known to be
-    ``[-1, 1]`` (a safe tanh,
-    no affine rescaling, ``tanh_loc=False``), without TorchRL's checks of the bounds: its
+    ``[-1, 1]`` (a safe tanh, no affine rescaling, ``tanh_loc=False``), without TorchRL's checks of
+    the bounds: its
     ``__init__`` reads ``(high > low).all()`` and ``(high != 1).any()`` back to the host for every
     distribution it builds (six reads per SAC update; on CUDA each a sync). The bounds are checked
     once, when the actor is built (:func:`absmask_rl.modules.networks.make_gaussian_actor`). Sets

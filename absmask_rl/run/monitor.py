@@ -193,11 +193,11 @@ class TrainingMonitor:
         run. Called by every log row and evaluation (one host read each), and before an
         interruption's checkpoint; between them a stopped seed is held on the device
         (:class:`~absmask_rl.algos.agent.SeedHealth`)."""
+        ends, self._batch_ends = self._batch_ends, []  # kept only until the next check
         health = None if self.agent is None else self.agent.health
         if health is None:
             return
         newly = health.newly_diverged()
-        ends, self._batch_ends = self._batch_ends, []
         if not newly:
             return
         stop = [] if self._stop_losses is None else self._stop_losses.tolist()
