@@ -144,7 +144,7 @@ def make_replay_buffer(
 
 def add_steps(buffer: TensorDictReplayBuffer, data: TensorDictBase) -> None:
     """Store collected ``data`` (``[K, T]``: seeds, then time) as T items of K seeds each."""
-    buffer.extend(data.select(*STORED_KEYS).transpose(0, 1).contiguous())
+    buffer.extend(data.select(*STORED_KEYS).transpose(0, 1))  # views: the storage copies them
 
 
 OBSERVATION = "observation"
@@ -186,6 +186,8 @@ class CompactMemmapStorage(compat.InitHookStorage):
         self._kept: dict[int, Tensor] = {}  # row -> [K, obs_dim]
         self._newest: int | None = None
         self.checksums = ReplayChecksums()
+        self._leaves_of: TensorDictBase | None = None
+        self._plain: dict[str | tuple[str, ...], Tensor] = {}
 
     @property
     def files(self) -> dict[str, Tensor]:
@@ -318,7 +320,7 @@ class CompactMemmapStorage(compat.InitHookStorage):
         previous = self._newest
         if previous is not None and previous not in rows and previous in self._kept:
             still = (_bits(self._kept[previous]) != _bits(obs[0])).any(-1)  # its successor arrived
-            compat.storage_tensors(self)[KEPT][previous] = still
+            self._leaves()[KEPT][previous] = still
             self.checksums.mark([previous])
             if not bool(still.any()):
                 del self._kept[previous]
@@ -326,13 +328,31 @@ class CompactMemmapStorage(compat.InitHookStorage):
             self._kept[rows[t]] = next_obs[t].clone()
         self._newest = rows[-1]
 
+    def _leaves(self) -> dict[str | tuple[str, ...], Tensor]:
+        """The stored tensors as plain tensors on the same memory, by key: indexing a
+        ``MemoryMappedTensor`` wraps each result in Python (its file name parsed again), about
+        15 us a leaf; a plain view of its memory indexes as any tensor. Rebuilt whenever the
+        storage's tensors are replaced (its first write, a resume's mapping)."""
+        tensors = compat.storage_tensors(self)
+        if self._leaves_of is not tensors:
+            items = tensors.items(include_nested=True, leaves_only=True)
+            self._plain = {key: t.as_subclass(Tensor) for key, t in items}
+            self._leaves_of = tensors
+        return self._plain
+
     def get(self, index: Any) -> TensorDictBase:
-        """``index``: ``(rows, seeds)``, each ``[K, B]``."""
-        out = super().get(index)
+        """``index``: ``(rows, seeds)``, each ``[K, B]`` (rows below the length: the sampler's);
+        any other index is TorchRL's."""
+        if not (isinstance(index, tuple) and len(index) == 2 and self.initialized):
+            return super().get(index)
         rows, seeds = index
+        leaves = self._leaves()
+        out = TensorDict(
+            {key: t[rows, seeds] for key, t in leaves.items()}, batch_size=rows.shape, device=self.device
+        )
         kept = out.pop(KEPT)
         successor = torch.where(kept, rows, (rows + 1) % self.max_size)
-        next_obs = compat.storage_tensors(self)[OBSERVATION][successor, seeds]
+        next_obs = leaves[OBSERVATION][successor, seeds]
         if bool(kept.any()):
             at = kept.nonzero(as_tuple=True)
             next_obs[at] = torch.stack(

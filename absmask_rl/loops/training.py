@@ -103,17 +103,20 @@ def train_off_policy(
     if frames >= cfg.total_frames:  # a resume of a run stopped at its last frame
         monitor.finish(frames)
         return
-    agent.policy.warmup = frames < algo.learning_starts
+    learning_starts, utd_ratio = int(algo.learning_starts), int(algo.utd_ratio)  # read once: a
+    device = torch.device(cfg.device)  # DictConfig lookup costs microseconds, this loop runs per frame
+    agent.policy.warmup = frames < learning_starts
     collector = make_collector(cfg, env, agent.policy, agent.n_seeds, cfg.total_frames - frames)
     try:
         for data in collector:  # [K, T]: T steps of every seed
             add_steps(replay, data)
             new_frames = data.shape[-1]
             frames += new_frames
-            agent.policy.warmup = frames < algo.learning_starts  # for the next batch
-            if frames > algo.learning_starts:
-                for _ in range(new_frames * algo.utd_ratio):
-                    monitor.add_update(agent.update(replay.sample().to(cfg.device)))
+            agent.policy.warmup = frames < learning_starts  # for the next batch
+            if frames > learning_starts:
+                for _ in range(new_frames * utd_ratio):
+                    batch = replay.sample()  # on the CPU: the replay's storing device
+                    monitor.add_update(agent.update(batch if device.type == "cpu" else batch.to(device)))
             monitor.after_batch(data, frames)
     finally:
         shutdown(collector)

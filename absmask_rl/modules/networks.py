@@ -62,6 +62,7 @@ clipped noise instead, while the agent's update holds it (TorchRL's own draw is 
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Callable, Iterable, Sequence
 from contextlib import AbstractContextManager, nullcontext
@@ -133,6 +134,12 @@ class ScalarHeadLinear(torch.autograd.Function):
         grad_x = grad * weight.transpose(-1, -2) if need_x else None  # an outer product: no sum
         grad_w = torch.stack([a.t() @ g for a, g in zip(x, grad, strict=True)]) if need_weight else None
         return grad_bias, grad_x, grad_w
+
+
+# ``Function.apply`` binds its arguments to ``inspect.signature(forward)`` on every call when a
+# ``setup_context`` is defined (~20 us a call, 3 calls an update); a function's ``__signature__``
+# is what ``inspect.signature`` returns without rebuilding it.
+ScalarHeadLinear.forward.__signature__ = inspect.signature(ScalarHeadLinear.forward)
 
 
 def layer_norm(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:

@@ -43,26 +43,33 @@ log = logging.getLogger(__name__)
 
 
 class RunningMeans:
-    """Per-seed means of the updates' ``[K]`` metrics since the last :meth:`pop`: one float64 sum
-    per metric, allocated at the first update and added to in place, so memory does not depend on
-    how many updates a log row averages."""
+    """Per-seed means of the updates' ``[K]`` metrics since the last :meth:`pop`: the names are
+    those of the first update, and every update adds its metrics, stacked, to one float64 sum
+    ``[metrics, K]`` allocated then, in place; memory does not depend on how many updates a log
+    row averages, and an update costs two tensor ops whatever its number of metrics."""
 
     def __init__(self) -> None:
-        self._sums: TensorDictBase | None = None
+        self.names: list[str] = []
+        self._sums: torch.Tensor | None = None
         self.count = 0
 
-    def add(self, metrics: TensorDictBase) -> None:
+    def add(self, metrics: TensorDictBase) -> torch.Tensor:
+        """Add one update's ``metrics``; returns them stacked, ``[metrics, K]`` (in :attr:`names`'
+        order)."""
         if self._sums is None:
-            self._sums = metrics.apply(lambda x: x.detach().to(torch.float64, copy=True))
-        else:
-            self._sums.add_(metrics.detach())
+            self.names = list(metrics.keys())
+        stacked = torch.stack([metrics.get(name).detach() for name in self.names])
+        if self._sums is None:
+            self._sums = torch.zeros(stacked.shape, dtype=torch.float64, device=stacked.device)
+        self._sums.add_(stacked)
         self.count += 1
+        return stacked
 
     def pop(self) -> dict[str, list[float]]:
         """``{name: [mean of seed k, ...]}`` since the last pop (empty without updates); restarts."""
         if self.count == 0:
             return {}
-        means = {key: (value / self.count).tolist() for key, value in self._sums.items()}
+        means = dict(zip(self.names, (self._sums / self.count).tolist(), strict=True))
         self._sums.zero_()
         self.count = 0
         return means
@@ -105,6 +112,7 @@ class TrainingMonitor:
         self._updates = 0
         self._batch_ends: list[tuple[int, int]] = []
         self._loss_names: list[str] = []
+        self._loss_rows: list[int] = []
         self._stop_losses: torch.Tensor | None = None  # [losses, K]
         # Training episodes since the last log row (sum, count) and since the last evaluation row.
         self._episode_sums = [[0.0, 0] for _ in range(self.n_seeds)]
@@ -131,14 +139,15 @@ class TrainingMonitor:
 
     def add_update(self, metrics: TensorDictBase) -> None:
         """``metrics``: one update's ``[K]`` scalars (one per seed); summed, not kept."""
-        self._means.add(metrics)
+        stacked = self._means.add(metrics)
         self._updates += 1
         health = None if self.agent is None else self.agent.health
         if health is not None:  # on the device: the losses a seed stopped with, read at the check
-            if not self._loss_names:
-                self._loss_names = [name for name in metrics.keys() if name.startswith("loss")]
+            if self._stop_losses is None:
+                self._loss_names = [name for name in self._means.names if name.startswith("loss")]
+                self._loss_rows = [self._means.names.index(name) for name in self._loss_names]
             if self._loss_names:
-                losses = torch.stack([metrics.get(name) for name in self._loss_names])
+                losses = stacked[self._loss_rows]
                 if self._stop_losses is None:
                     self._stop_losses = losses
                 else:
