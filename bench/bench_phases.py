@@ -4,12 +4,13 @@
 
 One ``run.py``-equivalent training (cheetah-run, ``mask=critic``, 20 + 20 distractors, fp32,
 ``batch_seeds`` = ``--k``), timed after its random warm-up. Each phase is the wall time spent
-inside one call the loop makes, per training frame: the env step (physics, distractors and the
-other transforms: ``step_and_maybe_reset``), the replay write (``add_steps``), the replay sample,
-the update (``agent.update``), the bookkeeping (the monitor's ``add_update`` and
-``after_batch``, evaluations and checkpoints excluded: they are rows, not frames); the rest of
-the loop (the collector's own work and the policy's forward) is what remains of the total.
-Timers are ``perf_counter`` wrappers installed in this process only (about a microsecond each).
+inside one call the loop makes, per training frame, exclusive of the timed calls inside it: the
+env step (physics, distractors and the other transforms: ``step_and_maybe_reset``), the policy's
+forward (acting), the replay write (``add_steps``), the replay sample, the update
+(``agent.update``), the bookkeeping (the monitor's ``add_update`` and ``after_batch``); log rows,
+evaluations and checkpoints are rows, not frames, and are left out of the table (their total is
+printed above it). The rest of the loop is the collector's own work. Timers are ``perf_counter``
+wrappers installed in this process only (about a microsecond each).
 """
 
 from __future__ import annotations
@@ -28,31 +29,30 @@ from absmask_rl.loops import training
 from absmask_rl.run.train import build_experiment, run_experiment
 
 SPENT: dict[str, float] = defaultdict(float)
-STATE = {"on": False, "row": 0}
+STATE = {"on": False}
+ROWS = "rows"
+STACK: list[list] = []  # [phase, time it started or resumed]: the innermost phase is charged
 
 
 def timed(fn, phase: str):
+    """``fn`` with its wall time charged to ``phase``, exclusive of the timed calls it makes (an
+    evaluation inside ``after_batch`` is charged to the evaluation, not the bookkeeping)."""
+
     @functools.wraps(fn)
     def call(*args, **kwargs):
-        if not STATE["on"] or STATE["row"]:
+        if not STATE["on"]:
             return fn(*args, **kwargs)
-        start = time.perf_counter()
+        now = time.perf_counter()
+        if STACK:
+            SPENT[STACK[-1][0]] += now - STACK[-1][1]
+        STACK.append([phase, now])
         try:
             return fn(*args, **kwargs)
         finally:
-            SPENT[phase] += time.perf_counter() - start
-
-    return call
-
-
-def rows(fn):
-    @functools.wraps(fn)
-    def call(*args, **kwargs):
-        STATE["row"] += 1
-        try:
-            return fn(*args, **kwargs)
-        finally:
-            STATE["row"] -= 1
+            now = time.perf_counter()
+            SPENT[phase] += now - STACK.pop()[1]
+            if STACK:
+                STACK[-1][1] = now
 
     return call
 
@@ -78,16 +78,16 @@ def main() -> None:
     ]
     with tempfile.TemporaryDirectory() as out:
         exp = build_experiment(compose_config(overrides), Path(out) / "run")
-        env = exp.train_env
+        env, monitor = exp.train_env, exp.monitor
         env.step_and_maybe_reset = timed(env.step_and_maybe_reset, "env step + transforms")
+        exp.agent.policy.forward = timed(exp.agent.policy.forward, "policy (acting)")
         training.add_steps = timed(training.add_steps, "replay write")
         exp.replay.sample = timed(exp.replay.sample, "replay sample")
         exp.agent.update = timed(exp.agent.update, "update")
         for name in ("add_update", "after_batch"):
-            setattr(exp.monitor, name, timed(getattr(exp.monitor, name), "bookkeeping"))
-        for name in ("evaluate", "log"):
-            setattr(exp.monitor, name, rows(getattr(exp.monitor, name)))
-        exp.monitor.checkpoint = rows(exp.monitor.checkpoint)
+            setattr(monitor, name, timed(getattr(monitor, name), "bookkeeping"))
+        for name in ("evaluate", "log", "checkpoint"):  # rows, not frames: reported apart
+            setattr(monitor, name, timed(getattr(monitor, name), ROWS))
         start = {}
         update = exp.agent.update
 
@@ -112,14 +112,15 @@ def main() -> None:
     print(f"CPU: {cpu_model()}; torch {torch.__version__}; threads {torch.get_num_threads()}; ")
     print(f"{args.algo}, batch_seeds={args.k}, {frames} training frames per seed after {args.warmup}")
     print(f"end to end: {frames * args.k / total:.1f} agent-frames/s\n")
+    rows = SPENT.pop(ROWS, 0.0)
+    per_frame = total - rows
+    print(f"rows (log rows, evaluations, checkpoints), left out below: {rows:.2f} s\n")
     print("| phase | us per frame | share |")
     print("| --- | --- | --- |")
-    for phase, spent in [
-        *SPENT.items(),
-        ("rest of the loop (collector, policy)", total - sum(SPENT.values())),
-    ]:
-        print(f"| {phase} | {1e6 * spent / frames:.0f} | {100 * spent / total:.1f} % |")
-    print(f"| total | {1e6 * total / frames:.0f} | 100 % |")
+    rest = ("rest of the loop (the collector's own work)", per_frame - sum(SPENT.values()))
+    for phase, spent in [*SPENT.items(), rest]:
+        print(f"| {phase} | {1e6 * spent / frames:.0f} | {100 * spent / per_frame:.1f} % |")
+    print(f"| total | {1e6 * per_frame / frames:.0f} ({frames * args.k / per_frame:.1f} agent-frames/s) | |")
 
 
 if __name__ == "__main__":
