@@ -15,8 +15,11 @@ same time" means the processes run concurrently, one per core, and their rates a
 3. the plain-PyTorch loop (``bench/plain_sac.py``), one single-thread process per core, at once;
 4. the paper protocol's 50-episode evaluation (``eval=paper``) vs raw dm_control stepping of the
    same 50,000 steps, in one process (median of interleaved repeats);
-then the targets (best of 1 >= 2.0x of 2 and >= 1.5x of 3; batch_seeds=1 >= 1.0x of the plain loop
-per core; 4 <= 2.0x) and a profile of the best configuration's update.
+then each per-core configuration's share of the fp32 floor (its agent-frames/s per core times the
+GFLOP of one seed's update, against a 1-thread ``bmm`` [8, 256, 256] measured in the same run on
+core 0) and its ratio to the plain loop, the targets (best of 1 >= 2.0x of 2 and >= 1.5x of 3;
+batch_seeds=1 >= 1.0x of the plain loop per core; 4 <= 2.0x) and a profile of the best
+configuration's update.
 """
 
 from __future__ import annotations
@@ -206,6 +209,35 @@ def profile_update(task: str, k: int, precision: str, threads: int, algo: str = 
     return "\n".join(lines)
 
 
+def fp32_floor(task: str, algo: str) -> tuple[float, float]:
+    """``(GFLOP of one seed's update, 1-thread fp32 bmm [8, 256, 256] GFLOP/s)``, measured in this
+    process pinned to core 0 with one thread (then restored): the floor a process per core is
+    held against. The update's products are counted by ``FlopCounterMode`` on a real agent."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    threads, cores = torch.get_num_threads(), os.sched_getaffinity(0)
+    torch.set_num_threads(1)
+    os.sched_setaffinity(0, {0})
+    try:
+        agent, sample = agent_and_batches(algo, "critic", task, frames=1000)
+        agent.update(sample())
+        with FlopCounterMode(display=False) as counter:
+            for _ in range(2):  # one TD3 actor cycle; SAC updates alike
+                agent.update(sample())
+        gflop = counter.get_total_flops() / 2 / 1e9
+        a, b = torch.randn(8, 256, 256), torch.randn(8, 256, 256)
+        rates = []
+        for _ in range(7):
+            start = time.perf_counter()
+            for _ in range(50):
+                torch.bmm(a, b)
+            rates.append(50 * 2 * 8 * 256**3 / (time.perf_counter() - start) / 1e9)
+        return gflop, statistics.median(rates)
+    finally:
+        torch.set_num_threads(threads)
+        os.sched_setaffinity(0, cores)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="cheetah-run")
@@ -268,6 +300,16 @@ def main() -> None:
         f"4. eval=paper evaluation {ours_s:.2f} s vs raw dm_control {raw_s:.2f} s: "
         f"{ours_s / raw_s:.2f}x (target <= 2.0)"
     )
+
+    gflop, peak = fp32_floor(args.task, args.algo)
+    print(f"fp32 floor: {gflop:.3f} GFLOP per seed update, 1-thread bmm [8, 256, 256] {peak:.1f} GFLOP/s")
+    for name, rate in results.items():
+        if "two 1-thread processes" in name:
+            share = rate / 2 * gflop / peak
+            line = f"  {name}: {100 * share:.0f} % of the fp32 floor per core"
+            if plains is not None:
+                line += f", {rate / plains:.2f}x the plain loop"
+            print(line)
 
     best_name, best = max(results.items(), key=lambda kv: kv[1])
     print(f"\nbest of 1: {best_name}, {best:.1f} agent-frames/s")

@@ -313,7 +313,10 @@ class CompactMemmapStorage(compat.InitHookStorage):
         for row in rows:  # rows overwritten by the ring lose their kept observations
             self._kept.pop(row, None)
         differs = torch.ones(next_obs.shape[:-1], dtype=torch.bool)  # [T, K]; the newest: kept
-        differs[:-1] = (_bits(next_obs[:-1]) != _bits(obs[1:])).any(-1)
+        steps = [len(rows) - 1]  # those whose next observation the table keeps
+        if len(rows) > 1:  # one step a write (frames_per_batch=1): nothing to compare
+            differs[:-1] = (_bits(next_obs[:-1]) != _bits(obs[1:])).any(-1)
+            steps = [*differs[:-1].any(-1).nonzero().flatten().tolist(), *steps]
         compact = data.exclude(NEXT_OBSERVATION, "index")  # sampling sets the index itself
         compact.set(KEPT, differs)
         super().set(cursor, compact, set_cursor=set_cursor)
@@ -324,7 +327,7 @@ class CompactMemmapStorage(compat.InitHookStorage):
             self.checksums.mark([previous])
             if not bool(still.any()):
                 del self._kept[previous]
-        for t in differs.any(-1).nonzero().flatten().tolist():
+        for t in steps:
             self._kept[rows[t]] = next_obs[t].clone()
         self._newest = rows[-1]
 
