@@ -11,7 +11,7 @@ never between them (``bench/bench_syncs.py`` counts them). The collected batches
 episode ends live on the CPU on every device.
 
 Memory is flat in the length of a run: between two log rows the updates' metrics are summed in
-place into one preallocated tensor per metric (:class:`RunningMeans`), episode returns into two
+place into one preallocated tensor of every metric (:class:`RunningMeans`), episode returns into two
 numbers per seed. Keeping each update's metrics until the log row (as this module once did) cost
 far more than their few bytes: every small tensor that outlives an update is allocated among the
 update's large temporaries, and the C allocator can neither reuse nor return the heap pages
