@@ -1,6 +1,7 @@
 """Where one training frame's time goes, by phase, in a real run (issue 51's per-phase profile).
 
     OMP_NUM_THREADS=1 taskset -c 0 python bench/bench_phases.py [--algo sac] [--k 1] [--frames 1000]
+                                                               [--device cpu]
 
 One ``run.py``-equivalent training (cheetah-run, ``mask=critic``, 20 + 20 distractors, fp32,
 ``batch_seeds`` = ``--k``), timed after its random warm-up. Each phase is the wall time spent
@@ -10,7 +11,9 @@ forward (acting), the replay write (``add_steps``), the replay sample, the updat
 (``agent.update``), the bookkeeping (the monitor's ``add_update`` and ``after_batch``); log rows,
 evaluations and checkpoints are rows, not frames, and are left out of the table (their total is
 printed above it). The rest of the loop is the collector's own work. Timers are ``perf_counter``
-wrappers installed in this process only (about a microsecond each).
+wrappers installed in this process only (about a microsecond each). With ``--device cuda`` every
+timer synchronizes the device first, so a phase is charged the GPU work it launched (and the
+run pays a sync per phase that it does not pay otherwise).
 """
 
 from __future__ import annotations
@@ -31,6 +34,15 @@ from absmask_rl.run.train import build_experiment, run_experiment
 SPENT: dict[str, float] = defaultdict(float)
 STATE = {"on": False}
 ROWS = "rows"
+CUDA: list[str] = []  # the device under --device cuda
+
+
+def sync() -> None:
+    """Wait for the device's queued work (``--device cuda``); nothing on the CPU."""
+    if CUDA:
+        torch.cuda.synchronize(CUDA[0])
+
+
 STACK: list[list] = []  # [phase, time it started or resumed]: the innermost phase is charged
 
 
@@ -42,6 +54,7 @@ def timed(fn, phase: str):
     def call(*args, **kwargs):
         if not STATE["on"]:
             return fn(*args, **kwargs)
+        sync()
         now = time.perf_counter()
         if STACK:
             SPENT[STACK[-1][0]] += now - STACK[-1][1]
@@ -49,6 +62,7 @@ def timed(fn, phase: str):
         try:
             return fn(*args, **kwargs)
         finally:
+            sync()
             now = time.perf_counter()
             SPENT[phase] += now - STACK.pop()[1]
             if STACK:
@@ -63,7 +77,12 @@ def main() -> None:
     parser.add_argument("--k", type=int, default=1)
     parser.add_argument("--frames", type=int, default=1000)
     parser.add_argument("--warmup", type=int, default=1000)
+    parser.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N (run.py's device=)")
     args = parser.parse_args()
+    if args.device.startswith("cuda") and not torch.cuda.is_available():
+        parser.error(f"--device {args.device}: CUDA is not available on this machine")
+    if args.device.startswith("cuda"):
+        CUDA.append(args.device)
     overrides = [
         f"algo={args.algo}",
         "task=cheetah-run",
@@ -75,6 +94,7 @@ def main() -> None:
         "eval.episodes=1",
         "eval.probe=false",
         "logger=none",
+        f"device={args.device}",
     ]
     with tempfile.TemporaryDirectory() as out:
         exp = build_experiment(compose_config(overrides), Path(out) / "run")
