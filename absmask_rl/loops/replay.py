@@ -188,6 +188,7 @@ class CompactMemmapStorage(compat.InitHookStorage):
         self.checksums = ReplayChecksums()
         self._leaves_of: TensorDictBase | None = None
         self._plain: dict[str | tuple[str, ...], Tensor] = {}
+        self._rows_of: dict[str | tuple[str, ...], Tensor] = {}
 
     @property
     def files(self) -> dict[str, Tensor]:
@@ -335,13 +336,22 @@ class CompactMemmapStorage(compat.InitHookStorage):
         """The stored tensors as plain tensors on the same memory, by key: indexing a
         ``MemoryMappedTensor`` wraps each result in Python (its file name parsed again), about
         15 us a leaf; a plain view of its memory indexes as any tensor. Rebuilt whenever the
-        storage's tensors are replaced (its first write, a resume's mapping)."""
+        storage's tensors are replaced (its first write, a resume's mapping), with
+        :attr:`_rows_of`, the same views flattened to one row per ``(row, seed)``."""
         tensors = compat.storage_tensors(self)
         if self._leaves_of is not tensors:
             items = tensors.items(include_nested=True, leaves_only=True)
             self._plain = {key: t.as_subclass(Tensor) for key, t in items}
+            self._rows_of = {key: t.view(-1, *t.shape[2:]) for key, t in self._plain.items()}
             self._leaves_of = tensors
         return self._plain
+
+    def _gather(self, key: str | tuple[str, ...], flat: Tensor, shape: torch.Size) -> Tensor:
+        """The stored ``key`` at the flat indices ``row * K + seed``, as ``[*shape, ...]``: one
+        ``index_select`` of whole rows, 2-3x faster than indexing ``[rows, seeds]`` (the same
+        values, copied)."""
+        rows = self._rows_of[key]
+        return rows.index_select(0, flat).view(*shape, *rows.shape[1:])
 
     def get(self, index: Any) -> TensorDictBase:
         """``index``: ``(rows, seeds)``, each ``[K, B]`` (rows below the length: the sampler's);
@@ -349,13 +359,16 @@ class CompactMemmapStorage(compat.InitHookStorage):
         if not (isinstance(index, tuple) and len(index) == 2 and self.initialized):
             return super().get(index)
         rows, seeds = index
-        leaves = self._leaves()
+        leaves, k = self._leaves(), self._plain[KEPT].shape[1]
+        flat = (rows * k + seeds).reshape(-1)
         out = TensorDict(
-            {key: t[rows, seeds] for key, t in leaves.items()}, batch_size=rows.shape, device=self.device
+            {key: self._gather(key, flat, rows.shape) for key in leaves},
+            batch_size=rows.shape,
+            device=self.device,
         )
         kept = out.pop(KEPT)
         successor = torch.where(kept, rows, (rows + 1) % self.max_size)
-        next_obs = leaves[OBSERVATION][successor, seeds]
+        next_obs = self._gather(OBSERVATION, (successor * k + seeds).reshape(-1), rows.shape)
         if bool(kept.any()):
             at = kept.nonzero(as_tuple=True)
             next_obs[at] = torch.stack(
