@@ -13,7 +13,7 @@ hooks its update calls (:func:`~absmask_rl.methods.base.refuse_unheard`).
 Precision. Mixed precision for the networks of an update (``precision`` config key).
 
 ``bf16`` runs the updates' forward passes under ``torch.autocast`` with bfloat16: matrix products
-and activations in bf16 (CPUs with AMX and recent GPUs run them several times faster), float32
+and activations in bf16 (CPUs with AMX or AVX512-BF16 and recent GPUs run them several times faster), float32
 master weights, optimizer states, losses and distributions (the seed-batched MLPs return float32).
 ``fp32`` (the default) changes nothing. Acting and evaluation always run in float32.
 
@@ -119,16 +119,20 @@ from absmask_rl.modules.networks import SeedBatchedLinear, make_q_networks
 from absmask_rl.modules.options import PRECISIONS
 from absmask_rl.modules.routing import LOSSES
 
+FAST_BF16 = 0.5  # a bf16 product at most half fp32's time: fast bf16 units (measured 0.15-0.26)
+
 
 def fast_bf16(device: str) -> bool:
     """Whether ``device`` has fast bf16 matrix units: a CUDA GPU of compute capability 8.0 or later
-    (Ampere: bf16 tensor cores) or a CPU with AMX tiles (where bf16 products measured 4.5x fp32's,
-    docs "Benchmarks"). AVX512-BF16 alone is not counted; on an AVX2-only CPU bf16 products are
-    emulated (a ``[8, 256, 256]`` product measured ~90x slower than fp32, a ``batch_seeds=8`` SAC
-    update ~12x)."""
+    (Ampere: bf16 tensor cores), a CPU with AMX tiles, or a CPU whose bf16 ``[1, 256, 256]``
+    product runs in at most half fp32's time, measured now (:func:`bf16_slowdown`). Measured
+    because torch names no CPU's bf16 units: an AMD EPYC with AVX512-BF16 ran bf16 products in
+    0.26x fp32's time and a ``batch_seeds=8`` SAC update 2.7x faster end to end (docs
+    "Benchmarks"), while an AVX2-only CPU emulates them (a ``[8, 256, 256]`` product ~90x slower
+    than fp32, an update ~12x); the margin to the threshold is 2x either way."""
     if str(device).startswith("cuda"):
         return torch.cuda.get_device_capability(torch.device(device)) >= (8, 0)
-    return compat.amx_tile_supported()
+    return compat.amx_tile_supported() or bf16_slowdown(256) <= FAST_BF16
 
 
 def resolve_precision(name: str, device: str) -> str:
@@ -163,7 +167,10 @@ def slow_bf16_warning(name: str, device: str) -> str | None:
     reason and the advice; ``None`` otherwise."""
     if name != "bf16" or fast_bf16(device):
         return None
-    advice = "precision=auto picks fp32 here (bf16 is for CPUs with AMX, GPUs of compute capability >= 8.0)"
+    advice = (
+        "precision=auto picks fp32 here (bf16 is for CPUs with AMX or fast bf16 products, GPUs of "
+        "compute capability >= 8.0)"
+    )
     if str(device).startswith("cuda"):
         major, minor = torch.cuda.get_device_capability(torch.device(device))
         return (
@@ -172,9 +179,9 @@ def slow_bf16_warning(name: str, device: str) -> str | None:
         )
     capability = torch.backends.cpu.get_cpu_capability()
     return (
-        f"precision=bf16 on a CPU without AMX (torch CPU capability {capability}): a bf16 matrix "
-        f"product took {bf16_slowdown():.1f}x the time of fp32 just now (a batch_seeds=8 SAC update "
-        f"measured ~12x slower on an AVX2 CPU); {advice}"
+        f"precision=bf16 on a CPU without fast bf16 products (torch CPU capability {capability}): a "
+        f"bf16 matrix product took {bf16_slowdown():.1f}x the time of fp32 just now (a batch_seeds=8 "
+        f"SAC update measured ~12x slower on an AVX2 CPU); {advice}"
     )
 
 

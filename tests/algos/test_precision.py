@@ -10,7 +10,8 @@ import torch
 from omegaconf import OmegaConf
 from torch.utils._python_dispatch import TorchDispatchMode
 
-from absmask_rl.algos.agent import fast_bf16, resolve_precision, slow_bf16_warning
+from absmask_rl import compat
+from absmask_rl.algos.agent import FAST_BF16, bf16_slowdown, fast_bf16, resolve_precision, slow_bf16_warning
 from absmask_rl.run.train import train
 from tests.algos.agents import make_agent
 from tests.conftest import TINY, compose_config
@@ -95,8 +96,9 @@ def test_bf16_losses_close_to_fp32(algo):
 @pytest.mark.slow
 def test_auto_is_resolved_before_the_run_and_saved(tmp_path):
     """``precision=auto`` becomes bf16 or fp32 before the config is compared or saved, so a run's
-    ``config.yaml`` says what it trained in (on this CPU: bf16 with AMX tiles, else fp32)."""
-    expected = "bf16" if torch.cpu._is_amx_tile_supported() else "fp32"
+    ``config.yaml`` says what it trained in (on this CPU: bf16 where its bf16 products are fast,
+    :func:`fast_bf16`, else fp32)."""
+    expected = "bf16" if fast_bf16("cpu") else "fp32"
     assert resolve_precision("auto", "cpu") == expected
     assert resolve_precision("fp32", "cpu") == "fp32" and resolve_precision("bf16", "cpu") == "bf16"
     overrides = [*TINY, "task=reacher-hard", "precision=auto", "total_frames=450"]
@@ -106,6 +108,14 @@ def test_auto_is_resolved_before_the_run_and_saved(tmp_path):
         compose_config([*TINY, "task=reacher-hard", "precision=auto", "total_frames=450", "resume=true"]),
         tmp_path,
     )
+
+
+def test_a_cpu_has_fast_bf16_with_amx_or_a_bf16_product_in_at_most_half_fp32s_time():
+    """Measured on this CPU (the margin either side of the threshold was 2x or more on the CPUs
+    measured: 0.15-0.26 with AMX or AVX512-BF16, ~90 where bf16 is emulated)."""
+    measured = bf16_slowdown(256)
+    assert math.isfinite(measured) and measured > 0
+    assert fast_bf16("cpu") == (compat.amx_tile_supported() or measured <= FAST_BF16)
 
 
 def test_bf16_where_it_is_slow_gets_one_warning_with_the_factor_and_the_advice():
@@ -118,7 +128,7 @@ def test_bf16_where_it_is_slow_gets_one_warning_with_the_factor_and_the_advice()
         return
     assert torch.backends.cpu.get_cpu_capability() in warning and "precision=auto" in warning
     factor = float(warning.split(" took ")[1].split("x the time")[0])
-    # the measured ratio, whatever it is on this CPU (AVX512-BF16 without AMX: about 1)
+    # the measured ratio, whatever it is on this CPU (above FAST_BF16: no fast bf16 units)
     assert math.isfinite(factor) and factor > 0
 
 
