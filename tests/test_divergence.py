@@ -94,21 +94,28 @@ def test_a_seed_that_diverges_mid_run_keeps_the_policy_it_had_before_that_update
     """Its critic broken before update 20 (frame 271: Adam's moments are not zero), with the
     check only at the log row of frame 300: its policy (actor and masks) is the one of update 19,
     exactly (no step coasts on Adam's moments meanwhile), and it is recorded at the frame it
-    stopped at."""
+    stopped at, with the losses of the update that stopped it (not of a later one)."""
     exp = build_experiment(compose_config(["algo=" + algo, *OFF_POLICY, "batch_seeds=2", "seed=4"]), tmp_path)
     update, seen, before = exp.agent.update, [], {}
+
+    stopped = {}
 
     def breaking_update(batch):
         if len(seen) == 20:
             break_critic(exp.agent, 1)
             before.update({key: value.clone() for key, value in policy_state(exp, 1).items()})
         seen.append(None)
-        return update(batch)
+        metrics = update(batch)
+        if len(seen) == 21:  # the update that stops it: seed 5's losses, as its summary keeps them
+            losses = {name: float(metrics[name][1]) for name in metrics.keys() if name.startswith("loss")}
+            stopped.update({n: v if math.isfinite(v) else str(v) for n, v in losses.items()})
+        return metrics
 
     exp.agent.update = breaking_update
     with caplog.at_level(logging.WARNING):
         run_experiment(exp)
     assert summary(tmp_path / "seed5")["diverged"]["frame"] == FIRST_UPDATE[algo] + 20
+    assert summary(tmp_path / "seed5")["diverged"]["losses"] == stopped and "nan" in stopped.values()
     assert [r.getMessage() for r in caplog.records if "diverged at frame 271" in r.getMessage()]
     after = policy_state(exp, 1)
     assert any(key.startswith("mask/") for key in after)  # the critic's mask, which the policy reads

@@ -112,7 +112,7 @@ class TrainingMonitor:
         self._updates = 0
         self._batch_ends: list[tuple[int, int]] = []
         self._loss_names: list[str] = []
-        self._loss_rows: list[int] = []
+        self._loss_rows: torch.Tensor | None = None  # rows of the losses in the stacked metrics
         self._stop_losses: torch.Tensor | None = None  # [losses, K]
         # Training episodes since the last log row (sum, count) and since the last evaluation row.
         self._episode_sums = [[0.0, 0] for _ in range(self.n_seeds)]
@@ -143,11 +143,12 @@ class TrainingMonitor:
         self._updates += 1
         health = None if self.agent is None else self.agent.health
         if health is not None:  # on the device: the losses a seed stopped with, read at the check
-            if self._stop_losses is None:
+            if self._loss_rows is None:  # their rows, as an index on the device: no copy per update
                 self._loss_names = [name for name in self._means.names if name.startswith("loss")]
-                self._loss_rows = [self._means.names.index(name) for name in self._loss_names]
+                rows = [self._means.names.index(name) for name in self._loss_names]
+                self._loss_rows = torch.tensor(rows, dtype=torch.long, device=stacked.device)
             if self._loss_names:
-                losses = stacked[self._loss_rows]
+                losses = stacked.index_select(0, self._loss_rows)
                 if self._stop_losses is None:
                     self._stop_losses = losses
                 else:
