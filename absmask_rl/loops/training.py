@@ -103,8 +103,9 @@ def train_off_policy(
     if frames >= cfg.total_frames:  # a resume of a run stopped at its last frame
         monitor.finish(frames)
         return
-    learning_starts, utd_ratio = int(algo.learning_starts), int(algo.utd_ratio)  # read once: a
-    device = torch.device(cfg.device)  # DictConfig lookup costs microseconds, this loop runs per frame
+    # Read once: a DictConfig lookup costs microseconds, and the loop below runs once per frame.
+    learning_starts, utd_ratio = int(algo.learning_starts), int(algo.utd_ratio)
+    device = torch.device(cfg.device)
     agent.policy.warmup = frames < learning_starts
     collector = make_collector(cfg, env, agent.policy, agent.n_seeds, cfg.total_frames - frames)
     try:
