@@ -176,12 +176,12 @@ def tanh_normal_unit_bounds(
 ) -> None:
     """Initialise ``dist`` as ``TanhNormal(loc, scale, low=low, high=high)`` for bounds known to be
     ``[-1, 1]`` (a safe tanh, no affine rescaling, ``tanh_loc=False``), without TorchRL's checks of
-    the bounds: its
-    ``__init__`` reads ``(high > low).all()`` and ``(high != 1).any()`` back to the host for every
-    distribution it builds (six reads per SAC update; on CUDA each a sync). The bounds are checked
-    once, when the actor is built (:func:`absmask_rl.modules.networks.make_gaussian_actor`). Sets
-    the attributes ``TanhNormal.__init__`` sets (checked at import, :data:`_TANH_NORMAL_ATTRS`),
-    then TorchRL's own ``update``."""
+    the bounds: its ``__init__`` reads ``(high > low).all()`` and ``(high != 1).any()`` back to the
+    host for every distribution it builds (six reads per SAC update; on CUDA each a sync). The
+    bounds are checked once, when the actor is built
+    (:func:`absmask_rl.modules.networks.make_gaussian_actor`). Sets the attributes
+    ``TanhNormal.__init__`` sets (checked at import, :data:`_TANH_NORMAL_ATTRS`), then TorchRL's
+    own ``update``."""
     dist.non_trivial_max = dist.non_trivial_min = False
     dist.tanh_loc = False
     dist._event_dims = min(1, loc.ndim)
