@@ -130,6 +130,11 @@ def test_wandb_offline_and_multirun_sweep_of_seed_batches(tmp_path):
     )
     none = next(d for d in dirs if "none" in d.parent.name)
     assert not any(c.startswith("alpha/") for c in read_evaluations(none)[0])
+    # wandb's links in each seed's folder do not make the jobs unreadable: evaluate.py reads them.
+    evaluated = run_script("evaluate.py", [str(sweep), "--episodes", "1"], tmp_path)
+    assert evaluated.returncode == 0, evaluated.stderr[-3000:]
+    written = sorted(p.parent.parent.name for p in sweep.rglob("evaluate/evaluation.json"))
+    assert written == ["seed0", "seed0", "seed1", "seed1"]
 
 
 @pytest.mark.slow

@@ -192,6 +192,25 @@ def test_links_in_a_job_directory_are_found_and_quoted_dirs_mean_one_directory(t
     assert exists_error([f"hydra.run.dir={job}", "overwrite=true"]) is None
 
 
+def test_wandb_links_are_passed_over_where_the_logger_writes_and_nowhere_else(tmp_path):
+    """wandb links ``latest-run``, ``debug.log`` and its core log (outside) in its folder of each
+    run directory: the job's own and each ``seed<s>/`` of a seed batch."""
+    job = tmp_path / "job"
+    for run_dir in (job, job / "seed0", job / "seed12"):
+        own = run_dir / "wandb"
+        (own / "offline-run-1" / "logs").mkdir(parents=True)
+        (own / "latest-run").symlink_to("offline-run-1")
+        (own / "offline-run-1" / "logs" / "debug-core.log").symlink_to(tmp_path / "cache.log")
+    assert linked_path(job) is None
+    for elsewhere in (job / "seed0" / "replay" / "wandb", job / "other" / "wandb"):
+        elsewhere.mkdir(parents=True)
+        (elsewhere / "latest-run").symlink_to(tmp_path)
+        assert linked_path(job) == elsewhere / "latest-run"
+        (elsewhere / "latest-run").unlink()
+    (job / "seed0" / "wandb").rename(job / "seed0" / "wandb.bak")
+    assert linked_path(job) == job / "seed0" / "wandb.bak" / "latest-run"
+
+
 def test_the_rows_ahead_of_a_wrapped_ring_survive_a_checkpoint_and_are_put_back(tmp_path):
     storage = written_storage(tmp_path)  # 3 of 8 rows written, the cursor at row 3
     assert storage.rows_ahead(4) is None  # rows 3-6 hold nothing yet: nothing to keep

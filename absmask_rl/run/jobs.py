@@ -82,6 +82,7 @@ import json
 import logging
 import math
 import os
+import re
 import signal
 import socket
 import tempfile
@@ -99,6 +100,7 @@ JOB_EXISTS = (
     "overwrite=true trains over it"
 )
 OWN_LINKS = ("wandb",)  # wandb's own directory, where wandb itself makes links (latest-run)
+SEED_DIR = re.compile(r"seed\d+")  # a seed batch's run directories (train.seed_run_dirs)
 LOCK_FILE = "trainer.lock"
 _NO_FLOCK = {errno.ENOLCK, errno.ENOSYS, errno.EINVAL, errno.EOPNOTSUPP}
 HOW_TO_IMPORT = (
@@ -139,10 +141,15 @@ def is_multirun(argv: Sequence[str]) -> bool:
 
 
 def linked_path(directory: Path) -> Path | None:
-    """The first symbolic link inside ``directory`` (files and folders, dangling or not; wandb's
-    own folder aside), or ``None``."""
+    """The first symbolic link inside ``directory`` (files and folders, dangling or not), or
+    ``None``. wandb's own folder is passed over where the logger puts it, in the job directory and
+    in each ``seed<s>/`` of a seed batch: wandb links its latest run and its core log there, and
+    no tool of the stack reads that folder."""
+    top = Path(directory)
     for root, dirs, files in os.walk(directory):
-        dirs[:] = [d for d in dirs if not (root == str(directory) and d in OWN_LINKS)]
+        here = Path(root)
+        run_dir = here == top or (here.parent == top and SEED_DIR.fullmatch(here.name) is not None)
+        dirs[:] = [d for d in dirs if not (run_dir and d in OWN_LINKS)]
         for name in sorted([*dirs, *files]):
             if (Path(root) / name).is_symlink():
                 return Path(root) / name

@@ -328,7 +328,8 @@ class TrainingMonitor:
     def load_state_dict(self, state: dict) -> None:
         self.next_log, self.next_eval = state["next_log"], state["next_eval"]
         self.last_eval_frame, self.last_eval_return = state["last_eval_frame"], state["last_eval_return"]
-        self.bar.n = self.bar.last_print_n = state["frames"]  # the bar starts where the run stopped
+        # The bar starts where the run stopped, its rate counted from there (tqdm's ``initial``).
+        self.bar.initial = self.bar.n = self.bar.last_print_n = state["frames"]
         self.bar.set_description_str(self._phase_desc(state["frames"]), refresh=False)
         self.bar.refresh()
         self._clock = (time.perf_counter(), state["frames"])
@@ -339,9 +340,14 @@ class TrainingMonitor:
         self.bar.close()
 
     def _postfix(self) -> dict[str, str]:
-        postfix = {"fps": f"{self._fps:.0f}", "eval": f"{self.last_eval_return:.1f}"}
-        if self.n_seeds > 1:  # frames of all seeds together, and the seeds' mean evaluation return
-            postfix = {"fps": f"{self._fps:.0f}x{self.n_seeds}", "eval(mean)": postfix["eval"]}
+        """Speed and last evaluation return, each once known (a resumed run has no speed until
+        its first log row)."""
+        many = self.n_seeds > 1  # frames of all seeds together, and the seeds' mean evaluation return
+        postfix = {}
+        if not math.isnan(self._fps):
+            postfix["fps"] = f"{self._fps:.0f}x{self.n_seeds}" if many else f"{self._fps:.0f}"
+        if not math.isnan(self.last_eval_return):
+            postfix["eval(mean)" if many else "eval"] = f"{self.last_eval_return:.1f}"
         return postfix
 
     def _log(self, k: int, scalars: dict[str, float], frames: int) -> None:
