@@ -5,11 +5,13 @@ that ignores the distractors as insensitive to them (and one that does not as se
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 from absmask_rl.report import evaluate
 from absmask_rl.report.build import build
@@ -193,3 +195,13 @@ def test_the_table_shows_whole_run_names(tmp_path, monkeypatch, capsys):
     assert lines[1].startswith("multirun/2026-12-24/05-00-00/3_sac_cheetah-run_critic_seed0 ")
     assert lines[2].startswith(outside + " ") and "= evaluations.csv" in lines[2]
     assert len({line.index("600") for line in lines[1:]}) == 1  # the columns line up
+    assert "[    1.00,     2.00]" in lines[1]
+
+
+def test_one_episode_has_no_interval_and_the_table_says_so(capsys):
+    (low, high) = evaluate.interval(torch.tensor([3.0]))
+    assert math.isnan(low) and math.isnan(high)
+    row = {"run_dir": "/r", "matches_evaluations_csv": None, "checkpoint_frame": 600, "sensitivity": None}
+    evaluate.print_table([{**row, "conditions": {"own": {"ci95": [low, high], "mean": 3.0}}}])
+    shown = capsys.readouterr().out.splitlines()[1]
+    assert "n/a (1 episode)" in shown and "nan" not in shown

@@ -165,7 +165,8 @@ def print_table(results: list[dict]) -> None:
             if name == "own" and r["matches_evaluations_csv"] is not None:
                 note = "= evaluations.csv" if r["matches_evaluations_csv"] else "DIFFERS from evaluations.csv"
             run, frame = shown(r["run_dir"]), r["checkpoint_frame"]
-            print(f"{run:<{width}} {frame:>8} {name:<11} {c['mean']:>9.2f}  [{lo:8.2f}, {hi:8.2f}] {note}")
+            ci = f"{'n/a (1 episode)':<20}" if math.isnan(lo) else f"[{lo:8.2f}, {hi:8.2f}]"
+            print(f"{run:<{width}} {frame:>8} {name:<11} {c['mean']:>9.2f}  {ci} {note}")
         if r["sensitivity"] is not None:
             s = r["sensitivity"]
             print(
