@@ -41,6 +41,7 @@ RUNS = {
         "algo.num_minibatches=3",
         "algo.epochs=2",
     ],
+    "ppo-training": ["algo=ppo", "algo.frames_per_batch=300", "algo.num_minibatches=3", "algo.epochs=2"],
     "sac-mask=none": [*SAC, "mask=none"],
     # the baselines with state beyond the paper's: an encoder and its target, group lasso's scores
     "sac-dbc-batch_seeds=2": [*SAC, "mask=none", "aux=dbc", "batch_seeds=2"],
@@ -63,6 +64,17 @@ def results(job: Path) -> list[dict]:
 
 
 REPRODUCED = ["sac", "sac-batch_seeds=2", "ppo", "sac-dbc-batch_seeds=2", "td3-group_lasso"]
+
+
+@pytest.mark.slow
+def test_a_run_evaluated_on_its_training_episodes_is_evaluated_by_eval_default(trained, capsys):
+    """PPO's own protocol (``eval=training``) has no evaluation env to rebuild: the evaluation is
+    ``eval=default``'s, so there is no recorded row to compare it with."""
+    assert evaluate.main([str(trained["ppo-training"]), "--episodes", "2"]) == 0
+    (r,) = results(trained["ppo-training"])
+    assert r["matches_evaluations_csv"] is None and r["checkpoint_frame"] == 600
+    assert len(r["conditions"]["eval"]["returns"]) == 2
+    assert " eval " in capsys.readouterr().out
 
 
 @pytest.mark.slow

@@ -26,7 +26,7 @@ from absmask_rl.evaluation.evaluator import Evaluator
 from absmask_rl.methods.base import Method
 from absmask_rl.methods.registry import MethodError, method_entry
 from absmask_rl.run import checkpoint, jobs
-from absmask_rl.run.config import load_saved_config
+from absmask_rl.run.config import EvalConfig, load_saved_config
 from absmask_rl.run.jobs import link_error
 from absmask_rl.run.seeding import Seeds, derive_seeds, seed_everything
 from absmask_rl.run.train import (
@@ -37,8 +37,6 @@ from absmask_rl.run.train import (
     build_method,
     seed_run_dirs,
 )
-
-DEFAULT_EVAL = Path(__file__).resolve().parents[1] / "conf" / "eval" / "default.yaml"
 
 
 class SavedRunError(ValueError):
@@ -151,7 +149,8 @@ def load_agent(job: SavedJob, episodes: int | None = None, device: str | None = 
     ``episodes``: evaluation episodes per seed (default: the run's ``eval.episodes``)."""
     cfg = OmegaConf.create(OmegaConf.to_container(job.cfg, resolve=True))
     if cfg.eval.source != "eval_env":  # evaluated on training episodes (PPO's paper protocol)
-        cfg.eval = OmegaConf.merge(OmegaConf.load(DEFAULT_EVAL), {"interval": cfg.eval.interval})
+        defaults = OmegaConf.to_container(OmegaConf.structured(EvalConfig))  # eval=default's values
+        cfg.eval = {**defaults, "interval": cfg.eval.interval}
     if episodes is not None:
         cfg.eval.episodes = episodes
     if device is not None:
