@@ -15,6 +15,7 @@ from absmask_rl.run.jobs import (
     is_held,
     latest_interrupted,
     resume_error,
+    saved_overrides,
     unwritable_error,
 )
 from tests.conftest import run_without_traceback
@@ -74,9 +75,12 @@ def test_resume_pointing_at_no_job_is_one_line_naming_the_latest_interrupted_job
 ):
     monkeypatch.chdir(tmp_path)
     interrupted = job(tmp_path / "outputs" / "run", ["interrupted"])
+    (interrupted / ".hydra").mkdir()  # what Hydra saved of its launch: the command names them
+    (interrupted / ".hydra" / "overrides.yaml").write_text("- task=walker-walk\n- algo.gamma=0.9\n")
     error = resume_error(argv)
     assert message in error and "\n" not in error
-    assert f"absmask-run resume={interrupted.relative_to(tmp_path)}" in error
+    where = interrupted.relative_to(tmp_path)
+    assert f"(absmask-run task=walker-walk algo.gamma=0.9 hydra.run.dir={where} resume=true)" in error
     assert resume_error(["resume=true", f"hydra.run.dir={interrupted}"]) is None
     assert resume_error(["resume=false"]) is None
 
@@ -87,6 +91,22 @@ def test_run_py_resume_true_in_a_fresh_directory_exits_2_and_leaves_nothing(tmp_
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
     assert "resume=true needs the job's directory" in proc.stderr
     assert list(tmp_path.iterdir()) == []  # no outputs/, no run directory
+
+
+def test_the_saved_overrides_are_read_as_data_never_through_a_link(tmp_path):
+    saved = tmp_path / "job" / ".hydra"
+    saved.mkdir(parents=True)
+    assert saved_overrides(saved.parent) == []  # none saved: the command has no overrides
+    (saved / "overrides.yaml").write_text("- mask=none\n- 'seed=3'\n")
+    assert saved_overrides(saved.parent) == ["mask=none", "seed=3"]
+    for text in ("{a: 1}\n", "- [1, 2]\n", "- !!python/object:os.system x\n", "[unclosed\n"):
+        (saved / "overrides.yaml").write_text(text)
+        assert saved_overrides(saved.parent) == [], text
+    outside = tmp_path / "outside.yaml"
+    outside.write_text("- mask=none\n")
+    (saved / "overrides.yaml").unlink()
+    (saved / "overrides.yaml").symlink_to(outside)
+    assert saved_overrides(saved.parent) == []
 
 
 def test_a_run_directory_that_cannot_be_written_is_one_line(tmp_path):

@@ -140,6 +140,11 @@ def test_sigterm_while_building_leaves_a_job_that_resume_starts(tmp_path):
     assert proc.returncode == 143 and "Traceback" not in err
     line = err.strip().splitlines()[-1]
     assert "during start-up" in line or "resume with:" in line, err
+    assert f"absmask-run {' '.join(TINY)} hydra.run.dir={job} resume=true" in line, line  # its overrides
+    saved = (job / "config.yaml").read_text()
+    other = run_without_traceback([*TINY, "algo.gamma=0.5", f"resume={job}"], tmp_path)
+    assert other.returncode == 2 and "the config differs" in other.stderr and "algo.gamma" in other.stderr
+    assert (job / "config.yaml").read_text() == saved  # another experiment never trains in its place
     resumed = run_without_traceback([*TINY, f"resume={job}"], tmp_path)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert (

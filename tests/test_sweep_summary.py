@@ -9,7 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from absmask_rl.run.cli import job_outcome, resume_command, sweep_lines
+from absmask_rl.run.cli import job_outcome, sweep_lines
+from absmask_rl.run.jobs import resume_command
 from tests.conftest import TINY, run_script
 
 

@@ -645,6 +645,19 @@ def _saved_config(path: Path, job_dir: Path) -> DictConfig:
         ) from e
 
 
+def _compare(compared: Sequence[tuple[object, str, DictConfig, DictConfig]]) -> None:
+    """Refuse a resume whose config differs from a saved one (``what`` it was saved as) in a key
+    that must not change, every such difference in one line."""
+    for what, hint, old, new in compared:
+        differ = config_differences(old, new)
+        if differ:
+            raise ResumeConfigError(
+                f"resume=true: the config differs from {what} in "
+                + "; ".join(differ)
+                + f" ({hint}only resume, replay_check, total_frames and the logging keys may change)"
+            )
+
+
 def plan(cfg: DictConfig, job_dir: Path, run_dirs: Sequence[Path], seed_cfgs: Sequence[DictConfig]) -> Plan:
     """What a run of ``cfg`` in ``job_dir`` does (see the module docstring). A job of another
     schema version is refused first, in one line, before its config is compared."""
@@ -662,6 +675,9 @@ def plan(cfg: DictConfig, job_dir: Path, run_dirs: Sequence[Path], seed_cfgs: Se
                 f"{job_path} is missing beside committed checkpoints ({', '.join(map(str, committed))}): the "
                 "job cannot be resumed without it; restore it from a copy, or start over with overwrite=true"
             )
+        # Still this job's experiment: a config.yaml written at its start is compared as on a resume.
+        saved = [(d / "config.yaml", c) for d, c in zip(run_dirs, seed_cfgs, strict=True)]
+        _compare([(p, "", _saved_config(p, job_dir), c) for p, c in saved if p.exists()])
         log.info("resume=true: %s has no checkpoint yet (it stopped before its first): from frame 0", job_dir)
         return Plan()
     trained = OmegaConf.create(_load(job_path)["config"])  # what the checkpoint was trained with
@@ -670,14 +686,7 @@ def plan(cfg: DictConfig, job_dir: Path, run_dirs: Sequence[Path], seed_cfgs: Se
         (d / "config.yaml", "", old, new) for d, old, new in zip(run_dirs, saved, seed_cfgs, strict=True)
     ]
     compared.append((f"the one {job_path} was trained with", "config.yaml edited by hand? ", trained, cfg))
-    for what, hint, old, new in compared:
-        differ = config_differences(old, new)
-        if differ:
-            raise ResumeConfigError(
-                f"resume=true: the config differs from {what} in "
-                + "; ".join(differ)
-                + f" ({hint}only resume, replay_check, total_frames and the logging keys may change)"
-            )
+    _compare(compared)
     summaries = [_summary(d / "summary.json") for d in run_dirs]
     job_state, seed_states = load(job_dir, run_dirs)
     replay = job_state["replay"]

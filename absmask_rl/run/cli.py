@@ -16,7 +16,6 @@ import importlib.resources
 import itertools
 import logging
 import os
-import shlex
 import shutil
 import signal
 import sys
@@ -48,7 +47,10 @@ from absmask_rl.run.jobs import (
     job_dir_of,
     link_error,
     load_plugins,
+    pasteable,
+    resume_command,
     resume_error,
+    saved_overrides,
     seed_statuses,
     unwritable_error,
 )
@@ -278,10 +280,11 @@ def _interrupted_during_startup(signum: int, frame: object) -> None:
     name = signal.Signals(signum).name
     job = STARTED[0] if STARTED else _hydra_job_dir()
     where = "nothing was written"
+    command = resume_command(saved_overrides(job), job) if job is not None else ""
     if job is not None and (job / "job_state.pt").exists():
-        where = f"{job}'s last checkpoint is intact (absmask-run resume={job} continues from it)"
+        where = f"{job}'s last checkpoint is intact ({command} continues from it)"
     elif job is not None and holds_job(job):
-        where = f"{job} has no checkpoint yet (absmask-run resume={job} starts it from frame 0)"
+        where = f"{job} has no checkpoint yet ({command} starts it from frame 0)"
     elif job is not None and job.is_dir():
         if {p.name for p in job.iterdir()} <= STARTUP_FILES:
             shutil.rmtree(job, ignore_errors=True)  # what Hydra and the lock made for this run only
@@ -313,21 +316,6 @@ def launcher_threads(launcher: DictConfig) -> int | None:
     if "submitit" in target and launcher.get("cpus_per_task"):
         return int(launcher.cpus_per_task)
     return None
-
-
-def pasteable(*argv: str) -> str:
-    """A printed command, quoted for a POSIX shell, that works where it was printed: with this
-    process's ``PYTHONPATH`` in front when one is set (where a run's plugins came from)."""
-    path = os.environ.get("PYTHONPATH")
-    return (f"PYTHONPATH={shlex.quote(path)} " if path else "") + shlex.join(argv)
-
-
-def resume_command(overrides: list[str], job_dir: Path) -> str:
-    """The command that continues the job in ``job_dir``: its own overrides (a sweep job's
-    included), its directory and ``resume=true``, quoted for a POSIX shell."""
-    own = {"resume", "hydra.run.dir"}
-    kept = [o for o in overrides if o.split("=", 1)[0].lstrip("+~") not in own]
-    return pasteable("absmask-run", *kept, f"hydra.run.dir={job_dir}", "resume=true")
 
 
 def _fail(e: BaseException, line: str, code: int, multirun: bool) -> NoReturn:

@@ -83,6 +83,7 @@ import logging
 import math
 import os
 import re
+import shlex
 import signal
 import socket
 import tempfile
@@ -220,6 +221,36 @@ def latest_interrupted(outputs: Path = Path("outputs")) -> Path | None:
     return max(found)[1] if found else None
 
 
+def pasteable(*argv: str) -> str:
+    """A printed command, quoted for a POSIX shell, that works where it was printed: with this
+    process's ``PYTHONPATH`` in front when one is set (where a run's plugins came from)."""
+    path = os.environ.get("PYTHONPATH")
+    return (f"PYTHONPATH={shlex.quote(path)} " if path else "") + shlex.join(argv)
+
+
+def resume_command(overrides: Sequence[str], job_dir: Path) -> str:
+    """The command that continues the job in ``job_dir``: its own overrides (a sweep job's
+    included), its directory and ``resume=true``, quoted for a POSIX shell."""
+    own = {"resume", "hydra.run.dir", "overwrite"}
+    kept = [o for o in overrides if o.split("=", 1)[0].lstrip("+~") not in own]
+    return pasteable("absmask-run", *kept, f"hydra.run.dir={job_dir}", "resume=true")
+
+
+def saved_overrides(job_dir: Path) -> list[str]:
+    """The command-line overrides of the job's last launch, as Hydra saved them
+    (``.hydra/overrides.yaml``), for the command a hint prints: read as data (a list of strings,
+    never through a link), ``[]`` where there is none."""
+    import yaml  # PyYAML, Hydra's own dependency: imported for this hint only
+
+    try:
+        fd = os.open(Path(job_dir) / ".hydra" / "overrides.yaml", os.O_RDONLY | os.O_NOFOLLOW)
+        with os.fdopen(fd) as f:
+            loaded = yaml.safe_load(f)
+    except (OSError, ValueError, yaml.YAMLError):
+        return []
+    return list(loaded) if isinstance(loaded, list) and all(isinstance(o, str) for o in loaded) else []
+
+
 def resume_error(argv: Sequence[str]) -> str | None:
     """The one line that refuses a ``resume=true`` pointing at no job, or ``None``."""
     if (_value(argv, "resume") or "false").lower() != "true":
@@ -228,7 +259,8 @@ def resume_error(argv: Sequence[str]) -> str | None:
     directory = _value(argv, key)
     hint = "; there is no interrupted job under outputs/"
     if latest is not None:
-        hint = f"; the latest interrupted job under outputs/ is {latest} (absmask-run resume={latest})"
+        command = resume_command(saved_overrides(latest), latest)
+        hint = f"; the latest interrupted job under outputs/ is {latest} ({command})"
     if directory is None:
         return (
             f"resume=true needs the job's directory: resume=<job dir>, or {key}=<job dir> resume=true{hint}"

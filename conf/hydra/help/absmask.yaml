@@ -8,7 +8,7 @@ header: |
     absmask-run algo=td3 task=fish-swim mask=critic           # one run (the paper's 1M frames)
     absmask-run task=walker-walk batch_seeds=10               # seeds 0..9 in one process
     absmask-run -m mask=none,critic seed=0,1,2                # a sweep (Hydra multirun)
-    absmask-run resume=outputs/sac/walker-walk/critic/<run>   # continue an interrupted job
+    absmask-run task=walker-walk resume=outputs/sac/walker-walk/critic/<run>   # continue it: its overrides + resume=<dir>
 
   (python run.py in a checkout is the same command.)
 
