@@ -249,6 +249,24 @@ def test_a_fresh_run_into_a_job_refuses_and_touches_nothing_and_overwrite_starts
     assert checkpoint._load(job / "job_state.pt")["job_id"] != old_id
 
 
+def test_overwrite_in_another_layout_leaves_the_new_job_and_only_what_the_stack_did_not_write(job):
+    """A seed batch trained over by one seed: the batch's ``seed<s>/`` and the earlier report go
+    (``report.py`` would count the stale seeds as runs); a file of the user's stays."""
+    (job / "notes.txt").write_text("mine")
+    (job / "seed1" / "mine.txt").write_text("mine")
+    (job / "report").mkdir()
+    (job / "report" / "report.md").write_text("the earlier job's")
+    single = [o for o in OVERRIDES if not o.startswith("batch_seeds=")]
+    result = run_without_traceback(
+        [*single, "total_frames=600", f"hydra.run.dir={job}", "overwrite=true"], job.parent
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert [p.parent for p in job.rglob("summary.json")] == [job]
+    assert not (job / "seed0").exists() and [p.name for p in (job / "seed1").iterdir()] == ["mine.txt"]
+    assert (job / "notes.txt").read_text() == "mine" and not (job / "report").exists()
+    assert list((job.parent.parent / "outside").iterdir()) == []
+
+
 def test_torn_and_duplicated_rows_are_dropped_and_the_resume_is_exact(job, jobs):
     with open(job / "seed0" / "evaluations.csv", "a") as f:
         f.write("15")

@@ -77,6 +77,7 @@ import logging
 import os
 import pickle
 import random
+import shutil
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -618,18 +619,36 @@ def config_differences(saved: DictConfig, new: DictConfig) -> list[str]:
     ]
 
 
-def start_over(job_dir: Path, run_dirs: Sequence[Path]) -> None:
-    """``overwrite=true``: remove an earlier job's checkpoint and summaries (links themselves,
-    never what they point at) before anything of the new run is written, so no crash can leave
-    them beside the new run's files; the rest is rewritten as the run starts."""
-    paths = [Path(job_dir) / JOB_STATE]
-    paths += [d / name for d in run_dirs for name in (CHECKPOINT, f"{CHECKPOINT}.partial", "summary.json")]
-    removed = [p for p in paths if remove_plain(p)]
+# What a job writes in its directory and in each seed<s>/ of a seed batch (the loggers', videos,
+# evaluate.py's and report.py's outputs included): what overwrite=true removes.
+JOB_OUTPUT_FILES = ("config.yaml", JOB_STATE, f"{JOB_STATE}.partial", CHECKPOINT, f"{CHECKPOINT}.partial")
+JOB_OUTPUT_FILES += ("summary.json", "evaluations.csv")
+JOB_OUTPUT_DIRS = (REPLAY_DIR, "logs", "tensorboard", "wandb", "videos", "evaluate", "report")
+
+
+def start_over(job_dir: Path) -> None:
+    """``overwrite=true``: remove what an earlier job wrote in ``job_dir``, in either layout (a
+    single run's files, a seed batch's ``seed<s>/``), before anything of the new run is written, so
+    neither a crash nor ``report.py`` can mix them with the new run's. Links are removed
+    themselves, never followed; this launch's ``.hydra/``, ``run.log`` and ``trainer.lock`` stay,
+    and so does anything the stack does not write."""
+    job_dir = Path(job_dir)
+    seeds = [d for d in sorted(job_dir.iterdir()) if jobs.SEED_DIR.fullmatch(d.name) and not d.is_symlink()]
+    removed = 0
+    for place in [job_dir, *(d for d in seeds if d.is_dir())]:
+        removed += sum(remove_plain(place / name) for name in JOB_OUTPUT_FILES)
+        for name in JOB_OUTPUT_DIRS:
+            path = place / name
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path)  # unlinks the links inside (wandb's), never follows them
+                removed += 1
+            else:
+                removed += remove_plain(path)
+        if place != job_dir and not any(place.iterdir()):
+            place.rmdir()
     if removed:
         log.info(
-            "overwrite=true: removed the earlier job's %d checkpoint and summary files in %s",
-            len(removed),
-            job_dir,
+            "overwrite=true: removed the earlier job's outputs (%d files and folders) in %s", removed, job_dir
         )
 
 
@@ -664,7 +683,7 @@ def plan(cfg: DictConfig, job_dir: Path, run_dirs: Sequence[Path], seed_cfgs: Se
     job_path = Path(job_dir) / JOB_STATE
     if not cfg.resume:
         if cfg.overwrite:
-            start_over(job_dir, run_dirs)
+            start_over(job_dir)
         elif jobs.holds_job(job_dir):
             raise JobExistsError(jobs.JOB_EXISTS.format(job_dir=job_dir))
         return Plan()
