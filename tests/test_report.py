@@ -187,6 +187,61 @@ def test_report_cli_errors_in_one_line_when_there_is_nothing_to_report(tmp_path)
         build([tmp_path], tmp_path / "report", gates=["sac/walker-walk/C"])
 
 
+def test_the_figures_of_each_base_setting_are_linked_and_titled_by_what_sets_it_apart(tmp_path):
+    """Two budgets of one algorithm: two Figure 1s, each named by its budget, both in report.md."""
+    write_run(tmp_path, "short", [1.0, 2.0], overrides=("mask=none",))
+    write_run(tmp_path, "long", [1.0, 2.0, 3.0], overrides=("mask=none", "total_frames=5000"))
+    out = tmp_path / "report"
+    report = build([tmp_path], out)
+    figure1 = sorted(t for t in report.figures if t.startswith("Figure 1"))
+    assert figure1 == [
+        "Figure 1: SAC, `total_frames=3000`, mean over tasks",
+        "Figure 1: SAC, `total_frames=5000`, mean over tasks",
+    ]
+    text = (out / "report.md").read_text()
+    pngs = sorted(p.name for p in out.glob("*.png"))
+    assert pngs == [
+        "figure1_sac_base1.png",
+        "figure1_sac_base2.png",
+        "tasks_sac_base1.png",
+        "tasks_sac_base2.png",
+    ]
+    assert all(f"]({png})" in text for png in pngs)  # every figure written is linked
+    aggregates = (out / "aggregates.md").read_text()
+    assert "SAC, `total_frames=3000`:\n" in aggregates and "SAC, `total_frames=5000`:\n" in aggregates
+    assert "|\nSAC" not in aggregates  # a blank line after each table: Markdown would run them together
+
+
+def test_gates_are_checked_in_one_line_before_anything_is_written(tmp_path, capsys):
+    write_run(tmp_path, "r", [1.0, 2.0])
+    out = tmp_path / "report"
+    for gates, message in (
+        ("foo", "--gates foo: expected ALGO/TASK/VARIANT, e.g. sac/cartpole-balance/C"),
+        ("sac/reacher-hard/C/x", "--gates sac/reacher-hard/C/x: expected ALGO/TASK/VARIANT"),
+        ("sac/reacher-hard/ZZ", "--gates sac/reacher-hard/ZZ: no completed runs of that algo/task/variant"),
+    ):
+        assert report_main([str(tmp_path), "--gates", gates, "--out", str(out)]) == 2
+        (line,) = capsys.readouterr().err.splitlines()
+        assert line.startswith(f"error: {message}"), line
+        assert not out.exists()  # no figures without their report.md
+
+
+def test_min_evaluations_below_one_is_refused_when_the_arguments_are_parsed(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        report_main([str(tmp_path), "--min-evaluations", "0"])
+    assert exit_.value.code == 2
+    assert capsys.readouterr().err.splitlines()[-1].endswith("--min-evaluations must be >= 1, got 0")
+
+
+def test_nothing_to_report_names_the_runs_left_out_and_why(tmp_path, capsys):
+    run = write_run(tmp_path, "r", [1.0, 2.0])
+    (run / "summary.json").write_text("{")
+    assert report_main([str(run)]) == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert line.startswith("error: no completed run with >= 2 evaluations"), line
+    assert f"(1 left out: {run}: unreadable: JSONDecodeError: " in line
+
+
 def test_rliable_aggregates_and_probability_of_improvement_by_hand(tmp_path):
     from absmask_rl.report.statistics import aggregates
 

@@ -5,7 +5,8 @@ What is compared with what: a figure holds the runs of one algorithm, one *base 
 family, so the oracle sits with the distractor variants of every family it is the reference of;
 within it, a variant run in several settings (e.g. two distractor counts) is drawn once per
 setting, labelled ``[k]`` after the numbered settings of ``report.md``. Runs are never averaged
-across settings.
+across settings. An algorithm run in several base settings has figures of each, titled by the keys
+that set that base setting apart from its others (:func:`base_names`).
 """
 
 from __future__ import annotations
@@ -47,19 +48,64 @@ def _stem(*parts: str) -> str:
     return "_".join(p.replace("/", "-") for p in parts if p)
 
 
+def _named(diff: dict[str, str]) -> str:
+    """Keys and values as ``report.md``'s list of settings names them: backquoted ``key=value``, commas."""
+    return ", ".join(f"`{k}={v}`" for k, v in diff.items())
+
+
+def base_names(groups: Sequence[Group]) -> dict[str, str]:
+    """Per base setting, what sets it apart from its algorithm's other base settings (:func:`_named`;
+    empty for an algorithm run in one): the figures of each base setting are titled by it."""
+    algo_of = {g.runs[0].base_setting: g.algo for g in groups}  # a base setting has algo.name
+    names: dict[str, str] = {}
+    for algo in dict.fromkeys(algo_of.values()):
+        same = [b for b, a in algo_of.items() if a == algo]
+        for b, diff in zip(same, differences(same) if len(same) > 1 else [{}], strict=True):
+            names[b] = _named(diff)
+    return names
+
+
+def gate_triple(text: str) -> tuple[str, str, str]:
+    """``--gates``' ``algo/task/variant``, checked before any run is read or file written."""
+    parts = text.split("/")
+    if len(parts) != 3 or not all(parts):
+        raise ReportError(f"--gates {text}: expected ALGO/TASK/VARIANT, e.g. sac/cartpole-balance/C")
+    return parts[0], parts[1], parts[2]
+
+
+def _left_out(excluded: Sequence[Excluded], shown: int = 3) -> str:
+    """The first ``shown`` excluded runs and why, on one line: without a report, the only place
+    that says why there is nothing to report (an unreadable ``summary.json``, a failed run)."""
+    if not excluded:
+        return ""
+    listed = "; ".join(f"{e.path}: {' '.join(e.reason.split())}" for e in excluded[:shown])
+    more = f"; {len(excluded) - shown} more" if len(excluded) > shown else ""
+    return f" ({len(excluded)} left out: {listed}{more})"
+
+
 def build(dirs: Sequence[Path], out: Path, gates: Sequence[str] = (), min_evaluations: int = 2) -> Report:
     """Write the report of the runs below ``dirs`` into ``out``. ``gates``: ``algo/task/variant``
-    triples that get a Figure-2 style figure of their own (default: the first ``C`` group)."""
+    triples that get a Figure-2 style figure of their own (default: the first ``C`` group), checked
+    before anything is written (:class:`ReportError`: no half-written ``out``)."""
     out = Path(out)
+    triples = [gate_triple(t) for t in gates]
     groups, settings, excluded = load(list(dirs), min_evaluations, skip=out)
     if not groups:
         raise ReportError(
             f"no completed run with >= {min_evaluations} evaluations below {list(map(str, dirs))}"
+            + _left_out(excluded)
         )
+    if not triples:  # default: the first -C group
+        triples = [(g.algo, g.task, g.variant) for g in groups if g.variant == "C"][:1]
+    figure2 = [[g for g in groups if (g.algo, g.task, g.variant) == t] for t in triples]
+    for (algo, task, variant), matching in zip(triples, figure2, strict=True):
+        if not matching:  # before anything is written: no half-written --out
+            raise ReportError(f"--gates {algo}/{task}/{variant}: no completed runs of that algo/task/variant")
     out.mkdir(parents=True, exist_ok=True)
     report = Report(out, groups, settings, excluded)
 
     bases = list(dict.fromkeys(g.runs[0].base_setting for g in groups))
+    named = base_names(groups)
 
     def figure_key(g: Group) -> tuple[str, int]:
         return g.algo, bases.index(g.runs[0].base_setting)
@@ -75,7 +121,8 @@ def build(dirs: Sequence[Path], out: Path, gates: Sequence[str] = (), min_evalua
     for (algo, base, family), gs in panels.items():
         suffix = _stem(f"base{base + 1}" if len(bases) > 1 else "", family if several_families else "")
         numbers = ", ".join(f"[{s + 1}]" for s in sorted({g.setting for g in gs}))
-        title = f"{algo.upper()}" + (f", {family} distractors" if several_families else "")
+        core = algo.upper() + (f", {named[bases[base]]}" if named[bases[base]] else "")
+        title = core + (f", {family} distractors" if several_families else "")
         title += f" (settings {numbers})" if figures.several_settings(gs) else ""
         report.figures[f"Figure 1: {title}, mean over tasks"] = figures.figure1(
             algo, gs, out, _stem("figure1", algo, suffix)
@@ -90,12 +137,7 @@ def build(dirs: Sequence[Path], out: Path, gates: Sequence[str] = (), min_evalua
                     figures.gate_grid(algo, vs, out, _stem("gates", algo, variant, f"s{setting + 1}"))
                 )
 
-    chosen = list(gates) or [next((f"{g.algo}/{g.task}/{g.variant}" for g in groups if g.variant == "C"), "")]
-    for triple in filter(None, chosen):
-        algo, task, variant = triple.split("/")
-        matching = [g for g in groups if (g.algo, g.task, g.variant) == (algo, task, variant)]
-        if not matching:
-            raise ReportError(f"--gates {triple}: no completed runs of that algo/task/variant")
+    for (algo, task, variant), matching in zip(triples, figure2, strict=True):
         for g in matching:
             report.figures[f"Figure 2: gates of {algo.upper()}-{variant} on {task} [{g.setting + 1}]"] = (
                 figures.gates(g, out, _stem("figure2", algo, task, variant, f"s{g.setting + 1}"))
@@ -104,12 +146,14 @@ def build(dirs: Sequence[Path], out: Path, gates: Sequence[str] = (), min_evalua
     rows = statistics.group_rows(groups)
     _write_table(out, "returns", rows, statistics.markdown(rows))
     aggregate_rows, aggregate_md = [], ""
-    for (algo, _, family), all_gs in panels.items():
+    for (algo, base, family), all_gs in panels.items():
         # Returns / 1000 compare only DMC tasks: Gymnasium returns have no common maximum.
         gs = [g for g in all_gs if g.backend == "dmc"]
         left_out = sorted({g.task for g in all_gs if g.backend != "dmc"})
-        if several_families:
-            aggregate_md += f"{family} distractors:\n\n"
+        heading = [f"{algo.upper()}, {named[bases[base]]}"] if named[bases[base]] else []
+        heading += [f"{family} distractors"] if several_families else []
+        if heading:
+            aggregate_md += ", ".join(heading) + ":\n\n"
         if left_out:
             aggregate_md += (
                 f"{algo.upper()}: {', '.join(left_out)} left out of the aggregates (Gymnasium "
@@ -121,7 +165,7 @@ def build(dirs: Sequence[Path], out: Path, gates: Sequence[str] = (), min_evalua
         baselines = [label for label, vgs in by_label.items() if vgs[0].variant == statistics.BASELINE]
         rows_algo = statistics.aggregates(by_label, baselines[0] if len(baselines) == 1 else None)
         aggregate_rows += [{"algo": algo, "family": family, **r} for r in rows_algo]
-        aggregate_md += statistics.aggregates_markdown(algo, rows_algo)
+        aggregate_md += statistics.aggregates_markdown(algo, rows_algo) + "\n"  # tables kept apart
     _write_table(out, "aggregates", aggregate_rows, aggregate_md)
     robust = statistics.robustness_rows(groups)
     robust_md = statistics.robustness_markdown(robust)
@@ -163,7 +207,7 @@ def document(report: Report, rows: list[dict[str, object]], aggregate_md: str, r
             )
             lines.append("")
         for i, diff in enumerate(differences(report.settings), start=1):
-            lines.append(f"- [{i}] " + ", ".join(f"`{k}={v}`" for k, v in diff.items()))
+            lines.append(f"- [{i}] " + _named(diff))
     lines += ["", "## Figures", ""]
     for title, paths in report.figures.items():
         png = next(p for p in paths if p.suffix == ".png")
@@ -234,6 +278,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="only the breakdown map (map.md, map.csv, a figure per task): families x ratios x tasks",
     )
     args = parser.parse_args(argv)
+    if args.min_evaluations < 1:  # a run with no evaluation has no curve, final or best return
+        parser.error(f"--min-evaluations must be >= 1, got {args.min_evaluations}")
     out = args.out or args.dirs[0] / "report"
     if args.map:
         try:
