@@ -70,6 +70,11 @@ def _number(v: Any) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool)
 
 
+def _is_list(v: Any) -> bool:
+    """A YAML list (a ``ListConfig`` or a Python sequence), not a string or a scalar."""
+    return isinstance(v, Sequence) and not isinstance(v, str)
+
+
 # A rule: what the error says is allowed, and the test a value passes.
 Rule = tuple[str, Callable[[Any], bool]]
 POSITIVE_INT: Rule = ("integers > 0", lambda v: _integer(v) and v > 0)
@@ -100,14 +105,17 @@ def check(key: str, value: Any, rule: Rule) -> None:
 
 def check_list(key: str, values: Sequence[Any], rule: Rule) -> None:
     """A non-empty list whose every item passes ``rule``."""
-    if len(values) == 0:
-        raise StudyConfigError(f"{key}=[] is invalid; allowed values: a list of {rule[0]}")
+    if not _is_list(values) or len(values) == 0:
+        shown = list(values) if _is_list(values) else values
+        raise StudyConfigError(f"{key}={shown!r} is invalid; allowed values: a list of {rule[0]}")
     for i, value in enumerate(values):
         check(f"{key}[{i}]", value, rule)
 
 
 def check_choices(key: str, values: Sequence[Any], allowed: Sequence[str]) -> None:
     """A non-empty list of distinct values of ``allowed``."""
+    if not _is_list(values):  # a bare name is not a one-item list (list("mask") is its letters)
+        raise StudyConfigError(f"{key}={values!r} is invalid; allowed values: a list of {list(allowed)}")
     values = list(values)
     if not values:
         raise StudyConfigError(f"{key} must name at least one of {list(allowed)}, got []")

@@ -61,6 +61,35 @@ def _run(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
     return run_script("study.py", args, cwd, timeout=300)
 
 
+@pytest.mark.parametrize(
+    ("args", "line"),
+    [
+        (["study.update=exact"], "study.update='exact' is invalid; allowed values: ['expected', 'sampled']"),
+        (
+            ["study=toy_mdpp"],
+            "study=toy_mdpp is not a preset (did you mean toy_mdp?); allowed: linear_regression, toy_mdp",
+        ),
+        (
+            ["study.stepss=3"],
+            "study.stepss is not a config key of study=linear_regression (did you mean study.steps or "
+            "study.step_size or study.n_seeds?); allowed: study.name, study.update, study.slope, "
+            "study.intercept, study.step_size, study.steps, study.n_seeds, study.batch_size, "
+            "study.eval_points, study.temperature, study.thresholds",
+        ),
+        (["-m", "study.temperature=1,0"], "study.temperature=0 is invalid; allowed values: numbers > 0"),
+    ],
+)
+def test_a_bad_command_line_is_one_line_leaving_nothing(args: list[str], line: str, tmp_path: Path) -> None:
+    """The real entry point, as a user types it: exit 2, one line, no traceback, and nothing on
+    disk (neither the run's directory nor Hydra's ``study.log``), as docs/studies.md promises."""
+    run_dir = tmp_path / "x"
+    result = _run([*args, f"hydra.run.dir={run_dir}", f"hydra.sweep.dir={run_dir}"], tmp_path)
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.strip() == f"error: {line}", result.stderr
+    assert "Traceback" not in result.stdout + result.stderr
+    assert not run_dir.exists() and list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.slow
 def test_study_a_command_writes_config_curves_figure_and_summary(tmp_path: Path) -> None:
     result = _run([*TINY_A, f"hydra.run.dir={tmp_path}"], ROOT)
