@@ -9,6 +9,7 @@ import os
 import pytest
 
 from absmask_rl.run.jobs import (
+    exists_error,
     expand_resume,
     hold,
     holds_job,
@@ -91,6 +92,22 @@ def test_run_py_resume_true_in_a_fresh_directory_exits_2_and_leaves_nothing(tmp_
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
     assert "resume=true needs the job's directory" in proc.stderr
     assert list(tmp_path.iterdir()) == []  # no outputs/, no run directory
+
+
+def test_a_fresh_sweep_into_a_sweep_that_holds_jobs_is_one_line(tmp_path):
+    sweep = tmp_path / "sweep"
+    argv = ["-m", "mask=none,critic", f"hydra.sweep.dir={sweep}"]
+    assert exists_error(argv) is None  # not made yet
+    (sweep / ".hydra").mkdir(parents=True)
+    assert exists_error(argv) is None  # Hydra's own folder of the sweep: no job
+    job(sweep / "0_sac", ["completed"])
+    job(sweep / "1_sac", ["interrupted", None])
+    assert exists_error(argv) == (
+        f"{sweep} holds the jobs of a sweep already (2): resume=true continues them, another "
+        "hydra.sweep.dir starts anew, overwrite=true trains over them"
+    )
+    for allowed in ("resume=true", "resume=auto", "overwrite=true"):
+        assert exists_error([*argv, allowed]) is None, allowed
 
 
 def test_the_saved_overrides_are_read_as_data_never_through_a_link(tmp_path):

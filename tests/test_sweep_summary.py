@@ -73,6 +73,27 @@ def test_a_sweep_with_a_failing_job_ends_with_its_summary(tmp_path, launcher):
         f"done: 2 jobs in {out} (1 completed, 1 failed, 0 diverged)",
         f"plot them: absmask-report {out}",
     ]
+    if launcher != "basic":
+        return
+    again = run_script("run.py", [*args, f"hydra.sweep.dir={out}"], tmp_path)  # the same, by mistake
+    assert again.returncode == 2 and again.stderr.strip() == (
+        f"error: {out} holds the jobs of a sweep already (1): resume=true continues them, another "
+        "hydra.sweep.dir starts anew, overwrite=true trains over them"
+    )
+    # A resume that every job refuses (another gamma) touches nothing, and its jobs count as failed,
+    # not as the completed jobs their directories still hold.
+    other = run_script("run.py", [*args, f"hydra.sweep.dir={out}", "resume=true", "algo.gamma=0.5"], tmp_path)
+    assert other.returncode == 1 and "the config differs" in other.stderr, other.stderr[-3000:]
+    assert (
+        other.stdout.strip().splitlines()[-2] == f"done: 2 jobs in {out} (0 completed, 2 failed, 0 diverged)"
+    )
+
+
+def test_jobs_known_to_have_failed_in_this_launch_count_as_failed(tmp_path, monkeypatch):
+    sweep = tmp_path / "sweep"
+    refused = job(sweep, "0_sac", "completed")  # a resume refused it: its earlier summary stays
+    job(sweep, "1_sac", "completed")
+    assert sweep_lines(sweep, [refused])[0].endswith("(1 completed, 1 failed, 0 diverged)")
 
 
 def test_a_printed_command_carries_the_pythonpath_it_was_run_with(tmp_path, monkeypatch):

@@ -29,6 +29,7 @@ from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import OverrideType
+from hydra.core.utils import JobReturn, JobStatus
 from hydra.experimental.callback import Callback
 from hydra.types import RunMode
 from omegaconf import DictConfig
@@ -377,6 +378,7 @@ def train_job(cfg: DictConfig) -> float | None:
 
 
 SWEEPS: list[Path] = []  # the sweep's directory, once Hydra's sweeper starts (-m)
+FAILED_JOBS: list[Path] = []  # the sweep's jobs that failed in this process
 
 
 class SweepSummary(Callback):
@@ -386,6 +388,13 @@ class SweepSummary(Callback):
 
     def on_multirun_start(self, config: DictConfig, **kwargs: object) -> None:
         SWEEPS[:] = [Path(config.hydra.sweep.dir)]
+
+    def on_job_end(self, config: DictConfig, job_return: JobReturn, **kwargs: object) -> None:
+        """A job that failed in this process (the local launcher's, where the sweep's closing
+        lines are printed) counts as failed there, whatever its directory held before (a
+        refused resume touches nothing, so its old summary says ``completed``)."""
+        if job_return.status == JobStatus.FAILED:
+            FAILED_JOBS.append(Path(config.hydra.runtime.output_dir))
 
 
 def job_outcome(job_dir: Path) -> str:
@@ -401,15 +410,17 @@ def job_outcome(job_dir: Path) -> str:
     return "completed" if set(statuses) == {"completed"} else "failed"
 
 
-def sweep_lines(sweep_dir: Path) -> list[str]:
+def sweep_lines(sweep_dir: Path, failed: Sequence[Path] = ()) -> list[str]:
     """The sweep's closing lines: its jobs (the directories Hydra made, ``.hydra`` in each; no
-    link followed) by outcome, and the command that plots them."""
+    link followed) by outcome (``failed``: jobs known to have failed in this launch), and the
+    command that plots them."""
     jobs = []
     for root, dirs, _ in os.walk(sweep_dir):
         if ".hydra" in dirs and Path(root) != Path(sweep_dir):
             jobs.append(Path(root))
         dirs[:] = [d for d in dirs if d not in (".hydra", "replay", "wandb", "report", "evaluate")]
-    counts = Counter(job_outcome(d) for d in jobs)
+    failed = {Path(d).resolve() for d in failed}
+    counts = Counter("failed" if d.resolve() in failed else job_outcome(d) for d in jobs)
     shown = ["completed", "failed", "diverged", *(["interrupted"] if counts["interrupted"] else [])]
     outcomes = ", ".join(f"{counts[o]} {o}" for o in shown)
     return [
@@ -481,4 +492,4 @@ def main() -> None:
         hydra.main(config_path=str(CONF), config_name="config", version_base=None)(train_job)()
     finally:  # a sweep ends as a run does, however its jobs ended
         if SWEEPS:
-            print("\n".join(sweep_lines(SWEEPS[0])), flush=True)
+            print("\n".join(sweep_lines(SWEEPS[0], FAILED_JOBS)), flush=True)

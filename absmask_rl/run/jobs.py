@@ -100,6 +100,10 @@ JOB_EXISTS = (
     "{job_dir} holds a job already: resume=true continues it, another hydra.run.dir starts anew, "
     "overwrite=true trains over it"
 )
+SWEEP_EXISTS = (
+    "{sweep_dir} holds the jobs of a sweep already ({n}): resume=true continues them, another "
+    "hydra.sweep.dir starts anew, overwrite=true trains over them"
+)
 OWN_LINKS = ("wandb",)  # wandb's own directory, where wandb itself makes links (latest-run)
 SEED_DIR = re.compile(r"seed\d+")  # a seed batch's run directories (train.seed_run_dirs)
 LOCK_FILE = "trainer.lock"
@@ -303,11 +307,21 @@ def unwritable_error(argv: Sequence[str]) -> str | None:
 def exists_error(argv: Sequence[str]) -> str | None:
     """The one line that refuses a fresh run (no ``resume``, no ``overwrite=true``) pointed at a
     directory that holds a job, before Hydra writes into it; or ``None``. A directory a running
-    trainer holds is left to the lock's own line, which names it."""
-    directory = job_dir_of(argv)  # None for a sweep
-    if directory is None or (_value(argv, "resume") or "false").lower() != "false":
+    trainer holds is left to the lock's own line, which names it. A fresh sweep is refused so
+    when its ``hydra.sweep.dir`` holds the jobs of one (each would be refused alone)."""
+    if (_value(argv, "resume") or "false").lower() != "false":
         return None
-    if (_value(argv, "overwrite") or "false").lower() == "true" or not holds_job(directory):
+    if (_value(argv, "overwrite") or "false").lower() == "true":
+        return None
+    sweep = _value(argv, "hydra.sweep.dir") if is_multirun(argv) else None
+    if sweep is not None and "${" not in sweep and Path(sweep).is_dir():
+        held = [
+            d for d in sorted(Path(sweep).iterdir()) if d.is_dir() and not d.is_symlink() and holds_job(d)
+        ]
+        if held:
+            return SWEEP_EXISTS.format(sweep_dir=sweep, n=len(held))
+    directory = job_dir_of(argv)  # None for a sweep
+    if directory is None or not holds_job(directory):
         return None
     return None if is_held(directory) else JOB_EXISTS.format(job_dir=directory)
 
