@@ -12,6 +12,7 @@ from absmask_rl.envs.lockstep import make_batch
 from absmask_rl.envs.tasks import TaskSpec, presets
 from absmask_rl.run.cli import config_errors, unknown_choices
 from absmask_rl.run.config import ConfigError, compose, validate
+from absmask_rl.run.train import train
 from tests.conftest import CONF, compose_config, run_without_traceback
 
 TASKS = sorted(p.stem for p in (CONF / "task").glob("*.yaml"))
@@ -179,6 +180,19 @@ def test_every_algorithm_takes_seed_batches_and_zero_seeds_is_a_clear_error():
         validate(compose_config([f"algo={algo}", "batch_seeds=10"]))
     with pytest.raises(ConfigError, match=r"batch_seeds=0 is invalid"):
         validate(compose_config(["algo=ppo", "batch_seeds=0"]))
+
+
+def test_ppo_refuses_bf16_and_takes_auto_which_gives_it_fp32():
+    with pytest.raises(ConfigError, match=r"precision='bf16' is invalid: is for SAC's and TD3's updates"):
+        validate(compose_config(["algo=ppo", "precision=bf16"]))
+    validate(compose_config(["algo=ppo", "precision=auto"]))
+
+
+@pytest.mark.slow
+def test_ppo_with_precision_auto_trains_and_records_fp32_on_any_machine(tmp_path):
+    ppo = ["algo=ppo", "algo.frames_per_batch=300", "algo.num_minibatches=3", "algo.epochs=2"]
+    train(compose_config([*ppo, "task=cartpole-balance", "total_frames=300", "precision=auto"]), tmp_path)
+    assert OmegaConf.load(tmp_path / "config.yaml").precision == "fp32"
 
 
 def test_madi_is_rejected_for_ppo_with_a_clear_error():

@@ -425,6 +425,8 @@ def _across_fields(cfg: DictConfig) -> list[tuple[bool, str, object, str]]:
          "compile_mode", cfg.compile_mode, "uses CUDA graphs: it needs device=cuda"),
         (not (a.get("layer_norm") and a.name == "ppo"), "algo.layer_norm", True,
          "is for SAC and TD3 (PPO's MLPs follow the paper's Appendix C.2)"),
+        (not on or cfg.precision in ("fp32", "auto"), "precision", cfg.precision,
+         "is for SAC's and TD3's updates: PPO trains in fp32 (precision=auto gives it fp32)"),
         (a.get("target_entropy", "auto") == "auto" or _finite(a.target_entropy), "algo.target_entropy",
          a.get("target_entropy"), "must be 'auto' or a finite number"),
         (not off or frames > a.learning_starts, "total_frames", frames,

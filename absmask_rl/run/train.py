@@ -378,7 +378,9 @@ def train(cfg: DictConfig, job_dir: Path) -> list[dict]:
     last checkpoint); returns each seed's ``summary.json`` content. The job directory's trainer
     lock is held throughout (:func:`absmask_rl.run.jobs.hold`): a second trainer of the same directory
     stops with :class:`~absmask_rl.run.jobs.JobLockedError` before reading or writing anything."""
-    cfg.precision = resolve_precision(cfg.precision, cfg.device)  # before it is compared or saved
+    # Before it is compared or saved; PPO's update has no bf16 path (config.validate).
+    on_policy = cfg.algo.family == "on_policy"
+    cfg.precision = "fp32" if on_policy else resolve_precision(cfg.precision, cfg.device)
     with jobs.hold(job_dir):  # a second trainer writes nothing, not even a log line
         log.info(startup_line(cfg, Path(job_dir)))
         warning = slow_bf16_warning(cfg.precision, cfg.device)
