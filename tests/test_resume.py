@@ -287,7 +287,7 @@ def test_resume_of_a_completed_run_is_a_no_op_that_says_so(completed_run, tmp_pa
     ]
     proc = run_script("run.py", args, tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert "nothing to do" in proc.stdout + proc.stderr
+    assert "(completed or diverged; 1000 frames); nothing to do with total_frames=1000" in proc.stdout
     assert (completed_run / "evaluations.csv").read_text() == before
 
 

@@ -392,7 +392,14 @@ def train(cfg: DictConfig, job_dir: Path) -> list[dict]:
             raise checkpoint.CheckpointError(linked)
         plan = checkpoint.plan(cfg, Path(job_dir), run_dirs, [seed_config(cfg, s) for s in batch_seeds(cfg)])
         if plan.completed is not None:
-            log.info("%s: every seed completed %d frames already; nothing to do", job_dir, cfg.total_frames)
+            frames = max((s.get("frames", 0) for s in plan.completed if s), default=0)
+            log.info(
+                "%s: every seed has ended (completed or diverged; %d frames); nothing to do with "
+                "total_frames=%d (a larger total_frames extends it)",
+                job_dir,
+                frames,
+                cfg.total_frames,
+            )
             return plan.completed
         if plan.job_state is not None:  # before a record is rewritten: is it the checkpoint's?
             for run_dir, state in zip(run_dirs, plan.seed_states, strict=True):
