@@ -13,6 +13,7 @@ distractors: ``P(alpha_relevant > alpha_distractor)``, 0.5 for gates that know n
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from contextlib import nullcontext
 
@@ -24,6 +25,7 @@ from scipy.stats import mannwhitneyu
 from torch import nn
 
 import absmask_rl
+from absmask_rl.envs import configure
 from absmask_rl.modules.mask import InputMask
 from absmask_rl.modules.routing import routed
 
@@ -132,14 +134,18 @@ def main() -> None:
     args = parse_args()
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
+    configure()  # as run.py does: a headless MuJoCo renderer without a display, before dm_control loads
     gymnasium.register_envs(absmask_rl)
-    env = gymnasium.make(
-        "absmask_rl/Distracted-v0",
-        task=args.task,
-        distractors=args.distractors,
-        n_controllable=args.n_controllable,
-        n_uncontrollable=args.n_uncontrollable,
-    )
+    try:
+        env = gymnasium.make(
+            "absmask_rl/Distracted-v0",
+            task=args.task,
+            distractors=args.distractors,
+            n_controllable=args.n_controllable,
+            n_uncontrollable=args.n_uncontrollable,
+        )
+    except ValueError as e:  # a bad --task, --distractors or count: the env's own one line
+        sys.exit(f"error: {e}")
     env.action_space.seed(args.seed)
     n_obs, n_act = env.observation_space.shape[0], env.action_space.shape[0]
 

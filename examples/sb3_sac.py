@@ -13,14 +13,17 @@ The mask enters through SB3's own extension points, as the package's
 from __future__ import annotations
 
 import argparse
+import sys
 
 import gymnasium
 import numpy as np
 from scipy.stats import mannwhitneyu
 from stable_baselines3 import SAC
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import Logger
 
 import absmask_rl
+from absmask_rl.envs import configure
 from absmask_rl.interop.sb3 import MaskedSACPolicy
 
 
@@ -52,14 +55,18 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--total-frames", type=int, default=50_000)
     args = p.parse_args()
+    configure()  # as run.py does: a headless MuJoCo renderer without a display, before dm_control loads
     gymnasium.register_envs(absmask_rl)
-    env = gymnasium.make(
-        "absmask_rl/Distracted-v0",
-        task=args.task,
-        distractors=args.distractors,
-        n_controllable=args.n_controllable,
-        n_uncontrollable=args.n_uncontrollable,
-    )
+    try:
+        env = gymnasium.make(
+            "absmask_rl/Distracted-v0",
+            task=args.task,
+            distractors=args.distractors,
+            n_controllable=args.n_controllable,
+            n_uncontrollable=args.n_uncontrollable,
+        )
+    except ValueError as e:  # a bad --task, --distractors or count: the env's own one line
+        sys.exit(f"error: {e}")
     policy, kwargs = ("MlpPolicy", {}) if args.mask == "none" else (MaskedSACPolicy, {"mask": args.mask})
     model = SAC(
         policy,
@@ -70,6 +77,9 @@ def main() -> None:
         seed=args.seed,
         device="cpu",
     )
+    # SB3's default logger makes an empty tempdir/SB3-<time> folder on every run, even with verbose=0
+    # (its configure() makes one when given none): a logger without outputs writes nothing.
+    model.set_logger(Logger(folder=None, output_formats=[]))
     model.learn(total_timesteps=args.total_frames, callback=EpisodeReturns())
     if args.mask != "none":
         alpha = model.policy.input_mask.alpha().detach().numpy()[0]

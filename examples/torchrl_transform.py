@@ -27,6 +27,7 @@ from torchrl.envs import CatTensors, Compose, DMControlEnv, DoubleToFloat, GymEn
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import SACLoss, SoftUpdate
 
+from absmask_rl.envs import configure
 from absmask_rl.envs.distractors.family import DistractorFamily
 from absmask_rl.envs.distractors.transform import (
     Distractors,
@@ -35,10 +36,12 @@ from absmask_rl.envs.distractors.transform import (
     label_group,
     relevant_labels,
 )
+from absmask_rl.envs.tasks import task_spec
 from absmask_rl.modules.mask import InputMask, MaskModule
 from absmask_rl.modules.routing import routed
 
 PRESETS = Path(__file__).resolve().parents[1] / "conf" / "distractors"
+FAMILIES = sorted(path.stem for path in PRESETS.glob("*.yaml"))
 NEEDS_THE_PROJECT_ENV = ("noisy_tv", "marginal")  # a second env / recorded task inputs: run.py builds them
 
 
@@ -79,11 +82,16 @@ def make_env(task: str, distractors: str, seed: int) -> tuple[TransformedEnv, li
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--task", default="cartpole-balance")
-    p.add_argument("--distractors", default="paper", help="a preset of conf/distractors/")
+    p.add_argument("--distractors", default="paper", choices=FAMILIES, help="a preset of conf/distractors/")
     p.add_argument("--mask", default="critic", choices=["none", "critic", "actor"])
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--total-frames", type=int, default=20_000)
     args = p.parse_args()
+    configure()  # as run.py does: a headless MuJoCo renderer without a display, before dm_control loads
+    try:
+        task_spec(args.task)  # the package's check of a task name: one line for a misspelt one
+    except ValueError as e:
+        p.error(str(e))
     torch.manual_seed(args.seed)
     env, labels = make_env(args.task, args.distractors, args.seed)
     n, n_act = len(labels), env.action_spec.shape[-1]

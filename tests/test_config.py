@@ -100,6 +100,7 @@ def test_unknown_choice_lists_the_available_ones(group, choice):
         ("algo.batch_size=0", "algo.batch_size"),
         ("algo.gamma=1.5", "algo.gamma"),
         ("device=tpu", "device"),
+        ("device=cuda:x", "device"),
         ("logger.mode=sometimes", "logger.mode"),
         ("distractors.bias_low=3", "distractors.bias_low"),
         ("num_threads=0", "num_threads"),

@@ -217,3 +217,33 @@ def test_one_episode_has_no_interval_and_the_table_says_so(capsys):
     evaluate.print_table([{**row, "conditions": {"own": {"ci95": [low, high], "mean": 3.0}}}])
     shown = capsys.readouterr().out.splitlines()[1]
     assert "n/a (1 episode)" in shown and "nan" not in shown
+
+
+@pytest.mark.parametrize("device", ["tpu", "cuda"])
+def test_a_device_run_py_refuses_is_refused_before_any_run_is_read(device, tmp_path, capsys):
+    """As ``run.py device=...`` refuses it; torch failed only once the agent was built, with a
+    traceback (``AssertionError: Torch not compiled with CUDA enabled``)."""
+    if device == "cuda" and torch.cuda.is_available():
+        pytest.skip("CUDA is available here")
+    with pytest.raises(SystemExit) as e:
+        evaluate.main([str(tmp_path / "not read"), "--device", device])
+    assert e.value.code == 2
+    rule = "must be 'cpu', 'cuda' or 'cuda:N'" if device == "tpu" else "CUDA is not available on this machine"
+    last = capsys.readouterr().err.strip().splitlines()[-1]  # argparse's usage, then its error line
+    assert last.endswith(f"error: --device={device!r} is invalid: {rule}"), last
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="CUDA is available here")
+def test_a_run_trained_on_a_gpu_is_skipped_in_one_line_on_a_machine_without_one(tmp_path, capsys):
+    small = ["total_frames=300", "eval.interval=300", "eval.episodes=1", "eval.max_steps=10", "logger=none"]
+    job = tmp_path / "gpu-run"
+    run_experiment(
+        build_experiment(compose_config([*small, "algo.learning_starts=200", "algo.batch_size=16"]), job)
+    )
+    config = job / "config.yaml"
+    config.write_text(config.read_text().replace("\ndevice: cpu\n", "\ndevice: cuda\n"))  # as on a GPU node
+    assert evaluate.main([str(job)]) == 2
+    err = capsys.readouterr().err
+    assert f"error: skipped {job}: the run's device='cuda' is invalid here: CUDA is not available" in err
+    assert "(give --device cpu)" in err and "Traceback" not in err
+    assert evaluate.main([str(job), "--device", "cpu"]) == 0

@@ -1,16 +1,20 @@
 """The examples that use the project's parts in other agents (docs' "Using the parts elsewhere"):
 TorchRL's SAC with the ``Distractors`` transform, a single-file SAC and Stable-Baselines3's SAC
 on ``absmask_rl/Distracted-v0``, each run as a user runs it (a subprocess, real physics). The
-fast tests check that each is one short file with a working ``--help``; the slow ones train each
-for 2000 frames, and the single-file SAC's critic-trained gates to an AUROC above chance."""
+fast tests check that each is one short file with a working ``--help``, that a bad ``--task`` or
+``--distractors`` is one error line, and that two frames run on a machine without a display with no
+GLFW warning and no SB3 folder left in the temporary directory; the slow ones train each for 2000 frames,
+and the single-file SAC's critic-trained gates to an AUROC above chance."""
 
 from __future__ import annotations
 
 import re
+import subprocess
+import sys
 
 import pytest
 
-from tests.conftest import ROOT, run_script
+from tests.conftest import ROOT, SCRIPT_ENV, run_script
 
 EXAMPLES = {  # file -> most lines; what it needs beyond the project's dependencies
     "torchrl_transform.py": (170, None),
@@ -26,6 +30,10 @@ GATES = re.compile(r"gates\[(\w+)\]: relevant ([\d.]+), distractors ([\d.]+), au
 AUROC_ARGS = ["--task", "cartpole-balance", "--mask", "critic", "--total-frames", "4000", "--seed", "1"]
 AUROC_MEASURED = (0.900, 0.905, 1.000, 0.900, 1.000)
 AUROC_BOUND = 0.7
+
+
+# A machine without a display on which nobody set MUJOCO_GL (the suite's conftest sets it).
+HEADLESS = {k: v for k, v in SCRIPT_ENV.items() if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY")}
 
 
 def needs(module: str | None) -> None:
@@ -56,6 +64,40 @@ def test_help_names_the_common_arguments(example, tmp_path):
     out = ran(example, ["--help"], tmp_path, timeout=120)
     missing = [a for a in COMMON if a not in out]
     assert not missing, f"examples/{example} --help lacks {missing}:\n{out}"
+
+
+def headless(example: str, args: list[str], tmp_path, timeout: int = 300) -> subprocess.CompletedProcess:
+    """The example as a user runs it on a machine without a display, ``tmp_path`` its temporary
+    directory (``TMPDIR``)."""
+    return subprocess.run(
+        [sys.executable, str(ROOT / "examples" / example), *args],
+        cwd=tmp_path,
+        env={**HEADLESS, "TMPDIR": str(tmp_path)},
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+@pytest.mark.parametrize("example", EXAMPLES)
+@pytest.mark.parametrize("bad", [["--distractors", "nope"], ["--task", "Hoper-v5"]])
+def test_a_bad_task_or_family_is_one_error_line(example, bad, tmp_path):
+    needs(EXAMPLES[example][1])
+    done = headless(example, [*bad, "--total-frames", "2"], tmp_path, timeout=120)
+    assert done.returncode != 0 and "Traceback" not in done.stderr, done.stderr[-3000:]
+    last = done.stderr.strip().splitlines()[-1]  # after argparse's usage, where it is argparse's
+    assert "error: " in last and repr(bad[1]) in last, done.stderr
+
+
+@pytest.mark.parametrize("example", EXAMPLES)
+def test_it_runs_headless_without_the_display_warning_and_leaves_no_temporary_folder(example, tmp_path):
+    """The example chooses MuJoCo's renderer as ``run.py`` does (GLFW warned that ``DISPLAY`` is
+    missing), and SB3's logger makes no ``SB3-<time>`` folder in the temporary directory."""
+    needs(EXAMPLES[example][1])
+    done = headless(example, ["--total-frames", "2"], tmp_path)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "DISPLAY" not in done.stderr, done.stderr[-3000:]
+    assert not list(tmp_path.glob("SB3-*"))
 
 
 @pytest.mark.slow

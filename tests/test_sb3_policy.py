@@ -9,6 +9,7 @@ import torch
 
 pytest.importorskip("stable_baselines3", reason="stable_baselines3 is not installed (pip install -e .[sb3])")
 from stable_baselines3 import SAC  # noqa: E402
+from stable_baselines3.common.logger import Logger  # noqa: E402
 
 import absmask_rl  # noqa: E402
 from absmask_rl.interop.sb3 import MaskedSACPolicy  # noqa: E402
@@ -20,9 +21,11 @@ def model(mask: str) -> SAC:
         "absmask_rl/Distracted-v0", task="cartpole-balance", n_controllable=3, n_uncontrollable=3
     )
     kwargs = {"mask": mask, "net_arch": [32, 32]}
-    return SAC(
+    sac = SAC(
         MaskedSACPolicy, env, policy_kwargs=kwargs, learning_starts=40, batch_size=16, seed=0, device="cpu"
     )
+    sac.set_logger(Logger(folder=None, output_formats=[]))  # SB3's default makes tempdir/SB3-<time> per learn
+    return sac
 
 
 def in_optimizer(net, param: torch.Tensor) -> bool:

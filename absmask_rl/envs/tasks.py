@@ -236,9 +236,52 @@ TASK_OPTION_RULES = {
 }
 
 
+# The keys each backend reads (``name`` and ``backend`` are every task's), and the value that
+# leaves each unset. One schema holds both backends' keys, so a key of the other backend would
+# otherwise be accepted and ignored (``task=cartpole-balance task.max_episode_steps=100`` training
+# 1000-step episodes); presets set the other backend's keys to these values, so only one set by
+# hand differs. ``velocity_scale`` is DMC's: Gymnasium observations are not scaled (``GymSubEnv``).
+BACKEND_KEYS = {
+    "dmc": ("domain", "task", "velocity_scale", "time_limit"),
+    "gym": ("id", "max_episode_steps", "kwargs"),
+}
+UNSET = {
+    "domain": None,
+    "task": None,
+    "velocity_scale": 1.0,
+    "time_limit": None,
+    "id": None,
+    "max_episode_steps": None,
+    "kwargs": {},
+}
+
+
+def _is_unset(key: str, value: object) -> bool:
+    """``value`` leaves ``key`` unset (``""`` and ``None`` too, as :class:`TaskSpec` reads them)."""
+    if value is None or value == "":
+        return True
+    return not isinstance(value, bool) and value == UNSET[key]
+
+
+def _naming_hint(key: str, value: object) -> str:
+    """How to name the other backend's task that ``key`` (``id``, ``domain``, ``task``) was meant to set."""
+    if key == "id":
+        return f" (task={value} or task=gym task.id={value} trains that Gymnasium task)"
+    return " (task=<domain>-<task> trains a dm_control task)" if key in ("domain", "task") else ""
+
+
 def check_task_options(task: Mapping[str, object], prefix: str = "task.") -> None:
-    """The episode length and velocity scale of a task config, where it has them (``prefix``: how
-    the keys are named in the message, ``task.`` for ``run.py``, none for the env's keywords)."""
+    """That the task's backend reads every key set (a key of the other backend is refused, naming
+    the keys it has), then the episode length and velocity scale where the task has them
+    (``prefix``: how the keys are named in the message, ``task.`` for ``run.py``, none for the
+    env's keywords). A task without ``backend`` is DMC's, as in :meth:`TaskSpec.from_config`."""
+    backend = task.get("backend", "dmc")
+    others = [k for b, keys in BACKEND_KEYS.items() if b != backend for k in keys]
+    for key in others if backend in BACKEND_KEYS else ():  # another backend: TaskSpec.check's
+        if key in task and not _is_unset(key, task[key]):
+            name = f"{task['name']!r}" if task.get("name") else "the task"
+            rule = f"{name} is a {backend} task, whose keys are {', '.join(BACKEND_KEYS[backend])}"
+            require(False, f"{prefix}{key}", task[key], rule + _naming_hint(key, task[key]))
     for key, (ok, rule) in TASK_OPTION_RULES.items():
         if key in task:
             require(ok(task[key]), f"{prefix}{key}", task[key], rule)

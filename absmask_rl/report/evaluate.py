@@ -34,6 +34,7 @@ from absmask_rl.report.probe import run_probe
 from absmask_rl.report.saved_runs import LoadedAgent, SavedRunError, find_jobs, load_agent, load_job
 from absmask_rl.run import jobs
 from absmask_rl.run.checkpoint import CheckpointError
+from absmask_rl.run.config import device_error
 from absmask_rl.run.train import flush_subnormals
 
 SCHEMA_VERSION = 1
@@ -62,6 +63,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         parser.error(f"--factors must be > 0, got {args.factors}")
     if args.video_every < 1 or min(args.video_size) < 1:
         parser.error(f"--video-every, --video-size must be >= 1, got {args.video_every}, {args.video_size}")
+    problem = None if args.device is None else device_error(args.device)
+    if problem:
+        parser.error(f"--device={args.device!r} is invalid: {problem}")
     return args
 
 
@@ -191,9 +195,16 @@ def main(argv: list[str] | None = None) -> int:
     pending, skipped = [], []
     for d in found:  # what a crash can leave (a missing config, a corrupt checkpoint) skips that job
         try:
-            pending.append(load_job(d, args.frame))
+            job = load_job(d, args.frame)
         except (SavedRunError, CheckpointError, OSError, ValueError) as e:
             skipped.append(f"{d}: {e}")
+            continue
+        problem = None if args.device is not None else device_error(str(job.cfg.device))
+        if problem:  # a run trained on a GPU, evaluated on a machine without one
+            device = job.cfg.device
+            skipped.append(f"{d}: the run's device={device!r} is invalid here: {problem} (give --device cpu)")
+        else:
+            pending.append(job)
     for line in skipped:
         print(f"error: skipped {line}", file=sys.stderr)
     if not pending:

@@ -400,13 +400,27 @@ def validate(cfg: DictConfig) -> None:
             raise ConfigError(str(e)) from None
     for ok, key, value, rule in _across_fields(cfg):
         _require(ok, key, value, rule)
-    if str(cfg.device).startswith("cuda"):
-        import torch
-
-        _require(torch.cuda.is_available(), "device", cfg.device, "CUDA is not available on this machine")
+    problem = device_error(str(cfg.device))
+    _require(problem is None, "device", cfg.device, str(problem))
     too_large = memory_needed(cfg)
     if too_large is not None:
         raise ConfigError(too_large)
+
+
+def device_error(device: str) -> str | None:
+    """Why ``device`` cannot be trained or evaluated on here, or ``None`` (``run.py``'s rule, and
+    ``evaluate.py --device``'s): torch itself would fail only once the agent is built."""
+    if not (device == "cpu" or device == "cuda" or re.fullmatch(r"cuda:\d+", device)):
+        return "must be 'cpu', 'cuda' or 'cuda:N'"
+    if device != "cpu":
+        import torch
+
+        if not torch.cuda.is_available():
+            return "CUDA is not available on this machine"
+        index = int(device.partition(":")[2] or 0)
+        if index >= torch.cuda.device_count():
+            return f"this machine has {torch.cuda.device_count()} CUDA device(s)"
+    return None
 
 
 def _across_fields(cfg: DictConfig) -> list[tuple[bool, str, object, str]]:
@@ -420,7 +434,6 @@ def _across_fields(cfg: DictConfig) -> list[tuple[bool, str, object, str]]:
          "must be true, false or auto (or a job directory: resume=<dir>)"),
         (not (cfg.overwrite and cfg.resume), "overwrite", True,
          "starts a job over, resume continues it: give one of them"),
-        (device == "cpu" or device.startswith("cuda"), "device", device, "must be 'cpu', 'cuda' or 'cuda:N'"),
         (not cfg.compile or cfg.compile_mode != "reduce-overhead" or device.startswith("cuda"),
          "compile_mode", cfg.compile_mode, "uses CUDA graphs: it needs device=cuda"),
         (not (a.get("layer_norm") and a.name == "ppo"), "algo.layer_norm", True,
