@@ -136,6 +136,13 @@ class InputMaskConfig(MethodConfig):
             raise ValueError(f"mask.routing={shown(self.routing)} is invalid: {rule}")
         if self.gate == "sigmoid":
             _finite("mask.temperature", self.temperature)
+            for key in ("sigma", "lam"):  # the stochastic gates' own: no sigmoid mask reads them
+                value, default = getattr(self, key), type(self).__dataclass_fields__[key].default
+                if value != default:
+                    raise ValueError(
+                        f"mask.{key}={shown(value)} is invalid: is for mask=stg (stochastic gates); "
+                        f"mask={self.mode} would ignore it"
+                    )
         else:
             if cfg.algo.family != "off_policy":
                 raise ValueError(

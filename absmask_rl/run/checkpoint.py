@@ -697,7 +697,9 @@ def plan(cfg: DictConfig, job_dir: Path, run_dirs: Sequence[Path], seed_cfgs: Se
         # Still this job's experiment: a config.yaml written at its start is compared as on a resume.
         saved = [(d / "config.yaml", c) for d, c in zip(run_dirs, seed_cfgs, strict=True)]
         _compare([(p, "", _saved_config(p, job_dir), c) for p, c in saved if p.exists()])
-        log.info("resume=true: %s has no checkpoint yet (it stopped before its first): from frame 0", job_dir)
+        started = any(p.exists() for p, _ in saved)  # else a sweep's job never started (resume: true)
+        said = "has no checkpoint yet (it stopped before its first): from frame 0"
+        log.info("resume=true: %s %s", job_dir, said if started else "holds no job yet: starting it")
         return Plan()
     trained = OmegaConf.create(_load(job_path)["config"])  # what the checkpoint was trained with
     saved = [_saved_config(d / "config.yaml", job_dir) for d in run_dirs]

@@ -88,6 +88,8 @@ def test_an_update_samples_the_gates_from_each_seeds_stream_and_evaluation_does_
         ),
         (["mask=stg", "mask.gate=sigmoid"], "mask.gate='sigmoid' is invalid for mask=stg"),
         (["mask=actor", "+mask.routing=critic"], "mask.routing='critic' is invalid: is for mask=stg"),
+        (["+mask.lam=0.1"], "mask.lam=0.1 is invalid: is for mask=stg (stochastic gates); mask=critic would"),
+        (["mask=shared", "+mask.sigma=0.2"], "mask.sigma=0.2 is invalid: is for mask=stg"),
     ],
 )
 def test_bad_stg_values_are_one_clear_error(overrides, message):
