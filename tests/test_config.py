@@ -11,7 +11,7 @@ from omegaconf import OmegaConf
 from absmask_rl.envs.lockstep import make_batch
 from absmask_rl.envs.tasks import TaskSpec, presets
 from absmask_rl.run.cli import config_errors, unknown_choices
-from absmask_rl.run.config import ConfigError, compose, validate
+from absmask_rl.run.config import ConfigError, compose, device_error, validate
 from absmask_rl.run.train import train
 from tests.conftest import CONF, compose_config, run_without_traceback
 
@@ -100,7 +100,6 @@ def test_unknown_choice_lists_the_available_ones(group, choice):
         ("algo.batch_size=0", "algo.batch_size"),
         ("algo.gamma=1.5", "algo.gamma"),
         ("device=tpu", "device"),
-        ("device=cuda:x", "device"),
         ("logger.mode=sometimes", "logger.mode"),
         ("distractors.bias_low=3", "distractors.bias_low"),
         ("num_threads=0", "num_threads"),
@@ -181,6 +180,21 @@ def test_every_algorithm_takes_seed_batches_and_zero_seeds_is_a_clear_error():
         validate(compose_config([f"algo={algo}", "batch_seeds=10"]))
     with pytest.raises(ConfigError, match=r"batch_seeds=0 is invalid"):
         validate(compose_config(["algo=ppo", "batch_seeds=0"]))
+
+
+def test_a_device_is_cpu_cuda_or_cuda_n_and_one_this_machine_has():
+    """The format first (``cuda:x`` would otherwise reach torch), then what the machine has."""
+    import torch
+
+    for bad in ("tpu", "cuda:x", "cuda:", "cpu:0", "cudafoo"):
+        assert device_error(bad) == "must be 'cpu', 'cuda' or 'cuda:N'", bad
+    assert device_error("cpu") is None
+    if torch.cuda.is_available():
+        n = torch.cuda.device_count()
+        assert device_error("cuda") is None and device_error(f"cuda:{n - 1}") is None
+        assert device_error(f"cuda:{n}") == f"this machine has {n} CUDA device(s)"
+    else:
+        assert device_error("cuda:0") == "CUDA is not available on this machine"
 
 
 def test_ppo_refuses_bf16_and_takes_auto_which_gives_it_fp32():
