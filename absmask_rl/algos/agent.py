@@ -246,8 +246,7 @@ class SeedHealth:
         self.stopped_now = torch.zeros(n_seeds, dtype=torch.bool, device=device)  # in the last update
         self.policy_params: set[int] = set()  # ids of the tensors the policy reads (the agent sets them)
         self.diverged: dict[int, dict] = {}
-        self._targets: list[Tensor] = []
-        self._frozen: list[Tensor] = []
+        self._frozen: list[tuple[Tensor, Tensor]] = []  # (a frozen seed's live slice, its copy)
 
     @property
     def n_seeds(self) -> int:
@@ -289,7 +288,7 @@ class SeedHealth:
         self.stopped_now = ~self.alive & (self.stopped_at < 0)
         torch.where(self.stopped_now, self.updates, self.stopped_at, out=self.stopped_at)
         self.updates.add_(1)
-        for target, frozen in zip(self._targets, self._frozen, strict=True):
+        for target, frozen in self._frozen:
             target.copy_(frozen)
 
     def newly_diverged(self) -> list[tuple[int, int]]:
@@ -303,9 +302,7 @@ class SeedHealth:
         tensor that changes, kept as they are now from here on."""
         self.diverged[k] = info
         self.alive[k] = False
-        for v in views:
-            self._targets.append(v)
-            self._frozen.append(v.detach().clone())
+        self._frozen += [(v, v.detach().clone()) for v in views]
 
     def all_diverged(self) -> bool:
         return len(self.diverged) == self.n_seeds
@@ -406,17 +403,6 @@ def actor_critic_optimizers(
     return optimizers, seed_dims, trained
 
 
-def own_optimizers(method: Method) -> tuple[dict[str, Adam], dict[str, list[int]]]:
-    """The optimizers of the method's own losses (its ``param_groups`` beyond the networks'), each
-    with its parameters' seed dimensions (all 0)."""
-    optimizers, seed_dims = {}, {}
-    for name, groups in method.param_groups().items():
-        if name not in LOSSES:
-            optimizers[name] = adam(groups)
-            seed_dims[name] = [0] * sum(len(g["params"]) for g in groups)
-    return optimizers, seed_dims
-
-
 def step_optimizers(
     health: SeedHealth,
     losses: Tensor,
@@ -474,28 +460,8 @@ def optimizer_state(optimizer: Optimizer, seed_dims: Sequence[int], k: int) -> d
     return {**state, "state": sliced}
 
 
-def agent_state(agent, k: int | None = None) -> dict:
-    """An agent's ``loss``, ``method`` and ``optimizers`` states: the whole batch's (``k=None``) or
-    seed ``k``'s, as the same agent run alone would hold them (every tensor of a method's
-    ``state_dict`` leads with the seed dimension)."""
-    if k is None:
-        return {
-            "loss": agent.loss.state_dict(),
-            "method": agent.method.state_dict(),
-            "optimizers": {name: opt.state_dict() for name, opt in agent.optimizers.items()},
-        }
-    return {
-        "loss": {key: take_seed(v, loss_seed_dim(key), k) for key, v in agent.loss.state_dict().items()},
-        "method": {key: take_seed(v, 0, k) for key, v in agent.method.state_dict().items()},
-        "optimizers": {
-            name: optimizer_state(opt, agent.seed_dims[name], k) for name, opt in agent.optimizers.items()
-        },
-        "diverged": agent.health.seed_state(k),
-    }
-
-
 def join_loss_states(states: Sequence[Mapping[str, Tensor]]) -> dict[str, Tensor]:
-    """The batch's loss state from its seeds' slices (the inverse of :func:`agent_state`'s)."""
+    """The batch's loss state from its seeds' slices (the inverse of :meth:`Agent.seed_state_dict`'s)."""
     out = {}
     for key, first in states[0].items():
         dim = loss_seed_dim(key)
@@ -542,6 +508,15 @@ def ensemble_call(network: TensorDictModuleBase, expanded_input: bool, vmapped: 
             return network(td)
 
     return call
+
+
+class BatchedQEnsemble:
+    """The first base of a TorchRL ``SACLoss`` or ``TD3Loss`` subclass whose Q ensemble is
+    evaluated by one batched call (:func:`ensemble_call`), not ``vmap``."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        compat.replace_q_ensemble(self, ensemble_call)
 
 
 class Agent:
@@ -592,11 +567,8 @@ class Agent:
         tensors = [(v, loss_seed_dim(key)) for key, v in self.loss.state_dict().items()]
         tensors += [(v, 0) for v in self.method.state_dict().values()]
         for name, opt in self.optimizers.items():
-            params = [p for g in opt.param_groups for p in g["params"]]
-            for p, d in zip(params, self.seed_dims[name], strict=True):
-                tensors += [
-                    (v, d) for v in opt.state.get(p, {}).values() if isinstance(v, Tensor) and v.ndim > 0
-                ]
+            for i, state in opt.state_dict()["state"].items():  # live tensors, by parameter index
+                tensors += [(v, self.seed_dims[name][i]) for v in state.values() if isinstance(v, Tensor)]
         views = [t.detach().narrow(d, k, 1) for t, d in tensors if d is not None and t.ndim > 0]
         self.health.freeze(k, views, info)
 
@@ -608,11 +580,26 @@ class Agent:
         """Load what :meth:`extra_state` gave, seed ``k`` from ``states[k]``."""
 
     def state_dict(self) -> dict:
-        return {**agent_state(self), **self.extra_state(None)}
+        """The ``loss``, ``method`` and ``optimizers`` states of the whole batch, and the extra state."""
+        return {
+            "loss": self.loss.state_dict(),
+            "method": self.method.state_dict(),
+            "optimizers": {name: opt.state_dict() for name, opt in self.optimizers.items()},
+            **self.extra_state(None),
+        }
 
     def seed_state_dict(self, k: int) -> dict:
-        """Seed ``k``'s part of :meth:`state_dict`, as the same agent run alone would hold it."""
-        return {**agent_state(self, k), **self.extra_state(k)}
+        """Seed ``k``'s part of :meth:`state_dict`, as the same agent run alone would hold it (every
+        tensor of a method's ``state_dict`` leads with the seed dimension), and its divergence."""
+        return {
+            "loss": {key: take_seed(v, loss_seed_dim(key), k) for key, v in self.loss.state_dict().items()},
+            "method": {key: take_seed(v, 0, k) for key, v in self.method.state_dict().items()},
+            "optimizers": {
+                name: optimizer_state(opt, self.seed_dims[name], k) for name, opt in self.optimizers.items()
+            },
+            "diverged": self.health.seed_state(k),
+            **self.extra_state(k),
+        }
 
     def load_seed_state_dicts(self, states: list[dict]) -> None:
         """Seed ``k`` from ``states[k]`` (what :meth:`seed_state_dict` gave)."""
@@ -652,7 +639,7 @@ def build_off_policy(
     """What SAC and TD3 build alike, in this order (the order of the initialisation draws): the
     method's setup, the actor (``make_actor(reads)``), the Q nets, the loss (``make_loss(actor,
     q_nets)``) with its TD(0) estimator and soft target update, the method's attach, the
-    optimizers (the networks', then the method's own, :func:`own_optimizers`). Returns ``(actor,
+    optimizers (the networks', then one for each of the method's own losses). Returns ``(actor,
     loss, target_updater, optimizers, seed_dims, trained)``."""
     refuse_unheard(method, agent, algo.name)
     obs_dim = env.observation_spec["observation"].shape[-1]
@@ -672,8 +659,9 @@ def build_off_policy(
         "actor": (trainable(loss.actor_network_params), 0, algo.actor_lr),
     }
     optimizers, seed_dims, trained = actor_critic_optimizers(networks, method)
-    own, own_dims = own_optimizers(method)
-    optimizers.update(own)
-    seed_dims.update(own_dims)
-    trained.update({name: [p for g in opt.param_groups for p in g["params"]] for name, opt in own.items()})
+    for name, groups in method.param_groups().items():
+        if name not in LOSSES:  # the method's own losses (its groups beyond the networks'): an Adam each
+            optimizers[name] = adam(groups)
+            trained[name] = [p for g in optimizers[name].param_groups for p in g["params"]]
+            seed_dims[name] = [0] * len(trained[name])
     return actor, loss, target_updater, optimizers, seed_dims, trained

@@ -235,7 +235,8 @@ def make_ppo(
     mask_lr = next((g["lr"] for gs in groups.values() for g in gs if "lr" in g), None)
     params = trainable(loss.actor_network_params) + trainable(loss.critic_network_params)
     optimizer = adam_with_masks(params, algo.lr, mask_params, mask_lr)
-    total_updates = num_rollouts(total_frames, algo.frames_per_batch) * algo.epochs * algo.num_minibatches
+    rollouts = -(-total_frames // algo.frames_per_batch)  # the collector rounds up to whole rollouts
+    total_updates = rollouts * algo.epochs * algo.num_minibatches
     anneal = (lambda step: max(0.0, 1.0 - step / total_updates)) if algo.anneal_lr else (lambda step: 1.0)
     scheduler = LambdaLR(optimizer, anneal)
     n_params = sum(len(g["params"]) for g in optimizer.param_groups)
@@ -252,11 +253,6 @@ def make_ppo(
         noise,
         SeedMinibatches(minibatch_generators, algo.num_minibatches),
     )
-
-
-def num_rollouts(total_frames: int, frames_per_batch: int) -> int:
-    """Rollouts in the budget (the collector rounds ``total_frames`` up to whole rollouts)."""
-    return -(-total_frames // frames_per_batch)
 
 
 def env_options(algo: DictConfig, evaluation: bool = False) -> dict:

@@ -45,11 +45,11 @@ from absmask_rl import compat
 from absmask_rl.algos.agent import (
     MASK_OPTIMIZER,
     Agent,
+    BatchedQEnsemble,
     Precision,
     SeedHealth,
     adam,
     build_off_policy,
-    ensemble_call,
     step_optimizers,
 )
 from absmask_rl.methods.base import AUX_LOSS, HOOKS, Method
@@ -63,20 +63,16 @@ from absmask_rl.modules.networks import (
 )
 
 
-class SeedBatchedSACLoss(compat.SeedAlphaSACLoss):
+class SeedBatchedSACLoss(BatchedQEnsemble, compat.SeedAlphaSACLoss):
     """TorchRL's ``SACLoss`` with one entropy coefficient per seed: ``log_alpha`` is ``[K, 1]``.
 
     ``SACLoss`` scales log-probabilities of shape ``[K, B]`` by alpha in the actor loss and of
     shape ``[K, B, 1]`` in the soft target; a ``[K, 1]`` alpha broadcasts correctly in the first,
     so the target computation reads it as ``[K, 1, 1]`` (:class:`~absmask_rl.compat.SeedAlphaSACLoss`).
-    The Q ensemble is evaluated by one batched call (:func:`absmask_rl.algos.agent.ensemble_call`),
-    not ``vmap``. The loss itself is TorchRL's, unchanged. (No ``min_alpha``/``max_alpha``
-    clamping: the paper does not use it.)
+    The Q ensemble is evaluated by one batched call (:func:`absmask_rl.algos.agent.ensemble_call`,
+    :class:`~absmask_rl.algos.agent.BatchedQEnsemble`), not ``vmap``. The loss itself is TorchRL's,
+    unchanged. (No ``min_alpha``/``max_alpha`` clamping: the paper does not use it.)
     """
-
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
-        compat.replace_q_ensemble(self, ensemble_call)
 
 
 @dataclass

@@ -21,27 +21,25 @@ rest of the target computation, its clamping to the bounds included, is TorchRL'
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import torch
 from omegaconf import DictConfig
 from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
+from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import Tensor
 from torch.optim import Adam
 from torchrl.envs import EnvBase
 from torchrl.modules import TanhModule
 from torchrl.objectives import SoftUpdate, TD3Loss
 
-from absmask_rl import compat
 from absmask_rl.algos.agent import (
     MASK_OPTIMIZER,
     Agent,
+    BatchedQEnsemble,
     Precision,
     SeedHealth,
     build_off_policy,
-    ensemble_call,
     step_optimizers,
 )
 from absmask_rl.methods.base import AUX_LOSS, HOOKS, Method
@@ -55,13 +53,9 @@ from absmask_rl.modules.networks import (
 )
 
 
-class SeedBatchedTD3Loss(TD3Loss):
+class SeedBatchedTD3Loss(BatchedQEnsemble, TD3Loss):
     """TorchRL's ``TD3Loss`` with its Q ensemble evaluated by one batched call
     (:func:`absmask_rl.algos.agent.ensemble_call`), not ``vmap``; otherwise unchanged."""
-
-    def __init__(self, *args, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
-        compat.replace_q_ensemble(self, ensemble_call)
 
 
 @dataclass
@@ -171,27 +165,6 @@ class TD3Agent(Agent):
         self.last_actor_loss = None if last[0] is None else torch.cat(last)
 
 
-def make_deterministic_actor(
-    obs_dim: int,
-    action_spec,
-    algo: DictConfig,
-    in_key: str,
-    mask: TensorDictModuleBase | None,
-    generators: Sequence[torch.Generator],
-    device: str,
-    smoothing: SmoothingNoise,
-) -> TensorDictSequential:
-    """``a = tanh(MLP(s))`` scaled to the action bounds (then ``smoothing``, the identity but
-    in the target computation)."""
-    net = algo_mlp(algo, obs_dim, action_spec.shape[-1], generators, device)
-    return prepend(
-        mask,
-        TensorDictModule(net, in_keys=[in_key], out_keys=["param"]),
-        TanhModule(in_keys=["param"], out_keys=["action"], spec=action_spec),
-        smoothing,
-    )
-
-
 def make_td3(
     algo: DictConfig,
     method: Method,
@@ -208,8 +181,14 @@ def make_td3(
     smoothing = SmoothingNoise(algo.target_noise, algo.target_noise_clip, noise)
 
     def make_actor(reads):
-        return make_deterministic_actor(
-            reads.dim, action_spec, algo, reads.key, reads.module, init_generators, device, smoothing
+        """``a = tanh(MLP(s))`` scaled to the action bounds (then ``smoothing``, the identity but in
+        the target computation)."""
+        net = algo_mlp(algo, reads.dim, action_spec.shape[-1], init_generators, device)
+        return prepend(
+            reads.module,
+            TensorDictModule(net, in_keys=[reads.key], out_keys=["param"]),
+            TanhModule(in_keys=["param"], out_keys=["action"], spec=action_spec),
+            smoothing,
         )
 
     def make_loss(actor, q_nets):

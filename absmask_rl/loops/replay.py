@@ -192,8 +192,9 @@ class CompactMemmapStorage(compat.InitHookStorage):
 
     @property
     def files(self) -> dict[str, Tensor]:
-        """The memory-mapped tensors by file name (:func:`memmap_files`)."""
-        return memmap_files(compat.storage_tensors(self))
+        """The memory-mapped tensors by their file name, relative to the storage directory."""
+        leaves = compat.storage_tensors(self).items(include_nested=True, leaves_only=True)
+        return dict(sorted((file_name(k), t) for k, t in leaves))
 
     def reserve(self) -> None:
         """Allocate every memory-mapped file's blocks on disk now. TorchRL creates them sparse, so
@@ -267,12 +268,16 @@ class CompactMemmapStorage(compat.InitHookStorage):
         sampled. Rows past the length are never sampled before they are written again."""
         if not self.initialized or window <= 0:
             return None
-        cursor = 0 if self._newest is None else (self._newest + 1) % self.max_size
-        rows = (cursor + torch.arange(min(window, self.max_size))) % self.max_size
+        rows = self._ahead(window)
         rows = rows[rows < len(self)]
         if rows.numel() == 0:
             return None
         return {"rows": rows, "files": {n: t[rows] for n, t in self.files.items()}}  # copies
+
+    def _ahead(self, window: int) -> Tensor:
+        """The ``window`` rows from the write cursor on (mod the capacity): what a run writes next."""
+        cursor = 0 if self._newest is None else (self._newest + 1) % self.max_size
+        return (cursor + torch.arange(min(window, self.max_size))) % self.max_size
 
     def put_back(self, saved: dict) -> None:
         """Write a checkpoint's :meth:`rows_ahead` back into the files (what a crashed run after
@@ -297,10 +302,7 @@ class CompactMemmapStorage(compat.InitHookStorage):
         if not self.initialized or len(self) == 0:
             return []
         files = self.files
-        cursor = 0 if self._newest is None else (self._newest + 1) % self.max_size
-        bad = self.checksums.verify(
-            files, len(self), self.max_size, cursor, window, self._newest, f"{KEPT}.memmap"
-        )
+        bad = self.checksums.verify(files, len(self), self._ahead(window), self._newest, f"{KEPT}.memmap")
 
         def path(name: str) -> str:
             return files[name].filename if name in files else os.path.join(self.scratch_dir, name)
@@ -453,11 +455,6 @@ def checked_layout(
 BLOCK_ROWS = 4096
 
 
-def memmap_files(storage: TensorDictBase) -> dict[str, torch.Tensor]:
-    """The storage's memory-mapped leaves by their file name, relative to the storage directory."""
-    return dict(sorted((file_name(k), t) for k, t in storage.items(include_nested=True, leaves_only=True)))
-
-
 def _crc(tensor: torch.Tensor, start: int, stop: int, skip_row: int | None = None) -> int:
     rows = tensor[start:stop]
     if skip_row is not None and start <= skip_row < stop:
@@ -494,20 +491,11 @@ class ReplayChecksums:
         return self.state_dict()
 
     def verify(
-        self,
-        files: dict[str, torch.Tensor],
-        length: int,
-        capacity: int,
-        cursor: int,
-        window: int,
-        newest: int | None,
-        kept: str,
+        self, files: dict[str, torch.Tensor], length: int, rewritable: Tensor, newest: int | None, kept: str
     ) -> list[tuple[str, int, int]]:
         """``(file, first row, last row + 1)`` of every block whose bytes differ from the
-        checkpoint's. The ``window`` rows from ``cursor`` on (mod ``capacity``), which the
-        interrupted run may have written after the checkpoint, are not compared."""
-        rewritable = torch.zeros(capacity, dtype=torch.bool)
-        rewritable[(cursor + torch.arange(min(window, capacity))) % capacity] = True
+        checkpoint's. A block holding one of the ``rewritable`` rows, which the interrupted run may
+        have written after the checkpoint, is not compared."""
         bad = []
         for name, tensor in files.items():
             saved = self.crcs.get(name)
@@ -516,7 +504,7 @@ class ReplayChecksums:
                 continue
             for b in range(-(-length // self.block_rows)):
                 start, stop = self._block(b, length)
-                if bool(rewritable[start:stop].any()):
+                if bool(((rewritable >= start) & (rewritable < stop)).any()):
                     continue
                 if _crc(tensor, start, stop, newest if name == kept else None) != saved[b]:
                     bad.append((name, start, stop))

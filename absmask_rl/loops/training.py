@@ -98,13 +98,12 @@ def train_off_policy(
     monitor: TrainingMonitor,
     replay: TensorDictReplayBuffer,
 ) -> None:
-    algo = cfg.algo
     frames = monitor.frames
     if frames >= cfg.total_frames:  # a resume of a run stopped at its last frame
         monitor.finish(frames)
         return
     # Read once: a DictConfig lookup costs microseconds, and the loop below runs once per frame.
-    learning_starts, utd_ratio = int(algo.learning_starts), int(algo.utd_ratio)
+    learning_starts, utd_ratio = int(cfg.algo.learning_starts), int(cfg.algo.utd_ratio)
     device = torch.device(cfg.device)
     agent.policy.warmup = frames < learning_starts
     collector = make_collector(cfg, env, agent.policy, agent.n_seeds, cfg.total_frames - frames)
@@ -131,7 +130,6 @@ def train_on_policy(
     minibatches (:class:`~absmask_rl.algos.ppo.SeedMinibatches`). A resumed run starts at
     the monitor's frame count; a SIGTERM or SIGINT stops the loop after a rollout's updates
     (the monitor raises it)."""
-    algo = cfg.algo
     frames = monitor.frames
     left = cfg.total_frames - frames
     if left <= 0:  # a resume of a run stopped at its last frame
@@ -143,7 +141,7 @@ def train_on_policy(
             frames += data.shape[-1]
             with torch.no_grad():
                 rollout = agent.advantage(data.to(cfg.device))
-            for _ in range(algo.epochs):
+            for _ in range(cfg.algo.epochs):
                 for minibatch in agent.minibatches.epoch(rollout):
                     monitor.add_update(agent.update(minibatch))
             monitor.after_batch(data, frames)
