@@ -207,28 +207,26 @@ class LockstepEnv(EnvBase):
         for i in indices:
             self._actions[i].append(action[i])
             reward[i, 0], terminated[i, 0], truncated[i, 0] = envs[i].step(action[i], obs[i])
-        return tensordict_unchecked(
-            {
-                OBSERVATION_KEY: self._observation(),
-                "reward": torch.from_numpy(reward.astype(np.float32)),
-                "done": torch.from_numpy(terminated | truncated),
-                "terminated": torch.from_numpy(terminated.copy()),
-                "truncated": torch.from_numpy(truncated.copy()),
-            },
-            batch_size=self.batch_size,
-            device=self.device,
-        )
+        return self._output(terminated, truncated, reward=torch.from_numpy(reward.astype(np.float32)))
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None if tensordict is None else tensordict.get("_reset", None)
         self._reset_envs(self._all if mask is None else np.flatnonzero(mask.reshape(-1).numpy()).tolist())
-        flags = torch.zeros((self.num_envs, 1), dtype=torch.bool)
+        flags = np.zeros((self.num_envs, 1), dtype=bool)
+        return self._output(flags, flags)
+
+    def _output(
+        self, terminated: np.ndarray, truncated: np.ndarray, **reward: torch.Tensor
+    ) -> TensorDictBase:
+        """The batch's observation (and ``reward``, on a step) and its done flags (copies: the
+        buffers are rewritten in place)."""
         return tensordict_unchecked(
             {
                 OBSERVATION_KEY: self._observation(),
-                "done": flags,
-                "terminated": flags.clone(),
-                "truncated": flags.clone(),
+                **reward,
+                "done": torch.from_numpy(terminated | truncated),
+                "terminated": torch.from_numpy(terminated.copy()),
+                "truncated": torch.from_numpy(truncated.copy()),
             },
             batch_size=self.batch_size,
             device=self.device,
@@ -567,22 +565,12 @@ class GymSubEnv:
     def rng_state(self) -> dict:
         """``np_random``'s bit-generator state, its 128-bit integers as strings (so the state
         loads with ``torch.load(weights_only=True)``)."""
-        state = self.unwrapped.np_random.bit_generator.state
-        return {
-            "bit_generator": state["bit_generator"],
-            "state": {k: str(v) for k, v in state["state"].items()},
-            "has_uint32": int(state["has_uint32"]),
-            "uinteger": int(state["uinteger"]),
-        }
+        state = self.unwrapped.np_random.bit_generator.state  # PCG64's, as seed() makes it
+        return {**state, "state": {k: str(v) for k, v in state["state"].items()}}
 
     def load_rng_state(self, state: dict) -> None:
         generator = self.unwrapped.np_random.bit_generator
-        generator.state = {
-            "bit_generator": state["bit_generator"],
-            "state": {k: int(v) for k, v in state["state"].items()},
-            "has_uint32": state["has_uint32"],
-            "uinteger": state["uinteger"],
-        }
+        generator.state = {**state, "state": {k: int(v) for k, v in state["state"].items()}}
 
     def state_hash(self, row: np.ndarray) -> str:
         if self._mujoco:

@@ -237,30 +237,23 @@ TASK_OPTION_RULES = {
 
 
 # The keys each backend reads (``name`` and ``backend`` are every task's), and the value that
-# leaves each unset. One schema holds both backends' keys, so a key of the other backend would
-# otherwise be accepted and ignored (``task=cartpole-balance task.max_episode_steps=100`` training
-# 1000-step episodes); presets set the other backend's keys to these values, so only one set by
-# hand differs. ``velocity_scale`` is DMC's: Gymnasium observations are not scaled (``GymSubEnv``).
+# leaves each unset (``None`` for those not in ``UNSET``). One schema holds both backends' keys, so
+# a key of the other backend would otherwise be accepted and ignored (``task=cartpole-balance
+# task.max_episode_steps=100`` training 1000-step episodes); presets set the other backend's keys
+# to these values, so only one set by hand differs. ``velocity_scale`` is DMC's: Gymnasium
+# observations are not scaled (``GymSubEnv``).
 BACKEND_KEYS = {
     "dmc": ("domain", "task", "velocity_scale", "time_limit"),
     "gym": ("id", "max_episode_steps", "kwargs"),
 }
-UNSET = {
-    "domain": None,
-    "task": None,
-    "velocity_scale": 1.0,
-    "time_limit": None,
-    "id": None,
-    "max_episode_steps": None,
-    "kwargs": {},
-}
+UNSET = {"velocity_scale": 1.0, "kwargs": {}}
 
 
 def _is_unset(key: str, value: object) -> bool:
     """``value`` leaves ``key`` unset (``""`` and ``None`` too, as :class:`TaskSpec` reads them)."""
     if value is None or value == "":
         return True
-    return not isinstance(value, bool) and value == UNSET[key]
+    return not isinstance(value, bool) and value == UNSET.get(key)
 
 
 def _naming_hint(key: str, value: object) -> str:

@@ -29,6 +29,7 @@ Importing it imports TorchRL, which sets ``multiprocessing``'s start method to `
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Sequence
 from typing import Any
 
@@ -52,17 +53,6 @@ from absmask_rl.run.jobs import PluginError, load_plugins
 from absmask_rl.run.seeding import derive_seeds
 
 ROLES = ("train", "eval")
-ENV_OPTIONS = (
-    "task",
-    "distractors",
-    "plugins",
-    "role",
-    "render_mode",
-    "time_limit",
-    "width",
-    "height",
-    "camera_id",
-)
 
 
 class DistractedEnv(gymnasium.Env):
@@ -143,7 +133,8 @@ class DistractedEnv(gymnasium.Env):
         except ValueError as e:
             if "has no option" not in str(e):
                 raise
-            raise ValueError(f"{e} (and the env's own: {list(ENV_OPTIONS)})") from None
+            own = list(inspect.signature(DistractedEnv).parameters)[:-1]  # its keywords but **options
+            raise ValueError(f"{e} (and the env's own: {own})") from None
         self.task_spec: TaskSpec = task_spec(task, time_limit)
         self.family, self.n_controllable, self.n_uncontrollable = family, n_con, n_unc
         self.role, self.render_mode, self.camera_id = role, render_mode, int(camera_id)

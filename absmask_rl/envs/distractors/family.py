@@ -27,7 +27,7 @@ import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
-from absmask_rl.envs.tasks import compose_preset, is_integer, is_number, preset_names, require
+from absmask_rl.envs.tasks import compose_preset, dmc_tasks, is_integer, is_number, preset_names, require
 
 PAPER_OPTIONS = {
     "weight_low": 0.0,
@@ -317,11 +317,9 @@ def check_distractors(d: Mapping[str, object]) -> DistractorFamily:
         )
     _check_kind_options(family.options)
     if family.uncontrollable == "noisy_tv":
-        from dm_control import suite
-
         tv = (str(family.options["tv_domain"]), str(family.options["tv_task"]))
         require(
-            tv in suite.ALL_TASKS,
+            tv in dmc_tasks(),  # the suite's ALL_TASKS, read without importing MuJoCo
             "distractors.tv_domain/tv_task",
             "-".join(tv),
             "is not a dm_control suite task (dm_control.suite.ALL_TASKS), e.g. humanoid-run, dog-run",
