@@ -64,10 +64,6 @@ class EpisodeRecorder:
         self.once = once
         self.start()
 
-    @property
-    def fps(self) -> float:
-        return 1.0 / (self.base.control_timestep * self.every)
-
     def start(self) -> None:
         self.frames: list[list[np.ndarray]] = [[] for _ in self.sub_envs]
         self._step = 0
@@ -82,7 +78,7 @@ class EpisodeRecorder:
 
     def write(self, k: int, path: Path) -> Path:
         """The ``k``-th recorded episode as an mp4 at ``path``."""
-        write_mp4(self.frames[k], path, self.fps)
+        write_mp4(self.frames[k], path, 1.0 / (self.base.control_timestep * self.every))
         return path
 
     def clear(self) -> None:
@@ -100,10 +96,8 @@ def write_mp4(frames: Sequence[np.ndarray], path: Path, fps: float) -> None:
         stream.pix_fmt = "yuv420p"
         for frame in frames:
             padded = np.pad(frame, ((0, height % 2), (0, width % 2), (0, 0)))
-            for packet in stream.encode(av.VideoFrame.from_ndarray(padded, format="rgb24")):
-                container.mux(packet)
-        for packet in stream.encode():
-            container.mux(packet)
+            container.mux(stream.encode(av.VideoFrame.from_ndarray(padded, format="rgb24")))
+        container.mux(stream.encode())  # the encoder's buffered packets
 
 
 def filmstrip(frames: Sequence[np.ndarray], n: int = 8) -> np.ndarray:
@@ -181,6 +175,5 @@ class Evaluator:
                 if bool(finished.all()):
                     break
                 td = step_mdp(td)
-            unfinished = ~finished
-            returns = torch.where(unfinished, nxt.get("episode_reward").reshape(n), returns)
+            returns = torch.where(~finished, nxt.get("episode_reward").reshape(n), returns)
         return returns.view(len(self.distractor_generators), -1)

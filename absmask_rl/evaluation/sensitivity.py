@@ -109,7 +109,6 @@ def input_sensitivity(
         return [None] * n_seeds
     live = live.cpu()
     donors = torch.empty_like(states)
-    weights = live.float().view(steps, n_seeds, episodes)
     for k in range(n_seeds):
         step, episode = _other_episode_donors(live.view(steps, n_seeds, episodes)[:, k], generators[k])
         columns = k * episodes + episode
@@ -117,7 +116,7 @@ def input_sensitivity(
             step.to(states.device), columns.to(states.device)
         ]
     x = states.reshape(steps * n, dim)
-    w = weights.reshape(steps * n, 1).to(x.device)
+    w = live.float().reshape(steps * n, 1).to(x.device)
     actions = action(x)
     base = {name: f(x, actions) for name, f in networks.items()}
     change_in = (donors.reshape(steps * n, dim) - x).abs()

@@ -12,16 +12,12 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-_WHERE = {
-    "AgentParts": "absmask_rl.methods.base",
-    "Method": "absmask_rl.methods.base",
-    "MethodContext": "absmask_rl.methods.base",
-    "Reads": "absmask_rl.methods.base",
-    "MethodConfig": "absmask_rl.methods.configs",
-    "METHODS": "absmask_rl.methods.registry",
-    "make_method": "absmask_rl.methods.registry",
-    "register_method": "absmask_rl.methods.registry",
+_NAMES = {
+    "base": ("AgentParts", "Method", "MethodContext", "Reads"),
+    "configs": ("MethodConfig",),
+    "registry": ("METHODS", "make_method", "register_method"),
 }
+_WHERE = {name: f"{__name__}.{module}" for module, names in _NAMES.items() for name in names}
 __all__ = sorted(_WHERE)
 
 

@@ -87,6 +87,15 @@ class Reads(NamedTuple):
     dim: int
 
 
+def view_reads(network: str, view: nn.Module | None, obs_dim: int) -> Reads:
+    """``network`` reads ``view``'s output (``view.apply`` of the observation, under the network's
+    own input key), or the observation as it is when ``view`` is ``None``."""
+    if view is None:
+        return Reads(OBSERVATION_KEY, None, obs_dim)
+    key = ACTOR_INPUT_KEY if network == "actor" else CRITIC_INPUT_KEY
+    return Reads(key, MaskModule(view, key), obs_dim)
+
+
 class Method(nn.Module):
     """A mask method or baseline. The defaults are the full agent's (``mask=none``): no view, no
     parameter, nothing added; a subclass sets what it changes.
@@ -114,11 +123,7 @@ class Method(nn.Module):
     def reads(self, network: str, obs_dim: int) -> Reads:
         """What ``network`` (``"actor"``, ``"critic"``) reads of an ``obs_dim`` observation: by
         default the view of :attr:`routed` (the observation as it is when there is none)."""
-        view = None if self.routed is None else getattr(self.routed, network)
-        if view is None:
-            return Reads(OBSERVATION_KEY, None, obs_dim)
-        key = ACTOR_INPUT_KEY if network == "actor" else CRITIC_INPUT_KEY
-        return Reads(key, MaskModule(view, key), obs_dim)
+        return view_reads(network, getattr(self.routed, network, None), obs_dim)
 
     def param_groups(self) -> dict[str, list[dict]]:
         """loss -> the Adam parameter groups of the method's parameters that loss trains.

@@ -33,6 +33,11 @@ def shown(value: object) -> str:
     return repr(list(value) if isinstance(value, (list, tuple)) else value)
 
 
+def _invalid(key: str, value: object, rule: str) -> ValueError:
+    """The one-line error of a refused value: ``<key>=<value as typed> is invalid: <rule>``."""
+    return ValueError(f"{key}={shown(value)} is invalid: {rule}")
+
+
 def _below(value: float, low: float, strict: bool = True) -> bool:
     """Whether ``value`` breaks "a finite number > low" (``>= low`` when not ``strict``): NaN and
     inf are refused here as they are by ``run.py``'s own checks, where a bare comparison lets NaN pass."""
@@ -42,14 +47,12 @@ def _below(value: float, low: float, strict: bool = True) -> bool:
 def _finite(key: str, value: float, strict: bool = True) -> None:
     """Refuse ``key=value`` unless it is a finite number > 0 (``>= 0`` when not ``strict``)."""
     if _below(value, 0, strict):
-        raise ValueError(
-            f"{key}={shown(value)} is invalid: must be a finite number {'>' if strict else '>='} 0"
-        )
+        raise _invalid(key, value, f"must be a finite number {'>' if strict else '>='} 0")
 
 
 def _optional_lr(group: str, lr: float | None) -> None:
     if lr is not None and _below(lr, 0):
-        raise ValueError(f"{group}.lr={shown(lr)} is invalid: must be null or a finite number > 0")
+        raise _invalid(f"{group}.lr", lr, "must be null or a finite number > 0")
 
 
 class Declaration:
@@ -119,7 +122,7 @@ class InputMaskConfig(MethodConfig):
     def check(self, cfg: Any) -> None:
         super().check(cfg)
         if self.gate not in GATES:
-            raise ValueError(f"mask.gate={shown(self.gate)} is invalid: must be one of {GATES}")
+            raise _invalid("mask.gate", self.gate, f"must be one of {GATES}")
         stochastic = self.mode == "stg"
         if stochastic != (self.gate == "stg"):
             raise ValueError(
@@ -133,16 +136,14 @@ class InputMaskConfig(MethodConfig):
                 if stochastic
                 else "is for mask=stg (a mask's mode is its routing)"
             )
-            raise ValueError(f"mask.routing={shown(self.routing)} is invalid: {rule}")
+            raise _invalid("mask.routing", self.routing, rule)
         if self.gate == "sigmoid":
             _finite("mask.temperature", self.temperature)
             for key in ("sigma", "lam"):  # the stochastic gates' own: no sigmoid mask reads them
                 value, default = getattr(self, key), type(self).__dataclass_fields__[key].default
                 if value != default:
-                    raise ValueError(
-                        f"mask.{key}={shown(value)} is invalid: is for mask=stg (stochastic gates); "
-                        f"mask={self.mode} would ignore it"
-                    )
+                    rule = f"is for mask=stg (stochastic gates); mask={self.mode} would ignore it"
+                    raise _invalid(f"mask.{key}", value, rule)
         else:
             if cfg.algo.family != "off_policy":
                 raise ValueError(
@@ -170,14 +171,9 @@ class MaDiConfig(MethodConfig):
     def check(self, cfg: Any) -> None:
         super().check(cfg)
         if any(h <= 0 for h in self.hidden_sizes):
-            raise ValueError(
-                f"mask.hidden_sizes={shown(self.hidden_sizes)} is invalid: "
-                "must be a list of positive integers"
-            )
+            raise _invalid("mask.hidden_sizes", self.hidden_sizes, "must be a list of positive integers")
         if self.activation not in ACTIVATIONS:
-            raise ValueError(
-                f"mask.activation={shown(self.activation)} is invalid: must be one of {sorted(ACTIVATIONS)}"
-            )
+            raise _invalid("mask.activation", self.activation, f"must be one of {sorted(ACTIVATIONS)}")
         _optional_lr("mask", self.lr)
 
 
@@ -198,9 +194,7 @@ class GroupLassoConfig(MethodConfig):
         super().check(cfg)
         _finite("mask.lam", self.lam, strict=False)
         if self.scale not in GROUP_LASSO_SCALES:
-            raise ValueError(
-                f"mask.scale={shown(self.scale)} is invalid: must be one of {GROUP_LASSO_SCALES}"
-            )
+            raise _invalid("mask.scale", self.scale, f"must be one of {GROUP_LASSO_SCALES}")
 
 
 @dataclass
@@ -236,17 +230,15 @@ class DeepMDPConfig(Declaration):
             )
         for key in ("latent_dim", "model_hidden"):
             if getattr(self, key) < 1:
-                raise ValueError(f"aux.{key}={shown(getattr(self, key))} is invalid: must be an integer >= 1")
+                raise _invalid(f"aux.{key}", getattr(self, key), "must be an integer >= 1")
         if not self.hidden_sizes or any(h <= 0 for h in self.hidden_sizes):
-            raise ValueError(
-                f"aux.hidden_sizes={shown(self.hidden_sizes)} is invalid: must be a list of positive "
-                "integers, not empty"
-            )
+            rule = "must be a list of positive integers, not empty"
+            raise _invalid("aux.hidden_sizes", self.hidden_sizes, rule)
         for key in ("encoder_lr", "model_lr"):
             _finite(f"aux.{key}", getattr(self, key))
         _finite("aux.model_weight_decay", self.model_weight_decay, strict=False)
         if not 0 < self.encoder_tau <= 1:
-            raise ValueError(f"aux.encoder_tau={shown(self.encoder_tau)} is invalid: must be in (0, 1]")
+            raise _invalid("aux.encoder_tau", self.encoder_tau, "must be in (0, 1]")
         _finite("aux.bisim_coef", getattr(self, "bisim_coef", 0.0), strict=False)
 
 

@@ -50,17 +50,14 @@ DBC's paper's (Eq. 4); its code uses an elementwise smooth-L1 instead.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModuleBase
 from torch import Tensor, nn
 
 from absmask_rl.methods.base import AgentParts, Method, MethodContext, Reads
 from absmask_rl.methods.configs import DBCConfig, DeepMDPConfig
 from absmask_rl.methods.masks import relevance
-from absmask_rl.modules.mask import OBSERVATION_KEY
+from absmask_rl.modules.mask import OBSERVATION_KEY, MaskModule
 from absmask_rl.modules.networks import SeedBatchedMLP
 
 ACTOR_LATENT_KEY = "actor_latent"
@@ -83,21 +80,16 @@ class LatentMethod(Method):
     def reads(self, network: str, obs_dim: int) -> Reads:
         """The actor: ``phi(s).detach()``; the critic: the batch's latent (``on("before_critic")``)."""
         if network == "actor":
-            return Reads(ACTOR_LATENT_KEY, EncoderModule(self.encoder), int(self.config.latent_dim))
+            view = MaskModule(EncoderModule(self.encoder), ACTOR_LATENT_KEY)
+            return Reads(ACTOR_LATENT_KEY, view, int(self.config.latent_dim))
         return Reads(CRITIC_LATENT_KEY, None, int(self.config.latent_dim))
 
     def on_setup(self, parts: AgentParts) -> None:
-        c = self.config
         self.parts = parts
-        self.encoder = LatentEncoder(
-            parts.obs_dim, c.hidden_sizes, c.latent_dim, c.encoder_tau, parts.init_generators, parts.device
-        )
+        self.encoder = LatentEncoder(self.config, parts)
 
     def on_attach(self, loss: nn.Module) -> None:
-        c, parts = self.config, self.parts
-        self.models = LatentModels(
-            c.latent_dim, parts.action_dim, c.model_hidden, parts.init_generators, parts.device
-        )
+        self.models = LatentModels(self.config, self.parts)
 
     def param_groups(self) -> dict[str, list[dict]]:
         """The ``aux`` optimizer: the encoder and the latent models (the critic's gradient reaches
@@ -163,24 +155,17 @@ class DBC(LatentMethod):
 
 class LatentEncoder(nn.Module):
     """K seed-batched MLP encoders ``obs -> hidden... -> latent_dim`` (LeakyReLU, no output
-    activation: the sources' state-based ``mlp`` encoder) and their Polyak targets."""
+    activation: the sources' state-based ``mlp`` encoder) and their Polyak targets, of the sizes
+    ``config`` and ``parts`` give, drawn from the networks' initialisation streams."""
 
-    def __init__(
-        self,
-        obs_dim: int,
-        hidden_sizes: Sequence[int],
-        latent_dim: int,
-        tau: float,
-        generators: Sequence[torch.Generator],
-        device: torch.device | str | None = None,
-    ) -> None:
+    def __init__(self, config: DeepMDPConfig, parts: AgentParts) -> None:
         super().__init__()
-        self.net = SeedBatchedMLP(obs_dim, latent_dim, hidden_sizes, nn.LeakyReLU, generators, device)
-        self.target = SeedBatchedMLP(obs_dim, latent_dim, hidden_sizes, nn.LeakyReLU, generators, device)
+        args = (parts.obs_dim, config.latent_dim, config.hidden_sizes, nn.LeakyReLU, parts.init_generators)
+        self.net = SeedBatchedMLP(*args, parts.device)
+        self.target = SeedBatchedMLP(*args, parts.device)  # drawn too (the streams' order), then overwritten
         self.target.load_state_dict(self.net.state_dict())
         self.target.requires_grad_(False)
-        self.tau = float(tau)
-        self.latent_dim = latent_dim
+        self.tau = float(config.encoder_tau)
 
     def forward(self, observation: Tensor) -> Tensor:
         return self.net(observation)
@@ -203,39 +188,35 @@ class LatentEncoder(nn.Module):
             target.lerp_(online, self.tau)
 
 
-class EncoderModule(TensorDictModuleBase):
-    """``td["actor_latent"] = phi(td["observation"]).detach()`` for an encoder this module does
-    not own (held outside ``nn.Module`` registration, as :class:`~absmask_rl.modules.mask.MaskedInput`
-    holds a mask, so that it is not in the actor's parameters)."""
+class EncoderModule(nn.Module):
+    """The actor's view of the encoder, ``phi(x).detach()``, for an encoder this module does not
+    own (held outside ``nn.Module`` registration, as :class:`~absmask_rl.modules.mask.MaskedInput`
+    holds a mask, so that it is not in the actor's parameters); a
+    :class:`~absmask_rl.modules.mask.MaskModule` writes it to ``td["actor_latent"]``."""
 
     def __init__(self, encoder: LatentEncoder) -> None:
         super().__init__()
         object.__setattr__(self, "encoder", encoder)
-        self.in_keys = [OBSERVATION_KEY]
-        self.out_keys = [ACTOR_LATENT_KEY]
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        with torch.no_grad():
-            z = self.encoder.net(tensordict.get(OBSERVATION_KEY))
-        tensordict.set(ACTOR_LATENT_KEY, z)
-        return tensordict
+    @torch.no_grad()
+    def apply(self, x: Tensor) -> Tensor:
+        return self.encoder.net(x)
+
+    forward = apply
 
 
 class LatentModels(nn.Module):
-    """Seed-batched transition model ``(z, a) -> (mu, sigma)`` and reward model ``(z, a) -> r``."""
+    """Seed-batched transition model ``(z, a) -> (mu, sigma)`` and reward model ``(z, a) -> r``,
+    one hidden layer of ``config.model_hidden`` units each."""
 
-    def __init__(
-        self,
-        latent_dim: int,
-        action_dim: int,
-        hidden: int,
-        generators: Sequence[torch.Generator],
-        device: torch.device | str | None = None,
-    ) -> None:
+    def __init__(self, config: DeepMDPConfig, parts: AgentParts) -> None:
         super().__init__()
-        size = latent_dim + action_dim
-        self.transition = SeedBatchedMLP(size, 2 * latent_dim, [hidden], nn.ReLU, generators, device, True)
-        self.reward = SeedBatchedMLP(size, 1, [hidden], nn.ReLU, generators, device, True)
+        size, hidden = config.latent_dim + parts.action_dim, [config.model_hidden]
+        generators, device = parts.init_generators, parts.device
+        self.transition = SeedBatchedMLP(
+            size, 2 * config.latent_dim, hidden, nn.ReLU, generators, device, True
+        )
+        self.reward = SeedBatchedMLP(size, 1, hidden, nn.ReLU, generators, device, True)
 
     def predict(self, z: Tensor, action: Tensor) -> tuple[Tensor, Tensor]:
         mu, raw = self.transition(z, action).chunk(2, -1)

@@ -85,7 +85,7 @@ resumed run records the scores it would have.
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from contextlib import AbstractContextManager, ExitStack, contextmanager
 from typing import Any
 
@@ -93,14 +93,11 @@ import torch
 from tensordict import TensorDictBase
 from torch import Tensor, linalg, nn
 
-from absmask_rl.methods.base import Method, MethodContext, Reads
+from absmask_rl.methods.base import Method, MethodContext, Reads, view_reads
 from absmask_rl.methods.configs import GroupLassoConfig, InputMaskConfig, MaDiConfig
 from absmask_rl.modules.mask import (
-    ACTOR_INPUT_KEY,
-    CRITIC_INPUT_KEY,
     InputMask,
     MaskedInput,
-    MaskModule,
     StochasticGates,
     setting,
 )
@@ -141,7 +138,8 @@ class MaDi(Method):
         super().__init__(config, context)
         n = context.n_inputs
         act = activation_class(config.activation)
-        self.masks[NAME] = masker = Masker(n, config.hidden_sizes, act, context.generators, context.device)
+        net = SeedBatchedMLP(n, n, config.hidden_sizes, act, context.generators, context.device)
+        self.masks[NAME] = masker = Masker(net)
         self.records = {w: GateRecord(context.n_seeds, n) for w in WINDOWS}
         self.routed = Routed(MaskerInput(masker, True), MaskerInput(masker, detach=False), "critic")
 
@@ -151,8 +149,7 @@ class MaDi(Method):
         the actor's view records: TorchRL calls the critics under ``vmap``, where a side effect
         cannot leave the function, and the actor gates the same states (the sampled observations
         and next observations) outside it."""
-        with ExitStack() as stack:
-            stack.enter_context(super().inside(what, arg))
+        with super().inside(what, arg), ExitStack() as stack:
             if what == "recording":
                 stack.enter_context(self.routed.actor.recording(self.records[arg]))
             yield
@@ -171,20 +168,13 @@ WINDOWS = ("train", "eval")
 
 
 class Masker(nn.Module):
-    """``M(s) = sigmoid(MLP(s))``, one gate per input, K seeds' independent maskers in one
-    seed-batched MLP (seed ``k`` initialised from ``generators[k]``). Inputs ``[K, ..., n]`` or
-    seed-major ``[K * M, n]``; the gates have the input's shape."""
+    """``M(s) = sigmoid(net(s))``, one gate per input, K seeds' independent maskers in one
+    seed-batched MLP ``net`` of ``n -> n`` (seed ``k`` initialised from its own generator). Inputs
+    ``[K, ..., n]`` or seed-major ``[K * M, n]``; the gates have the input's shape."""
 
-    def __init__(
-        self,
-        n_inputs: int,
-        hidden_sizes: Sequence[int],
-        activation_class: type[nn.Module],
-        generators: Sequence[torch.Generator],
-        device: torch.device | str | None = None,
-    ) -> None:
+    def __init__(self, net: SeedBatchedMLP) -> None:
         super().__init__()
-        self.net = SeedBatchedMLP(n_inputs, n_inputs, hidden_sizes, activation_class, generators, device)
+        self.net = net
 
     def forward(self, x: Tensor) -> Tensor:
         return torch.sigmoid(self.net(x))
@@ -276,13 +266,6 @@ def input_scale(observation: Tensor) -> Tensor:
     return observation.detach().float().std(dim=-2, correction=0)
 
 
-def input_moments(observation: Tensor) -> tuple[Tensor, Tensor]:
-    """``[K, n]`` mean and standard deviation of each input over a ``[K, B, n]`` batch, per seed;
-    a constant input's deviation is taken as 1 (it carries nothing to rescale)."""
-    sd = input_scale(observation)
-    return observation.detach().float().mean(dim=-2), torch.where(sd > 0, sd, torch.ones_like(sd))
-
-
 class StandardisedInput(nn.Module):
     """The view prepended to the actor and every critic under ``mask.scale=standardised``:
     ``(x - mean[k]) / sd[k]`` for seed ``k``'s rows, ``x`` being ``[K, ..., n]`` or seed-major
@@ -302,10 +285,12 @@ class StandardisedInput(nn.Module):
         object.__setattr__(self, "sd", torch.ones(n_seeds, n_inputs, device=device))
 
     def measure(self, observation: Tensor) -> None:
-        """Set the moments from a ``[K, B, n]`` batch, in place (the views read them live)."""
-        mean, sd = input_moments(observation)
-        self.mean.copy_(mean)
-        self.sd.copy_(sd)
+        """Set the moments from a ``[K, B, n]`` batch, in place (the views read them live): each
+        input's mean and standard deviation per seed, a constant input's deviation taken as 1 (it
+        carries nothing to rescale)."""
+        sd = input_scale(observation)
+        self.mean.copy_(observation.detach().float().mean(dim=-2))
+        self.sd.copy_(torch.where(sd > 0, sd, torch.ones_like(sd)))
 
     def apply(self, x: Tensor) -> Tensor:
         k, n = self.mean.shape
@@ -351,7 +336,7 @@ class GroupLasso(Method):
 
     def __init__(self, config: GroupLassoConfig, context) -> None:
         super().__init__(config, context)
-        self._penalties, self._relevance = {}, {}
+        self._weights: dict[str, Tensor] = {}  # loss -> its network's first-layer weight
         shape = (context.n_seeds, context.n_inputs)
         self.scale = None
         self.inputs = None
@@ -372,19 +357,13 @@ class GroupLasso(Method):
         self.measured = bool(self.input_measured.all())  # once, at load: not on the hot path
 
     def reads(self, network: str, obs_dim: int) -> Reads:
-        if self.inputs is None:
-            return super().reads(network, obs_dim)
-        key = ACTOR_INPUT_KEY if network == "actor" else CRITIC_INPUT_KEY
-        return Reads(key, MaskModule(self.inputs, key), obs_dim)
+        return view_reads(network, self.inputs, obs_dim)  # None: the observation as it is
 
     def on_attach(self, loss: nn.Module) -> None:
-        n, lam = self.context.n_inputs, self.config.lam
-        weights = {
+        self._weights = {
             "actor": first_layer_weight(loss.actor_network_params),
             "critic": first_layer_weight(loss.qvalue_network_params),
         }
-        self._penalties = {name: (lambda w=w: penalty(w, n, lam, self.scale)) for name, w in weights.items()}
-        self._relevance = {name: (lambda w=w: relevance(w, n, self.scale)) for name, w in weights.items()}
 
     def on_before_critic(self, batch: TensorDictBase) -> None:
         if self.scale is not None:
@@ -395,8 +374,11 @@ class GroupLasso(Method):
             self.measured = True
 
     def loss_terms(self, loss: str, batch: TensorDictBase | None = None) -> dict[str, Tensor]:
-        return {loss: self._penalties[loss]()} if loss in self._penalties else {}
+        if loss not in self._weights:
+            return {}
+        return {loss: penalty(self._weights[loss], self.context.n_inputs, self.config.lam, self.scale)}
 
     def scores(self, window: str = "train", reset: bool = False) -> tuple[dict, dict]:
         """Each network's column norms over its largest (``actor``, ``critic``)."""
-        return {name: score().detach() for name, score in self._relevance.items()}, {}
+        n = self.context.n_inputs
+        return {name: relevance(w, n, self.scale).detach() for name, w in self._weights.items()}, {}

@@ -182,7 +182,7 @@ class MaskModule(TensorDictModuleBase):
     wrapper's per-call key handling (measured: about half of the mask's forward overhead).
     """
 
-    def __init__(self, view: MaskedInput, out_key: str) -> None:
+    def __init__(self, view: nn.Module, out_key: str) -> None:
         super().__init__()
         self.view = view
         self.in_keys = [OBSERVATION_KEY]

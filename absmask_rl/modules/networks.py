@@ -192,12 +192,9 @@ class SeedBatchedLinear(nn.Module):
         self.weight = nn.Parameter(torch.stack(weights).transpose(1, 2).contiguous().to(device))
         self.bias = nn.Parameter(torch.stack(biases).unsqueeze(1).to(device))
 
-    @property
-    def n_seeds(self) -> int:
-        return self.weight.shape[0]
-
     def extra_repr(self) -> str:
-        return f"n_seeds={self.n_seeds}, in_features={self.in_features}, out_features={self.out_features}"
+        n_seeds = self.weight.shape[0]
+        return f"n_seeds={n_seeds}, in_features={self.in_features}, out_features={self.out_features}"
 
 
 class SeedBatchedLayerNorm(nn.Module):
@@ -467,7 +464,15 @@ class SeedNoise:
             g.set_state(s)
 
 
-class _GivenNoiseNormal(D.Normal):
+class _NoGradSample:
+    """``sample`` is ``rsample`` without its graph (the distributions below reparameterise)."""
+
+    def sample(self, sample_shape: Sequence[int] = ()) -> Tensor:
+        with torch.no_grad():
+            return self.rsample(sample_shape)
+
+
+class _GivenNoiseNormal(_NoGradSample, D.Normal):
     """``loc + scale * eps`` with a given ``eps`` (rsample and sample)."""
 
     def __init__(self, loc: Tensor, scale: Tensor, eps: Tensor) -> None:
@@ -478,10 +483,6 @@ class _GivenNoiseNormal(D.Normal):
         if len(sample_shape):
             raise ValueError("a given-noise sample is one sample per element (no sample_shape)")
         return self.loc + self.eps.to(self.loc.dtype) * self.scale
-
-    def sample(self, sample_shape: Sequence[int] = ()) -> Tensor:
-        with torch.no_grad():
-            return self.rsample(sample_shape)
 
 
 class SeedTanhNormal(TanhNormal):
@@ -505,7 +506,7 @@ class SeedTanhNormal(TanhNormal):
             self.base_dist = D.Independent(normal, self._event_dims) if self._event_dims > 0 else normal
 
 
-class SeedNormal(IndependentNormal):
+class SeedNormal(_NoGradSample, IndependentNormal):
     """TorchRL's ``IndependentNormal`` (PPO's policy) whose samples draw each seed's Gaussian noise
     from its own stream (``noise``, passed through ``distribution_kwargs``): ``loc`` is
     ``[K, ..., action_dim]`` or seed-major ``[K * M, action_dim]``. Log-probabilities and entropy
@@ -522,10 +523,6 @@ class SeedNormal(IndependentNormal):
         k = self.noise.n_seeds
         eps = self.noise.normal((k, loc.numel() // k), loc.dtype, loc.device).reshape(loc.shape)
         return loc + eps * scale
-
-    def sample(self, sample_shape: Sequence[int] = ()) -> Tensor:
-        with torch.no_grad():
-            return self.rsample(sample_shape)
 
 
 class NoiseInput(TensorDictModuleBase):

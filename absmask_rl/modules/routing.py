@@ -88,7 +88,7 @@ def routed(mask: InputMask | tuple[InputMask, InputMask], trained_by: str = "cri
     a pair ``(actor_mask, critic_mask)`` of two distinct masks for ``separate``. A view maps an
     input ``[..., n]`` to ``alpha * x`` of the same shape; a mask of ``n_seeds = K`` gates a seed
     batch ``[K, ..., n]`` (or seed-major ``[K * M, n]``) seed by seed."""
-    from absmask_rl.modules.mask import MaskedInput
+    from absmask_rl.modules.mask import Gate, MaskedInput
 
     if trained_by not in ROUTINGS:
         raise ValueError(f"trained_by={trained_by!r} is invalid: must be one of {tuple(ROUTINGS)}")
@@ -98,28 +98,20 @@ def routed(mask: InputMask | tuple[InputMask, InputMask], trained_by: str = "cri
         actor_mask, critic_mask = mask
         if actor_mask is critic_mask:
             raise ValueError("trained_by='separate' needs two distinct masks (the same one is 'shared')")
-        for m in mask:
-            _check(m)
-        if actor_mask.phi.shape != critic_mask.phi.shape:
-            raise ValueError(
-                f"the two masks differ in shape: {tuple(actor_mask.phi.shape)} and "
-                f"{tuple(critic_mask.phi.shape)}"
-            )
+    elif isinstance(mask, (tuple, list)):
+        raise ValueError(f"trained_by={trained_by!r} takes one mask; a pair is for 'separate'")
     else:
-        if isinstance(mask, (tuple, list)):
-            raise ValueError(f"trained_by={trained_by!r} takes one mask; a pair is for 'separate'")
-        _check(mask)
         actor_mask = critic_mask = mask
+    for m in (actor_mask, critic_mask):
+        if not isinstance(m, Gate):
+            raise TypeError(f"expected a Gate (an InputMask, say), got {type(m).__name__}")
+    if actor_mask is not critic_mask and actor_mask.phi.shape != critic_mask.phi.shape:
+        raise ValueError(
+            f"the two masks differ in shape: {tuple(actor_mask.phi.shape)} and {tuple(critic_mask.phi.shape)}"
+        )
     losses = ROUTINGS[trained_by]  # separate: each view trained by its own loss
     return Routed(
         MaskedInput(actor_mask, detach="actor" not in losses),
         MaskedInput(critic_mask, detach="critic" not in losses),
         trained_by,
     )
-
-
-def _check(mask: object) -> None:
-    from absmask_rl.modules.mask import Gate
-
-    if not isinstance(mask, Gate):
-        raise TypeError(f"expected a Gate (an InputMask, say), got {type(mask).__name__}")
