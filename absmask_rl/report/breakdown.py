@@ -94,11 +94,6 @@ def run_values(run: Run) -> dict[str, float | None]:
     }
 
 
-def _summary(values: Sequence[float | None]) -> tuple[float | None, float | None, float | None]:
-    present = [v for v in values if v is not None and np.isfinite(v)]
-    return statistics.interval(present) if present else (None, None, None)
-
-
 def difference(a: Sequence[float], b: Sequence[float], resamples: int = 2000, seed: int = 0) -> tuple:
     """``(mean(a) - mean(b), low, high)``: the percentile-bootstrap 95 % interval of the difference
     of two independent groups' means, each group's seeds resampled on its own (the map's ``C``
@@ -149,8 +144,8 @@ def _row(cell: Cell, variant: str, runs: list[Run], baseline: list[Run] | None) 
     }
     per_run = [run_values(r) for r in runs]
     for name in QUANTITIES:
-        mean, low, high = _summary([v[name] for v in per_run])
-        row |= {name: mean, f"{name}_low": low, f"{name}_high": high}
+        present = [v[name] for v in per_run if v[name] is not None and np.isfinite(v[name])]
+        statistics.with_interval(row, name, present)
     diff: tuple = (None, None, None)
     if variant != BASELINE and runs and baseline:
         diff = difference(
@@ -233,11 +228,9 @@ def markdown(rows: list[dict]) -> str:
             if r["status"] == "missing":
                 cells = [r["family"], r["ratio"], r["variant"], "0", "missing", *["-"] * (len(head) - 5)]
             else:
-                names = ["final_return", "return_vs_D", "gate_auroc", "gate_relevant", "gate_controllable"]
-                names += ["gate_uncontrollable", "sensitivity_controllable", "sensitivity_uncontrollable"]
-                digits = {n: QUANTITIES.get(n, ("", 1))[1] for n in names}
+                names = ["final_return", "return_vs_D", *list(QUANTITIES)[1:]]  # the return first
                 cells = [r["family"], r["ratio"], r["variant"], str(r["seeds"])]
-                cells += [statistics.cell(r, n, d) for n, d in digits.items()]
+                cells += [statistics.cell(r, n, QUANTITIES.get(n, ("", 1))[1]) for n in names]
             lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)

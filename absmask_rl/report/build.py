@@ -200,12 +200,12 @@ def document(report: Report, rows: list[dict[str, object]], aggregate_md: str, r
         lines.append("All runs share one setting ([1]).")
     else:
         if len(bases) == 1:
-            lines.append(
+            lines += [
                 "All runs share one base setting; the numbered settings differ only in their variants' "
                 "own keys (`mask.*`, `distractors.*`, `aux.*`, `algo.layer_norm`: each variant's "
-                "defaults), not in how they were run:"
-            )
-            lines.append("")
+                "defaults), not in how they were run:",
+                "",
+            ]
         for i, diff in enumerate(differences(report.settings), start=1):
             lines.append(f"- [{i}] " + _named(diff))
     lines += ["", "## Figures", ""]
@@ -281,23 +281,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.min_evaluations < 1:  # a run with no evaluation has no curve, final or best return
         parser.error(f"--min-evaluations must be >= 1, got {args.min_evaluations}")
     out = args.out or args.dirs[0] / "report"
-    if args.map:
-        try:
+    try:
+        if args.map:
             rows, _, excluded = write_map(args.dirs, out, args.min_evaluations)
-        except (MapError, FileNotFoundError, PluginError) as e:
-            print(f"error: {e}", file=sys.stderr)
-            return 2
+        else:
+            report = build(args.dirs, out, args.gates, args.min_evaluations)
+            tuning = write_tuning(args.dirs, out, args.min_evaluations) if args.tuning else None
+    except (ReportError, TuningError, MapError, FileNotFoundError, PluginError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if args.map:
         missing = sum(r["status"] == "missing" for r in rows)
         print(
             f"{len(rows)} map entries ({missing} missing), {len(excluded)} runs excluded -> {out / 'map.md'}"
         )
         return 0
-    try:
-        report = build(args.dirs, out, args.gates, args.min_evaluations)
-        tuning = write_tuning(args.dirs, out, args.min_evaluations) if args.tuning else None
-    except (ReportError, TuningError, FileNotFoundError, PluginError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
     n_runs = sum(len(g.runs) for g in report.groups)
     print(
         f"{n_runs} runs, {len(report.groups)} groups, {len(report.excluded)} excluded -> {out / 'report.md'}"

@@ -81,21 +81,18 @@ def interval(returns: torch.Tensor) -> list[float]:
     return [float(low), float(high)]
 
 
-def last_evaluation(run_dir: Path, frame: int) -> dict[str, str] | None:
+def matches(run_dir: Path, frame: int, returns: torch.Tensor) -> bool | None:
+    """Whether ``returns`` are the episodes of ``run_dir``'s last ``evaluations.csv`` row at
+    ``frame`` (``None`` without one): mean, std, min and max equal to the bit, as
+    ``RunRecords.add_evaluation`` computed them."""
     with open(run_dir / "evaluations.csv") as f:
         rows = [r for r in csv.DictReader(f) if int(r["frame"]) == frame]
-    return rows[-1] if rows else None
-
-
-def matches(row: dict[str, str] | None, returns: torch.Tensor) -> bool | None:
-    """Whether ``returns`` are that row's episodes: mean, std, min and max equal to the bit, as
-    ``RunRecords.add_evaluation`` computed them."""
-    if row is None:
+    if not rows:
         return None
     r = returns.double()
     got = [r.mean().item(), r.std(unbiased=False).item(), r.min().item(), r.max().item()]
-    saved = [float(row[c]) for c in ("return_mean", "return_std", "return_min", "return_max")]
-    return got == saved and int(row["episodes"]) == r.numel()
+    saved = [float(rows[-1][c]) for c in ("return_mean", "return_std", "return_min", "return_max")]
+    return got == saved and int(rows[-1]["episodes"]) == r.numel()
 
 
 def evaluate_job(loaded: LoadedAgent, args: argparse.Namespace, command: str) -> list[dict]:
@@ -132,7 +129,7 @@ def evaluate_job(loaded: LoadedAgent, args: argparse.Namespace, command: str) ->
             "checkpoint_frame": job.frame,
             "episodes": loaded.cfg.eval.episodes,
             "conditions": conditions,
-            "matches_evaluations_csv": matches(last_evaluation(run_dir, job.frame), returns["own"][k])
+            "matches_evaluations_csv": matches(run_dir, job.frame, returns["own"][k])
             if "own" in returns
             else None,
             "factors": list(args.factors) if args.probe else None,

@@ -178,8 +178,7 @@ def robustness(algo: str, groups: Sequence[Group], out: Path, stem: str) -> list
     ticks = [1.0, *gs[0].runs[0].probe["factors"]]
     left.set_xticks(ticks, [f"{f:g}" for f in ticks])
     left.minorticks_off()
-    left.set_xlabel("distractor ranges x factor (1: in distribution)")
-    left.set_ylabel("return")
+    left.set(xlabel="distractor ranges x factor (1: in distribution)", ylabel="return")
     left.legend(fontsize=8)
     right.set_xticks(range(len(variants)), [f"{algo.upper()}-{v}" for v in variants])
     right.set_ylabel("sensitivity to distractors")

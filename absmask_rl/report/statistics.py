@@ -140,7 +140,7 @@ def run_metrics(run: Run) -> dict[str, float | None]:
     }
 
 
-def _with_interval(row: dict[str, object], name: str, values: Sequence[float]) -> None:
+def with_interval(row: dict[str, object], name: str, values: Sequence[float]) -> None:
     """``row[name]``, ``row[name_low]``, ``row[name_high]``: :func:`interval` (None without values)."""
     cells = interval(values) if len(values) else (None, None, None)
     row[name], row[f"{name}_low"], row[f"{name}_high"] = cells
@@ -162,7 +162,7 @@ def group_rows(groups: Sequence[Group]) -> list[dict[str, object]]:
         row = _key_columns(g, COLUMNS)
         per_run = [run_metrics(r) for r in g.runs]
         for metric in RUN_METRICS:
-            _with_interval(row, metric, [m[metric] for m in per_run if m[metric] is not None])
+            with_interval(row, metric, [m[metric] for m in per_run if m[metric] is not None])
         rows.append(row)
     return rows
 
@@ -266,7 +266,7 @@ def robustness_rows(groups: Sequence[Group]) -> list[dict[str, object]]:
         values["sensitivity"] = [r.probe["sensitivity"]["relative"] for r in g.runs]
         values["distractor_distance"] = [r.probe["sensitivity"]["distractor"] for r in g.runs]
         for name, v in values.items():
-            _with_interval(row, name, v)
+            with_interval(row, name, v)
         out.append(row)
     return out
 

@@ -88,10 +88,8 @@ class Trial:
 
 @dataclass(frozen=True)
 class Score:
-    """One method at one value: its trials (task -> trial) and the score over tasks."""
+    """One method's value: its trials (task -> trial) and the score over tasks."""
 
-    method: str
-    key: str
     value: float
     trials: dict[str, Trial]
     mean: float
@@ -125,11 +123,8 @@ def score(trials: Sequence[Trial], tasks: Sequence[str]) -> Score:
     mean = float(np.mean([m for m, _ in stats]))
     se = math.sqrt(sum(s * s for _, s in stats)) / len(stats)
     aurocs = [t.auroc for t in present if t.auroc is not None]
-    first = trials[0]
     return Score(
-        first.method,
-        first.key,
-        first.value,
+        trials[0].value,
         by_task,
         mean,
         se,
@@ -173,7 +168,9 @@ def choose(trials: Sequence[Trial]) -> Choice:
             f"{best.mean:.1f} +- {best.se:.1f}); highest AUROC of the tied values ({_auroc(chosen)} "
             f"against {_aurocs(others)})"
         )
-    return Choice(best.method, best.key, chosen.value, tasks, scores, tuple(s.value for s in tied), reason)
+    return Choice(
+        methods[0], trials[0].key, chosen.value, tasks, scores, tuple(s.value for s in tied), reason
+    )
 
 
 def _auroc(s: Score) -> str:

@@ -251,9 +251,7 @@ def _summary(cfg: DictConfig, dyn: Dynamics, curves: dict[str, MeanCI], seconds:
         per_seed = dyn.loss[m].numpy()
         reached[m] = {}
         for threshold in s.thresholds:
-            firsts = [
-                common.first_step_at_or_below(per_seed[:, k], threshold) for k in range(per_seed.shape[1])
-            ]
+            firsts = [common.first_step_at_or_below(curve, threshold) for curve in per_seed.T]
             hit = [f for f in firsts if f is not None]
             reached[m][str(threshold)] = {
                 "mean_curve": common.first_step_at_or_below(curves[m].mean, threshold),

@@ -87,8 +87,7 @@ class RandMDP:
     @property
     def nodes(self) -> np.ndarray:
         """The x coordinates ``(0, k0, k1, 1)`` of each action's map, shape ``(2, 4)``."""
-        zeros, ones = np.zeros((N_ACTIONS, 1)), np.ones((N_ACTIONS, 1))
-        return np.concatenate([zeros, self.kinks, ones], axis=-1)
+        return np.pad(self.kinks, ((0, 0), (1, 1)), constant_values=(0.0, 1.0))
 
     def next_state(self, state: Tensor, action: Tensor) -> Tensor:
         """The deterministic next state for any batch shape (``action`` holds 0 or 1)."""
