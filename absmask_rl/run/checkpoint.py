@@ -69,7 +69,6 @@ unless ``overwrite=true`` starts it over. With it:
 
 from __future__ import annotations
 
-import errno
 import hashlib
 import io
 import json
@@ -90,10 +89,7 @@ from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs import TransformedEnv
 from torchrl.record.loggers import Logger, WandbLogger
 
-from absmask_rl.algos.agent import IncompatibleStateError
-from absmask_rl.algos.ppo import PPOAgent
-from absmask_rl.algos.sac import SACAgent
-from absmask_rl.algos.td3 import TD3Agent
+from absmask_rl.algos.agent import Agent, IncompatibleStateError
 from absmask_rl.envs.env import distractor_transform, env_state, load_env_state, resume_state
 from absmask_rl.loops.replay import STORED_KEYS, ReplayLayoutError, checked_layout, file_names
 from absmask_rl.methods.base import Method
@@ -159,7 +155,7 @@ class Experiment:
     train_env: TransformedEnv
     eval_env: TransformedEnv | None
     method: Method
-    agent: SACAgent | TD3Agent | PPOAgent
+    agent: Agent
     replay: TensorDictReplayBuffer | None
     records: list[RunRecords]
     loggers: list[Logger | None]
@@ -245,14 +241,18 @@ def _verified_payload(path: Path, data: bytes) -> bytes:
     return payload
 
 
-def remove_plain(path: Path) -> bool:
+def remove_plain(path: Path, tree: bool = False) -> bool:
     """Remove ``path`` if anything is there, a link included (dangling or not: the link itself,
-    never what it points at); returns whether something was removed."""
+    never what it points at); a directory only with ``tree`` (with what it holds: the links
+    inside, wandb's, unlinked, never followed); returns whether something was removed."""
     if not os.path.lexists(path):
         return False
-    if Path(path).is_dir() and not Path(path).is_symlink():
-        raise CheckpointError(f"{path} is a directory where the job keeps a file: remove it")
-    os.unlink(path)
+    if path.is_dir() and not path.is_symlink():
+        if not tree:
+            raise CheckpointError(f"{path} is a directory where the job keeps a file: remove it")
+        shutil.rmtree(path)
+    else:
+        os.unlink(path)
     return True
 
 
@@ -293,15 +293,7 @@ def write(job_dir: Path, run_dirs: Sequence[Path], job_state: dict, seed_states:
 
 def _read(path: Path) -> bytes:
     """A state file's bytes; a link is refused (a job directory holds plain files)."""
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
-    except OSError as e:
-        if e.errno == errno.ELOOP:
-            raise CheckpointError(
-                f"{path} is a symbolic link; a job directory holds plain files only"
-            ) from None
-        raise
-    with os.fdopen(fd, "rb") as f:
+    with os.fdopen(jobs.open_plain(path, os.O_RDONLY, CheckpointError), "rb") as f:
         return f.read()
 
 
@@ -637,13 +629,7 @@ def start_over(job_dir: Path) -> None:
     removed = 0
     for place in [job_dir, *(d for d in seeds if d.is_dir())]:
         removed += sum(remove_plain(place / name) for name in JOB_OUTPUT_FILES)
-        for name in JOB_OUTPUT_DIRS:
-            path = place / name
-            if path.is_dir() and not path.is_symlink():
-                shutil.rmtree(path)  # unlinks the links inside (wandb's), never follows them
-                removed += 1
-            else:
-                removed += remove_plain(path)
+        removed += sum(remove_plain(place / name, tree=True) for name in JOB_OUTPUT_DIRS)
         if place != job_dir and not any(place.iterdir()):
             place.rmdir()
     if removed:
@@ -723,9 +709,8 @@ def plan(cfg: DictConfig, job_dir: Path, run_dirs: Sequence[Path], seed_cfgs: Se
             raise _unloadable(Path(job_dir) / REPLAY_DIR, e) from e
     statuses = [None if s is None else s.get("status") for s in summaries]
     frame = job_state["frame"]
-    if all(s == "diverged" for s in statuses):  # the run stopped: nothing left that trains
-        return Plan(completed=summaries)
-    if all(s in ("completed", "diverged") for s in statuses) and frame >= cfg.total_frames:
+    ended = all(s in ("completed", "diverged") for s in statuses) and frame >= cfg.total_frames
+    if ended or all(s == "diverged" for s in statuses):  # every seed diverged: nothing left that trains
         return Plan(completed=summaries)
     if frame > cfg.total_frames:
         raise ResumeConfigError(

@@ -21,6 +21,7 @@ import signal
 import sys
 from collections import Counter
 from collections.abc import Sequence
+from contextlib import suppress
 from pathlib import Path
 from typing import NoReturn
 
@@ -78,10 +79,8 @@ def search_dirs(argv: Sequence[str]) -> list[Path]:
             dirs.append(Path(entry.removeprefix("file://")))
         elif entry.startswith("pkg://"):
             package = entry.removeprefix("pkg://").replace("/", ".")
-            try:
+            with suppress(ImportError, TypeError):  # Hydra says so itself
                 dirs.append(Path(str(importlib.resources.files(package))))
-            except (ImportError, TypeError):
-                continue  # Hydra says so itself
     return dirs
 
 
@@ -89,10 +88,8 @@ def available(conf_dir: Path, group: str, extra_dirs: Sequence[Path] = ()) -> li
     """The presets of config group ``group`` (``conf/<group>/*.yaml``, those of the search path's
     ``extra_dirs`` and those registered with Hydra's ConfigStore, e.g. every task name), sorted."""
     names = {p.stem for d in (Path(conf_dir), *extra_dirs) for p in (Path(d) / group).glob("*.yaml")}
-    try:
+    with suppress(OSError):  # ConfigStore.list: no such group
         names |= {n.removesuffix(".yaml") for n in ConfigStore.instance().list(group)}
-    except OSError:  # ConfigStore.list: no such group
-        pass
     return sorted(names)
 
 

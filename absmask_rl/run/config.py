@@ -18,11 +18,11 @@ by the entry points before Hydra composes), never a side effect of importing thi
 """
 
 import difflib
-import importlib
 import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
+from pkgutil import resolve_name
 from typing import Any, get_type_hints
 
 from hydra import compose as hydra_compose
@@ -388,16 +388,13 @@ def validate(cfg: DictConfig) -> None:
     task = OmegaConf.to_container(cfg.task, resolve=True)
     from absmask_rl.methods.registry import checked_method
 
-    for check, arg in (
-        (check_task_options, task),
-        (lambda t: TaskSpec.from_config(t).check(), task),  # it exists, continuous actions, a time limit
-        (check_distractors, OmegaConf.to_container(cfg.distractors, resolve=True)),
-        (checked_method, cfg),  # the method's entry, its rules and the algorithms it supports
-    ):
-        try:
-            check(arg)
-        except ValueError as e:  # MethodError and the option rules' one line
-            raise ConfigError(str(e)) from None
+    try:
+        check_task_options(task)
+        TaskSpec.from_config(task).check()  # it exists, continuous actions, a time limit
+        check_distractors(OmegaConf.to_container(cfg.distractors, resolve=True))
+        checked_method(cfg)  # the method's entry, its rules and the algorithms it supports
+    except ValueError as e:  # MethodError and the option rules' one line
+        raise ConfigError(str(e)) from None
     for ok, key, value, rule in _across_fields(cfg):
         _require(ok, key, value, rule)
     problem = device_error(str(cfg.device))
@@ -509,21 +506,16 @@ LOOPS: dict[str, Callable] = {}  # a plugin's loops by algo.family (register_loo
 SCHEMAS: dict[str, type] = {}  # a plugin's algo schemas by algo.name
 
 
-def _load(path: str) -> Callable:
-    module, _, attr = path.partition(":")
-    return getattr(importlib.import_module(module), attr)
-
-
 def agent_builder(algo: DictConfig) -> Callable:
     """``build(cfg, method, env, seeds) -> agent`` of ``algo.name``: a plugin's registered one,
     else the one ``algo.builder`` names by import path (imported now)."""
-    return AGENTS.get(algo.name) or _load(algo.builder)
+    return AGENTS.get(algo.name) or resolve_name(algo.builder)
 
 
 def training_loop(algo: DictConfig) -> Callable:
     """``loop(cfg, env, agent, monitor, replay)`` of ``algo.family``: a plugin's registered one,
     else the one ``algo.loop`` names by import path."""
-    return LOOPS.get(algo.family) or _load(algo.loop)
+    return LOOPS.get(algo.family) or resolve_name(algo.loop)
 
 
 def register_algorithm(name: str, build: Callable, schema: type | None = None) -> Callable:

@@ -84,12 +84,13 @@ import math
 import os
 import re
 import shlex
+import shutil
 import signal
 import socket
 import tempfile
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 from types import FrameType
 
@@ -159,6 +160,16 @@ def linked_path(directory: Path) -> Path | None:
             if (Path(root) / name).is_symlink():
                 return Path(root) / name
     return None
+
+
+def open_plain(path: Path, flags: int, refused: type[Exception]) -> int:
+    """``os.open(path, flags)`` never through a link: a link is ``refused``, in one line."""
+    try:
+        return os.open(path, flags | os.O_NOFOLLOW, 0o644)
+    except OSError as e:
+        if e.errno != errno.ELOOP:
+            raise
+        raise refused(f"{path} is a symbolic link; a job directory holds plain files only") from None
 
 
 def link_error(directory: Path) -> str | None:
@@ -247,8 +258,7 @@ def saved_overrides(job_dir: Path) -> list[str]:
     import yaml  # PyYAML, Hydra's own dependency: imported for this hint only
 
     try:
-        fd = os.open(Path(job_dir) / ".hydra" / "overrides.yaml", os.O_RDONLY | os.O_NOFOLLOW)
-        with os.fdopen(fd) as f:
+        with os.fdopen(open_plain(Path(job_dir) / ".hydra" / "overrides.yaml", os.O_RDONLY, OSError)) as f:
             loaded = yaml.safe_load(f)
     except (OSError, ValueError, yaml.YAMLError):
         return []
@@ -293,12 +303,11 @@ def unwritable_error(argv: Sequence[str]) -> str | None:
     while not existing.exists() and existing != existing.parent:
         existing = existing.parent
     target = existing if existing.is_dir() else existing.parent
-    try:  # what Hydra will do, tried and undone: access() says yes to root on a read-only mount
+    # what Hydra will do, tried and undone: access() says yes to root on a read-only mount
+    with suppress(OSError):
         os.rmdir(tempfile.mkdtemp(prefix=".writable-", dir=target))
         if existing.is_dir():
             return None
-    except OSError:
-        pass
     where = f"{key}={given}" if given is not None else f"the default run directory under {directory}"
     why = f"{existing} is a file" if not existing.is_dir() else f"{target} is not writable here"
     return f"{where} cannot be written ({why}): choose another with {key}=<dir>"
@@ -367,12 +376,8 @@ def hold(job_dir: Path) -> Iterator[None]:
     another process holds it (nothing in the directory is changed then)."""
     path = Path(job_dir) / LOCK_FILE
     path.parent.mkdir(parents=True, exist_ok=True)
-    try:  # never through a link: the holder's line would be written where it points
-        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
-    except OSError as e:
-        if e.errno != errno.ELOOP:
-            raise
-        raise JobLockedError(f"{path} is a symbolic link; a job directory holds plain files only") from None
+    # never through a link: the holder's line would be written where it points
+    fd = open_plain(path, os.O_RDWR | os.O_CREAT, JobLockedError)
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -428,8 +433,7 @@ class DiskFullError(OSError):
     def __init__(self, path: Path, needed: int | None, cause: OSError | None = None) -> None:
         self.path, self.needed = Path(path), needed
         try:
-            st = os.statvfs(self.path.parent)
-            free: int | None = st.f_bavail * st.f_frsize  # what an unprivileged writer may still use
+            free: int | None = shutil.disk_usage(self.path.parent).free  # what an unprivileged writer may use
         except OSError:
             free = None
         sizes = [f"{_size(n)} {what}" for n, what in ((needed, "needed"), (free, "free")) if n is not None]

@@ -34,6 +34,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.record.loggers import Logger, TensorboardLogger, WandbLogger
 from tqdm import tqdm
 
+from absmask_rl.algos.agent import Agent
 from absmask_rl.evaluation.evaluator import Evaluator, filmstrip
 from absmask_rl.methods.base import Method
 from absmask_rl.run import jobs
@@ -79,19 +80,18 @@ class TrainingMonitor:
     def __init__(
         self,
         cfg: DictConfig,
-        policy: TensorDictModuleBase,
+        agent: Agent,
         method: Method,
         labels: Sequence[str],
         evaluator: Evaluator | None,
         records: Sequence[RunRecords],
         loggers: Sequence[Logger | None],
-        agent=None,
     ) -> None:
         """``records`` and ``loggers``: one per seed; ``checkpoint(frames)``, set once the experiment
-        is built, commits a checkpoint of the whole experiment after every evaluation; ``policy`` is
-        the one evaluated; ``agent`` (its ``health`` and ``freeze``) the one whose diverged seeds are
-        frozen."""
-        self.policy = policy
+        is built, commits a checkpoint of the whole experiment after every evaluation; ``agent``:
+        its ``actor`` is the policy evaluated, its ``health`` and ``freeze`` say and freeze the seeds
+        that diverged."""
+        self.policy: TensorDictModuleBase = agent.actor
         self.agent = agent
         self.checkpoint: Callable[[int], None] | None = None
         self.method = method
@@ -141,18 +141,17 @@ class TrainingMonitor:
         """``metrics``: one update's ``[K]`` scalars (one per seed); summed, not kept."""
         stacked = self._means.add(metrics)
         self._updates += 1
-        health = None if self.agent is None else self.agent.health
-        if health is not None:  # on the device: the losses a seed stopped with, read at the check
-            if self._loss_rows is None:  # their rows, as an index on the device: no copy per update
-                self._loss_names = [name for name in self._means.names if name.startswith("loss")]
-                rows = [self._means.names.index(name) for name in self._loss_names]
-                self._loss_rows = torch.tensor(rows, dtype=torch.long, device=stacked.device)
-            if self._loss_names:
-                losses = stacked.index_select(0, self._loss_rows)
-                if self._stop_losses is None:
-                    self._stop_losses = losses
-                else:
-                    torch.where(health.stopped_now, losses, self._stop_losses, out=self._stop_losses)
+        # on the device: the losses a seed stopped with, read at the check
+        if self._loss_rows is None:  # their rows, as an index on the device: no copy per update
+            self._loss_names = [name for name in self._means.names if name.startswith("loss")]
+            rows = [self._means.names.index(name) for name in self._loss_names]
+            self._loss_rows = torch.tensor(rows, dtype=torch.long, device=stacked.device)
+        if self._loss_names:
+            losses = stacked.index_select(0, self._loss_rows)
+            if self._stop_losses is None:
+                self._stop_losses = losses
+            else:
+                torch.where(self.agent.health.stopped_now, losses, self._stop_losses, out=self._stop_losses)
 
     def after_batch(self, data: TensorDictBase, frames: int) -> None:
         """``data``: the batch just collected (on CPU), ``[K, T]``: seeds, then time;
@@ -204,9 +203,7 @@ class TrainingMonitor:
         interruption's checkpoint; between them a stopped seed is held on the device
         (:class:`~absmask_rl.algos.agent.SeedHealth`)."""
         ends, self._batch_ends = self._batch_ends, []  # kept only until the next check
-        health = None if self.agent is None else self.agent.health
-        if health is None:
-            return
+        health = self.agent.health
         newly = health.newly_diverged()
         if not newly:
             return

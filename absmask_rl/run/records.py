@@ -86,11 +86,6 @@ def alpha_group_means(alpha: Tensor, labels: Sequence[str]) -> dict[str, float |
     }
 
 
-def present_groups(labels: Sequence[str]) -> list[str]:
-    """The groups of :func:`alpha_group_means` that have inputs among ``labels``."""
-    return [g for g, idx in input_groups(labels).items() if idx]
-
-
 def gate_auroc(alpha: Tensor, labels: Sequence[str]) -> float | None:
     """How well the gates separate relevant inputs from distractors: the probability that a
     relevant input's gate exceeds a distractor's (ties count half), i.e. the area under the ROC
@@ -128,7 +123,7 @@ class RunRecords:
         self.labels = list(labels)
         self.mask_names = list(mask_names)
         self.spread_names = list(spread_names)
-        self.groups = present_groups(self.labels)
+        self.groups = [g for g, idx in input_groups(self.labels).items() if idx]  # those with inputs
         self.start = time.perf_counter() - wall_time_s
         self.final_alphas: dict[str, Tensor] = {}
         self.final_spreads: dict[str, float] = {}
@@ -170,7 +165,7 @@ class RunRecords:
         self._file.flush()
         return torch.from_numpy(
             np.frombuffer((self.run_dir / "evaluations.csv").read_bytes(), np.uint8).copy()
-        )
+        )  # torch.frombuffer refuses an empty buffer
 
     @property
     def wall_time(self) -> float:

@@ -16,30 +16,17 @@ batch-invariance test (seed 5 in a batch against seed 5 alone) would show one th
 from __future__ import annotations
 
 import random
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 import torch
 
-STREAMS = (
-    "torch",
-    "train_env",
-    "eval_env",
-    "train_distractors",
-    "eval_distractors",
-    "train_noise",
-    "eval_noise",
-    "init",
-    "replay",
-    "exploration",
-    "masker",
-    "world",
-    "probe",
-)
-
 
 @dataclass(frozen=True)
 class Seeds:
+    """Each stream's child seed, in spawn order (child ``i`` is field ``i``): a new stream is
+    appended last, which leaves every existing seed's streams unchanged."""
+
     torch: int
     train_env: int
     eval_env: int
@@ -60,8 +47,8 @@ class Seeds:
 
 
 def derive_seeds(seed: int) -> Seeds:
-    children = np.random.SeedSequence(seed).spawn(len(STREAMS))
-    return Seeds(**{name: int(c.generate_state(1)[0]) for name, c in zip(STREAMS, children, strict=True)})
+    children = np.random.SeedSequence(seed).spawn(len(fields(Seeds)))
+    return Seeds(*(int(c.generate_state(1)[0]) for c in children))
 
 
 def seed_everything(seeds: Seeds) -> None:

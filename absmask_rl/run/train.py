@@ -211,7 +211,7 @@ def build_experiment(cfg: DictConfig, job_dir: Path, resumed: dict | None = None
         loggers.append(
             make_logger(c, d, exp_name=name, batch=len(seeds), wandb_id=wandb_id, resume_frame=frame)
         )
-    monitor = TrainingMonitor(cfg, agent.actor, method, labels, evaluator, records, loggers, agent=agent)
+    monitor = TrainingMonitor(cfg, agent, method, labels, evaluator, records, loggers)
     exp = Experiment(
         cfg,
         job_dir,
