@@ -1,6 +1,6 @@
 """Fault injection: a job damaged as a cluster (or an attacker) would damage it, then ``resume=true``.
 
-One real SAC seed batch is killed (SIGKILL) after its frame-1000 checkpoint; each case copies that
+One real SAC seed batch is killed (SIGKILL) after its frame-250 checkpoint; each case copies that
 job directory, damages it, and resumes it with ``run.py``. Each case ends in one of two ways: a
 resumed run whose ``evaluations.csv`` equals the uninterrupted run's (every column but the wall
 time), or one line on stderr naming the file, exit 2, no traceback, and nothing of the job lost.
@@ -34,8 +34,8 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def jobs(tmp_path_factory) -> tuple[Path, Path]:
-    """(the uninterrupted job, a job killed right after its frame-1000 checkpoint)."""
-    return reference_and_killed(ARGS, tmp_path_factory.mktemp("faults"), 1000)
+    """(the uninterrupted job, a job killed right after its frame-250 checkpoint)."""
+    return reference_and_killed(ARGS, tmp_path_factory.mktemp("faults"), 250)
 
 
 def copy_of(jobs, tmp_path: Path) -> Path:
@@ -148,8 +148,8 @@ def test_two_signals_during_the_checkpoint_write_still_commit_it(jobs, tmp_path,
     the run's own log lines and files, not on time."""
     job = tmp_path / "job"
     proc = start([*ARGS, f"hydra.run.dir={job}"], tmp_path, tmp_path / "run.log")
-    wait_for_checkpoint(job, 1000, proc)
-    wait_for_logged_frame(job / "seed0", 1500, proc)  # some way after it: the signal's checkpoint is new
+    wait_for_checkpoint(job, 250, proc)
+    wait_for_logged_frame(job / "seed0", 375, proc)  # some way after it: the signal's checkpoint is new
     proc.send_signal(signum)
     wait_for_line(job / "run.log", "committing the checkpoint", proc)
     proc.send_signal(signum)

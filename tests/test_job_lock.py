@@ -23,11 +23,11 @@ def snapshot(root: Path) -> dict[str, bytes]:
 
 @pytest.mark.slow
 def test_a_second_trainer_exits_2_naming_the_holder_and_the_lock_outlives_a_sigkill(tmp_path):
-    args = [*CASES["sac"], "batch_seeds=2", "total_frames=3000"]
+    args = [*CASES["sac"], "batch_seeds=2"]
     job = tmp_path / "job"
     first = start([*args, f"hydra.run.dir={job}"], tmp_path, tmp_path / "first.log")
     try:
-        wait_for_checkpoint(job, 1000, first)
+        wait_for_checkpoint(job, 250, first)
         os.kill(first.pid, signal.SIGSTOP)  # its files hold still while the second one tries
         before = snapshot(job)
         second = run_without_traceback([*args, f"hydra.run.dir={job}"], tmp_path)
@@ -46,4 +46,4 @@ def test_a_second_trainer_exits_2_naming_the_holder_and_the_lock_outlives_a_sigk
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     for seed in (0, 1):
         summary = json.loads((job / f"seed{seed}" / "summary.json").read_text())
-        assert summary["status"] == "completed" and summary["frames"] == 3000
+        assert summary["status"] == "completed" and summary["frames"] == 750

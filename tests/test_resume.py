@@ -1,8 +1,9 @@
 """Preemption: checkpoints of the whole experiment, ``resume=true``, signals, exit codes.
 
-Real runs of ``run.py`` on real physics, tiny budgets: evaluations every 1000 frames fall on
-reacher-hard's episode boundaries, where a resumed run must be bit-identical to an uninterrupted
-one.
+Real runs of ``run.py`` on real physics, tiny budgets: reacher-hard with 250-step episodes
+(``task.time_limit=5``, a quarter of the task's own), so that evaluations every 250 frames fall on
+episode boundaries, where a resumed run must be bit-identical to an uninterrupted one, and a
+checkpoint every 375 frames falls mid-episode.
 """
 
 from __future__ import annotations
@@ -29,29 +30,32 @@ from absmask_rl.run.checkpoint import config_differences
 from tests.algos.agents import reacher_env
 from tests.conftest import ROOT, SCRIPT_ENV, compose_config, run_script, run_without_traceback
 
+EPISODE = 250  # reacher-hard's episodes under task.time_limit=5 (the control step is 0.02 s)
 OFF_POLICY = [
     "task=reacher-hard",
-    "total_frames=3000",
-    "algo.learning_starts=1500",
-    "eval.interval=1000",
+    "task.time_limit=5",
+    "total_frames=750",
+    "algo.learning_starts=375",
+    "eval.interval=250",
     "eval.episodes=2",
     "eval.max_steps=30",
     "algo.hidden_sizes=[16,16]",
     "algo.batch_size=16",
     "logger=csv",
-    "log_interval=500",
+    "log_interval=125",
 ]
 PPO = [
     "algo=ppo",
     "task=reacher-hard",
-    "total_frames=3000",
-    "eval.interval=1000",
-    "algo.frames_per_batch=1000",
-    "algo.num_minibatches=4",
+    "task.time_limit=5",
+    "total_frames=750",
+    "eval.interval=250",
+    "algo.frames_per_batch=250",
+    "algo.num_minibatches=5",  # divides 250 and MID_EPISODE's 125
     "algo.epochs=2",
     "algo.hidden_sizes=[16,16]",
     "logger=csv",
-    "log_interval=500",
+    "log_interval=125",
 ]
 CASES = {
     "sac": ["algo=sac", *OFF_POLICY],
@@ -150,10 +154,10 @@ def seed_dirs(job: Path) -> list[Path]:
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    ("case", "kill_after"), [*((case, 2000) for case in CASES), ("sac", 1000), ("td3", 1000)]
+    ("case", "kill_after"), [*((case, 500) for case in CASES), ("sac", 250), ("td3", 250)]
 )
 def test_sigkill_then_resume_equals_the_uninterrupted_run(tmp_path, case, kill_after):
-    """``kill_after`` 1000 is a checkpoint during the uniform warm-up (``learning_starts`` 1500):
+    """``kill_after`` 250 is a checkpoint during the uniform warm-up (``learning_starts`` 375):
     the resumed collector must not draw from the exploration streams when it is built."""
     args = CASES[case]
     full, cut = reference_and_killed(args, tmp_path, kill_after)
@@ -163,30 +167,38 @@ def test_sigkill_then_resume_equals_the_uninterrupted_run(tmp_path, case, kill_a
     full_dirs, cut_dirs = seed_dirs(full), seed_dirs(cut)
     assert len(full_dirs) == len(cut_dirs) == (2 if "batch_seeds" in case else 1)
     for a, b in zip(full_dirs, cut_dirs, strict=True):
-        assert [r["frame"] for r in rows(b)] == ["1000", "2000", "3000"]
+        assert [r["frame"] for r in rows(b)] == ["250", "500", "750"]
         assert rows(a) == rows(b)  # every column but the wall time, bit for bit
         summary = json.loads((b / "summary.json").read_text())
-        assert summary["status"] == "completed" and summary["frames"] == 3000
+        assert summary["status"] == "completed" and summary["frames"] == 750
 
 
 def on(task: str, args: list[str]) -> list[str]:
-    """``args`` with ``task=`` replaced."""
+    """``args`` with ``task=`` replaced; on a Gymnasium id the episodes are cut at the same
+    length by its own key (``task.time_limit`` is dm_control's)."""
+    if "-v" in task:
+        args = [f"task.max_episode_steps={EPISODE}" if a.startswith("task.time_limit=") else a for a in args]
     return [f"task={task}" if a.startswith("task=") else a for a in args]
 
 
-MID_EPISODE = {  # checkpoints every 1500 frames: mid second episode (reacher-hard: 1000-step episodes)
-    "sac": [*CASES["sac"], "eval.interval=1500"],
-    "td3": [*CASES["td3"], "eval.interval=1500"],
-    "ppo": [*CASES["ppo"], "algo.frames_per_batch=500", "eval.interval=1500"],
-    "sac-batch_seeds=2": [*CASES["sac-batch_seeds=2"], "eval.interval=1500"],
+MID = 375  # checkpoints every 375 frames: mid second episode
+MID_EPISODE = {
+    "sac": [*CASES["sac"], f"eval.interval={MID}"],
+    "td3": [*CASES["td3"], f"eval.interval={MID}"],
+    "ppo": [*CASES["ppo"], "algo.frames_per_batch=125", f"eval.interval={MID}"],
+    "sac-batch_seeds=2": [*CASES["sac-batch_seeds=2"], f"eval.interval={MID}"],
     # families with memory: the noisy TV's physics; the pushed object and the walk, in one run
-    "sac-noisy_tv-batch_seeds=2": [*CASES["sac-batch_seeds=2"], "eval.interval=1500", "distractors=noisy_tv"],
+    "sac-noisy_tv-batch_seeds=2": [
+        *CASES["sac-batch_seeds=2"],
+        f"eval.interval={MID}",
+        "distractors=noisy_tv",
+    ],
     # terminations: the seeds' episodes desynchronise, each sub-env replays its own (Gymnasium)
-    "sac-Hopper-v5-batch_seeds=2": [*on("Hopper-v5", CASES["sac-batch_seeds=2"]), "eval.interval=1500"],
-    "sac-quadruped-run": [*on("quadruped-run", CASES["sac"]), "eval.interval=1500"],
+    "sac-Hopper-v5-batch_seeds=2": [*on("Hopper-v5", CASES["sac-batch_seeds=2"]), f"eval.interval={MID}"],
+    "sac-quadruped-run": [*on("quadruped-run", CASES["sac"]), f"eval.interval={MID}"],
     "td3-integrated+random_walk": [
         *CASES["td3"],
-        "eval.interval=1500",
+        f"eval.interval={MID}",
         "distractors=integrated",
         "distractors.uncontrollable=random_walk",
         "+distractors.sigma=0.1",
@@ -197,31 +209,32 @@ MID_EPISODE = {  # checkpoints every 1500 frames: mid second episode (reacher-ha
 @pytest.mark.slow
 @pytest.mark.parametrize("case", list(MID_EPISODE))
 def test_a_mid_episode_checkpoint_continues_the_same_episode_exactly(tmp_path, case):
-    """SIGKILL right after the frame-1500 checkpoint, then ``resume=true``: the resumed run re-steps
+    """SIGKILL right after the frame-375 checkpoint, then ``resume=true``: the resumed run re-steps
     the interrupted episode's actions and its ``evaluations.csv`` equals the uninterrupted run's."""
     args = MID_EPISODE[case]
-    full, cut = reference_and_killed(args, tmp_path, 1500)
-    assert torch.load(cut / "job_state.pt", weights_only=True)["frame"] == 1500
+    full, cut = reference_and_killed(args, tmp_path, MID)
+    assert torch.load(cut / "job_state.pt", weights_only=True)["frame"] == MID
     proc = run_script("run.py", [*args, "resume=true", f"hydra.run.dir={cut}"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     for a, b in zip(seed_dirs(full), seed_dirs(cut), strict=True):
-        assert [r["frame"] for r in rows(b)] == ["1500", "3000"]
+        assert [r["frame"] for r in rows(b)] == ["375", "750"]
         assert rows(a) == rows(b)
 
 
 @pytest.mark.slow
 def test_a_sigterm_at_any_frame_resumes_the_same_episode_exactly(tmp_path):
-    """A signal arrives mid-episode, wherever the run is (what a preempting scheduler does)."""
-    args = [*CASES["sac"], "algo.learning_starts=500"]
+    """A signal arrives mid-episode, wherever the run is (what a preempting scheduler does); the
+    episodes here are 500 steps, so that the signal has 250 frames to land in mid-episode."""
+    args = [*CASES["sac"], "task.time_limit=10", "total_frames=1500", "eval.interval=500"]
     full, cut = tmp_path / "full", tmp_path / "cut"
     reference = start([*args, f"hydra.run.dir={full}"], tmp_path, tmp_path / "full.log")
     stopped = start([*args, f"hydra.run.dir={cut}"], tmp_path, tmp_path / "cut.log")
-    wait_for_checkpoint(cut, 1000, stopped)
-    wait_for_logged_frame(cut, 1500, stopped)  # some way into the second episode
+    wait_for_checkpoint(cut, 500, stopped)
+    wait_for_logged_frame(cut, 750, stopped)  # some way into the second episode
     stopped.send_signal(signal.SIGTERM)
     assert stopped.wait(timeout=120) == 128 + signal.SIGTERM
     frame = torch.load(cut / "job_state.pt", weights_only=True)["frame"]
-    assert 1000 < frame < 2000, frame  # mid-episode
+    assert 500 < frame < 1000, frame  # mid-episode
     assert reference.wait(timeout=600) == 0, (tmp_path / "full.log").read_text()[-2000:]
     proc = run_script("run.py", [*args, "resume=true", f"hydra.run.dir={cut}"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -231,7 +244,7 @@ def test_a_sigterm_at_any_frame_resumes_the_same_episode_exactly(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
 def test_a_signal_checkpoints_marks_interrupted_and_the_run_resumes(tmp_path, signum):
-    args, job = [*CASES["sac"], "algo.learning_starts=500", "total_frames=2000"], tmp_path / "job"
+    args, job = [*CASES["sac"], "algo.learning_starts=125"], tmp_path / "job"
     proc = start([*args, f"hydra.run.dir={job}"], tmp_path, tmp_path / "run.log")
     wait_for_rows(job / "evaluations.csv", 1, proc)
     proc.send_signal(signum)
@@ -242,19 +255,19 @@ def test_a_signal_checkpoints_marks_interrupted_and_the_run_resumes(tmp_path, si
     summary = json.loads((job / "summary.json").read_text())
     assert summary["status"] == "interrupted" and signal.Signals(signum).name in summary["error"]
     state = torch.load(job / "job_state.pt", weights_only=True)
-    assert state["frame"] == summary["frames"] >= 1000
+    assert state["frame"] == summary["frames"] >= 250
     torch.load(job / "checkpoint.pt", weights_only=True)
     resumed = run_script("run.py", [*args, "resume=true", f"hydra.run.dir={job}"], tmp_path)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     summary = json.loads((job / "summary.json").read_text())
-    assert summary["status"] == "completed" and summary["frames"] == 2000
+    assert summary["status"] == "completed" and summary["frames"] == 750
     frames = [int(r["frame"]) for r in rows(job)]
-    assert frames[0] == 1000 and frames[-1] == 2000 and frames == sorted(set(frames))  # none lost or twice
+    assert frames[0] == 250 and frames[-1] == 750 and frames == sorted(set(frames))  # none lost or twice
 
 
 @pytest.mark.slow
 def test_a_second_sigint_exits_at_once_and_leaves_a_resumable_run(tmp_path):
-    args, job = [*CASES["sac"], "total_frames=2000"], tmp_path / "job"
+    args, job = CASES["sac"], tmp_path / "job"
     proc = start([*args, f"hydra.run.dir={job}"], tmp_path, tmp_path / "run.log")
     wait_for_rows(job / "evaluations.csv", 1, proc)
     proc.send_signal(signal.SIGINT)
@@ -269,7 +282,7 @@ def test_a_second_sigint_exits_at_once_and_leaves_a_resumable_run(tmp_path):
 @pytest.fixture(scope="module")
 def completed_run(tmp_path_factory) -> Path:
     job = tmp_path_factory.mktemp("completed") / "job"
-    args = [*CASES["sac"], "total_frames=1000", "algo.learning_starts=500", f"hydra.run.dir={job}"]
+    args = [*CASES["sac"], "total_frames=250", "algo.learning_starts=125", f"hydra.run.dir={job}"]
     proc = run_script("run.py", args, job.parent)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return job
@@ -280,14 +293,14 @@ def test_resume_of_a_completed_run_is_a_no_op_that_says_so(completed_run, tmp_pa
     before = (completed_run / "evaluations.csv").read_text()
     args = [
         *CASES["sac"],
-        "total_frames=1000",
-        "algo.learning_starts=500",
+        "total_frames=250",
+        "algo.learning_starts=125",
         "resume=true",
         f"hydra.run.dir={completed_run}",
     ]
     proc = run_script("run.py", args, tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert "(completed or diverged; 1000 frames); nothing to do with total_frames=1000" in proc.stdout
+    assert "(completed or diverged; 250 frames); nothing to do with total_frames=250" in proc.stdout
     assert (completed_run / "evaluations.csv").read_text() == before
 
 
@@ -295,8 +308,8 @@ def test_resume_of_a_completed_run_is_a_no_op_that_says_so(completed_run, tmp_pa
 def test_resume_with_another_config_lists_the_differences_without_a_traceback(completed_run, tmp_path):
     args = [
         *CASES["sac"],
-        "total_frames=2000",
-        "algo.learning_starts=500",
+        "total_frames=500",
+        "algo.learning_starts=125",
         "algo.gamma=0.5",
         "mask=actor",
         "resume=true",
@@ -315,7 +328,7 @@ def test_a_corrupt_checkpoint_is_named_in_a_clear_error(completed_run, tmp_path)
     shutil.copytree(completed_run, job)
     data = (job / "checkpoint.pt").read_bytes()
     (job / "checkpoint.pt").write_bytes(data[: len(data) // 3])
-    args = [*CASES["sac"], "total_frames=1000", "algo.learning_starts=500", "resume=true"]
+    args = [*CASES["sac"], "total_frames=250", "algo.learning_starts=125", "resume=true"]
     proc = run_without_traceback([*args, f"hydra.run.dir={job}"], tmp_path)
     assert proc.returncode == 2
     assert (
@@ -328,7 +341,7 @@ def test_resume_auto_in_an_empty_directory_starts_fresh_and_resume_true_refuses(
     """``resume=auto``: one command for a scheduler's first start and its requeues; ``resume=true``
     typed by hand into a directory with no job is a mistake, refused in one line."""
     job = tmp_path / "job"
-    args = [*CASES["sac"], "total_frames=1000", "algo.learning_starts=500", f"hydra.run.dir={job}"]
+    args = [*CASES["sac"], "total_frames=250", "algo.learning_starts=125", f"hydra.run.dir={job}"]
     refused = run_without_traceback([*args, "resume=true"], tmp_path)
     assert refused.returncode == 2 and f"hydra.run.dir={job} does not exist" in refused.stderr
     assert not job.exists()
@@ -340,7 +353,7 @@ def test_resume_auto_in_an_empty_directory_starts_fresh_and_resume_true_refuses(
 @pytest.mark.slow
 def test_a_resumed_sweep_completes_only_its_interrupted_job(tmp_path):
     sweep = tmp_path / "sweep"
-    args = ["-m", "seed=0,1", *CASES["sac"], "total_frames=2000", f"hydra.sweep.dir={sweep}"]
+    args = ["-m", "seed=0,1", *CASES["sac"], f"hydra.sweep.dir={sweep}"]
     proc = start(args, tmp_path, tmp_path / "sweep.log")
     second = None
     deadline = time.monotonic() + 300
@@ -360,7 +373,7 @@ def test_a_resumed_sweep_completes_only_its_interrupted_job(tmp_path):
     assert output.count("nothing to do") == 1 and output.count("resumed /") == 1
     assert (first / "evaluations.csv").stat().st_mtime_ns == untouched
     summary = json.loads((second / "summary.json").read_text())
-    assert summary["status"] == "completed" and summary["frames"] == 2000
+    assert summary["status"] == "completed" and summary["frames"] == 750
 
 
 def hopper_env(seeds, **options):
@@ -481,9 +494,9 @@ def test_only_resume_total_frames_and_logging_may_differ():
 def test_the_printed_resume_command_run_as_printed_resumes(tmp_path):
     import shlex
 
-    args, job = [*CASES["sac"], "total_frames=2000", "algo.hidden_sizes=[16,16]"], tmp_path / "job"
+    args, job = [*CASES["sac"], "algo.hidden_sizes=[16,16]"], tmp_path / "job"
     proc = start([*args, f"hydra.run.dir={job}"], tmp_path, tmp_path / "run.log")
-    wait_for_checkpoint(job, 1000, proc)
+    wait_for_checkpoint(job, 250, proc)
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=120) == 128 + signal.SIGTERM
     (line,) = [x for x in (tmp_path / "run.log").read_text().splitlines() if x.startswith("resume with: ")]

@@ -20,7 +20,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from tests.conftest import ROOT, SCRIPT_ENV, TINY, run_script
-from tests.test_resume import CASES, rows
+from tests.test_resume import rows
 
 pytestmark = [pytest.mark.slurm, pytest.mark.slow]  # real clusters: never in the fast tier
 
@@ -75,7 +75,20 @@ def test_a_failing_job_does_not_stop_the_others(tmp_path, slurm_env):
     assert "no summary.json" in (out / "report" / "report.md").read_text()
 
 
-LONGER = [*CASES["sac"], "seed=0"]  # reacher-hard, 3000 frames, evaluations every 1000
+LONGER = [  # reacher-hard's own 1000-step episodes: long enough for a requeue to land mid-run
+    "algo=sac",
+    "task=reacher-hard",
+    "total_frames=3000",
+    "algo.learning_starts=1500",
+    "eval.interval=1000",
+    "eval.episodes=2",
+    "eval.max_steps=30",
+    "algo.hidden_sizes=[16,16]",
+    "algo.batch_size=16",
+    "logger=csv",
+    "log_interval=500",
+    "seed=0",
+]
 RUN_DIR = "0_sac_reacher-hard_critic_seed0"
 
 

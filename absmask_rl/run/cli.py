@@ -485,6 +485,10 @@ def main() -> None:
     if errors:
         print("\n".join(f"error: {line}" for line in errors), file=sys.stderr)
         sys.exit(2)
+    if not any(a.split("=")[0] in INFO_FLAGS for a in sys.argv[1:]):
+        # Before Hydra opens the job's run.log, so that MuJoCo's and absl's import-time log lines
+        # go to the console only: a trainer that the job's lock refuses writes nothing there.
+        import absmask_rl.run.train  # noqa: F401
     try:
         hydra.main(config_path=str(CONF), config_name="config", version_base=None)(train_job)()
     finally:  # a sweep ends as a run does, however its jobs ended
