@@ -27,7 +27,6 @@ import time
 from collections.abc import Callable, Sequence
 
 import torch
-import wandb
 from omegaconf import DictConfig
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
@@ -273,6 +272,8 @@ class TrainingMonitor:
                 continue
             path = recorder.write(k, records.run_dir / "videos" / f"eval_frame{frames}.mp4")
             if isinstance(logger, WandbLogger):
+                import wandb  # imported by make_logger already
+
                 video = wandb.Video(str(path), format="mp4")
                 logger.experiment.log({"eval/video": video, "trainer/step": frames})
             elif isinstance(logger, TensorboardLogger):

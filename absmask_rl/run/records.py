@@ -40,9 +40,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import wandb
 from omegaconf import DictConfig, OmegaConf
-from scipy.stats import mannwhitneyu
 from torch import Tensor
 from torch.utils.tensorboard import SummaryWriter
 from torchrl.record.loggers import CSVLogger, Logger, TensorboardLogger, WandbLogger
@@ -97,6 +95,8 @@ def gate_auroc(alpha: Tensor, labels: Sequence[str]) -> float | None:
     distractor = [v for v, label in zip(values, labels, strict=True) if is_distractor(label)]
     if not relevant or not distractor:
         return None
+    from scipy.stats import mannwhitneyu  # here: scipy.stats costs every run.py 0.5 s at import
+
     u = mannwhitneyu(relevant, distractor, alternative="two-sided").statistic
     return float(u) / (len(relevant) * len(distractor))
 
@@ -296,6 +296,8 @@ def make_logger(
             tb.experiment.close()
             tb.experiment = SummaryWriter(log_dir, purge_step=resume_frame + 1)
         return tb
+    import wandb  # here: it costs every run.py 0.7 s at import, whatever its logger
+
     batched = {} if wandb_id is None else {"id": wandb_id, "resume": "allow"}
     if batch > 1:
         job = f"{cfg.algo.name}-{cfg.task.name}-{cfg.mask.mode}"
