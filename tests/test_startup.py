@@ -74,6 +74,28 @@ def test_help_an_unknown_key_and_a_bad_value_import_no_mujoco_task_suite(tmp_pat
     assert "suite imported: False" in probe(args, tmp_path)
 
 
+@pytest.mark.parametrize("logger", ["csv", "none"])
+def test_a_run_logging_elsewhere_never_imports_wandb(tmp_path, logger):
+    """wandb costs every process 0.7 s of import: only a wandb logger imports it."""
+    args = ["total_frames=10", "eval.interval=10", "eval.episodes=1", "eval.max_steps=5"]
+    args += [
+        "algo.learning_starts=5",
+        "algo.batch_size=5",
+        f"logger={logger}",
+        f"hydra.run.dir={tmp_path / 'job'}",
+    ]
+    code = (
+        f"import runpy, sys; sys.argv = ['run.py', *{args!r}]; runpy.run_path({str(ROOT / 'run.py')!r}, "
+        "run_name='__main__'); print('wandb imported:', 'wandb' in sys.modules)"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code], cwd=tmp_path, env=SCRIPT_ENV, capture_output=True, text=True
+    )
+    assert "done: 1 run(s)" in proc.stdout and "wandb imported: False" in proc.stdout, (
+        proc.stdout + proc.stderr
+    )
+
+
 def test_a_bad_value_is_one_line_exit_2_and_leaves_no_directory(tmp_path):
     proc = run_without_traceback(["algo.gamma=abc"], tmp_path, timeout=120)
     assert (
