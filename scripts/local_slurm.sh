@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # A one-node Slurm cluster on this machine, for the test suite and for trying hydra/launcher=slurm.
 #
+#   scripts/local_slurm.sh install # only install the packages (as root, when missing)
 #   scripts/local_slurm.sh up      # install (as root, when missing), configure, start, wait until idle
 #   eval "$(scripts/local_slurm.sh env)"   # SLURM_CONF for sbatch, squeue, ... and the launcher
 #   scripts/local_slurm.sh down    # stop the daemons by their own pids
@@ -185,9 +186,10 @@ down() {
 }
 
 case "${1:-}" in
+  install) install ;;
   up) up ;;
   down) down ;;
   env) echo "export SLURM_CONF=$CONF" ;;
   logs) logs ;;
-  *) echo "usage: $0 up|down|env|logs" >&2; exit 2 ;;
+  *) echo "usage: $0 install|up|down|env|logs" >&2; exit 2 ;;
 esac
