@@ -1,7 +1,9 @@
 """How long ``run.py`` takes to answer before any training: ``--help``, an unknown key, a bad
 group choice, a refused ``resume``, a bad value, a bad combination and a bad distractor option
-(all before torch is imported: ``tests/test_startup.py`` checks that), each the median of
-``--repeats`` fresh processes, in an empty directory: wall and CPU seconds.
+(all before torch is imported: ``tests/test_startup.py`` checks that), and a whole 10-frame run
+to its ``summary.json`` (every import, the env, the agent, one evaluation and the checkpoint: what
+each launch pays before its first frame), each the median of ``--repeats`` fresh processes, in an
+empty directory: wall and CPU seconds.
 
     python bench/bench_startup.py [--repeats 5]
 """
@@ -29,6 +31,10 @@ CASES = {
     "bad value (algo.gamma=abc)": ["algo.gamma=abc"],
     "bad combination (algo=ppo mask=madi)": ["algo=ppo", "mask=madi"],
     "bad option (distractors.bias_low=abc)": ["distractors.bias_low=abc"],
+    "a 10-frame run to its summary": [
+        *("total_frames=10", "eval.interval=10", "eval.episodes=1", "eval.max_steps=5"),
+        *("algo.learning_starts=5", "algo.batch_size=5", "logger=csv", "hydra.run.dir=job", "overwrite=true"),
+    ],
 }
 
 
