@@ -210,13 +210,18 @@ def help_text(argv: Sequence[str], conf_dir: Path) -> str | None:
 INFO_FLAGS = ("--help", "-h", "--hydra-help", "--cfg", "-c", "--info", "-i", "--shell-completion", "-sc")
 
 
+def asks_info(argv: Sequence[str]) -> bool:
+    """Whether the command line asks Hydra for information (help, the config) instead of a run."""
+    return any(a.split("=")[0] in INFO_FLAGS for a in argv)
+
+
 def config_errors(argv: Sequence[str], conf_dir: Path) -> list[str]:
     """The one-line errors of the command line's config, checked before Hydra makes a directory,
     so a rejected config leaves nothing behind. A single run: its config's first error. A sweep
     (``-m``): an empty sweep; a key no job has; or the errors when every job checked (up to
     :data:`MAX_JOBS`) is refused: a sweep where only some jobs are refused runs, those jobs
     failing alone. Nothing for ``--help``, ``--cfg``..."""
-    if any(a.split("=")[0] in INFO_FLAGS for a in argv):
+    if asks_info(argv):
         return []
     if not is_multirun(argv):
         return [e for e in [job_error(argv, conf_dir)] if e]
@@ -485,7 +490,7 @@ def main() -> None:
     if errors:
         print("\n".join(f"error: {line}" for line in errors), file=sys.stderr)
         sys.exit(2)
-    if not any(a.split("=")[0] in INFO_FLAGS for a in sys.argv[1:]):
+    if not asks_info(sys.argv[1:]):
         # Before Hydra opens the job's run.log, so that MuJoCo's and absl's import-time log lines
         # go to the console only: a trainer that the job's lock refuses writes nothing there.
         import absmask_rl.run.train  # noqa: F401
